@@ -20,33 +20,29 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
 
-from cosim.build import (  # noqa: E402
-    CONTROLLER_IDS,
-    FmuRecipe,
-    build_all,
-    build_fmu,
-    compile_front,
-    controller_recipe,
-    plate_recipe,
-    structure_for,
-)
+from cosim.build import build_all, controller_recipe, plate_recipe  # noqa: E402
 from cosim.master import CoSimulation  # noqa: E402
 from cosim.reference import run_reference  # noqa: E402
+from cosim.system import structure_for  # noqa: E402
+from fmu_controller.registry import model_identifiers  # noqa: E402
+from fmu_runtime.packaging import FmuRecipe, build_fmu, compile_front  # noqa: E402
 
 
 def null_recipes() -> list[FmuRecipe]:
     structure = structure_for()
     plate = plate_recipe(structure)
     ctrl = controller_recipe("vvec", structure)
-    keep = ("__main__.py", "simulate.py")
-    return [
-        FmuRecipe(**{**plate.__dict__, "model_identifier": "NullPlate",
-                     "script": HERE / "null_fmus" / "null_plate_fmu.py", "exclude": keep,
-                     "summary": "plate variables, empty step (benchmark floor)"}),
-        FmuRecipe(**{**ctrl.__dict__, "model_identifier": "NullController",
-                     "script": HERE / "null_fmus" / "null_controller_fmu.py", "exclude": keep,
-                     "summary": "controller variables, empty step (benchmark floor)"}),
-    ]
+    keep = ("__main__.py",)
+
+    def null(recipe: FmuRecipe, identifier: str, script: str, what: str) -> FmuRecipe:
+        return FmuRecipe(**{**recipe.__dict__, "model_identifier": identifier,
+                            "script_name": script,
+                            "script_source": (HERE / "null_fmus" / f"{script}.py").read_text(),
+                            "exclude": keep,
+                            "summary": f"{what} variables, empty step (benchmark floor)"})
+
+    return [null(plate, "NullPlate", "null_plate_fmu", "plate"),
+            null(ctrl, "NullController", "null_controller_fmu", "controller")]
 
 
 def timed(label: str, func: object) -> float:
@@ -60,11 +56,11 @@ def main() -> None:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--stop-time", type=float, default=2.0)
     parser.add_argument("--step", type=float, default=1e-4)
-    parser.add_argument("--law", default="vvec", choices=sorted(CONTROLLER_IDS))
+    parser.add_argument("--law", default="vvec", choices=list(model_identifiers()))
     parser.add_argument("--fmus", type=Path, default=ROOT / "fmus")
     args = parser.parse_args()
     plate = args.fmus / "Plate.fmu"
-    ctrl = args.fmus / f"{CONTROLLER_IDS[args.law]}.fmu"
+    ctrl = args.fmus / f"{model_identifiers()[args.law]}.fmu"
     if not (plate.exists() and ctrl.exists()):
         build_all(args.fmus)
     with tempfile.TemporaryDirectory() as tmp:

@@ -8,17 +8,20 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .build import CONTROLLER_IDS, ROOT, BuildError, add_build_arguments, build_all, modes_arg
-from .master import GAUSS_SEIDEL, JACOBI, ConfigurationError, CoSimulation, CoSimulationError
+from fmu_controller.registry import model_identifiers
+
+from .build import ROOT, BuildError, add_build_arguments, build_all, modes_arg
+from .master import ConfigurationError, CoSimulation, CoSimulationError
 from .results import metrics_table, run_metrics, scenario_assignments, write_csv, write_run
 from .scenarios import SCENARIOS, Scenario
+from .system import GAUSS_SEIDEL, JACOBI
 
 DEFAULT_FMUS = ROOT / "fmus"
 
 
 def ensure_fmus(fmu_dir: Path, quiet: bool) -> None:
     """Build every FMU into fmu_dir if one is missing."""
-    needed = ["Plate", *CONTROLLER_IDS.values()]
+    needed = ["Plate", *model_identifiers().values()]
     if all((fmu_dir / f"{name}.fmu").exists() for name in needed):
         return
     if not quiet:
@@ -27,18 +30,20 @@ def ensure_fmus(fmu_dir: Path, quiet: bool) -> None:
 
 
 def controller_path(name: str, fmu_dir: Path) -> Path:
-    if name.lower() in CONTROLLER_IDS:
-        return fmu_dir / f"{CONTROLLER_IDS[name.lower()]}.fmu"
+    """The FMU of a registered law's short name in fmu_dir, or the given .fmu path."""
+    if name.lower() in model_identifiers():
+        return fmu_dir / f"{model_identifiers()[name.lower()]}.fmu"
     path = Path(name)
     if path.suffix != ".fmu" or not path.exists():
-        raise ConfigurationError(f"--controller {name!r}: not one of {sorted(CONTROLLER_IDS)} "
-                                 "and not an existing .fmu file")
+        raise ConfigurationError(f"--controller {name!r}: not one of "
+                                 f"{list(model_identifiers())} and not an existing .fmu file")
     return path
 
 
 def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings: Sequence[str],
              stop_time: float, step: float, ordering: str, leave: Sequence[str],
              quiet: bool, label: str):  # noqa: ANN201 - Results
+    """One run of the scenario: the plate, optionally a controller."""
     if not quiet:
         print(f"running {label} ({scenario.name}, {stop_time:g} s, step {step:g} s, "
               f"{ordering})", file=sys.stderr)
@@ -49,6 +54,7 @@ def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings:
 
 
 def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
+    """The open loop and each controller on one scenario; write results, metrics, figures."""
     fmu_dir = Path(args.fmus)
     ensure_fmus(fmu_dir, args.quiet)
     scenario = SCENARIOS[args.scenario]
@@ -61,7 +67,7 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
                                      args.ordering, args.leave, args.quiet, "open loop")
         for name in controllers:
             path = controller_path(name, fmu_dir)
-            label = name if name.lower() in CONTROLLER_IDS else path.stem
+            label = name if name.lower() in model_identifiers() else path.stem
             runs[label] = simulate(plate, path, scenario, args.set, stop_time, args.step,
                                    args.ordering, args.leave, args.quiet, label)
     except ConfigurationError as exc:
@@ -123,7 +129,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         return 2
     try:
         ctrl = controller_path(args.controller, fmu_dir)
-        label = args.controller.lower() if args.controller.lower() in CONTROLLER_IDS \
+        label = args.controller.lower() if args.controller.lower() in model_identifiers() \
             else ctrl.stem
         out = Path(args.out)
         ssp = export_ssp(out / f"SmartPlate_{label}.ssp", fmu_dir / "Plate.fmu", ctrl,
@@ -197,7 +203,7 @@ def parser() -> argparse.ArgumentParser:
                          description="Runs one controller FMU against the plate, plus the open "
                          "loop for the attenuation metrics.")
     run.add_argument("--controller", required=True, metavar="NAME|PATH",
-                     help=f"one of {', '.join(CONTROLLER_IDS)} or the path of an FMU that "
+                     help=f"one of {', '.join(model_identifiers())} or the path of an FMU that "
                           "follows the contract (inputs v_sens[k], outputs v_act[k])")
     common(run, "out/run")
     sim_options(run)
@@ -206,8 +212,9 @@ def parser() -> argparse.ArgumentParser:
     compare = sub.add_parser("compare", help="several controllers on the same plate and scenario",
                              description="Runs every listed controller on the same plate and "
                              "scenario; prints and saves a metrics table and overlay plots.")
-    compare.add_argument("--controllers", default=",".join(CONTROLLER_IDS),
-                         help="comma-separated names or FMU paths (default: all five)")
+    compare.add_argument("--controllers", default=",".join(model_identifiers()),
+                         help="comma-separated names or FMU paths (default: every "
+                              "built-in law)")
     common(compare, "out/compare")
     sim_options(compare)
     compare.set_defaults(func=cmd_compare)

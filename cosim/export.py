@@ -18,7 +18,7 @@ from xml.etree import ElementTree as ET
 
 from fmpy import read_model_description
 
-from .master import CTRL, PLATE, Assignment, ConfigurationError, _index_names, resolve_assignments
+from .system import CTRL, PLATE, Assignment, ConfigurationError, connections, resolve_assignments
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -34,18 +34,16 @@ class _System:
         self.fmus = {PLATE: Path(plate_fmu), CTRL: Path(controller_fmu)}
         self.variables = {key: {v.name: v for v in read_model_description(str(path))
                                 .modelVariables} for key, path in self.fmus.items()}
-        names = {key: list(v) for key, v in self.variables.items()}
-        sens = _index_names([n for n in names[PLATE]
-                             if self.variables[PLATE][n].causality == "output"], "v_sens")
-        act = _index_names([n for n in names[CTRL]
-                            if self.variables[CTRL][n].causality == "output"], "v_act")
-        if not sens or len(sens) != len(act):
-            raise ConfigurationError(f"{plate_fmu} has {len(sens)} v_sens outputs and "
-                                     f"{controller_fmu} {len(act)} v_act outputs: they must "
-                                     "match (same --patches)")
+        causalities = {key: {n: v.causality for n, v in vs.items()}
+                       for key, vs in self.variables.items()}
         # (source element, source variable, target element, target variable)
-        self.connections = ([(PLATE, n, CTRL, n) for n in sens]
-                            + [(CTRL, n, PLATE, n) for n in act])
+        self.connections = connections(causalities[PLATE], causalities[CTRL])
+        sens = [c for c in self.connections if c[0] == PLATE]
+        act = [c for c in self.connections if c[0] == CTRL]
+        if not sens or len(sens) != len(act):
+            raise ConfigurationError(f"{plate_fmu} and {controller_fmu} connect {len(sens)} "
+                                     f"v_sens and {len(act)} v_act variables: they must match "
+                                     "and be at least one (same --patches)")
         self.values: dict[str, dict[str, tuple[str, object]]] = {PLATE: {}, CTRL: {}}
         kinds = {key: {n: (v.type, v.causality) for n, v in vs.items()}
                  for key, vs in self.variables.items()}

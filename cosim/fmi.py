@@ -139,13 +139,23 @@ class FmuInstance:
         self.alive = True
 
     def _call(self, function: str, method: Any, *args: Any, **kwargs: Any) -> Any:
-        self._mark = len(self.log)
+        self.begin_call()
         try:
             return method(*args, **kwargs)
         except FMICallException as exc:
-            raise FmuError(self.name, function, int(exc.status), self.log[self._mark:]) from exc
+            raise self.call_failed(function, int(exc.status)) from exc
         except Exception as exc:  # fmpy raises a plain Exception when instantiation fails
-            raise FmuError(self.name, function, 3, self.log[self._mark:]) from exc
+            raise self.call_failed(function, 3) from exc
+
+    # For callers that use the raw C functions (the master's inner loop): mark the log before
+    # a call, and turn a bad status into an FmuError with the messages logged since the mark.
+    def begin_call(self) -> None:
+        """Mark the start of a call: its messages are the ones logged from here on."""
+        self._mark = len(self.log)
+
+    def call_failed(self, function: str, status: int) -> FmuError:
+        """The error for a call begun with ``begin_call`` that returned ``status``."""
+        return FmuError(self.name, function, status, self.log[self._mark:])
 
     # ---- variables ---------------------------------------------------------------------------
     def vr(self, name: str) -> int:
@@ -194,11 +204,21 @@ class FmuInstance:
     # ---- life cycle ---------------------------------------------------------------------------
     def initialize(self, start_time: float = 0.0, stop_time: float | None = None,
                    parameters: dict[str, Any] | None = None) -> None:
+        """Set up the experiment, set ``parameters`` in initialization mode and leave it."""
+        self.enter_initialization(start_time, stop_time)
+        if parameters:
+            self.set_values(parameters)
+        self.exit_initialization()
+
+    def enter_initialization(self, start_time: float = 0.0,
+                             stop_time: float | None = None) -> None:
+        """fmi2SetupExperiment and fmi2EnterInitializationMode."""
         self._call("fmi2SetupExperiment", self.slave.setupExperiment, startTime=start_time,
                    stopTime=stop_time)
         self._call("fmi2EnterInitializationMode", self.slave.enterInitializationMode)
-        if parameters:
-            self.set_values(parameters)
+
+    def exit_initialization(self) -> None:
+        """fmi2ExitInitializationMode: the FMU checks its parameters and builds its model."""
         self._call("fmi2ExitInitializationMode", self.slave.exitInitializationMode)
 
     def do_step(self, t: float, h: float) -> None:

@@ -24,22 +24,27 @@ import math
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from fmu_controller.closed_loop import GAUSS_SEIDEL, JACOBI
-
 from .fmi import FmuError, FmuInstance
+from .results import Results
+from .system import (
+    CTRL,
+    GAUSS_SEIDEL,
+    PLATE,
+    Assignment,
+    ConfigurationError,
+    check_ordering,
+    connections,
+    declared_modes,
+    index_names,
+    resolve_assignments,
+    step_count,
+)
 
-PLATE, CTRL = "plate", "ctrl"
-
-
-class ConfigurationError(ValueError):
-    """The FMUs, connections or parameters do not fit; nothing was simulated."""
-
+__all__ = ["CoSimulation", "CoSimulationError", "ConfigurationError"]
 
 class CoSimulationError(RuntimeError):
     """The run stopped early; ``results`` holds everything computed up to then."""
@@ -47,121 +52,6 @@ class CoSimulationError(RuntimeError):
     def __init__(self, message: str, results: Results) -> None:
         super().__init__(message)
         self.results = results
-
-
-@dataclass
-class Assignment:
-    target: str | None  # 'plate', 'ctrl' or None (every FMU that has the name)
-    name: str
-    text: str
-
-    @staticmethod
-    def parse(text: str) -> Assignment:
-        if "=" not in text:
-            raise ConfigurationError(f"parameter assignment {text!r} must look like NAME=VALUE, "
-                                     "plate.NAME=VALUE or ctrl.NAME=VALUE")
-        name, value = (s.strip() for s in text.split("=", 1))
-        target = None
-        for prefix in (PLATE, CTRL):
-            if name.startswith(prefix + "."):
-                target, name = prefix, name[len(prefix) + 1:]
-        if not name or not value:
-            raise ConfigurationError(f"parameter assignment {text!r} has an empty name or value")
-        return Assignment(target, name, value)
-
-
-def convert(value: str | float | bool, kind: str, name: str) -> Any:
-    """A value for an FMI variable of type ``kind`` (Real, Integer, Boolean)."""
-    text = str(value).strip()
-    try:
-        if kind == "Real":
-            return float(text)
-        if kind == "Integer":
-            number = float(text)
-            if not number.is_integer():
-                raise ValueError
-            return int(number)
-        if kind == "Boolean":
-            lowered = text.lower()
-            if lowered in ("1", "true", "yes", "on"):
-                return True
-            if lowered in ("0", "false", "no", "off"):
-                return False
-            raise ValueError
-    except ValueError:
-        pass
-    else:
-        raise ConfigurationError(f"{name}: variables of type {kind} are not supported here")
-    allowed = {"Real": "a number", "Integer": "an integer",
-               "Boolean": "true/false or 1/0"}.get(kind, kind)
-    raise ConfigurationError(f"{name} is {kind}: {text!r} is not {allowed}")
-
-
-@dataclass
-class Results:
-    """Every output of every FMU at the communication points, plus provenance."""
-
-    time: np.ndarray
-    columns: dict[str, np.ndarray]  # "plate.q[1]" -> values
-    units: dict[str, str]
-    metadata: dict[str, Any] = field(default_factory=dict)
-    completed: bool = True
-    error: str | None = None
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        return self.columns[name]
-
-    def matrix(self, prefix: str, base: str) -> np.ndarray:
-        """Columns prefix.base[1], prefix.base[2], ... as a (T, n) array."""
-        cols = []
-        k = 1
-        while f"{prefix}.{base}[{k}]" in self.columns:
-            cols.append(self.columns[f"{prefix}.{base}[{k}]"])
-            k += 1
-        return np.column_stack(cols) if cols else np.zeros((len(self.time), 0))
-
-
-def resolve_assignments(assignments: Sequence[Assignment],
-                        variables: dict[str, dict[str, tuple[str, str]]],
-                        skip_foreign: bool = False) -> list[tuple[str, str, Any]]:
-    """(FMU key, variable, typed value) for every assignment, by the master's rules.
-
-    ``variables`` maps each FMU key ('plate', 'ctrl') to {name: (type, causality)}. NAME goes
-    to every FMU with a parameter or input of that name, plate.NAME / ctrl.NAME to one; an
-    unknown name or an FMU not in the run is an error unless ``skip_foreign``."""
-    out = []
-    for a in assignments:
-        if a.target and a.target not in variables:
-            if skip_foreign:
-                continue
-            raise ConfigurationError(f"{a.target}.{a.name}: there is no {a.target} FMU in "
-                                     "this run")
-        hits = [key for key in ([a.target] if a.target else list(variables))
-                if variables[key].get(a.name, ("", ""))[1] in ("parameter", "input")]
-        if not hits:
-            if skip_foreign:
-                continue
-            where = a.target or " or ".join(variables)
-            raise ConfigurationError(f"unknown parameter {a.name!r}: {where} has no parameter "
-                                     "or input of that name")
-        out += [(key, a.name, convert(a.text, variables[key][a.name][0], f"{key}.{a.name}"))
-                for key in hits]
-    return out
-
-
-def declared_modes(variables: dict[str, Any]) -> list[tuple[int, int]]:
-    """The (m, n) mode list an FMU publishes as mode_m[i], mode_n[i] constants (or [])."""
-    modes, i = [], 1
-    while f"mode_m[{i}]" in variables and f"mode_n[{i}]" in variables:
-        modes.append((int(variables[f"mode_m[{i}]"].start),
-                      int(variables[f"mode_n[{i}]"].start)))
-        i += 1
-    return modes
-
-
-def _index_names(names: Sequence[str], base: str) -> list[str]:
-    found = [n for n in names if n.startswith(base + "[") and n.endswith("]")]
-    return sorted(found, key=lambda n: int(n[len(base) + 1: -1]))
 
 
 class CoSimulation:
@@ -199,8 +89,8 @@ class CoSimulation:
             return [n for n, v in inst.variables.items() if v.causality == causality]
 
         plate_in, plate_out = names(plate, "input"), names(plate, "output")
-        p_act = _index_names(plate_in, "v_act")
-        p_sens = _index_names(plate_out, "v_sens")
+        p_act = index_names(plate_in, "v_act")
+        p_sens = index_names(plate_out, "v_sens")
         if not p_act or not p_sens:
             problems.append(f"{self.plate_path.name} is not a plate FMU of this contract: it "
                             "needs inputs v_act[k] and outputs v_sens[k]")
@@ -211,7 +101,7 @@ class CoSimulation:
         if CTRL in self.instances:
             ctrl = self.instances[CTRL]
             c_in, c_out = names(ctrl, "input"), names(ctrl, "output")
-            c_sens, c_act = _index_names(c_in, "v_sens"), _index_names(c_out, "v_act")
+            c_sens, c_act = index_names(c_in, "v_sens"), index_names(c_out, "v_act")
             label = self.controller_path.name if self.controller_path else CTRL
             if len(c_sens) != len(p_sens):
                 problems.append(f"{label} has {len(c_sens)} v_sens inputs but "
@@ -221,9 +111,9 @@ class CoSimulation:
                 problems.append(f"{label} has {len(c_act)} v_act outputs but "
                                 f"{self.plate_path.name} has {len(p_act)} v_act inputs "
                                 "(patches): build both with the same --patches")
-            n_plate = len(_index_names(plate_out, "q"))
+            n_plate = len(index_names(plate_out, "q"))
             for base in ("q_hat", "zeta"):
-                n_ctrl = len(_index_names(list(ctrl.variables), base))
+                n_ctrl = len(index_names(list(ctrl.variables), base))
                 if n_ctrl and n_ctrl != n_plate:
                     problems.append(f"{label} is built for {n_ctrl} modes ({base}[i]) but "
                                     f"{self.plate_path.name} has {n_plate} (q[i]): build both "
@@ -265,29 +155,20 @@ class CoSimulation:
     def run(self, stop_time: float, step: float, ordering: str = GAUSS_SEIDEL,
             start_time: float = 0.0, progress: bool = False) -> Results:
         """Run from start_time to stop_time with a fixed communication step."""
-        if not (math.isfinite(step) and step > 0):
-            raise ConfigurationError(f"--step must be > 0 s (got {step!r})")
-        n_steps = int(round((stop_time - start_time) / step))
-        if n_steps < 1 or abs(n_steps * step - (stop_time - start_time)) > 1e-9 * stop_time:
-            raise ConfigurationError(f"stop time {stop_time!r} - start {start_time!r} must be a "
-                                     f"positive multiple of the step {step!r}")
-        if ordering not in (GAUSS_SEIDEL, JACOBI):
-            raise ConfigurationError(f"ordering must be {GAUSS_SEIDEL!r} or {JACOBI!r}")
+        n_steps = step_count(stop_time, step, start_time)
+        check_ordering(ordering)
         try:
             try:
                 self._load()
                 self.check()
                 for inst in self.instances.values():
-                    inst._call("fmi2SetupExperiment", inst.slave.setupExperiment,
-                               startTime=start_time, stopTime=stop_time)
-                    inst._call("fmi2EnterInitializationMode",
-                               inst.slave.enterInitializationMode)
+                    inst.enter_initialization(start_time, stop_time)
             except FmuError as exc:
                 raise ConfigurationError(f"could not prepare the FMUs: {exc}") from exc
             self._apply_parameters()
             for key, inst in self.instances.items():
                 try:
-                    inst._call("fmi2ExitInitializationMode", inst.slave.exitInitializationMode)
+                    inst.exit_initialization()
                 except FmuError as exc:
                     raise ConfigurationError(f"invalid parameters for {key}: {exc}") from exc
             return self._loop(start_time, step, n_steps, ordering, progress)
@@ -305,17 +186,15 @@ class CoSimulation:
         rc = recorders.get(CTRL)
         times = t0 + h * np.arange(n_steps + 1)
         # Connections as index maps into the output buffers.
-        p_act = _index_names([n for n, v in plate.variables.items() if v.causality == "input"],
-                             "v_act")
-        p_sens = _index_names(rp.real_names, "v_sens")
-        plate_in = _Inputs(plate, p_act)
         force = _Inputs(plate, ["f_ext"]) if self.f_ext is not None else None
         if ctrl is not None and rc is not None:
-            ctrl_in = _Inputs(ctrl, _index_names(
-                [n for n, v in ctrl.variables.items() if v.causality == "input"], "v_sens"))
-            sens_idx = _selector([rp.real_names.index(n) for n in p_sens])
-            act_idx = _selector([rc.real_names.index(n)
-                                 for n in _index_names(rc.real_names, "v_act")])
+            links = connections(_causalities(plate), _causalities(ctrl))
+            to_ctrl = [(src, dst) for a, src, _, dst in links if a == PLATE]
+            to_plate = [(src, dst) for a, src, _, dst in links if a == CTRL]
+            ctrl_in = _Inputs(ctrl, [dst for _, dst in to_ctrl])
+            plate_in = _Inputs(plate, [dst for _, dst in to_plate])
+            sens_idx = _selector([rp.real_names.index(src) for src, _ in to_ctrl])
+            act_idx = _selector([rc.real_names.index(src) for src, _ in to_plate])
         start = time.perf_counter()
         bar = _Progress(n_steps) if progress else None
         k = 0
@@ -384,11 +263,14 @@ class CoSimulation:
         meta = {"plate_fmu": str(self.plate_path),
                 "modes": declared_modes(recorders[PLATE].inst.variables),
                 "controller_fmu": str(self.controller_path) if self.controller_path else None,
-                "parameters": [f"{a.target + '.' if a.target else ''}{a.name}={a.text}"
-                               for a in self.assignments],
+                "parameters": [str(a) for a in self.assignments],
                 "step": h, "ordering": ordering, "wall_time_s": wall,
                 "real_time_factor": simulated / wall if wall > 0 else math.inf}
         return Results(times[:rows].copy(), columns, units, meta)
+
+
+def _causalities(inst: FmuInstance) -> dict[str, str]:
+    return {name: v.causality for name, v in inst.variables.items()}
 
 
 def _selector(indices: list[int]) -> slice | np.ndarray:
@@ -430,10 +312,10 @@ class _Recorder:
 
     def _check(self, status: int, function: str) -> None:
         if status > 1:
-            raise FmuError(self.inst.name, function, status, self.inst.log[self.inst._mark:])
+            raise self.inst.call_failed(function, status)
 
     def step(self, t: float, h: float) -> None:
-        self.inst._mark = len(self.inst.log)
+        self.inst.begin_call()
         self._check(self._do_step(self._component, t, h, 1), "fmi2DoStep")
 
     def sample(self, row: int) -> None:
@@ -468,10 +350,10 @@ class _Inputs:
 
     def set(self, values: np.ndarray) -> None:
         self._values[:] = values
-        self.inst._mark = len(self.inst.log)
+        self.inst.begin_call()
         status = self._set(self._component, self._vr, self._n, self._buf)
         if status > 1:
-            raise FmuError(self.inst.name, "fmi2SetReal", status, self.inst.log[self.inst._mark:])
+            raise self.inst.call_failed("fmi2SetReal", status)
 
 
 class _Progress:

@@ -15,20 +15,21 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from fmu_controller.closed_loop import run_closed_loop
-from fmu_controller.fmu_glue import controller_from_values, controller_variables
+from fmu_controller.controller_fmu import controller_from_values, controller_variables
+from fmu_controller.registry import law_named
 from fmu_plate.model import PlateModel
 from fmu_plate.plate_fmu import params_from_values, plate_variables
 
-from .build import structure_for
-from .master import (
+from .results import Results
+from .system import (
     CTRL,
     GAUSS_SEIDEL,
-    JACOBI,
     PLATE,
     Assignment,
-    ConfigurationError,
-    Results,
+    check_ordering,
     resolve_assignments,
+    step_count,
+    structure_for,
 )
 
 
@@ -52,16 +53,16 @@ def run_reference(law: str | None, parameters: Sequence[str] = (), stop_time: fl
     defaults = structure.params()
     specs = {PLATE: plate_variables(len(modes), n_patches, modes, defaults)}
     if law is not None:
-        specs[CTRL] = controller_variables(law, modes, n_patches, defaults)
+        specs[CTRL] = controller_variables(law_named(law), modes, n_patches, defaults)
     tables = _value_tables(specs, assignments)
     plate_specs, ctrl_specs = specs[PLATE], specs.get(CTRL, [])
     plate_values = tables[PLATE]
     plate = PlateModel(params_from_values(plate_values, modes, n_patches))
     controller = None
     if law is not None:
-        controller = controller_from_values(law, tables[CTRL], modes, n_patches)
-    if ordering not in (GAUSS_SEIDEL, JACOBI):
-        raise ConfigurationError(f"ordering must be {GAUSS_SEIDEL!r} or {JACOBI!r}")
+        controller = controller_from_values(law_named(law), tables[CTRL], modes, n_patches)
+    check_ordering(ordering)
+    step_count(stop_time, step)
     p, n = plate.n_patches, plate.n_modes
     constant_force = float(plate_values["f_ext"])
     start = time.perf_counter()

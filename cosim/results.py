@@ -1,4 +1,7 @@
-"""Result files, metrics tables and engineering plots of co-simulation runs."""
+"""Results of a run, result files, metrics tables and engineering plots.
+
+``Results`` is what the master and the reference return: every output at the communication
+points, with units and provenance."""
 
 from __future__ import annotations
 
@@ -7,15 +10,40 @@ import math
 import platform
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .master import CTRL, PLATE, Results
 from .metrics import attenuation_db, rms, settling_time, window_mask
 from .scenarios import Scenario
+from .system import CTRL, PLATE
+
+
+@dataclass
+class Results:
+    """Every output of every FMU at the communication points, plus provenance."""
+
+    time: np.ndarray
+    columns: dict[str, np.ndarray]  # "plate.q[1]" -> values
+    units: dict[str, str]
+    metadata: dict[str, Any] = field(default_factory=dict)
+    completed: bool = True
+    error: str | None = None
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def matrix(self, prefix: str, base: str) -> np.ndarray:
+        """Columns prefix.base[1], prefix.base[2], ... as a (T, n) array."""
+        cols = []
+        k = 1
+        while f"{prefix}.{base}[{k}]" in self.columns:
+            cols.append(self.columns[f"{prefix}.{base}[{k}]"])
+            k += 1
+        return np.column_stack(cols) if cols else np.zeros((len(self.time), 0))
 
 
 def write_csv(results: Results, path: Path) -> Path:

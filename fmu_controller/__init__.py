@@ -1,11 +1,14 @@
 """Vibration controllers for the smart plate: estimator, FAT laws and baselines (pure Python).
 
 ``make_controller('vvec' | 'fbl' | 'bsc' | 'dvf' | 'ppf', plate_params, **gains)`` builds one;
-``run_closed_loop`` runs it against the pure plate model. The FMU glue lives in ``*_fmu.py``.
+``run_closed_loop`` runs it against the pure plate model. Every law is registered once
+(``registry.CONTROLLERS``); the FMU glue in ``controller_fmu.py`` and the build derive the
+controller FMUs from that registry.
 """
 
 from .closed_loop import ClosedLoopResult, run_closed_loop
-from .laws import CONTROLLERS, ModalController, make_controller
+from .laws import ModalController, gain, make_controller
+from .registry import CONTROLLERS, register_law
 
-__all__ = ["CONTROLLERS", "ClosedLoopResult", "ModalController", "make_controller",
-           "run_closed_loop"]
+__all__ = ["CONTROLLERS", "ClosedLoopResult", "ModalController", "gain", "make_controller",
+           "register_law", "run_closed_loop"]

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fmu_plate import PlateModel
+from fmu_plate.simulate import communication_steps, run_open_loop
 
 from .laws import ModalController
 
@@ -41,12 +42,12 @@ def run_closed_loop(plate: PlateModel, controller: ModalController | None, stop_
                     open_loop_voltage: np.ndarray | None = None) -> ClosedLoopResult:
     """Closed loop from the plate's initial state; ``controller=None`` is the open loop, with
     ``open_loop_voltage`` (default 0 V) on the actuators."""
-    n_steps = int(round(stop_time / step))
-    if n_steps < 1 or abs(n_steps * step - stop_time) > 1e-9 * stop_time:
-        raise ValueError(f"stop_time {stop_time!r} must be a positive multiple of step {step!r}")
     if ordering not in (GAUSS_SEIDEL, JACOBI):
         raise ValueError(f"ordering must be {GAUSS_SEIDEL!r} or {JACOBI!r} (got {ordering!r})")
     n, p = plate.n_modes, plate.n_patches
+    if controller is None:
+        return _open_loop(plate, stop_time, step, f_ext, open_loop_voltage)
+    n_steps = communication_steps(stop_time, step)
     x = plate.initial_state()
     t = np.arange(n_steps + 1) * step
     q, qd = np.zeros((n_steps + 1, n)), np.zeros((n_steps + 1, n))
@@ -54,24 +55,32 @@ def run_closed_loop(plate: PlateModel, controller: ModalController | None, stop_
     q_hat, qd_hat = np.zeros((n_steps + 1, n)), np.zeros((n_steps + 1, n))
     commands = np.zeros((n_steps + 1, p))
     saturated = np.zeros(n_steps + 1, dtype=bool)
-    held = np.zeros(p) if open_loop_voltage is None or controller is not None \
-        else np.asarray(open_loop_voltage, dtype=float)
+    held = np.zeros(p)
     for k in range(n_steps + 1):
         q[k], qd[k] = x[:n], x[n:]
         v_sens[k] = plate.sensor_voltages(x)
         if k == n_steps:
             break
         tk = t[k]
-        if controller is not None:
-            command = controller.step(tk, step, v_sens[k])
-            last = controller.last
-            q_hat[k], qd_hat[k], saturated[k] = last.q_hat, last.qd_hat, last.saturated
-            commands[k] = command
-            applied = command if ordering == GAUSS_SEIDEL else held
-            held = command
-        else:
-            applied = held
+        command = controller.step(tk, step, v_sens[k])
+        last = controller.last
+        q_hat[k], qd_hat[k], saturated[k] = last.q_hat, last.qd_hat, last.saturated
+        commands[k] = command
+        applied = command if ordering == GAUSS_SEIDEL else held
+        held = command
         v_act[k] = applied
         x = plate.step(x, tk, step, applied, f_ext(tk) if f_ext else 0.0)
     v_act[-1] = v_act[-2]
     return ClosedLoopResult(t, q, qd, v_sens, v_act, commands, q_hat, qd_hat, saturated)
+
+
+def _open_loop(plate: PlateModel, stop_time: float, step: float,
+               f_ext: Callable[[float], float] | None,
+               voltage: np.ndarray | None) -> ClosedLoopResult:
+    """The plate's one open-loop runner, in the closed loop's result layout."""
+    held = np.zeros(plate.n_patches) if voltage is None else np.asarray(voltage, dtype=float)
+    traj = run_open_loop(plate, stop_time, step, v_act=lambda _t: held, f_ext=f_ext)
+    rows, n, p = len(traj.t), plate.n_modes, plate.n_patches
+    return ClosedLoopResult(traj.t, traj.q, traj.qd, traj.v_sens, np.tile(held, (rows, 1)),
+                            np.zeros((rows, p)), np.zeros((rows, n)), np.zeros((rows, n)),
+                            np.zeros(rows, dtype=bool))

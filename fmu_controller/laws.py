@@ -60,6 +60,7 @@ from fmu_plate import PlateModel, PlateParams
 
 from .basis import FOLD, ChebyshevBasis
 from .estimator import ModalEstimator, checked_pinv
+from .registry import law_named, register_law
 
 DRIFT_NONE, DRIFT_PROJECTION, DRIFT_SIGMA = 0, 1, 2
 
@@ -67,6 +68,12 @@ DRIFT_NONE, DRIFT_PROJECTION, DRIFT_SIGMA = 0, 1, 2
 def sat(x: np.ndarray) -> np.ndarray:
     """Saturation to [-1, 1] (np.clip is slow on tiny arrays)."""
     return np.minimum(np.maximum(x, -1.0), 1.0)
+
+
+def gain(default: Any, unit: str | None, description: str) -> Any:
+    """A gain field: its unit (None for integer options) and description travel as metadata,
+    and become the controller FMUs' parameter declarations."""
+    return field(default=default, metadata={"unit": unit, "description": description})
 
 
 def _positive(name: str, value: float, what: str = "") -> None:
@@ -83,9 +90,11 @@ def _non_negative(name: str, value: float, what: str = "") -> None:
 class CommonGains:
     """Settings every controller has."""
 
-    v_max: float = 0.0  # actuator saturation (V); 0 = none (the paper's setting)
-    est_bandwidth: float = 2 * math.pi * 1000.0  # observer bandwidth (rad/s)
-    est_damping: float = 0.7  # observer pole damping ratio
+    v_max: float = gain(0.0, "V", "actuator saturation |v_act| <= v_max; 0 = no limit (the "
+                        "paper's setting)")
+    est_bandwidth: float = gain(2 * math.pi * 1000.0, "rad/s",
+                                "bandwidth of the modal observer (error poles)")
+    est_damping: float = gain(0.7, "1", "damping ratio of the observer's error poles")
 
     def validate(self) -> None:
         _non_negative("v_max", self.v_max, " V (0 means no saturation)")
@@ -99,17 +108,19 @@ class CommonGains:
 class FatGains(CommonGains):
     """Settings of the function-approximation adaptation (VVEC, FBL, BSC)."""
 
-    Q_M: float = 0.01
-    Q_eta: float = 75.0
-    kappa: float = 0.5  # robust term amplitude (N)
-    Phi: float = 0.01  # boundary layer of the robust term (m/s)
-    fat_n: int = 15
-    fat_window: float = 2.0  # s
-    fat_mapping: int = FOLD
-    drift: int = DRIFT_PROJECTION
-    w_max: float = 1e3  # N, bound of each eta^ weight vector (projection)
-    m_max: float = 1e2  # kg, bound of each M^ weight vector (projection)
-    sigma_leak: float = 0.01  # sigma modification (drift = 2)
+    Q_M: float = gain(0.01, "kg.s2/m2", "adaptation gain of the inertia weights (Q_M I)")
+    Q_eta: float = gain(75.0, "N/m", "adaptation gain of the eta weights (Q_eta I)")
+    kappa: float = gain(0.5, "N", "robust term amplitude, kappa sat(s/Phi)")
+    Phi: float = gain(0.01, "m/s", "boundary layer of the robust term")
+    fat_n: int = gain(15, None, "number of Chebyshev basis functions")
+    fat_window: float = gain(2.0, "s", "time window mapped onto [-1, 1] for the Chebyshev basis")
+    fat_mapping: int = gain(FOLD, None, "time mapping: 0 fold tau = cos(pi t/T), 1 restart "
+                                        "every window")
+    drift: int = gain(DRIFT_PROJECTION, None, "weight drift protection: 0 none, 1 projection, "
+                                               "2 sigma modification")
+    w_max: float = gain(1e3, "N", "projection bound of each eta weight vector")
+    m_max: float = gain(1e2, "kg", "projection bound of each inertia weight vector")
+    sigma_leak: float = gain(0.01, None, "sigma-modification leakage (drift = 2)")
 
     def validate(self) -> None:
         super().validate()
@@ -128,8 +139,8 @@ class FatGains(CommonGains):
 
 @dataclass(frozen=True)
 class VvecGains(FatGains):
-    Lambda: float = 20.0  # 1/s
-    K_ds: float = 300.0  # N s/m
+    Lambda: float = gain(20.0, "1/s", "sliding-surface slope, s = e' + Lambda e (Lambda I)")
+    K_ds: float = gain(300.0, "N.s/m", "feedback gain on s (K_ds I)")
 
     def validate(self) -> None:
         super().validate()
@@ -141,7 +152,8 @@ class VvecGains(FatGains):
 class NominalMassGains(FatGains):
     """Laws whose inertia estimate starts at the nominal mass and is kept above a floor."""
 
-    m_min_ratio: float = 0.1
+    m_min_ratio: float = gain(0.1, "1", "floor of the inertia estimate as a fraction of the "
+                                         "nominal mass")
 
     def validate(self) -> None:
         super().validate()
@@ -152,9 +164,11 @@ class NominalMassGains(FatGains):
 
 @dataclass(frozen=True)
 class FblGains(NominalMassGains):
-    K_p: float = 0.0  # 1/s^2; 0 = match VVEC: K_ds Lambda / M_nom
-    K_d: float = 0.0  # 1/s; 0 = match VVEC: K_ds / M_nom
-    Theta: float = 1.0
+    K_p: float = gain(0.0, "1/s2", "position gain of v = -K_d e' - K_p e; 0 = VVEC-equivalent "
+                                   "default K_ds Lambda / M_nom")
+    K_d: float = gain(0.0, "1/s", "velocity gain of v = -K_d e' - K_p e; 0 = VVEC-equivalent "
+                                  "default K_ds / M_nom")
+    Theta: float = gain(1.0, "1", "right-hand side of A^T P + P A = -Theta I")
 
     def validate(self) -> None:
         super().validate()
@@ -165,8 +179,9 @@ class FblGains(NominalMassGains):
 
 @dataclass(frozen=True)
 class BscGains(NominalMassGains):
-    c1: float = 20.0  # 1/s
-    c2: float = 0.0  # 1/s; 0 = match VVEC: K_ds / M_nom - c1
+    c1: float = gain(20.0, "1/s", "backstepping gain of z1")
+    c2: float = gain(0.0, "1/s", "backstepping gain of z2; 0 = VVEC-equivalent default "
+                                 "K_ds / M_nom - c1")
 
     def validate(self) -> None:
         super().validate()
@@ -176,7 +191,7 @@ class BscGains(NominalMassGains):
 
 @dataclass(frozen=True)
 class DvfGains(CommonGains):
-    G_v: float = 300.0  # N s/m
+    G_v: float = gain(300.0, "N.s/m", "velocity feedback gain (G_v I)")
 
     def validate(self) -> None:
         super().validate()
@@ -185,8 +200,8 @@ class DvfGains(CommonGains):
 
 @dataclass(frozen=True)
 class PpfGains(CommonGains):
-    g: float = 0.5
-    zeta_f: float = 0.3
+    g: float = gain(0.5, "1", "PPF gain, stable for 0 < g < 1")
+    zeta_f: float = gain(0.3, "1", "damping ratio of the PPF filters")
 
     def validate(self) -> None:
         super().validate()
@@ -215,7 +230,11 @@ class StepRecord:
 class ModalController:
     """Estimator, force-to-voltage map and saturation around a modal control law."""
 
+    # Registry metadata (see ``registry.register_law``): the short name used by the CLI and
+    # ``make_controller``, the FMU's model identifier, and a one-line title.
     name: ClassVar[str] = ""
+    model_identifier: ClassVar[str] = ""
+    title: ClassVar[str] = ""
     gains_type: ClassVar[type[CommonGains]] = CommonGains
 
     def __init__(self, plate: PlateParams | None = None, gains: CommonGains | None = None) -> None:
@@ -384,10 +403,13 @@ def _project_columns(w: np.ndarray, bound: float) -> None:
         w[:, over] *= bound / np.sqrt(squares[over])
 
 
+@register_law
 class VvecController(FatController):
     """FAT-based virtual velocity error control (the paper's recommended controller)."""
 
     name = "vvec"
+    model_identifier = "ControllerVVEC"
+    title = "FAT-based virtual velocity error control (FAT-VVEC), the paper's recommended law"
     gains_type = VvecGains
 
     def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -401,10 +423,13 @@ class VvecController(FatController):
         return m_hat @ r_dot + eta_hat - g.K_ds * s - g.kappa * sat(s / g.Phi)
 
 
+@register_law
 class FblController(FatController):
     """FAT-based feedback linearization with a Lyapunov-matrix driven update."""
 
     name = "fbl"
+    model_identifier = "ControllerFBL"
+    title = "FAT-based adaptive feedback linearization (FAT-FBL)"
     gains_type = FblGains
 
     def setup(self) -> None:
@@ -431,10 +456,13 @@ class FblController(FatController):
         return m_hat @ v + eta_hat
 
 
+@register_law
 class BscController(FatController):
     """FAT-based adaptive backstepping; M^ multiplies, never inverted."""
 
     name = "bsc"
+    model_identifier = "ControllerBSC"
+    title = "FAT-based adaptive backstepping control (FAT-BSC)"
     gains_type = BscGains
 
     def setup(self) -> None:
@@ -456,10 +484,13 @@ class BscController(FatController):
         return m_hat @ nu + eta_hat - g.kappa * sat(z2 / g.Phi)
 
 
+@register_law
 class DvfController(ModalController):
     """Direct velocity feedback."""
 
     name = "dvf"
+    model_identifier = "ControllerDVF"
+    title = "direct velocity feedback (DVF), baseline"
     gains_type = DvfGains
 
     def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -468,10 +499,13 @@ class DvfController(ModalController):
         return -g.G_v * qd
 
 
+@register_law
 class PpfController(ModalController):
     """Positive position feedback, one second-order filter per mode."""
 
     name = "ppf"
+    model_identifier = "ControllerPPF"
+    title = "positive position feedback (PPF), one filter per mode, baseline"
     gains_type = PpfGains
 
     def setup(self) -> None:
@@ -513,20 +547,10 @@ class PpfController(ModalController):
         self._q = np.array(state["q"], dtype=float)
 
 
-CONTROLLERS: dict[str, type[ModalController]] = {
-    c.name: c for c in (VvecController, FblController, BscController, DvfController,
-                        PpfController)
-}
-
-
 def make_controller(name: str, plate: PlateParams | None = None,
                     **gains: Any) -> ModalController:
-    """A controller by name ('vvec', 'fbl', 'bsc', 'dvf', 'ppf') with gains by keyword."""
-    try:
-        cls = CONTROLLERS[name.lower()]
-    except KeyError:
-        raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}") \
-            from None
+    """A registered controller by name ('vvec', 'fbl', ...) with gains by keyword."""
+    cls = law_named(name)
     unknown = set(gains) - set(gain_names(cls.gains_type))
     if unknown:
         raise ValueError(f"{name} has no gain(s) {sorted(unknown)}; its gains are "

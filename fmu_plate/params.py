@@ -1,8 +1,12 @@
 """Parameters of the smart plate, with validation.
 
-Names follow the FMU interface contract (DESIGN section 3); all values are SI. The defaults are
+Names are those of the FMUs' parameters; all values are SI. The defaults are
 the plate of Al-Shuka et al. (2022): a 0.40 m x 0.35 m x 3 mm steel plate, two 25 x 25 x 0.25 mm
 PZT-5A-like patch pairs at (a/4, b/2) and (3a/4, b/2), and a 10 N pulse for 1 s at the centre.
+
+Every scalar field carries its unit, a description and the bounds an FMU declares in its model
+description (``dataclasses.fields(PlateParams)[k].metadata``), so the FMU glue and the
+controllers' nominal-plate parameters are derived from this one table.
 
 Positions left at ``None`` are derived from the plate size (patches at a/4 and 3a/4 on the
 mid-line, load and probe at the centre), so a user who changes ``a`` or ``b`` keeps a sensible
@@ -13,7 +17,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 import numpy as np
 
@@ -29,6 +34,13 @@ def _as_tuple(value: float | Sequence[float]) -> tuple[float, ...]:
     return tuple(float(v) for v in value)  # type: ignore[union-attr]
 
 
+def _param(default: Any, unit: str | None, description: str, lo: float | None = None,
+           hi: float | None = None) -> Any:
+    """A field with its unit, description and declared bounds as metadata."""
+    return field(default=default, metadata={"unit": unit, "description": description,
+                                            "min": lo, "max": hi})
+
+
 @dataclass(frozen=True)
 class PlateParams:
     """Every parameter of the plate model (SI units).
@@ -39,12 +51,12 @@ class PlateParams:
     """
 
     # plate
-    a: float = 0.40
-    b: float = 0.35
-    h: float = 3e-3
-    E: float = 210e9
-    rho: float = 7800.0
-    nu: float = 0.3
+    a: float = _param(0.40, "m", "plate length in x", 0.0)
+    b: float = _param(0.35, "m", "plate width in y", 0.0)
+    h: float = _param(3e-3, "m", "plate thickness", 0.0)
+    E: float = _param(210e9, "Pa", "Young's modulus of the plate", 0.0)
+    rho: float = _param(7800.0, "kg/m3", "density of the plate", 0.0)
+    nu: float = _param(0.3, "1", "Poisson's ratio of the plate, in (0, 0.5)", 0.0, 0.5)
     # modes and damping
     n_modes: int = 2
     modes: tuple[Mode, ...] | None = None
@@ -54,27 +66,29 @@ class PlateParams:
     # piezo patch pairs (actuator on the top face, sensor below it on the bottom face)
     patch_x: tuple[float, ...] | None = None
     patch_y: tuple[float, ...] | None = None
-    patch_a: float = 25e-3
-    patch_b: float = 25e-3
-    patch_h: float = 0.25e-3
-    E_p: float = 63e9
-    nu_p: float = 0.3
-    d31: float = -171e-12
-    eps33: float = 1700 * EPS0
+    patch_a: float = _param(25e-3, "m", "patch length in x (actuator and sensor)", 0.0)
+    patch_b: float = _param(25e-3, "m", "patch width in y (actuator and sensor)", 0.0)
+    patch_h: float = _param(0.25e-3, "m", "patch thickness", 0.0)
+    E_p: float = _param(63e9, "Pa", "Young's modulus of the piezo layers", 0.0)
+    nu_p: float = _param(0.3, "1", "Poisson's ratio of the piezo layers, in (0, 0.5)", 0.0,
+                         0.5)
+    d31: float = _param(-171e-12, "m/V", "piezoelectric strain constant d31 (negative for PZT)")
+    eps33: float = _param(1700 * EPS0, "F/m", "permittivity of the piezo layers", 0.0)
     # built-in rectangular force pulse at (load_x, load_y); f_ext acts at the same point
-    pulse_F: float = 10.0
-    pulse_t0: float = 0.0
-    pulse_T: float = 1.0
-    load_x: float | None = None
-    load_y: float | None = None
+    pulse_F: float = _param(10.0, "N", "amplitude of the built-in force pulse at (load_x, load_y)")
+    pulse_t0: float = _param(0.0, "s", "start time of the built-in pulse", 0.0)
+    pulse_T: float = _param(1.0, "s", "duration of the built-in pulse", 0.0)
+    load_x: float | None = _param(None, "m", "x of the point force (pulse and f_ext)", 0.0)
+    load_y: float | None = _param(None, "m", "y of the point force (pulse and f_ext)", 0.0)
     # initial state
     q0: float | tuple[float, ...] = 0.0
     qd0: float | tuple[float, ...] = 0.0
     # deflection probe
-    probe_x: float | None = None
-    probe_y: float | None = None
+    probe_x: float | None = _param(None, "m", "x of the deflection probe w_probe", 0.0)
+    probe_y: float | None = _param(None, "m", "y of the deflection probe w_probe", 0.0)
     # integrator: largest phase advance omega_max * dt per internal RK4 substep (rad)
-    max_phase_step: float = 0.16
+    max_phase_step: float = _param(
+        0.16, "rad", "largest phase advance per internal RK4 substep (accuracy)", 0.0, 1.0)
 
     def __post_init__(self) -> None:
         def put(name: str, value: object) -> None:
@@ -115,6 +129,11 @@ class PlateParams:
     @property
     def n_patches(self) -> int:
         return len(self.patch_x)  # type: ignore[arg-type]
+
+
+def scalar_fields() -> list[Any]:
+    """The scalar Real parameters (the fields with a unit), in declaration order."""
+    return [f for f in fields(PlateParams) if f.metadata.get("unit") is not None]
 
 
 class InconsistentParameters(ValueError):

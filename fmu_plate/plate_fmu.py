@@ -1,6 +1,8 @@
-"""FMI 2.0 Co-Simulation glue of the smart plate (model identifier ``Plate``).
+"""The Plate FMU script (model identifier ``Plate``): FMI 2.0 Co-Simulation glue of the plate.
 
-Only declares variables, validates parameters and calls ``fmu_plate.PlateModel``. The number of
+Only declares variables, validates parameters and calls ``fmu_plate.PlateModel``; the FMI
+plumbing is ``fmu_runtime.slave``, the parameter names, units and bounds come from
+``PlateParams``. The number of
 modes and patches is structural: ``build_fmus.py`` stores it in ``plate_structure.json`` in the
 FMU's resources, and the variable list follows it.
 """
@@ -11,7 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from fmu_plate.fmi_glue import (
+from fmu_plate.model import PlateModel
+from fmu_plate.params import InconsistentParameters, PlateParams, scalar_fields
+from fmu_runtime.slave import (
     GlueSlave,
     VarSpec,
     guard_module_dict,
@@ -19,8 +23,6 @@ from fmu_plate.fmi_glue import (
     mode_constants,
     read_structure,
 )
-from fmu_plate.model import PlateModel
-from fmu_plate.params import PlateParams
 
 guard_module_dict(globals())
 
@@ -32,28 +34,8 @@ BLOW_UP_W_OVER_H = 100.0
 
 # (name, unit, description, min, max) of the scalar Real parameters; fixed unless in TUNABLE.
 SCALARS: list[tuple[str, str, str, float | None, float | None]] = [
-    ("a", "m", "plate length in x", 0.0, None),
-    ("b", "m", "plate width in y", 0.0, None),
-    ("h", "m", "plate thickness", 0.0, None),
-    ("E", "Pa", "Young's modulus of the plate", 0.0, None),
-    ("rho", "kg/m3", "density of the plate", 0.0, None),
-    ("nu", "1", "Poisson's ratio of the plate, in (0, 0.5)", 0.0, 0.5),
-    ("patch_a", "m", "patch length in x (actuator and sensor)", 0.0, None),
-    ("patch_b", "m", "patch width in y (actuator and sensor)", 0.0, None),
-    ("patch_h", "m", "patch thickness", 0.0, None),
-    ("E_p", "Pa", "Young's modulus of the piezo layers", 0.0, None),
-    ("nu_p", "1", "Poisson's ratio of the piezo layers, in (0, 0.5)", 0.0, 0.5),
-    ("d31", "m/V", "piezoelectric strain constant d31 (negative for PZT)", None, None),
-    ("eps33", "F/m", "permittivity of the piezo layers", 0.0, None),
-    ("pulse_F", "N", "amplitude of the built-in force pulse at (load_x, load_y)", None, None),
-    ("pulse_t0", "s", "start time of the built-in pulse", 0.0, None),
-    ("pulse_T", "s", "duration of the built-in pulse", 0.0, None),
-    ("load_x", "m", "x of the point force (pulse and f_ext)", 0.0, None),
-    ("load_y", "m", "y of the point force (pulse and f_ext)", 0.0, None),
-    ("probe_x", "m", "x of the deflection probe w_probe", 0.0, None),
-    ("probe_y", "m", "y of the deflection probe w_probe", 0.0, None),
-    ("max_phase_step", "rad", "largest phase advance per internal RK4 substep (accuracy)", 0.0,
-     1.0),
+    (f.name, f.metadata["unit"], f.metadata["description"], f.metadata["min"], f.metadata["max"])
+    for f in scalar_fields()
 ]
 TUNABLE = {"pulse_F", "pulse_t0", "pulse_T", "load_x", "load_y", "probe_x", "probe_y", "zeta"}
 
@@ -126,6 +108,8 @@ def params_from_values(values: dict[str, Any], modes: list[tuple[int, int]],
 
 class Plate(GlueSlave):
     """Von Karman smart plate with collocated piezo sensor/actuator pairs."""
+
+    deferred_errors = (InconsistentParameters,)
 
     description = ("Nonlinear (von Karman) simply supported smart plate with collocated piezo "
                    "patch pairs, Galerkin modal model (Al-Shuka et al., FME Transactions 2022)")

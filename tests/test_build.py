@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 import zipfile
@@ -11,7 +12,8 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from cosim.build import BuildError, build_fmu, main, plate_recipe, structure_for
+from cosim.build import BuildError, build_fmu, main, plate_recipe
+from cosim.system import ConfigurationError, structure_for
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -54,8 +56,12 @@ def test_rebuild_is_idempotent(tmp_path: Path) -> None:
 def test_failed_build_leaves_nothing_half_written(tmp_path: Path) -> None:
     good = build_fmu(plate_recipe(structure_for()), tmp_path)
     before = good.read_bytes()
-    with pytest.raises(BuildError, match="patch"):
-        build_fmu(plate_recipe(structure_for(2, 40)), tmp_path)  # 40 patches of 25 mm cannot fit
+    with pytest.raises(ConfigurationError, match="patch"):
+        structure_for(2, 40)  # 40 patches of 25 mm cannot fit
+    broken = dataclasses.replace(plate_recipe(structure_for()),
+                                 script_source="raise ImportError('a broken FMU script')\n")
+    with pytest.raises(BuildError, match="Plate"):
+        build_fmu(broken, tmp_path)
     assert good.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["Plate.fmu"]
 
@@ -127,7 +133,7 @@ inst.enter_initialization_mode()
 inst.exit_initialization_mode()
 assert inst.do_step(0.0, 1e-4), [str(m.msg) for m in inst.log_queue]
 bad = [name for name, mod in sys.modules.items() if name.split(".")[0] in
-       ("fmu_plate", "fmu_controller", "cosim") and not
+       ("fmu_runtime", "fmu_plate", "fmu_controller", "cosim") and not
        str(getattr(mod, "__file__", "")).startswith({str(resources)!r})]
 assert not bad, bad
 print("ok")

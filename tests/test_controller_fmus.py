@@ -9,12 +9,12 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from cosim.build import CONTROLLER_IDS
 from cosim.fmi import FmuError, FmuInstance
 from fmu_controller import make_controller, run_closed_loop
+from fmu_controller.registry import model_identifiers
 from fmu_plate import PlateModel, PlateParams
 
-LAWS = list(CONTROLLER_IDS)
+LAWS = list(model_identifiers())
 STEP = 1e-4
 
 
@@ -40,7 +40,7 @@ def fmu_closed_loop(plate: FmuInstance, ctrl: FmuInstance, steps: int,
 
 @pytest.mark.parametrize("law", LAWS)
 def test_validates_and_follows_the_contract(fmu_dir: Path, law: str) -> None:
-    path = fmu_dir / f"{CONTROLLER_IDS[law]}.fmu"
+    path = fmu_dir / f"{model_identifiers()[law]}.fmu"
     assert validate_fmu(str(path)) == []
     md = read_model_description(str(path))
     variables = {v.name: v for v in md.modelVariables}
@@ -57,7 +57,7 @@ def test_fmu_loop_reproduces_the_pure_closed_loop(fmu_dir: Path, plate_fmu: Path
                                                  law: str) -> None:
     steps = 400
     with FmuInstance(plate_fmu, "plate") as plate, \
-            FmuInstance(fmu_dir / f"{CONTROLLER_IDS[law]}.fmu", "ctrl") as ctrl:
+            FmuInstance(fmu_dir / f"{model_identifiers()[law]}.fmu", "ctrl") as ctrl:
         plate.initialize()
         ctrl.initialize()
         got = fmu_closed_loop(plate, ctrl, steps)

@@ -13,10 +13,10 @@ from fmpy import read_model_description
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd
 
-from cosim.build import fmi_headers
 from cosim.cli import main as cli
 from cosim.export import export_osp, export_ssp
 from cosim.master import ConfigurationError, CoSimulation
+from fmu_runtime.packaging import fmi_headers
 
 HERE = Path(__file__).parent
 PARAMS = ["plate.pulse_F=20", "plate.pulse_T=0.02", "K_ds=200", "plate.nonlinear=true",

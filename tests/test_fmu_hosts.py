@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from cosim.build import fmi_headers
 from cosim.fmi import FmuInstance
+from fmu_runtime.packaging import fmi_headers
 
 HERE = Path(__file__).parent
 OUTPUTS = ["q[1]", "q[2]", "qd[1]", "v_sens[1]", "v_sens[2]", "w_probe"]

@@ -12,22 +12,23 @@ import numpy as np
 import pytest
 from fmpy.util import read_csv
 
-from cosim.build import CONTROLLER_IDS, build_all
+from cosim.build import build_all
 from cosim.cli import main as cli
 from cosim.master import ConfigurationError, CoSimulation, CoSimulationError
 from cosim.reference import run_reference
+from fmu_controller.registry import model_identifiers
 
 STEP = 1e-4
 
 
 def cosim(fmu_dir: Path, law: str | None, parameters: list[str] | None = None,
           **kwargs: object) -> CoSimulation:
-    ctrl = fmu_dir / f"{CONTROLLER_IDS[law]}.fmu" if law else None
+    ctrl = fmu_dir / f"{model_identifiers()[law]}.fmu" if law else None
     kwargs.setdefault("leave_unconnected", ["f_ext"])
     return CoSimulation(fmu_dir / "Plate.fmu", ctrl, parameters or [], **kwargs)  # type: ignore
 
 
-@pytest.mark.parametrize("law", [*CONTROLLER_IDS, None])
+@pytest.mark.parametrize("law", [*model_identifiers(), None])
 def test_monolithic_reference_reproduces_the_cosimulation(fmu_dir: Path, law: str | None) -> None:
     settings = ["plate.q0[1]=0.001", "zeta[1]=0.01", "pulse_F=4"]
     for ordering in ("gauss-seidel", "jacobi"):

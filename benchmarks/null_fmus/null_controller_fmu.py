@@ -1,13 +1,16 @@
 """A controller FMU that does nothing: ControllerVVEC's variables, an empty step."""
 
-from fmu_controller.vvec_fmu import ControllerVVEC
-from fmu_plate.fmi_glue import guard_module_dict
+from fmu_controller.controller_fmu import ControllerSlave
+from fmu_controller.laws import VvecController
+from fmu_runtime.slave import guard_module_dict
 
 guard_module_dict(globals())
 
 
-class NullController(ControllerVVEC):
+class NullController(ControllerSlave):
     """Same variables and glue as ControllerVVEC; building and stepping do no control."""
+
+    law_class = VvecController
 
     def build(self) -> None:
         pass

@@ -1,7 +1,7 @@
 """A plate FMU that does nothing: the Plate's variables, an empty step (FMI-overhead floor)."""
 
-from fmu_plate.fmi_glue import guard_module_dict
 from fmu_plate.plate_fmu import Plate
+from fmu_runtime.slave import guard_module_dict
 
 guard_module_dict(globals())
 

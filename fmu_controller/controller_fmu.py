@@ -1,4 +1,8 @@
-"""FMI 2.0 glue shared by the controller FMUs (one thin script per law: ``*_fmu.py``).
+"""The controller FMU script: FMI 2.0 glue shared by every registered control law.
+
+The build writes, per law, a three-line FMU script that subclasses ``ControllerSlave`` with
+``law_class`` set to the law (``cosim.build.controller_script``), so a law needs no script of
+its own.
 
 A controller FMU has inputs ``v_sens[k]`` and outputs ``v_act[k]`` (the voltages to hold over the
 step just taken: with the master's Gauss-Seidel ordering, controller first, they are computed from
@@ -16,72 +20,28 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from fmu_plate.fmi_glue import GlueSlave, VarSpec, mode_constants, read_structure
-from fmu_plate.params import PlateParams
+from fmu_plate.params import InconsistentParameters, PlateParams, scalar_fields
+from fmu_runtime.slave import GlueSlave, VarSpec, mode_constants, read_structure
 
-from .laws import CONTROLLERS, ModalController
+from .laws import ModalController
 
 STRUCTURE_FILE = "controller_structure.json"
 
-TITLES = {
-    "vvec": "FAT-based virtual velocity error control (FAT-VVEC), the paper's recommended law",
-    "fbl": "FAT-based adaptive feedback linearization (FAT-FBL)",
-    "bsc": "FAT-based adaptive backstepping control (FAT-BSC)",
-    "dvf": "direct velocity feedback (DVF), baseline",
-    "ppf": "positive position feedback (PPF), one filter per mode, baseline",
-}
-
-# Gain metadata: name -> (unit, description).
-GAIN_INFO: dict[str, tuple[str | None, str]] = {
-    "v_max": ("V", "actuator saturation |v_act| <= v_max; 0 = no limit"),
-    "est_bandwidth": ("rad/s", "bandwidth of the modal observer (error poles)"),
-    "est_damping": ("1", "damping ratio of the observer's error poles"),
-    "Q_M": ("kg.s2/m2", "adaptation gain of the inertia weights (Q_M I)"),
-    "Q_eta": ("N/m", "adaptation gain of the eta weights (Q_eta I)"),
-    "kappa": ("N", "robust term amplitude, kappa sat(s/Phi)"),
-    "Phi": ("m/s", "boundary layer of the robust term"),
-    "fat_n": (None, "number of Chebyshev basis functions"),
-    "fat_window": ("s", "time window mapped onto [-1, 1] for the Chebyshev basis"),
-    "fat_mapping": (None, "time mapping: 0 fold tau = cos(pi t/T), 1 restart every window"),
-    "drift": (None, "weight drift protection: 0 none, 1 projection, 2 sigma modification"),
-    "w_max": ("N", "projection bound of each eta weight vector"),
-    "m_max": ("kg", "projection bound of each inertia weight vector"),
-    "sigma_leak": (None, "sigma-modification leakage (drift = 2)"),
-    "Lambda": ("1/s", "sliding-surface slope, s = e' + Lambda e (Lambda I)"),
-    "K_ds": ("N.s/m", "feedback gain on s (K_ds I)"),
-    "K_p": ("1/s2", "position gain of v = -K_d e' - K_p e; 0 = VVEC-equivalent default"),
-    "K_d": ("1/s", "velocity gain of v = -K_d e' - K_p e; 0 = VVEC-equivalent default"),
-    "Theta": ("1", "right-hand side of A^T P + P A = -Theta I"),
-    "m_min_ratio": ("1", "floor of the inertia estimate as a fraction of the nominal mass"),
-    "c1": ("1/s", "backstepping gain of z1"),
-    "c2": ("1/s", "backstepping gain of z2; 0 = VVEC-equivalent default"),
-    "G_v": ("N.s/m", "velocity feedback gain (G_v I)"),
-    "g": ("1", "PPF gain, stable for 0 < g < 1"),
-    "zeta_f": ("1", "damping ratio of the PPF filters"),
-}
-
-# Nominal-plate parameters the controller needs, with the plate FMU's names and units.
-PLATE_SCALARS: list[tuple[str, str, str]] = [
-    ("a", "m", "nominal plate length in x"),
-    ("b", "m", "nominal plate width in y"),
-    ("h", "m", "nominal plate thickness"),
-    ("E", "Pa", "nominal Young's modulus of the plate"),
-    ("rho", "kg/m3", "nominal density of the plate"),
-    ("nu", "1", "nominal Poisson's ratio of the plate"),
-    ("patch_a", "m", "patch length in x"),
-    ("patch_b", "m", "patch width in y"),
-    ("patch_h", "m", "patch thickness"),
-    ("E_p", "Pa", "Young's modulus of the piezo layers"),
-    ("nu_p", "1", "Poisson's ratio of the piezo layers"),
-    ("d31", "m/V", "piezoelectric strain constant d31"),
-    ("eps33", "F/m", "permittivity of the piezo layers"),
-]
+# The nominal-plate parameters a controller needs (modal filter, actuator map, observer model),
+# under the plate FMU's names; units and descriptions come from PlateParams.
+NOMINAL_PLATE = ("a", "b", "h", "E", "rho", "nu", "patch_a", "patch_b", "patch_h", "E_p", "nu_p",
+                 "d31", "eps33")
 
 
-def controller_variables(law: str, modes: list[tuple[int, int]], n_patches: int,
-                         plate: PlateParams) -> list[VarSpec]:
-    """The variables of the controller FMU for ``law``."""
-    cls = CONTROLLERS[law]
+def _plate_scalars() -> list[tuple[str, str, str]]:
+    meta = {f.name: f.metadata for f in scalar_fields()}
+    return [(name, meta[name]["unit"], f"nominal {meta[name]['description']} (design model)")
+            for name in NOMINAL_PLATE]
+
+
+def controller_variables(law: type[ModalController], modes: list[tuple[int, int]],
+                         n_patches: int, plate: PlateParams) -> list[VarSpec]:
+    """The variables of the controller FMU for the law class ``law``."""
     n = len(modes)
     specs = [VarSpec(f"v_sens[{k + 1}]", "Real", "input", "continuous", 0.0,
                      f"sensor voltage of patch {k + 1}", "V") for k in range(n_patches)]
@@ -92,14 +52,14 @@ def controller_variables(law: str, modes: list[tuple[int, int]], n_patches: int,
                       f"estimated modal amplitude of mode {modes[i]}", "m") for i in range(n)]
     specs += [VarSpec(f"qd_hat[{i + 1}]", "Real", "output", "continuous", 0.0,
                       f"estimated modal velocity of mode {modes[i]}", "m/s") for i in range(n)]
-    for f in dataclasses.fields(cls.gains_type):
-        unit, text = GAIN_INFO[f.name]
+    for f in dataclasses.fields(law.gains_type):
+        unit, text = f.metadata["unit"], f.metadata["description"]
         kind = "Integer" if f.type in ("int", int) else "Real"
         start = f.default
         specs.append(VarSpec(f.name, kind, "parameter", "fixed",
                              int(start) if kind == "Integer" else float(start), text,
                              unit if kind == "Real" else None))
-    for name, unit, text in PLATE_SCALARS:
+    for name, unit, text in _plate_scalars():
         specs.append(VarSpec(name, "Real", "parameter", "fixed", float(getattr(plate, name)),
                              text, unit))
     for k in range(n_patches):
@@ -123,33 +83,34 @@ def nominal_plate(values: dict[str, Any], modes: list[tuple[int, int]],
         patch_x=tuple(values[f"patch_x[{k + 1}]"] for k in range(n_patches)),
         patch_y=tuple(values[f"patch_y[{k + 1}]"] for k in range(n_patches)),
         zeta=tuple(values[f"zeta[{i + 1}]"] for i in range(len(modes))),
-        **{name: values[name] for name, *_ in PLATE_SCALARS})
+        **{name: values[name] for name in NOMINAL_PLATE})
 
 
-def law_gains(law: str, values: dict[str, Any]) -> Any:
+def law_gains(law: type[ModalController], values: dict[str, Any]) -> Any:
     """The validated gains of ``law`` from a value table."""
-    gains_type = CONTROLLERS[law].gains_type
+    gains_type = law.gains_type
     gains = gains_type(**{f.name: values[f.name] for f in dataclasses.fields(gains_type)})
     gains.validate()
     return gains
 
 
-def controller_from_values(law: str, values: dict[str, Any], modes: list[tuple[int, int]],
-                           n_patches: int) -> ModalController:
+def controller_from_values(law: type[ModalController], values: dict[str, Any],
+                           modes: list[tuple[int, int]], n_patches: int) -> ModalController:
     """The pure controller an FMU with this value table runs."""
-    return CONTROLLERS[law](nominal_plate(values, modes, n_patches), law_gains(law, values))
+    return law(nominal_plate(values, modes, n_patches), law_gains(law, values))
 
 
 class ControllerSlave(GlueSlave):
-    """Base of the controller FMUs; a subclass sets ``law``."""
+    """Base of the controller FMUs; a subclass sets ``law_class``."""
 
-    law: ClassVar[str] = ""
+    law_class: ClassVar[type[ModalController]]
+    deferred_errors = (InconsistentParameters,)
     author = "smartplate-cosim"
     version = "0.1.0"
     license = "MIT"
 
     def declare(self) -> list[VarSpec]:
-        self.description = (f"Smart-plate vibration controller: {TITLES[self.law]}; modal "
+        self.description = (f"Smart-plate vibration controller: {self.law_class.title}; modal "
                             "estimator from the collocated sensors (Al-Shuka et al., FME "
                             "Transactions 2022)")
         structure = read_structure(self.resources, STRUCTURE_FILE)
@@ -158,17 +119,17 @@ class ControllerSlave(GlueSlave):
         plate = PlateParams(modes=tuple(self.modes), patch_x=tuple(structure["patch_x"]),
                             patch_y=tuple(structure["patch_y"]))
         self.controller: ModalController | None = None
-        self.gain_fields = [f.name for f in dataclasses.fields(CONTROLLERS[self.law].gains_type)]
-        return controller_variables(self.law, self.modes, self.n_patches, plate)
+        self.gain_fields = [f.name for f in dataclasses.fields(self.law_class.gains_type)]
+        return controller_variables(self.law_class, self.modes, self.n_patches, plate)
 
     def validate_values(self, name: str, values: dict[str, Any]) -> None:
         if name in self.gain_fields:
-            law_gains(self.law, values)
+            law_gains(self.law_class, values)
         else:
             nominal_plate(values, self.modes, self.n_patches)
 
     def build(self) -> None:
-        self.controller = controller_from_values(self.law, self.values, self.modes,
+        self.controller = controller_from_values(self.law_class, self.values, self.modes,
                                                  self.n_patches)
         n = len(self.modes)
         self._output_names = ([f"v_act[{k + 1}]" for k in range(self.n_patches)]

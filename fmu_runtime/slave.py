@@ -1,4 +1,4 @@
-"""Thin FMI 2.0 glue shared by every FMU of the project (plate and controllers).
+"""The Python slave base every FMU of the project ships (plate and controllers).
 
 A subclass declares its variables as ``VarSpec`` rows and implements ``build`` (create the pure
 model from the parameter values when initialization ends), ``step`` and, optionally, ``retune``
@@ -9,8 +9,8 @@ and the state hooks. This base class does the rest, the same way for every FMU:
   parameters only before initialization ends; inputs and tunables any time) and the subclass's
   own validation, which names the parameter and the allowed range;
 * errors are never raised into pythonfmu (a Python exception there is fmi2Fatal and leaves the
-  instance unusable): they are logged with status fmi2Error, and the native wrapper built by
-  ``build_fmus.py`` turns a call that logged an error into an fmi2Error return;
+  instance unusable): they are logged with status fmi2Error, and the native front
+  (``fmu_runtime/native/fmu_front.c``) turns a call that logged an error into an fmi2Error return;
 * complete state save and restore (value table, phase, model state) as exact JSON.
 """
 
@@ -21,12 +21,10 @@ import math
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
-
-from fmu_plate.params import InconsistentParameters
 
 _KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 _PY_TYPES = {"Real": float, "Integer": int, "Boolean": bool}
@@ -90,6 +88,10 @@ def read_structure(resources: str | None, filename: str) -> dict[str, Any]:
 class GlueSlave(Fmi2Slave):
     """Base class of the project's FMUs: variable table, checks, errors, state."""
 
+    # Errors of rules that involve several parameters (a patch inside the plate, ...): at set
+    # time they are deferred to the end of initialization (see ``check``).
+    deferred_errors: ClassVar[tuple[type[Exception], ...]] = ()
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.specs: list[VarSpec] = self.declare()
@@ -116,8 +118,8 @@ class GlueSlave(Fmi2Slave):
     def check(self, name: str, value: Any) -> str | None:
         """Refuse at set time what is wrong whatever the other parameters are.
 
-        Rules that involve several parameters (a patch inside the plate, ...) raise
-        InconsistentParameters and are checked when initialization ends, so parameters can be
+        Rules that involve several parameters (a patch inside the plate, ...) raise one of
+        ``deferred_errors`` and are checked when initialization ends, so parameters can be
         changed one at a time; a rule failing for another parameter is not this one's fault."""
         trial = dict(self.values)
         trial[name] = value
@@ -128,7 +130,7 @@ class GlueSlave(Fmi2Slave):
         for values in (trial, start):
             try:
                 self.validate_values(name, values)
-            except InconsistentParameters:
+            except self.deferred_errors:
                 continue
             except ValueError as exc:
                 message = str(exc)
@@ -164,7 +166,7 @@ class GlueSlave(Fmi2Slave):
         return [values[n] for n in names]
 
     def error(self, message: str) -> None:
-        """Log an error: the native wrapper returns fmi2Error for the current call."""
+        """Log an error: the native front returns fmi2Error for the current call."""
         self.log(message.replace("%", "%%"), Fmi2Status.error)
 
     def warn(self, message: str, status: Fmi2Status = Fmi2Status.warning) -> None:

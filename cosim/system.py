@@ -1,0 +1,213 @@
+"""The coupled system of a plate and a controller, in one place.
+
+Everything that defines the system independently of who runs it, shared by the fmpy master
+(``master.py``), the monolithic reference (``reference.py``) and the SSP/OSP exports
+(``export.py``):
+
+* the structure both FMUs are built for (modes and patch layout, ``structure_for``);
+* the connection rule: plate ``v_sens[k]`` -> controller ``v_sens[k]`` and controller
+  ``v_act[k]`` -> plate ``v_act[k]`` (``connections``);
+* parameter assignments ``NAME=VALUE`` (every FMU that has NAME), ``plate.NAME=VALUE`` or
+  ``ctrl.NAME=VALUE`` and their typed values (``Assignment``, ``resolve_assignments``);
+* the orderings (Gauss-Seidel: controller then plate; Jacobi: both from the previous outputs)
+  and the fixed-step grid (``check_ordering``, ``step_count``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from fmu_controller.closed_loop import GAUSS_SEIDEL, JACOBI
+from fmu_plate.simulate import communication_steps
+
+PLATE, CTRL = "plate", "ctrl"
+ORDERINGS = (GAUSS_SEIDEL, JACOBI)
+
+__all__ = ["CTRL", "GAUSS_SEIDEL", "JACOBI", "ORDERINGS", "PLATE", "Assignment",
+           "ConfigurationError", "Structure", "check_ordering", "connections", "convert",
+           "declared_modes", "index_names", "resolve_assignments", "step_count", "structure_for"]
+
+
+class ConfigurationError(ValueError):
+    """The FMUs, connections or parameters do not fit; nothing was simulated."""
+
+
+# ---- structure ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Structure:
+    """The structural choices fixed at build time: modes and patch layout."""
+
+    modes: tuple[tuple[int, int], ...]
+    patch_x: tuple[float, ...]
+    patch_y: tuple[float, ...]
+
+    @property
+    def as_json(self) -> dict:
+        return {"modes": [list(mn) for mn in self.modes], "n_patches": len(self.patch_x),
+                "patch_x": list(self.patch_x), "patch_y": list(self.patch_y)}
+
+    def params(self):  # noqa: ANN201 - PlateParams, imported lazily
+        """The default plate of this structure."""
+        from fmu_plate.params import PlateParams
+
+        return PlateParams(modes=self.modes, patch_x=self.patch_x, patch_y=self.patch_y)
+
+
+def structure_for(modes: Sequence[tuple[int, int]] | int = 2, n_patches: int = 2) -> Structure:
+    """N lowest modes (or an explicit list) and P patches spread evenly along y = b/2."""
+    from fmu_plate.modes import lowest_modes
+    from fmu_plate.params import PlateParams
+
+    defaults = PlateParams()
+    if isinstance(modes, int):
+        if modes < 1:
+            raise ConfigurationError(f"--modes must be >= 1 (got {modes})")
+        mode_list = lowest_modes(modes, defaults.a, defaults.b)
+    else:
+        mode_list = tuple((int(m), int(n)) for m, n in modes)
+    if n_patches < 1:
+        raise ConfigurationError(f"--patches must be >= 1 (got {n_patches})")
+    structure = Structure(mode_list,
+                          tuple((2 * k + 1) * defaults.a / (2 * n_patches)
+                                for k in range(n_patches)),
+                          tuple(defaults.b / 2 for _ in range(n_patches)))
+    try:
+        structure.params()
+    except ValueError as exc:
+        raise ConfigurationError(f"the default layout of {n_patches} patches and modes "
+                                 f"{mode_list} is invalid: {exc}") from exc
+    return structure
+
+
+# ---- connections -----------------------------------------------------------------------------
+def index_names(names: Sequence[str], base: str) -> list[str]:
+    """The structured names base[1], base[2], ... among ``names``, sorted by index."""
+    found = [n for n in names if n.startswith(base + "[") and n.endswith("]")
+             and n[len(base) + 1: -1].isdigit()]
+    return sorted(found, key=lambda n: int(n[len(base) + 1: -1]))
+
+
+def connections(plate: Mapping[str, str],
+                ctrl: Mapping[str, str]) -> list[tuple[str, str, str, str]]:
+    """(source FMU, source variable, target FMU, target variable) of every connection.
+
+    ``plate`` and ``ctrl`` map variable names to causalities. The caller checks that the counts
+    match (``CoSimulation.check`` says what does not fit)."""
+    def of(variables: Mapping[str, str], causality: str, base: str) -> list[str]:
+        return index_names([n for n, c in variables.items() if c == causality], base)
+
+    sens = of(plate, "output", "v_sens")
+    act = of(ctrl, "output", "v_act")
+    sens_in = set(of(ctrl, "input", "v_sens"))
+    act_in = set(of(plate, "input", "v_act"))
+    return ([(PLATE, n, CTRL, n) for n in sens if n in sens_in]
+            + [(CTRL, n, PLATE, n) for n in act if n in act_in])
+
+
+def declared_modes(variables: Mapping[str, Any]) -> list[tuple[int, int]]:
+    """The (m, n) mode list an FMU publishes as mode_m[i], mode_n[i] constants (or [])."""
+    modes, i = [], 1
+    while f"mode_m[{i}]" in variables and f"mode_n[{i}]" in variables:
+        modes.append((int(variables[f"mode_m[{i}]"].start),
+                      int(variables[f"mode_n[{i}]"].start)))
+        i += 1
+    return modes
+
+
+# ---- orderings and the step grid --------------------------------------------------------------
+def check_ordering(ordering: str) -> None:
+    if ordering not in ORDERINGS:
+        raise ConfigurationError(f"ordering must be {GAUSS_SEIDEL!r} or {JACOBI!r} "
+                                 f"(got {ordering!r})")
+
+
+def step_count(stop_time: float, step: float, start_time: float = 0.0) -> int:
+    """The number of communication steps from start to stop (a whole, positive multiple)."""
+    try:
+        return communication_steps(stop_time, step, start_time)
+    except ValueError as exc:
+        raise ConfigurationError(str(exc)) from None
+
+
+# ---- parameter assignments ---------------------------------------------------------------------
+@dataclass
+class Assignment:
+    """``NAME=VALUE``, ``plate.NAME=VALUE`` or ``ctrl.NAME=VALUE`` as given by the user."""
+
+    target: str | None  # 'plate', 'ctrl' or None (every FMU that has the name)
+    name: str
+    text: str
+
+    @staticmethod
+    def parse(text: str) -> Assignment:
+        if "=" not in text:
+            raise ConfigurationError(f"parameter assignment {text!r} must look like NAME=VALUE, "
+                                     "plate.NAME=VALUE or ctrl.NAME=VALUE")
+        name, value = (s.strip() for s in text.split("=", 1))
+        target = None
+        for prefix in (PLATE, CTRL):
+            if name.startswith(prefix + "."):
+                target, name = prefix, name[len(prefix) + 1:]
+        if not name or not value:
+            raise ConfigurationError(f"parameter assignment {text!r} has an empty name or value")
+        return Assignment(target, name, value)
+
+    def __str__(self) -> str:
+        return f"{self.target + '.' if self.target else ''}{self.name}={self.text}"
+
+
+def convert(value: str | float | bool, kind: str, name: str) -> Any:
+    """A value for an FMI variable of type ``kind`` (Real, Integer, Boolean)."""
+    text = str(value).strip()
+    try:
+        if kind == "Real":
+            return float(text)
+        if kind == "Integer":
+            number = float(text)
+            if not number.is_integer():
+                raise ValueError
+            return int(number)
+        if kind == "Boolean":
+            lowered = text.lower()
+            if lowered in ("1", "true", "yes", "on"):
+                return True
+            if lowered in ("0", "false", "no", "off"):
+                return False
+            raise ValueError
+    except ValueError:
+        pass
+    else:
+        raise ConfigurationError(f"{name}: variables of type {kind} are not supported here")
+    allowed = {"Real": "a number", "Integer": "an integer",
+               "Boolean": "true/false or 1/0"}.get(kind, kind)
+    raise ConfigurationError(f"{name} is {kind}: {text!r} is not {allowed}")
+
+
+def resolve_assignments(assignments: Sequence[Assignment],
+                        variables: Mapping[str, Mapping[str, tuple[str, str]]],
+                        skip_foreign: bool = False) -> list[tuple[str, str, Any]]:
+    """(FMU key, variable, typed value) for every assignment, by the master's rules.
+
+    ``variables`` maps each FMU key ('plate', 'ctrl') to {name: (type, causality)}. NAME goes
+    to every FMU with a parameter or input of that name, plate.NAME / ctrl.NAME to one; an
+    unknown name or an FMU not in the run is an error unless ``skip_foreign``."""
+    out = []
+    for a in assignments:
+        if a.target and a.target not in variables:
+            if skip_foreign:
+                continue
+            raise ConfigurationError(f"{a.target}.{a.name}: there is no {a.target} FMU in "
+                                     "this run")
+        hits = [key for key in ([a.target] if a.target else list(variables))
+                if variables[key].get(a.name, ("", ""))[1] in ("parameter", "input")]
+        if not hits:
+            if skip_foreign:
+                continue
+            where = a.target or " or ".join(variables)
+            raise ConfigurationError(f"unknown parameter {a.name!r}: {where} has no parameter "
+                                     "or input of that name")
+        out += [(key, a.name, convert(a.text, variables[key][a.name][0], f"{key}.{a.name}"))
+                for key in hits]
+    return out

@@ -1,0 +1,338 @@
+"""Generic packaging of a pythonfmu model into a complete, validated FMI 2.0 Co-Simulation FMU.
+
+Nothing here knows the plate or the controllers: a ``FmuRecipe`` says what goes into one FMU
+(the FMU script, the pure-Python packages it imports, a structure file, the variable table) and
+``build_fmu`` does the rest. It stages the files, lets pythonfmu package them, then
+post-processes the archive where pythonfmu falls short:
+
+* ``modelDescription.xml``: units and unit definitions, min/max, ``ModelStructure`` with
+  ``InitialUnknowns`` and output ``dependencies`` (no output depends directly on an input), the
+  capability flags (FMU state, serialization, no execution tool), a default experiment and a GUID
+  derived from the content, so rebuilding the same sources gives the same GUID;
+* ``binaries/linux64``: the native front (``native/fmu_front.c`` beside this file, compiled with
+  the system C compiler) becomes ``<id>.so`` and pythonfmu's binary moves to
+  ``<id>.pythonfmu.so``;
+* ``resources/python_runtime.txt``: the libpython and interpreter the FMU was built with, for
+  non-Python hosts; ``documentation/index.html``: what the FMU is and what it needs.
+
+``fmpy validate`` must then report no problem, else the build fails. The finished FMU replaces
+the old one atomically: a failed build leaves no half-written FMU behind.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import html
+import json
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import uuid
+import zipfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from .slave import VarSpec
+
+RUNTIME_DIR = Path(__file__).resolve().parent
+NATIVE_SOURCE = RUNTIME_DIR / "native" / "fmu_front.c"
+
+# SI base-unit exponents of every unit the FMUs use (FMI 2.0 BaseUnit attributes).
+UNITS: dict[str, dict[str, int]] = {
+    "1": {},
+    "rad": {"rad": 1},
+    "m": {"m": 1},
+    "s": {"s": 1},
+    "m/s": {"m": 1, "s": -1},
+    "1/s": {"s": -1},
+    "rad/s": {"rad": 1, "s": -1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "Pa": {"kg": 1, "m": -1, "s": -2},
+    "kg/m3": {"kg": 1, "m": -3},
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "F/m": {"kg": -1, "m": -3, "s": 4, "A": 2},
+    "m/V": {"kg": -1, "m": -1, "s": 3, "A": 1},
+    "N/V": {"m": -1, "s": 1, "A": 1},
+    "V/m": {"kg": 1, "m": 1, "s": -3, "A": -1},
+    "1/s2": {"s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "N/m": {"kg": 1, "s": -2},
+    "kg": {"kg": 1},
+    "kg.s2/m2": {"kg": 1, "m": -2, "s": 2},
+}
+
+
+# pythonfmu copies its whole package into every FMU; these modules only serve building.
+PYTHONFMU_BUILD_ONLY = {f"resources/pythonfmu/{name}" for name in
+                        ("csvbuilder.py", "deploy.py", "__main__.py")}
+
+
+class BuildError(RuntimeError):
+    """The build could not produce a valid FMU."""
+
+
+@dataclass
+class FmuRecipe:
+    """What goes into one FMU."""
+
+    model_identifier: str
+    script_name: str  # module name of the FMU script, unique among the project's FMUs
+    script_source: str  # its text: declares the Fmi2Slave subclass named model_identifier
+    packages: Sequence[Path]  # pure-Python packages (folders) or modules (.py) it imports
+    structure_file: str  # resources/<structure_file>, read by the glue
+    structure: dict
+    variables: Callable[[], list[VarSpec]]  # the glue's variable list, for post-processing
+    summary: str
+    extra_docs: str = ""
+    exclude: Sequence[str] = ()  # package files the FMU does not need
+    default_experiment: dict[str, str] = field(
+        default_factory=lambda: {"startTime": "0", "stopTime": "2", "stepSize": "1e-4"})
+
+
+# ---- native front -------------------------------------------------------------------------
+def fmi_headers() -> Path:
+    """The standard FMI 2.0 headers shipped with fmpy."""
+    import fmpy
+
+    path = Path(fmpy.__file__).parent / "c-code"
+    if not (path / "fmi2Functions.h").exists():
+        raise BuildError(f"the FMI 2.0 headers are missing from fmpy ({path})")
+    return path
+
+
+def compile_front(out_dir: Path) -> Path:
+    """Compile the native front into ``out_dir`` with the system C compiler."""
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        raise BuildError("no C compiler found (install gcc or set CC): it builds the FMUs' "
+                         "native front")
+    target = out_dir / "fmu_front.so"
+    cmd = [compiler, "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-Werror",
+           f"-I{fmi_headers()}", str(NATIVE_SOURCE), "-o", str(target), "-ldl", "-lm"]
+    result = subprocess.run(cmd, capture_output=True, text=True)
+    if result.returncode != 0:
+        raise BuildError(f"compiling the native front failed:\n{' '.join(cmd)}\n{result.stderr}")
+    return target
+
+
+def python_runtime() -> dict[str, str]:
+    """The shared libpython and the interpreter of this environment ("" if Python is static)."""
+    libdir = Path(sysconfig.get_config_var("LIBDIR") or "")
+    names = [sysconfig.get_config_var(k) or "" for k in ("INSTSONAME", "LDLIBRARY")]
+    libpython = next((str(libdir / n) for n in names if ".so" in n and (libdir / n).exists()), "")
+    return {"libpython": libpython, "executable": sys.executable,
+            "version": sys.version.split()[0]}
+
+
+# ---- model description ----------------------------------------------------------------------
+def _fmt(value: float) -> str:
+    return repr(float(value))
+
+
+def complete_model_description(xml_text: bytes, recipe: FmuRecipe, guid: str) -> bytes:
+    """Add what pythonfmu leaves out (see the module docstring)."""
+    root = ET.fromstring(xml_text)
+    root.set("guid", "{" + guid + "}")
+    root.set("description", recipe.summary)
+    cs = root.find("CoSimulation")
+    assert cs is not None
+    cs.attrib.update({
+        "needsExecutionTool": "false",
+        "canHandleVariableCommunicationStepSize": "true",
+        "canInterpolateInputs": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canGetAndSetFMUstate": "true",
+        "canSerializeFMUstate": "true",
+        "canNotUseMemoryManagementFunctions": "true",
+        "providesDirectionalDerivative": "false",
+    })
+    specs = {s.name: s for s in recipe.variables()}
+    variables = root.find("ModelVariables")
+    assert variables is not None
+    used_units: set[str] = set()
+    outputs: list[int] = []
+    for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
+        spec = specs.get(sv.get("name", ""))
+        if spec is None:
+            raise BuildError(f"variable {sv.get('name')} has no specification")
+        type_node = sv[0]
+        if spec.unit is not None and spec.kind == "Real":
+            type_node.set("unit", spec.unit)
+            used_units.add(spec.unit)
+        if spec.min is not None:
+            type_node.set("min", _fmt(spec.min) if spec.kind == "Real" else str(int(spec.min)))
+        if spec.max is not None:
+            type_node.set("max", _fmt(spec.max) if spec.kind == "Real" else str(int(spec.max)))
+        if spec.causality == "output":
+            outputs.append(index)
+    unknown = used_units - UNITS.keys()
+    if unknown:
+        raise BuildError(f"units without a definition: {sorted(unknown)}")
+
+    # Schema order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
+    unit_defs = ET.Element("UnitDefinitions")
+    for name in sorted(used_units):
+        unit = ET.SubElement(unit_defs, "Unit", {"name": name})
+        ET.SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNITS[name].items()})
+    root.insert(list(root).index(cs) + 1, unit_defs)
+
+    old_experiment = root.find("DefaultExperiment")
+    if old_experiment is not None:
+        root.remove(old_experiment)
+    experiment = ET.Element("DefaultExperiment", recipe.default_experiment)
+    root.insert(list(root).index(variables), experiment)
+
+    structure = root.find("ModelStructure")
+    if structure is not None:
+        root.remove(structure)
+    structure = ET.SubElement(root, "ModelStructure")
+    if outputs:
+        out_node = ET.SubElement(structure, "Outputs")
+        for index in outputs:
+            # Outputs are functions of the internal state only: no direct feedthrough.
+            ET.SubElement(out_node, "Unknown", {"index": str(index), "dependencies": ""})
+        initial = ET.SubElement(structure, "InitialUnknowns")
+        for index in outputs:
+            # Depend on the parameters (initial state, geometry): dependencies left unspecified.
+            ET.SubElement(initial, "Unknown", {"index": str(index)})
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def documentation_html(recipe: FmuRecipe, runtime: dict[str, str]) -> str:
+    """documentation/index.html: what the FMU is, its variables, what a host needs."""
+    rows = "\n".join(
+        f"<tr><td>{html.escape(s.name)}</td><td>{s.causality}</td><td>{s.variability}</td>"
+        f"<td>{s.kind}</td><td>{html.escape(str(s.start))}</td><td>{s.unit or ''}</td>"
+        f"<td>{html.escape(s.description)}</td></tr>" for s in recipe.variables())
+    packages = ", ".join(f"{name} {_version(name)}" for name in
+                         ("numpy", "scipy", "pythonfmu", "fmpy"))
+    return f"""<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>{recipe.model_identifier}</title></head><body>
+<h1>{recipe.model_identifier}</h1>
+<p>{html.escape(recipe.summary)}</p>
+{recipe.extra_docs}
+<h2>Structure</h2><pre>{html.escape(json.dumps(recipe.structure, indent=1))}</pre>
+<h2>Runtime</h2>
+<p>FMI 2.0 Co-Simulation, packaged with pythonfmu. The model is Python code: a host runs it with
+the Python it was built with, Python {runtime['version']} and {packages}.</p>
+<ul>
+<li>Python hosts (fmpy, libcosimpy) with those packages: nothing else needed.</li>
+<li>Non-Python hosts on Linux (x86_64): the native front loads the Python runtime recorded in
+<code>resources/python_runtime.txt</code> ({html.escape(runtime['libpython'] or 'none found')})
+and points it at the interpreter {html.escape(runtime['executable'])}, whose environment must
+exist on the host machine. No PYTHON* or LD_* variables are needed.</li>
+<li>The Windows binary is pythonfmu's own, without the native front: errors come back as
+fmi2Fatal and illegal call sequences are not rejected there.</li>
+</ul>
+<h2>Variables</h2>
+<table border="1" cellspacing="0" cellpadding="3">
+<tr><th>name</th><th>causality</th><th>variability</th><th>type</th><th>start</th><th>unit</th>
+<th>description</th></tr>
+{rows}
+</table></body></html>
+"""
+
+
+def _version(name: str) -> str:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return "(not installed)"
+
+
+# ---- building ---------------------------------------------------------------------------------
+def content_guid(recipe: FmuRecipe) -> str:
+    """A GUID that changes exactly when what the FMU contains changes."""
+    digest = hashlib.sha256()
+    digest.update(json.dumps(recipe.structure, sort_keys=True).encode())
+    digest.update(recipe.script_source.encode())
+    files = [NATIVE_SOURCE]
+    for package in recipe.packages:
+        files += sorted(package.rglob("*.py")) if package.is_dir() else [package]
+    for path in files:
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    digest.update(_version("pythonfmu").encode())
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, digest.hexdigest()))
+
+
+def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None) -> Path:
+    """Build, post-process and validate one FMU; returns its path in ``out_dir``."""
+    from fmpy.validation import validate_fmu
+    from pythonfmu.builder import FmuBuilder
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target = out_dir / f"{recipe.model_identifier}.fmu"
+    with tempfile.TemporaryDirectory(prefix=f"build_{recipe.model_identifier}_") as tmp:
+        tmp_dir = Path(tmp)
+        if front is None:
+            front = compile_front(tmp_dir)
+        stage = tmp_dir / "stage"
+        stage.mkdir()
+        script = stage / f"{recipe.script_name}.py"
+        script.write_text(recipe.script_source)
+        project_files = []
+        for package in recipe.packages:
+            if package.is_dir():
+                shutil.copytree(package, stage / package.name, ignore=shutil.ignore_patterns(
+                    "__pycache__", "*.pyc", *recipe.exclude))
+            else:
+                shutil.copy2(package, stage / package.name)
+            project_files.append(stage / package.name)
+        (stage / recipe.structure_file).write_text(json.dumps(recipe.structure, indent=1))
+        project_files.append(stage / recipe.structure_file)
+        runtime = python_runtime()
+        docs = tmp_dir / "documentation"
+        docs.mkdir()
+        (docs / "index.html").write_text(documentation_html(recipe, runtime))
+
+        raw = tmp_dir / "raw.fmu"
+        try:
+            FmuBuilder.build_FMU(script, dest=raw, project_files=project_files,
+                                 documentation_folder=docs)
+        except Exception as exc:
+            raise BuildError(f"pythonfmu could not build {recipe.model_identifier}: {exc}") \
+                from exc
+        finished = tmp_dir / f"{recipe.model_identifier}.fmu"
+        _post_process(raw, finished, recipe, front, runtime, content_guid(recipe))
+        problems = validate_fmu(str(finished))
+        if problems:
+            raise BuildError(f"fmpy validate found problems in {recipe.model_identifier}:\n"
+                             + "\n".join(f"  {p}" for p in problems))
+        tmp_target = out_dir / f".{recipe.model_identifier}.fmu.tmp"
+        shutil.copy2(finished, tmp_target)
+        os.replace(tmp_target, target)
+    return target
+
+
+def _post_process(raw: Path, finished: Path, recipe: FmuRecipe, front: Path,
+                  runtime: dict[str, str], guid: str) -> None:
+    ident = recipe.model_identifier
+    linux_binary = f"binaries/linux64/{ident}.so"
+    with zipfile.ZipFile(raw) as src, zipfile.ZipFile(finished, "w",
+                                                       zipfile.ZIP_DEFLATED) as dst:
+        names = src.namelist()
+        if linux_binary not in names:
+            raise BuildError(f"pythonfmu produced no {linux_binary}")
+        for name in names:
+            data = src.read(name)
+            if name == "modelDescription.xml":
+                data = complete_model_description(data, recipe, guid)
+            if name == linux_binary:
+                dst.writestr(f"binaries/linux64/{ident}.pythonfmu.so", data)
+                dst.write(front, linux_binary)
+                continue
+            if "__pycache__" in name or name in PYTHONFMU_BUILD_ONLY:
+                continue
+            dst.writestr(name, data)
+        dst.writestr("resources/python_runtime.txt",
+                     "".join(f"{k}\t{v}\n" for k, v in runtime.items()))
+
+
