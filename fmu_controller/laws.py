@@ -213,6 +213,7 @@ class PpfGains(CommonGains):
 
 
 def gain_names(gains_type: type) -> list[str]:
+    """The gain (field) names of a gains dataclass, in declaration order."""
     return [f.name for f in fields(gains_type)]
 
 
@@ -313,7 +314,7 @@ class FatController(ModalController):
     gains_type = FatGains
     initial_mass_ratio: float = 0.0  # M^(0) = ratio * M_nom (1 for NominalMassGains laws)
     # The adaptation sign of the Lyapunov design; the paper prints +1 for VVEC (unstable).
-    _adaptation_sign: float = -1.0
+    adaptation_sign: float = -1.0
 
     def setup(self) -> None:
         g = self.gains
@@ -358,8 +359,8 @@ class FatController(ModalController):
         g = self.gains
         assert isinstance(g, FatGains)
         phi, s, r = self._phi, self._driver, self._regressor
-        step_eta = (self._adaptation_sign * h * g.Q_eta) * phi
-        step_m = (self._adaptation_sign * h * g.Q_M) * phi
+        step_eta = (self.adaptation_sign * h * g.Q_eta) * phi
+        step_m = (self.adaptation_sign * h * g.Q_M) * phi
         if g.drift == DRIFT_SIGMA:
             # Leak toward the start values: eta^ toward 0, M^ toward its nominal start.
             self.w_eta *= 1.0 - h * g.sigma_leak * g.Q_eta

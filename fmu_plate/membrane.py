@@ -13,7 +13,7 @@ cosines is a sum of two cosines with half-wave numbers |m_i - m_j| and m_i + m_j
 
 with no truncation (the constant (0,0) term of the right-hand side is identically zero).
 
-In-plane edge conditions (DESIGN section 4):
+In-plane edge conditions:
 
 * movable (``inplane=0``): the cosine series alone. It has zero shear stress on the edges, zero
   mean normal stress along each edge, and keeps the edges straight.
@@ -114,19 +114,20 @@ class Membrane:
 
         self.n_terms = len(g_mats)
         g = np.array(g_mats).reshape(self.n_terms, n, n)
-        # Stacked as (S*N, N) so one matvec gives every G_s q at once.
-        self._g_stacked = np.ascontiguousarray(g.reshape(self.n_terms * n, n))
+        # Stacked as (S*N, N) so one matvec gives every G_s q at once; term_shape = (S, N)
+        # reshapes that product into the rows G_s q.
+        self.g_stacked = np.ascontiguousarray(g.reshape(self.n_terms * n, n))
         self._g = g
-        self._shape = (self.n_terms, n)
+        self.term_shape = (self.n_terms, n)
 
     def energy(self, q: np.ndarray) -> float:
         """Membrane strain energy U(q) (J)."""
-        gq = (self._g_stacked @ q).reshape(self._shape)
+        gq = (self.g_stacked @ q).reshape(self.term_shape)
         return float(np.sum((gq @ q) ** 2))
 
     def force(self, q: np.ndarray) -> np.ndarray:
         """Cubic restoring force sigma(q) = dU/dq (N), the Galerkin von Karman term."""
-        gq = (self._g_stacked @ q).reshape(self._shape)
+        gq = (self.g_stacked @ q).reshape(self.term_shape)
         return 4.0 * ((gq @ q) @ gq)
 
     def stiffening_bound(self) -> float:

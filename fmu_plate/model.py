@@ -60,7 +60,7 @@ class PlateModel:
         self._kappa = 0.0
         if self.membrane is not None:
             self._kappa = 12.0 * self.membrane.stiffening_bound() / float(self.mass.min())
-            self._g_accel = self.membrane._g_stacked * math.sqrt(4.0 / float(self.mass[0]))
+            self._g_accel = self.membrane.g_stacked * math.sqrt(4.0 / float(self.mass[0]))
         self.retune(p)
 
     def retune(self, p: PlateParams) -> None:
@@ -178,7 +178,7 @@ class PlateModel:
         lin = self._linear  # [[0, I], [-K/M, -C/M]]
         if self.membrane is not None:
             # sigma(q)/m = ((G'q) q) G'q with G' = G sqrt(4/m): all modal masses are equal.
-            g, shape = self._g_accel, self.membrane._shape
+            g, shape = self._g_accel, self.membrane.term_shape
 
             def f(yy: np.ndarray) -> np.ndarray:
                 qq = yy[:n]

@@ -47,6 +47,7 @@ def closed_loops() -> dict:
     return out
 
 
+@pytest.mark.slow  # the closed-loop fixture runs 4 scenarios x 5 laws
 def test_every_controller_suppresses_vibration(open_loops: dict, closed_loops: dict) -> None:
     lines = [f"{'scenario':<15}{'controller':<11}{'RMS q [m]':>11}{'atten. [dB]':>12}"
              f"{'settling [s]':>13}{'open [s]':>10}{'peak V':>10}"]
@@ -73,6 +74,7 @@ def test_every_controller_suppresses_vibration(open_loops: dict, closed_loops: d
     print("\n".join(lines))
 
 
+@pytest.mark.slow  # the closed-loop fixture runs 4 scenarios x 5 laws
 def test_voltages_needed_are_reported_plainly(closed_loops: dict) -> None:
     """With realistic piezo constants the paper's gains need kilovolts; nothing is rescaled."""
     peak = {ctrl: np.abs(closed_loops["paper", ctrl].v_act).max() for ctrl in NAMES}
@@ -164,7 +166,7 @@ def vvec_ideal_case(sign: float, steps: int = 20000, dt: float = 1e-5) -> tuple[
     params = PlateParams()
     controller = make_controller("vvec", params, drift=0, kappa=0.0, fat_window=0.1,
                                  Q_eta=2e3, Q_M=1.0)
-    controller._adaptation_sign = sign
+    controller.adaptation_sign = sign
     n, nb = controller.n_modes, controller.basis.n
     rng = np.random.default_rng(5)
     w_eta_true = rng.normal(size=(nb, n)) * 0.2  # N
@@ -207,7 +209,7 @@ def test_vvec_weights_bounded_with_tenfold_q_eta_and_the_wrong_sign_drifts() -> 
 
     def final_weights(q_eta: float, sign: float) -> float:
         controller = make_controller("vvec", params, Q_eta=q_eta, drift=0)
-        controller._adaptation_sign = sign
+        controller.adaptation_sign = sign
         try:
             run_closed_loop(PlateModel(params), controller, 1.0, STEP, scenario.f_ext())
         except FloatingPointError:

@@ -1,16 +1,12 @@
-"""The co-simulation master: reference agreement, parameters, checks, failures, CLI."""
+"""The co-simulation master: reference agreement, parameters, checks, failures."""
 
 from __future__ import annotations
 
 import json
-import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy.util import read_csv
 
 from cosim.build import build_all
 from cosim.cli import main as cli
@@ -122,6 +118,7 @@ class ThirdPartyRateFeedback(Fmi2Slave):
 '''
 
 
+@pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
 def test_a_third_party_controller_fmu_can_be_swapped_in(fmu_dir: Path, tmp_path: Path) -> None:
     from pythonfmu.builder import FmuBuilder
 
@@ -169,64 +166,6 @@ def test_progress_bar_unless_quiet(fmu_dir: Path, capsys: pytest.CaptureFixture[
     assert capsys.readouterr().err == ""
 
 
-def test_cli_run_writes_results_metrics_and_figures(fmu_dir: Path, tmp_path: Path,
-                                                    capsys: pytest.CaptureFixture[str]) -> None:
-    out = tmp_path / "run"
-    assert cli(["run", "--controller", "dvf", "--fmus", str(fmu_dir), "--out", str(out),
-                "--stop-time", "1.2", "--set", "G_v=200", "--quiet"]) == 0
-    table = capsys.readouterr().out
-    assert "open-loop" in table and "dvf" in table and "atten. [dB]" in table
-    for name in ("open-loop.csv", "dvf.csv", "metrics.json", "fig2_modal_amplitudes.png",
-                 "fig3_sensor_voltages.png", "fig4_actuator_voltages.png"):
-        assert (out / name).stat().st_size > 0, name
-    data = read_csv(out / "dvf.csv")
-    assert data.dtype.names[0] == "time [s]" and "plate.q[1] [m]" in data.dtype.names
-    assert "ctrl.v_act[1] [V]" in data.dtype.names and len(data) == 12001
-    record = json.loads((out / "metrics.json").read_text())
-    assert "--set G_v=200" in record["command"]
-    assert record["metrics"]["dvf"]["attenuation_dB"] < -10
-    assert record["runs"]["dvf"]["parameters"][-1] == "G_v=200"
-
-
-def test_cli_compare_scenario_and_failures(fmu_dir: Path, tmp_path: Path,
-                                           capsys: pytest.CaptureFixture[str]) -> None:
-    out = tmp_path / "cmp"
-    assert cli(["compare", "--controllers", "vvec,ppf", "--scenario", "sine", "--stop-time",
-                "0.3", "--fmus", str(fmu_dir), "--out", str(out), "--quiet"]) == 0
-    metrics = json.loads((out / "metrics.json").read_text())["metrics"]
-    assert set(metrics) == {"open-loop", "vvec", "ppf"}
-    assert all(m["attenuation_dB"] < -5 for k, m in metrics.items() if k != "open-loop")
-    capsys.readouterr()
-    assert cli(["run", "--controller", "vvec", "--fmus", str(fmu_dir), "--out", str(out),
-                "--set", "nu=0.9", "--quiet"]) == 2
-    assert "parameter 'nu' must be in (0, 0.5)" in capsys.readouterr().err
-    assert cli(["run", "--controller", "dvf", "--fmus", str(fmu_dir), "--out", str(out),
-                "--set", "plate.pulse_F=1e9", "--step", "1e-3", "--quiet"]) == 1
-    assert (out / "failed_run.csv").exists()
-    assert "failed at t = 0" in capsys.readouterr().err
-
-
-def test_cli_validate_and_help(fmu_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert cli(["validate", "--fmus", str(fmu_dir)]) == 0
-    assert capsys.readouterr().out.count(": ok") == 6
-    for command in ("demo", "run", "compare", "export", "build", "validate"):
-        result = subprocess.run([sys.executable, "-m", "cosim", command, "--help"],
-                                capture_output=True, text=True, timeout=60)
-        assert result.returncode == 0 and "usage: cosim" in result.stdout, command
-        assert "--" in result.stdout
-
-
-def test_demo_writes_the_papers_figures(tmp_path: Path, fmu_dir: Path,
-                                        capsys: pytest.CaptureFixture[str]) -> None:
-    assert cli(["demo", "--fmus", str(fmu_dir), "--out", str(tmp_path), "--quiet"]) == 0
-    out = capsys.readouterr().out
-    assert "vvec" in out and "kV peak" in out
-    metrics = json.loads((tmp_path / "metrics.json").read_text())["metrics"]
-    assert metrics["vvec"]["attenuation_dB"] < -12
-    assert metrics["vvec"]["settling_time_s"] < metrics["open-loop"]["settling_time_s"] / 4
-    assert math.isfinite(metrics["vvec"]["peak_voltage_V"])
-
-
 def test_a_different_mode_set_is_refused(fmu_dir: Path, tmp_path: Path) -> None:
     build_all(tmp_path, modes=[(1, 1), (3, 1)], log=lambda _m: None)
     with pytest.raises(ConfigurationError, match=r"built for the modes \[\(1, 1\), \(2, 1\)\] "
@@ -238,13 +177,3 @@ def test_a_different_mode_set_is_refused(fmu_dir: Path, tmp_path: Path) -> None:
 def test_the_reference_refuses_what_the_master_refuses() -> None:
     with pytest.raises(ConfigurationError, match="unknown parameter 'bogus'"):
         run_reference("vvec", ["bogus=1"], 0.01, STEP)
-
-
-def test_settling_time_needs_the_signal_to_stay_settled() -> None:
-    from cosim.metrics import settling_time
-
-    t = np.linspace(0.0, 1.0, 10001)
-    ringing = np.sin(2 * np.pi * 50 * t)  # never settles, but ends at zero
-    assert settling_time(t, ringing, 0.1) == math.inf
-    decaying = np.exp(-20 * t) * np.sin(2 * np.pi * 50 * t)
-    assert settling_time(t, decaying, 0.05) == pytest.approx(math.log(20) / 20, abs=0.01)

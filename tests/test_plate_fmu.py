@@ -208,7 +208,7 @@ def test_inconsistent_parameters_rejected_at_initialization(plate_fmu: Path) -> 
         assert "patch_x[2]" in str(err) and "lies on the plate" in str(err)
         # Still in initialization mode: fix it and initialize.
         inst.set_values({"patch_x[2]": 0.2})
-        inst._call("fmi2ExitInitializationMode", inst.slave.exitInitializationMode)
+        inst.exit_initialization()
         inst.do_step(0.0, 1e-3)
 
 
@@ -240,7 +240,7 @@ def test_illegal_call_sequences_are_errors_not_crashes(plate_fmu: Path) -> None:
         assert err.status == 3 and "fmi2DoStep is not allowed" in str(err)
         err = error_of(inst.get, "q[1]")
         assert err.status == 3
-        err = error_of(inst._call, "fmi2ExitInitializationMode", inst.slave.exitInitializationMode)
+        err = error_of(inst.exit_initialization)
         assert "not allowed" in str(err)
         inst.initialize()
         err = error_of(inst.set, a=0.5)
