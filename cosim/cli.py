@@ -89,16 +89,19 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    """cosim demo: the paper's scenario, open loop against FAT-VVEC."""
     args.scenario, args.set, args.leave = "paper", [], []
     args.stop_time, args.step, args.ordering = None, 1e-4, GAUSS_SEIDEL
     return run_many(args, ["vvec"])
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    """cosim run: one controller and the open loop."""
     return run_many(args, [args.controller])
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    """cosim compare: several controllers on one scenario."""
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not names:
         print("error: --controllers needs at least one name", file=sys.stderr)
@@ -107,6 +110,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_build(args: argparse.Namespace) -> int:
+    """cosim build: every FMU, as build_fmus.py."""
     try:
         build_all(Path(args.out), modes_arg(args), args.patches)
     except BuildError as exc:
@@ -116,6 +120,7 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    """cosim export: SSP 1.0 package and OSP system structure of plate and controller."""
     from .export import export_osp, export_ssp
 
     fmu_dir = Path(args.fmus)
@@ -144,6 +149,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    """cosim validate: fmpy validation of every FMU in the folder."""
     from fmpy.validation import validate_fmu
 
     fmus = sorted(Path(args.fmus).glob("*.fmu"))
@@ -161,6 +167,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
+    """The argument parser of every cosim command."""
     top = argparse.ArgumentParser(
         prog="cosim", description="Co-simulation of the nonlinear smart plate (Plate.fmu) with "
         "vibration controllers (Controller*.fmu) on fmpy. SI units throughout.")
@@ -245,6 +252,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the cosim command; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser().parse_args(argv)
     args.command_line = shlex.join(["cosim", *argv])
