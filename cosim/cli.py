@@ -121,7 +121,7 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     """cosim export: SSP 1.0 package and OSP system structure of plate and controller."""
-    from .export import export_osp, export_ssp
+    from .export import ORDERING_NOTE, export_osp, export_ssp
 
     fmu_dir = Path(args.fmus)
     ensure_fmus(fmu_dir, args.quiet)
@@ -145,6 +145,8 @@ def cmd_export(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {ssp} (SSP 1.0) and {osp} (OSP, with the FMUs beside it)")
+    print(f"note: {ORDERING_NOTE}\nnote: fmpy.ssp ignores the SSD's parameter bindings; pass "
+          "parameter_set=fmpy.ssp.ssd.read_ssv(SSP, resource='resources/parameters.ssv')")
     return 0
 
 

@@ -6,6 +6,11 @@ fixed-step annotation) plus the FMUs under ``resources/``. fmpy.ssp reads it, li
 ``export_osp`` writes an ``OspSystemStructure.xml`` with the FMUs beside it, for libcosim and the
 OSP tools. Both describe the same system as ``cosim run``: plate ``v_sens[k]`` -> controller
 ``v_sens[k]``, controller ``v_act[k]`` -> plate ``v_act[k]``, with the same parameter values.
+
+The parameter values reach each tool differently: the SSD binds them inline (libcosim applies
+them); fmpy.ssp ignores an SSD's bindings, so the package also carries them as a standalone
+``resources/parameters.ssv`` to pass as ``parameter_set``; the OSP file sets them as initial
+values. Every external master tested steps in Jacobi order (``ORDERING_NOTE``).
 """
 
 from __future__ import annotations
@@ -25,6 +30,13 @@ SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP_SSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 OSP = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
+SSV_RESOURCE = "resources/parameters.ssv"
+
+ORDERING_NOTE = (
+    "External masters step every FMU from the outputs of the previous step (Jacobi ordering: "
+    "one step of delay in the loop); cosim run's default is Gauss-Seidel (controller then plate, "
+    "no delay), so the results differ by about 2 % in q[1]. To reproduce an external master, "
+    "run cosim with --ordering jacobi.")
 
 
 class _System:
@@ -116,10 +128,27 @@ def export_ssp(path: str | Path, plate_fmu: str | Path, controller_fmu: str | Pa
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
         archive.writestr("SystemStructure.ssd",
                          ET.tostring(root, encoding="UTF-8", xml_declaration=True))
+        archive.writestr(SSV_RESOURCE, _parameter_values_file(system, name))
         for fmu in system.fmus.values():
             archive.write(fmu, f"resources/{fmu.name}")
     tmp.replace(path)
     return path
+
+
+def _parameter_values_file(system: _System, name: str) -> bytes:
+    """A standalone SSV file with every value under its component path (``plate.pulse_F``).
+
+    The SSD binds the same values inline, which libcosim applies; fmpy.ssp ignores an SSD's
+    ParameterBindings and takes values only as ``simulate_ssp(..., parameter_set=...)``, which
+    this file gives it: ``read_ssv(ssp, resource="resources/parameters.ssv")``."""
+    root = ET.Element(f"{{{SSV}}}ParameterSet", {"version": "1.0", "name": f"{name}_parameters"})
+    params = ET.SubElement(root, f"{{{SSV}}}Parameters")
+    for key, values in system.values.items():
+        for var, (kind, value) in values.items():
+            p = ET.SubElement(params, f"{{{SSV}}}Parameter", {"name": f"{key}.{var}"})
+            ET.SubElement(p, f"{{{SSV}}}{kind}", {"value": _literal(kind, value)})
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
 def export_osp(out_dir: str | Path, plate_fmu: str | Path, controller_fmu: str | Path,

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 from fmpy.ssp.simulation import simulate_ssp
-from fmpy.ssp.ssd import read_ssd
+from fmpy.ssp.ssd import read_ssd, read_ssv
 
 from cosim.cli import main as cli
 from cosim.export import export_osp, export_ssp
@@ -34,15 +34,33 @@ def test_ssp_package_reads_back_in_fmpy(fmu_dir: Path, tmp_path: Path) -> None:
     ssp = export_ssp(tmp_path / "smartplate.ssp", fmu_dir / "Plate.fmu",
                      fmu_dir / "ControllerVVEC.fmu", PARAMS, STEP, STOP)
     assert set(zipfile.ZipFile(ssp).namelist()) == {
-        "SystemStructure.ssd", "resources/Plate.fmu", "resources/ControllerVVEC.fmu"}
+        "SystemStructure.ssd", "resources/parameters.ssv", "resources/Plate.fmu",
+        "resources/ControllerVVEC.fmu"}
     ssd = read_ssd(str(ssp))
     assert [c.name for c in ssd.system.elements] == ["plate", "ctrl"]
     pairs = {(c.startElement, c.startConnector, c.endElement, c.endConnector)
              for c in ssd.system.connections}
     assert ("plate", "v_sens[1]", "ctrl", "v_sens[1]") in pairs
     assert ("ctrl", "v_act[2]", "plate", "v_act[2]") in pairs
-    result = simulate_ssp(str(ssp), stop_time=0.01, step_size=STEP)
-    assert np.abs(result["plate.v_sens[1]"]).max() > 0  # the pulse acted: parameters applied
+
+
+def test_fmpy_ssp_applies_the_values_only_from_the_packaged_ssv(fmu_dir: Path,
+                                                                 tmp_path: Path) -> None:
+    """fmpy.ssp steps in Jacobi order and records each step's results under the time at its
+    start; it ignores the SSD's parameter bindings (every parameter in PARAMS differs from its
+    default, so a run without them differs), and applies the packaged SSV."""
+    ssp = export_ssp(tmp_path / "smartplate.ssp", fmu_dir / "Plate.fmu",
+                     fmu_dir / "ControllerVVEC.fmu", PARAMS, STEP, STOP)
+    reference = CoSimulation(fmu_dir / "Plate.fmu", fmu_dir / "ControllerVVEC.fmu", PARAMS,
+                             leave_unconnected=["f_ext"]).run(0.01, STEP, "jacobi")
+    expected = reference["plate.v_sens[1]"][1:]
+    values = read_ssv(str(ssp), resource="resources/parameters.ssv")
+    applied = simulate_ssp(str(ssp), stop_time=0.01, step_size=STEP, parameter_set=values)
+    got = applied["plate.v_sens[1]"][: len(expected)]
+    assert len(got) == len(expected)
+    assert np.abs(got - expected).max() <= 1e-12 * np.abs(expected).max()
+    ignored = simulate_ssp(str(ssp), stop_time=0.01, step_size=STEP)
+    assert not np.allclose(ignored["plate.v_sens[1]"][: len(expected)], expected, rtol=0.01)
 
 
 def libcosim_run(execution: object, steps: int) -> np.ndarray:
@@ -97,10 +115,13 @@ def test_export_refuses_unknown_parameters(fmu_dir: Path, tmp_path: Path) -> Non
                    ["bogus=1"])
 
 
-def test_cli_export(fmu_dir: Path, tmp_path: Path) -> None:
+def test_cli_export(fmu_dir: Path, tmp_path: Path,
+                    capsys: pytest.CaptureFixture[str]) -> None:
     assert cli(["export", "--controller", "ppf", "--fmus", str(fmu_dir), "--out",
                 str(tmp_path), "--set", "g=0.4", "--quiet"]) == 0
     assert (tmp_path / "SmartPlate_ppf.ssp").exists()
+    printed = capsys.readouterr().out
+    assert "Jacobi" in printed and "--ordering jacobi" in printed and "parameters.ssv" in printed
     osp = (tmp_path / "osp_ppf" / "OspSystemStructure.xml").read_text()
     assert 'variable="g"' in osp and "ControllerPPF.fmu" in osp
 
