@@ -28,6 +28,35 @@ _NOT_IN_FMUS = ("__main__.py", "plate_fmu.py")
 RUNTIME_PACKAGES = [ROOT / "fmu_runtime", ROOT / "fmu_plate"]
 
 
+def geometry_icon(structure: Structure, title: str) -> bytes:
+    """model.png: the plate of this structure to scale, its patches, load point and probe."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Rectangle
+
+    p = structure.params()
+    fig = Figure(figsize=(2.56, 2.56), dpi=100)
+    ax = fig.add_axes((0.04, 0.04, 0.92, 0.8))
+    ax.add_patch(Rectangle((0, 0), p.a, p.b, facecolor="#d9dde3", edgecolor="#333333", lw=2))
+    for x, y in zip(p.patch_x, p.patch_y, strict=True):
+        ax.add_patch(Rectangle((x - p.patch_a / 2, y - p.patch_b / 2), p.patch_a, p.patch_b,
+                               facecolor="#c8a03c", edgecolor="#6b5210"))
+    ax.plot([p.load_x], [p.load_y], marker="v", color="#b22222", markersize=9)
+    ax.plot([p.probe_x], [p.probe_y], marker="o", mfc="none", color="#1f4e9c", markersize=12)
+    ax.set_xlim(-0.02 * p.a, 1.02 * p.a)
+    ax.set_ylim(-0.02 * p.b, 1.02 * p.b)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    fig.suptitle(title, fontsize=10)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", metadata={"Software": None})
+    return buffer.getvalue()
+
+
 def plate_recipe(structure: Structure) -> FmuRecipe:
     """The Plate FMU for this structure."""
     from fmu_plate.plate_fmu import STRUCTURE_FILE, plate_variables
@@ -48,6 +77,7 @@ def plate_recipe(structure: Structure) -> FmuRecipe:
         extra_docs=("<p>Inputs v_act[k] (V) and f_ext (N) are held over each step (zero-order "
                     "hold); outputs v_sens[k] (V), q[i] (m), qd[i] (m/s), w_probe (m). See the "
                     "project README, section 'The plate FMU'.</p>"),
+        icon=geometry_icon(structure, "Plate"),
     )
 
 
@@ -101,6 +131,7 @@ def controller_recipe(law: type[ModalController] | str, structure: Structure) ->
                     "the step just taken (computed from v_sens at its start), q_hat[i], "
                     "qd_hat[i]. See the project README, section 'Controllers'."
                     "</p>"),
+        icon=geometry_icon(structure, law_cls.model_identifier),
     )
 
 

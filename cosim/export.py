@@ -10,12 +10,14 @@ OSP tools. Both describe the same system as ``cosim run``: plate ``v_sens[k]`` -
 The parameter values reach each tool differently: the SSD binds them inline (libcosim applies
 them); fmpy.ssp ignores an SSD's bindings, so the package also carries them as a standalone
 ``resources/parameters.ssv`` to pass as ``parameter_set``; the OSP file sets them as initial
-values. Every external master tested steps in Jacobi order (``ORDERING_NOTE``).
+values. Every external master tested steps in Jacobi order (``ORDERING_NOTE``). The FMUs in an
+export declare their options as Integers (``options_as_integers``: libcosim ignores FMI 2.0
+Enumerations).
 """
 
 from __future__ import annotations
 
-import shutil
+import io
 import zipfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -23,7 +25,15 @@ from xml.etree import ElementTree as ET
 
 from fmpy import read_model_description
 
-from .system import CTRL, PLATE, Assignment, ConfigurationError, connections, resolve_assignments
+from .system import (
+    CTRL,
+    PLATE,
+    Assignment,
+    ConfigurationError,
+    connections,
+    resolve_assignments,
+    variable_kinds,
+)
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -57,8 +67,7 @@ class _System:
                                      f"v_sens and {len(act)} v_act variables: they must match "
                                      "and be at least one (same --patches)")
         self.values: dict[str, dict[str, tuple[str, object]]] = {PLATE: {}, CTRL: {}}
-        kinds = {key: {n: (v.type, v.causality) for n, v in vs.items()}
-                 for key, vs in self.variables.items()}
+        kinds = {key: variable_kinds(vs.values()) for key, vs in self.variables.items()}
         for key, name, value in resolve_assignments([Assignment.parse(p) for p in parameters],
                                                     kinds):
             self.values[key][name] = (kinds[key][name][0], value)
@@ -72,6 +81,11 @@ class _System:
             if dst == key:
                 out.append((dst_var, "input"))
         return sorted(set(out))
+
+
+def _ssv_kind(kind: str) -> str:
+    # An FMI Enumeration is accessed as an Integer; its number is what every tool here reads.
+    return "Integer" if kind == "Enumeration" else kind
 
 
 def _literal(kind: str, value: object) -> str:
@@ -107,7 +121,7 @@ def export_ssp(path: str | Path, plate_fmu: str | Path, controller_fmu: str | Pa
             params = ET.SubElement(pset, f"{{{SSV}}}Parameters")
             for var, (kind, value) in system.values[key].items():
                 p = ET.SubElement(params, f"{{{SSV}}}Parameter", {"name": var})
-                ET.SubElement(p, f"{{{SSV}}}{kind}", {"value": _literal(kind, value)})
+                ET.SubElement(p, f"{{{SSV}}}{_ssv_kind(kind)}", {"value": _literal(kind, value)})
     connections = ET.SubElement(sys_el, f"{{{SSD}}}Connections")
     for src, src_var, dst, dst_var in system.connections:
         ET.SubElement(connections, f"{{{SSD}}}Connection", {
@@ -130,9 +144,32 @@ def export_ssp(path: str | Path, plate_fmu: str | Path, controller_fmu: str | Pa
                          ET.tostring(root, encoding="UTF-8", xml_declaration=True))
         archive.writestr(SSV_RESOURCE, _parameter_values_file(system, name))
         for fmu in system.fmus.values():
-            archive.write(fmu, f"resources/{fmu.name}")
+            archive.writestr(f"resources/{fmu.name}", options_as_integers(fmu))
     tmp.replace(path)
     return path
+
+
+def options_as_integers(fmu: Path) -> bytes:
+    """The FMU's bytes with its Enumeration options declared as plain Integers.
+
+    libcosim ignores FMI 2.0 Enumeration variables (it can neither set nor read them, and an
+    OSP file that sets one is refused), while every FMI tool accesses an Enumeration as an
+    Integer anyway; the copies in an export therefore declare the options (``inplane``,
+    ``drift``, ...) as Integers with the same value references, bounds and start values. The
+    GUID and everything else are unchanged."""
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            data = src.read(info.filename)
+            if info.filename == "modelDescription.xml":
+                root = ET.fromstring(data)
+                for sv in root.iter("ScalarVariable"):
+                    if sv[0].tag == "Enumeration":
+                        sv[0].tag = "Integer"
+                        sv[0].attrib.pop("declaredType", None)
+                data = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+            dst.writestr(info, data)
+    return buffer.getvalue()
 
 
 def _parameter_values_file(system: _System, name: str) -> bytes:
@@ -146,7 +183,7 @@ def _parameter_values_file(system: _System, name: str) -> bytes:
     for key, values in system.values.items():
         for var, (kind, value) in values.items():
             p = ET.SubElement(params, f"{{{SSV}}}Parameter", {"name": f"{key}.{var}"})
-            ET.SubElement(p, f"{{{SSV}}}{kind}", {"value": _literal(kind, value)})
+            ET.SubElement(p, f"{{{SSV}}}{_ssv_kind(kind)}", {"value": _literal(kind, value)})
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
@@ -167,13 +204,14 @@ def export_osp(out_dir: str | Path, plate_fmu: str | Path, controller_fmu: str |
     ET.SubElement(root, f"{{{OSP}}}Algorithm").text = "fixedStep"
     simulators = ET.SubElement(root, f"{{{OSP}}}Simulators")
     for key, fmu in system.fmus.items():
-        shutil.copy2(fmu, out / fmu.name)
+        (out / fmu.name).write_bytes(options_as_integers(fmu))
         sim = ET.SubElement(simulators, f"{{{OSP}}}Simulator", {"name": key, "source": fmu.name})
         if system.values[key]:
             initial = ET.SubElement(sim, f"{{{OSP}}}InitialValues")
             for var, (kind, value) in system.values[key].items():
                 iv = ET.SubElement(initial, f"{{{OSP}}}InitialValue", {"variable": var})
-                ET.SubElement(iv, f"{{{OSP}}}{kind}", {"value": _literal(kind, value)})
+                ET.SubElement(iv, f"{{{OSP}}}{_ssv_kind(kind)}",
+                              {"value": _literal(kind, value)})
     connections = ET.SubElement(root, f"{{{OSP}}}Connections")
     for src, src_var, dst, dst_var in system.connections:
         vc = ET.SubElement(connections, f"{{{OSP}}}VariableConnection")

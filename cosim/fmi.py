@@ -179,10 +179,12 @@ class FmuInstance:
             vals.append(value)
         for kind, (refs, vals) in by_type.items():
             method = {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
-                      "Boolean": self.slave.setBoolean, "String": self.slave.setString}[kind]
+                      "Enumeration": self.slave.setInteger, "Boolean": self.slave.setBoolean,
+                      "String": self.slave.setString}[kind]
             if kind == "String":
                 vals = [str(v).encode() for v in vals]
-            self._call(f"fmi2Set{kind}", method, refs, vals)
+            self._call(f"fmi2Set{'Integer' if kind == 'Enumeration' else kind}", method, refs,
+                       vals)
 
     def get(self, *names: str) -> list[Any]:
         out: list[Any] = []
@@ -191,8 +193,10 @@ class FmuInstance:
             if var is None:
                 raise KeyError(f"{self.name} has no variable '{name}'")
             method = {"Real": self.slave.getReal, "Integer": self.slave.getInteger,
-                      "Boolean": self.slave.getBoolean, "String": self.slave.getString}[var.type]
-            out.append(self._call(f"fmi2Get{var.type}", method, [var.valueReference])[0])
+                      "Enumeration": self.slave.getInteger, "Boolean": self.slave.getBoolean,
+                      "String": self.slave.getString}[var.type]
+            kind = "Integer" if var.type == "Enumeration" else var.type
+            out.append(self._call(f"fmi2Get{kind}", method, [var.valueReference])[0])
         return out
 
     def get_reals(self, refs: list[int]) -> list[float]:

@@ -42,6 +42,7 @@ from .system import (
     index_names,
     resolve_assignments,
     step_count,
+    variable_kinds,
 )
 
 __all__ = ["CoSimulation", "CoSimulationError", "ConfigurationError"]
@@ -142,7 +143,7 @@ class CoSimulation:
             raise ConfigurationError("the FMUs do not fit together:\n  " + "\n  ".join(problems))
 
     def _apply_parameters(self) -> None:
-        variables = {key: {name: (v.type, v.causality) for name, v in inst.variables.items()}
+        variables = {key: variable_kinds(inst.model_description.modelVariables)
                      for key, inst in self.instances.items()}
         for key, name, value in resolve_assignments(self.assignments, variables,
                                                     self.skip_foreign):

@@ -36,7 +36,9 @@ from .system import (
 def _value_tables(specs: dict[str, list], assignments: Sequence[Assignment]) -> dict[str, dict]:
     """The value table of each FMU after the assignments, by the master's rules."""
     tables = {key: {s.name: s.start for s in sp} for key, sp in specs.items()}
-    variables = {key: {s.name: (s.kind, s.causality) for s in sp} for key, sp in specs.items()}
+    variables = {key: {s.name: (s.kind, s.causality, {item: k for k, (item, _) in
+                                                        enumerate(s.items)})
+                       for s in sp} for key, sp in specs.items()}
     for key, name, value in resolve_assignments(assignments, variables):
         tables[key][name] = value
     return tables

@@ -27,7 +27,8 @@ ORDERINGS = (GAUSS_SEIDEL, JACOBI)
 
 __all__ = ["CTRL", "GAUSS_SEIDEL", "JACOBI", "ORDERINGS", "PLATE", "Assignment",
            "ConfigurationError", "Structure", "check_ordering", "connections", "convert",
-           "declared_modes", "index_names", "resolve_assignments", "step_count", "structure_for"]
+           "declared_modes", "index_names", "resolve_assignments", "step_count", "structure_for",
+           "variable_kinds"]
 
 
 class ConfigurationError(ValueError):
@@ -131,6 +132,21 @@ def step_count(stop_time: float, step: float, start_time: float = 0.0) -> int:
         raise ConfigurationError(str(exc)) from None
 
 
+def variable_kinds(model_variables: Sequence[Any]) -> dict[str, tuple[str, str, dict[str, int]]]:
+    """{name: (type, causality, items)} of fmpy model variables, items of an Enumeration."""
+    out = {}
+    for v in model_variables:
+        items = {}
+        if v.type == "Enumeration" and v.declaredType is not None:
+            items = {item.name: int(item.value) for item in v.declaredType.items}
+        out[v.name] = (v.type, v.causality, items)
+    return out
+
+
+def _items(entry: tuple) -> dict[str, int] | None:
+    return entry[2] if len(entry) > 2 else None
+
+
 # ---- parameter assignments ---------------------------------------------------------------------
 @dataclass
 class Assignment:
@@ -158,16 +174,22 @@ class Assignment:
         return f"{self.target + '.' if self.target else ''}{self.name}={self.text}"
 
 
-def convert(value: str | float | bool, kind: str, name: str) -> Any:
-    """A value for an FMI variable of type ``kind`` (Real, Integer, Boolean)."""
+def convert(value: str | float | bool, kind: str, name: str,
+            items: Mapping[str, int] | None = None) -> Any:
+    """A value for an FMI variable of type ``kind`` (Real, Integer, Boolean, Enumeration);
+    an option (an Enumeration, or an Integer with named ``items``) takes an item name too."""
     text = str(value).strip()
+    if items and text in items:
+        return items[text]
     try:
         if kind == "Real":
             return float(text)
-        if kind == "Integer":
+        if kind in ("Integer", "Enumeration"):
             number = float(text)
             if not number.is_integer():
                 raise ValueError
+            if items and int(number) not in items.values():
+                raise ValueError  # not an option: the message below lists them
             return int(number)
         if kind == "Boolean":
             lowered = text.lower()
@@ -180,8 +202,10 @@ def convert(value: str | float | bool, kind: str, name: str) -> Any:
         pass
     else:
         raise ConfigurationError(f"{name}: variables of type {kind} are not supported here")
-    allowed = {"Real": "a number", "Integer": "an integer",
+    allowed = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer",
                "Boolean": "true/false or 1/0"}.get(kind, kind)
+    if items:
+        allowed = "one of " + ", ".join(f"{k} ({v})" for k, v in items.items())
     raise ConfigurationError(f"{name} is {kind}: {text!r} is not {allowed}")
 
 
@@ -190,7 +214,8 @@ def resolve_assignments(assignments: Sequence[Assignment],
                         skip_foreign: bool = False) -> list[tuple[str, str, Any]]:
     """(FMU key, variable, typed value) for every assignment, by the master's rules.
 
-    ``variables`` maps each FMU key ('plate', 'ctrl') to {name: (type, causality)}. NAME goes
+    ``variables`` maps each FMU key ('plate', 'ctrl') to {name: (type, causality)} or
+    {name: (type, causality, items)} (items: option names -> values). NAME goes
     to every FMU with a parameter or input of that name, plate.NAME / ctrl.NAME to one; an
     unknown name or an FMU not in the run is an error unless ``skip_foreign``."""
     out = []
@@ -208,6 +233,6 @@ def resolve_assignments(assignments: Sequence[Assignment],
             where = a.target or " or ".join(variables)
             raise ConfigurationError(f"unknown parameter {a.name!r}: {where} has no parameter "
                                      "or input of that name")
-        out += [(key, a.name, convert(a.text, variables[key][a.name][0], f"{key}.{a.name}"))
-                for key in hits]
+        out += [(key, a.name, convert(a.text, variables[key][a.name][0], f"{key}.{a.name}",
+                                      _items(variables[key][a.name]))) for key in hits]
     return out

@@ -54,11 +54,15 @@ def controller_variables(law: type[ModalController], modes: list[tuple[int, int]
                       f"estimated modal velocity of mode {modes[i]}", "m/s") for i in range(n)]
     for f in dataclasses.fields(law.gains_type):
         unit, text = f.metadata["unit"], f.metadata["description"]
+        items = tuple(f.metadata.get("items", ()))
         kind = "Integer" if f.type in ("int", int) else "Real"
         start = f.default
+        options = {"min": 0, "max": len(items) - 1, "items": items,
+                   "enumeration": "".join(w.capitalize() for w in f.name.split("_"))} \
+            if items else {}
         specs.append(VarSpec(f.name, kind, "parameter", "fixed",
                              int(start) if kind == "Integer" else float(start), text,
-                             unit if kind == "Real" else None))
+                             unit if kind == "Real" else None, **options))
     for name, unit, text in _plate_scalars():
         specs.append(VarSpec(name, "Real", "parameter", "fixed", float(getattr(plate, name)),
                              text, unit))

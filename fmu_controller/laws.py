@@ -70,10 +70,13 @@ def sat(x: np.ndarray) -> np.ndarray:
     return np.minimum(np.maximum(x, -1.0), 1.0)
 
 
-def gain(default: Any, unit: str | None, description: str) -> Any:
-    """A gain field: its unit (None for integer options) and description travel as metadata,
-    and become the controller FMUs' parameter declarations."""
-    return field(default=default, metadata={"unit": unit, "description": description})
+def gain(default: Any, unit: str | None, description: str,
+         items: tuple[tuple[str, str], ...] = ()) -> Any:
+    """A gain field: its unit (None for integer options), description and, for an option, the
+    (name, description) of each value 0, 1, ... travel as metadata and become the controller
+    FMUs' parameter declarations."""
+    return field(default=default, metadata={"unit": unit, "description": description,
+                                            "items": items})
 
 
 def _positive(name: str, value: float, what: str = "") -> None:
@@ -115,9 +118,14 @@ class FatGains(CommonGains):
     fat_n: int = gain(15, None, "number of Chebyshev basis functions")
     fat_window: float = gain(2.0, "s", "time window mapped onto [-1, 1] for the Chebyshev basis")
     fat_mapping: int = gain(FOLD, None, "time mapping: 0 fold tau = cos(pi t/T), 1 restart "
-                                        "every window")
+                                        "every window",
+                            (("fold", "tau = cos(pi t / fat_window), smooth for every t"),
+                             ("restart", "tau restarts every fat_window (a repetitive basis)")))
     drift: int = gain(DRIFT_PROJECTION, None, "weight drift protection: 0 none, 1 projection, "
-                                               "2 sigma modification")
+                                               "2 sigma modification",
+                      (("none", "no drift protection"),
+                       ("projection", "weights kept in balls of radius w_max, m_max"),
+                       ("sigma", "sigma modification: leakage sigma_leak toward the start")))
     w_max: float = gain(1e3, "N", "projection bound of each eta weight vector")
     m_max: float = gain(1e2, "kg", "projection bound of each inertia weight vector")
     sigma_leak: float = gain(0.01, None, "sigma-modification leakage (drift = 2)")

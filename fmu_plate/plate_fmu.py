@@ -37,6 +37,10 @@ SCALARS: list[tuple[str, str, str, float | None, float | None]] = [
     (f.name, f.metadata["unit"], f.metadata["description"], f.metadata["min"], f.metadata["max"])
     for f in scalar_fields()
 ]
+INPLANE_ITEMS = (
+    ("movable", "edges stay straight with zero mean normal stress"),
+    ("immovable", "zero mean in-plane edge displacement (uniform membrane stresses)"),
+)
 TUNABLE = {"pulse_F", "pulse_t0", "pulse_T", "load_x", "load_y", "probe_x", "probe_y", "zeta"}
 
 
@@ -67,7 +71,8 @@ def plate_variables(n_modes: int, n_patches: int, modes: list[tuple[int, int]],
     specs.append(VarSpec("nonlinear", "Boolean", "parameter", "fixed", bool(defaults.nonlinear),
                          "include the von Karman cubic coupling"))
     specs.append(VarSpec("inplane", "Integer", "parameter", "fixed", int(defaults.inplane),
-                         "in-plane edge condition: 0 movable, 1 immovable", None, 0, 1))
+                         "in-plane edge condition: 0 movable, 1 immovable", None, 0, 1,
+                         "InplaneEdges", INPLANE_ITEMS))
     for k in range(n_patches):
         specs.append(VarSpec(f"patch_x[{k + 1}]", "Real", "parameter", "fixed",
                              float(defaults.patch_x[k]), f"x of the centre of patch {k + 1}",

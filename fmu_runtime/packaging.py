@@ -67,6 +67,32 @@ UNITS: dict[str, dict[str, int]] = {
     "kg.s2/m2": {"kg": 1, "m": -2, "s": 2},
 }
 
+# Physical quantity of each unit (FMI 2.0 TypeDefinitions) and the display unit a person would
+# rather read (value_display = factor * value), where one helps.
+QUANTITIES: dict[str, tuple[str, tuple[str, float] | None]] = {
+    "rad": ("Angle", None),
+    "m": ("Length", ("mm", 1e3)),
+    "s": ("Time", ("ms", 1e3)),
+    "m/s": ("Velocity", ("mm/s", 1e3)),
+    "1/s": ("Rate", None),
+    "rad/s": ("AngularVelocity", None),
+    "N": ("Force", None),
+    "Pa": ("Stress", ("GPa", 1e-9)),
+    "kg/m3": ("Density", None),
+    "V": ("Voltage", None),
+    "F/m": ("Permittivity", ("nF/m", 1e9)),
+    "m/V": ("PiezoelectricStrainConstant", ("pm/V", 1e12)),
+    "N/V": ("ForcePerVoltage", None),
+    "V/m": ("ElectricFieldStrength", ("kV/mm", 1e-6)),
+    "1/s2": ("RateSquared", None),
+    "N.s/m": ("DampingCoefficient", None),
+    "N/m": ("Stiffness", None),
+    "kg": ("Mass", None),
+    "kg.s2/m2": ("InertiaAdaptationGain", None),
+}
+PROJECT = "smartplate-cosim"
+COPYRIGHT = "Copyright (c) 2026 the smartplate-cosim authors"
+LICENSE = "MIT"
 
 # pythonfmu copies its whole package into every FMU; these modules only serve building.
 PYTHONFMU_BUILD_ONLY = {f"resources/pythonfmu/{name}" for name in
@@ -91,6 +117,7 @@ class FmuRecipe:
     summary: str
     extra_docs: str = ""
     exclude: Sequence[str] = ()  # package files the FMU does not need
+    icon: bytes | None = None  # model.png (FMI 2.0: a picture of the model, in the zip root)
     default_experiment: dict[str, str] = field(
         default_factory=lambda: {"startTime": "0", "stopTime": "2", "stepSize": "1e-4"})
 
@@ -140,6 +167,10 @@ def complete_model_description(xml_text: bytes, recipe: FmuRecipe, guid: str) ->
     root = ET.fromstring(xml_text)
     root.set("guid", "{" + guid + "}")
     root.set("description", recipe.summary)
+    root.set("generationTool", f"{PROJECT} {_version(PROJECT)} (pythonfmu "
+             f"{_version('pythonfmu')}, native FMI front)")
+    root.set("copyright", COPYRIGHT)
+    root.set("license", LICENSE)
     cs = root.find("CoSimulation")
     assert cs is not None
     cs.attrib.update({
@@ -156,6 +187,7 @@ def complete_model_description(xml_text: bytes, recipe: FmuRecipe, guid: str) ->
     variables = root.find("ModelVariables")
     assert variables is not None
     used_units: set[str] = set()
+    enumerations: dict[str, tuple[tuple[str, str], ...]] = {}
     outputs: list[int] = []
     for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
         spec = specs.get(sv.get("name", ""))
@@ -165,6 +197,20 @@ def complete_model_description(xml_text: bytes, recipe: FmuRecipe, guid: str) ->
         if spec.unit is not None and spec.kind == "Real":
             type_node.set("unit", spec.unit)
             used_units.add(spec.unit)
+            if spec.unit in QUANTITIES:
+                type_node.set("declaredType", QUANTITIES[spec.unit][0])
+        if spec.enumeration:
+            if spec.kind != "Integer" or not spec.items:
+                raise BuildError(f"{spec.name}: an enumeration needs an Integer with items")
+            if enumerations.setdefault(spec.enumeration, spec.items) != spec.items:
+                raise BuildError(f"enumeration {spec.enumeration} is declared twice, "
+                                 "differently")
+            type_node.tag = "Enumeration"  # accessed as an Integer (FMI 2.0, 2.2.7)
+            type_node.set("declaredType", spec.enumeration)
+        if spec.kind == "Real" and type_node.get("start") is not None:
+            # pythonfmu shortens starts ("0.3" for 0.30000000000000004): write the glue's exact
+            # value, so a host that reads the start gets what the FMU holds.
+            type_node.set("start", _fmt(float(spec.start)))
         if spec.min is not None:
             type_node.set("min", _fmt(spec.min) if spec.kind == "Real" else str(int(spec.min)))
         if spec.max is not None:
@@ -177,10 +223,29 @@ def complete_model_description(xml_text: bytes, recipe: FmuRecipe, guid: str) ->
 
     # Schema order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
     unit_defs = ET.Element("UnitDefinitions")
+    type_defs = ET.Element("TypeDefinitions")
     for name in sorted(used_units):
         unit = ET.SubElement(unit_defs, "Unit", {"name": name})
         ET.SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNITS[name].items()})
-    root.insert(list(root).index(cs) + 1, unit_defs)
+        if name not in QUANTITIES:
+            continue
+        quantity, display = QUANTITIES[name]
+        attributes = {"quantity": quantity, "unit": name}
+        if display is not None:
+            ET.SubElement(unit, "DisplayUnit", {"name": display[0], "factor": _fmt(display[1])})
+            attributes["displayUnit"] = display[0]
+        simple = ET.SubElement(type_defs, "SimpleType", {"name": quantity})
+        ET.SubElement(simple, "Real", attributes)
+    for type_name, items in sorted(enumerations.items()):
+        simple = ET.SubElement(type_defs, "SimpleType", {"name": type_name})
+        enum = ET.SubElement(simple, "Enumeration")
+        for value, (item, text) in enumerate(items):
+            ET.SubElement(enum, "Item", {"name": item, "value": str(value),
+                                         "description": text})
+    position = list(root).index(cs) + 1
+    root.insert(position, unit_defs)
+    if len(type_defs):
+        root.insert(position + 1, type_defs)
 
     old_experiment = root.find("DefaultExperiment")
     if old_experiment is not None:
@@ -334,5 +399,7 @@ def _post_process(raw: Path, finished: Path, recipe: FmuRecipe, front: Path,
             dst.writestr(name, data)
         dst.writestr("resources/python_runtime.txt",
                      "".join(f"{k}\t{v}\n" for k, v in runtime.items()))
+        if recipe.icon is not None:
+            dst.writestr("model.png", recipe.icon)
 
 

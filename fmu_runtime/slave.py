@@ -43,6 +43,10 @@ class VarSpec:
     unit: str | None = None
     min: float | None = None
     max: float | None = None
+    # An Integer option with named values 0, 1, ...: declared as an FMI Enumeration of this
+    # type name, with (item name, description) per value.
+    enumeration: str | None = None
+    items: tuple[tuple[str, str], ...] = ()
 
 
 _MODULE_DICT_REFERENCES: list[dict[str, Any]] = []

@@ -19,13 +19,15 @@ from cosim.master import ConfigurationError, CoSimulation
 from fmu_runtime.packaging import fmi_headers
 
 HERE = Path(__file__).parent
+# Every value differs from its default, so a tool that ignores one gives another result; the
+# options are set by name (FMI Enumerations, declared as Integers in the exported copies).
 PARAMS = ["plate.pulse_F=20", "plate.pulse_T=0.02", "K_ds=200", "plate.nonlinear=true",
-          "zeta[1]=0.01"]
+          "zeta[1]=0.01", "plate.inplane=movable", "ctrl.fat_mapping=restart"]
 STEP, STOP = 1e-4, 0.05
 
 
-def master(fmu_dir: Path, ordering: str) -> np.ndarray:
-    r = CoSimulation(fmu_dir / "Plate.fmu", fmu_dir / "ControllerVVEC.fmu", PARAMS,
+def master(fmu_dir: Path, ordering: str, params: list[str] = PARAMS) -> np.ndarray:
+    r = CoSimulation(fmu_dir / "Plate.fmu", fmu_dir / "ControllerVVEC.fmu", params,
                      leave_unconnected=["f_ext"]).run(STOP, STEP, ordering)
     return np.column_stack([r["plate.q[1]"], r["plate.qd[1]"], r["ctrl.v_act[1]"]])
 
@@ -161,6 +163,7 @@ def test_plain_c_master_runs_plate_and_controller(fmu_dir: Path, tmp_path: Path)
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     table = np.loadtxt(result.stdout.splitlines())
-    reference = master(fmu_dir, "gauss-seidel")[1:, :2]
+    # The C host sets Reals only: the Real part of PARAMS.
+    reference = master(fmu_dir, "gauss-seidel", PARAMS[:5])[1:, :2]
     scale = np.abs(reference).max(axis=0)
     assert np.all(np.abs(table[:, 1:] - reference) <= 1e-12 * scale)
