@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.util
+import os
 import shutil
 import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -167,3 +170,54 @@ def test_plain_c_master_runs_plate_and_controller(fmu_dir: Path, tmp_path: Path)
     reference = master(fmu_dir, "gauss-seidel", PARAMS[:5])[1:, :2]
     scale = np.abs(reference).max(axis=0)
     assert np.all(np.abs(table[:, 1:] - reference) <= 1e-12 * scale)
+
+
+ECOS_RUNNER = """
+import sys
+import numpy as np
+from ecospy import EcosSimulation, EcosSimulationStructure
+
+plate, ctrl, step, steps, out = sys.argv[1:6]
+params = {"plate::pulse_F": 20.0, "plate::pulse_T": 0.02, "ctrl::K_ds": 200.0,
+          "plate::zeta[1]": 0.01, "ctrl::zeta[1]": 0.01, "plate::inplane": 0,
+          "ctrl::fat_mapping": 1}
+with EcosSimulationStructure() as structure:
+    structure.add_model("plate", plate)
+    structure.add_model("ctrl", ctrl)
+    for k in (1, 2):
+        structure.make_real_connection(f"plate::v_sens[{k}]", f"ctrl::v_sens[{k}]")
+        structure.make_real_connection(f"ctrl::v_act[{k}]", f"plate::v_act[{k}]")
+    structure.add_parameter_set("initial", params)  # ecos applies one set per run
+    with EcosSimulation(structure=structure, step_size=float(step)) as sim:
+        sim.init(parameter_set="initial")
+        rows = []
+        for _ in range(int(steps)):
+            sim.step()
+            rows.append([sim.get_real(f"{name}") for name in
+                         ("plate::q[1]", "plate::qd[1]", "ctrl::v_act[1]")])
+        sim.terminate()
+np.savetxt(out, np.array(rows), fmt="%.17g")
+"""
+
+
+def test_ecos_runs_the_exported_fmus_like_the_jacobi_master(fmu_dir: Path,
+                                                             tmp_path: Path) -> None:
+    """ecos (ecospy) needs libtbb on the library path before it is imported (the tbb wheel
+    puts it in the environment's lib/), so it runs in a process of its own. It ignores FMI 2.0
+    Enumerations: it gets the export's copies, whose options are Integers."""
+    if importlib.util.find_spec("ecospy") is None:  # importing it here would need libtbb
+        pytest.skip("ecospy is not installed")
+    osp = export_osp(tmp_path / "osp", fmu_dir / "Plate.fmu", fmu_dir / "ControllerVVEC.fmu",
+                     PARAMS, STEP, STOP).parent
+    out = tmp_path / "ecos.txt"
+    env = {**os.environ, "LD_LIBRARY_PATH": str(Path(sys.prefix) / "lib")}
+    result = subprocess.run([sys.executable, "-c", ECOS_RUNNER, str(osp / "Plate.fmu"),
+                             str(osp / "ControllerVVEC.fmu"), repr(STEP),
+                             str(int(round(STOP / STEP))), str(out)],
+                            env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "No variable named" not in result.stdout + result.stderr  # every value applied
+    got = np.loadtxt(out)
+    reference = master(fmu_dir, "jacobi")[1:]
+    scale = np.abs(reference).max(axis=0)
+    assert np.all(np.abs(got - reference) <= 1e-12 * scale)
