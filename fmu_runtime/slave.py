@@ -5,9 +5,12 @@ model from the parameter values when initialization ends), ``step`` and, optiona
 and the state hooks. This base class does the rest, the same way for every FMU:
 
 * value references in declaration order; getters and setters routed through one value table;
-* checks on every set: type, finite Reals, causality (outputs cannot be set), phase (fixed
-  parameters only before initialization ends; inputs and tunables any time) and the subclass's
-  own validation, which names the parameter and the allowed range;
+* the FMI 2.0 Co-Simulation state machine for the calls that reach Python (``ALLOWED_STATES``):
+  the native front enforces the same table before a call gets here; these checks serve
+  pythonfmu's own binary, which runs without the front (Windows);
+* checks on every set: type, finite Reals, causality (outputs cannot be set), fixed parameters
+  only before initialization ends (inputs and tunables any time) and the subclass's own
+  validation, which names the parameter and the allowed range;
 * errors are never raised into pythonfmu (a Python exception there is fmi2Fatal and leaves the
   instance unusable): they are logged with status fmi2Error, and the native front
   (``fmu_runtime/native/fmu_front.c``) turns a call that logged an error into an fmi2Error return;
@@ -44,6 +47,41 @@ class VarSpec:
     min: float | None = None
     max: float | None = None
 
+
+# The FMI 2.0 Co-Simulation states (section 4.2.4) an instance can be in, named as the native
+# front names them in its messages.
+INSTANTIATED = "instantiated"
+INITIALIZATION = "initialization mode"
+STEP_COMPLETE = "step complete"
+STEP_FAILED = "step failed (after fmi2Discard)"
+TERMINATED = "terminated"
+ERROR = "error"
+ANY_STATE = frozenset({INSTANTIATED, INITIALIZATION, STEP_COMPLETE, STEP_FAILED, TERMINATED,
+                       ERROR})
+_GET_STATES = frozenset({INITIALIZATION, STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR})
+_SET_STATES = frozenset({INSTANTIATED, INITIALIZATION, STEP_COMPLETE})
+
+# The states in which each FMI function that reaches the Python slave may be called: the native
+# front's MASK_fmi2<function> (fmu_runtime/native/fmu_front.c explains the standard's table and
+# what follows an fmi2Error). fmi2Reset is allowed in every state and needs no check here:
+# pythonfmu answers it by creating a new slave object.
+ALLOWED_STATES: dict[str, frozenset[str]] = {
+    "fmi2SetupExperiment": frozenset({INSTANTIATED}),
+    "fmi2EnterInitializationMode": frozenset({INSTANTIATED}),
+    "fmi2ExitInitializationMode": frozenset({INITIALIZATION}),
+    "fmi2Terminate": frozenset({STEP_COMPLETE, STEP_FAILED}),
+    "fmi2GetReal": _GET_STATES,
+    "fmi2GetInteger": _GET_STATES,
+    "fmi2GetBoolean": _GET_STATES,
+    "fmi2GetString": _GET_STATES,
+    "fmi2SetReal": _SET_STATES,
+    "fmi2SetInteger": _SET_STATES,
+    "fmi2SetBoolean": _SET_STATES,
+    "fmi2SetString": _SET_STATES,
+    "fmi2GetFMUstate": ANY_STATE,
+    "fmi2SetFMUstate": ANY_STATE,
+    "fmi2DoStep": frozenset({STEP_COMPLETE}),
+}
 
 _MODULE_DICT_REFERENCES: list[dict[str, Any]] = []
 
@@ -97,9 +135,9 @@ class GlueSlave(Fmi2Slave):
         self.specs: list[VarSpec] = self.declare()
         self.values: dict[str, Any] = {s.name: s.start for s in self.specs}
         self.spec_of: dict[str, VarSpec] = {s.name: s for s in self.specs}
-        self.phase = "instantiated"  # -> initialization -> running -> terminated
         self._array_names: dict[tuple[str, int], list[str]] = {}
         self.time = 0.0
+        self.phase = INSTANTIATED  # the FMI state; see ALLOWED_STATES
         for spec in self.specs:
             self._register(spec)
         # value reference -> name, for the per-step fast paths
@@ -107,6 +145,15 @@ class GlueSlave(Fmi2Slave):
                             if self.spec_of[var.name].kind == "Real"}
         self._real_inputs = {vr: name for vr, name in self._real_names.items()
                              if self.spec_of[name].causality == "input"}
+
+    def to_xml(self, model_options: dict[str, str] | None = None) -> Any:
+        """The model description (build time): pythonfmu reads the start values through
+        get_xxx, which the state machine allows from initialization mode on."""
+        state, self.phase = self.phase, INITIALIZATION
+        try:
+            return super().to_xml(model_options or {})
+        finally:
+            self.phase = state
 
     # ---- to be provided by subclasses -------------------------------------------------
     def declare(self) -> list[VarSpec]:
@@ -172,6 +219,14 @@ class GlueSlave(Fmi2Slave):
     def warn(self, message: str, status: Fmi2Status = Fmi2Status.warning) -> None:
         self.log(message.replace("%", "%%"), status)
 
+    def allowed(self, function: str) -> bool:
+        """Whether ``function`` may be called in the current state; if not, log why."""
+        if self.phase in ALLOWED_STATES[function]:
+            return True
+        # The front refuses such calls first; this check only fires without it (Windows).
+        self.error(f"{function} is not allowed in state '{self.phase}' (Python slave check)")
+        return False
+
     # ---- registration -----------------------------------------------------------------
     def _register(self, spec: VarSpec) -> None:
         kwargs: dict[str, Any] = {
@@ -202,11 +257,8 @@ class GlueSlave(Fmi2Slave):
         if spec.causality not in ("parameter", "input"):
             self.error(f"'{name}' is an {spec.causality} and cannot be set")
             return
-        if self.phase == "terminated":
-            self.error(f"'{name}' cannot be set after fmi2Terminate")
-            return
         if (spec.causality == "parameter" and spec.variability != "tunable"
-                and self.phase not in ("instantiated", "initialization")):
+                and self.phase not in (INSTANTIATED, INITIALIZATION)):
             self.error(f"parameter '{name}' is fixed after initialization; set it before "
                        "fmi2ExitInitializationMode (or fmi2Reset the instance)")
             return
@@ -217,7 +269,7 @@ class GlueSlave(Fmi2Slave):
                 return
         old = self.values[name]
         self.values[name] = value
-        if self.phase == "running" and spec.causality == "parameter":
+        if self.phase == STEP_COMPLETE and spec.causality == "parameter":
             try:
                 self.retune(name)
             except ValueError as exc:
@@ -246,6 +298,8 @@ class GlueSlave(Fmi2Slave):
         return out
 
     def get_real(self, vrs: list[int]) -> list[float]:
+        if self.phase not in _GET_STATES and not self.allowed("fmi2GetReal"):
+            return [0.0 for _ in vrs]
         # Hot path (every output, every step): plain lookups; anything odd takes _each.
         names, values = self._real_names, self.values
         try:
@@ -254,15 +308,21 @@ class GlueSlave(Fmi2Slave):
             return self._each(vrs, None, "Real")
 
     def get_integer(self, vrs: list[int]) -> list[int]:
+        if not self.allowed("fmi2GetInteger"):
+            return [0 for _ in vrs]
         return self._each(vrs, None, "Integer")
 
     def get_boolean(self, vrs: list[int]) -> list[bool]:
+        if not self.allowed("fmi2GetBoolean"):
+            return [False for _ in vrs]
         return self._each(vrs, None, "Boolean")
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
+        if self.phase not in _SET_STATES and not self.allowed("fmi2SetReal"):
+            return
         # Hot path (inputs, every step): finite Reals go straight into the table.
         inputs, table = self._real_inputs, self.values
-        if self.phase != "terminated" and all(vr in inputs for vr in vrs):
+        if all(vr in inputs for vr in vrs):
             for vr, value in zip(vrs, values, strict=True):
                 value = float(value)
                 if value - value != 0.0:  # NaN or infinite
@@ -274,32 +334,34 @@ class GlueSlave(Fmi2Slave):
         self._each(vrs, values, "Real")
 
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
-        self._each(vrs, values, "Integer")
+        if self.allowed("fmi2SetInteger"):
+            self._each(vrs, values, "Integer")
 
     def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
-        self._each(vrs, values, "Boolean")
+        if self.allowed("fmi2SetBoolean"):
+            self._each(vrs, values, "Boolean")
 
     def set_string(self, vrs: list[int], values: list[str]) -> None:
-        self.error("this FMU has no String variables")
+        if self.allowed("fmi2SetString"):
+            self.error("this FMU has no String variables")
 
     def get_string(self, vrs: list[int]) -> list[str]:
-        self.error("this FMU has no String variables")
+        if self.allowed("fmi2GetString"):
+            self.error("this FMU has no String variables")
         return ["" for _ in vrs]
 
     # ---- life cycle ---------------------------------------------------------------------
     def setup_experiment(self, start_time: float, stop_time: float | None,
                          tolerance: float | None) -> None:
-        self.time = float(start_time)
+        if self.allowed("fmi2SetupExperiment"):
+            self.time = float(start_time)
 
     def enter_initialization_mode(self) -> None:
-        if self.phase != "instantiated":
-            self.error(f"fmi2EnterInitializationMode is not allowed in phase '{self.phase}'")
-            return
-        self.phase = "initialization"
+        if self.allowed("fmi2EnterInitializationMode"):
+            self.phase = INITIALIZATION
 
     def exit_initialization_mode(self) -> None:
-        if self.phase != "initialization":
-            self.error(f"fmi2ExitInitializationMode is not allowed in phase '{self.phase}'")
+        if not self.allowed("fmi2ExitInitializationMode"):
             return
         try:
             self.build()
@@ -309,12 +371,10 @@ class GlueSlave(Fmi2Slave):
         except Exception:  # a bug, but the host must survive it
             self.error("building the model failed:\n" + traceback.format_exc())
             return
-        self.phase = "running"
+        self.phase = STEP_COMPLETE
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.phase != "running":
-            self.error(f"fmi2DoStep is not allowed in phase '{self.phase}' "
-                       "(call fmi2ExitInitializationMode first)")
+        if not self.allowed("fmi2DoStep"):
             return False
         if not (math.isfinite(step_size) and step_size > 0):
             self.error(f"communication step size must be > 0 and finite (got {step_size!r})")
@@ -324,29 +384,35 @@ class GlueSlave(Fmi2Slave):
                       "continuing from its own state")
         try:
             problem = self.step(current_time, step_size)
-        except Exception:
+        except Exception:  # the model may be inconsistent now: state error (see fmu_front.c)
+            self.phase = ERROR
             self.error("the step failed:\n" + traceback.format_exc())
             return False
         if problem:
+            self.phase = STEP_FAILED
             self.warn(problem, Fmi2Status.discard)
             return False
         self.time = current_time + step_size
         return True
 
     def terminate(self) -> None:
-        self.phase = "terminated"
+        if self.allowed("fmi2Terminate"):
+            self.phase = TERMINATED
 
     # ---- FMU state ----------------------------------------------------------------------
+    def _model_built(self) -> bool:
+        return self.phase not in (INSTANTIATED, INITIALIZATION)
+
     def _get_fmu_state(self) -> dict[str, Any]:
         return {"values": dict(self.values), "phase": self.phase, "time": self.time,
-                "model": self.model_state() if self.phase in ("running", "terminated") else {}}
+                "model": self.model_state() if self._model_built() else {}}
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         try:
             self.values = dict(state["values"])
             self.phase = state["phase"]
             self.time = float(state["time"])
-            if self.phase in ("running", "terminated"):
+            if self._model_built():
                 self.build()
                 self.load_model_state(state["model"])
         except Exception as exc:

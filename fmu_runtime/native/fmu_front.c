@@ -32,6 +32,9 @@
 
 #include "fmi2Functions.h"
 
+/* The states of FMI 2.0 Co-Simulation (section 4.2.4) this FMU can be in. fmi2DoStep is
+ * synchronous, so stepInProgress and stepCanceled are never entered; start/end and fatal are
+ * not instances. */
 typedef enum {
     ST_INSTANTIATED = 1 << 0,
     ST_INITIALIZATION = 1 << 1,
@@ -43,8 +46,57 @@ typedef enum {
 
 #define ST_ANY (ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP_COMPLETE | ST_STEP_FAILED | \
                 ST_TERMINATED | ST_ERROR)
-#define ST_GET (ST_INITIALIZATION | ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED | ST_ERROR)
-#define ST_SET (ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP_COMPLETE)
+
+/* The states in which each FMI function may be called: the table of section 4.2.4, one mask
+ * per function, as in the Modelica Reference FMUs. A call outside its mask returns fmi2Error
+ * with a logged message and changes nothing.
+ *
+ * After fmi2Error. Section 2.1.3: "the simulation cannot be continued with this FMU instance";
+ * the host may restore a state saved before (fmi2SetFMUstate) or must call fmi2Reset or
+ * fmi2FreeInstance. In state error the table therefore allows exactly: fmi2GetReal/Integer/
+ * Boolean/String, fmi2GetDirectionalDerivative and fmi2GetRealOutputDerivatives (to inspect
+ * the failure), fmi2GetFMUstate, fmi2SetFMUstate, fmi2FreeFMUstate and the serialization
+ * functions (to go back to a saved state), fmi2SetDebugLogging, fmi2Reset and
+ * fmi2FreeInstance. Not fmi2Terminate (only from stepComplete or stepFailed), fmi2SetXXX,
+ * fmi2DoStep or fmi2GetXXXStatus.
+ * This FMU enters state error only when a call failed inside the model (fmi2DoStep), where the
+ * model may be left inconsistent. A call it refuses before touching anything (not allowed in
+ * the state, a bad argument, a value not applied, a state not restored) returns fmi2Error but
+ * leaves the instance exactly as it was, in its state: a host that follows 2.1.3 stops there
+ * anyway, and one that corrects the call can go on. A failed fmi2ExitInitializationMode stays
+ * in initialization mode, so parameters can be corrected. */
+#define MASK_fmi2SetDebugLogging ST_ANY
+#define MASK_fmi2SetupExperiment ST_INSTANTIATED
+#define MASK_fmi2EnterInitializationMode ST_INSTANTIATED
+#define MASK_fmi2ExitInitializationMode ST_INITIALIZATION
+#define MASK_fmi2Terminate (ST_STEP_COMPLETE | ST_STEP_FAILED)
+#define MASK_fmi2Reset ST_ANY
+#define MASK_fmi2GetReal (ST_INITIALIZATION | ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED | \
+                          ST_ERROR)
+#define MASK_fmi2GetInteger MASK_fmi2GetReal
+#define MASK_fmi2GetBoolean MASK_fmi2GetReal
+#define MASK_fmi2GetString MASK_fmi2GetReal
+#define MASK_fmi2SetReal (ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP_COMPLETE)
+#define MASK_fmi2SetInteger MASK_fmi2SetReal
+#define MASK_fmi2SetBoolean MASK_fmi2SetReal
+#define MASK_fmi2SetString MASK_fmi2SetReal
+#define MASK_fmi2GetFMUstate ST_ANY
+#define MASK_fmi2SetFMUstate ST_ANY
+#define MASK_fmi2FreeFMUstate ST_ANY
+#define MASK_fmi2SerializedFMUstateSize ST_ANY
+#define MASK_fmi2SerializeFMUstate ST_ANY
+#define MASK_fmi2DeSerializeFMUstate ST_ANY
+#define MASK_fmi2GetDirectionalDerivative MASK_fmi2GetReal
+#define MASK_fmi2SetRealInputDerivatives MASK_fmi2SetReal
+#define MASK_fmi2GetRealOutputDerivatives (ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED | \
+                                           ST_ERROR)
+#define MASK_fmi2DoStep ST_STEP_COMPLETE
+#define MASK_fmi2CancelStep 0 /* stepInProgress only, which a synchronous doStep never enters */
+#define MASK_fmi2GetStatus (ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED)
+#define MASK_fmi2GetRealStatus MASK_fmi2GetStatus
+#define MASK_fmi2GetIntegerStatus MASK_fmi2GetStatus
+#define MASK_fmi2GetBooleanStatus MASK_fmi2GetStatus
+#define MASK_fmi2GetStringStatus MASK_fmi2GetStatus
 
 static const char *phase_name(Phase p) {
     switch (p) {
@@ -60,35 +112,22 @@ static const char *phase_name(Phase p) {
 
 /* ---- the pythonfmu library ------------------------------------------------------------ */
 
+/* The FMI functions forwarded to pythonfmu's library (fmi2<name>, of type fmi2<name>TYPE). */
+#define FORWARDED(X)                                                                        \
+    X(Instantiate) X(FreeInstance) X(SetupExperiment) X(EnterInitializationMode)            \
+    X(ExitInitializationMode) X(Terminate) X(Reset)                                         \
+    X(GetReal) X(GetInteger) X(GetBoolean) X(GetString)                                     \
+    X(SetReal) X(SetInteger) X(SetBoolean) X(SetString)                                     \
+    X(GetFMUstate) X(SetFMUstate) X(FreeFMUstate)                                           \
+    X(SerializedFMUstateSize) X(SerializeFMUstate) X(DeSerializeFMUstate)                   \
+    X(DoStep) X(GetStatus) X(GetRealStatus) X(GetIntegerStatus) X(GetBooleanStatus)         \
+    X(GetStringStatus)
+
 static struct {
     void *handle;
-    fmi2InstantiateTYPE *instantiate;
-    fmi2FreeInstanceTYPE *freeInstance;
-    fmi2SetupExperimentTYPE *setupExperiment;
-    fmi2EnterInitializationModeTYPE *enterInitializationMode;
-    fmi2ExitInitializationModeTYPE *exitInitializationMode;
-    fmi2TerminateTYPE *terminate;
-    fmi2ResetTYPE *reset;
-    fmi2GetRealTYPE *getReal;
-    fmi2GetIntegerTYPE *getInteger;
-    fmi2GetBooleanTYPE *getBoolean;
-    fmi2GetStringTYPE *getString;
-    fmi2SetRealTYPE *setReal;
-    fmi2SetIntegerTYPE *setInteger;
-    fmi2SetBooleanTYPE *setBoolean;
-    fmi2SetStringTYPE *setString;
-    fmi2GetFMUstateTYPE *getFMUstate;
-    fmi2SetFMUstateTYPE *setFMUstate;
-    fmi2FreeFMUstateTYPE *freeFMUstate;
-    fmi2SerializedFMUstateSizeTYPE *serializedFMUstateSize;
-    fmi2SerializeFMUstateTYPE *serializeFMUstate;
-    fmi2DeSerializeFMUstateTYPE *deSerializeFMUstate;
-    fmi2DoStepTYPE *doStep;
-    fmi2GetStatusTYPE *getStatus;
-    fmi2GetRealStatusTYPE *getRealStatus;
-    fmi2GetIntegerStatusTYPE *getIntegerStatus;
-    fmi2GetBooleanStatusTYPE *getBooleanStatus;
-    fmi2GetStringStatusTYPE *getStringStatus;
+#define FIELD(name) fmi2##name##TYPE *name;
+    FORWARDED(FIELD)
+#undef FIELD
 } py;
 
 typedef struct {
@@ -252,15 +291,6 @@ static int ensure_python(const char *resources, const fmi2CallbackFunctions *f, 
     return 0;
 }
 
-#define LOAD(field, symbol)                                                                 \
-    do {                                                                                    \
-        *(void **)(&py.field) = dlsym(py.handle, symbol);                                   \
-        if (!py.field) {                                                                    \
-            log_host(f, name, "%s has no symbol %s", path, symbol);                         \
-            return -1;                                                                      \
-        }                                                                                   \
-    } while (0)
-
 /* pythonfmu's library resets its interpreter guard (a static std::shared_ptr) from a destructor
  * that, at process exit, runs after the static itself was destroyed: a use after free that
  * corrupts the heap of C hosts. The library cannot be unloaded (C++ unique symbols make it
@@ -293,33 +323,14 @@ static int load_pythonfmu(const fmi2CallbackFunctions *f, fmi2String name) {
         log_host(f, name, "cannot load %s: %s", path, dlerror());
         return -1;
     }
-    LOAD(instantiate, "fmi2Instantiate");
-    LOAD(freeInstance, "fmi2FreeInstance");
-    LOAD(setupExperiment, "fmi2SetupExperiment");
-    LOAD(enterInitializationMode, "fmi2EnterInitializationMode");
-    LOAD(exitInitializationMode, "fmi2ExitInitializationMode");
-    LOAD(terminate, "fmi2Terminate");
-    LOAD(reset, "fmi2Reset");
-    LOAD(getReal, "fmi2GetReal");
-    LOAD(getInteger, "fmi2GetInteger");
-    LOAD(getBoolean, "fmi2GetBoolean");
-    LOAD(getString, "fmi2GetString");
-    LOAD(setReal, "fmi2SetReal");
-    LOAD(setInteger, "fmi2SetInteger");
-    LOAD(setBoolean, "fmi2SetBoolean");
-    LOAD(setString, "fmi2SetString");
-    LOAD(getFMUstate, "fmi2GetFMUstate");
-    LOAD(setFMUstate, "fmi2SetFMUstate");
-    LOAD(freeFMUstate, "fmi2FreeFMUstate");
-    LOAD(serializedFMUstateSize, "fmi2SerializedFMUstateSize");
-    LOAD(serializeFMUstate, "fmi2SerializeFMUstate");
-    LOAD(deSerializeFMUstate, "fmi2DeSerializeFMUstate");
-    LOAD(doStep, "fmi2DoStep");
-    LOAD(getStatus, "fmi2GetStatus");
-    LOAD(getRealStatus, "fmi2GetRealStatus");
-    LOAD(getIntegerStatus, "fmi2GetIntegerStatus");
-    LOAD(getBooleanStatus, "fmi2GetBooleanStatus");
-    LOAD(getStringStatus, "fmi2GetStringStatus");
+#define LOAD(fn)                                                                            \
+    *(void **)(&py.fn) = dlsym(py.handle, "fmi2" #fn);                                      \
+    if (!py.fn) {                                                                           \
+        log_host(f, name, "%s has no symbol fmi2" #fn, path);                               \
+        return -1;                                                                          \
+    }
+    FORWARDED(LOAD)
+#undef LOAD
     atexit(release_pythonfmu);
     return 0;
 }
@@ -338,10 +349,11 @@ static fmi2Status finish(Instance *w, fmi2Status status) {
     return status;
 }
 
-#define ENTER(mask, function)                                                              \
+/* Start of fmi2<F>: the instance, the pythonfmu library, and MASK_fmi2<F>. */
+#define ENTER(F)                                                                           \
     Instance *w = (Instance *)c;                                                           \
     if (!w || !py.handle) return fmi2Error;                                                \
-    if (!allowed(w, (mask), (function))) return fmi2Error;                                 \
+    if (!allowed(w, MASK_fmi2##F, "fmi2" #F)) return fmi2Error;                            \
     w->call_error = 0
 
 #define NEED(pointer, function)                                                            \
@@ -386,7 +398,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     w->name = strdup(name);
     w->logging_on = logging_on ? 1 : 0;
     w->phase = ST_INSTANTIATED;
-    w->inner = py.instantiate(name, type, guid, resource_location, &w->mine, visible, fmi2True);
+    w->inner = py.Instantiate(name, type, guid, resource_location, &w->mine, visible, fmi2True);
     if (!w->inner) {
         logf_(w, fmi2Error, "fmi2Instantiate: the Python model could not be instantiated");
         free(w->name);
@@ -409,7 +421,7 @@ void fmi2FreeInstance(fmi2Component c) {
     if (!w) return;
     /* After the exit handler released pythonfmu (a host freeing instances from its own static
      * destructors), the Python side is gone: only our part is left to free. */
-    if (py.handle) py.freeInstance(w->inner);
+    if (py.handle) py.FreeInstance(w->inner);
     clear_categories(w);
     free(w->name);
     free(w);
@@ -417,7 +429,7 @@ void fmi2FreeInstance(fmi2Component c) {
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
                                const fmi2String categories[]) {
-    ENTER(ST_ANY, "fmi2SetDebugLogging");
+    ENTER(SetDebugLogging);
     if (n > 0 && !categories) {
         logf_(w, fmi2Error, "fmi2SetDebugLogging: categories must not be NULL");
         return fmi2Error;
@@ -435,75 +447,75 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolerance_defined,
                                fmi2Real tolerance, fmi2Real start_time,
                                fmi2Boolean stop_time_defined, fmi2Real stop_time) {
-    ENTER(ST_INSTANTIATED, "fmi2SetupExperiment");
+    ENTER(SetupExperiment);
     if (!isfinite(start_time) || (stop_time_defined && !(stop_time >= start_time))) {
         logf_(w, fmi2Error, "fmi2SetupExperiment: need a finite startTime <= stopTime "
               "(got %g, %g)", start_time, stop_time);
         return fmi2Error;
     }
-    return finish(w, py.setupExperiment(w->inner, tolerance_defined, tolerance, start_time,
+    return finish(w, py.SetupExperiment(w->inner, tolerance_defined, tolerance, start_time,
                                         stop_time_defined, stop_time));
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    ENTER(ST_INSTANTIATED, "fmi2EnterInitializationMode");
-    fmi2Status s = finish(w, py.enterInitializationMode(w->inner));
+    ENTER(EnterInitializationMode);
+    fmi2Status s = finish(w, py.EnterInitializationMode(w->inner));
     if (s <= fmi2Warning) w->phase = ST_INITIALIZATION;
     return s;
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    ENTER(ST_INITIALIZATION, "fmi2ExitInitializationMode");
-    fmi2Status s = finish(w, py.exitInitializationMode(w->inner));
+    ENTER(ExitInitializationMode);
+    fmi2Status s = finish(w, py.ExitInitializationMode(w->inner));
     if (s <= fmi2Warning) w->phase = ST_STEP_COMPLETE; /* else: fix parameters and retry */
     return s;
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
-    ENTER(ST_STEP_COMPLETE | ST_STEP_FAILED | ST_ERROR, "fmi2Terminate");
-    fmi2Status s = finish(w, py.terminate(w->inner));
+    ENTER(Terminate);
+    fmi2Status s = finish(w, py.Terminate(w->inner));
     w->phase = ST_TERMINATED;
     return s;
 }
 
 fmi2Status fmi2Reset(fmi2Component c) {
-    ENTER(ST_ANY, "fmi2Reset");
-    fmi2Status s = finish(w, py.reset(w->inner));
+    ENTER(Reset);
+    fmi2Status s = finish(w, py.Reset(w->inner));
     if (s <= fmi2Warning) w->phase = ST_INSTANTIATED;
     return s;
 }
 
-#define GETTER(Type, ctype, field)                                                          \
+#define GETTER(Type, ctype)                                                                 \
     fmi2Status fmi2Get##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,    \
                              ctype value[]) {                                               \
-        ENTER(ST_GET, "fmi2Get" #Type);                                                     \
+        ENTER(Get##Type);                                                                  \
         if (nvr == 0) return fmi2OK;                                                        \
         NEED(vr, "fmi2Get" #Type);                                                          \
         NEED(value, "fmi2Get" #Type);                                                       \
-        return finish(w, py.field(w->inner, vr, nvr, value));                               \
+        return finish(w, py.Get##Type(w->inner, vr, nvr, value));                          \
     }
 
-#define SETTER(Type, ctype, field)                                                          \
+#define SETTER(Type, ctype)                                                                 \
     fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,    \
                              const ctype value[]) {                                         \
-        ENTER(ST_SET, "fmi2Set" #Type);                                                     \
+        ENTER(Set##Type);                                                                  \
         if (nvr == 0) return fmi2OK;                                                        \
         NEED(vr, "fmi2Set" #Type);                                                          \
         NEED(value, "fmi2Set" #Type);                                                       \
-        return finish(w, py.field(w->inner, vr, nvr, value));                               \
+        return finish(w, py.Set##Type(w->inner, vr, nvr, value));                          \
     }
 
-GETTER(Real, fmi2Real, getReal)
-GETTER(Integer, fmi2Integer, getInteger)
-GETTER(Boolean, fmi2Boolean, getBoolean)
-GETTER(String, fmi2String, getString)
-SETTER(Real, fmi2Real, setReal)
-SETTER(Integer, fmi2Integer, setInteger)
-SETTER(Boolean, fmi2Boolean, setBoolean)
-SETTER(String, fmi2String, setString)
+GETTER(Real, fmi2Real)
+GETTER(Integer, fmi2Integer)
+GETTER(Boolean, fmi2Boolean)
+GETTER(String, fmi2String)
+SETTER(Real, fmi2Real)
+SETTER(Integer, fmi2Integer)
+SETTER(Boolean, fmi2Boolean)
+SETTER(String, fmi2String)
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    ENTER(ST_ANY, "fmi2GetFMUstate");
+    ENTER(GetFMUstate);
     NEED(state, "fmi2GetFMUstate");
     SavedState *saved = (SavedState *)*state;
     if (saved && saved->magic != STATE_MAGIC) {
@@ -515,10 +527,10 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
         if (!saved) return fmi2Error;
         saved->magic = STATE_MAGIC;
     } else if (saved->inner) {
-        py.freeFMUstate(w->inner, &saved->inner);
+        py.FreeFMUstate(w->inner, &saved->inner);
         saved->inner = NULL;
     }
-    fmi2Status s = finish(w, py.getFMUstate(w->inner, &saved->inner));
+    fmi2Status s = finish(w, py.GetFMUstate(w->inner, &saved->inner));
     if (s > fmi2Warning) {
         if (!*state) free(saved);
         return s;
@@ -529,19 +541,19 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
-    ENTER(ST_ANY, "fmi2SetFMUstate");
+    ENTER(SetFMUstate);
     SavedState *saved = (SavedState *)state;
     if (!saved || saved->magic != STATE_MAGIC || !saved->inner) {
         logf_(w, fmi2Error, "fmi2SetFMUstate: not a (complete) state of this FMU");
         return fmi2Error;
     }
-    fmi2Status s = finish(w, py.setFMUstate(w->inner, saved->inner));
+    fmi2Status s = finish(w, py.SetFMUstate(w->inner, saved->inner));
     if (s <= fmi2Warning) w->phase = (Phase)saved->phase;
     return s;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    ENTER(ST_ANY, "fmi2FreeFMUstate");
+    ENTER(FreeFMUstate);
     if (!state || !*state) return fmi2OK;
     SavedState *saved = (SavedState *)*state;
     if (saved->magic != STATE_MAGIC) {
@@ -549,7 +561,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
         return fmi2Error;
     }
     fmi2Status s = fmi2OK;
-    if (saved->inner) s = finish(w, py.freeFMUstate(w->inner, &saved->inner));
+    if (saved->inner) s = finish(w, py.FreeFMUstate(w->inner, &saved->inner));
     saved->magic = 0;
     free(saved);
     *state = NULL;
@@ -557,7 +569,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
-    ENTER(ST_ANY, "fmi2SerializedFMUstateSize");
+    ENTER(SerializedFMUstateSize);
     NEED(size, "fmi2SerializedFMUstateSize");
     SavedState *saved = (SavedState *)state;
     if (!saved || saved->magic != STATE_MAGIC || !saved->inner) {
@@ -565,14 +577,14 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_
         return fmi2Error;
     }
     size_t inner_size = 0;
-    fmi2Status s = finish(w, py.serializedFMUstateSize(w->inner, saved->inner, &inner_size));
+    fmi2Status s = finish(w, py.SerializedFMUstateSize(w->inner, saved->inner, &inner_size));
     *size = inner_size + HEADER_SIZE;
     return s;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte data[],
                                  size_t size) {
-    ENTER(ST_ANY, "fmi2SerializeFMUstate");
+    ENTER(SerializeFMUstate);
     SavedState *saved = (SavedState *)state;
     if (!saved || saved->magic != STATE_MAGIC || !saved->inner || !data ||
         size < HEADER_SIZE) {
@@ -581,13 +593,13 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte d
     }
     uint32_t header[2] = {STATE_MAGIC, saved->phase};
     memcpy(data, header, HEADER_SIZE);
-    return finish(w, py.serializeFMUstate(w->inner, saved->inner, data + HEADER_SIZE,
+    return finish(w, py.SerializeFMUstate(w->inner, saved->inner, data + HEADER_SIZE,
                                           size - HEADER_SIZE));
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_t size,
                                    fmi2FMUstate *state) {
-    ENTER(ST_ANY, "fmi2DeSerializeFMUstate");
+    ENTER(DeSerializeFMUstate);
     NEED(state, "fmi2DeSerializeFMUstate");
     uint32_t header[2];
     if (!data || size < HEADER_SIZE) {
@@ -603,7 +615,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_
     if (!saved) return fmi2Error;
     saved->magic = STATE_MAGIC;
     saved->phase = header[1];
-    fmi2Status s = finish(w, py.deSerializeFMUstate(w->inner, data + HEADER_SIZE,
+    fmi2Status s = finish(w, py.DeSerializeFMUstate(w->inner, data + HEADER_SIZE,
                                                     size - HEADER_SIZE, &saved->inner));
     if (s > fmi2Warning) {
         free(saved);
@@ -617,7 +629,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                         size_t nu, const fmi2ValueReference z[], size_t nz,
                                         const fmi2Real dv[], fmi2Real dz[]) {
     (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz;
-    ENTER(ST_ANY, "fmi2GetDirectionalDerivative");
+    ENTER(GetDirectionalDerivative);
     logf_(w, fmi2Error, "fmi2GetDirectionalDerivative is not supported "
           "(providesDirectionalDerivative=false)");
     return fmi2Error;
@@ -627,7 +639,7 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
                                        size_t nvr, const fmi2Integer order[],
                                        const fmi2Real value[]) {
     (void)vr; (void)nvr; (void)order; (void)value;
-    ENTER(ST_ANY, "fmi2SetRealInputDerivatives");
+    ENTER(SetRealInputDerivatives);
     logf_(w, fmi2Error, "fmi2SetRealInputDerivatives is not supported (canInterpolateInputs="
           "false): inputs are held constant over a step");
     return fmi2Error;
@@ -637,57 +649,56 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
                                         size_t nvr, const fmi2Integer order[],
                                         fmi2Real value[]) {
     (void)vr; (void)nvr; (void)order; (void)value;
-    ENTER(ST_ANY, "fmi2GetRealOutputDerivatives");
+    ENTER(GetRealOutputDerivatives);
     logf_(w, fmi2Error, "fmi2GetRealOutputDerivatives is not supported "
           "(maxOutputDerivativeOrder=0)");
     return fmi2Error;
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
-    ENTER(ST_STEP_COMPLETE, "fmi2DoStep");
+    ENTER(DoStep);
     if (!isfinite(t) || !isfinite(h) || !(h > 0)) {
         logf_(w, fmi2Error, "fmi2DoStep: need a finite currentCommunicationPoint and a "
               "communicationStepSize > 0 (got %g, %g)", t, h);
         return fmi2Error;
     }
-    fmi2Status s = finish(w, py.doStep(w->inner, t, h, no_prior));
+    fmi2Status s = finish(w, py.DoStep(w->inner, t, h, no_prior));
     if (s == fmi2Discard) w->phase = ST_STEP_FAILED;
     else if (s >= fmi2Error) w->phase = ST_ERROR;
     return s;
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {
-    ENTER(ST_ANY, "fmi2CancelStep");
-    logf_(w, fmi2Error, "fmi2CancelStep: doStep is synchronous, there is nothing to cancel");
+    ENTER(CancelStep); /* refused in every state: fmi2DoStep never returns fmi2Pending */
     return fmi2Error;
 }
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Status *value) {
-    ENTER(ST_ANY, "fmi2GetStatus");
+    ENTER(GetStatus);
     NEED(value, "fmi2GetStatus");
-    return finish(w, py.getStatus(w->inner, kind, value));
+    return finish(w, py.GetStatus(w->inner, kind, value));
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value) {
-    ENTER(ST_ANY, "fmi2GetRealStatus");
+    ENTER(GetRealStatus);
     NEED(value, "fmi2GetRealStatus");
-    return finish(w, py.getRealStatus(w->inner, kind, value));
+    return finish(w, py.GetRealStatus(w->inner, kind, value));
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Integer *value) {
-    ENTER(ST_ANY, "fmi2GetIntegerStatus");
+    ENTER(GetIntegerStatus);
     NEED(value, "fmi2GetIntegerStatus");
-    return finish(w, py.getIntegerStatus(w->inner, kind, value));
+    return finish(w, py.GetIntegerStatus(w->inner, kind, value));
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Boolean *value) {
-    ENTER(ST_ANY, "fmi2GetBooleanStatus");
+    ENTER(GetBooleanStatus);
     NEED(value, "fmi2GetBooleanStatus");
-    return finish(w, py.getBooleanStatus(w->inner, kind, value));
+    return finish(w, py.GetBooleanStatus(w->inner, kind, value));
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind kind, fmi2String *value) {
-    ENTER(ST_ANY, "fmi2GetStringStatus");
+    ENTER(GetStringStatus);
     NEED(value, "fmi2GetStringStatus");
-    return finish(w, py.getStringStatus(w->inner, kind, value));
+    return finish(w, py.GetStringStatus(w->inner, kind, value));
 }
