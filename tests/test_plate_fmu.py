@@ -55,7 +55,8 @@ def test_validates_and_declares_the_contract(plate_fmu: Path) -> None:
     assert variables["a"].variability == "fixed" and variables["pulse_F"].variability == "tunable"
     assert variables["zeta[2]"].variability == "tunable"
     assert variables["nonlinear"].type == "Boolean" and variables["inplane"].type == "Enumeration"
-    assert float(variables["a"].start) == 0.40 and float(variables["patch_x[2]"].start) == 3 * 0.40 / 4
+    assert float(variables["a"].start) == 0.40
+    assert float(variables["patch_x[2]"].start) == 3 * 0.40 / 4  # exact, as the FMU holds it
     for name in ["q0[1]", "qd0[2]", "load_x", "probe_y", "d31", "eps33", "nu_p", "E_p"]:
         assert name in variables
     # Outputs depend on the state only: no direct feedthrough from the inputs.
