@@ -13,7 +13,9 @@ post-processes the archive where pythonfmu falls short:
   the system C compiler) becomes ``<id>.so`` and pythonfmu's binary moves to
   ``<id>.pythonfmu.so``;
 * ``resources/python_runtime.txt``: the libpython and interpreter the FMU was built with, for
-  non-Python hosts; ``documentation/index.html``: what the FMU is and what it needs.
+  non-Python hosts; ``resources/fmu_build.txt``: the GUID and model identifier, which the front
+  checks ``fmi2Instantiate``'s arguments against; ``documentation/index.html``: what the FMU is
+  and what it needs.
 
 ``fmpy validate`` must then report no problem, else the build fails. The finished FMU replaces
 the old one atomically: a failed build leaves no half-written FMU behind.
@@ -71,6 +73,9 @@ UNITS: dict[str, dict[str, int]] = {
 # pythonfmu copies its whole package into every FMU; these modules only serve building.
 PYTHONFMU_BUILD_ONLY = {f"resources/pythonfmu/{name}" for name in
                         ("csvbuilder.py", "deploy.py", "__main__.py")}
+
+
+BUILD_RECORD = "fmu_build.txt"
 
 
 class BuildError(RuntimeError):
@@ -334,5 +339,9 @@ def _post_process(raw: Path, finished: Path, recipe: FmuRecipe, front: Path,
             dst.writestr(name, data)
         dst.writestr("resources/python_runtime.txt",
                      "".join(f"{k}\t{v}\n" for k, v in runtime.items()))
+        # What the native front checks fmi2Instantiate's arguments against (hosts such as
+        # fmpy's simulate_fmu extract only binaries/ and resources/).
+        dst.writestr(f"resources/{BUILD_RECORD}",
+                     f"guid\t{{{guid}}}\nmodelIdentifier\t{ident}\n")
 
 

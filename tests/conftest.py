@@ -38,6 +38,24 @@ def plate_fmu(fmu_dir: Path) -> Path:
     return fmu_dir / "Plate.fmu"
 
 
+@pytest.fixture(scope="session")
+def c_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The plain C host of tests/c_host, compiled against the standard FMI 2.0 headers."""
+    import shutil
+    import subprocess
+
+    from fmu_runtime.packaging import fmi_headers
+
+    compiler = shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        pytest.skip("no C compiler")
+    exe = tmp_path_factory.mktemp("c_host") / "fmi2_host"
+    subprocess.run([compiler, "-O2", f"-I{fmi_headers()}",
+                    str(Path(__file__).parent / "c_host" / "fmi2_host.c"), "-o", str(exe),
+                    "-ldl"], check=True)
+    return exe
+
+
 # Tables that tests record (closed-loop metrics) are printed in pytest's terminal summary.
 RECORDED_TABLES: list[tuple[str, list[str]]] = []
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import zipfile
 from pathlib import Path
@@ -13,7 +12,6 @@ import pytest
 from fmpy import read_model_description
 
 from cosim.fmi import FmuInstance
-from fmu_runtime.packaging import fmi_headers
 
 HERE = Path(__file__).parent
 OUTPUTS = ["q[1]", "q[2]", "qd[1]", "v_sens[1]", "v_sens[2]", "w_probe"]
@@ -54,17 +52,6 @@ def test_libcosim_gives_the_same_trajectory_as_fmpy(plate_fmu: Path) -> None:
         got.append(observer.last_real_values(slave, [refs[n] for n in OUTPUTS]))
     expected = fmpy_trajectory(plate_fmu, steps, h)
     assert np.allclose(got, expected, rtol=1e-12, atol=1e-14 * np.abs(expected).max())
-
-
-@pytest.fixture(scope="module")
-def c_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    compiler = shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        pytest.skip("no C compiler")
-    exe = tmp_path_factory.mktemp("c_host") / "fmi2_host"
-    subprocess.run([compiler, "-O2", f"-I{fmi_headers()}", str(HERE / "c_host" / "fmi2_host.c"),
-                    "-o", str(exe), "-ldl"], check=True)
-    return exe
 
 
 def unzip(fmu: Path, tmp_path: Path) -> tuple[Path, object, dict[str, int]]:

@@ -21,6 +21,7 @@
  * Built by cosim/build.py with the system C compiler against the standard FMI 2.0 headers.
  */
 #define _GNU_SOURCE
+#include <ctype.h>
 #include <dlfcn.h>
 #include <math.h>
 #include <stdarg.h>
@@ -28,6 +29,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
 #include <wchar.h>
 
 #include "fmi2Functions.h"
@@ -211,19 +214,28 @@ static void log_host(const fmi2CallbackFunctions *f, fmi2String name, const char
     f->logger(f->componentEnvironment, name, fmi2Error, "logStatusError", "%s", buf);
 }
 
-/* file:///abs/path or file:/abs/path -> /abs/path, percent-decoded */
-static int uri_to_path(const char *uri, char *out, size_t size) {
-    if (!uri) return -1;
+/* fmuResourceLocation as a local directory: file:///abs, file://localhost/abs, file:/abs or a
+ * plain absolute path, percent-decoded. Anything else (another host, http://, a relative path)
+ * is refused: the resources must be readable files on this machine. */
+static const char *resource_path(const char *uri, char *out, size_t size) {
+    if (!uri || !uri[0]) return "fmuResourceLocation is missing";
     const char *p = uri;
     if (strncmp(p, "file://", 7) == 0) {
         p += 7;
-        if (strncmp(p, "localhost", 9) == 0) p += 9;
+        if (strncmp(p, "localhost/", 10) == 0) p += 9;
+        if (*p != '/') return "fmuResourceLocation names another host (only file:///path, "
+                              "file://localhost/path and plain paths are supported)";
     } else if (strncmp(p, "file:", 5) == 0) {
         p += 5;
+    } else if (strstr(p, "://")) {
+        return "fmuResourceLocation is not a file URI (only file:///path, "
+               "file://localhost/path and plain paths are supported)";
     }
+    if (*p != '/') return "fmuResourceLocation must be an absolute path or file URI";
     size_t n = 0;
-    while (*p && n + 1 < size) {
-        if (p[0] == '%' && p[1] && p[2]) {
+    while (*p) {
+        if (n + 1 >= size) return "fmuResourceLocation is too long";
+        if (p[0] == '%' && isxdigit((unsigned char)p[1]) && isxdigit((unsigned char)p[2])) {
             char hex[3] = {p[1], p[2], 0};
             out[n++] = (char)strtol(hex, NULL, 16);
             p += 3;
@@ -233,16 +245,115 @@ static int uri_to_path(const char *uri, char *out, size_t size) {
     }
     out[n] = 0;
     while (n > 1 && out[n - 1] == '/') out[--n] = 0;
+    return NULL;
+}
+
+/* The whole of a small text file, NUL-terminated (free it), or NULL. */
+static char *read_text(const char *path, size_t limit) {
+    FILE *f = fopen(path, "rb");
+    if (!f) return NULL;
+    char *text = (char *)malloc(limit + 1);
+    size_t n = text ? fread(text, 1, limit, f) : 0;
+    int complete = text && feof(f);
+    fclose(f);
+    if (!complete) {
+        free(text);
+        return NULL;
+    }
+    text[n] = 0;
+    return text;
+}
+
+/* The value of `key` in a "key<TAB>value" file, into out. */
+static int record_value(const char *text, const char *key, char *out, size_t size) {
+    size_t n = strlen(key);
+    for (const char *line = text; line && *line;) {
+        const char *next = strchr(line, '\n');
+        if (strncmp(line, key, n) == 0 && line[n] == '\t') {
+            const char *value = line + n + 1;
+            size_t len = strcspn(value, "\r\n");
+            if (len >= size) return -1;
+            memcpy(out, value, len);
+            out[len] = 0;
+            return 0;
+        }
+        line = next ? next + 1 : NULL;
+    }
+    return -1;
+}
+
+/* This binary's model identifier: its file name without ".so". */
+static int own_identifier(char *out, size_t size) {
+    Dl_info info;
+    if (!dladdr((void *)&own_identifier, &info) || !info.dli_fname) return -1;
+    const char *base = strrchr(info.dli_fname, '/');
+    base = base ? base + 1 : info.dli_fname;
+    const char *dot = strrchr(base, '.');
+    if (!dot || (size_t)(dot - base) >= size) return -1;
+    memcpy(out, base, (size_t)(dot - base));
+    out[dot - base] = 0;
     return 0;
 }
 
-static int read_runtime(const char *resources, char *libpython, char *executable, size_t size) {
-    char path[4096];
+/* Everything fmi2Instantiate is given must belong to this FMU before Python sees it: the
+ * resources folder with the FMU script and the build record (written with the model
+ * description's GUID and model identifier), that GUID, and this binary's model identifier.
+ * Returns a message or NULL. */
+static const char *check_fmu(const char *resources, const char *guid, char *why, size_t size) {
+    struct stat st;
+    if (stat(resources, &st) != 0 || !S_ISDIR(st.st_mode)) {
+        snprintf(why, size, "the resource folder %s does not exist", resources);
+        return why;
+    }
+    char path[4200];
+    snprintf(path, sizeof path, "%s/slavemodule.txt", resources);
+    char *module = read_text(path, 256);
+    if (!module) {
+        snprintf(why, size, "%s holds no FMU resources (no slavemodule.txt): pass the FMU's "
+                 "resources folder", resources);
+        return why;
+    }
+    module[strcspn(module, "\r\n")] = 0;
+    snprintf(path, sizeof path, "%s/%s.py", resources, module);
+    int script_ok = module[0] && strchr(module, '/') == NULL && access(path, R_OK) == 0;
+    free(module);
+    if (!script_ok) {
+        snprintf(why, size, "%s lacks the FMU script named in slavemodule.txt", resources);
+        return why;
+    }
+    snprintf(path, sizeof path, "%s/fmu_build.txt", resources);
+    char *record = read_text(path, 4096);
+    char md_guid[128], md_id[256], my_id[256];
+    int ok = record && record_value(record, "guid", md_guid, sizeof md_guid) == 0 &&
+             record_value(record, "modelIdentifier", md_id, sizeof md_id) == 0;
+    free(record);
+    if (!ok) {
+        snprintf(why, size, "%s/fmu_build.txt (this build's GUID and model identifier) is "
+                 "missing or incomplete", resources);
+        return why;
+    }
+    if (own_identifier(my_id, sizeof my_id) != 0 || strcmp(my_id, md_id) != 0) {
+        snprintf(why, size, "%s belongs to FMU '%s', not to this binary '%s'", resources, md_id,
+                 my_id);
+        return why;
+    }
+    if (!guid || strcmp(guid, md_guid) != 0) {
+        snprintf(why, size, "fmuGUID %s does not match this FMU's GUID %s (the model "
+                 "description the host read belongs to another build)", guid ? guid : "(null)",
+                 md_guid);
+        return why;
+    }
+    return NULL;
+}
+
+static int read_runtime(const char *resources, char *libpython, char *executable, char *version,
+                        size_t size) {
+    char path[4200];
     snprintf(path, sizeof path, "%s/python_runtime.txt", resources);
     FILE *f = fopen(path, "r");
     if (!f) return -1;
     char line[4096];
-    libpython[0] = executable[0] = 0;
+    libpython[0] = executable[0] = version[0] = 0;
     while (fgets(line, sizeof line, f)) {
         line[strcspn(line, "\r\n")] = 0;
         char *tab = strchr(line, '\t');
@@ -250,26 +361,90 @@ static int read_runtime(const char *resources, char *libpython, char *executable
         *tab = 0;
         if (strcmp(line, "libpython") == 0) snprintf(libpython, size, "%s", tab + 1);
         if (strcmp(line, "executable") == 0) snprintf(executable, size, "%s", tab + 1);
+        if (strcmp(line, "version") == 0) snprintf(version, size, "%s", tab + 1);
     }
     fclose(f);
-    return libpython[0] && executable[0] ? 0 : -1;
+    return libpython[0] && executable[0] && version[0] ? 0 : -1;
+}
+
+/* "3.11.7" -> "3.11" */
+static void major_minor(const char *version, char *out, size_t size) {
+    snprintf(out, size, "%s", version);
+    char *dot = strchr(out, '.');
+    if (dot) dot = strchr(dot + 1, '.');
+    if (dot) *dot = 0;
+}
+
+#define PYTHON_ENV "SMARTPLATE_PYTHON"
+
+/* The interpreter named by SMARTPLATE_PYTHON: its libpython, after checking that it is the
+ * version the FMU was built with and that numpy and scipy import. Returns a message or NULL. */
+static const char *python_from_env(const char *exe, const char *built, char *libpython,
+                                   size_t size, char *why, size_t why_size) {
+    if (strchr(exe, '\'') || access(exe, X_OK) != 0) {
+        snprintf(why, why_size, PYTHON_ENV "=%s is not an executable Python interpreter", exe);
+        return why;
+    }
+    char cmd[4400];
+    snprintf(cmd, sizeof cmd, "'%s' -c 'import sys, os, sysconfig, numpy, scipy; "
+             "print(os.path.join(sysconfig.get_config_var(\"LIBDIR\") or \"\", "
+             "sysconfig.get_config_var(\"INSTSONAME\") or \"\"), "
+             "\"%%d.%%d\" %% sys.version_info[:2], sep=\"\\t\")' 2>/dev/null", exe);
+    FILE *p = popen(cmd, "r");
+    char line[4200] = "";
+    if (p) {
+        if (!fgets(line, sizeof line, p)) line[0] = 0;
+        if (pclose(p) != 0) line[0] = 0;
+    }
+    line[strcspn(line, "\r\n")] = 0;
+    char *tab = strchr(line, '\t');
+    if (!tab) {
+        snprintf(why, why_size, PYTHON_ENV "=%s: this interpreter cannot import numpy and "
+                 "scipy", exe);
+        return why;
+    }
+    *tab = 0;
+    char wanted[64];
+    major_minor(built, wanted, sizeof wanted);
+    if (strcmp(tab + 1, wanted) != 0) {
+        snprintf(why, why_size, PYTHON_ENV "=%s is Python %s, but this FMU was built with "
+                 "Python %s", exe, tab + 1, wanted);
+        return why;
+    }
+    snprintf(libpython, size, "%s", line);
+    return NULL;
 }
 
 static int ensure_python(const char *resources, const fmi2CallbackFunctions *f, fmi2String name) {
-    char libpython[4096], executable[4096];
+    char libpython[4096], executable[4096], version[64], why[8192];
     int have_api = dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL;
     if (have_api) {
         int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
         if (is_initialized()) return 0; /* a Python host, or one that started Python itself */
     }
-    if (read_runtime(resources, libpython, executable, sizeof libpython) != 0) {
+    if (read_runtime(resources, libpython, executable, version, sizeof libpython) != 0) {
         log_host(f, name, "cannot read %s/python_runtime.txt (the Python runtime this FMU was "
                  "built with)", resources);
         return -1;
     }
+    /* Never another Python than the recorded one or the one the user names: a Python found
+     * some other way would run with other packages, or fail far from the cause. */
+    const char *chosen = getenv(PYTHON_ENV);
+    if (chosen && chosen[0]) {
+        if (python_from_env(chosen, version, libpython, sizeof libpython, why, sizeof why)) {
+            log_host(f, name, "%s", why);
+            return -1;
+        }
+        snprintf(executable, sizeof executable, "%s", chosen);
+    } else if (access(executable, X_OK) != 0 || (!have_api && access(libpython, R_OK) != 0)) {
+        log_host(f, name, "the Python this FMU was built with is missing: %s (interpreter) or "
+                 "%s (libpython) does not exist. Set the environment variable " PYTHON_ENV
+                 " to a Python %s interpreter with numpy and scipy, or rebuild the FMU",
+                 executable, libpython, version);
+        return -1;
+    }
     if (!have_api && !dlopen(libpython, RTLD_NOW | RTLD_GLOBAL)) {
-        log_host(f, name, "cannot load the Python runtime %s: %s. This FMU needs the Python it "
-                 "was built with (see its documentation)", libpython, dlerror());
+        log_host(f, name, "cannot load the Python runtime %s: %s", libpython, dlerror());
         return -1;
     }
     int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
@@ -371,7 +546,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
                               fmi2String resource_location,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                               fmi2Boolean logging_on) {
-    if (!functions) return NULL;
+    if (!functions || !functions->logger) return NULL; /* the standard requires a logger */
     if (!name || !name[0]) {
         log_host(functions, "", "fmi2Instantiate: instanceName must be a non-empty string");
         return NULL;
@@ -380,9 +555,11 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
         log_host(functions, name, "fmi2Instantiate: this FMU supports Co-Simulation only");
         return NULL;
     }
-    char resources[4096];
-    if (!resource_location || uri_to_path(resource_location, resources, sizeof resources) != 0) {
-        log_host(functions, name, "fmi2Instantiate: fmuResourceLocation is missing");
+    char resources[4096], why[8192];
+    const char *problem = resource_path(resource_location, resources, sizeof resources);
+    if (!problem) problem = check_fmu(resources, guid, why, sizeof why);
+    if (problem) {
+        log_host(functions, name, "fmi2Instantiate: %s", problem);
         return NULL;
     }
     if (ensure_python(resources, functions, name) != 0) return NULL;
@@ -398,7 +575,8 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     w->name = strdup(name);
     w->logging_on = logging_on ? 1 : 0;
     w->phase = ST_INSTANTIATED;
-    w->inner = py.Instantiate(name, type, guid, resource_location, &w->mine, visible, fmi2True);
+    /* pythonfmu gets the checked, decoded path: it only strips "file://" and decodes "%20". */
+    w->inner = py.Instantiate(name, type, guid, resources, &w->mine, visible, fmi2True);
     if (!w->inner) {
         logf_(w, fmi2Error, "fmi2Instantiate: the Python model could not be instantiated");
         free(w->name);
