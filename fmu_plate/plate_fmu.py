@@ -181,8 +181,9 @@ class Plate(GlueSlave):
         return {"x": [float(v) for v in self.x]}
 
     def load_model_state(self, state: dict[str, Any]) -> None:
-        self.x = np.array(state["x"], dtype=float)
-        if not np.all(np.isfinite(self.x)):
-            raise ValueError("the saved state is not finite")
+        x = np.array(state["x"], dtype=float)
+        if x.shape != self.x.shape or not np.all(np.isfinite(x)):
+            raise ValueError(f"the saved modal state must be {self.x.size} finite numbers")
+        self.x = x
         self._publish()
 

@@ -123,6 +123,17 @@ def read_structure(resources: str | None, filename: str) -> dict[str, Any]:
     return json.loads((Path(resources) / filename).read_text())
 
 
+def _all_finite(tree: Any) -> bool:
+    """Whether every number in a JSON tree is finite."""
+    if isinstance(tree, float):
+        return math.isfinite(tree)
+    if isinstance(tree, dict):
+        return all(_all_finite(v) for v in tree.values())
+    if isinstance(tree, list):
+        return all(_all_finite(v) for v in tree)
+    return True
+
+
 class GlueSlave(Fmi2Slave):
     """Base class of the project's FMUs: variable table, checks, errors, state."""
 
@@ -380,8 +391,9 @@ class GlueSlave(Fmi2Slave):
             self.error(f"communication step size must be > 0 and finite (got {step_size!r})")
             return False
         if abs(current_time - self.time) > 1e-9 * max(1.0, abs(self.time)):
-            self.warn(f"fmi2DoStep at t = {current_time!r} but the FMU is at t = {self.time!r}; "
-                      "continuing from its own state")
+            self.error(f"fmi2DoStep: currentCommunicationPoint {current_time!r} differs from "
+                       f"this FMU's time {self.time!r}; nothing was done")
+            return False
         try:
             problem = self.step(current_time, step_size)
         except Exception:  # the model may be inconsistent now: state error (see fmu_front.c)
@@ -408,7 +420,11 @@ class GlueSlave(Fmi2Slave):
                 "model": self.model_state() if self._model_built() else {}}
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        # All or nothing: whatever fails, the instance is left exactly as it was (the model is
+        # rebuilt into new objects, so the attributes saved here are the old instance).
+        before = dict(self.__dict__)
         try:
+            self._check_state(state)
             self.values = dict(state["values"])
             self.phase = state["phase"]
             self.time = float(state["time"])
@@ -416,7 +432,35 @@ class GlueSlave(Fmi2Slave):
                 self.build()
                 self.load_model_state(state["model"])
         except Exception as exc:
-            self.error(f"restoring the FMU state failed: {exc!r}")
+            self.__dict__.clear()
+            self.__dict__.update(before)
+            self.error(f"the FMU state was not restored ({exc}); the instance is unchanged")
+
+    def _check_state(self, state: Any) -> None:
+        """Raise ValueError unless ``state`` is a complete state of this FMU."""
+        if not isinstance(state, dict) or set(state) != {"values", "phase", "time", "model"}:
+            raise ValueError(state.get("invalid", "not a state of this FMU")
+                             if isinstance(state, dict) else "not a state of this FMU")
+        values = state["values"]
+        if not isinstance(values, dict) or set(values) != set(self.values):
+            raise ValueError("its variables are not this FMU's")
+        for name, value in values.items():
+            kind = self.spec_of[name].kind
+            if kind == "Real" and not (isinstance(value, float) and math.isfinite(value)):
+                raise ValueError(f"'{name}' = {value!r} is not a finite number")
+            if kind == "Integer" and (isinstance(value, bool) or not isinstance(value, int)):
+                raise ValueError(f"'{name}' = {value!r} is not an integer")
+            if kind == "Boolean" and not isinstance(value, bool):
+                raise ValueError(f"'{name}' = {value!r} is not a Boolean")
+        if state["phase"] not in ANY_STATE:
+            raise ValueError(f"unknown state {state['phase']!r}")
+        time = state["time"]
+        if not (isinstance(time, float) and math.isfinite(time)):
+            raise ValueError(f"time {time!r} is not a finite number")
+        if not isinstance(state["model"], dict):
+            raise ValueError("its model state is not a table")
+        if not _all_finite(state["model"]):  # a step never leaves a non-finite model state
+            raise ValueError("its model state is not finite")
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
@@ -425,4 +469,10 @@ class GlueSlave(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
-        return json.loads(state.decode("utf-8"))
+        # Never raise (pythonfmu would return fmi2Fatal): bytes that are no state become a
+        # marker that _set_fmu_state refuses with a message.
+        try:
+            loaded = json.loads(state.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError) as exc:
+            return {"invalid": f"the bytes are not a state ({exc})"}
+        return loaded if isinstance(loaded, dict) else {"invalid": "the bytes are not a state"}

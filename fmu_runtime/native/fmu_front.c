@@ -25,6 +25,7 @@
 #include <dlfcn.h>
 #include <math.h>
 #include <stdarg.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -123,8 +124,7 @@ static const char *phase_name(Phase p) {
     X(SetReal) X(SetInteger) X(SetBoolean) X(SetString)                                     \
     X(GetFMUstate) X(SetFMUstate) X(FreeFMUstate)                                           \
     X(SerializedFMUstateSize) X(SerializeFMUstate) X(DeSerializeFMUstate)                   \
-    X(DoStep) X(GetStatus) X(GetRealStatus) X(GetIntegerStatus) X(GetBooleanStatus)         \
-    X(GetStringStatus)
+    X(DoStep)
 
 static struct {
     void *handle;
@@ -132,6 +132,8 @@ static struct {
     FORWARDED(FIELD)
 #undef FIELD
 } py;
+
+#define GUID_SIZE 64
 
 typedef struct {
     fmi2Component inner;
@@ -143,16 +145,45 @@ typedef struct {
     size_t n_categories;
     char **categories;
     int call_error; /* an error-level message was logged during the current call */
+    double time;    /* the communication point the next fmi2DoStep must start from */
+    char guid[GUID_SIZE];
 } Instance;
 
 typedef struct {
     uint32_t magic;
     uint32_t phase;
+    double time;
+    char guid[GUID_SIZE];
     fmi2FMUstate inner;
 } SavedState;
 
 #define STATE_MAGIC 0x53504c54u /* "SPLT" */
-#define HEADER_SIZE 8
+
+/* A serialized state: this header, then the Python slave's bytes (exact JSON). Every field is
+ * checked before anything is restored, so bytes from another build, another format, a
+ * truncated or altered copy are refused with fmi2Error and the instance stays as it was. */
+#define STATE_FORMAT 2u
+typedef struct {
+    uint32_t magic;
+    uint32_t format;
+    uint32_t phase;
+    uint32_t reserved;
+    double time;
+    char guid[GUID_SIZE]; /* the build's GUID */
+    uint64_t payload_size;
+    uint64_t checksum; /* FNV-1a 64 of the header up to here and the payload */
+} StateHeader;
+
+static uint64_t fnv1a(uint64_t hash, const void *data, size_t size) {
+    const unsigned char *p = (const unsigned char *)data;
+    for (size_t k = 0; k < size; k++) hash = (hash ^ p[k]) * 0x100000001b3ull;
+    return hash;
+}
+
+static uint64_t state_checksum(const StateHeader *header, const void *payload) {
+    uint64_t hash = fnv1a(0xcbf29ce484222325ull, header, offsetof(StateHeader, checksum));
+    return fnv1a(hash, payload, (size_t)header->payload_size);
+}
 
 /* ---- logging ---------------------------------------------------------------------------- */
 
@@ -299,7 +330,8 @@ static int own_identifier(char *out, size_t size) {
  * resources folder with the FMU script and the build record (written with the model
  * description's GUID and model identifier), that GUID, and this binary's model identifier.
  * Returns a message or NULL. */
-static const char *check_fmu(const char *resources, const char *guid, char *why, size_t size) {
+static const char *check_fmu(const char *resources, const char *guid, char *why, size_t size,
+                             char *build_guid) {
     struct stat st;
     if (stat(resources, &st) != 0 || !S_ISDIR(st.st_mode)) {
         snprintf(why, size, "the resource folder %s does not exist", resources);
@@ -323,7 +355,7 @@ static const char *check_fmu(const char *resources, const char *guid, char *why,
     }
     snprintf(path, sizeof path, "%s/fmu_build.txt", resources);
     char *record = read_text(path, 4096);
-    char md_guid[128], md_id[256], my_id[256];
+    char md_guid[GUID_SIZE], md_id[256], my_id[256];
     int ok = record && record_value(record, "guid", md_guid, sizeof md_guid) == 0 &&
              record_value(record, "modelIdentifier", md_id, sizeof md_id) == 0;
     free(record);
@@ -343,6 +375,7 @@ static const char *check_fmu(const char *resources, const char *guid, char *why,
                  md_guid);
         return why;
     }
+    memcpy(build_guid, md_guid, GUID_SIZE);
     return NULL;
 }
 
@@ -555,9 +588,9 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
         log_host(functions, name, "fmi2Instantiate: this FMU supports Co-Simulation only");
         return NULL;
     }
-    char resources[4096], why[8192];
+    char resources[4096], why[8192], build_guid[GUID_SIZE] = {0};
     const char *problem = resource_path(resource_location, resources, sizeof resources);
-    if (!problem) problem = check_fmu(resources, guid, why, sizeof why);
+    if (!problem) problem = check_fmu(resources, guid, why, sizeof why, build_guid);
     if (problem) {
         log_host(functions, name, "fmi2Instantiate: %s", problem);
         return NULL;
@@ -575,6 +608,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     w->name = strdup(name);
     w->logging_on = logging_on ? 1 : 0;
     w->phase = ST_INSTANTIATED;
+    memcpy(w->guid, build_guid, GUID_SIZE);
     /* pythonfmu gets the checked, decoded path: it only strips "file://" and decodes "%20". */
     w->inner = py.Instantiate(name, type, guid, resources, &w->mine, visible, fmi2True);
     if (!w->inner) {
@@ -631,8 +665,10 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolerance_defined,
               "(got %g, %g)", start_time, stop_time);
         return fmi2Error;
     }
-    return finish(w, py.SetupExperiment(w->inner, tolerance_defined, tolerance, start_time,
-                                        stop_time_defined, stop_time));
+    fmi2Status s = finish(w, py.SetupExperiment(w->inner, tolerance_defined, tolerance,
+                                                start_time, stop_time_defined, stop_time));
+    if (s <= fmi2Warning) w->time = start_time;
+    return s;
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
@@ -659,7 +695,10 @@ fmi2Status fmi2Terminate(fmi2Component c) {
 fmi2Status fmi2Reset(fmi2Component c) {
     ENTER(Reset);
     fmi2Status s = finish(w, py.Reset(w->inner));
-    if (s <= fmi2Warning) w->phase = ST_INSTANTIATED;
+    if (s <= fmi2Warning) {
+        w->phase = ST_INSTANTIATED;
+        w->time = 0.0;
+    }
     return s;
 }
 
@@ -692,41 +731,58 @@ SETTER(Integer, fmi2Integer)
 SETTER(Boolean, fmi2Boolean)
 SETTER(String, fmi2String)
 
+static SavedState *own_state(Instance *w, fmi2FMUstate state) {
+    SavedState *saved = (SavedState *)state;
+    if (!saved || saved->magic != STATE_MAGIC || !saved->inner) return NULL;
+    return strcmp(saved->guid, w->guid) == 0 ? saved : NULL;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     ENTER(GetFMUstate);
     NEED(state, "fmi2GetFMUstate");
     SavedState *saved = (SavedState *)*state;
-    if (saved && saved->magic != STATE_MAGIC) {
+    if (saved && (saved->magic != STATE_MAGIC || strcmp(saved->guid, w->guid) != 0)) {
         logf_(w, fmi2Error, "fmi2GetFMUstate: *FMUstate is not a state of this FMU");
         return fmi2Error;
     }
+    fmi2FMUstate inner = NULL;
+    fmi2Status s = finish(w, py.GetFMUstate(w->inner, &inner));
+    if (s > fmi2Warning || !inner) {
+        if (inner) py.FreeFMUstate(w->inner, &inner);
+        return s > fmi2Warning ? s : fmi2Error;
+    }
     if (!saved) {
         saved = (SavedState *)calloc(1, sizeof *saved);
-        if (!saved) return fmi2Error;
+        if (!saved) {
+            py.FreeFMUstate(w->inner, &inner);
+            return fmi2Error;
+        }
         saved->magic = STATE_MAGIC;
-    } else if (saved->inner) {
+    } else if (saved->inner) { /* overwrite the given state, only once the new one exists */
         py.FreeFMUstate(w->inner, &saved->inner);
-        saved->inner = NULL;
     }
-    fmi2Status s = finish(w, py.GetFMUstate(w->inner, &saved->inner));
-    if (s > fmi2Warning) {
-        if (!*state) free(saved);
-        return s;
-    }
+    saved->inner = inner;
     saved->phase = (uint32_t)w->phase;
+    saved->time = w->time;
+    memcpy(saved->guid, w->guid, GUID_SIZE);
     *state = saved;
     return s;
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     ENTER(SetFMUstate);
-    SavedState *saved = (SavedState *)state;
-    if (!saved || saved->magic != STATE_MAGIC || !saved->inner) {
-        logf_(w, fmi2Error, "fmi2SetFMUstate: not a (complete) state of this FMU");
+    SavedState *saved = own_state(w, state);
+    if (!saved) {
+        logf_(w, fmi2Error, "fmi2SetFMUstate: not a state of this FMU (build %s); the instance "
+              "is unchanged", w->guid);
         return fmi2Error;
     }
+    /* The Python slave restores all or nothing: on an error the instance is as it was. */
     fmi2Status s = finish(w, py.SetFMUstate(w->inner, saved->inner));
-    if (s <= fmi2Warning) w->phase = (Phase)saved->phase;
+    if (s <= fmi2Warning) {
+        w->phase = (Phase)saved->phase;
+        w->time = saved->time;
+    }
     return s;
 }
 
@@ -749,56 +805,96 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
     ENTER(SerializedFMUstateSize);
     NEED(size, "fmi2SerializedFMUstateSize");
-    SavedState *saved = (SavedState *)state;
-    if (!saved || saved->magic != STATE_MAGIC || !saved->inner) {
-        logf_(w, fmi2Error, "fmi2SerializedFMUstateSize: not a (complete) state of this FMU");
+    SavedState *saved = own_state(w, state);
+    if (!saved) {
+        logf_(w, fmi2Error, "fmi2SerializedFMUstateSize: not a state of this FMU");
         return fmi2Error;
     }
     size_t inner_size = 0;
     fmi2Status s = finish(w, py.SerializedFMUstateSize(w->inner, saved->inner, &inner_size));
-    *size = inner_size + HEADER_SIZE;
+    *size = inner_size + sizeof(StateHeader);
     return s;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte data[],
                                  size_t size) {
     ENTER(SerializeFMUstate);
-    SavedState *saved = (SavedState *)state;
-    if (!saved || saved->magic != STATE_MAGIC || !saved->inner || !data ||
-        size < HEADER_SIZE) {
+    SavedState *saved = own_state(w, state);
+    if (!saved || !data || size < sizeof(StateHeader)) {
         logf_(w, fmi2Error, "fmi2SerializeFMUstate: invalid state or buffer");
         return fmi2Error;
     }
-    uint32_t header[2] = {STATE_MAGIC, saved->phase};
-    memcpy(data, header, HEADER_SIZE);
-    return finish(w, py.SerializeFMUstate(w->inner, saved->inner, data + HEADER_SIZE,
-                                          size - HEADER_SIZE));
+    size_t inner_size = 0;
+    fmi2Status s = finish(w, py.SerializedFMUstateSize(w->inner, saved->inner, &inner_size));
+    if (s > fmi2Warning) return s;
+    if (size != inner_size + sizeof(StateHeader)) {
+        logf_(w, fmi2Error, "fmi2SerializeFMUstate: the buffer must have the size "
+              "fmi2SerializedFMUstateSize gave (%zu bytes, got %zu)",
+              inner_size + sizeof(StateHeader), size);
+        return fmi2Error;
+    }
+    StateHeader header;
+    memset(&header, 0, sizeof header);
+    header.magic = STATE_MAGIC;
+    header.format = STATE_FORMAT;
+    header.phase = saved->phase;
+    header.time = saved->time;
+    memcpy(header.guid, w->guid, GUID_SIZE);
+    header.payload_size = inner_size;
+    fmi2Byte *payload = data + sizeof header;
+    s = finish(w, py.SerializeFMUstate(w->inner, saved->inner, payload, inner_size));
+    if (s > fmi2Warning) return s;
+    header.checksum = state_checksum(&header, payload);
+    memcpy(data, &header, sizeof header);
+    return s;
+}
+
+static int one_phase(uint32_t phase) {
+    return phase != 0 && (phase & (phase - 1)) == 0 && (phase & ~(uint32_t)ST_ANY) == 0;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_t size,
                                    fmi2FMUstate *state) {
     ENTER(DeSerializeFMUstate);
     NEED(state, "fmi2DeSerializeFMUstate");
-    uint32_t header[2];
-    if (!data || size < HEADER_SIZE) {
-        logf_(w, fmi2Error, "fmi2DeSerializeFMUstate: buffer too short");
-        return fmi2Error;
+    StateHeader header;
+    const char *problem = NULL;
+    if (!data || size < sizeof header) {
+        problem = "too short to be a state of this FMU";
+    } else {
+        memcpy(&header, data, sizeof header);
+        header.guid[GUID_SIZE - 1] = 0;
+        if (header.magic != STATE_MAGIC) problem = "not a serialized state of this FMU";
+        else if (header.format != STATE_FORMAT) problem = "a state of another format version";
+        else if (strcmp(header.guid, w->guid) != 0)
+            problem = "a state of another build of this FMU (another GUID)";
+        else if (header.payload_size != size - sizeof header)
+            problem = "truncated or padded (its length does not match)";
+        else if (header.checksum != state_checksum(&header, data + sizeof header))
+            problem = "altered (its checksum does not match)";
+        else if (!one_phase(header.phase) || !isfinite(header.time))
+            problem = "inconsistent (state or time)";
     }
-    memcpy(header, data, HEADER_SIZE);
-    if (header[0] != STATE_MAGIC || !(header[1] & ST_ANY)) {
-        logf_(w, fmi2Error, "fmi2DeSerializeFMUstate: not a serialized state of this FMU");
+    if (problem) {
+        logf_(w, fmi2Error, "fmi2DeSerializeFMUstate: the bytes are %s; nothing was restored",
+              problem);
         return fmi2Error;
     }
     SavedState *saved = (SavedState *)calloc(1, sizeof *saved);
     if (!saved) return fmi2Error;
     saved->magic = STATE_MAGIC;
-    saved->phase = header[1];
-    fmi2Status s = finish(w, py.DeSerializeFMUstate(w->inner, data + HEADER_SIZE,
-                                                    size - HEADER_SIZE, &saved->inner));
-    if (s > fmi2Warning) {
+    saved->phase = header.phase;
+    saved->time = header.time;
+    memcpy(saved->guid, w->guid, GUID_SIZE);
+    fmi2Status s = finish(w, py.DeSerializeFMUstate(w->inner, data + sizeof header,
+                                                    (size_t)header.payload_size, &saved->inner));
+    if (s > fmi2Warning || !saved->inner) {
+        if (saved->inner) py.FreeFMUstate(w->inner, &saved->inner);
         free(saved);
-        return s;
+        return s > fmi2Warning ? s : fmi2Error;
     }
+    /* A state of this FMU given in *FMUstate is replaced, as fmi2GetFMUstate does. */
+    if (*state && own_state(w, *state)) fmi2FreeFMUstate(c, state);
     *state = saved;
     return s;
 }
@@ -840,9 +936,18 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
               "communicationStepSize > 0 (got %g, %g)", t, h);
         return fmi2Error;
     }
+    /* The state is at w->time: a step from elsewhere (a master that lost track, or went back
+     * without fmi2SetFMUstate) would integrate the wrong interval. Rounding of t = k h is fine. */
+    if (fabs(t - w->time) > 1e-9 * fmax(1.0, fabs(w->time))) {
+        logf_(w, fmi2Error, "fmi2DoStep: currentCommunicationPoint %.17g differs from this "
+              "FMU's time %.17g (restore a state with fmi2SetFMUstate to go back); nothing was "
+              "done", t, w->time);
+        return fmi2Error;
+    }
     fmi2Status s = finish(w, py.DoStep(w->inner, t, h, no_prior));
-    if (s == fmi2Discard) w->phase = ST_STEP_FAILED;
-    else if (s >= fmi2Error) w->phase = ST_ERROR;
+    if (s <= fmi2Warning) w->time = t + h;
+    else if (s == fmi2Discard) w->phase = ST_STEP_FAILED;
+    else w->phase = ST_ERROR;
     return s;
 }
 
@@ -851,32 +956,48 @@ fmi2Status fmi2CancelStep(fmi2Component c) {
     return fmi2Error;
 }
 
+/* fmi2Get*Status (FMI 2.0 section 4.2.3): fmi2DoStep is synchronous and never returns
+ * fmi2Pending, so fmi2DoStepStatus and fmi2PendingStatus have nothing to report (fmi2Discard);
+ * fmi2LastSuccessfulTime is the end of the last completed step (the FMU's time), and
+ * fmi2Terminated is false: after a discarded step the FMU does not ask to end the simulation
+ * (a master may restore a state and retry). Other kinds do not exist for a type: fmi2Discard. */
+static fmi2Status no_status(Instance *w, const char *function, fmi2StatusKind kind) {
+    logf_(w, fmi2Discard, "%s: no status of kind %d (fmi2DoStep is synchronous; available: "
+          "fmi2GetRealStatus(fmi2LastSuccessfulTime), fmi2GetBooleanStatus(fmi2Terminated))",
+          function, (int)kind);
+    return fmi2Discard;
+}
+
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Status *value) {
     ENTER(GetStatus);
     NEED(value, "fmi2GetStatus");
-    return finish(w, py.GetStatus(w->inner, kind, value));
+    return no_status(w, "fmi2GetStatus", kind);
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value) {
     ENTER(GetRealStatus);
     NEED(value, "fmi2GetRealStatus");
-    return finish(w, py.GetRealStatus(w->inner, kind, value));
+    if (kind != fmi2LastSuccessfulTime) return no_status(w, "fmi2GetRealStatus", kind);
+    *value = w->time;
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Integer *value) {
     ENTER(GetIntegerStatus);
     NEED(value, "fmi2GetIntegerStatus");
-    return finish(w, py.GetIntegerStatus(w->inner, kind, value));
+    return no_status(w, "fmi2GetIntegerStatus", kind);
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Boolean *value) {
     ENTER(GetBooleanStatus);
     NEED(value, "fmi2GetBooleanStatus");
-    return finish(w, py.GetBooleanStatus(w->inner, kind, value));
+    if (kind != fmi2Terminated) return no_status(w, "fmi2GetBooleanStatus", kind);
+    *value = fmi2False;
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind kind, fmi2String *value) {
     ENTER(GetStringStatus);
     NEED(value, "fmi2GetStringStatus");
-    return finish(w, py.GetStringStatus(w->inner, kind, value));
+    return no_status(w, "fmi2GetStringStatus", kind);
 }

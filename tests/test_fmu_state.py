@@ -1,0 +1,139 @@
+"""Serialized FMU states: anything that is not a state of this build is refused with fmi2Error
+(never fmi2Fatal, never a crash) and leaves the instance exactly as it was; a good state
+restores the values, the state machine and the FMU's time, and logs nothing.
+
+The scenario runs in a subprocess (bad bytes used to crash the host): a crash fails the test,
+not the suite. The header layout checked here is the one documented in the native front.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+HEADER = struct.Struct("<IIIId64sQQ")  # magic, format, state, reserved, time, GUID, size, FNV
+LAST_SUCCESSFUL_TIME = 2  # fmi2StatusKind fmi2LastSuccessfulTime
+OUTPUTS = ["q[1]", "q[2]", "qd[1]", "qd[2]", "v_sens[1]", "v_sens[2]", "w_probe"]
+
+
+def fnv1a(data: bytes, value: int = 0xCBF29CE484222325) -> int:
+    for byte in data:
+        value = ((value ^ byte) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
+    return value
+
+
+def envelope(header: tuple, payload: bytes) -> bytes:
+    """A serialized state with a correct length and checksum around ``payload``."""
+    fields = list(header)
+    fields[6], fields[7] = len(payload), 0
+    packed = HEADER.pack(*fields)
+    checksum = fnv1a(payload, fnv1a(packed[:HEADER.size - 8]))
+    return HEADER.pack(*fields[:7], checksum) + payload
+
+
+def scenario(plate: str, other_build: str) -> None:
+    """Every bad state is refused with the instance unchanged; a good one restores exactly."""
+    from cosim.fmi import FmuError, FmuInstance
+
+    h = 1e-3
+    with FmuInstance(plate) as inst, FmuInstance(other_build) as other:
+        inst.initialize(parameters={"pulse_F": 25.0})
+        other.initialize()
+        refs = [inst.vr(n) for n in OUTPUTS]
+        trajectory = []
+        for k in range(10):
+            inst.do_step(k * h, h)
+            trajectory.append(inst.get_reals(refs))
+            if k == 4:
+                saved = inst.serialize_state(inst.get_state())
+        foreign = other.serialize_state(other.get_state())
+        now = inst.get_reals(refs)
+        header = HEADER.unpack(saved[:HEADER.size])
+        payload = saved[HEADER.size:]
+        state = json.loads(payload)
+        assert header[0] == 0x53504C54 and header[4] == pytest.approx(5 * h)
+
+        nan_state = json.loads(payload)
+        nan_state["model"]["x"][0] = math.nan
+        short_state = json.loads(payload)
+        short_state["model"]["x"] = short_state["model"]["x"][:-1]
+        flipped = bytearray(saved)
+        flipped[-10] ^= 0x01
+        bad_bytes = {
+            "truncated": (saved[: len(saved) // 2], "truncated"),
+            "too short": (saved[:20], "too short"),
+            "garbage": (bytes((k * 37 + 11) % 256 for k in range(len(saved))),
+                        "not a serialized state"),
+            "one bit flipped": (bytes(flipped), "checksum"),
+            "padded": (saved + b"  ", "length"),
+            "another build": (foreign, "another build"),
+            "another format": (envelope((header[0], 1, *header[2:]), payload), "format"),
+        }
+        for case, (data, reason) in bad_bytes.items():
+            inst.begin_call()
+            with pytest.raises(FmuError) as err:
+                inst.deserialize_state(data)
+            assert err.value.status == 3, (case, err.value)
+            assert reason in str(err.value), (case, str(err.value))
+            assert inst.get_reals(refs) == now, case
+            assert inst.slave.getRealStatus(LAST_SUCCESSFUL_TIME) == pytest.approx(10 * h)
+
+        # Well-formed envelopes around contents that are not a valid state: refused when set.
+        bad_contents = {
+            "non-finite modal state": (json.dumps(nan_state).encode(), "not finite"),
+            "wrong state length": (json.dumps(short_state).encode(), "finite numbers"),
+            "not JSON": (b"{" + payload[:40], "not a state"),
+            "foreign variables": (json.dumps({**state, "values": {"x": 1.0}}).encode(),
+                                  "not this FMU's"),
+        }
+        for case, (content, reason) in bad_contents.items():
+            restored = inst.deserialize_state(envelope(header, content))
+            with pytest.raises(FmuError) as err:
+                inst.set_state(restored)
+            assert err.value.status == 3 and reason in str(err.value), (case, str(err.value))
+            assert "instance is unchanged" in str(err.value)
+            assert inst.get_reals(refs) == now, case
+            assert inst.slave.getRealStatus(LAST_SUCCESSFUL_TIME) == pytest.approx(10 * h)
+            inst.free_state(restored)
+        inst.do_step(10 * h, h)  # the instance carries on where it was
+
+        # A good state: values, time and the rest of the run exactly as the first time.
+        restored = inst.deserialize_state(saved)
+        inst.begin_call()
+        inst.set_state(restored)
+        assert inst.log[inst._mark:] == [], "a restore logs nothing"
+        assert inst.get_reals(refs) == trajectory[4]
+        assert inst.slave.getRealStatus(LAST_SUCCESSFUL_TIME) == pytest.approx(5 * h)
+        with pytest.raises(FmuError) as err:
+            inst.do_step(11 * h, h)  # the old time is gone with the restore
+        assert err.value.status == 3 and "differs from this FMU's time" in str(err.value)
+        mark = len(inst.log)
+        for k in range(5, 10):
+            inst.do_step(k * h, h)
+            assert inst.get_reals(refs) == trajectory[k]
+        assert inst.log[mark:] == [], "the restored run logs nothing"
+
+
+def test_bad_states_are_refused_and_good_ones_restore_exactly(plate_fmu: Path,
+                                                              tmp_path: Path) -> None:
+    from cosim.build import plate_recipe
+    from cosim.system import structure_for
+    from fmu_runtime.packaging import build_fmu
+
+    three_modes = build_fmu(plate_recipe(structure_for(3, 2)), tmp_path)
+    result = subprocess.run([sys.executable, __file__, str(plate_fmu), str(three_modes)],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-4000:]
+    assert result.stdout.strip().endswith("scenario passed")
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    scenario(sys.argv[1], sys.argv[2])
+    print("scenario passed")
