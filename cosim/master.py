@@ -21,15 +21,16 @@ from __future__ import annotations
 
 import ctypes
 import math
-import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from .fmi import FmuError, FmuInstance
 from .results import Results
+from .sensing import SensorPath
 from .system import (
     CTRL,
     GAUSS_SEIDEL,
@@ -60,7 +61,8 @@ class CoSimulation:
     def __init__(self, plate_fmu: str | Path, controller_fmu: str | Path | None = None,
                  parameters: Sequence[str] = (), f_ext: Callable[[float], float] | None = None,
                  leave_unconnected: Sequence[str] = (), logging_on: bool = False,
-                 skip_foreign_parameters: bool = False) -> None:
+                 skip_foreign_parameters: bool = False,
+                 sensor: SensorPath | None = None) -> None:
         self.plate_path = Path(plate_fmu)
         self.controller_path = Path(controller_fmu) if controller_fmu else None
         self.assignments = [a if isinstance(a, Assignment) else Assignment.parse(a)
@@ -71,6 +73,9 @@ class CoSimulation:
         # For an open-loop reference run with a controlled run's settings: ignore names no FMU
         # of this run has (ctrl.NAME, controller gains) instead of failing.
         self.skip_foreign = skip_foreign_parameters
+        # Measurement delay and sensor noise between plate v_sens and controller v_sens.
+        self.sensor = sensor if sensor is not None and sensor.active else None
+        self._measured: tuple[list[str], np.ndarray] | None = None
         self.instances: dict[str, FmuInstance] = {}
 
     # ---- checks --------------------------------------------------------------------------
@@ -153,8 +158,11 @@ class CoSimulation:
 
     # ---- running ---------------------------------------------------------------------------
     def run(self, stop_time: float, step: float, ordering: str = GAUSS_SEIDEL,
-            start_time: float = 0.0, progress: bool = False) -> Results:
-        """Run from start_time to stop_time with a fixed communication step."""
+            start_time: float = 0.0, progress: bool | None = False) -> Results:
+        """Run from start_time to stop_time with a fixed communication step.
+
+        ``progress``: a progress bar on stderr (True), none (False), or one only when stderr is
+        a terminal (None)."""
         n_steps = step_count(stop_time, step, start_time)
         check_ordering(ordering)
         try:
@@ -178,7 +186,7 @@ class CoSimulation:
             self.instances.clear()
 
     def _loop(self, t0: float, h: float, n_steps: int, ordering: str,
-              progress: bool) -> Results:
+              progress: bool | None) -> Results:
         plate = self.instances[PLATE]
         ctrl = self.instances.get(CTRL)
         recorders = {key: _Recorder(inst, n_steps + 1) for key, inst in self.instances.items()}
@@ -195,8 +203,15 @@ class CoSimulation:
             plate_in = _Inputs(plate, [dst for _, dst in to_plate])
             sens_idx = _selector([rp.real_names.index(src) for src, _ in to_ctrl])
             act_idx = _selector([rc.real_names.index(src) for src, _ in to_plate])
+            if self.sensor is not None:
+                measure = self.sensor.channel(len(to_ctrl))
+                measured = np.zeros((n_steps + 1, len(to_ctrl)))
+                self._measured = ([dst for _, dst in to_ctrl], measured)
         start = time.perf_counter()
-        bar = _Progress(n_steps) if progress else None
+        bar = None if progress is False else tqdm(
+            total=n_steps, unit="step", desc="co-simulation", dynamic_ncols=True,
+            disable=None if progress is None else False)
+        bar_every = max(1, n_steps // 400)
         k = 0
         current: FmuInstance = plate
         try:
@@ -209,15 +224,18 @@ class CoSimulation:
                     force.set(np.array([self.f_ext(float(t))]))  # type: ignore[misc]
                 if ctrl is not None and rc is not None:
                     current = ctrl
-                    if ordering == GAUSS_SEIDEL:
+                    if self._measured is not None:
+                        measured[k] = measure(rp.reals[sens_idx])
+                        ctrl_in.set(measured[k])
+                    else:
                         ctrl_in.set(rp.reals[sens_idx])
+                    if ordering == GAUSS_SEIDEL:
                         rc.step(t, h)
                         rc.sample(k + 1)
                         plate_in.set(rc.reals[act_idx])
                         current = plate
                         rp.step(t, h)
                     else:
-                        ctrl_in.set(rp.reals[sens_idx])
                         plate_in.set(rc.reals[act_idx])
                         rc.step(t, h)
                         current = plate
@@ -227,11 +245,15 @@ class CoSimulation:
                     current = plate
                     rp.step(t, h)
                 rp.sample(k + 1)
-                if bar is not None:
-                    bar.update(k + 1, t + h)
+                if bar is not None and ((k + 1) % bar_every == 0 or k + 1 == n_steps):
+                    bar.set_postfix_str(f"t = {t + h:.4f} s", refresh=False)
+                    bar.update(k + 1 - bar.n)
+            if self._measured is not None:
+                measured[n_steps] = measure(rp.reals[sens_idx])  # what the inputs would read
         except FmuError as exc:
             current = self.instances.get(exc.instance, current)
             results = self._results(times, recorders, k + 1, start, ordering, h)
+            self._add_measured(results, k + 1)
             results.completed = False
             results.error = (f"{current.name} ({current.path.name}) failed at t = {times[k]:.6g} "
                              f"s in {exc.function}: "
@@ -239,13 +261,28 @@ class CoSimulation:
             raise CoSimulationError(results.error, results) from exc
         except KeyboardInterrupt as exc:
             results = self._results(times, recorders, k + 1, start, ordering, h)
+            self._add_measured(results, k + 1)
             results.completed = False
             results.error = f"interrupted at t = {times[k]:.6g} s"
             raise CoSimulationError(results.error, results) from exc
         finally:
             if bar is not None:
                 bar.close()
-        return self._results(times, recorders, n_steps + 1, start, ordering, h)
+        results = self._results(times, recorders, n_steps + 1, start, ordering, h)
+        self._add_measured(results, n_steps + 1)
+        return results
+
+    def _add_measured(self, results: Results, rows: int) -> None:
+        """The controller's inputs as ``ctrl.v_sens[k]`` columns when a sensor path is active."""
+        if self.sensor is None or self._measured is None:
+            return
+        names, data = self._measured
+        for j, name in enumerate(names):
+            results.columns[f"{CTRL}.{name}"] = data[:rows, j].copy()
+            results.units[f"{CTRL}.{name}"] = "V"
+        results.metadata["sensor_noise_V"] = self.sensor.noise_rms
+        results.metadata["sensor_delay_steps"] = self.sensor.delay_steps
+        results.metadata["sensor_seed"] = self.sensor.seed
 
     def _results(self, times: np.ndarray, recorders: dict[str, _Recorder], rows: int,
                  start: float, ordering: str, h: float) -> Results:
@@ -354,28 +391,3 @@ class _Inputs:
         status = self._set(self._component, self._vr, self._n, self._buf)
         if status > 1:
             raise self.inst.call_failed("fmi2SetReal", status)
-
-
-class _Progress:
-    """A one-line progress bar on stderr."""
-
-    def __init__(self, total: int) -> None:
-        self.total = total
-        self.start = self.shown = time.perf_counter()
-
-    def update(self, done: int, t: float) -> None:
-        now = time.perf_counter()
-        if now - self.shown < 0.25 and done != self.total:
-            return  # redraw four times a second
-        self.shown = now
-        frac = done / self.total
-        elapsed = time.perf_counter() - self.start
-        eta = elapsed * (1 - frac) / frac if frac > 0 else 0.0
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r[{bar:<30}] {100 * frac:5.1f} %  t = {t:.4f} s  "
-                         f"elapsed {elapsed:5.1f} s  eta {eta:5.1f} s")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        sys.stderr.write("\n")
-        sys.stderr.flush()

@@ -11,6 +11,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from fmu_plate import PlateModel, PlateParams
 
 
@@ -24,15 +26,45 @@ class Scenario:
     sine_amplitude: float = 0.0  # N, f_ext = F sin(2 pi f t)
     sine_frequency: float = 0.0  # Hz
     settles: bool = True  # a free decay: settling time is meaningful
+    noise_rms: float = 0.0  # N, f_ext = seeded Gaussian white noise held over noise_hold
+    noise_hold: float = 1e-3  # s, the noise's sample time (flat spectrum to ~0.44 / noise_hold)
+    noise_seed: int = 0
 
     def plate_params(self, base: PlateParams | None = None) -> PlateParams:
         return (base or PlateParams()).with_(**self.plate_changes)
 
     def f_ext(self) -> Callable[[float], float] | None:
+        if self.noise_rms > 0.0:
+            return HeldNoise(self.noise_rms, self.noise_hold, self.noise_seed)
         if self.sine_amplitude == 0.0:
             return None
         amplitude, omega = self.sine_amplitude, 2 * math.pi * self.sine_frequency
         return lambda t: amplitude * math.sin(omega * t)
+
+
+class HeldNoise:
+    """Seeded Gaussian white noise of a given RMS, held constant over each ``hold`` interval.
+
+    Sample n is a pure function of (seed, n), drawn in blocks, so the force does not depend on
+    the communication step or on how long a run lasts."""
+
+    BLOCK = 4096
+
+    def __init__(self, rms: float, hold: float, seed: int) -> None:
+        if not (math.isfinite(rms) and rms > 0):
+            raise ValueError(f"noise RMS must be > 0 N (got {rms})")
+        if not (math.isfinite(hold) and hold > 0):
+            raise ValueError(f"noise hold must be > 0 s (got {hold})")
+        self.rms, self.hold, self.seed = rms, hold, seed
+        self._blocks: dict[int, np.ndarray] = {}
+
+    def __call__(self, t: float) -> float:
+        n = max(0, int(math.floor(t / self.hold + 1e-9)))
+        block, i = divmod(n, self.BLOCK)
+        if block not in self._blocks:
+            rng = np.random.default_rng([self.seed, block])
+            self._blocks[block] = self.rms * rng.standard_normal(self.BLOCK)
+        return float(self._blocks[block][i])
 
 
 def _first_frequency(changes: dict[str, Any] | None = None) -> float:
@@ -61,4 +93,20 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in [
              "metrics on the steady state", stop_time=1.0, window_start=0.5,
              plate_changes={"pulse_F": 0.0}, sine_amplitude=1.0,
              sine_frequency=0.98 * _first_frequency(), settles=False),
+    # The disturbance library of controller studies (cosim sweep / cosim score).
+    Scenario("static-load", "10 N step load at the centre from t = 0, held (a vibration "
+             "controller should leave the static deflection alone); metrics over 0.5-1 s",
+             stop_time=1.0, window_start=0.5,
+             plate_changes={"pulse_F": 10.0, "pulse_t0": 0.0, "pulse_T": 1e6}, settles=False),
+    Scenario("slow-load", "10 N sinusoidal force at 5 Hz (quasi-static, 1/21 of the first "
+             "natural frequency) at the centre; metrics over 0.2-1 s", stop_time=1.0,
+             window_start=0.2, plate_changes={"pulse_F": 0.0}, sine_amplitude=10.0,
+             sine_frequency=5.0, settles=False),
+    Scenario("noise", "broadband force at the centre: seeded Gaussian white noise, 1 N RMS, held "
+             "over 1 ms (flat to ~440 Hz, both modes excited); metrics over 0.2-1 s",
+             stop_time=1.0, window_start=0.2, plate_changes={"pulse_F": 0.0}, noise_rms=1.0,
+             noise_hold=1e-3, noise_seed=12, settles=False),
+    Scenario("impulse", "10 N for 1 ms at the centre (0.01 N s impulse), then free decay; "
+             "metrics from the end of the impulse", stop_time=0.5, window_start=1e-3,
+             plate_changes={"pulse_F": 10.0, "pulse_t0": 0.0, "pulse_T": 1e-3}),
 ]}

@@ -161,8 +161,12 @@ def test_an_interrupted_run_keeps_its_results(fmu_dir: Path) -> None:
 
 def test_progress_bar_unless_quiet(fmu_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     cosim(fmu_dir, None).run(0.01, STEP, progress=True)
-    assert "100.0 %" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "co-simulation: 100%" in err and "100/100" in err and "t = 0.0100 s" in err
     cosim(fmu_dir, None).run(0.01, STEP, progress=False)
+    assert capsys.readouterr().err == ""
+    # Automatic (the CLI's default): no bar when stderr is not a terminal, as in a log file.
+    cosim(fmu_dir, None).run(0.01, STEP, progress=None)
     assert capsys.readouterr().err == ""
 
 
