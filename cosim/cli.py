@@ -50,7 +50,7 @@ def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings:
     sim = CoSimulation(plate, controller, [*scenario_assignments(scenario), *settings],
                        f_ext=scenario.f_ext(), leave_unconnected=["f_ext", *leave],
                        skip_foreign_parameters=controller is None)
-    return sim.run(stop_time, step, ordering, progress=not quiet)
+    return sim.run(stop_time, step, ordering, progress=False if quiet else None)
 
 
 def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
@@ -241,6 +241,10 @@ def parser() -> argparse.ArgumentParser:
                               "exits non-zero on any problem.")
     validate.add_argument("--fmus", default=str(DEFAULT_FMUS), help="folder of the FMUs")
     validate.set_defaults(func=cmd_validate)
+
+    from .study_cli import add_study_commands  # sweep, score (cosim.study on dask)
+
+    add_study_commands(sub, common)
     return top
 
 

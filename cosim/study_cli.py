@@ -1,0 +1,137 @@
+"""``cosim sweep`` and ``cosim score``: the command-line face of ``cosim.study``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from .scenarios import SCENARIOS
+from .system import GAUSS_SEIDEL, JACOBI, ConfigurationError
+
+
+def _cluster_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="start a dask LocalCluster of N single-threaded worker processes "
+                        "(default: the number of cores)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="use this running dask scheduler and its workers instead")
+    p.add_argument("--sensor-noise", type=float, default=0.0, metavar="V_RMS",
+                   help="Gaussian white noise on every sensor signal the controller reads, in "
+                        "V RMS, seeded per sample (default 0)")
+    p.add_argument("--delay", type=int, default=0, metavar="STEPS",
+                   help="measurement delay between plate and controller, in communication "
+                        "steps (default 0)")
+
+
+def add_study_commands(sub: argparse._SubParsersAction,
+                       common: Callable[[argparse.ArgumentParser, str], None]) -> None:
+    """Add ``sweep`` and ``score`` to the cosim command line."""
+    from .study import BATTERY_SAMPLES, BATTERY_SEED, BATTERY_VARIATIONS, battery_scenarios
+
+    sweep = sub.add_parser(
+        "sweep", help="controllers x scenarios x parameter samples on dask.distributed",
+        description="Runs the cartesian product of controllers, scenarios and parameter samples "
+        "(plus the open loop of every scenario and sample, the reference of the metrics) on a "
+        "dask cluster. One row per run is appended to OUT/runs.csv as runs finish (and "
+        "OUT/runs.parquet is written at the end if pyarrow is installed); rerunning the same "
+        "command with the same --out resumes. Writes box plots per metric, metrics against "
+        "each varied parameter and OUT/report.html.")
+    sweep.add_argument("--controllers", default="vvec,fbl,bsc,dvf,ppf",
+                       help="comma-separated law names or FMU paths (default: every built-in "
+                            "law)")
+    sweep.add_argument("--scenarios", default="paper",
+                       help="comma-separated scenarios (default paper): "
+                            + ", ".join(SCENARIOS))
+    sweep.add_argument("--vary", action="append", default=[], metavar="NAME=SPREAD",
+                       help="a varied parameter (repeatable): plate.E=10%% is uniform within "
+                            "+-10 %% of the nominal value, plate.zeta[1]=0.002:0.02 uniform in "
+                            "an absolute range; plate.NAME varies the plate only (model "
+                            "uncertainty: the controller keeps its nominal model)")
+    sweep.add_argument("--samples", type=int, default=None, metavar="N",
+                       help="random samples (default 16 with --vary, else 1); with --grid, "
+                            "levels per parameter")
+    sweep.add_argument("--seed", type=int, default=0,
+                       help="seed of the samples and of the sensor noise (default 0)")
+    sweep.add_argument("--grid", action="store_true",
+                       help="full factorial of --samples evenly spaced levels per parameter "
+                            "instead of random samples")
+    sweep.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                       help="fixed parameter, as in cosim run (repeatable)")
+    sweep.add_argument("--stop-time", type=float, default=None,
+                       help="simulated time in s (default: each scenario's)")
+    sweep.add_argument("--step", type=float, default=1e-4,
+                       help="communication step in s (default 1e-4)")
+    sweep.add_argument("--ordering", default=GAUSS_SEIDEL, choices=[GAUSS_SEIDEL, JACOBI])
+    _cluster_options(sweep)
+    common(sweep, "out/sweep")
+    sweep.set_defaults(func=cmd_sweep)
+
+    score = sub.add_parser(
+        "score", help="scorecard of a controller against the built-in baselines",
+        description="Runs a fixed battery, the disturbance library ("
+        + ", ".join(battery_scenarios()) + ") x a seeded Monte Carlo of plant uncertainty ("
+        + ", ".join(BATTERY_VARIATIONS) + f"; {BATTERY_SAMPLES} samples, seed {BATTERY_SEED}), "
+        "for the given controller, every built-in law and the open loop. Writes "
+        "DIR/scorecard.csv (one row per controller and scenario: median, 5th and 95th "
+        "percentile of each metric, failures), DIR/runs.csv and DIR/report.html.")
+    score.add_argument("--controller", required=True, metavar="NAME|PATH",
+                       help="a built-in law or any FMU with inputs v_sens[k] and outputs "
+                            "v_act[k]")
+    score.add_argument("--samples", type=int, default=BATTERY_SAMPLES, metavar="N",
+                       help=f"Monte Carlo samples of the plant (default {BATTERY_SAMPLES})")
+    score.add_argument("--seed", type=int, default=BATTERY_SEED,
+                       help=f"seed of the Monte Carlo (default {BATTERY_SEED})")
+    score.add_argument("--stop-time", type=float, default=None,
+                       help="shorten every scenario to this time in s, for a quick check "
+                            "(default: each scenario's own)")
+    score.add_argument("--step", type=float, default=1e-4,
+                       help="communication step in s (default 1e-4)")
+    _cluster_options(score)
+    common(score, "out/score")
+    score.set_defaults(func=cmd_score)
+
+
+def _progress(args: argparse.Namespace) -> bool | None:
+    return False if args.quiet else None
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .study import SweepSpec, run_sweep, summary_text
+
+    try:
+        samples = args.samples if args.samples is not None else (16 if args.vary else 1)
+        spec = SweepSpec(controllers=args.controllers.split(","),
+                         scenarios=[s.strip() for s in args.scenarios.split(",") if s.strip()],
+                         fixed=args.set, vary=args.vary, samples=samples, seed=args.seed,
+                         grid=args.grid, stop_time=args.stop_time, step=args.step,
+                         ordering=args.ordering, sensor_noise=args.sensor_noise,
+                         delay=args.delay, fmu_dir=Path(args.fmus))
+        result = run_sweep(spec, Path(args.out), workers=args.workers,
+                           scheduler=args.scheduler, progress=_progress(args))
+    except ConfigurationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(summary_text(result.summary()))
+    print(f"{result.computed} runs computed, {result.skipped} already done, "
+          f"{result.failed} failed; results and report.html in {result.out}")
+    return 0
+
+
+def cmd_score(args: argparse.Namespace) -> int:
+    from .study import score, summary_text
+
+    try:
+        card, result = score(args.controller, Path(args.out), samples=args.samples,
+                             seed=args.seed, stop_time=args.stop_time, step=args.step,
+                             sensor_noise=args.sensor_noise, delay=args.delay,
+                             fmu_dir=Path(args.fmus), workers=args.workers,
+                             scheduler=args.scheduler, progress=_progress(args))
+    except ConfigurationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(summary_text(card))
+    print(f"{result.computed} runs computed, {result.skipped} already done, "
+          f"{result.failed} failed; scorecard.csv and report.html in {result.out}")
+    return 0

@@ -1,0 +1,428 @@
+"""Controller studies on dask.distributed: sweeps, resume, failures, worker loss, scorecard.
+
+The clusters are real: a LocalCluster of worker processes, and a scheduler and workers started
+here as subprocesses (``dask scheduler``, ``dask worker``) on localhost and stopped after."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cosim.cli import main as cli
+from cosim.master import CoSimulation
+from cosim.results import run_metrics, scenario_assignments
+from cosim.scenarios import SCENARIOS
+from cosim.study import (
+    METRICS,
+    OPEN_LOOP,
+    SweepSpec,
+    Variation,
+    battery_scenarios,
+    load_runs,
+    plan,
+    run_sweep,
+    study_metrics,
+    unit_samples,
+)
+from cosim.system import ConfigurationError
+
+BIN = Path(sys.executable).parent
+WORKER_ENV = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+              "MKL_NUM_THREADS": "1"}
+
+
+# ---- the study definition (no cluster) ------------------------------------------------------
+def test_variations_parse_and_say_what_is_wrong() -> None:
+    rel = Variation.parse("plate.E=10%")
+    assert rel.bounds(200e9) == pytest.approx((180e9, 220e9))
+    assert rel.value(200e9, 0.25) == pytest.approx(190e9)
+    absolute = Variation.parse("plate.zeta[1]=0.002:0.02")
+    assert absolute.bounds(0.005) == (0.002, 0.02) and absolute.value(0.005, 1.0) == 0.02
+    for text, message in [("plate.E", "must look like NAME=10% or NAME=LOW:HIGH"),
+                          ("plate.E=150%", r"relative spread must be in \(0 %, 100 %\)"),
+                          ("plate.E=0%", r"relative spread must be in \(0 %, 100 %\)"),
+                          ("plate.E=3:1", "finite LOW < HIGH"),
+                          ("plate.E=wide", "SPREAD must be a percentage")]:
+        with pytest.raises(ConfigurationError, match=message):
+            Variation.parse(text)
+    with pytest.raises(ConfigurationError, match="the nominal value is 0"):
+        Variation.parse("plate.pulse_t0=10%").bounds(0.0)
+
+
+def test_samples_are_seeded_and_the_grid_is_a_full_factorial() -> None:
+    first = unit_samples(3, 5, seed=11)
+    assert first.shape == (5, 3) and np.all((first >= 0) & (first < 1))
+    assert np.array_equal(first, np.random.default_rng(11).random((5, 3)))
+    assert not np.array_equal(first, unit_samples(3, 5, seed=12))
+    grid = unit_samples(2, 3, seed=0, grid=True)
+    assert grid.shape == (9, 2)
+    assert {tuple(row) for row in grid} == {(a, b) for a in (0, 0.5, 1) for b in (0, 0.5, 1)}
+    with pytest.raises(ConfigurationError, match="--samples must be >= 1"):
+        unit_samples(1, 0, seed=0)
+
+
+def test_the_plan_keys_runs_by_what_defines_them(fmu_dir: Path) -> None:
+    spec = SweepSpec(controllers=["dvf", "ppf"], scenarios=["impulse", "sine"],
+                     vary=["plate.E=10%", "ctrl.G_v=100:200"], samples=3, seed=5,
+                     stop_time=0.05, fmu_dir=fmu_dir)
+    runs, blobs = plan(spec)
+    assert len(runs) == 2 * 3 * 3 and len({r.key for r in runs}) == len(runs)
+    assert len(blobs) == 3  # the plate and two controllers, by content hash
+    u = np.random.default_rng(5).random((3, 2))
+    dvf = [r for r in runs if r.controller == "dvf" and r.scenario == "impulse"]
+    assert [r.values["plate.E"] for r in dvf] == pytest.approx(210e9 * (0.9 + 0.2 * u[:, 0]))
+    assert [r.values["ctrl.G_v"] for r in dvf] == pytest.approx(100 + 100 * u[:, 1])
+    assert f"plate.E={dvf[1].values['plate.E']!r}" in dvf[1].assignments
+    open_loop = [r for r in runs if r.controller == OPEN_LOOP]
+    assert all(math.isnan(r.values["ctrl.G_v"]) for r in open_loop)  # no controller to vary
+    assert {r.reference_key for r in dvf} <= {r.key for r in open_loop}
+    # The same definition gives the same keys; any change of it gives new ones.
+    assert [r.key for r in plan(spec)[0]] == [r.key for r in runs]
+    spec.step = 5e-5
+    assert not {r.key for r in plan(spec)[0]} & {r.key for r in runs}
+    with pytest.raises(ConfigurationError, match="unknown"):
+        SweepSpec(controllers=["dvf"], scenarios=["bogus"])
+    with pytest.raises(ConfigurationError, match="only Real parameters can be varied"):
+        plan(SweepSpec(controllers=["dvf"], vary=["plate.inplane=0:1"], fmu_dir=fmu_dir))
+
+
+def test_row_metrics_equal_the_run_metrics(fmu_dir: Path) -> None:
+    scenario = SCENARIOS["impulse"]
+    settings = scenario_assignments(scenario)
+
+    def run(ctrl: str | None):  # noqa: ANN202
+        return CoSimulation(fmu_dir / "Plate.fmu", fmu_dir / ctrl if ctrl else None, settings,
+                            leave_unconnected=["f_ext"],
+                            skip_foreign_parameters=ctrl is None).run(0.1, 1e-4)
+
+    open_loop, controlled = run(None), run("ControllerDVF.fmu")
+    reference = {"status": "ok", **study_metrics(open_loop, None, scenario)}
+    got = study_metrics(controlled, reference, scenario)
+    expected = run_metrics(controlled, open_loop, scenario)
+    assert got["attenuation_db"] == expected["attenuation_dB"] < -5
+    assert got["settling_s"] == expected["settling_time_s"]
+    assert got["peak_v"] == expected["peak_voltage_V"] > 0
+    assert got["rms_v"] == expected["rms_voltage_V"]
+    assert reference["attenuation_db"] == 0.0
+    assert reference["settling_s"] == expected["open_loop_settling_time_s"]
+
+
+def test_the_disturbance_library() -> None:
+    assert {"static-load", "slow-load", "sine", "noise", "impulse", "amplitude-0.5",
+            "amplitude-1"} <= set(battery_scenarios())
+    noise = SCENARIOS["noise"].f_ext()
+    samples = np.array([noise(k * 1e-3) for k in range(20000)])
+    assert np.sqrt(np.mean(samples**2)) == pytest.approx(1.0, rel=0.03)
+    assert noise(0.0123) == noise(0.0125) != noise(0.0131)  # held over 1 ms
+    assert SCENARIOS["noise"].f_ext()(3.7) == noise(3.7)  # seeded: the same force every run
+    spectrum = np.abs(np.fft.rfft(samples)) ** 2
+    frequencies = np.fft.rfftfreq(samples.size, 1e-3)
+    low = spectrum[(frequencies > 50) & (frequencies < 150)].mean()
+    high = spectrum[(frequencies > 200) & (frequencies < 300)].mean()
+    assert 0.8 < high / low < 1.25  # flat across both modes (white)
+
+
+# ---- clusters ---------------------------------------------------------------------------------
+def _stop(processes: list[subprocess.Popen]) -> None:
+    for p in reversed(processes):
+        if p.poll() is None:
+            p.terminate()
+    for p in reversed(processes):
+        try:
+            p.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def _start_cluster(folder: Path, n_workers: int) -> tuple[str, list[subprocess.Popen]]:
+    """``dask scheduler`` and ``dask worker`` processes on localhost; (address, processes)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    scheduler_file = folder / "scheduler.json"
+    log = (folder / "cluster.log").open("w")
+    processes = [subprocess.Popen(
+        [str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
+         "--no-dashboard", "--scheduler-file", str(scheduler_file)],
+        stdout=log, stderr=subprocess.STDOUT, env=WORKER_ENV)]
+    try:
+        deadline = time.monotonic() + 60
+        while not scheduler_file.exists() or not scheduler_file.read_text().strip():
+            assert time.monotonic() < deadline, "the scheduler did not start"
+            time.sleep(0.1)
+        time.sleep(0.2)
+        address = json.loads(scheduler_file.read_text())["address"]
+        for k in range(n_workers):
+            processes.append(subprocess.Popen(
+                [str(BIN / "dask"), "worker", address, "--nthreads", "1", "--no-nanny",
+                 "--no-dashboard", "--name", f"w{k}", "--local-directory",
+                 str(folder / f"w{k}")], stdout=log, stderr=subprocess.STDOUT, env=WORKER_ENV))
+        from distributed import Client
+
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(n_workers, timeout=90)
+    except BaseException:
+        _stop(processes)
+        raise
+    return address, processes
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """A scheduler and two workers started as subprocesses; yields the scheduler address."""
+    address, processes = _start_cluster(tmp_path_factory.mktemp("cluster"), 2)
+    yield address
+    _stop(processes)
+
+
+def _rows(frame: pd.DataFrame) -> list[dict]:
+    """Rows without the wall time, sorted by key, for row-for-row comparisons."""
+    return frame.drop(columns=["wall_s"]).sort_values("key").to_dict("records")
+
+
+def _equal_rows(a: list[dict], b: list[dict]) -> bool:
+    if len(a) != len(b):
+        return False
+    for x, y in zip(a, b, strict=True):
+        for name in x:
+            u, v = x[name], y[name]
+            same = (isinstance(u, float) and isinstance(v, float) and math.isnan(u)
+                    and math.isnan(v)) or u == v
+            if not same:
+                return False
+    return True
+
+
+SWEEP = ["--controllers", "dvf,ppf", "--scenarios", "impulse,sine", "--vary", "plate.E=10%",
+         "--vary", "plate.zeta[1]=0.002:0.02", "--samples", "2", "--seed", "3",
+         "--stop-time", "0.05", "--quiet"]
+
+
+@pytest.mark.slow
+def test_a_sweep_on_a_local_cluster_equals_the_same_sweep_on_a_separate_cluster(
+        fmu_dir: Path, tmp_path: Path, cluster: str,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    local, remote = tmp_path / "local", tmp_path / "remote"
+    assert cli(["sweep", *SWEEP, "--fmus", str(fmu_dir), "--out", str(local),
+                "--workers", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert "12 runs computed, 0 already done, 0 failed" in printed and "impulse" in printed
+    assert cli(["sweep", *SWEEP, "--fmus", str(fmu_dir), "--out", str(remote),
+                "--scheduler", cluster]) == 0
+    a, b = load_runs(local), load_runs(remote)
+    assert len(a) == 12 and (a["status"] == "ok").all()
+    assert _equal_rows(_rows(a), _rows(b))
+    # One row per run: 2 controllers and the open loop x 2 scenarios x 2 samples.
+    assert set(a.groupby(["controller", "scenario", "sample"]).size()) == {1}
+    u = np.random.default_rng(3).random((2, 2))
+    ol = a[(a["controller"] == OPEN_LOOP) & (a["scenario"] == "impulse")].sort_values("sample")
+    assert ol["plate.E"].tolist() == pytest.approx(210e9 * (0.9 + 0.2 * u[:, 0]))
+    assert ol["plate.zeta[1]"].tolist() == pytest.approx(0.002 + 0.018 * u[:, 1])
+    assert ol["rms_q_m"].iloc[0] != ol["rms_q_m"].iloc[1]  # the samples are different plates
+    controlled = a[a["controller"] != OPEN_LOOP]
+    assert (controlled["attenuation_db"] < -3).all() and (controlled["peak_v"] > 0).all()
+    assert controlled[controlled["scenario"] == "impulse"]["settling_s"].notna().all()
+    assert controlled[controlled["scenario"] == "sine"]["settling_s"].isna().all()
+    for name in ("box_attenuation_db.png", "box_peak_v.png", "vs_plate.E.png",
+                 "vs_plate.zeta_1.png"):
+        assert (local / name).stat().st_size > 1000, name
+    page = (local / "report.html").read_text()
+    assert page.count("<img") >= 5 and "data:image/png;base64," in page and "dvf" in page
+    parquet = pd.read_parquet(local / "runs.parquet")
+    assert _equal_rows(_rows(parquet), _rows(a))
+    # Rerunning the same command computes nothing.
+    assert cli(["sweep", *SWEEP, "--fmus", str(fmu_dir), "--out", str(remote),
+                "--scheduler", cluster]) == 0
+    assert "0 runs computed, 12 already done" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_an_interrupted_sweep_resumes_without_recomputing_finished_runs(
+        fmu_dir: Path, tmp_path: Path, cluster: str) -> None:
+    out = tmp_path / "sweep"
+    args = ["--controllers", "dvf,vvec", "--scenarios", "impulse", "--vary", "plate.h=5%",
+            "--samples", "8", "--stop-time", "0.1", "--quiet", "--fmus", str(fmu_dir)]
+    client = subprocess.Popen([str(BIN / "cosim"), "sweep", *args, "--out", str(out),
+                               "--scheduler", cluster], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    csv = out / "runs.csv"
+    try:
+        deadline = time.monotonic() + 120
+        while not csv.exists() or len(csv.read_text().splitlines()) < 1 + 4:
+            assert client.poll() is None, "the sweep ended before it could be interrupted"
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        client.send_signal(signal.SIGKILL)  # the client dies mid-sweep
+    finally:
+        client.wait(timeout=30)
+    before = load_runs(out)
+    assert 4 <= len(before) < 24
+    spec = SweepSpec(controllers=["dvf", "vvec"], scenarios=["impulse"], vary=["plate.h=5%"],
+                     samples=8, stop_time=0.1, fmu_dir=fmu_dir)
+    result = run_sweep(spec, out, scheduler=cluster, progress=False)
+    assert result.skipped == len(before) and result.computed == 24 - len(before)
+    after = load_runs(out)
+    lines = csv.read_text().splitlines()
+    assert len(lines) == 1 + 24 and len(after) == 24, "no run lost or written twice"
+    assert set(after["key"]) == {r.key for r in plan(spec)[0]}
+    kept = after.set_index("key").loc[before["key"]]
+    assert kept["wall_s"].tolist() == before["wall_s"].tolist()  # finished runs not redone
+    assert (after["status"] == "ok").all()
+
+
+@pytest.mark.slow
+def test_a_failing_run_is_a_row(fmu_dir: Path, tmp_path: Path, cluster: str) -> None:
+    spec = SweepSpec(controllers=["dvf", str(fmu_dir / "Plate.fmu")], scenarios=["paper"],
+                     fixed=["plate.pulse_t0=0.005"], vary=["plate.pulse_F=1:2e9"], samples=2,
+                     grid=True, stop_time=0.02, step=1e-3, fmu_dir=fmu_dir)
+    result = run_sweep(spec, tmp_path, scheduler=cluster, progress=False)
+    runs = result.runs.set_index(["controller", "sample"])
+    assert len(runs) == 6 and result.failed == 4
+    assert runs.loc[("dvf", 0), "status"] == "ok" and runs.loc[(OPEN_LOOP, 0), "status"] == "ok"
+    for who in (OPEN_LOOP, "dvf"):  # 2e9 N blows the plate up
+        assert runs.loc[(who, 1), "status"] == "failed"
+        assert "blow-up" in runs.loc[(who, 1), "error"]
+        assert "failed at t = 0.005" in runs.loc[(who, 1), "error"]
+    for sample in (0, 1):  # a plate FMU is no controller: refused before it runs
+        assert "ConfigurationError" in runs.loc[("Plate", sample), "error"]
+        assert "v_sens inputs" in runs.loc[("Plate", sample), "error"]
+        assert all(math.isnan(runs.loc[("Plate", sample), m]) for m in METRICS)
+    page = (tmp_path / "report.html").read_text()
+    assert "blow-up" in page  # the failures table
+
+
+@pytest.mark.slow
+def test_a_killed_worker_loses_no_run(fmu_dir: Path, tmp_path: Path) -> None:
+    from distributed import Client
+
+    address, processes = _start_cluster(tmp_path / "cluster", 2)
+    try:
+        spec = SweepSpec(controllers=["vvec", "dvf"], scenarios=["impulse"],
+                         vary=["plate.E=10%"], samples=6, stop_time=0.15, fmu_dir=fmu_dir)
+        out = tmp_path / "sweep"
+        outcome: dict = {}
+        sweep = threading.Thread(target=lambda: outcome.update(
+            result=run_sweep(spec, out, scheduler=address, progress=False)))
+        sweep.start()
+        killed = None
+        with Client(address, timeout=30) as observer:
+            deadline = time.monotonic() + 120
+            while killed is None:
+                assert time.monotonic() < deadline and sweep.is_alive()
+                csv = out / "runs.csv"
+                done = len(csv.read_text().splitlines()) - 1 if csv.exists() else 0
+                busy = [w for w, tasks in observer.processing().items()
+                        if any(str(t).startswith("run-") for t in tasks)]
+                if done >= 2 and busy:
+                    pids = observer.run(os.getpid)  # {worker address: pid}
+                    ours = {p.pid for p in processes[1:]}
+                    victim = pids[busy[0]]
+                    assert victim in ours
+                    os.kill(victim, signal.SIGKILL)  # the worker dies with a run in flight
+                    killed = victim
+                time.sleep(0.02)
+        sweep.join(timeout=300)
+        assert not sweep.is_alive()
+        runs = load_runs(out)
+        assert outcome["result"].computed == 18 and outcome["result"].failed == 0
+        assert len((out / "runs.csv").read_text().splitlines()) == 1 + 18
+        assert sorted(runs["key"]) == sorted(r.key for r in plan(spec)[0])
+        assert (runs["status"] == "ok").all()
+        assert next(p for p in processes if p.pid == killed).wait(timeout=10) != 0
+    finally:
+        _stop(processes)
+
+
+# ---- the scorecard ------------------------------------------------------------------------------
+THIRD_PARTY_DAMPER = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+
+
+class ThirdPartyRateDamper(Fmi2Slave):
+    """Written without this project's code: v_act = gain * d(v_sens)/dt on each patch pair."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.gain = 1.0
+        self.v_sens = [0.0, 0.0]
+        self.previous = None
+        self.v_act = [0.0, 0.0]
+        self.register_variable(Real("gain", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.tunable))
+        for k in range(2):
+            self.register_variable(Real(f"v_sens[{k + 1}]", causality=Fmi2Causality.input,
+                                        variability=Fmi2Variability.continuous,
+                                        getter=lambda k=k: self.v_sens[k],
+                                        setter=lambda v, k=k: self.v_sens.__setitem__(k, v)))
+            self.register_variable(Real(f"v_act[{k + 1}]", causality=Fmi2Causality.output,
+                                        variability=Fmi2Variability.continuous,
+                                        getter=lambda k=k: self.v_act[k]))
+
+    def do_step(self, t, h):
+        previous = self.previous or list(self.v_sens)
+        self.v_act = [self.gain * (v - p) / h for v, p in zip(self.v_sens, previous)]
+        self.previous = list(self.v_sens)
+        return True
+'''
+
+
+@pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
+def test_score_a_controller_fmu_from_another_tool(fmu_dir: Path, tmp_path: Path,
+                                                  cluster: str) -> None:
+    from pythonfmu.builder import FmuBuilder
+
+    script = tmp_path / "third_party_rate_damper.py"
+    script.write_text(THIRD_PARTY_DAMPER)
+    fmu = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    out = tmp_path / "score"
+    assert cli(["score", "--controller", str(fmu), "--fmus", str(fmu_dir), "--out", str(out),
+                "--samples", "2", "--stop-time", "0.03", "--scheduler", cluster,
+                "--quiet"]) == 0
+    card = pd.read_csv(out / "scorecard.csv")
+    label = fmu.stem
+    scenarios = battery_scenarios()
+    expected = {(c, s) for c in [OPEN_LOOP, label, "vvec", "fbl", "bsc", "dvf", "ppf"]
+                for s in scenarios}
+    assert set(zip(card["controller"], card["scenario"], strict=True)) == expected
+    assert (card["runs"] == 2).all() and (card["failed"] == 0).all()
+    for column in ("attenuation_db_median", "attenuation_db_p05", "attenuation_db_p95",
+                   "peak_v_median", "rms_v_p95", "settling_s_median"):
+        assert column in card
+    mine = card[card["controller"] == label].set_index("scenario")
+    assert (mine["peak_v_median"] > 0).all()  # it acted on the plate
+    assert (mine["attenuation_db_median"] < 0).all()  # and damped it
+    assert (mine["attenuation_db_p05"] <= mine["attenuation_db_median"]).all()
+    assert (mine["attenuation_db_median"] <= mine["attenuation_db_p95"]).all()
+    runs = load_runs(out)
+    assert len(runs) == len(expected) * 2
+    assert {"plate.E", "plate.h", "plate.d31", "plate.zeta[1]", "plate.patch_x[1]"} <= set(runs)
+    assert (out / "report.html").read_text().count("<img") >= 4
+
+
+def test_study_commands_have_help() -> None:
+    for command in ("sweep", "score"):
+        result = subprocess.run([sys.executable, "-m", "cosim", command, "--help"],
+                                capture_output=True, text=True, timeout=60)
+        assert result.returncode == 0 and "--scheduler" in result.stdout, command
+        assert "--workers" in result.stdout and "--sensor-noise" in result.stdout
+
+
+def test_sweep_refuses_bad_options(fmu_dir: Path, tmp_path: Path,
+                                   capsys: pytest.CaptureFixture[str]) -> None:
+    for args, message in [(["--vary", "plate.E=200%"], "relative spread must be in"),
+                          (["--scenarios", "nowhere"], "unknown ['nowhere']"),
+                          (["--delay", "-1"], "measurement delay must be a whole number"),
+                          (["--controllers", "lqr"], "not one of")]:
+        assert cli(["sweep", "--fmus", str(fmu_dir), "--out", str(tmp_path), *args]) == 2
+        assert message in capsys.readouterr().err, args
