@@ -593,7 +593,7 @@ def _submit_and_collect(client: Any, todo: list[RunSpec], blobs: dict[str, bytes
                         done: dict[str, dict], writer: RowWriter, total: int,
                         progress: bool | None) -> tuple[int, int]:
     from distributed import as_completed
-    from tqdm import tqdm
+    from tqdm.auto import tqdm  # a widget in notebooks, a text bar in terminals
 
     payloads = {digest: client.submit(_fmu_payload, data, key=f"fmu-{digest}", pure=False)
                 for digest, data in blobs.items()}

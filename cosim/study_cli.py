@@ -51,7 +51,7 @@ def add_study_commands(sub: argparse._SubParsersAction,
                             "uncertainty: the controller keeps its nominal model)")
     sweep.add_argument("--samples", type=int, default=None, metavar="N",
                        help="random samples (default 16 with --vary, else 1); with --grid, "
-                            "levels per parameter")
+                            "levels per parameter (default 3)")
     sweep.add_argument("--seed", type=int, default=0,
                        help="seed of the samples and of the sensor noise (default 0)")
     sweep.add_argument("--grid", action="store_true",
@@ -101,7 +101,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .study import SweepSpec, run_sweep, summary_text
 
     try:
-        samples = args.samples if args.samples is not None else (16 if args.vary else 1)
+        samples = args.samples if args.samples is not None else \
+            (1 if not args.vary else 3 if args.grid else 16)
         spec = SweepSpec(controllers=args.controllers.split(","),
                          scenarios=[s.strip() for s in args.scenarios.split(",") if s.strip()],
                          fixed=args.set, vary=args.vary, samples=samples, seed=args.seed,
