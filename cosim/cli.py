@@ -231,6 +231,10 @@ def parser() -> argparse.ArgumentParser:
     sim_options(export)
     export.set_defaults(func=cmd_export)
 
+    from .frf_command import add_parser as add_frf_parser
+
+    add_frf_parser(sub, common)
+
     build = sub.add_parser("build", help="build every FMU (same as build_fmus.py)",
                            description="Builds and validates the project's FMUs.")
     add_build_arguments(build)

@@ -23,7 +23,7 @@ import ctypes
 import math
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -60,7 +60,8 @@ class CoSimulation:
     def __init__(self, plate_fmu: str | Path, controller_fmu: str | Path | None = None,
                  parameters: Sequence[str] = (), f_ext: Callable[[float], float] | None = None,
                  leave_unconnected: Sequence[str] = (), logging_on: bool = False,
-                 skip_foreign_parameters: bool = False) -> None:
+                 skip_foreign_parameters: bool = False,
+                 input_signals: Mapping[str, Callable[[float], float]] | None = None) -> None:
         self.plate_path = Path(plate_fmu)
         self.controller_path = Path(controller_fmu) if controller_fmu else None
         self.assignments = [a if isinstance(a, Assignment) else Assignment.parse(a)
@@ -71,6 +72,9 @@ class CoSimulation:
         # For an open-loop reference run with a controlled run's settings: ignore names no FMU
         # of this run has (ctrl.NAME, controller gains) instead of failing.
         self.skip_foreign = skip_foreign_parameters
+        # Further plate inputs driven by time functions, e.g. v_act[k] of an open loop for a
+        # frequency response; an input the controller drives cannot be one of them.
+        self.signals = dict(input_signals or {})
         self.instances: dict[str, FmuInstance] = {}
 
     # ---- checks --------------------------------------------------------------------------
@@ -129,7 +133,17 @@ class CoSimulation:
                 if name not in c_sens and name not in self.leave:
                     problems.append(f"input {CTRL}.{name} is not connected; connect it or "
                                     f"leave it at its start value explicitly (--leave {name})")
+        for name in self.signals:
+            if name not in plate_in:
+                problems.append(f"input signal {name!r}: {self.plate_path.name} has no input "
+                                "of that name")
+            elif name in connected_plate:
+                problems.append(f"input signal {name!r}: the controller drives this input")
+            elif name == "f_ext" and self.f_ext is not None:
+                problems.append("input signal 'f_ext' is given twice (f_ext and input_signals)")
         for name in plate_in:
+            if name in self.signals:
+                continue
             if name in connected_plate or name in self.leave:
                 continue
             if name == "f_ext" and self.f_ext is not None:
@@ -186,7 +200,9 @@ class CoSimulation:
         rc = recorders.get(CTRL)
         times = t0 + h * np.arange(n_steps + 1)
         # Connections as index maps into the output buffers.
-        force = _Inputs(plate, ["f_ext"]) if self.f_ext is not None else None
+        driven = ({"f_ext": self.f_ext} if self.f_ext is not None else {}) | self.signals
+        force = _Inputs(plate, list(driven)) if driven else None
+        signals = list(driven.values())
         if ctrl is not None and rc is not None:
             links = connections(_causalities(plate), _causalities(ctrl))
             to_ctrl = [(src, dst) for a, src, _, dst in links if a == PLATE]
@@ -206,7 +222,7 @@ class CoSimulation:
             for k in range(n_steps):
                 t = times[k]
                 if force is not None:
-                    force.set(np.array([self.f_ext(float(t))]))  # type: ignore[misc]
+                    force.set(np.array([f(float(t)) for f in signals]))
                 if ctrl is not None and rc is not None:
                     current = ctrl
                     if ordering == GAUSS_SEIDEL:

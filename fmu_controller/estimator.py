@@ -105,6 +105,13 @@ class ModalEstimator:
             self._phi_block[3 * i: 3 * i + 3, 3 * i: 3 * i + 3] = self._phi[i]
             self._gamma_block[3 * i: 3 * i + 3, i] = self._gamma[i]
 
+    def discrete_model(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per mode (Phi (N, 3, 3), Gamma (N, 3), L (N, 3)) of the estimator at step ``dt``:
+        corrected c = p + L (q_m - p_0), predicted p+ = Phi c + Gamma u (u the modal force)."""
+        if dt != self._dt:
+            self._discretize(dt)
+        return self._phi.copy(), self._gamma.copy(), self._gain.copy()
+
     def correct(self, v_sens: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Estimate (q, q') at the current sample from the sensor voltages."""
         if dt != self._dt:

@@ -41,6 +41,13 @@ Drift protection of the weights (``drift``): 1 = projection (default): each W^_e
 kept in the ball |w| <= w_max (N), each M^ weight vector in |w| <= m_max (kg); 2 = sigma
 modification, W' -= sigma_leak Q (W - W(0)) (eta^ leaks to 0, M^ to its start); 0 = none.
 
+Linear models (``linear_law``, used by ``cosim.frf`` for frequency responses and margins): per
+step, u_k = C z_k + D e_k and z_{k+1} = A z_k + B e_k with e = [q^; q^']. Exact for DVF and PPF;
+for the FAT laws the linear equivalent at small amplitude: the robust term inside its boundary
+layer (kappa / Phi on s), M^ at its start value (the M^ update is quadratic in the state), and
+the eta^ update as the basis's resonator bank (``ChebyshevBasis.harmonics``): the explicit
+Euler update makes eta^_k = -Q_eta h sum_{j<k} K((k - j) h) y_j, y the law's driver.
+
 Baselines: DVF u = -G_v q^' (G_v = 300 N s/m: the same damping as K_ds); PPF per mode,
 xi'' + 2 zeta_f w_i xi' + w_i^2 xi = w_i^2 q^, u_i = g k_i xi (k_i the nominal modal stiffness,
 w_i its frequency), stable for 0 < g < 1 (default g = 0.5, zeta_f = 0.3), the filter integrated
@@ -54,7 +61,7 @@ from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
 
 import numpy as np
-from scipy.linalg import expm, solve_continuous_lyapunov
+from scipy.linalg import block_diag, expm, solve_continuous_lyapunov
 
 from fmu_plate import PlateModel, PlateParams
 
@@ -212,6 +219,59 @@ class PpfGains(CommonGains):
             raise ValueError(f"parameter 'zeta_f' must be in (0, 1) (got {self.zeta_f!r})")
 
 
+@dataclass(frozen=True)
+class LinearLaw:
+    """A law as a discrete linear system per communication step: u_k = C z_k + D e_k,
+    z_{k+1} = A z_k + B e_k, with e = [q^; q^'] (2N) and u the desired modal force (N).
+
+    ``exact`` is False for the linear equivalent of an adaptive law (see the module
+    docstring)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    exact: bool = True
+
+    @staticmethod
+    def static(gain_matrix: np.ndarray) -> LinearLaw:
+        """A memoryless law u = D e."""
+        n2 = gain_matrix.shape[1]
+        return LinearLaw(np.zeros((0, 0)), np.zeros((0, n2)),
+                         np.zeros((gain_matrix.shape[0], 0)), gain_matrix)
+
+
+def resonator_bank(driver: np.ndarray, feedback: np.ndarray, q_eta: float,
+                   basis: ChebyshevBasis, h: float) -> LinearLaw:
+    """u = feedback e + eta^ with the LTI part of eta^_k = -Q_eta h sum_{j<k} K(t_k - t_j)
+    y_j, y = driver e (N x 2N, mode i adapts on y_i): per mode and harmonic a state
+    r_{k+1} = a (r_k + y_k), a = exp(j omega_m h), in real form (two states, one for m = 0)."""
+    n = driver.shape[0]
+    omega, weights = basis.harmonics(h)
+    blocks_a, rows_b, cols_c = [], [], []
+    for i in range(n):
+        for w_m, c_m in zip(omega, weights, strict=True):
+            theta = w_m * h
+            if w_m == 0.0:
+                a = np.array([[1.0]])
+                b = np.array([1.0])
+                c = np.array([c_m])
+            else:
+                a = np.array([[math.cos(theta), -math.sin(theta)],
+                              [math.sin(theta), math.cos(theta)]])
+                b = a[:, 0]
+                c = np.array([c_m, 0.0])
+            blocks_a.append(a)
+            rows_b.append(np.outer(b, driver[i]))
+            col = np.zeros((n, len(c)))
+            col[i] = -q_eta * h * c
+            cols_c.append(col)
+    a_all = block_diag(*blocks_a) if blocks_a else np.zeros((0, 0))
+    b_all = np.vstack(rows_b) if rows_b else np.zeros((0, 2 * n))
+    c_all = np.hstack(cols_c) if cols_c else np.zeros((n, 0))
+    return LinearLaw(a_all, b_all, c_all, feedback, exact=q_eta == 0.0)
+
+
 def gain_names(gains_type: type) -> list[str]:
     """The gain (field) names of a gains dataclass, in declaration order."""
     return [f.name for f in fields(gains_type)]
@@ -270,6 +330,10 @@ class ModalController:
 
     def adapt(self, t: float, h: float) -> None:
         """Advance the law's internal state over [t, t + h] (after ``command``)."""
+
+    def linear_law(self, h: float) -> LinearLaw | None:
+        """The law as a discrete linear system at step h (None: no linear model)."""
+        return None
 
     def law_state(self) -> dict[str, Any]:
         return {}
@@ -423,6 +487,16 @@ class VvecController(FatController):
         self._phi, self._driver, self._regressor = phi, s, r_dot
         return m_hat @ r_dot + eta_hat - g.K_ds * s - g.kappa * sat(s / g.Phi)
 
+    def linear_law(self, h: float) -> LinearLaw:
+        g = self.gains
+        assert isinstance(g, VvecGains)
+        eye = np.eye(self.n_modes)
+        surface = np.hstack([g.Lambda * eye, eye])  # s = q' + Lambda q
+        m0 = self.initial_mass_ratio * np.diag(self.m_nom)
+        feedback = m0 @ np.hstack([0 * eye, -g.Lambda * eye]) \
+            - (g.K_ds + g.kappa / g.Phi) * surface
+        return resonator_bank(surface, feedback, g.Q_eta, self.basis, h)
+
 
 @register_law
 class FblController(FatController):
@@ -456,6 +530,13 @@ class FblController(FatController):
         self._phi, self._driver, self._regressor = phi, y, v
         return m_hat @ v + eta_hat
 
+    def linear_law(self, h: float) -> LinearLaw:
+        g = self.gains
+        assert isinstance(g, FblGains)
+        eye = np.eye(self.n_modes)
+        feedback = np.diag(self.m_nom) @ np.hstack([-self.K_p * eye, -self.K_d * eye])
+        return resonator_bank(self.PB.T, feedback, g.Q_eta, self.basis, h)
+
 
 @register_law
 class BscController(FatController):
@@ -484,6 +565,15 @@ class BscController(FatController):
         self._phi, self._driver, self._regressor = phi, z2, nu
         return m_hat @ nu + eta_hat - g.kappa * sat(z2 / g.Phi)
 
+    def linear_law(self, h: float) -> LinearLaw:
+        g = self.gains
+        assert isinstance(g, BscGains)
+        eye = np.eye(self.n_modes)
+        z2 = np.hstack([self.c1 * eye, eye])
+        nu = np.hstack([-eye, -self.c1 * eye]) - self.c2 * z2
+        feedback = np.diag(self.m_nom) @ nu - (g.kappa / g.Phi) * z2
+        return resonator_bank(z2, feedback, g.Q_eta, self.basis, h)
+
 
 @register_law
 class DvfController(ModalController):
@@ -498,6 +588,12 @@ class DvfController(ModalController):
         g = self.gains
         assert isinstance(g, DvfGains)
         return -g.G_v * qd
+
+    def linear_law(self, h: float) -> LinearLaw:
+        g = self.gains
+        assert isinstance(g, DvfGains)
+        n = self.n_modes
+        return LinearLaw.static(np.hstack([np.zeros((n, n)), -g.G_v * np.eye(n)]))
 
 
 @register_law
@@ -539,6 +635,20 @@ class PpfController(ModalController):
         if h != self._dt:
             self._discretize(h)
         self.xi = np.einsum("nij,nj->ni", self._phi, self.xi) + self._gamma * self._q[:, None]
+
+    def linear_law(self, h: float) -> LinearLaw:
+        g = self.gains
+        assert isinstance(g, PpfGains)
+        if h != self._dt:
+            self._discretize(h)
+        n = self.n_modes
+        a = block_diag(*self._phi)
+        b = np.zeros((2 * n, 2 * n))
+        c = np.zeros((n, 2 * n))
+        for i in range(n):
+            b[2 * i: 2 * i + 2, i] = self._gamma[i]  # driven by q^_i
+            c[i, 2 * i] = g.g * self.nominal.stiffness[i]
+        return LinearLaw(a, b, c, np.zeros((n, 2 * n)))
 
     def law_state(self) -> dict[str, Any]:
         return {"xi": self.xi.tolist(), "q": self._q.tolist()}
