@@ -282,6 +282,11 @@ class LinearLoop:
     def stable(self) -> bool:
         return bool(np.all(np.abs(self.poles()) < 1.0))
 
+    def growth_time(self) -> float:
+        """Time constant (s) of the fastest-growing pole; inf when the loop is stable."""
+        radius = float(np.abs(self.poles()).max())
+        return self.step / math.log(radius) if radius > 1.0 else math.inf
+
     def mode_damping(self) -> list[ModeDamping]:
         """Open- and closed-loop frequency and damping ratio of each plate mode."""
         model = self.plant.model
@@ -443,14 +448,16 @@ def _plate_outputs(results: object) -> list[str]:
 
 
 def default_settle(loop: LinearLoop | None, plate: PlateParams, cap: float = 4.0) -> float:
-    """Seven time constants of the slowest plate mode (closed loop if modelled), at most cap."""
+    """Seven time constants of the slowest decaying pole of the loop's model (of the plate's
+    modes without one), at most ``cap`` s (transients then decay to about 1e-3)."""
     if loop is not None:
-        rows = loop.mode_damping()
-        rates = [2 * math.pi * r.frequency_closed_hz * r.damping_closed for r in rows]
+        radius = np.abs(loop.poles())
+        decaying = radius[(radius < 1.0) & (radius > 0.0)]
+        rates = list(-np.log(decaying) / loop.step)
     else:
         model = PlateModel(plate.with_(nonlinear=False))
         rates = list(model.zeta * model.omega)
-    slowest = min(rates)
+    slowest = min(rates) if rates else 0.0
     return min(cap, 7.0 / slowest) if slowest > 0 else cap
 
 

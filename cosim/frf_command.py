@@ -86,6 +86,10 @@ def _run(args: argparse.Namespace, controller_path, ensure_fmus) -> int:  # noqa
     if ctrl_fmu is None or controller is not None:
         loop = frf.LinearLoop(plate, controller, args.step, args.ordering)
     settle = args.settle if args.settle is not None else frf.default_settle(loop, plate)
+    if args.settle is None and settle >= 4.0 and not args.no_measure and not args.quiet:
+        print("note: the slowest transient decays over more than the 4 s each stepped-sine run "
+              "waits (an adaptive law's integral action?); --settle sets a longer wait",
+              file=sys.stderr)
     plan = frf.StepPlan(settle=settle)
     out = Path(args.out)
     say = (lambda _m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
@@ -220,7 +224,9 @@ def _report(loop, controller, args, out: Path) -> None:  # noqa: ANN001
         info["modes"] = [r.__dict__ for r in rows]
         if controller is not None:
             if not loop.stable:
-                print("the closed loop is UNSTABLE (a pole outside the unit circle)")
+                info["growth_time_s"] = loop.growth_time()
+                print(f"the closed loop's model is UNSTABLE: a pole outside the unit circle, "
+                      f"growth time constant {loop.growth_time():.3g} s")
             margins = loop.margins()
             print(f"{'actuator':<10}{'gain margin [dB]':>18}{'at [Hz]':>10}"
                   f"{'phase margin [deg]':>20}{'at [Hz]':>10}")

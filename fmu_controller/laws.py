@@ -248,13 +248,15 @@ def resonator_bank(driver: np.ndarray, feedback: np.ndarray, q_eta: float,
     r_{k+1} = a (r_k + y_k), a = exp(j omega_m h), in real form (two states, one for m = 0)."""
     n = driver.shape[0]
     omega, weights = basis.harmonics(h)
+    keep = weights > 1e-9 * weights.max()  # a weightless resonator is not part of the law
+    omega, weights = omega[keep], weights[keep]
     blocks_a, rows_b, cols_c = [], [], []
     for i in range(n):
         for w_m, c_m in zip(omega, weights, strict=True):
             theta = w_m * h
-            if w_m == 0.0:
-                a = np.array([[1.0]])
-                b = np.array([1.0])
+            if abs(math.sin(theta)) < 1e-12:  # 0 Hz or the Nyquist frequency: a real pole
+                a = np.array([[math.cos(theta)]])
+                b = a[:, 0]
                 c = np.array([c_m])
             else:
                 a = np.array([[math.cos(theta), -math.sin(theta)],

@@ -195,3 +195,41 @@ def test_a_third_party_controller_fmu_is_measured(plate_fmu: Path, tmp_path: Pat
                 "--quiet"]) == 0
     row = (out / "frf.csv").read_text().splitlines()[1].split(",")
     assert row[1] == "nan" and float(row[3]) == pytest.approx(abs(measured[0]), rel=1e-3)
+
+
+def test_basis_harmonics_are_the_average_kernel() -> None:
+    """fold: c_0 = 1, c_k = 1/2 at k pi / T; restart, a whole number of samples per window: the
+    weights sum to the mean of |phi|^2 over a window (Parseval) and reproduce the averaged
+    kernel sum_k phi_k(t) phi_k(t - d) at every lag."""
+    from fmu_controller.basis import FOLD, RESTART, ChebyshevBasis
+
+    omega, weights = ChebyshevBasis(15, 2.0, FOLD).harmonics(STEP)
+    assert np.allclose(omega, np.arange(15) * math.pi / 2.0)
+    assert weights[0] == 1.0 and np.all(weights[1:] == 0.5)
+    basis = ChebyshevBasis(15, 0.0096, RESTART)
+    omega, weights = basis.harmonics(STEP)
+    samples = np.array([basis(j * STEP) for j in range(96)])
+    assert weights.sum() == pytest.approx(np.mean(np.sum(samples**2, axis=1)), rel=1e-9)
+    for lag in (1, 7, 40):
+        direct = np.mean(np.sum(samples * np.roll(samples, lag, axis=0), axis=1))
+        assert np.sum(weights * np.cos(omega * lag * STEP)) == pytest.approx(direct, abs=1e-9)
+    assert basis.harmonics(STEP)[0].max() <= math.pi / STEP * (1 + 1e-12)
+
+
+def test_vvec_linear_equivalent_matches_the_adapting_fmu(fmu_dir: Path, plate_fmu: Path) -> None:
+    """Q_eta = 1e4, where the adaptation adds stiffness: the linear equivalent (PD + integral +
+    resonator bank) is within 5 % and 5 degrees of the measured compliance."""
+    settings = ["Q_eta=1e4"]
+    ctrl = fmu_dir / "ControllerVVEC.fmu"
+    plate, controller = frf.pure_models(plate_fmu, ctrl, settings)
+    loop = frf.LinearLoop(plate, controller, STEP)
+    assert not loop.exact and loop.stable
+    freqs = [50.0, 104.0, 180.0]
+    measured = frf.measure(plate_fmu, ctrl, "f_ext", ["w_probe"], freqs,
+                           frf.StepPlan(settle=0.3), settings, STEP)["w_probe"]
+    analytic = loop.response("f_ext", "w_probe", freqs)
+    assert np.all(np.abs(np.abs(measured / analytic) - 1) < 0.05)
+    assert np.all(np.abs(np.degrees(np.angle(measured / analytic))) < 5.0)
+    # ... and the adaptation's share is visible: the PD part alone (Q_eta = 0) is further off.
+    pd = frf.LinearLoop(plate, make_controller("vvec", plate, Q_eta=0.0), STEP)
+    assert np.max(np.abs(np.abs(measured / pd.response("f_ext", "w_probe", freqs)) - 1)) > 0.1
