@@ -41,6 +41,31 @@ Drift protection of the weights (``drift``): 1 = projection (default): each W^_e
 kept in the ball |w| <= w_max (N), each M^ weight vector in |w| <= m_max (kg); 2 = sigma
 modification, W' -= sigma_leak Q (W - W(0)) (eta^ leaks to 0, M^ to its start); 0 = none.
 
+Gains in physical terms (alternatives to the raw gains, which stay; 0 = use the raw gain):
+
+* ``zeta_add`` (VVEC, DVF): the damping ratio added to every mode. It sets the velocity gain per
+  mode, so the laws' K_ds (G_v) becomes a per-mode vector: the law's linear part
+  c (q' + Lambda q) (Lambda = 0 for DVF) adds damping c and stiffness c Lambda, so
+  c_i = 2 z^2 m_i Lambda + sqrt((2 z^2 m_i Lambda)^2 + 4 z^2 m_i k_i), and K_ds_i = c_i - kappa/Phi
+  (the robust term is linear, kappa/Phi, inside its boundary layer). The adaptation's own
+  stiffness is not counted (small unless Q_eta is large).
+* ``adapt_time`` tau (FAT laws): the time constant of the adaptation's integral action against a
+  quasi-static load. With the driver y = d_p q + d_v q' (VVEC: s, d_p = Lambda, d_v = 1) and the
+  law's position gain k_fb, the quasi-static loop (k + k_fb) q + Q C (d_p + d_v s) q / s = f has
+  its pole at -1/tau for Q_eta_i = (k_i + k_fb_i) / (C (d_p tau - d_v)), C = sum_m c_m /
+  (1 + (omega_m tau)^2) the basis's resonator bank seen at that pole (``kernel_weight``:
+  1 for fold when tau is long against the window, 1.12 for restart). So Q_eta becomes a per-mode
+  vector (W^_eta column i adapts with Q_eta_i); Q_M = Q_eta_1 0.01/75, the paper's ratio. This is
+  the pole of the linear equivalent, which holds when tau spans several periods of the basis, so
+  the kernel averages (below 5 periods it is refused): with the fold mapping the simulated decay
+  matches it (tested within 10 %); with the restarted window the basis's jump at each restart
+  makes a ripple at the window's harmonics, near the plate's modes, and the decay is only roughly
+  exponential, so there the mapping is indicative. FBL's driver B^T P x is mostly velocity
+  (d_v / d_p = 20 s at the defaults): its adapt_time must exceed that.
+* ``period`` (FAT laws): the disturbance period; > 0 selects the restarted window of that length
+  (``fat_mapping = 1``, ``fat_window = period``), which makes the basis's resonators sit on the
+  disturbance's harmonics (a repetitive controller).
+
 Linear models (``linear_law``, used by ``cosim.frf`` for frequency responses and margins): per
 step, u_k = C z_k + D e_k and z_{k+1} = A z_k + B e_k with e = [q^; q^']. Exact for DVF and PPF;
 for the FAT laws the linear equivalent at small amplitude: the robust term inside its boundary
@@ -65,7 +90,7 @@ from scipy.linalg import block_diag, expm, solve_continuous_lyapunov
 
 from fmu_plate import PlateModel, PlateParams
 
-from .basis import FOLD, ChebyshevBasis
+from .basis import FOLD, RESTART, ChebyshevBasis
 from .estimator import ModalEstimator, checked_pinv
 from .registry import law_named, register_law
 
@@ -91,6 +116,16 @@ def _positive(name: str, value: float, what: str = "") -> None:
 def _non_negative(name: str, value: float, what: str = "") -> None:
     if not (math.isfinite(value) and value >= 0):
         raise ValueError(f"parameter '{name}' must be >= 0{what} (got {value!r})")
+
+
+def _damping_ratio(name: str, value: float) -> None:
+    if not (math.isfinite(value) and 0 <= value < 1):
+        raise ValueError(f"parameter '{name}' must be in [0, 1) (0 means: use the raw gain; "
+                         f"got {value!r})")
+
+
+Q_M_PER_Q_ETA = 0.01 / 75.0
+"""Q_M / Q_eta when ``adapt_time`` sets the adaptation gains: the paper's ratio."""
 
 
 @dataclass(frozen=True)
@@ -128,9 +163,16 @@ class FatGains(CommonGains):
     w_max: float = gain(1e3, "N", "projection bound of each eta weight vector")
     m_max: float = gain(1e2, "kg", "projection bound of each inertia weight vector")
     sigma_leak: float = gain(0.01, None, "sigma-modification leakage (drift = 2)")
+    adapt_time: float = gain(0.0, "s", "adaptation time constant against a quasi-static load; "
+                                       "> 0 sets Q_eta per mode and Q_M = Q_eta 0.01/75; 0 = "
+                                       "use Q_eta, Q_M")
+    period: float = gain(0.0, "s", "disturbance period; > 0 selects the restarted window "
+                                   "(fat_mapping = 1) of this length; 0 = use fat_window")
 
     def validate(self) -> None:
         super().validate()
+        _non_negative("adapt_time", self.adapt_time, " s (0 means: use Q_eta)")
+        _non_negative("period", self.period, " s (0 means: use fat_window, fat_mapping)")
         _non_negative("Q_M", self.Q_M, " (positive semi-definite Q_M I)")
         _non_negative("Q_eta", self.Q_eta, " (positive semi-definite Q_eta I)")
         _non_negative("kappa", self.kappa, " N")
@@ -148,11 +190,14 @@ class FatGains(CommonGains):
 class VvecGains(FatGains):
     Lambda: float = gain(20.0, "1/s", "sliding-surface slope, s = e' + Lambda e (Lambda I)")
     K_ds: float = gain(300.0, "N.s/m", "feedback gain on s (K_ds I)")
+    zeta_add: float = gain(0.0, "1", "added damping ratio of every mode; > 0 sets K_ds per "
+                                     "mode; 0 = use K_ds")
 
     def validate(self) -> None:
         super().validate()
         _positive("Lambda", self.Lambda, " 1/s (positive definite Lambda I)")
         _positive("K_ds", self.K_ds, " N s/m (positive definite K_ds I)")
+        _damping_ratio("zeta_add", self.zeta_add)
 
 
 @dataclass(frozen=True)
@@ -199,10 +244,13 @@ class BscGains(NominalMassGains):
 @dataclass(frozen=True)
 class DvfGains(CommonGains):
     G_v: float = gain(300.0, "N.s/m", "velocity feedback gain (G_v I)")
+    zeta_add: float = gain(0.0, "1", "added damping ratio of every mode; > 0 sets G_v per "
+                                     "mode; 0 = use G_v")
 
     def validate(self) -> None:
         super().validate()
         _positive("G_v", self.G_v, " N s/m (positive definite G_v I)")
+        _damping_ratio("zeta_add", self.zeta_add)
 
 
 @dataclass(frozen=True)
@@ -241,7 +289,7 @@ class LinearLaw:
                          np.zeros((gain_matrix.shape[0], 0)), gain_matrix)
 
 
-def resonator_bank(driver: np.ndarray, feedback: np.ndarray, q_eta: float,
+def resonator_bank(driver: np.ndarray, feedback: np.ndarray, q_eta: np.ndarray,
                    basis: ChebyshevBasis, h: float) -> LinearLaw:
     """u = feedback e + eta^ with the LTI part of eta^_k = -Q_eta h sum_{j<k} K(t_k - t_j)
     y_j, y = driver e (N x 2N, mode i adapts on y_i): per mode and harmonic a state
@@ -266,12 +314,56 @@ def resonator_bank(driver: np.ndarray, feedback: np.ndarray, q_eta: float,
             blocks_a.append(a)
             rows_b.append(np.outer(b, driver[i]))
             col = np.zeros((n, len(c)))
-            col[i] = -q_eta * h * c
+            col[i] = -q_eta[i] * h * c
             cols_c.append(col)
     a_all = block_diag(*blocks_a) if blocks_a else np.zeros((0, 0))
     b_all = np.vstack(rows_b) if rows_b else np.zeros((0, 2 * n))
     c_all = np.hstack(cols_c) if cols_c else np.zeros((n, 0))
-    return LinearLaw(a_all, b_all, c_all, feedback, exact=q_eta == 0.0)
+    return LinearLaw(a_all, b_all, c_all, feedback, exact=bool(np.all(q_eta == 0.0)))
+
+
+def damping_gains(zeta_add: float, mass: np.ndarray, stiffness: np.ndarray,
+                  slope: float = 0.0, robust: float = 0.0) -> np.ndarray:
+    """Per-mode velocity gains c_i - robust that add the damping ratio zeta_add to each mode.
+
+    The law's linear part c (q' + slope q) adds damping c and stiffness c slope, so
+    zeta_add = c / (2 sqrt(m (k + c slope))): c = 2 z^2 m slope + sqrt((2 z^2 m slope)^2 +
+    4 z^2 m k). ``robust`` is the robust term's kappa / Phi, part of c inside its boundary
+    layer."""
+    z2m = 2 * zeta_add**2 * mass
+    total = z2m * slope + np.sqrt((z2m * slope) ** 2 + 2 * z2m * stiffness)
+    gains = total - robust
+    if np.any(gains <= 0):
+        raise ValueError(f"parameter 'zeta_add' = {zeta_add:g} is below what the robust term "
+                         f"kappa/Phi = {robust:g} N s/m already adds; lower 'kappa' or raise "
+                         "'zeta_add'")
+    return gains
+
+
+def kernel_weight(basis: ChebyshevBasis, time_constant: float) -> float:
+    """The basis's resonator bank seen by a pole at -1/time_constant: sum c_m /
+    (1 + (omega_m tau)^2) (the integrator counts fully, fast harmonics average out)."""
+    omega, weights = basis.harmonics(basis.window / 4096)
+    return float(np.sum(weights / (1.0 + (omega * time_constant) ** 2)))
+
+
+def adaptation_gains(parts: tuple[np.ndarray, np.ndarray], stiffness: np.ndarray,
+                     basis: ChebyshevBasis, time_constant: float) -> np.ndarray:
+    """Per-mode Q_eta whose integral action against a quasi-static load has this time constant.
+
+    With the driver y = d_p q + d_v q' and the law's position gain k_fb, the quasi-static loop
+    (k + k_fb) q + Q C (d_p + d_v s) q / s = f has its pole at s = -1/tau for
+    Q = (k + k_fb) / (C (d_p tau - d_v)), C = ``kernel_weight`` at tau."""
+    driver, feedback = parts
+    n = len(stiffness)
+    d_p, d_v = np.diag(driver[:, :n]), np.diag(driver[:, n:])
+    k_total = stiffness - np.diag(feedback[:, :n])
+    lever = d_p * time_constant - d_v
+    if np.any(lever <= 0):
+        raise ValueError(f"parameter 'adapt_time' = {time_constant:g} s is too short: it must "
+                         f"exceed {float(np.max(d_v / d_p)):.3g} s (the sliding surface's own "
+                         "time constant)")
+    return k_total / (kernel_weight(basis, time_constant) * lever)
 
 
 def gain_names(gains_type: type) -> list[str]:
@@ -317,11 +409,15 @@ class ModalController:
         self.force_to_voltage = checked_pinv(nominal.actuator, "drive", nominal.modes)  # (P, N)
         self.last = StepRecord()
         self.setup()
+        self.derive_gains()
         self.reset()
 
     # ---- to be provided by the laws ------------------------------------------------------------
     def setup(self) -> None:
         """Precompute from the nominal plate and the gains."""
+
+    def derive_gains(self) -> None:
+        """Gains that follow from the law's linear parts (after ``setup``)."""
 
     def reset_law(self) -> None:
         """Initial internal state of the law."""
@@ -385,7 +481,12 @@ class FatController(ModalController):
     def setup(self) -> None:
         g = self.gains
         assert isinstance(g, FatGains)
-        self.basis = ChebyshevBasis(g.fat_n, g.fat_window, g.fat_mapping)
+        if g.period > 0:
+            self.basis = ChebyshevBasis(g.fat_n, g.period, RESTART)
+        else:
+            self.basis = ChebyshevBasis(g.fat_n, g.fat_window, g.fat_mapping)
+        self.q_eta = np.full(self.n_modes, g.Q_eta)
+        self.q_m = g.Q_M
         if isinstance(g, NominalMassGains):
             self.m_floor = g.m_min_ratio * self.m_nom
             self.initial_mass_ratio = 1.0
@@ -396,6 +497,29 @@ class FatController(ModalController):
         m_ref = float(np.mean(self.m_nom))
         self.equivalent_damping = vvec.K_ds / m_ref  # 1/s
         self.equivalent_stiffness = vvec.K_ds * vvec.Lambda / m_ref  # 1/s^2
+
+    def linear_parts(self) -> tuple[np.ndarray, np.ndarray]:
+        """(driver, feedback), both N x 2N on e = [q^; q^']: the weights adapt on y = driver e,
+        and the law without its adaptation is u = feedback e (robust term linearized)."""
+        raise NotImplementedError
+
+    def derive_gains(self) -> None:
+        g = self.gains
+        assert isinstance(g, FatGains)
+        if g.adapt_time > 0:
+            if g.adapt_time < 5 * self.basis.period:
+                raise ValueError(
+                    f"parameter 'adapt_time' = {g.adapt_time:g} s is shorter than 5 periods of "
+                    f"the basis ({5 * self.basis.period:g} s; the period is 2 fat_window for "
+                    "fold, the window for restart): the adaptation's kernel does not average "
+                    "over it; shorten 'fat_window' or choose a longer 'adapt_time'")
+            self.q_eta = adaptation_gains(self.linear_parts(), self.nominal.stiffness,
+                                          self.basis, g.adapt_time)
+            self.q_m = float(self.q_eta[0]) * Q_M_PER_Q_ETA
+
+    def linear_law(self, h: float) -> LinearLaw:
+        driver, feedback = self.linear_parts()
+        return resonator_bank(driver, feedback, self.q_eta, self.basis, h)
 
     def reset_law(self) -> None:
         n, nb = self.n_modes, self.basis.n
@@ -425,13 +549,13 @@ class FatController(ModalController):
         g = self.gains
         assert isinstance(g, FatGains)
         phi, s, r = self._phi, self._driver, self._regressor
-        step_eta = (self.adaptation_sign * h * g.Q_eta) * phi
-        step_m = (self.adaptation_sign * h * g.Q_M) * phi
+        step_eta = (self.adaptation_sign * h) * phi
+        step_m = (self.adaptation_sign * h * self.q_m) * phi
         if g.drift == DRIFT_SIGMA:
             # Leak toward the start values: eta^ toward 0, M^ toward its nominal start.
-            self.w_eta *= 1.0 - h * g.sigma_leak * g.Q_eta
-            self.w_m -= (h * g.sigma_leak * g.Q_M) * (self.w_m - self._w_m_start)
-        self.w_eta += np.multiply.outer(step_eta, s)
+            self.w_eta *= 1.0 - h * g.sigma_leak * self.q_eta
+            self.w_m -= (h * g.sigma_leak * self.q_m) * (self.w_m - self._w_m_start)
+        self.w_eta += np.multiply.outer(step_eta, self.q_eta * s)
         self.w_m += np.multiply.outer(step_m, np.multiply.outer(s, r).ravel())
         if g.drift == DRIFT_PROJECTION:
             _project_columns(self.w_eta, g.w_max)
@@ -479,6 +603,15 @@ class VvecController(FatController):
     title = "FAT-based virtual velocity error control (FAT-VVEC), the paper's recommended law"
     gains_type = VvecGains
 
+    def setup(self) -> None:
+        super().setup()
+        g = self.gains
+        assert isinstance(g, VvecGains)
+        self.k_ds = np.full(self.n_modes, g.K_ds)
+        if g.zeta_add > 0:
+            self.k_ds = damping_gains(g.zeta_add, self.m_nom, self.nominal.stiffness, g.Lambda,
+                                      g.kappa / g.Phi)
+
     def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         g = self.gains
         assert isinstance(g, VvecGains)
@@ -487,17 +620,17 @@ class VvecController(FatController):
         phi = self.basis(t)
         m_hat, eta_hat = self.estimates(phi)
         self._phi, self._driver, self._regressor = phi, s, r_dot
-        return m_hat @ r_dot + eta_hat - g.K_ds * s - g.kappa * sat(s / g.Phi)
+        return m_hat @ r_dot + eta_hat - self.k_ds * s - g.kappa * sat(s / g.Phi)
 
-    def linear_law(self, h: float) -> LinearLaw:
+    def linear_parts(self) -> tuple[np.ndarray, np.ndarray]:
         g = self.gains
         assert isinstance(g, VvecGains)
         eye = np.eye(self.n_modes)
         surface = np.hstack([g.Lambda * eye, eye])  # s = q' + Lambda q
         m0 = self.initial_mass_ratio * np.diag(self.m_nom)
         feedback = m0 @ np.hstack([0 * eye, -g.Lambda * eye]) \
-            - (g.K_ds + g.kappa / g.Phi) * surface
-        return resonator_bank(surface, feedback, g.Q_eta, self.basis, h)
+            - np.diag(self.k_ds + g.kappa / g.Phi) @ surface
+        return surface, feedback
 
 
 @register_law
@@ -532,12 +665,10 @@ class FblController(FatController):
         self._phi, self._driver, self._regressor = phi, y, v
         return m_hat @ v + eta_hat
 
-    def linear_law(self, h: float) -> LinearLaw:
-        g = self.gains
-        assert isinstance(g, FblGains)
+    def linear_parts(self) -> tuple[np.ndarray, np.ndarray]:
         eye = np.eye(self.n_modes)
         feedback = np.diag(self.m_nom) @ np.hstack([-self.K_p * eye, -self.K_d * eye])
-        return resonator_bank(self.PB.T, feedback, g.Q_eta, self.basis, h)
+        return self.PB.T, feedback
 
 
 @register_law
@@ -567,14 +698,14 @@ class BscController(FatController):
         self._phi, self._driver, self._regressor = phi, z2, nu
         return m_hat @ nu + eta_hat - g.kappa * sat(z2 / g.Phi)
 
-    def linear_law(self, h: float) -> LinearLaw:
+    def linear_parts(self) -> tuple[np.ndarray, np.ndarray]:
         g = self.gains
         assert isinstance(g, BscGains)
         eye = np.eye(self.n_modes)
         z2 = np.hstack([self.c1 * eye, eye])
         nu = np.hstack([-eye, -self.c1 * eye]) - self.c2 * z2
         feedback = np.diag(self.m_nom) @ nu - (g.kappa / g.Phi) * z2
-        return resonator_bank(z2, feedback, g.Q_eta, self.basis, h)
+        return z2, feedback
 
 
 @register_law
@@ -586,16 +717,19 @@ class DvfController(ModalController):
     title = "direct velocity feedback (DVF), baseline"
     gains_type = DvfGains
 
-    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    def setup(self) -> None:
         g = self.gains
         assert isinstance(g, DvfGains)
-        return -g.G_v * qd
+        self.g_v = np.full(self.n_modes, g.G_v)
+        if g.zeta_add > 0:
+            self.g_v = damping_gains(g.zeta_add, self.m_nom, self.nominal.stiffness)
+
+    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        return -self.g_v * qd
 
     def linear_law(self, h: float) -> LinearLaw:
-        g = self.gains
-        assert isinstance(g, DvfGains)
         n = self.n_modes
-        return LinearLaw.static(np.hstack([np.zeros((n, n)), -g.G_v * np.eye(n)]))
+        return LinearLaw.static(np.hstack([np.zeros((n, n)), -np.diag(self.g_v)]))
 
 
 @register_law
@@ -669,3 +803,27 @@ def make_controller(name: str, plate: PlateParams | None = None,
         raise ValueError(f"{name} has no gain(s) {sorted(unknown)}; its gains are "
                          f"{gain_names(cls.gains_type)}")
     return cls(plate, cls.gains_type(**gains))
+
+
+def adaptation_time(controller: ModalController, mode: int = 0) -> float:
+    """The time constant (s) of a FAT law's integral action against a quasi-static load on one
+    mode (the inverse of ``adapt_time``'s mapping); inf for laws without adaptation."""
+    if not isinstance(controller, FatController) or controller.q_eta[mode] <= 0:
+        return math.inf
+    from scipy.optimize import brentq
+
+    parts = controller.linear_parts()
+    stiffness, basis = controller.nominal.stiffness, controller.basis
+    driver = parts[0]
+    n = controller.n_modes
+    shortest = float(driver[mode, n + mode] / driver[mode, mode]) * (1 + 1e-9)
+    target = float(controller.q_eta[mode])
+
+    def mismatch(log_tau: float) -> float:
+        gains = adaptation_gains(parts, stiffness, basis, math.exp(log_tau))
+        return math.log(gains[mode] / target)
+
+    low, high = math.log(shortest), math.log(1e9)
+    if mismatch(high) > 0:
+        return math.inf
+    return math.exp(brentq(mismatch, low, high, xtol=1e-12))

@@ -1,0 +1,95 @@
+"""Gains in physical terms: the requested damping ratio and adaptation time constant come out
+in simulation (the pure closed loop on the nonlinear plate), within 10 %."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fmu_controller import make_controller, run_closed_loop
+from fmu_controller.basis import RESTART
+from fmu_plate import PlateModel, PlateParams
+
+STEP = 1e-4
+
+
+def decay_damping(signal: np.ndarray, skip: int = 1, count: int = 6) -> float:
+    """Damping ratio from the logarithmic decrement of successive positive peaks."""
+    inner = signal[1:-1]
+    peaks = np.nonzero((inner > signal[:-2]) & (inner >= signal[2:]) & (inner > 0))[0] + 1
+    values = signal[peaks][skip: skip + count + 1]
+    delta = math.log(values[0] / values[-1]) / (len(values) - 1)
+    return delta / math.sqrt(4 * math.pi**2 + delta**2)
+
+
+@pytest.mark.parametrize("law", ["vvec", "dvf"])
+@pytest.mark.parametrize("mode", [0, 1])
+def test_zeta_add_gives_the_requested_damping(law: str, mode: int) -> None:
+    q0 = [0.0, 0.0]
+    q0[mode] = 1e-5
+    params = PlateParams(pulse_F=0.0, q0=tuple(q0))
+    zeta_add = 0.08
+    controller = make_controller(law, params, zeta_add=zeta_add)
+    result = run_closed_loop(PlateModel(params), controller, 0.12, STEP)
+    measured = decay_damping(result.q[:, mode]) - params.zeta
+    assert measured == pytest.approx(zeta_add, rel=0.10), (law, mode, measured)
+    # The raw gain would give another damping: the option is applied.
+    raw = make_controller(law, params)
+    assert not np.allclose(getattr(controller, "k_ds" if law == "vvec" else "g_v"),
+                           getattr(raw, "k_ds" if law == "vvec" else "g_v"))
+
+
+def quasi_static_time_constant(law: str, **gains: float) -> float:
+    """1 N step at the centre; the time constant of the decay of the mode-1 deflection the
+    integral action removes, from a fit of log |q| averaged over 10 ms blocks."""
+    params = PlateParams(pulse_F=1.0, pulse_T=100.0)
+    controller = make_controller(law, params, **gains)
+    stop = 1.2
+    q = run_closed_loop(PlateModel(params), controller, stop, STEP).q[:-1, 0]
+    blocks = q.reshape(-1, 100).mean(axis=1)
+    t = (np.arange(len(blocks)) + 0.5) * 0.01
+    keep = t > 0.15
+    slope = np.polyfit(t[keep], np.log(np.abs(blocks[keep])), 1)[0]
+    return -1.0 / slope
+
+
+@pytest.mark.parametrize("law, gains", [
+    ("vvec", {"fat_window": 0.02}),
+    ("vvec", {"fat_window": 0.01}),
+    ("bsc", {"fat_window": 0.02}),
+])
+def test_adapt_time_gives_the_requested_time_constant(law: str, gains: dict) -> None:
+    tau = quasi_static_time_constant(law, adapt_time=0.3, **gains)
+    assert tau == pytest.approx(0.3, rel=0.10), (law, gains, tau)
+
+
+def test_paper_gains_have_a_time_constant_far_beyond_the_run() -> None:
+    """Q_eta = 75: the mapping's inverse says hundreds of seconds (inert in a 2 s run)."""
+    from fmu_controller.laws import adaptation_time
+
+    controller = make_controller("vvec", PlateParams())
+    assert adaptation_time(controller) > 100.0
+    fast = make_controller("vvec", PlateParams(), adapt_time=0.3, fat_window=0.02)
+    assert adaptation_time(fast) == pytest.approx(0.3, rel=1e-6)
+
+
+def test_period_selects_the_restarted_window() -> None:
+    controller = make_controller("vvec", PlateParams(), period=0.0123)
+    assert controller.basis.mapping == RESTART and controller.basis.window == 0.0123
+
+
+@pytest.mark.parametrize("law, gains, message", [
+    ("vvec", {"zeta_add": 1.5}, "'zeta_add' must be in \\[0, 1\\)"),
+    ("dvf", {"zeta_add": -0.1}, "'zeta_add' must be in \\[0, 1\\)"),
+    ("vvec", {"zeta_add": 0.001}, "'zeta_add' = 0.001 is below what the robust term"),
+    ("vvec", {"adapt_time": 0.02, "fat_window": 0.001}, "'adapt_time' = 0.02 s is too short"),
+    ("vvec", {"adapt_time": 1.0}, "'adapt_time' = 1 s is shorter than 5 periods"),
+    ("fbl", {"adapt_time": 5.0, "fat_window": 0.2}, "must exceed 20 s"),
+    ("vvec", {"adapt_time": -1.0}, "'adapt_time' must be >= 0"),
+    ("bsc", {"period": -0.01}, "'period' must be >= 0"),
+])
+def test_physical_gains_are_checked(law: str, gains: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        make_controller(law, PlateParams(), **gains)
