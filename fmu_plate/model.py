@@ -12,6 +12,11 @@ of the highest tangent frequency at the current amplitude, so the accuracy does 
 step the caller asks for; steps are also split at the pulse's switching instants so
 the discontinuous load is integrated exactly. Everything is deterministic: the same inputs give
 bit-identical results.
+
+``step`` runs the native kernel (``fmu_runtime/native/step_kernel.c``, sparse in the stress
+matrices) when it is built; ``step_reference`` is the numpy implementation it is tested against,
+and ``PlateModel(params, native=False)`` (or ``SMARTPLATE_KERNEL=numpy``) selects it for
+``step``.
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from fmu_runtime import kernel as native_kernel
 
 from .membrane import Membrane
 from .modes import lowest_modes, natural_frequency, shapes_at
@@ -35,7 +42,7 @@ def _per_mode(value: float | tuple[float, ...], n: int) -> np.ndarray:
 class PlateModel:
     """Modal model of the simply supported von Karman plate with collocated piezo pairs."""
 
-    def __init__(self, params: PlateParams | None = None) -> None:
+    def __init__(self, params: PlateParams | None = None, native: bool = True) -> None:
         p = params if params is not None else PlateParams()
         self.params = p
         self.modes = p.modes if p.modes is not None else lowest_modes(p.n_modes, p.a, p.b)
@@ -61,6 +68,9 @@ class PlateModel:
         if self.membrane is not None:
             self._kappa = 12.0 * self.membrane.stiffening_bound() / float(self.mass.min())
             self._g_accel = self.membrane.g_stacked * math.sqrt(4.0 / float(self.mass[0]))
+        self._native_lib = native_kernel.library() if native else None
+        if self._native_lib is not None:
+            self._init_native()
         self.retune(p)
 
     def retune(self, p: PlateParams) -> None:
@@ -85,6 +95,61 @@ class PlateModel:
         self.outputs_matrix = np.vstack([np.hstack([self.sensor, np.zeros_like(self.sensor)]),
                                          np.eye(2 * n),
                                          np.concatenate([self.probe_shape, np.zeros(n)])])
+        if self._native_lib is not None:
+            self._retune_native()
+
+    # ---- native kernel ------------------------------------------------------------------
+    @property
+    def native(self) -> bool:
+        """Whether ``step`` runs the native kernel."""
+        return self._native_lib is not None
+
+    def _init_native(self) -> None:
+        """The kernel's structure: the structural arrays, G' in CSR form, scratch."""
+        n, p = self.n_modes, self.n_patches
+        bound = self._native = native_kernel.Bound(native_kernel.PlateStruct())
+        s = bound.struct
+        s.n, s.n_patches = n, p
+        n_terms = self.membrane.n_terms if self.membrane is not None else 0
+        s.n_terms = n_terms
+        if self.membrane is not None:
+            # Only the non-zero entries (a few percent of G' for many modes), by term.
+            g = self._g_accel
+            rows, cols = np.nonzero(g)
+            per_row = np.bincount(rows, minlength=g.shape[0])
+            non_empty = np.flatnonzero(per_row)
+            term_of_row = non_empty // n
+            term_rows = np.searchsorted(term_of_row, np.arange(n_terms + 1))
+            bound.set_array("term_rows", term_rows.astype(np.int32))
+            bound.set_array("g_row", (non_empty % n).astype(np.int32))
+            rowptr = np.concatenate([[0], np.cumsum(per_row[non_empty])])
+            bound.set_array("g_rowptr", rowptr.astype(np.int32))
+            bound.set_array("g_col", cols.astype(np.int32))
+            bound.set_array("g_val", native_kernel.doubles(g[rows, cols]))
+        else:
+            for name in ("term_rows", "g_row", "g_rowptr", "g_col"):
+                bound.set_array(name, np.zeros(1, dtype=np.int32))
+            bound.set_array("g_val", np.zeros(1))
+        bound.set_array("stiffness_over_mass", native_kernel.doubles(self.stiffness / self.mass))
+        bound.set_array("amplitude_weights", native_kernel.doubles(self._amplitude_weights))
+        s.omega_max, s.kappa = self.omega_max, self._kappa
+        bound.set_array("work", np.zeros(12 * n + n_terms * n))
+        self._native_y = np.zeros(2 * n)
+        self._native_v = np.zeros(p)
+        self._native_y_address = self._native_y.ctypes.data
+        self._native_v_address = self._native_v.ctypes.data
+        self._native_address = bound.address
+        self._native_step = self._native_lib.sk_plate_step
+
+    def _retune_native(self) -> None:
+        bound, p = self._native, self.params
+        s = bound.struct
+        bound.set_array("damping_over_mass", native_kernel.doubles(self.damping / self.mass))
+        bound.set_array("load_accel", native_kernel.doubles(self._load_y[self.n_modes:]))
+        bound.set_array("actuator_accel",
+                        native_kernel.doubles(self._actuator_y[self.n_modes:]))
+        s.max_phase_step = p.max_phase_step
+        s.pulse_F, s.pulse_t0, s.pulse_T = p.pulse_F, p.pulse_t0, p.pulse_T
 
     # ---- matrices (paper Eq. 11a) -------------------------------------------------------
     @property
@@ -137,6 +202,28 @@ class PlateModel:
     def step(self, x: np.ndarray, t: float, dt: float, v_act: np.ndarray | None = None,
              f_ext: float = 0.0) -> np.ndarray:
         """State at t + dt from state ``x`` at t, inputs held over the step."""
+        if self._native_lib is None:
+            return self.step_reference(x, t, dt, v_act, f_ext)
+        if not dt > 0.0:
+            raise ValueError(f"step size must be > 0 (got {dt!r})")
+        y = self._native_y
+        y[:] = x
+        v_address = None
+        if v_act is not None:
+            self._native_v[:] = v_act
+            v_address = self._native_v_address
+        status = self._native_step(self._native_address, self._native_y_address, float(t),
+                                   float(dt), v_address, float(f_ext))
+        if status != native_kernel.STATUS_OK:
+            raise FloatingPointError("the plate state is not finite (numerical blow-up)"
+                                     if status == native_kernel.STATUS_NOT_FINITE else
+                                     "the plate state needs more than 1e8 RK4 substeps per "
+                                     "step (numerical blow-up)")
+        return y.copy()
+
+    def step_reference(self, x: np.ndarray, t: float, dt: float,
+                       v_act: np.ndarray | None = None, f_ext: float = 0.0) -> np.ndarray:
+        """``step`` in numpy: the readable reference of the native kernel."""
         if not dt > 0.0:
             raise ValueError(f"step size must be > 0 (got {dt!r})")
         # b = d(y)/dt from the held inputs: [0; (B v + phi f) / m]

@@ -1,0 +1,153 @@
+"""The native per-step kernels (``native/step_kernel.c``), loaded with ctypes.
+
+The kernel is compiled by ``pip install`` (``setup.py``, an optional extension) into
+``fmu_runtime/_step_kernel*.so``; inside an FMU it is part of the FMU's native binary, whose
+path the front passes in ``SMARTPLATE_KERNEL_LIBRARY``. ``library()`` is None when there is no
+kernel (no C compiler at install: one warning line, then the numpy reference runs) or when
+``SMARTPLATE_KERNEL=numpy`` selects the numpy reference.
+
+The structures mirror ``step_kernel.h``; ``bind`` keeps the numpy arrays a structure points to
+alive and contiguous.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.machinery
+import logging
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ENV_SELECT = "SMARTPLATE_KERNEL"
+"""Set to ``numpy`` to run the numpy reference instead of the native kernel."""
+ENV_LIBRARY = "SMARTPLATE_KERNEL_LIBRARY"
+"""Path of a shared library that exports the kernel (the FMU's own binary)."""
+
+STATUS_OK, STATUS_NOT_FINITE, STATUS_BAD_STEP, STATUS_TOO_MANY_SUBSTEPS = 0, 1, 2, 3
+LAW_IDS = {"vvec": 1, "fbl": 2, "bsc": 3, "dvf": 4, "ppf": 5}
+
+_double_p = ctypes.POINTER(ctypes.c_double)
+_int_p = ctypes.POINTER(ctypes.c_int)
+
+
+class PlateStruct(ctypes.Structure):
+    _fields_ = [
+        ("n", ctypes.c_int), ("n_patches", ctypes.c_int), ("n_terms", ctypes.c_int),
+        ("term_rows", _int_p), ("g_row", _int_p), ("g_rowptr", _int_p), ("g_col", _int_p),
+        ("g_val", _double_p),
+        ("stiffness_over_mass", _double_p), ("damping_over_mass", _double_p),
+        ("load_accel", _double_p), ("actuator_accel", _double_p),
+        ("amplitude_weights", _double_p),
+        ("omega_max", ctypes.c_double), ("kappa", ctypes.c_double),
+        ("max_phase_step", ctypes.c_double),
+        ("pulse_F", ctypes.c_double), ("pulse_t0", ctypes.c_double),
+        ("pulse_T", ctypes.c_double),
+        ("work", _double_p),
+    ]
+
+
+class ControllerStruct(ctypes.Structure):
+    _fields_ = [
+        ("law", ctypes.c_int), ("n", ctypes.c_int), ("n_patches", ctypes.c_int),
+        ("est_filter", _double_p), ("est_gain", _double_p), ("est_phi", _double_p),
+        ("est_gamma", _double_p), ("est_predicted", _double_p), ("est_current", _double_p),
+        ("est_started", _int_p),
+        ("force_to_voltage", _double_p), ("actuator", _double_p), ("v_max", ctypes.c_double),
+        ("v", _double_p), ("u_desired", _double_p), ("u_applied", _double_p),
+        ("saturated", _int_p),
+        ("n_basis", ctypes.c_int), ("mapping", ctypes.c_int), ("window", ctypes.c_double),
+        ("adaptation_sign", ctypes.c_double),
+        ("Q_eta", ctypes.c_double), ("Q_M", ctypes.c_double), ("kappa", ctypes.c_double),
+        ("Phi", ctypes.c_double), ("drift", ctypes.c_int),
+        ("w_max", ctypes.c_double), ("m_max", ctypes.c_double),
+        ("sigma_leak", ctypes.c_double),
+        ("w_eta", _double_p), ("w_m", _double_p), ("w_m_start", _double_p),
+        ("driver", _double_p), ("regressor", _double_p), ("phi", _double_p),
+        ("m_floor", _double_p), ("has_floor", ctypes.c_int),
+        ("Lambda", ctypes.c_double), ("K_ds", ctypes.c_double), ("K_p", ctypes.c_double),
+        ("K_d", ctypes.c_double), ("c1", ctypes.c_double), ("c2", ctypes.c_double),
+        ("G_v", ctypes.c_double), ("PB", _double_p),
+        ("ppf_g", ctypes.c_double), ("stiffness", _double_p), ("xi", _double_p),
+        ("ppf_q", _double_p), ("ppf_phi", _double_p), ("ppf_gamma", _double_p),
+        ("work", _double_p),
+    ]
+
+
+_log = logging.getLogger(__name__)
+_loaded: list[ctypes.CDLL | None] = []
+
+
+def _candidates() -> list[Path]:
+    explicit = os.environ.get(ENV_LIBRARY)
+    if explicit:
+        return [Path(explicit)]
+    here = Path(__file__).resolve().parent
+    return [here / f"_step_kernel{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES]
+
+
+def _load() -> ctypes.CDLL | None:
+    if os.environ.get(ENV_SELECT, "").lower() == "numpy":
+        return None
+    for path in _candidates():
+        if path.exists():
+            try:
+                lib = ctypes.CDLL(str(path))
+                plate_step, controller_step = lib.sk_plate_step, lib.sk_controller_step
+            except (OSError, AttributeError) as exc:
+                _log.warning("native step kernel %s unusable (%s); using the numpy reference",
+                             path, exc)
+                return None
+            plate_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
+                                   ctypes.c_double, ctypes.c_void_p, ctypes.c_double]
+            plate_step.restype = ctypes.c_int
+            controller_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
+                                        ctypes.c_void_p]
+            controller_step.restype = ctypes.c_int
+            return lib
+    _log.warning("native step kernel not built (no C compiler at install?); using the numpy "
+                 "reference")
+    return None
+
+
+def library() -> ctypes.CDLL | None:
+    """The kernel library, loaded once; None selects the numpy reference."""
+    if not _loaded:
+        _loaded.append(_load())
+    return _loaded[0]
+
+
+def available() -> bool:
+    return library() is not None
+
+
+def pointer(array: np.ndarray, kind: Any = ctypes.c_double) -> Any:
+    """A ctypes pointer to a C-contiguous array (kept alive by the caller)."""
+    if not array.flags.c_contiguous:
+        raise ValueError("kernel arrays must be C-contiguous")
+    return ctypes.cast(array.ctypes.data, ctypes.POINTER(kind))
+
+
+def doubles(values: Any) -> np.ndarray:
+    """A fresh C-contiguous float64 copy."""
+    return np.array(values, dtype=np.float64, order="C", copy=True)
+
+
+class Bound:
+    """A ctypes structure plus the arrays it points to (kept alive here)."""
+
+    def __init__(self, struct: ctypes.Structure) -> None:
+        self.struct = struct
+        self.arrays: dict[str, np.ndarray] = {}
+        self.address = ctypes.addressof(struct)
+
+    def set_array(self, name: str, array: np.ndarray) -> np.ndarray:
+        """Point field ``name`` at ``array`` (float64 or int32, C-contiguous)."""
+        kind = ctypes.c_int if array.dtype == np.int32 else ctypes.c_double
+        if array.dtype not in (np.float64, np.int32):
+            raise TypeError(f"kernel field {name}: unsupported dtype {array.dtype}")
+        self.arrays[name] = array
+        setattr(self.struct, name, pointer(array, kind))
+        return array

@@ -1,0 +1,352 @@
+/* Per-step kernels of the smart plate and the built-in control laws; see step_kernel.h.
+ *
+ * Every loop mirrors the numpy reference operation by operation (same association order of
+ * sums and products where numpy's is defined), so the two agree to rounding; there is no
+ * state outside the structures, so identical inputs give bit-identical results. */
+#include "step_kernel.h"
+
+#include <math.h>
+#include <string.h>
+
+/* ---- plate ------------------------------------------------------------------------------ */
+
+int sk_plate_substeps(const sk_plate *p, const double *y, double span, long *substeps)
+{
+    int n2 = 2 * p->n;
+    double amplitude2 = 0.0;
+    for (int i = 0; i < n2; i++) amplitude2 += y[i] * (y[i] * p->amplitude_weights[i]);
+    if (!isfinite(amplitude2)) return SK_NOT_FINITE;
+    double omega_eff = sqrt(p->omega_max * p->omega_max + p->kappa * amplitude2);
+    double count = ceil(span * omega_eff / p->max_phase_step - 1e-9);
+    if (!isfinite(count)) return SK_NOT_FINITE;
+    if (count > SK_MAX_SUBSTEPS) return SK_TOO_MANY_SUBSTEPS;
+    *substeps = count < 1.0 ? 1 : (long)count;
+    return SK_OK;
+}
+
+/* d = f(y) with the input term b (accelerations, n) held. */
+static void plate_rhs(const sk_plate *p, const double *y, const double *b, double *d,
+                      double *gq)
+{
+    int n = p->n;
+    const double *q = y, *qd = y + n;
+    for (int i = 0; i < n; i++) {
+        d[i] = qd[i];
+        d[n + i] = -p->stiffness_over_mass[i] * q[i] - p->damping_over_mass[i] * qd[i] + b[i];
+    }
+    if (p->n_terms == 0) return;
+    /* per term s: gq = G'_s q on its non-empty rows, then sigma/m -= (gq . q) gq */
+    for (int s = 0; s < p->n_terms; s++) {
+        double c = 0.0;
+        for (int r = p->term_rows[s]; r < p->term_rows[s + 1]; r++) {
+            double sum = 0.0;
+            for (int k = p->g_rowptr[r]; k < p->g_rowptr[r + 1]; k++)
+                sum += p->g_val[k] * q[p->g_col[k]];
+            gq[r] = sum;
+            c += sum * q[p->g_row[r]];
+        }
+        if (c == 0.0) continue;
+        for (int r = p->term_rows[s]; r < p->term_rows[s + 1]; r++) d[n + p->g_row[r]] -= c * gq[r];
+    }
+}
+
+static int plate_rk4(const sk_plate *p, double *y, const double *b, double span)
+{
+    int n2 = 2 * p->n;
+    long substeps = 1;
+    int status = sk_plate_substeps(p, y, span, &substeps);
+    if (status != SK_OK) return status;
+    double h = span / (double)substeps;
+    double h2 = 0.5 * h, h6 = h / 6.0;
+    double *k1 = p->work, *k2 = k1 + n2, *k3 = k2 + n2, *k4 = k3 + n2, *tmp = k4 + n2;
+    double *gq = tmp + n2;
+    for (long step = 0; step < substeps; step++) {
+        plate_rhs(p, y, b, k1, gq);
+        for (int i = 0; i < n2; i++) tmp[i] = y[i] + h2 * k1[i];
+        plate_rhs(p, tmp, b, k2, gq);
+        for (int i = 0; i < n2; i++) tmp[i] = y[i] + h2 * k2[i];
+        plate_rhs(p, tmp, b, k3, gq);
+        for (int i = 0; i < n2; i++) tmp[i] = y[i] + h * k3[i];
+        plate_rhs(p, tmp, b, k4, gq);
+        for (int i = 0; i < n2; i++) y[i] = y[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+    }
+    return SK_OK;
+}
+
+static double plate_pulse(const sk_plate *p, double t)
+{
+    return (p->pulse_t0 <= t && t < p->pulse_t0 + p->pulse_T) ? p->pulse_F : 0.0;
+}
+
+/* The held input term plus the pulse at the segment's midpoint. */
+static void plate_input(const sk_plate *p, const double *b, double pulse, double *out)
+{
+    for (int i = 0; i < p->n; i++) out[i] = pulse != 0.0 ? b[i] + p->load_accel[i] * pulse : b[i];
+}
+
+int sk_plate_step(const sk_plate *p, double *y, double t, double dt, const double *v_act,
+                  double f_ext)
+{
+    if (!(dt > 0.0)) return SK_BAD_STEP;
+    int n = p->n, np = p->n_patches;
+    /* b and b + pulse live after the RK4 scratch */
+    double *b = p->work + 5 * 2 * n + p->n_terms * n, *segment_b = b + n;
+    for (int i = 0; i < n; i++) {
+        double sum = 0.0;
+        if (v_act != NULL)
+            for (int k = 0; k < np; k++) sum += p->actuator_accel[i * np + k] * v_act[k];
+        b[i] = p->load_accel[i] * f_ext + sum;
+    }
+    double t_end = t + dt;
+    double on = p->pulse_t0, off = p->pulse_t0 + p->pulse_T;
+    int on_inside = t < on && on < t_end, off_inside = t < off && off < t_end;
+    if (!on_inside && !off_inside) {
+        plate_input(p, b, plate_pulse(p, 0.5 * (t + t_end)), segment_b);
+        return plate_rk4(p, y, segment_b, dt);
+    }
+    double edges[3];
+    int count = 0;
+    if (on_inside) edges[count++] = on;
+    if (off_inside) edges[count++] = off;
+    if (count == 2 && edges[1] < edges[0]) {
+        double swap = edges[0];
+        edges[0] = edges[1];
+        edges[1] = swap;
+    }
+    edges[count++] = t_end;
+    double start = t;
+    for (int e = 0; e < count; e++) {
+        double stop = edges[e];
+        plate_input(p, b, plate_pulse(p, 0.5 * (start + stop)), segment_b);
+        int status = plate_rk4(p, y, segment_b, stop - start);
+        if (status != SK_OK) return status;
+        start = stop;
+    }
+    return SK_OK;
+}
+
+/* ---- controllers ------------------------------------------------------------------------ */
+
+static double clip_unit(double x)
+{
+    /* np.minimum(np.maximum(x, -1), 1) */
+    double lower = x > -1.0 ? x : -1.0;
+    if (isnan(x)) lower = x;
+    double upper = lower < 1.0 ? lower : 1.0;
+    if (isnan(lower)) upper = lower;
+    return upper;
+}
+
+static void chebyshev_basis(const sk_controller *c, double t, double *phi)
+{
+    double tau;
+    if (c->mapping == 0) {
+        tau = cos(M_PI * t / c->window);
+    } else {
+        tau = 2.0 * fmod(t > 0.0 ? t : 0.0, c->window) / c->window - 1.0;
+    }
+    tau = fmin(1.0, fmax(-1.0, tau));
+    double angle = acos(tau);
+    for (int k = 0; k < c->n_basis; k++) phi[k] = cos((double)k * angle);
+}
+
+/* M^ (n x n, into m_hat) and eta^ (n) at the basis values phi; M^'s diagonal >= floor. */
+static void fat_estimates(const sk_controller *c, const double *phi, double *m_hat,
+                          double *eta_hat)
+{
+    int n = c->n, nn = n * n, nb = c->n_basis;
+    for (int j = 0; j < nn; j++) {
+        double sum = 0.0;
+        for (int k = 0; k < nb; k++) sum += phi[k] * c->w_m[k * nn + j];
+        m_hat[j] = sum;
+    }
+    if (c->has_floor)
+        for (int i = 0; i < n; i++) {
+            double *d = m_hat + i * (n + 1);
+            if (!(*d >= c->m_floor[i])) *d = isnan(*d) ? *d : c->m_floor[i];
+        }
+    for (int j = 0; j < n; j++) {
+        double sum = 0.0;
+        for (int k = 0; k < nb; k++) sum += phi[k] * c->w_eta[k * n + j];
+        eta_hat[j] = sum;
+    }
+}
+
+static void project_columns(double *w, int rows, int cols, double bound)
+{
+    double total = 0.0;
+    for (int k = 0; k < rows * cols; k++) total += w[k] * w[k];
+    if (total <= bound * bound) return;
+    for (int j = 0; j < cols; j++) {
+        double square = 0.0;
+        for (int k = 0; k < rows; k++) square += w[k * cols + j] * w[k * cols + j];
+        if (square > bound * bound) {
+            double scale = bound / sqrt(square);
+            for (int k = 0; k < rows; k++) w[k * cols + j] *= scale;
+        }
+    }
+}
+
+static void fat_adapt(const sk_controller *c, double h)
+{
+    int n = c->n, nn = n * n, nb = c->n_basis;
+    const double *phi = c->phi, *s = c->driver, *r = c->regressor;
+    double a_eta = c->adaptation_sign * h * c->Q_eta, a_m = c->adaptation_sign * h * c->Q_M;
+    if (c->drift == SK_DRIFT_SIGMA) {
+        double keep = 1.0 - h * c->sigma_leak * c->Q_eta, leak = h * c->sigma_leak * c->Q_M;
+        for (int k = 0; k < nb * n; k++) c->w_eta[k] *= keep;
+        for (int k = 0; k < nb * nn; k++) c->w_m[k] -= leak * (c->w_m[k] - c->w_m_start[k]);
+    }
+    for (int k = 0; k < nb; k++) {
+        double step_eta = a_eta * phi[k], step_m = a_m * phi[k];
+        double *w_eta = c->w_eta + k * n, *w_m = c->w_m + k * nn;
+        for (int j = 0; j < n; j++) w_eta[j] += step_eta * s[j];
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) w_m[i * n + j] += step_m * (s[i] * r[j]);
+    }
+    if (c->drift == SK_DRIFT_PROJECTION) {
+        project_columns(c->w_eta, nb, n, c->w_max);
+        project_columns(c->w_m, nb, nn, c->m_max);
+    }
+    if (c->has_floor) {
+        double *deficit = c->work;  /* n */
+        int any = 0;
+        for (int i = 0; i < n; i++) {
+            double sum = 0.0;
+            for (int k = 0; k < nb; k++) sum += phi[k] * c->w_m[k * nn + i * (n + 1)];
+            deficit[i] = c->m_floor[i] - sum;
+            if (deficit[i] > 0) any = 1;
+        }
+        if (any) {
+            double pp = 0.0;
+            for (int k = 0; k < nb; k++) pp += phi[k] * phi[k];
+            for (int k = 0; k < nb; k++) {
+                double weight = phi[k] / pp;
+                for (int i = 0; i < n; i++)
+                    c->w_m[k * nn + i * (n + 1)] += weight * (deficit[i] > 0.0 ? deficit[i] : 0.0);
+            }
+        }
+    }
+}
+
+/* u (n) of the law from the estimate (q, qd) at t; FAT laws also set phi, driver, regressor. */
+static void law_command(const sk_controller *c, double t, const double *q, const double *qd,
+                        double *u)
+{
+    int n = c->n;
+    if (c->law == SK_LAW_DVF) {
+        for (int i = 0; i < n; i++) u[i] = -c->G_v * qd[i];
+        return;
+    }
+    if (c->law == SK_LAW_PPF) {
+        for (int i = 0; i < n; i++) {
+            c->ppf_q[i] = q[i];
+            u[i] = c->ppf_g * c->stiffness[i] * c->xi[2 * i];
+        }
+        return;
+    }
+    double *m_hat = c->work + n, *eta_hat = m_hat + n * n;
+    double *driver = c->driver, *regressor = c->regressor;
+    for (int i = 0; i < n; i++) {
+        if (c->law == SK_LAW_VVEC) {
+            driver[i] = qd[i] + c->Lambda * q[i];
+            regressor[i] = -c->Lambda * qd[i];
+        } else if (c->law == SK_LAW_FBL) {
+            regressor[i] = -c->K_d * qd[i] - c->K_p * q[i];
+            double sum = 0.0;
+            for (int r = 0; r < n; r++) sum += c->PB[r * n + i] * q[r];
+            for (int r = 0; r < n; r++) sum += c->PB[(n + r) * n + i] * qd[r];
+            driver[i] = sum;
+        } else { /* BSC */
+            driver[i] = qd[i] + c->c1 * q[i];
+        }
+    }
+    if (c->law == SK_LAW_BSC)
+        for (int i = 0; i < n; i++) regressor[i] = -c->c1 * qd[i] - q[i] - c->c2 * driver[i];
+    chebyshev_basis(c, t, c->phi);
+    fat_estimates(c, c->phi, m_hat, eta_hat);
+    for (int i = 0; i < n; i++) {
+        double sum = 0.0;
+        for (int j = 0; j < n; j++) sum += m_hat[i * n + j] * regressor[j];
+        u[i] = sum + eta_hat[i];
+        if (c->law == SK_LAW_VVEC)
+            u[i] = u[i] - c->K_ds * driver[i] - c->kappa * clip_unit(driver[i] / c->Phi);
+        else if (c->law == SK_LAW_BSC)
+            u[i] = u[i] - c->kappa * clip_unit(driver[i] / c->Phi);
+    }
+}
+
+int sk_controller_step(const sk_controller *c, double t, double h, const double *v_sens)
+{
+    int n = c->n, np = c->n_patches;
+    double *q_m = c->work + 3 * n + n * n;  /* n, after the command's scratch */
+    double *pred = c->est_predicted, *cur = c->est_current;
+    /* estimator correction */
+    for (int i = 0; i < n; i++) {
+        double sum = 0.0;
+        for (int k = 0; k < np; k++) sum += c->est_filter[i * np + k] * v_sens[k];
+        q_m[i] = sum;
+    }
+    if (!*c->est_started) {
+        for (int i = 0; i < n; i++) {
+            pred[3 * i] = q_m[i];
+            pred[3 * i + 1] = 0.0;
+            pred[3 * i + 2] = 0.0;
+        }
+        *c->est_started = 1;
+    }
+    for (int i = 0; i < n; i++) {
+        double innovation = q_m[i] - pred[3 * i];
+        for (int r = 0; r < 3; r++) cur[3 * i + r] = pred[3 * i + r] + c->est_gain[3 * i + r] * innovation;
+    }
+    /* the law; q and q' are strided in cur, so copy them */
+    double *q = c->work + 4 * n + n * n, *qd = q + n;
+    for (int i = 0; i < n; i++) {
+        q[i] = cur[3 * i];
+        qd[i] = cur[3 * i + 1];
+    }
+    law_command(c, t, q, qd, c->u_desired);
+    /* force to voltage, saturation, applied force */
+    int saturated = 0;
+    double largest = 0.0;
+    for (int k = 0; k < np; k++) {
+        double sum = 0.0;
+        for (int i = 0; i < n; i++) sum += c->force_to_voltage[k * n + i] * c->u_desired[i];
+        c->v[k] = sum;
+        double magnitude = fabs(sum);
+        if (k == 0 || magnitude > largest || isnan(magnitude)) largest = magnitude;
+    }
+    if (c->v_max > 0) {
+        saturated = largest > c->v_max;
+        for (int k = 0; k < np; k++) {
+            double v = c->v[k];
+            if (!isnan(v)) c->v[k] = v > c->v_max ? c->v_max : (v < -c->v_max ? -c->v_max : v);
+        }
+    }
+    *c->saturated = saturated;
+    for (int i = 0; i < n; i++) {
+        double sum = 0.0;
+        for (int k = 0; k < np; k++) sum += c->actuator[i * np + k] * c->v[k];
+        c->u_applied[i] = sum;
+    }
+    /* adaptation */
+    if (c->law == SK_LAW_VVEC || c->law == SK_LAW_FBL || c->law == SK_LAW_BSC) {
+        if (!saturated) fat_adapt(c, h);
+    } else if (c->law == SK_LAW_PPF) {
+        for (int i = 0; i < n; i++) {
+            const double *f = c->ppf_phi + 4 * i;
+            double x0 = c->xi[2 * i], x1 = c->xi[2 * i + 1];
+            c->xi[2 * i] = (f[0] * x0 + f[1] * x1) + c->ppf_gamma[2 * i] * c->ppf_q[i];
+            c->xi[2 * i + 1] = (f[2] * x0 + f[3] * x1) + c->ppf_gamma[2 * i + 1] * c->ppf_q[i];
+        }
+    }
+    /* estimator prediction with the applied force */
+    for (int i = 0; i < n; i++) {
+        const double *f = c->est_phi + 9 * i;
+        const double *x = cur + 3 * i;
+        for (int r = 0; r < 3; r++)
+            pred[3 * i + r] = (f[3 * r] * x[0] + f[3 * r + 1] * x[1] + f[3 * r + 2] * x[2])
+                              + c->est_gamma[3 * i + r] * c->u_applied[i];
+    }
+    return SK_OK;
+}

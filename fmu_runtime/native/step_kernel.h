@@ -1,0 +1,113 @@
+/* Per-step kernels of the smart plate and the built-in control laws.
+ *
+ * Python computes everything at initialization (stress-function matrices, piezo matrices,
+ * observer and filter discretizations, gains) and fills these structures with pointers to its
+ * own arrays; a kernel call then does one communication step without allocating memory. The
+ * numpy code in fmu_plate.model and fmu_controller.laws is the reference these kernels are
+ * tested against (fmu_runtime.kernel loads them with ctypes).
+ */
+#ifndef SMARTPLATE_STEP_KERNEL_H
+#define SMARTPLATE_STEP_KERNEL_H
+
+/* Status codes of the kernels. */
+#define SK_OK 0
+#define SK_NOT_FINITE 1      /* the state is not finite (numerical blow-up) */
+#define SK_BAD_STEP 2        /* step size not > 0 */
+#define SK_TOO_MANY_SUBSTEPS 3 /* the amplitude asks for more than SK_MAX_SUBSTEPS substeps */
+
+#define SK_MAX_SUBSTEPS 100000000
+
+/* The plate: y' = [q'; -(K/M) q - (C/M) q' - sigma(q)/M + b], b = (B v + phi f) / M held over
+ * the step, classical RK4 with substeps sized from the amplitude (fmu_plate.model). */
+typedef struct {
+    int n;                 /* modes */
+    int n_patches;
+    int n_terms;           /* S, stress terms; 0 for the linear plate */
+    /* G' = G_stacked sqrt(4/m), (S n) x n, as CSR of its R non-empty rows: term s owns the
+     * rows term_rows[s] .. term_rows[s + 1] - 1, row k is mode g_row[k] of its term and has
+     * the entries g_rowptr[k] .. g_rowptr[k + 1] - 1 */
+    const int *term_rows;  /* S + 1 */
+    const int *g_row;      /* R */
+    const int *g_rowptr;   /* R + 1 */
+    const int *g_col;
+    const double *g_val;
+    const double *stiffness_over_mass;  /* K_i / M_i, n */
+    const double *damping_over_mass;    /* C_i / M_i, n */
+    const double *load_accel;           /* phi_i / M_i, n */
+    const double *actuator_accel;       /* B_ik / M_i, n x P row-major */
+    const double *amplitude_weights;    /* 2n: 1 for q, 1/omega^2 for q' */
+    double omega_max;
+    double kappa;
+    double max_phase_step;
+    double pulse_F, pulse_t0, pulse_T;
+    double *work;          /* scratch: 12 n + S n doubles */
+} sk_plate;
+
+int sk_plate_substeps(const sk_plate *p, const double *y, double span, long *substeps);
+int sk_plate_step(const sk_plate *p, double *y, double t, double dt, const double *v_act,
+                  double f_ext);
+
+/* The built-in control laws (fmu_controller.laws). */
+#define SK_LAW_VVEC 1
+#define SK_LAW_FBL 2
+#define SK_LAW_BSC 3
+#define SK_LAW_DVF 4
+#define SK_LAW_PPF 5
+
+#define SK_DRIFT_NONE 0
+#define SK_DRIFT_PROJECTION 1
+#define SK_DRIFT_SIGMA 2
+
+typedef struct {
+    int law;
+    int n;                  /* modes */
+    int n_patches;
+    /* modal estimator: filter (n x P), and per mode gain (3), Phi (3 x 3), Gamma (3) */
+    const double *est_filter;
+    const double *est_gain;
+    const double *est_phi;
+    const double *est_gamma;
+    double *est_predicted;  /* n x 3 state [q, q', a] before the correction */
+    double *est_current;    /* n x 3 after the correction */
+    int *est_started;
+    /* force to voltage and back */
+    const double *force_to_voltage;  /* P x n */
+    const double *actuator;          /* n x P */
+    double v_max;
+    /* outputs of the last step */
+    double *v;              /* P */
+    double *u_desired;      /* n */
+    double *u_applied;      /* n */
+    int *saturated;
+    /* FAT laws (VVEC, FBL, BSC): basis and weights */
+    int n_basis;
+    int mapping;            /* 0 fold, 1 restart */
+    double window;
+    double adaptation_sign;
+    double Q_eta, Q_M, kappa, Phi;
+    int drift;
+    double w_max, m_max, sigma_leak;
+    double *w_eta;          /* n_basis x n */
+    double *w_m;            /* n_basis x n^2 */
+    const double *w_m_start;
+    double *driver;         /* n */
+    double *regressor;      /* n */
+    double *phi;            /* n_basis */
+    const double *m_floor;  /* n */
+    int has_floor;
+    /* law gains: VVEC Lambda, K_ds; FBL K_p, K_d and P B (2n x n); BSC c1, c2; DVF G_v */
+    double Lambda, K_ds, K_p, K_d, c1, c2, G_v;
+    const double *PB;
+    /* PPF: g, nominal stiffness (n), filters xi (n x 2), their ZOH Phi (n x 4), Gamma (n x 2) */
+    double ppf_g;
+    const double *stiffness;
+    double *xi;
+    double *ppf_q;          /* n: the estimate the filters are driven by */
+    const double *ppf_phi;
+    const double *ppf_gamma;
+    double *work;           /* scratch: 6 n + n^2 doubles */
+} sk_controller;
+
+int sk_controller_step(const sk_controller *c, double t, double h, const double *v_sens);
+
+#endif
