@@ -60,6 +60,7 @@ from fmu_plate import PlateModel, PlateParams
 
 from .basis import FOLD, ChebyshevBasis
 from .estimator import ModalEstimator, checked_pinv
+from .native_laws import native_law
 from .registry import law_named, register_law
 
 DRIFT_NONE, DRIFT_PROJECTION, DRIFT_SIGMA = 0, 1, 2
@@ -256,6 +257,9 @@ class ModalController:
         self.last = StepRecord()
         self.setup()
         self.reset()
+        # The native kernel of a built-in law (None: this numpy step runs; set it to None to
+        # run the numpy reference).
+        self.kernel = native_law(self)
 
     # ---- to be provided by the laws ------------------------------------------------------------
     def setup(self) -> None:
@@ -284,6 +288,8 @@ class ModalController:
 
     def step(self, t: float, h: float, v_sens: np.ndarray) -> np.ndarray:
         """Actuator voltages (V) to hold over [t, t + h] from the sensor voltages at t."""
+        if self.kernel is not None:
+            return self.kernel.step(t, h, v_sens)
         q, qd = self.estimator.correct(v_sens, h)
         u_desired = self.command(t, q, qd)
         v = self.force_to_voltage @ u_desired

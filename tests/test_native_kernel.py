@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
+from typing import Any
 
 import numpy as np
 import pytest
 
+from fmu_controller import CONTROLLERS, make_controller
+from fmu_controller.laws import DvfController
 from fmu_plate import PlateModel, PlateParams
 from fmu_runtime import kernel
 
@@ -140,3 +144,149 @@ def test_without_the_kernel_numpy_runs_after_one_warning_line() -> None:
     assert len(lines) == 1 and "numpy reference" in lines[0], missing.stderr
     selected = _run_python(code, SMARTPLATE_KERNEL="numpy")
     assert selected.returncode == 0 and selected.stderr == "", selected.stderr
+
+
+# ---- control laws ---------------------------------------------------------------------------
+def random_gains(rng: np.random.Generator, gains_type: type) -> dict[str, float | int]:
+    """Random valid values of the gains this test knows; any other gain keeps its default."""
+    log = lambda lo, hi: float(10 ** rng.uniform(np.log10(lo), np.log10(hi)))  # noqa: E731
+    samplers = {
+        "v_max": lambda: float(rng.choice([0.0, rng.uniform(0.5, 20.0)])),
+        "est_bandwidth": lambda: 2 * np.pi * float(rng.uniform(300, 3000)),
+        "est_damping": lambda: float(rng.uniform(0.4, 1.0)),
+        "Q_M": lambda: float(rng.uniform(0, 0.05)), "Q_eta": lambda: float(rng.uniform(1, 300)),
+        "kappa": lambda: float(rng.uniform(0, 2)), "Phi": lambda: log(1e-4, 0.1),
+        "fat_n": lambda: int(rng.integers(1, 21)), "fat_window": lambda: log(1e-3, 3.0),
+        "fat_mapping": lambda: int(rng.integers(0, 2)), "drift": lambda: int(rng.integers(0, 3)),
+        "w_max": lambda: log(1e-4, 1e3), "m_max": lambda: log(1e-3, 1e2),
+        "sigma_leak": lambda: float(rng.uniform(0, 50)),
+        "Lambda": lambda: float(rng.uniform(5, 50)), "K_ds": lambda: float(rng.uniform(50, 500)),
+        "m_min_ratio": lambda: float(rng.uniform(0.05, 1.0)),
+        "K_p": lambda: float(rng.choice([0.0, rng.uniform(1e3, 1e5)])),
+        "K_d": lambda: float(rng.choice([0.0, rng.uniform(10, 1e3)])),
+        "Theta": lambda: float(rng.uniform(0.5, 2)),
+        "c1": lambda: float(rng.uniform(5, 50)), "c2": lambda: float(rng.choice([0.0, 30.0])),
+        "G_v": lambda: float(rng.uniform(50, 500)), "g": lambda: float(rng.uniform(0.1, 0.9)),
+        "zeta_f": lambda: float(rng.uniform(0.1, 0.9)),
+    }
+    names = [f.name for f in dataclasses.fields(gains_type)]
+    return {name: samplers[name]() for name in names if name in samplers}
+
+
+def random_controller_pair(rng: np.random.Generator, name: str) -> tuple[Any, Any]:
+    """(kernel, numpy reference) controllers of one law with the same random settings."""
+    law = CONTROLLERS[name]
+    while True:
+        n = int(rng.integers(1, 5))
+        p = n + int(rng.integers(0, 2))
+        plate = PlateParams(n_modes=n, zeta=float(rng.uniform(0.001, 0.05)),
+                            patch_x=tuple(0.03 + 0.07 * k + float(rng.uniform(0, 0.03))
+                                          for k in range(p)),
+                            patch_y=tuple(float(y) for y in rng.uniform(0.03, 0.32, p)))
+        gains = law.gains_type(**random_gains(rng, law.gains_type))
+        try:
+            native, reference = law(plate, gains), law(plate, gains)
+        except ValueError:  # a layout that cannot observe the modes: draw again
+            continue
+        reference.kernel = None
+        return native, reference
+
+
+def close_series(native: np.ndarray, reference: np.ndarray) -> bool:
+    scale = float(np.max(np.abs(reference))) if reference.size else 0.0
+    return bool(np.max(np.abs(native - reference), initial=0.0) <= RTOL * scale)
+
+
+@pytest.mark.parametrize("name", ["vvec", "fbl", "bsc", "dvf", "ppf"])
+def test_law_steps_match_the_numpy_reference(name: str) -> None:
+    rng = np.random.default_rng(sum(map(ord, name)))
+    saturated_runs = 0
+    for _ in range(12):
+        native, reference = random_controller_pair(rng, name)
+        assert native.kernel is not None
+        amplitude = float(10 ** rng.uniform(-2, 1.5))
+        records: dict[str, list[list[np.ndarray]]] = {"v": [], "q_hat": [], "qd_hat": [],
+                                                       "u": []}
+        steps = (1e-4, 1e-4, 5e-5, 1e-4, 2e-4)  # step-size changes re-discretize
+        t = float(rng.uniform(0, 3))
+        saturated = False
+        for k in range(150):
+            h = steps[k % len(steps)] if k > 100 else 1e-4
+            v_sens = amplitude * np.sin(2 * np.pi * 180 * t + np.arange(native.n_patches)) \
+                + 0.1 * amplitude * rng.normal(size=native.n_patches)
+            outputs = []
+            for controller in (native, reference):
+                controller.step(t, h, v_sens)
+                last = controller.last
+                outputs.append((last.v, last.q_hat, last.qd_hat, last.u, last.saturated))
+            assert outputs[0][4] == outputs[1][4]
+            saturated |= outputs[0][4]
+            for key, a, b in zip(records, outputs[0], outputs[1], strict=False):
+                records[key].append([a, b])
+            t += h
+        saturated_runs += saturated
+        for key, pairs in records.items():
+            a, b = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+            assert close_series(a, b), (name, key)
+        for key, a, b in _flat_states(native.state(), reference.state()):
+            assert close_series(np.asarray(a, dtype=float), np.asarray(b, dtype=float)), key
+    assert saturated_runs > 0  # saturation and anti-windup were exercised
+
+
+def _flat_states(a: Any, b: Any, key: str = "") -> list[tuple[str, Any, Any]]:
+    if isinstance(a, dict):
+        return [item for k in a for item in _flat_states(a[k], b[k], f"{key}.{k}")]
+    return [(key, a, b)]
+
+
+@pytest.mark.parametrize("name", ["vvec", "ppf"])
+def test_law_state_restore_and_reset_reach_the_kernel(name: str) -> None:
+    params = PlateParams()
+    native = make_controller(name, params)
+    rng = np.random.default_rng(3)
+    inputs = rng.normal(size=(200, 2))
+    for k in range(100):
+        native.step(k * 1e-4, 1e-4, inputs[k])
+    saved = native.state()
+    first = [native.step(k * 1e-4, 1e-4, inputs[k]).copy() for k in range(100, 200)]
+    fresh = make_controller(name, params)
+    fresh.load_state(saved)
+    again = [fresh.step(k * 1e-4, 1e-4, inputs[k]).copy() for k in range(100, 200)]
+    assert np.array_equal(np.array(first), np.array(again))
+    native.load_state(saved)  # the same instance, after the kernel stepped it on
+    assert np.array_equal(np.array([native.step(k * 1e-4, 1e-4, inputs[k]).copy()
+                                    for k in range(100, 200)]), np.array(first))
+    native.reset()
+    reference = make_controller(name, params)
+    reference.kernel = None
+    for k in range(50):
+        assert close_series(native.step(k * 1e-4, 1e-4, inputs[k]),
+                            reference.step(k * 1e-4, 1e-4, inputs[k]))
+
+
+def test_a_law_without_a_kernel_runs_its_numpy_step() -> None:
+    class SofterDvf(DvfController):
+        def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+            return 0.5 * super().command(t, q, qd)
+
+    params = PlateParams()
+    softer, dvf = SofterDvf(params), make_controller("dvf", params)
+    assert softer.kernel is None and dvf.kernel is not None
+    v_sens = np.array([0.3, -0.2])
+    dvf.step(0.0, 1e-4, v_sens)
+    softer.step(0.0, 1e-4, v_sens)
+    v_dvf, v_softer = dvf.step(1e-4, 1e-4, v_sens), softer.step(1e-4, 1e-4, v_sens)
+    assert np.any(v_dvf != 0) and np.allclose(v_softer, 0.5 * v_dvf, rtol=1e-12)
+
+
+def test_an_instance_adaptation_sign_reaches_the_kernel() -> None:
+    native, reference = make_controller("vvec", Q_eta=3e4), make_controller("vvec", Q_eta=3e4)
+    reference.kernel = None
+    for controller in (native, reference):
+        controller.adaptation_sign = +1.0
+    rng = np.random.default_rng(9)
+    for k in range(100):
+        v_sens = rng.normal(size=2)
+        assert close_series(native.step(k * 1e-4, 1e-4, v_sens),
+                            reference.step(k * 1e-4, 1e-4, v_sens))
+    assert close_series(native.w_eta, reference.w_eta) and np.any(native.w_eta != 0)

@@ -1,0 +1,155 @@
+"""The built-in laws' per-step work in the native kernel (``sk_controller_step``).
+
+``native_law(controller)`` gives a ``NativeLaw`` for exactly the built-in law classes (VVEC,
+FBL, BSC, DVF, PPF) and None for any other law, subclasses included, which then runs its numpy
+``step``: the numpy laws are the reference the kernel is tested against, and a new law needs no
+kernel. Everything but the step stays in Python: the discretizations (recomputed here when the
+step size changes), the gains, the state save and restore. The law's state arrays are shared
+with the kernel: before a step every state attribute the Python code may have replaced (reset,
+``load_state``) is copied into the kernel's buffer and rebound to it.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from fmu_runtime import kernel
+
+if TYPE_CHECKING:
+    from .laws import ModalController
+
+_LAWS_MODULE = __name__.rsplit(".", 1)[0] + ".laws"
+_BUILT_IN = {"VvecController": "vvec", "FblController": "fbl", "BscController": "bsc",
+             "DvfController": "dvf", "PpfController": "ppf"}
+_FAT = ("vvec", "fbl", "bsc")
+# (attribute of the law, kernel field) of the adaptive laws' state
+_FAT_STATE = (("w_eta", "w_eta"), ("w_m", "w_m"), ("_driver", "driver"),
+              ("_regressor", "regressor"), ("_phi", "phi"))
+_PPF_STATE = (("xi", "xi"), ("_q", "ppf_q"))
+
+
+def native_law(controller: ModalController) -> NativeLaw | None:
+    """The kernel of a built-in law, or None (no kernel for this law, or none built)."""
+    cls = type(controller)
+    name = _BUILT_IN.get(cls.__qualname__) if cls.__module__ == _LAWS_MODULE else None
+    lib = kernel.library()
+    if name is None or lib is None:
+        return None
+    return NativeLaw(controller, name, lib)
+
+
+class NativeLaw:
+    """One controller's kernel structure and buffers; ``step`` replaces the numpy step."""
+
+    def __init__(self, controller: ModalController, name: str, lib: Any) -> None:
+        self.controller = controller
+        self.name = name
+        self._step = lib.sk_controller_step
+        c: Any = controller
+        n, p = c.n_modes, c.n_patches
+        bound = self.bound = kernel.Bound(kernel.ControllerStruct())
+        s = bound.struct
+        s.law, s.n, s.n_patches = kernel.LAW_IDS[name], n, p
+        bound.set_array("est_filter", kernel.doubles(c.estimator.filter))
+        bound.set_array("force_to_voltage", kernel.doubles(c.force_to_voltage))
+        bound.set_array("actuator", kernel.doubles(c.actuator))
+        g: Any = c.gains
+        s.v_max = g.v_max
+        self.predicted = bound.set_array("est_predicted", np.zeros((n, 3)))
+        self.current = bound.set_array("est_current", np.zeros((n, 3)))
+        self.started = bound.set_array("est_started", np.zeros(1, dtype=np.int32))
+        self.v = bound.set_array("v", np.zeros(p))
+        bound.set_array("u_desired", np.zeros(n))
+        self.u_applied = bound.set_array("u_applied", np.zeros(n))
+        self.saturated = bound.set_array("saturated", np.zeros(1, dtype=np.int32))
+        bound.set_array("work", np.zeros(6 * n + n * n))
+        self.state_fields: tuple[tuple[str, str], ...] = ()
+        empty = np.zeros(1)
+        for field in ("w_eta", "w_m", "w_m_start", "driver", "regressor", "phi", "m_floor",
+                      "PB", "stiffness", "xi", "ppf_q", "ppf_phi", "ppf_gamma"):
+            bound.set_array(field, empty)
+        if name in _FAT:
+            basis: Any = c.basis
+            s.n_basis, s.mapping, s.window = basis.n, basis.mapping, basis.window
+            s.adaptation_sign = c.adaptation_sign
+            s.Q_eta, s.Q_M, s.kappa, s.Phi = g.Q_eta, g.Q_M, g.kappa, g.Phi
+            s.drift, s.w_max, s.m_max, s.sigma_leak = g.drift, g.w_max, g.m_max, g.sigma_leak
+            bound.set_array("m_floor", kernel.doubles(c.m_floor))
+            s.has_floor = int(c._has_floor)
+            for attribute, field in _FAT_STATE:
+                bound.set_array(field, kernel.doubles(getattr(c, attribute)))
+            self.state_fields = _FAT_STATE
+            if name == "vvec":
+                s.Lambda, s.K_ds = g.Lambda, g.K_ds
+            elif name == "fbl":
+                s.K_p, s.K_d = c.K_p, c.K_d
+                bound.set_array("PB", kernel.doubles(c.PB))
+            else:
+                s.c1, s.c2 = c.c1, c.c2
+        elif name == "dvf":
+            s.G_v = g.G_v
+        else:  # ppf
+            s.ppf_g = g.g
+            bound.set_array("stiffness", kernel.doubles(c.nominal.stiffness))
+            for attribute, field in _PPF_STATE:
+                bound.set_array(field, kernel.doubles(getattr(c, attribute)))
+            self.state_fields = _PPF_STATE
+        self._est_dt = -1.0
+        self._law_dt = -1.0
+        self._w_m_start: np.ndarray | None = None
+
+    def _prepare(self, h: float) -> None:
+        """Discretizations for h, and state the Python side replaced, into the kernel."""
+        c: Any = self.controller
+        bound = self.bound
+        estimator = c.estimator
+        if h != estimator._dt:
+            estimator._discretize(h)
+        if h != self._est_dt:
+            bound.set_array("est_gain", kernel.doubles(estimator._gain))
+            bound.set_array("est_phi", kernel.doubles(estimator._phi))
+            bound.set_array("est_gamma", kernel.doubles(estimator._gamma))
+            self._est_dt = h
+        if self.name == "ppf" and h != self._law_dt:
+            if h != c._dt:
+                c._discretize(h)
+            bound.set_array("ppf_phi", kernel.doubles(c._phi))
+            bound.set_array("ppf_gamma", kernel.doubles(c._gamma))
+            self._law_dt = h
+        if estimator.predicted is not self.predicted:
+            self.predicted[:] = estimator.predicted
+            estimator.predicted = self.predicted
+        self.started[0] = estimator.started
+        arrays = bound.arrays
+        for attribute, field in self.state_fields:
+            value = getattr(c, attribute)
+            buffer = arrays[field]
+            if value is not buffer:
+                buffer[...] = value
+                setattr(c, attribute, buffer)
+        if self.name in _FAT:
+            bound.struct.adaptation_sign = c.adaptation_sign  # an instance may override it
+            if c._w_m_start is not self._w_m_start:
+                self._w_m_start = c._w_m_start
+                bound.set_array("w_m_start", kernel.doubles(c._w_m_start))
+
+    def step(self, t: float, h: float, v_sens: np.ndarray) -> np.ndarray:
+        """``ModalController.step`` in the kernel: the voltages to hold over [t, t + h]."""
+        c: Any = self.controller
+        self._prepare(h)
+        sens = np.ascontiguousarray(v_sens, dtype=np.float64)
+        if sens.shape != (c.n_patches,):
+            raise ValueError(f"v_sens must have {c.n_patches} values (got shape {sens.shape})")
+        self._step(self.bound.address, float(t), float(h), sens.ctypes.data)
+        estimator = c.estimator
+        estimator.started = bool(self.started[0])
+        estimator.current = self.current.copy()
+        saturated = bool(self.saturated[0])
+        c.saturated = saturated
+        v = self.v.copy()
+        last = c.last
+        last.q_hat, last.qd_hat = estimator.current[:, 0], estimator.current[:, 1]
+        last.u, last.v, last.saturated = self.u_applied.copy(), v, saturated
+        return v
