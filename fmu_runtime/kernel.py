@@ -1,10 +1,10 @@
 """The native per-step kernels (``native/step_kernel.c``), loaded with ctypes.
 
 The kernel is compiled by ``pip install`` (``setup.py``, an optional extension) into
-``fmu_runtime/_step_kernel*.so``; inside an FMU it is part of the FMU's native binary, whose
-path the front passes in ``SMARTPLATE_KERNEL_LIBRARY``. ``library()`` is None when there is no
-kernel (no C compiler at install: one warning line, then the numpy reference runs) or when
-``SMARTPLATE_KERNEL=numpy`` selects the numpy reference.
+``fmu_runtime/_step_kernel*.so``; inside an FMU it is part of the FMU's native binary
+(``packaging.compile_front``), which the slave names with ``prefer_library``. ``library()`` is
+None when there is no kernel (no C compiler at install: one warning line, then the numpy
+reference runs) or when ``SMARTPLATE_KERNEL=numpy`` selects the numpy reference.
 
 The structures mirror ``step_kernel.h``; ``bind`` keeps the numpy arrays a structure points to
 alive and contiguous.
@@ -78,6 +78,13 @@ class ControllerStruct(ctypes.Structure):
 
 _log = logging.getLogger(__name__)
 _loaded: list[ctypes.CDLL | None] = []
+_preferred: list[Path] = []
+
+
+def prefer_library(path: Path) -> None:
+    """Look for the kernel in ``path`` first (an FMU's own binary), unless already loaded."""
+    if not _loaded and path not in _preferred:
+        _preferred.append(path)
 
 
 def _candidates() -> list[Path]:
@@ -85,14 +92,15 @@ def _candidates() -> list[Path]:
     if explicit:
         return [Path(explicit)]
     here = Path(__file__).resolve().parent
-    return [here / f"_step_kernel{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES]
+    return [*_preferred, *(here / f"_step_kernel{suffix}"
+                           for suffix in importlib.machinery.EXTENSION_SUFFIXES)]
 
 
 def _load() -> ctypes.CDLL | None:
     if os.environ.get(ENV_SELECT, "").lower() == "numpy":
         return None
     for path in _candidates():
-        if path.exists():
+        if path.exists() and (path not in _preferred or _exports_kernel(path)):
             try:
                 lib = ctypes.CDLL(str(path))
                 plate_step, controller_step = lib.sk_plate_step, lib.sk_controller_step
@@ -110,6 +118,14 @@ def _load() -> ctypes.CDLL | None:
     _log.warning("native step kernel not built (no C compiler at install?); using the numpy "
                  "reference")
     return None
+
+
+def _exports_kernel(path: Path) -> bool:
+    """Whether a binary has the kernel (an FMU binary without it: the Windows one, say)."""
+    try:
+        return hasattr(ctypes.CDLL(str(path)), "sk_plate_step")
+    except OSError:
+        return False
 
 
 def library() -> ctypes.CDLL | None:

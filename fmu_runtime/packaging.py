@@ -10,8 +10,8 @@ post-processes the archive where pythonfmu falls short:
   capability flags (FMU state, serialization, no execution tool), a default experiment and a GUID
   derived from the content, so rebuilding the same sources gives the same GUID;
 * ``binaries/linux64``: the native front (``native/fmu_front.c`` beside this file, compiled with
-  the system C compiler) becomes ``<id>.so`` and pythonfmu's binary moves to
-  ``<id>.pythonfmu.so``;
+  the system C compiler, together with the step kernels ``native/step_kernel.c``) becomes
+  ``<id>.so`` and pythonfmu's binary moves to ``<id>.pythonfmu.so``;
 * ``resources/python_runtime.txt``: the libpython and interpreter the FMU was built with, for
   non-Python hosts; ``documentation/index.html``: what the FMU is and what it needs.
 
@@ -42,6 +42,9 @@ from .slave import VarSpec
 
 RUNTIME_DIR = Path(__file__).resolve().parent
 NATIVE_SOURCE = RUNTIME_DIR / "native" / "fmu_front.c"
+# The per-step kernels, compiled into the same binary (fmu_runtime.kernel loads them from it).
+KERNEL_SOURCES = [RUNTIME_DIR / "native" / "step_kernel.c",
+                  RUNTIME_DIR / "native" / "step_kernel.h"]
 
 # SI base-unit exponents of every unit the FMUs use (FMI 2.0 BaseUnit attributes).
 UNITS: dict[str, dict[str, int]] = {
@@ -114,7 +117,8 @@ def compile_front(out_dir: Path) -> Path:
                          "native front")
     target = out_dir / "fmu_front.so"
     cmd = [compiler, "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-Werror",
-           f"-I{fmi_headers()}", str(NATIVE_SOURCE), "-o", str(target), "-ldl", "-lm"]
+           "-ffp-contract=off", f"-I{fmi_headers()}", str(NATIVE_SOURCE), str(KERNEL_SOURCES[0]),
+           "-o", str(target), "-ldl", "-lm"]
     result = subprocess.run(cmd, capture_output=True, text=True)
     if result.returncode != 0:
         raise BuildError(f"compiling the native front failed:\n{' '.join(cmd)}\n{result.stderr}")
@@ -253,7 +257,7 @@ def content_guid(recipe: FmuRecipe) -> str:
     digest = hashlib.sha256()
     digest.update(json.dumps(recipe.structure, sort_keys=True).encode())
     digest.update(recipe.script_source.encode())
-    files = [NATIVE_SOURCE]
+    files = [NATIVE_SOURCE, *KERNEL_SOURCES]
     for package in recipe.packages:
         files += sorted(package.rglob("*.py")) if package.is_dir() else [package]
     for path in files:
@@ -281,8 +285,9 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None) -> Pa
         project_files = []
         for package in recipe.packages:
             if package.is_dir():
+                # (the kernel library built at install: the FMU's own binary carries it)
                 shutil.copytree(package, stage / package.name, ignore=shutil.ignore_patterns(
-                    "__pycache__", "*.pyc", *recipe.exclude))
+                    "__pycache__", "*.pyc", "_step_kernel*", *recipe.exclude))
             else:
                 shutil.copy2(package, stage / package.name)
             project_files.append(stage / package.name)

@@ -26,6 +26,8 @@ from typing import Any, ClassVar
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
+from .process import prepare_fmu_process
+
 _KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 _PY_TYPES = {"Real": float, "Integer": int, "Boolean": bool}
 
@@ -94,6 +96,7 @@ class GlueSlave(Fmi2Slave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
+        prepare_fmu_process(self.resources, type(self).__name__)
         self.specs: list[VarSpec] = self.declare()
         self.values: dict[str, Any] = {s.name: s.start for s in self.specs}
         self.spec_of: dict[str, VarSpec] = {s.name: s for s in self.specs}

@@ -6,6 +6,8 @@ import dataclasses
 import os
 import subprocess
 import sys
+import zipfile
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -290,3 +292,43 @@ def test_an_instance_adaptation_sign_reaches_the_kernel() -> None:
         assert close_series(native.step(k * 1e-4, 1e-4, v_sens),
                             reference.step(k * 1e-4, 1e-4, v_sens))
     assert close_series(native.w_eta, reference.w_eta) and np.any(native.w_eta != 0)
+
+
+# ---- inside the FMUs ------------------------------------------------------------------------
+@pytest.mark.parametrize("fmu_name", ["Plate", "ControllerVVEC"])
+def test_fmus_carry_the_kernel_and_a_single_threaded_blas(fmu_dir: Path, tmp_path: Path,
+                                                         fmu_name: str) -> None:
+    """From its own resources (this installation invisible, as in a C host), an FMU steps with
+    the kernel compiled into its binary, and numpy's BLAS runs one thread."""
+    import site
+
+    site_packages = [p for p in site.getsitepackages() if Path(p).exists()]
+    target = tmp_path / fmu_name
+    with zipfile.ZipFile(fmu_dir / f"{fmu_name}.fmu") as archive:
+        archive.extractall(target)
+        assert not [n for n in archive.namelist() if "_step_kernel" in n and n.endswith(".so")]
+    resources = target / "resources"
+    binary = target / "binaries" / "linux64" / f"{fmu_name}.so"
+    module = (resources / "slavemodule.txt").read_text().strip()
+    script = f"""
+import sys
+sys.path[:0] = [{str(resources)!r}] + {site_packages!r}
+import {module} as m
+cls = getattr(m, {fmu_name!r})
+inst = cls(instance_name="x", resources={str(resources)!r})
+inst.setup_experiment(0.0, None, None)
+inst.enter_initialization_mode()
+inst.exit_initialization_mode()
+assert inst.do_step(0.0, 1e-4), [str(m.msg) for m in inst.log_queue]
+from fmu_runtime import kernel
+assert kernel.library()._name == {str(binary)!r}, kernel.library()
+native = inst.model.native if hasattr(inst, "model") else inst.controller.kernel is not None
+assert native
+from threadpoolctl import threadpool_info
+blas = [p for p in threadpool_info() if p["user_api"] == "blas"]
+assert blas and all(p["num_threads"] == 1 for p in blas), blas
+print("ok")
+"""
+    result = subprocess.run([sys.executable, "-S", "-c", script], capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0 and result.stdout.strip() == "ok", result.stderr[-2000:]

@@ -1,0 +1,24 @@
+"""What an FMU does once to the process it is loaded into, before its model is built."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from . import kernel
+
+_prepared: list[bool] = []
+
+
+def prepare_fmu_process(resources: str | None, model_identifier: str) -> None:
+    """numpy's BLAS single-threaded; the step kernel from the FMU's own binary.
+
+    Multi-threaded masters (libcosim) step several FMUs in parallel threads; a multi-threaded
+    BLAS inside each would oversubscribe the cores (and the per-step products are tiny)."""
+    if resources is not None:
+        binary = Path(resources).parent / "binaries" / "linux64" / f"{model_identifier}.so"
+        kernel.prefer_library(binary)
+    if not _prepared:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=1, user_api="blas")
+        _prepared.append(True)
