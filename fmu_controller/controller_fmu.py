@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from fmu_plate.params import InconsistentParameters, PlateParams, scalar_fields
+from fmu_runtime.native_io import NS_CONTROLLER, NativeIO, PlanStruct
 from fmu_runtime.slave import GlueSlave, VarSpec, mode_constants, read_structure
 
 from .laws import ModalController
@@ -160,6 +161,21 @@ class ControllerSlave(GlueSlave):
             outputs = np.concatenate([last.v, last.q_hat, last.qd_hat]).tolist()
         for name, value in zip(self._output_names, outputs, strict=True):
             values[name] = value
+
+    def native_io(self) -> NativeIO | None:
+        """fmi2DoStep in the front for a law with a kernel (``native_laws``)."""
+        law = self.controller.kernel if self.controller is not None else None
+        if law is None:
+            return None
+
+        def sync_state(plan: PlanStruct, bound: Any) -> None:
+            # the first step and every change of step size run in Python (discretization)
+            plan.prepared_step = law.prepared_step()
+
+        vr_of = {var.name: vr for vr, var in self.vars.items()}
+        inputs = [f"v_sens[{k + 1}]" for k in range(self.n_patches)]
+        return NativeIO(NS_CONTROLLER, law.bound.address, vr_of, inputs, self._output_names,
+                        on_pull=law.pull, on_push=sync_state)
 
     def model_state(self) -> dict[str, Any]:
         assert self.controller is not None

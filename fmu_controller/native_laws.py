@@ -143,6 +143,16 @@ class NativeLaw:
         if sens.shape != (c.n_patches,):
             raise ValueError(f"v_sens must have {c.n_patches} values (got shape {sens.shape})")
         self._step(self.bound.address, float(t), float(h), sens.ctypes.data)
+        return self._publish()
+
+    def pull(self) -> None:
+        """After steps the FMU's front made: the law's Python view of the last one."""
+        if self._est_dt > 0:  # else the kernel has not stepped: the Python side is current
+            self._publish()
+
+    def _publish(self) -> np.ndarray:
+        """The law's Python view of the last kernel step (estimates, record); the voltages."""
+        c: Any = self.controller
         estimator = c.estimator
         estimator.started = bool(self.started[0])
         estimator.current = self.current.copy()
@@ -153,3 +163,10 @@ class NativeLaw:
         last.q_hat, last.qd_hat = estimator.current[:, 0], estimator.current[:, 1]
         last.u, last.v, last.saturated = self.u_applied.copy(), v, saturated
         return v
+
+    def prepared_step(self) -> float:
+        """The step size the kernel is discretized for, with the Python state synced into it
+        (-1 before the first step)."""
+        if self._est_dt > 0:
+            self._prepare(self._est_dt)
+        return self._est_dt

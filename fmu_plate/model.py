@@ -104,6 +104,11 @@ class PlateModel:
         """Whether ``step`` runs the native kernel."""
         return self._native_lib is not None
 
+    @property
+    def native_address(self) -> int:
+        """Address of the kernel's structure (``sk_plate``), for the FMU's native front."""
+        return self._native_address
+
     def _init_native(self) -> None:
         """The kernel's structure: the structural arrays, G' in CSR form, scratch."""
         n, p = self.n_modes, self.n_patches

@@ -15,6 +15,7 @@ import numpy as np
 
 from fmu_plate.model import PlateModel
 from fmu_plate.params import InconsistentParameters, PlateParams, scalar_fields
+from fmu_runtime.native_io import NS_PLATE, NativeIO, PlanStruct
 from fmu_runtime.slave import (
     GlueSlave,
     VarSpec,
@@ -177,11 +178,31 @@ class Plate(GlueSlave):
                                strict=True):
             values[name] = value
 
+    def native_io(self) -> NativeIO | None:
+        """fmi2DoStep in the front: the kernel steps self.x in place, as ``step`` would."""
+        model = self.model
+        if model is None or not model.native:
+            return None
+        trial = np.zeros(2 * model.n_modes)
+
+        def point_at_arrays(plan: PlanStruct, bound: Any) -> None:
+            # (re)point at what the Python side may have replaced: state, retuned outputs
+            bound.set_array("x", self.x)
+            bound.set_array("trial", trial)
+            bound.set_array("outputs_matrix", model.outputs_matrix)
+            bound.set_array("blow_up_weights", self._blow_up_weights)
+            plan.blow_up_thicknesses = BLOW_UP_W_OVER_H
+
+        vr_of = {var.name: vr for vr, var in self.vars.items()}
+        inputs = [*(f"v_act[{k + 1}]" for k in range(self.n_patches)), "f_ext"]
+        return NativeIO(NS_PLATE, model.native_address, vr_of, inputs, self._output_names,
+                        on_push=point_at_arrays)
+
     def model_state(self) -> dict[str, Any]:
         return {"x": [float(v) for v in self.x]}
 
     def load_model_state(self, state: dict[str, Any]) -> None:
-        self.x = np.array(state["x"], dtype=float)
+        self.x = np.array(state["x"], dtype=float)  # a new array: the front is re-pointed
         if not np.all(np.isfinite(self.x)):
             raise ValueError("the saved state is not finite")
         self._publish()

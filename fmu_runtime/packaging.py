@@ -44,7 +44,9 @@ RUNTIME_DIR = Path(__file__).resolve().parent
 NATIVE_SOURCE = RUNTIME_DIR / "native" / "fmu_front.c"
 # The per-step kernels, compiled into the same binary (fmu_runtime.kernel loads them from it).
 KERNEL_SOURCES = [RUNTIME_DIR / "native" / "step_kernel.c",
-                  RUNTIME_DIR / "native" / "step_kernel.h"]
+                  RUNTIME_DIR / "native" / "native_step.c",
+                  RUNTIME_DIR / "native" / "step_kernel.h",
+                  RUNTIME_DIR / "native" / "native_step.h"]
 
 # SI base-unit exponents of every unit the FMUs use (FMI 2.0 BaseUnit attributes).
 UNITS: dict[str, dict[str, int]] = {
@@ -117,7 +119,8 @@ def compile_front(out_dir: Path) -> Path:
                          "native front")
     target = out_dir / "fmu_front.so"
     cmd = [compiler, "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-Werror",
-           "-ffp-contract=off", f"-I{fmi_headers()}", str(NATIVE_SOURCE), str(KERNEL_SOURCES[0]),
+           "-ffp-contract=off", f"-I{fmi_headers()}", str(NATIVE_SOURCE),
+           *(str(source) for source in KERNEL_SOURCES if source.suffix == ".c"),
            "-o", str(target), "-ldl", "-lm"]
     result = subprocess.run(cmd, capture_output=True, text=True)
     if result.returncode != 0:

@@ -9,14 +9,19 @@ from . import kernel
 _prepared: list[bool] = []
 
 
+def front_binary(resources: str | None, model_identifier: str) -> Path:
+    """The FMU's native binary (front and kernels) on Linux."""
+    base = Path(resources).parent if resources is not None else Path()
+    return base / "binaries" / "linux64" / f"{model_identifier}.so"
+
+
 def prepare_fmu_process(resources: str | None, model_identifier: str) -> None:
     """numpy's BLAS single-threaded; the step kernel from the FMU's own binary.
 
     Multi-threaded masters (libcosim) step several FMUs in parallel threads; a multi-threaded
     BLAS inside each would oversubscribe the cores (and the per-step products are tiny)."""
     if resources is not None:
-        binary = Path(resources).parent / "binaries" / "linux64" / f"{model_identifier}.so"
-        kernel.prefer_library(binary)
+        kernel.prefer_library(front_binary(resources, model_identifier))
     if not _prepared:
         from threadpoolctl import threadpool_limits
 

@@ -19,9 +19,11 @@ and the state hooks. This base class does the rest, the same way for every FMU:
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -29,7 +31,8 @@ from typing import Any, ClassVar
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
-from .process import prepare_fmu_process
+from .native_io import NativeIO
+from .process import front_binary, prepare_fmu_process
 
 _KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 _PY_TYPES = {"Real": float, "Integer": int, "Boolean": bool}
@@ -125,6 +128,21 @@ def read_structure(resources: str | None, filename: str) -> dict[str, Any]:
     return json.loads((Path(resources) / filename).read_text())
 
 
+def _native_synced(method: Callable[..., Any]) -> Callable[..., Any]:
+    """A call that enters Python sees the values the native path left, and leaves its own."""
+    @functools.wraps(method)
+    def synced(self: GlueSlave, *args: Any) -> Any:
+        if self._native is not None and self._native.dirty[0]:
+            self.time, failed = self._native.pull(self.values)
+            if failed:
+                self.phase = STEP_FAILED
+        result = method(self, *args)
+        if self._native is not None:
+            self._native.push(self.values, self.time)
+        return result
+    return synced
+
+
 class GlueSlave(Fmi2Slave):
     """Base class of the project's FMUs: variable table, checks, errors, state."""
 
@@ -135,6 +153,7 @@ class GlueSlave(Fmi2Slave):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         prepare_fmu_process(self.resources, type(self).__name__)
+        self._native: NativeIO | None = None  # the native per-step path, once attached
         self.specs: list[VarSpec] = self.declare()
         self.values: dict[str, Any] = {s.name: s.start for s in self.specs}
         self.spec_of: dict[str, VarSpec] = {s.name: s for s in self.specs}
@@ -201,6 +220,22 @@ class GlueSlave(Fmi2Slave):
 
     def model_state(self) -> dict[str, Any]:
         return {}
+
+    def native_io(self) -> NativeIO | None:
+        """The native per-step path of the built model (None: every step runs in Python)."""
+        return None
+
+    def _native_attach(self) -> None:
+        """Attach the built model's native path to the front (or detach a stale one)."""
+        binary = front_binary(self.resources, type(self).__name__)
+        native = self.native_io() if self._model_built() else None
+        if native is not None:
+            native.push(self.values, self.time)
+            if not native.attach(binary):
+                native = None
+        elif self._native is not None:
+            NativeIO.detach(binary)
+        self._native = native
 
     def load_model_state(self, state: dict[str, Any]) -> None:
         pass
@@ -300,6 +335,7 @@ class GlueSlave(Fmi2Slave):
                     self.error(f"setting '{var.name}' failed: {exc!r}")
         return out
 
+    @_native_synced
     def get_real(self, vrs: list[int]) -> list[float]:
         if self.phase not in _GET_STATES and not self.allowed("fmi2GetReal"):
             return [0.0 for _ in vrs]
@@ -310,16 +346,19 @@ class GlueSlave(Fmi2Slave):
         except (KeyError, IndexError, TypeError):
             return self._each(vrs, None, "Real")
 
+    @_native_synced
     def get_integer(self, vrs: list[int]) -> list[int]:
         if not self.allowed("fmi2GetInteger"):
             return [0 for _ in vrs]
         return self._each(vrs, None, "Integer")
 
+    @_native_synced
     def get_boolean(self, vrs: list[int]) -> list[bool]:
         if not self.allowed("fmi2GetBoolean"):
             return [False for _ in vrs]
         return self._each(vrs, None, "Boolean")
 
+    @_native_synced
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         if self.phase not in _SET_STATES and not self.allowed("fmi2SetReal"):
             return
@@ -336,10 +375,12 @@ class GlueSlave(Fmi2Slave):
             return
         self._each(vrs, values, "Real")
 
+    @_native_synced
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
         if self.allowed("fmi2SetInteger"):
             self._each(vrs, values, "Integer")
 
+    @_native_synced
     def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
         if self.allowed("fmi2SetBoolean"):
             self._each(vrs, values, "Boolean")
@@ -354,6 +395,7 @@ class GlueSlave(Fmi2Slave):
         return ["" for _ in vrs]
 
     # ---- life cycle ---------------------------------------------------------------------
+    @_native_synced
     def setup_experiment(self, start_time: float, stop_time: float | None,
                          tolerance: float | None) -> None:
         if self.allowed("fmi2SetupExperiment"):
@@ -375,7 +417,9 @@ class GlueSlave(Fmi2Slave):
             self.error("building the model failed:\n" + traceback.format_exc())
             return
         self.phase = STEP_COMPLETE
+        self._native_attach()
 
+    @_native_synced
     def do_step(self, current_time: float, step_size: float) -> bool:
         if not self.allowed("fmi2DoStep"):
             return False
@@ -398,6 +442,7 @@ class GlueSlave(Fmi2Slave):
         self.time = current_time + step_size
         return True
 
+    @_native_synced
     def terminate(self) -> None:
         if self.allowed("fmi2Terminate"):
             self.phase = TERMINATED
@@ -406,6 +451,7 @@ class GlueSlave(Fmi2Slave):
     def _model_built(self) -> bool:
         return self.phase not in (INSTANTIATED, INITIALIZATION)
 
+    @_native_synced
     def _get_fmu_state(self) -> dict[str, Any]:
         return {"values": dict(self.values), "phase": self.phase, "time": self.time,
                 "model": self.model_state() if self._model_built() else {}}
@@ -418,6 +464,7 @@ class GlueSlave(Fmi2Slave):
             if self._model_built():
                 self.build()
                 self.load_model_state(state["model"])
+            self._native_attach()
         except Exception as exc:
             self.error(f"restoring the FMU state failed: {exc!r}")
 

@@ -31,6 +31,7 @@
 #include <wchar.h>
 
 #include "fmi2Functions.h"
+#include "native_step.h"
 
 /* The states of FMI 2.0 Co-Simulation (section 4.2.4) this FMU can be in. fmi2DoStep is
  * synchronous, so stepInProgress and stepCanceled are never entered; start/end and fatal are
@@ -140,6 +141,7 @@ typedef struct {
     size_t n_categories;
     char **categories;
     int call_error; /* an error-level message was logged during the current call */
+    void *native;   /* ns_plan of the native per-step path (native_step.c), owned by Python */
 } Instance;
 
 typedef struct {
@@ -362,6 +364,44 @@ static fmi2Status finish(Instance *w, fmi2Status status) {
         return fmi2Error;                                                                  \
     }
 
+/* ---- the native per-step path (native_step.c) ----------------------------------------------- */
+
+/* Around the calls into Python during which the slave (re)attaches its plan. */
+#define ATTACHING(w, call) (ns_attach_slot = &(w)->native, (call)); ns_attach_slot = NULL
+
+static void native_log(void *instance, int status, const char *message) {
+    logf_((Instance *)instance, (fmi2Status)status, "%s", message);
+}
+
+/* Inputs and outputs from the value buffer; 0: not served natively, ask Python. */
+static int native_get_Real(Instance *w, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
+    return w->native && ns_get_real((ns_plan *)w->native, vr, n, v);
+}
+static int native_set_Real(Instance *w, const fmi2ValueReference vr[], size_t n,
+                           const fmi2Real v[]) {
+    return w->native && ns_set_real((ns_plan *)w->native, vr, n, v);
+}
+#define NOT_NATIVE(Type, ctype, qualifier)                                                  \
+    static int native_get_##Type(Instance *w, const fmi2ValueReference vr[], size_t n,      \
+                                 qualifier ctype v[]) {                                     \
+        (void)w; (void)vr; (void)n; (void)v;                                                \
+        return 0;                                                                           \
+    }
+NOT_NATIVE(Integer, fmi2Integer, )
+NOT_NATIVE(Boolean, fmi2Boolean, )
+NOT_NATIVE(String, fmi2String, )
+#undef NOT_NATIVE
+#define NOT_NATIVE(Type, ctype)                                                             \
+    static int native_set_##Type(Instance *w, const fmi2ValueReference vr[], size_t n,      \
+                                 const ctype v[]) {                                         \
+        (void)w; (void)vr; (void)n; (void)v;                                                \
+        return 0;                                                                           \
+    }
+NOT_NATIVE(Integer, fmi2Integer)
+NOT_NATIVE(Boolean, fmi2Boolean)
+NOT_NATIVE(String, fmi2String)
+#undef NOT_NATIVE
+
 /* ---- FMI 2.0 API -------------------------------------------------------------------------- */
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -466,7 +506,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     ENTER(ExitInitializationMode);
-    fmi2Status s = finish(w, py.ExitInitializationMode(w->inner));
+    fmi2Status s = ATTACHING(w, finish(w, py.ExitInitializationMode(w->inner)));
     if (s <= fmi2Warning) w->phase = ST_STEP_COMPLETE; /* else: fix parameters and retry */
     return s;
 }
@@ -480,6 +520,7 @@ fmi2Status fmi2Terminate(fmi2Component c) {
 
 fmi2Status fmi2Reset(fmi2Component c) {
     ENTER(Reset);
+    w->native = NULL; /* pythonfmu answers with a new slave object, which attaches anew */
     fmi2Status s = finish(w, py.Reset(w->inner));
     if (s <= fmi2Warning) w->phase = ST_INSTANTIATED;
     return s;
@@ -492,6 +533,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
         if (nvr == 0) return fmi2OK;                                                        \
         NEED(vr, "fmi2Get" #Type);                                                          \
         NEED(value, "fmi2Get" #Type);                                                       \
+        if (native_get_##Type(w, vr, nvr, value)) return fmi2OK;                            \
         return finish(w, py.Get##Type(w->inner, vr, nvr, value));                          \
     }
 
@@ -502,6 +544,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
         if (nvr == 0) return fmi2OK;                                                        \
         NEED(vr, "fmi2Set" #Type);                                                          \
         NEED(value, "fmi2Set" #Type);                                                       \
+        if (native_set_##Type(w, vr, nvr, value)) return fmi2OK;                            \
         return finish(w, py.Set##Type(w->inner, vr, nvr, value));                          \
     }
 
@@ -547,7 +590,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
         logf_(w, fmi2Error, "fmi2SetFMUstate: not a (complete) state of this FMU");
         return fmi2Error;
     }
-    fmi2Status s = finish(w, py.SetFMUstate(w->inner, saved->inner));
+    fmi2Status s = ATTACHING(w, finish(w, py.SetFMUstate(w->inner, saved->inner)));
     if (s <= fmi2Warning) w->phase = (Phase)saved->phase;
     return s;
 }
@@ -662,7 +705,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
               "communicationStepSize > 0 (got %g, %g)", t, h);
         return fmi2Error;
     }
-    fmi2Status s = finish(w, py.DoStep(w->inner, t, h, no_prior));
+    int native = w->native ? ns_do_step((ns_plan *)w->native, t, h, w, native_log) : -1;
+    fmi2Status s = native >= 0 ? (fmi2Status)native
+                               : ATTACHING(w, finish(w, py.DoStep(w->inner, t, h, no_prior)));
     if (s == fmi2Discard) w->phase = ST_STEP_FAILED;
     else if (s >= fmi2Error) w->phase = ST_ERROR;
     return s;

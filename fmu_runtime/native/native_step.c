@@ -1,0 +1,119 @@
+/* The FMUs' native per-step path; see native_step.h. */
+#include "native_step.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+__thread void **ns_attach_slot = NULL;
+
+int smartplate_native_attach(void *plan)
+{
+    if (!ns_attach_slot) return -1; /* not called from within a call of the front */
+    *ns_attach_slot = plan;
+    return 0;
+}
+
+int ns_set_real(ns_plan *p, const unsigned int vr[], size_t n, const double value[])
+{
+    for (size_t k = 0; k < n; k++) {
+        if (vr[k] >= (unsigned int)p->n_vr) return 0;
+        int slot = p->io_of_vr[vr[k]];
+        if (slot < 0 || slot >= p->n_inputs || !isfinite(value[k])) return 0;
+    }
+    for (size_t k = 0; k < n; k++) p->io[p->io_of_vr[vr[k]]] = value[k];
+    *p->dirty = 1;
+    return 1;
+}
+
+int ns_get_real(const ns_plan *p, const unsigned int vr[], size_t n, double value[])
+{
+    for (size_t k = 0; k < n; k++)
+        if (vr[k] >= (unsigned int)p->n_vr || p->io_of_vr[vr[k]] < 0) return 0;
+    for (size_t k = 0; k < n; k++) value[k] = p->io[p->io_of_vr[vr[k]]];
+    return 1;
+}
+
+static int discard(ns_plan *p, void *instance, ns_logger *log, const char *message)
+{
+    log(instance, fmi2Discard, message);
+    *p->step_failed = 1;
+    *p->dirty = 1;
+    return fmi2Discard;
+}
+
+static int plate_step(ns_plan *p, double t, double h, void *instance, ns_logger *log)
+{
+    const sk_plate *plate = (const sk_plate *)p->kernel;
+    int n2 = 2 * plate->n;
+    const double *v_act = p->io, *f_ext = p->io + plate->n_patches;
+    char message[512];
+    memcpy(p->trial, p->x, (size_t)n2 * sizeof(double));
+    int status = sk_plate_step(plate, p->trial, t, h, v_act, *f_ext);
+    if (status != SK_OK) {
+        snprintf(message, sizeof message, "%s at t = %g s; the step was discarded",
+                 status == SK_NOT_FINITE
+                     ? "the plate state is not finite (numerical blow-up)"
+                     : "the plate state needs more than 1e8 RK4 substeps per step "
+                       "(numerical blow-up)", t);
+        return discard(p, instance, log, message);
+    }
+    double measure = 0.0;
+    for (int i = 0; i < n2; i++) measure += p->trial[i] * (p->trial[i] * p->blow_up_weights[i]);
+    if (!(measure <= 1.0)) {
+        snprintf(message, sizeof message,
+                 "numerical blow-up at t = %g s: modal amplitudes beyond %g plate thicknesses "
+                 "(Euclidean norm); the step was discarded and the state kept at t = %g s",
+                 t + h, p->blow_up_thicknesses, t);
+        return discard(p, instance, log, message);
+    }
+    memcpy(p->x, p->trial, (size_t)n2 * sizeof(double));
+    double *out = p->io + p->n_inputs;
+    for (int r = 0; r < p->n_outputs; r++) {
+        double sum = 0.0;
+        for (int i = 0; i < n2; i++) sum += p->outputs_matrix[r * n2 + i] * p->x[i];
+        out[r] = sum;
+    }
+    return fmi2OK;
+}
+
+static int controller_step(ns_plan *p, double t, double h, void *instance, ns_logger *log)
+{
+    const sk_controller *c = (const sk_controller *)p->kernel;
+    sk_controller_step(c, t, h, p->io);
+    double square = 0.0;
+    for (int k = 0; k < c->n_patches; k++) square += c->v[k] * c->v[k];
+    if (!isfinite(square)) {
+        char message[256];
+        snprintf(message, sizeof message, "the control law produced non-finite voltages at "
+                 "t = %g s (adaptive weights diverged?); the step was discarded", t);
+        return discard(p, instance, log, message);
+    }
+    /* outputs: v_act[k], q_hat[i], qd_hat[i] */
+    double *out = p->io + p->n_inputs;
+    for (int k = 0; k < c->n_patches; k++) out[k] = c->v[k];
+    for (int i = 0; i < c->n; i++) {
+        out[c->n_patches + i] = c->est_current[3 * i];
+        out[c->n_patches + c->n + i] = c->est_current[3 * i + 1];
+    }
+    return fmi2OK;
+}
+
+int ns_do_step(ns_plan *p, double t, double h, void *instance, ns_logger *log)
+{
+    if (p->kind == NS_CONTROLLER && h != p->prepared_step) return -1;
+    double now = *p->time;
+    if (fabs(t - now) > 1e-9 * fmax(1.0, fabs(now))) {
+        char message[256];
+        snprintf(message, sizeof message, "fmi2DoStep at t = %.17g but the FMU is at t = %.17g; "
+                 "continuing from its own state", t, now);
+        log(instance, fmi2Warning, message);
+    }
+    *p->dirty = 1;
+    int status = p->kind == NS_PLATE ? plate_step(p, t, h, instance, log)
+                                     : controller_step(p, t, h, instance, log);
+    if (status == fmi2OK) *p->time = t + h;
+    return status;
+}
