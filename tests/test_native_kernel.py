@@ -1,0 +1,334 @@
+"""The native step kernels against their numpy references (one truth, two implementations)."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from fmu_controller import CONTROLLERS, make_controller
+from fmu_controller.laws import DvfController
+from fmu_plate import PlateModel, PlateParams
+from fmu_runtime import kernel
+
+pytestmark = pytest.mark.skipif(not kernel.available(), reason="native kernel not built")
+
+RTOL = 1e-12
+
+
+def assert_close(native: np.ndarray, reference: np.ndarray, n: int) -> None:
+    """Equal to RTOL relative to the largest amplitude and the largest velocity."""
+    for part in (slice(0, n), slice(n, 2 * n)):
+        scale = float(np.max(np.abs(reference[part])))
+        assert np.max(np.abs(native[part] - reference[part])) <= RTOL * scale, (native,
+                                                                                 reference)
+
+
+def random_plate(rng: np.random.Generator, n: int, inplane: int, nonlinear: bool) -> PlateModel:
+    """A plate with randomized tunable and structural parameters."""
+    n_patches = int(rng.integers(1, 4))
+    params = PlateParams(
+        n_modes=n, inplane=inplane, nonlinear=nonlinear,
+        a=float(rng.uniform(0.3, 0.5)), b=float(rng.uniform(0.25, 0.4)),
+        h=float(rng.uniform(2e-3, 4e-3)),
+        zeta=tuple(float(z) for z in rng.uniform(0.001, 0.05, n)),
+        # patches 80 mm apart in x, so they never overlap
+        patch_x=tuple(0.06 + 0.08 * k + float(rng.uniform(0, 0.02)) for k in range(n_patches)),
+        patch_y=tuple(float(y) for y in rng.uniform(0.05, 0.2, n_patches)),
+        load_x=float(rng.uniform(0.05, 0.25)), load_y=float(rng.uniform(0.05, 0.2)),
+        pulse_F=float(rng.uniform(-20, 20)), pulse_t0=float(rng.uniform(0, 1e-3)),
+        pulse_T=float(rng.uniform(0, 2e-3)), max_phase_step=float(rng.uniform(0.05, 0.5)))
+    return PlateModel(params)
+
+
+def random_state(rng: np.random.Generator, model: PlateModel) -> np.ndarray:
+    n = model.n_modes
+    amplitude = model.params.h * rng.uniform(0.01, 1.0)
+    q = rng.normal(size=n) * amplitude
+    return np.concatenate([q, rng.normal(size=n) * amplitude * model.omega])
+
+
+@pytest.mark.parametrize("nonlinear", [True, False])
+@pytest.mark.parametrize("inplane", [0, 1])
+def test_plate_step_matches_the_numpy_reference(inplane: int, nonlinear: bool) -> None:
+    rng = np.random.default_rng(1000 * inplane + nonlinear)
+    for n in range(1, 21):
+        model = random_plate(rng, n, inplane, nonlinear)
+        assert model.native
+        for _ in range(3):
+            x = random_state(rng, model)
+            v_act = rng.uniform(-100, 100, model.n_patches)
+            f_ext = float(rng.uniform(-5, 5))
+            # Random windows: before, across one or both pulse edges, inside, after.
+            t = float(rng.uniform(0, 3e-3))
+            dt = float(rng.choice([1e-5, 1e-4, 1e-3]))
+            native = model.step(x, t, dt, v_act, f_ext)
+            reference = model.step_reference(x, t, dt, v_act, f_ext)
+            assert_close(native, reference, n)
+            assert not np.array_equal(native, x)
+
+
+def test_pulse_switching_inside_a_step_matches() -> None:
+    model = PlateModel(PlateParams(n_modes=6, pulse_F=15.0, pulse_t0=2e-4, pulse_T=3e-4))
+    x = np.zeros(12)
+    for t, dt in [(1e-4, 2e-4), (3e-4, 4e-4), (0.0, 1e-3), (2e-4, 3e-4)]:
+        native = model.step(x, t, dt, None, 0.5)
+        reference = model.step_reference(x, t, dt, None, 0.5)
+        assert_close(native, reference, 6)
+        assert np.any(native != 0.0)
+    # A window wholly outside the pulse sees no load: nothing moves from rest.
+    assert np.array_equal(model.step(x, 6e-4, 1e-4), np.zeros(12))
+
+
+def test_retuned_parameters_reach_the_kernel() -> None:
+    params = PlateParams(n_modes=4)
+    model = PlateModel(params)
+    x = np.concatenate([np.full(4, 1e-4), np.zeros(4)])
+    before = model.step(x, 0.0, 1e-3)
+    model.retune(params.with_(zeta=0.2, pulse_F=-3.0, load_x=0.1))
+    after = model.step(x, 0.0, 1e-3)
+    assert not np.allclose(before, after)
+    assert_close(after, model.step_reference(x, 0.0, 1e-3), 4)
+
+
+def test_identical_inputs_give_bit_identical_steps() -> None:
+    model = PlateModel(PlateParams(n_modes=12))
+    rng = np.random.default_rng(5)
+    x = random_state(rng, model)
+    v = rng.normal(size=model.n_patches)
+    first = model.step(x, 0.0, 1e-4, v, 1.0)
+    other = PlateModel(PlateParams(n_modes=12))
+    for _ in range(3):
+        assert np.array_equal(model.step(x, 0.0, 1e-4, v, 1.0), first)
+        assert np.array_equal(other.step(x, 0.0, 1e-4, v, 1.0), first)
+
+
+def test_kernel_errors_are_the_references_errors() -> None:
+    model = PlateModel(PlateParams(n_modes=3))
+    with pytest.raises(ValueError, match="step size must be > 0"):
+        model.step(np.zeros(6), 0.0, 0.0)
+    bad = np.array([np.nan, 0, 0, 0, 0, 0])
+    with pytest.raises(FloatingPointError, match="not finite"):
+        model.step(bad, 0.0, 1e-4)
+    with pytest.raises(FloatingPointError, match="not finite"):
+        model.step_reference(bad, 0.0, 1e-4)
+    # finite but far too large: the reference would loop for ever, the kernel refuses
+    with pytest.raises(FloatingPointError):
+        model.step(np.array([1e6, 0, 0, 0, 0, 0]), 0.0, 1.0)
+
+
+def test_native_flag_selects_the_reference() -> None:
+    assert not PlateModel(PlateParams(), native=False).native
+
+
+def _run_python(code: str, **env: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env={**os.environ, **env}, timeout=120)
+
+
+def test_without_the_kernel_numpy_runs_after_one_warning_line() -> None:
+    code = ("import numpy as np\n"
+            "from fmu_plate import PlateModel, PlateParams\n"
+            "m = PlateModel(PlateParams(n_modes=3)); m2 = PlateModel(PlateParams(n_modes=2))\n"
+            "x = np.full(6, 1e-4)\n"
+            "assert not m.native and not m2.native\n"
+            "assert np.array_equal(m.step(x, 0.0, 1e-4), m.step_reference(x, 0.0, 1e-4))\n")
+    missing = _run_python(code, SMARTPLATE_KERNEL_LIBRARY="/nonexistent/kernel.so")
+    assert missing.returncode == 0, missing.stderr
+    lines = missing.stderr.strip().splitlines()
+    assert len(lines) == 1 and "numpy reference" in lines[0], missing.stderr
+    selected = _run_python(code, SMARTPLATE_KERNEL="numpy")
+    assert selected.returncode == 0 and selected.stderr == "", selected.stderr
+
+
+# ---- control laws ---------------------------------------------------------------------------
+def random_gains(rng: np.random.Generator, gains_type: type) -> dict[str, float | int]:
+    """Random valid values of the gains this test knows; any other gain keeps its default."""
+    log = lambda lo, hi: float(10 ** rng.uniform(np.log10(lo), np.log10(hi)))  # noqa: E731
+    samplers = {
+        "v_max": lambda: float(rng.choice([0.0, rng.uniform(0.5, 20.0)])),
+        "est_bandwidth": lambda: 2 * np.pi * float(rng.uniform(300, 3000)),
+        "est_damping": lambda: float(rng.uniform(0.4, 1.0)),
+        "Q_M": lambda: float(rng.uniform(0, 0.05)), "Q_eta": lambda: float(rng.uniform(1, 300)),
+        "kappa": lambda: float(rng.uniform(0, 2)), "Phi": lambda: log(1e-4, 0.1),
+        "fat_n": lambda: int(rng.integers(1, 21)), "fat_window": lambda: log(1e-3, 3.0),
+        "fat_mapping": lambda: int(rng.integers(0, 2)), "drift": lambda: int(rng.integers(0, 3)),
+        "w_max": lambda: log(1e-4, 1e3), "m_max": lambda: log(1e-3, 1e2),
+        "sigma_leak": lambda: float(rng.uniform(0, 50)),
+        "Lambda": lambda: float(rng.uniform(5, 50)), "K_ds": lambda: float(rng.uniform(50, 500)),
+        "m_min_ratio": lambda: float(rng.uniform(0.05, 1.0)),
+        "K_p": lambda: float(rng.choice([0.0, rng.uniform(1e3, 1e5)])),
+        "K_d": lambda: float(rng.choice([0.0, rng.uniform(10, 1e3)])),
+        "Theta": lambda: float(rng.uniform(0.5, 2)),
+        "c1": lambda: float(rng.uniform(5, 50)), "c2": lambda: float(rng.choice([0.0, 30.0])),
+        "G_v": lambda: float(rng.uniform(50, 500)), "g": lambda: float(rng.uniform(0.1, 0.9)),
+        "zeta_f": lambda: float(rng.uniform(0.1, 0.9)),
+    }
+    names = [f.name for f in dataclasses.fields(gains_type)]
+    return {name: samplers[name]() for name in names if name in samplers}
+
+
+def random_controller_pair(rng: np.random.Generator, name: str) -> tuple[Any, Any]:
+    """(kernel, numpy reference) controllers of one law with the same random settings."""
+    law = CONTROLLERS[name]
+    while True:
+        n = int(rng.integers(1, 5))
+        p = n + int(rng.integers(0, 2))
+        plate = PlateParams(n_modes=n, zeta=float(rng.uniform(0.001, 0.05)),
+                            patch_x=tuple(0.03 + 0.07 * k + float(rng.uniform(0, 0.03))
+                                          for k in range(p)),
+                            patch_y=tuple(float(y) for y in rng.uniform(0.03, 0.32, p)))
+        gains = law.gains_type(**random_gains(rng, law.gains_type))
+        try:
+            native, reference = law(plate, gains), law(plate, gains)
+        except ValueError:  # a layout that cannot observe the modes: draw again
+            continue
+        reference.kernel = None
+        return native, reference
+
+
+def close_series(native: np.ndarray, reference: np.ndarray) -> bool:
+    scale = float(np.max(np.abs(reference))) if reference.size else 0.0
+    return bool(np.max(np.abs(native - reference), initial=0.0) <= RTOL * scale)
+
+
+@pytest.mark.parametrize("name", ["vvec", "fbl", "bsc", "dvf", "ppf"])
+def test_law_steps_match_the_numpy_reference(name: str) -> None:
+    rng = np.random.default_rng(sum(map(ord, name)))
+    saturated_runs = 0
+    for _ in range(12):
+        native, reference = random_controller_pair(rng, name)
+        assert native.kernel is not None
+        amplitude = float(10 ** rng.uniform(-2, 1.5))
+        records: dict[str, list[list[np.ndarray]]] = {"v": [], "q_hat": [], "qd_hat": [],
+                                                       "u": []}
+        steps = (1e-4, 1e-4, 5e-5, 1e-4, 2e-4)  # step-size changes re-discretize
+        t = float(rng.uniform(0, 3))
+        saturated = False
+        for k in range(150):
+            h = steps[k % len(steps)] if k > 100 else 1e-4
+            v_sens = amplitude * np.sin(2 * np.pi * 180 * t + np.arange(native.n_patches)) \
+                + 0.1 * amplitude * rng.normal(size=native.n_patches)
+            outputs = []
+            for controller in (native, reference):
+                controller.step(t, h, v_sens)
+                last = controller.last
+                outputs.append((last.v, last.q_hat, last.qd_hat, last.u, last.saturated))
+            assert outputs[0][4] == outputs[1][4]
+            saturated |= outputs[0][4]
+            for key, a, b in zip(records, outputs[0], outputs[1], strict=False):
+                records[key].append([a, b])
+            t += h
+        saturated_runs += saturated
+        for key, pairs in records.items():
+            a, b = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+            assert close_series(a, b), (name, key)
+        for key, a, b in _flat_states(native.state(), reference.state()):
+            assert close_series(np.asarray(a, dtype=float), np.asarray(b, dtype=float)), key
+    assert saturated_runs > 0  # saturation and anti-windup were exercised
+
+
+def _flat_states(a: Any, b: Any, key: str = "") -> list[tuple[str, Any, Any]]:
+    if isinstance(a, dict):
+        return [item for k in a for item in _flat_states(a[k], b[k], f"{key}.{k}")]
+    return [(key, a, b)]
+
+
+@pytest.mark.parametrize("name", ["vvec", "ppf"])
+def test_law_state_restore_and_reset_reach_the_kernel(name: str) -> None:
+    params = PlateParams()
+    native = make_controller(name, params)
+    rng = np.random.default_rng(3)
+    inputs = rng.normal(size=(200, 2))
+    for k in range(100):
+        native.step(k * 1e-4, 1e-4, inputs[k])
+    saved = native.state()
+    first = [native.step(k * 1e-4, 1e-4, inputs[k]).copy() for k in range(100, 200)]
+    fresh = make_controller(name, params)
+    fresh.load_state(saved)
+    again = [fresh.step(k * 1e-4, 1e-4, inputs[k]).copy() for k in range(100, 200)]
+    assert np.array_equal(np.array(first), np.array(again))
+    native.load_state(saved)  # the same instance, after the kernel stepped it on
+    assert np.array_equal(np.array([native.step(k * 1e-4, 1e-4, inputs[k]).copy()
+                                    for k in range(100, 200)]), np.array(first))
+    native.reset()
+    reference = make_controller(name, params)
+    reference.kernel = None
+    for k in range(50):
+        assert close_series(native.step(k * 1e-4, 1e-4, inputs[k]),
+                            reference.step(k * 1e-4, 1e-4, inputs[k]))
+
+
+def test_a_law_without_a_kernel_runs_its_numpy_step() -> None:
+    class SofterDvf(DvfController):
+        def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+            return 0.5 * super().command(t, q, qd)
+
+    params = PlateParams()
+    softer, dvf = SofterDvf(params), make_controller("dvf", params)
+    assert softer.kernel is None and dvf.kernel is not None
+    v_sens = np.array([0.3, -0.2])
+    dvf.step(0.0, 1e-4, v_sens)
+    softer.step(0.0, 1e-4, v_sens)
+    v_dvf, v_softer = dvf.step(1e-4, 1e-4, v_sens), softer.step(1e-4, 1e-4, v_sens)
+    assert np.any(v_dvf != 0) and np.allclose(v_softer, 0.5 * v_dvf, rtol=1e-12)
+
+
+def test_an_instance_adaptation_sign_reaches_the_kernel() -> None:
+    native, reference = make_controller("vvec", Q_eta=3e4), make_controller("vvec", Q_eta=3e4)
+    reference.kernel = None
+    for controller in (native, reference):
+        controller.adaptation_sign = +1.0
+    rng = np.random.default_rng(9)
+    for k in range(100):
+        v_sens = rng.normal(size=2)
+        assert close_series(native.step(k * 1e-4, 1e-4, v_sens),
+                            reference.step(k * 1e-4, 1e-4, v_sens))
+    assert close_series(native.w_eta, reference.w_eta) and np.any(native.w_eta != 0)
+
+
+# ---- inside the FMUs ------------------------------------------------------------------------
+@pytest.mark.parametrize("fmu_name", ["Plate", "ControllerVVEC"])
+def test_fmus_carry_the_kernel_and_a_single_threaded_blas(fmu_dir: Path, tmp_path: Path,
+                                                         fmu_name: str) -> None:
+    """From its own resources (this installation invisible, as in a C host), an FMU steps with
+    the kernel compiled into its binary, and numpy's BLAS runs one thread."""
+    import site
+
+    site_packages = [p for p in site.getsitepackages() if Path(p).exists()]
+    target = tmp_path / fmu_name
+    with zipfile.ZipFile(fmu_dir / f"{fmu_name}.fmu") as archive:
+        archive.extractall(target)
+        assert not [n for n in archive.namelist() if "_step_kernel" in n and n.endswith(".so")]
+    resources = target / "resources"
+    binary = target / "binaries" / "linux64" / f"{fmu_name}.so"
+    module = (resources / "slavemodule.txt").read_text().strip()
+    script = f"""
+import sys
+sys.path[:0] = [{str(resources)!r}] + {site_packages!r}
+import {module} as m
+cls = getattr(m, {fmu_name!r})
+inst = cls(instance_name="x", resources={str(resources)!r})
+inst.setup_experiment(0.0, None, None)
+inst.enter_initialization_mode()
+inst.exit_initialization_mode()
+assert inst.do_step(0.0, 1e-4), [str(m.msg) for m in inst.log_queue]
+from fmu_runtime import kernel
+assert kernel.library()._name == {str(binary)!r}, kernel.library()
+native = inst.model.native if hasattr(inst, "model") else inst.controller.kernel is not None
+assert native
+from threadpoolctl import threadpool_info
+blas = [p for p in threadpool_info() if p["user_api"] == "blas"]
+assert blas and all(p["num_threads"] == 1 for p in blas), blas
+print("ok")
+"""
+    result = subprocess.run([sys.executable, "-S", "-c", script], capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0 and result.stdout.strip() == "ok", result.stderr[-2000:]
