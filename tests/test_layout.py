@@ -18,6 +18,8 @@ ALLOWED = {
 }
 # The FMU scripts: the only model modules that may use the FMI runtime.
 FMU_SCRIPTS = {"fmu_plate/plate_fmu.py", "fmu_controller/controller_fmu.py"}
+# Of fmu_runtime, model code may load the native per-step kernels (C code, no FMI).
+NOT_FMI = {"fmu_runtime.kernel"}
 
 
 def imports(path: Path) -> list[tuple[str, list[str]]]:
@@ -48,9 +50,11 @@ def test_imports_flow_one_way(package: str) -> None:
 def test_only_the_fmu_scripts_touch_fmi(package: str) -> None:
     for path in sources(package):
         relative = str(path.relative_to(ROOT))
-        for module, _ in imports(path):
-            if module.split(".")[0] in ("pythonfmu", "fmu_runtime", "fmpy"):
-                assert relative in FMU_SCRIPTS, f"{relative} imports {module}"
+        for module, names in imports(path):
+            used = [f"{module}.{n}" for n in names] if module == "fmu_runtime" else [module]
+            fmi = [m for m in used if m.split(".")[0] in ("pythonfmu", "fmu_runtime", "fmpy")
+                   and m not in NOT_FMI]
+            assert not fmi or relative in FMU_SCRIPTS, f"{relative} imports {fmi}"
 
 
 def test_no_module_imports_a_private_name_of_another() -> None:
