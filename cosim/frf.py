@@ -470,7 +470,7 @@ def fmu_values(path: str | Path) -> dict[str, object]:
 
     table: dict[str, object] = {}
     for v in read_model_description(str(path)).modelVariables:
-        if v.start is not None and v.type in ("Real", "Integer", "Boolean"):
+        if v.start is not None and v.type in ("Real", "Integer", "Enumeration", "Boolean"):
             table[v.name] = convert(v.start, v.type, v.name)
     return table
 
@@ -485,13 +485,12 @@ def pure_models(plate_fmu: str | Path, controller_fmu: str | Path | None,
     from fmu_controller.registry import CONTROLLERS
     from fmu_plate.plate_fmu import params_from_values
 
-    from .system import Assignment, declared_modes, resolve_assignments
+    from .system import Assignment, declared_modes, resolve_assignments, variable_kinds
 
     paths = {"plate": plate_fmu} | ({"ctrl": controller_fmu} if controller_fmu else {})
     descriptions = {key: read_model_description(str(p)) for key, p in paths.items()}
     tables = {key: fmu_values(p) for key, p in paths.items()}
-    variables = {key: {v.name: (v.type, v.causality) for v in md.modelVariables}
-                 for key, md in descriptions.items()}
+    variables = {key: variable_kinds(md.modelVariables) for key, md in descriptions.items()}
     assignments = [Assignment.parse(a) for a in ["plate.pulse_F=0", *parameters]]
     for key, name, value in resolve_assignments(assignments, variables, skip_foreign=True):
         tables[key][name] = value

@@ -35,9 +35,16 @@ def native_law(controller: ModalController) -> NativeLaw | None:
     cls = type(controller)
     name = _BUILT_IN.get(cls.__qualname__) if cls.__module__ == _LAWS_MODULE else None
     lib = kernel.library()
-    if name is None or lib is None:
+    if name is None or lib is None or _physical_gains(controller):
         return None
     return NativeLaw(controller, name, lib)
+
+
+def _physical_gains(controller: ModalController) -> bool:
+    """Whether gains in physical terms (zeta_add, adapt_time, period) set per-mode gains or the
+    basis: the kernel takes the raw scalar gains only, so such a law runs its numpy step."""
+    g: Any = controller.gains
+    return any(getattr(g, name, 0.0) > 0 for name in ("zeta_add", "adapt_time", "period"))
 
 
 class NativeLaw:
