@@ -150,6 +150,23 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_retarget(args: argparse.Namespace) -> int:
+    """cosim retarget: record another Python as the FMUs' runtime for C hosts."""
+    from fmu_runtime.relocation import RelocationError, retarget
+
+    status = 0
+    for fmu in args.fmu:
+        try:
+            runtime = retarget(fmu, args.python)
+        except (RelocationError, OSError, KeyError) as exc:
+            print(f"error: {fmu}: {exc}", file=sys.stderr)
+            status = 2
+            continue
+        print(f"{fmu}: Python {runtime['version']} at {runtime['executable']} "
+              f"({runtime['libpython']})")
+    return status
+
+
 def cmd_validate(args: argparse.Namespace) -> int:
     """cosim validate: fmpy validation of every FMU in the folder."""
     from fmpy.validation import validate_fmu
@@ -248,6 +265,20 @@ def parser() -> argparse.ArgumentParser:
                            description="Builds and validates the project's FMUs.")
     add_build_arguments(build)
     build.set_defaults(func=cmd_build)
+
+    retarget = sub.add_parser(
+        "retarget", help="point FMUs at another Python (for C hosts)",
+        description="Rewrites resources/python_runtime.txt, the Python runtime a non-Python "
+        "host loads, for another interpreter (another virtual environment, machine layout or "
+        "Python version), after checking that it is Python 3.10 or newer with a shared "
+        "libpython and that it imports the FMU's code, numpy and scipy. Each FMU is rewritten "
+        "atomically; one that is refused stays as it was. Without retargeting, the environment "
+        "variable SMARTPLATE_PYTHON names an interpreter of the FMU's Python version at run "
+        "time.")
+    retarget.add_argument("fmu", nargs="+", type=Path, help="FMU files to rewrite")
+    retarget.add_argument("--python", required=True, type=Path,
+                          help="the interpreter to record (e.g. /opt/venv/bin/python)")
+    retarget.set_defaults(func=cmd_retarget)
 
     validate = sub.add_parser("validate", help="fmpy validation of every FMU",
                               description="Runs fmpy's validation on every FMU in the folder; "

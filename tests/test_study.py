@@ -199,8 +199,7 @@ def _equal_rows(a: list[dict], b: list[dict]) -> bool:
             u, v = x[name], y[name]
             same = (isinstance(u, float) and isinstance(v, float) and math.isnan(u)
                     and math.isnan(v)) or u == v
-            if not same:
-                return False
+            assert same, f"{x['key']} {x['controller']} {x['scenario']} {name}: {u!r} != {v!r}"
     return True
 
 

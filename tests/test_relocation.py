@@ -1,0 +1,102 @@
+"""Relocating an FMU to another Python: checked first, then the runtime record rewritten."""
+
+from __future__ import annotations
+
+import shutil
+import site
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+
+from fmu_runtime.relocation import RelocationError, read_record, retarget
+
+OUTPUTS = ["q[1]", "v_sens[1]"]
+
+
+def make_venv(folder: Path, with_packages: bool, marker: Path | None = None) -> Path:
+    """A second virtual environment: this one's packages through a .pth file (or none), and
+    a sitecustomize that writes ``marker`` when the interpreter starts (proof of which Python
+    ran the FMU)."""
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(folder)], check=True,
+                   timeout=120)
+    python = folder / "bin" / "python"
+    target = Path(subprocess.run([str(python), "-c", "import sysconfig; "
+                                  "print(sysconfig.get_paths()['purelib'])"],
+                                 capture_output=True, text=True, check=True).stdout.strip())
+    if with_packages:
+        here = [p for p in site.getsitepackages() if Path(p).exists()]
+        (target / "borrowed.pth").write_text("\n".join(here) + "\n")
+    if marker is not None:
+        (target / "sitecustomize.py").write_text(
+            f"import sys\nopen({str(marker)!r}, 'w').write(sys.prefix)\n")
+    return python
+
+
+def run_in_c_host(c_host: Path, fmu: Path, tmp_path: Path) -> subprocess.CompletedProcess:
+    unzipped = tmp_path / "unzipped"
+    shutil.rmtree(unzipped, ignore_errors=True)
+    with zipfile.ZipFile(fmu) as archive:
+        archive.extractall(unzipped)
+    md = read_model_description(str(fmu))
+    refs = {v.name: v.valueReference for v in md.modelVariables}
+    args = [str(c_host), str(unzipped), "Plate", md.guid, "1e-3", "20",
+            ",".join(str(refs[n]) for n in OUTPUTS), f"{refs['pulse_F']}=25.0"]
+    return subprocess.run(args, env={"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)},
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_a_relocated_fmu_runs_on_the_other_python_in_a_plain_c_host(
+        plate_fmu: Path, c_host: Path, tmp_path: Path) -> None:
+    fmu = tmp_path / "Plate.fmu"
+    shutil.copy2(plate_fmu, fmu)
+    marker = tmp_path / "ran_here.txt"
+    python = make_venv(tmp_path / "other_env", with_packages=True, marker=marker)
+    record = retarget(fmu, python)
+    assert read_record(fmu) == record and record["executable"] == str(python.absolute())
+    assert record["version"] == sys.version.split()[0]
+    result = run_in_c_host(c_host, fmu, tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    table = np.loadtxt(result.stdout.splitlines())
+    assert table.shape == (20, 1 + len(OUTPUTS)) and np.abs(table[-1, 1]) > 0
+    assert marker.read_text() == str(tmp_path / "other_env")  # that environment ran it
+    # Everything but the record is unchanged.
+    with zipfile.ZipFile(plate_fmu) as a, zipfile.ZipFile(fmu) as b:
+        assert a.namelist() == b.namelist()
+        assert all(a.read(n) == b.read(n) for n in a.namelist()
+                   if n != "resources/python_runtime.txt")
+
+
+def test_a_python_that_cannot_run_the_fmu_is_refused_and_nothing_changes(
+        plate_fmu: Path, tmp_path: Path) -> None:
+    fmu = tmp_path / "Plate.fmu"
+    shutil.copy2(plate_fmu, fmu)
+    before = fmu.read_bytes()
+    bare = make_venv(tmp_path / "bare_env", with_packages=False)
+    with pytest.raises(RelocationError, match="cannot import the Python code of Plate.fmu: "
+                                              ".*No module named 'numpy'"):
+        retarget(fmu, bare)
+    with pytest.raises(RelocationError, match="not an executable file"):
+        retarget(fmu, tmp_path / "no_such_python")
+    with pytest.raises(RelocationError, match="not a Python interpreter"):
+        retarget(fmu, Path("/bin/true"))
+    assert fmu.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["Plate.fmu", "bare_env"]
+
+
+def test_cli_retarget(plate_fmu: Path, tmp_path: Path,
+                      capsys: pytest.CaptureFixture[str]) -> None:
+    from cosim.cli import main as cli
+
+    fmu = tmp_path / "Plate.fmu"
+    shutil.copy2(plate_fmu, fmu)
+    assert cli(["retarget", str(fmu), "--python", "/bin/true"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "not a Python interpreter" in err
+    assert len(err.strip().splitlines()) == 1
+    assert cli(["retarget", str(fmu), "--python", sys.executable]) == 0
+    assert f"Python {sys.version.split()[0]} at {sys.executable}" in capsys.readouterr().out
