@@ -25,6 +25,14 @@ from .modes import lowest_modes, natural_frequency, shapes_at
 from .params import PlateParams
 from .piezo import actuator_matrix, sensor_matrix
 
+# The most RK4 substeps one step may take (a step spans at most three stretches, split at the
+# pulse's edges): beyond it the step is refused instead of running for minutes or forever.
+MAX_SUBSTEPS = 20_000
+
+
+class StepTooCostly(FloatingPointError):
+    """A step would need more than MAX_SUBSTEPS RK4 substeps."""
+
 
 def _per_mode(value: float | tuple[float, ...], n: int) -> np.ndarray:
     if isinstance(value, tuple):
@@ -167,7 +175,14 @@ class PlateModel:
         if not math.isfinite(amplitude2):
             raise FloatingPointError("the plate state is not finite (numerical blow-up)")
         omega_eff = math.sqrt(self.omega_max**2 + self._kappa * amplitude2)
-        return max(1, math.ceil(span * omega_eff / self.params.max_phase_step - 1e-9))
+        needed = span * omega_eff / self.params.max_phase_step
+        if not needed <= MAX_SUBSTEPS:  # bounded work per step: no input makes a step hang
+            raise StepTooCostly(
+                f"a step of {span:g} s needs {needed:.3g} RK4 substeps, more than the "
+                f"{MAX_SUBSTEPS} allowed: use a communication step of at most "
+                f"{span * MAX_SUBSTEPS / needed:.3g} s or a larger max_phase_step (now "
+                f"{self.params.max_phase_step:g} rad)")
+        return max(1, math.ceil(needed - 1e-9))
 
     def _rk4(self, y: np.ndarray, b: np.ndarray, span: float) -> np.ndarray:
         """Classical RK4 on y = [q, q'] with the input term b held; returns the new y."""

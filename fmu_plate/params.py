@@ -51,11 +51,18 @@ class PlateParams:
     """
 
     # plate
-    a: float = _param(0.40, "m", "plate length in x", 0.0)
-    b: float = _param(0.35, "m", "plate width in y", 0.0)
-    h: float = _param(3e-3, "m", "plate thickness", 0.0)
-    E: float = _param(210e9, "Pa", "Young's modulus of the plate", 0.0)
-    rho: float = _param(7800.0, "kg/m3", "density of the plate", 0.0)
+    # Bounds (declared in the FMUs as min/max, checked by ``validate``) are physical, not
+    # numerical comfort: beyond them the model describes no real plate, and the numbers it
+    # would produce (SVD failures, overflow, endless substeps) mislead more than they help.
+    # Lengths: 0.1 mm (a MEMS membrane) to 100 m (beyond any plate built as one piece).
+    a: float = _param(0.40, "m", "plate length in x", 1e-4, 100.0)
+    b: float = _param(0.35, "m", "plate width in y", 1e-4, 100.0)
+    # Thickness: 1 um (a thin film) to 10 m (a/10 of the largest plate; see the thin-plate rule).
+    h: float = _param(3e-3, "m", "plate thickness", 1e-6, 10.0)
+    # Moduli: 1 MPa (soft rubber) to 10 TPa (beyond diamond's 1.2 TPa).
+    E: float = _param(210e9, "Pa", "Young's modulus of the plate", 1e6, 1e13)
+    # Density: 1 kg/m3 (aerogels) to 1e5 kg/m3 (beyond osmium's 22.6e3).
+    rho: float = _param(7800.0, "kg/m3", "density of the plate", 1.0, 1e5)
     nu: float = _param(0.3, "1", "Poisson's ratio of the plate, in (0, 0.5)", 0.0, 0.5)
     # modes and damping
     n_modes: int = 2
@@ -66,18 +73,27 @@ class PlateParams:
     # piezo patch pairs (actuator on the top face, sensor below it on the bottom face)
     patch_x: tuple[float, ...] | None = None
     patch_y: tuple[float, ...] | None = None
-    patch_a: float = _param(25e-3, "m", "patch length in x (actuator and sensor)", 0.0)
-    patch_b: float = _param(25e-3, "m", "patch width in y (actuator and sensor)", 0.0)
-    patch_h: float = _param(0.25e-3, "m", "patch thickness", 0.0)
-    E_p: float = _param(63e9, "Pa", "Young's modulus of the piezo layers", 0.0)
+    # Patch sizes: as the plate's lengths (each patch must also lie on the plate).
+    patch_a: float = _param(25e-3, "m", "patch length in x (actuator and sensor)", 1e-4, 100.0)
+    patch_b: float = _param(25e-3, "m", "patch width in y (actuator and sensor)", 1e-4, 100.0)
+    patch_h: float = _param(0.25e-3, "m", "patch thickness", 1e-6, 10.0)
+    E_p: float = _param(63e9, "Pa", "Young's modulus of the piezo layers", 1e6, 1e13)
     nu_p: float = _param(0.3, "1", "Poisson's ratio of the piezo layers, in (0, 0.5)", 0.0,
                          0.5)
-    d31: float = _param(-171e-12, "m/V", "piezoelectric strain constant d31 (negative for PZT)")
-    eps33: float = _param(1700 * EPS0, "F/m", "permittivity of the piezo layers", 0.0)
+    # |d31| up to 1e-8 m/V: five times the strongest known piezoelectrics (PMN-PT crystals).
+    d31: float = _param(-171e-12, "m/V", "piezoelectric strain constant d31 (negative for PZT)",
+                        -1e-8, 1e-8)
+    # Relative permittivity 1 (vacuum) to 1e5 (beyond relaxor ferroelectrics' ~3e4).
+    eps33: float = _param(1700 * EPS0, "F/m", "permittivity of the piezo layers", EPS0,
+                          1e5 * EPS0)
     # built-in rectangular force pulse at (load_x, load_y); f_ext acts at the same point
-    pulse_F: float = _param(10.0, "N", "amplitude of the built-in force pulse at (load_x, load_y)")
-    pulse_t0: float = _param(0.0, "s", "start time of the built-in pulse", 0.0)
-    pulse_T: float = _param(1.0, "s", "duration of the built-in pulse", 0.0)
+    # |F| up to 1 GN (the weight of 100 000 t); a force that drives the plate beyond its
+    # validity ends in a discarded step, not in a hang.
+    pulse_F: float = _param(10.0, "N", "amplitude of the built-in force pulse at (load_x, load_y)",
+                            -1e9, 1e9)
+    # Times up to 1e9 s (32 years), beyond any simulation of a vibrating plate.
+    pulse_t0: float = _param(0.0, "s", "start time of the built-in pulse", 0.0, 1e9)
+    pulse_T: float = _param(1.0, "s", "duration of the built-in pulse", 0.0, 1e9)
     load_x: float | None = _param(None, "m", "x of the point force (pulse and f_ext)", 0.0)
     load_y: float | None = _param(None, "m", "y of the point force (pulse and f_ext)", 0.0)
     # initial state
@@ -86,9 +102,11 @@ class PlateParams:
     # deflection probe
     probe_x: float | None = _param(None, "m", "x of the deflection probe w_probe", 0.0)
     probe_y: float | None = _param(None, "m", "y of the deflection probe w_probe", 0.0)
-    # integrator: largest phase advance omega_max * dt per internal RK4 substep (rad)
+    # integrator: largest phase advance omega_max * dt per internal RK4 substep (rad). Below
+    # 1e-3 rad RK4's error (~phase^5) is at the rounding level, so smaller values only cost
+    # time; above 1 rad RK4 loses accuracy (it is unstable beyond 2.8 rad).
     max_phase_step: float = _param(
-        0.16, "rad", "largest phase advance per internal RK4 substep (accuracy)", 0.0, 1.0)
+        0.16, "rad", "largest phase advance per internal RK4 substep (accuracy)", 1e-3, 1.0)
 
     def __post_init__(self) -> None:
         def put(name: str, value: object) -> None:
@@ -180,20 +198,36 @@ def _check_per_mode(p: PlateParams, name: str, n: int) -> None:
         _fail(name, f"one value or {n} values (one per mode)", value)
 
 
+def _check_ranges(p: PlateParams) -> None:
+    """The physical bounds of the scalar parameters (the fields' min/max)."""
+    for f in scalar_fields():
+        lo, hi, value = f.metadata["min"], f.metadata["max"], getattr(p, f.name)
+        if value is None or lo is None or hi is None:  # positions: checked on the plate
+            continue
+        if not lo <= value <= hi:
+            _fail(f.name, f"in [{lo:g}, {hi:g}] {f.metadata['unit']}", value)
+
+
+# Initial amplitudes up to this many plate thicknesses: von Karman theory covers moderately
+# large deflections of a few thicknesses; ten is already far outside the paper's range.
+Q0_OVER_H = 10.0
+# Initial modal velocities up to this (m/s), three times the speed of sound in air.
+QD0_MAX = 1e3
+
+
 def validate(p: PlateParams) -> None:
     """Raise ``ValueError`` naming the parameter and its allowed range if ``p`` is impossible."""
     _check_finite(p)
     _check_positive(p, ("a", "b", "h", "E", "rho", "patch_a", "patch_b", "patch_h", "E_p",
                         "eps33", "max_phase_step"))
-    if p.h >= min(p.a, p.b) / 10:
-        _fail("h", f"< min(a, b)/10 = {min(p.a, p.b) / 10:g} m for thin-plate theory", p.h,
-              several=True)
-    if not 0.0 < p.nu < 0.5:
+    if not 0.0 < p.nu < 0.5:  # open interval: checked before the (closed) declared bounds
         _fail("nu", "in (0, 0.5)", p.nu)
     if not 0.0 < p.nu_p < 0.5:
         _fail("nu_p", "in (0, 0.5)", p.nu_p)
-    if p.max_phase_step > 1.0:
-        _fail("max_phase_step", "in (0, 1] rad (RK4 accuracy)", p.max_phase_step)
+    _check_ranges(p)
+    if p.h >= min(p.a, p.b) / 10:
+        _fail("h", f"< min(a, b)/10 = {min(p.a, p.b) / 10:g} m for thin-plate theory", p.h,
+              several=True)
     if p.modes is None:
         if not (isinstance(p.n_modes, int) and p.n_modes >= 1):
             _fail("n_modes", "an integer >= 1", p.n_modes)
@@ -215,10 +249,13 @@ def validate(p: PlateParams) -> None:
             _fail("zeta", "in [0, 1) (modal damping ratio)", p.zeta)
     for name in ("zeta", "q0", "qd0"):
         _check_per_mode(p, name, p.n_modes)
-    if p.pulse_T < 0:
-        _fail("pulse_T", ">= 0", p.pulse_T)
-    if p.pulse_t0 < 0:
-        _fail("pulse_t0", ">= 0", p.pulse_t0)
+    for q in (p.q0 if isinstance(p.q0, tuple) else (p.q0,)):
+        if abs(q) > Q0_OVER_H * p.h:
+            _fail("q0", f"within +-{Q0_OVER_H:g} plate thicknesses, |q0| <= "
+                  f"{Q0_OVER_H * p.h:g} m (von Karman theory)", p.q0, several=True)
+    for v in (p.qd0 if isinstance(p.qd0, tuple) else (p.qd0,)):
+        if abs(v) > QD0_MAX:
+            _fail("qd0", f"within +-{QD0_MAX:g} m/s", p.qd0)
     _check_inside(p, "load_x", "load_y")
     _check_inside(p, "probe_x", "probe_y")
     _check_patches(p)
@@ -227,6 +264,13 @@ def validate(p: PlateParams) -> None:
 def _check_patches(p: PlateParams) -> None:
     px, py = p.patch_x, p.patch_y
     assert px is not None and py is not None
+    # Sizes before positions: a patch larger than the plate has no position range at all.
+    if p.patch_a > p.a:
+        _fail("patch_a", f"<= a = {p.a:g} m (the patch must fit on the plate)", p.patch_a,
+              several=True)
+    if p.patch_b > p.b:
+        _fail("patch_b", f"<= b = {p.b:g} m (the patch must fit on the plate)", p.patch_b,
+              several=True)
     if len(px) < 1:
         _fail("patch_x", "at least one patch centre", px)
     if len(px) != len(py):

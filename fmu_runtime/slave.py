@@ -123,6 +123,10 @@ def read_structure(resources: str | None, filename: str) -> dict[str, Any]:
     return json.loads((Path(resources) / filename).read_text())
 
 
+class _Refused(ValueError):
+    """A value that cannot be set; the message says why."""
+
+
 def _all_finite(tree: Any) -> bool:
     """Whether every number in a JSON tree is finite."""
     if isinstance(tree, float):
@@ -254,58 +258,87 @@ class GlueSlave(Fmi2Slave):
 
     # ---- setting and getting ------------------------------------------------------------
     def _set(self, name: str, value: Any) -> None:
+        """pythonfmu's setter of one variable."""
+        self._set_all([(name, value)])
+
+    def _set_all(self, pairs: list[tuple[str, Any]]) -> None:
+        """Check every value of one fmi2SetXXX call, then apply all of them, or none."""
+        checked = []
+        for name, value in pairs:
+            try:
+                checked.append((name, self._checked(name, value)))
+            except _Refused as exc:
+                others = "" if len(pairs) == 1 else " (nor any other value of this call)"
+                self.error(f"{exc}{others}")
+                return
+            except Exception as exc:  # never let Python errors become fmi2Fatal
+                self.error(f"setting '{name}' failed: {exc!r}; no value was applied")
+                return
+        self._apply(checked)
+
+    def _checked(self, name: str, value: Any) -> Any:
+        """``value`` converted for ``name``, or _Refused saying why it cannot be set."""
         spec = self.spec_of[name]
         if spec.kind == "Real":
             value = float(value)
             if not math.isfinite(value):
-                self.error(f"{spec.causality} '{name}' must be a finite number (got {value!r});"
-                           " the value was not applied")
-                return
+                raise _Refused(f"{spec.causality} '{name}' must be a finite number (got "
+                               f"{value!r}); the value was not applied")
         elif spec.kind == "Integer":
             value = int(value)
         else:
             value = bool(value)
         if spec.causality not in ("parameter", "input"):
-            self.error(f"'{name}' is an {spec.causality} and cannot be set")
-            return
+            raise _Refused(f"'{name}' is an {spec.causality} and cannot be set")
         if (spec.causality == "parameter" and spec.variability != "tunable"
                 and self.phase not in (INSTANTIATED, INITIALIZATION)):
-            self.error(f"parameter '{name}' is fixed after initialization; set it before "
-                       "fmi2ExitInitializationMode (or fmi2Reset the instance)")
-            return
+            raise _Refused(f"parameter '{name}' is fixed after initialization; set it before "
+                           "fmi2ExitInitializationMode (or fmi2Reset the instance)")
         if spec.causality == "parameter":
             problem = self.check(name, value)
             if problem:
-                self.error(problem)
-                return
-        old = self.values[name]
-        self.values[name] = value
-        if self.phase == STEP_COMPLETE and spec.causality == "parameter":
+                raise _Refused(problem)
+        return value
+
+    def _apply(self, changes: list[tuple[str, Any]]) -> None:
+        """Apply checked values together; a parameter the model refuses undoes all of them."""
+        old = {name: self.values[name] for name, _ in changes}
+        self.values.update(changes)
+        if self.phase != STEP_COMPLETE:
+            return
+        tuned = [name for name, _ in changes if self.spec_of[name].causality == "parameter"]
+        for k, name in enumerate(tuned):
             try:
                 self.retune(name)
-            except ValueError as exc:
-                self.values[name] = old
-                self.error(f"{exc}; the value was not applied")
-            except Exception:  # a bug: keep the instance consistent and say so
-                self.values[name] = old
-                self.error(f"applying '{name}' failed; the value was not applied:\n"
-                           + traceback.format_exc())
+            except Exception as exc:
+                self.values.update(old)
+                for done in tuned[:k]:  # the model back to the old values
+                    self.retune(done)
+                if isinstance(exc, ValueError):
+                    self.error(f"{exc}; the value was not applied")
+                else:  # a bug: keep the instance consistent and say so
+                    self.error(f"applying '{name}' failed; the value was not applied:\n"
+                               + traceback.format_exc())
+                return
 
     def _each(self, vrs: list[int], values: list[Any] | None, kind: str) -> list[Any]:
         out: list[Any] = []
+        pairs: list[tuple[str, Any]] = []
         for k, vr in enumerate(vrs):
             var = self.vars.get(vr)
             if var is None or self.spec_of[var.name].kind != kind:
-                self.error(f"value reference {vr} is not a variable of type {kind}")
+                self.error(f"value reference {vr} is not a variable of type {kind}"
+                           + ("" if values is None else "; no value was applied"))
+                if values is not None:
+                    return out
                 out.append(_PY_TYPES[kind]())
                 continue
             if values is None:
                 out.append(self.values[var.name])
             else:
-                try:
-                    self._set(var.name, values[k])
-                except Exception as exc:  # never let Python errors become fmi2Fatal
-                    self.error(f"setting '{var.name}' failed: {exc!r}")
+                pairs.append((var.name, values[k]))
+        if values is not None:
+            self._set_all(pairs)
         return out
 
     def get_real(self, vrs: list[int]) -> list[float]:
@@ -334,12 +367,14 @@ class GlueSlave(Fmi2Slave):
         # Hot path (inputs, every step): finite Reals go straight into the table.
         inputs, table = self._real_inputs, self.values
         if all(vr in inputs for vr in vrs):
-            for vr, value in zip(vrs, values, strict=True):
-                value = float(value)
-                if value - value != 0.0:  # NaN or infinite
+            floats = [float(v) for v in values]
+            for vr, value in zip(vrs, floats, strict=True):
+                if value - value != 0.0:  # NaN or infinite: all or nothing
+                    others = "" if len(vrs) == 1 else " (nor any other value of this call)"
                     self.error(f"input '{inputs[vr]}' must be a finite number (got {value!r}); "
-                               "the value was not applied")
-                    continue
+                               f"the value was not applied{others}")
+                    return
+            for vr, value in zip(vrs, floats, strict=True):
                 table[inputs[vr]] = value
             return
         self._each(vrs, values, "Real")
@@ -382,7 +417,22 @@ class GlueSlave(Fmi2Slave):
         except Exception:  # a bug, but the host must survive it
             self.error("building the model failed:\n" + traceback.format_exc())
             return
+        problem = self._non_finite_outputs()
+        if problem:
+            self.error(f"invalid parameters: {problem}")
+            return
         self.phase = STEP_COMPLETE
+
+    def _non_finite_outputs(self) -> str | None:
+        """A message naming the non-finite outputs and the parameters set, or None."""
+        bad = [s.name for s in self.specs if s.causality == "output" and s.kind == "Real"
+               and not math.isfinite(self.values[s.name])]
+        if not bad:
+            return None
+        changed = [f"{s.name} = {self.values[s.name]!r}" for s in self.specs
+                   if s.causality == "parameter" and self.values[s.name] != s.start]
+        return (f"the outputs {', '.join(bad[:4])} are not finite after initialization; the "
+                f"parameters set away from their defaults: {', '.join(changed) or 'none'}")
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if not self.allowed("fmi2DoStep"):

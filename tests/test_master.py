@@ -62,6 +62,7 @@ def test_parameters_reach_every_fmu_that_has_them(fmu_dir: Path) -> None:
     ("nu=0.7", "parameter 'nu' must be in (0, 0.5)"),
     ("ctrl.K_ds=-1", "parameter 'K_ds' must be > 0"),
     ("plate.a=0.3", "patch_x[2]"),
+    ("plate.max_phase_step=1e-300", "parameter 'max_phase_step' must be in [0.001, 1] rad"),
     ("novalue", "must look like NAME=VALUE"),
 ])
 def test_bad_parameters_fail_before_the_run(fmu_dir: Path, setting: str, message: str) -> None:
