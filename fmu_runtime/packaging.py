@@ -268,6 +268,65 @@ def content_guid(recipe: FmuRecipe) -> str:
     return str(uuid.uuid5(uuid.NAMESPACE_URL, digest.hexdigest()))
 
 
+VENDOR_PREFIX = "vendored_"
+
+
+def build_tag(recipe: FmuRecipe) -> str:
+    """A name part unique to what the FMU contains (from its content GUID)."""
+    return content_guid(recipe).replace("-", "")[:16]
+
+
+def _rewrite_imports(source: str, vendored: set[str],
+                     target: Callable[[str], str]) -> str:
+    """``source`` with every import of a vendored module taken from ``target(module)``."""
+    import ast
+
+    tree = ast.parse(source)
+    lines = source.splitlines(keepends=True)
+    starts = [0]
+    for line in lines:
+        starts.append(starts[-1] + len(line))
+    edits: list[tuple[int, int, str]] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module \
+                and node.module.split(".")[0] in vendored:
+            names = ", ".join(a.name + (f" as {a.asname}" if a.asname else "")
+                              for a in node.names)
+            text = f"from {target(node.module)} import {names}"
+        elif isinstance(node, ast.Import) and any(a.name.split(".")[0] in vendored
+                                                  for a in node.names):
+            if len(node.names) != 1 or (node.names[0].asname is None
+                                        and "." in node.names[0].name):
+                raise BuildError(f"write 'from ... import ...' for {ast.unparse(node)!r}: the "
+                                 "build renames the packages an FMU ships")
+            alias = node.names[0]
+            package, _, name = alias.name.rpartition(".")
+            text = (f"from {target(package) if package else target('')} import {name}"
+                    + (f" as {alias.asname}" if alias.asname else ""))
+        else:
+            continue
+        assert node.end_lineno is not None and node.end_col_offset is not None
+        edits.append((starts[node.lineno - 1] + node.col_offset,
+                      starts[node.end_lineno - 1] + node.end_col_offset, text))
+    for begin, end, text in sorted(edits, reverse=True):
+        source = source[:begin] + text + source[end:]
+    return source
+
+
+def relative_imports(source: str, vendored: set[str], depth: int) -> str:
+    """A vendored module's imports of the other vendored modules, made relative.
+
+    ``depth`` is the number of path parts below the top-level package (1 for top/mod.py)."""
+    dots = "." * depth
+    return _rewrite_imports(source, vendored, lambda module: f"{dots}{module}")
+
+
+def prefix_imports(source: str, vendored: set[str], top: str) -> str:
+    """The FMU script's imports of vendored modules, taken from the top-level package."""
+    return _rewrite_imports(source, vendored,
+                            lambda module: f"{top}.{module}" if module else top)
+
+
 def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None) -> Path:
     """Build, post-process and validate one FMU; returns its path in ``out_dir``."""
     from fmpy.validation import validate_fmu
@@ -281,16 +340,27 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None) -> Pa
             front = compile_front(tmp_dir)
         stage = tmp_dir / "stage"
         stage.mkdir()
-        script = stage / f"{recipe.script_name}.py"
-        script.write_text(recipe.script_source)
-        project_files = []
+        # Per-build names: the packages under a top-level package named after the content, the
+        # script as a module of its own, so different builds (and the installed sources) run
+        # side by side in one process, each with its own code.
+        tag = build_tag(recipe)
+        top = f"{VENDOR_PREFIX}{tag}"
+        vendored = {package.stem for package in recipe.packages}
+        script = stage / f"{recipe.script_name}_{tag}.py"
+        script.write_text(prefix_imports(recipe.script_source, vendored, top))
+        top_dir = stage / top
+        top_dir.mkdir()
+        (top_dir / "__init__.py").write_text(f'"""The Python packages of one build ({tag})."""\n')
         for package in recipe.packages:
             if package.is_dir():
-                shutil.copytree(package, stage / package.name, ignore=shutil.ignore_patterns(
+                shutil.copytree(package, top_dir / package.name, ignore=shutil.ignore_patterns(
                     "__pycache__", "*.pyc", *recipe.exclude))
             else:
-                shutil.copy2(package, stage / package.name)
-            project_files.append(stage / package.name)
+                shutil.copy2(package, top_dir / package.name)
+        for module in sorted(top_dir.rglob("*.py")):
+            depth = len(module.relative_to(top_dir).parts)
+            module.write_text(relative_imports(module.read_text(), vendored, depth))
+        project_files = [top_dir]
         (stage / recipe.structure_file).write_text(json.dumps(recipe.structure, indent=1))
         project_files.append(stage / recipe.structure_file)
         runtime = python_runtime()

@@ -14,6 +14,7 @@ from fmpy.validation import validate_fmu
 
 from cosim.build import BuildError, build_fmu, main, plate_recipe
 from cosim.system import ConfigurationError, structure_for
+from fmu_runtime.packaging import build_tag
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -69,12 +70,15 @@ def test_failed_build_leaves_nothing_half_written(tmp_path: Path) -> None:
 def test_fmu_carries_only_what_it_needs(plate_fmu: Path) -> None:
     with zipfile.ZipFile(plate_fmu) as archive:
         files = set(archive.namelist())
+    # The packages live under a top-level package named after the build's content.
+    tag = build_tag(plate_recipe(structure_for()))
     assert {"binaries/linux64/Plate.so", "binaries/linux64/Plate.pythonfmu.so",
-            "resources/plate_fmu.py", "resources/fmu_plate/model.py",
+            f"resources/plate_fmu_{tag}.py", f"resources/vendored_{tag}/fmu_plate/model.py",
             "resources/pythonfmu/fmi2slave.py", "resources/python_runtime.txt",
-            "documentation/index.html"} <= files
+            "resources/fmu_build.txt", "documentation/index.html"} <= files
     assert not any("__pycache__" in f or f.endswith("__main__.py") for f in files)
-    assert "resources/fmu_plate/plate_fmu.py" not in files
+    assert f"resources/vendored_{tag}/fmu_plate/plate_fmu.py" not in files
+    assert not any(f.startswith("resources/fmu_plate/") for f in files)
     with zipfile.ZipFile(plate_fmu) as archive:
         doc = archive.read("documentation/index.html").decode()
     assert "Python 3." in doc and "numpy" in doc and "v_sens[1]" in doc

@@ -332,9 +332,11 @@ def test_faulty_front_and_python_slave_agree_including_the_error_state(
     front = run_front_table(faulty_fmu, "Faulty")
     assert disagreements(front, expected("Faulty", list(STANDARD))) == []
     assert ERR in front
+    import importlib
+
     sys.path.insert(0, str(resources))
-    try:
-        import faulty_fmu as module  # the script the FMU ships
+    try:  # the script the FMU ships, under its per-build name
+        module = importlib.import_module((resources / "slavemodule.txt").read_text().strip())
     finally:
         sys.path.remove(str(resources))
     python = python_table(module.Faulty, resources, "Faulty")
