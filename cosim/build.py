@@ -17,6 +17,7 @@ from pathlib import Path
 from fmu_controller.laws import ModalController
 from fmu_controller.registry import CONTROLLERS, law_named
 from fmu_runtime.packaging import BuildError, FmuRecipe, build_fmu, compile_front
+from fmu_runtime.relocation import RelocationError, check_imports, runtime_of
 
 from .system import ConfigurationError, Structure, structure_for
 
@@ -137,11 +138,16 @@ def controller_recipe(law: type[ModalController] | str, structure: Structure) ->
 
 def build_all(out_dir: Path, modes: Sequence[tuple[int, int]] | int = 2, n_patches: int = 2,
               log: Callable[[str], None] = print,
-              laws: Sequence[type[ModalController] | str] | None = None) -> list[Path]:
-    """Build the plate and a controller FMU per law (default: every registered law)."""
+              laws: Sequence[type[ModalController] | str] | None = None,
+              python: Path | None = None) -> list[Path]:
+    """Build the plate and a controller FMU per law (default: every registered law).
+
+    ``python``: the interpreter C hosts are to run the FMUs with (default: this one), checked
+    as ``cosim retarget`` checks it, each FMU's imports included, before anything is replaced."""
     try:
         structure = structure_for(modes, n_patches)
-    except ConfigurationError as exc:
+        runtime = runtime_of(python) if python is not None else None
+    except (ConfigurationError, RelocationError) as exc:
         raise BuildError(str(exc)) from exc
     warning = observability_warning(structure)
     if warning:
@@ -154,7 +160,13 @@ def build_all(out_dir: Path, modes: Sequence[tuple[int, int]] | int = 2, n_patch
     with tempfile.TemporaryDirectory(prefix="fmus_", dir=out_dir) as tmp:
         staging = Path(tmp)
         front = compile_front(staging)
-        staged = [build_fmu(recipe, staging / "fmus", front) for recipe in recipes]
+        staged = [build_fmu(recipe, staging / "fmus", front, runtime) for recipe in recipes]
+        if runtime is not None:
+            for path in staged:
+                try:
+                    check_imports(path, runtime["executable"])
+                except RelocationError as exc:
+                    raise BuildError(str(exc)) from exc
         for recipe, path in zip(recipes, staged, strict=True):
             target = out_dir / path.name
             os.replace(path, target)
@@ -194,6 +206,9 @@ def add_build_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--patches", type=int, default=2,
                         help="number of collocated patch pairs, spread evenly along y = b/2 "
                              "(default 2: at a/4 and 3a/4)")
+    parser.add_argument("--python", type=Path, default=None, metavar="PATH",
+                        help="the Python interpreter C hosts run the FMUs with (default: this "
+                             "one); checked first, as by cosim retarget")
     parser.add_argument("--out", type=Path, default=ROOT / "fmus",
                         help="output folder (default fmus/ in the project)")
 
@@ -211,7 +226,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_build_arguments(parser)
     args = parser.parse_args(argv)
     try:
-        build_all(args.out, modes_arg(args), args.patches)
+        build_all(args.out, modes_arg(args), args.patches, python=args.python)
     except BuildError as exc:
         print(f"build failed: {exc}", file=sys.stderr)
         return 1

@@ -112,7 +112,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_build(args: argparse.Namespace) -> int:
     """cosim build: every FMU, as build_fmus.py."""
     try:
-        build_all(Path(args.out), modes_arg(args), args.patches)
+        build_all(Path(args.out), modes_arg(args), args.patches, python=args.python)
     except BuildError as exc:
         print(f"build failed: {exc}", file=sys.stderr)
         return 1

@@ -44,6 +44,8 @@ from .slave import VarSpec
 
 RUNTIME_DIR = Path(__file__).resolve().parent
 NATIVE_SOURCE = RUNTIME_DIR / "native" / "fmu_front.c"
+FRONT_FLAGS = ["-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"]
+FRONT_LIBS = ["-ldl", "-lm"]
 # The per-step kernels, compiled into the same binary (fmu_runtime.kernel loads them from it).
 KERNEL_SOURCES = [RUNTIME_DIR / "native" / "step_kernel.c",
                   RUNTIME_DIR / "native" / "native_step.c",
@@ -150,14 +152,34 @@ def compile_front(out_dir: Path) -> Path:
         raise BuildError("no C compiler found (install gcc or set CC): it builds the FMUs' "
                          "native front")
     target = out_dir / "fmu_front.so"
-    cmd = [compiler, "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-Werror",
-           "-ffp-contract=off", f"-I{fmi_headers()}", str(NATIVE_SOURCE),
+    cmd = [compiler, *FRONT_FLAGS, f"-I{fmi_headers()}", str(NATIVE_SOURCE),
            *(str(source) for source in KERNEL_SOURCES if source.suffix == ".c"),
-           "-o", str(target), "-ldl", "-lm"]
+           "-o", str(target), *FRONT_LIBS]
     result = subprocess.run(cmd, capture_output=True, text=True)
     if result.returncode != 0:
         raise BuildError(f"compiling the native front failed:\n{' '.join(cmd)}\n{result.stderr}")
     return target
+
+
+def build_note(ident: str) -> str:
+    """sources/BUILD.txt: how to compile this FMU's native binary on another platform."""
+    c_files = " ".join(s.name for s in [NATIVE_SOURCE, *KERNEL_SOURCES] if s.suffix == ".c")
+    return f"""The native front of {ident} (FMI 2.0 Co-Simulation), with the per-step kernels.
+
+binaries/linux64/{ident}.so is compiled from these files; pythonfmu's own library, which runs
+the Python model, sits beside it as {ident}.pythonfmu.so and is loaded by the front. To build
+the front for another POSIX platform (the front uses dlopen/dladdr; Windows is not supported):
+
+    cc {" ".join(FRONT_FLAGS)} -I<FMI 2.0 headers> {c_files} \\
+       -o {ident}.so {" ".join(FRONT_LIBS)}
+
+The FMI 2.0 headers are the standard ones (fmi2Functions.h, fmi2FunctionTypes.h,
+fmi2TypesPlatform.h; fmpy ships them in fmpy/c-code). Put the result in binaries/<platform>/
+as {ident}.<ext>, and pythonfmu's library for that platform beside it as
+{ident}.pythonfmu.<ext> (the front loads it by that name; pythonfmu ships it for linux64 and
+win64 and builds it from its own sources elsewhere). These files are not a source FMU: the
+model itself is the Python code in resources/.
+"""
 
 
 def python_runtime() -> dict[str, str]:
@@ -399,8 +421,11 @@ def prefix_imports(source: str, vendored: set[str], top: str) -> str:
                             lambda module: f"{top}.{module}" if module else top)
 
 
-def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None) -> Path:
-    """Build, post-process and validate one FMU; returns its path in ``out_dir``."""
+def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None,
+              runtime: dict[str, str] | None = None) -> Path:
+    """Build, post-process and validate one FMU; returns its path in ``out_dir``.
+
+    ``runtime``: the Python runtime record for C hosts (default: this interpreter's)."""
     from fmpy.validation import validate_fmu
     from pythonfmu.builder import FmuBuilder
 
@@ -436,7 +461,7 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None) -> Pa
         project_files = [top_dir]
         (stage / recipe.structure_file).write_text(json.dumps(recipe.structure, indent=1))
         project_files.append(stage / recipe.structure_file)
-        runtime = python_runtime()
+        runtime = runtime or python_runtime()
         docs = tmp_dir / "documentation"
         docs.mkdir()
         (docs / "index.html").write_text(documentation_html(recipe, runtime))
@@ -484,6 +509,9 @@ def _post_process(raw: Path, finished: Path, recipe: FmuRecipe, front: Path,
                      "".join(f"{k}\t{v}\n" for k, v in runtime.items()))
         if recipe.icon is not None:
             dst.writestr("model.png", recipe.icon)
+        for source in [NATIVE_SOURCE, *KERNEL_SOURCES]:
+            dst.write(source, f"sources/{source.name}")
+        dst.writestr("sources/BUILD.txt", build_note(ident))
         # What the native front checks fmi2Instantiate's arguments against (hosts such as
         # fmpy's simulate_fmu extract only binaries/ and resources/).
         dst.writestr(f"resources/{BUILD_RECORD}",

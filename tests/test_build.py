@@ -146,3 +146,28 @@ print("ok")
                                 text=True, timeout=120)
         assert result.returncode == 0 and result.stdout.strip() == "ok", \
             (fmu.name, result.stderr[-2000:])
+
+
+def test_the_fmu_carries_the_sources_of_its_native_binary(plate_fmu: Path, tmp_path: Path) -> None:
+    """sources/ and its build note: the note's command compiles them into an FMI binary."""
+    import ctypes
+    import shlex
+    import shutil
+
+    from fmu_runtime.packaging import fmi_headers
+
+    compiler = shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        pytest.skip("no C compiler")
+    with zipfile.ZipFile(plate_fmu) as archive:
+        sources = [n for n in archive.namelist() if n.startswith("sources/")]
+        archive.extractall(tmp_path, members=sources)
+    note = (tmp_path / "sources" / "BUILD.txt").read_text()
+    command = next(line for line in note.replace("\\\n", "").splitlines()
+                   if line.strip().startswith("cc "))
+    args = shlex.split(command.replace("<FMI 2.0 headers>", str(fmi_headers())))
+    result = subprocess.run([compiler, *args[1:]], cwd=tmp_path / "sources",
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    binary = ctypes.CDLL(str(tmp_path / "sources" / "Plate.so"))
+    assert binary.fmi2Instantiate and binary.fmi2DoStep

@@ -1,7 +1,9 @@
 """Per-build isolation: every FMU runs the Python code it ships, under names unique to its
 build, beside other builds and the installed sources in one process.
 
-Two Plate builds that differ in physics (one doubles the built-in pulse) are loaded together
+Two Plate builds that differ in physics (one doubles the load's modal projection, so the pulse
+acts twice as strongly, in the numpy code and through it in the native kernel's arrays) are
+loaded together
 in both orders, after the installed fmu_plate was imported, each giving what it gives alone;
 the master run on the modified build gives the modified result.
 """
@@ -28,15 +30,15 @@ STEPS, H = 20, 1e-3
 
 @pytest.fixture(scope="module")
 def doubled_pulse_plate(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A Plate build from a copy of fmu_plate whose built-in pulse is twice as strong."""
+    """A Plate build from a copy of fmu_plate whose point load acts twice as strongly."""
     tmp = tmp_path_factory.mktemp("doubled")
     source = tmp / "src" / "fmu_plate"
     shutil.copytree(ROOT / "fmu_plate", source, ignore=shutil.ignore_patterns("__pycache__"))
     model = source / "model.py"
-    original = "return p.pulse_F if p.pulse_t0 <= t < p.pulse_t0 + p.pulse_T else 0.0"
+    original = "self.load_shape = shapes_at(self.modes, p.a, p.b, p.load_x, p.load_y)"
     assert original in model.read_text()
     model.write_text(model.read_text().replace(original, original.replace(
-        "return p.pulse_F", "return 2.0 * p.pulse_F")))
+        "= shapes_at(", "= 2.0 * shapes_at(")))
     recipe = plate_recipe(structure_for())
     recipe = dataclasses.replace(recipe, packages=[ROOT / "fmu_runtime", source])
     return build_fmu(recipe, tmp / "fmus")
@@ -54,7 +56,7 @@ def test_two_builds_with_different_physics_coexist_in_both_orders(
         plate_fmu: Path, doubled_pulse_plate: Path) -> None:
     (alone,) = q1_runs([plate_fmu])
     (doubled_alone,) = q1_runs([doubled_pulse_plate])
-    # The doubled pulse gives twice the response while the amplitude is small (the von Karman
+    # The doubled load gives twice the response while the amplitude is small (the von Karman
     # stiffening then lowers it by a few per cent).
     assert doubled_alone[0] / alone[0] == pytest.approx(2.0, rel=1e-5)
     doubled = 2 * np.array(alone)

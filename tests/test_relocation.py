@@ -100,3 +100,16 @@ def test_cli_retarget(plate_fmu: Path, tmp_path: Path,
     assert len(err.strip().splitlines()) == 1
     assert cli(["retarget", str(fmu), "--python", sys.executable]) == 0
     assert f"Python {sys.version.split()[0]} at {sys.executable}" in capsys.readouterr().out
+
+
+def test_build_for_another_python(tmp_path: Path) -> None:
+    from cosim.build import BuildError, build_all
+
+    python = make_venv(tmp_path / "target_env", with_packages=True)
+    built = build_all(tmp_path / "fmus", laws=[], python=python, log=lambda _m: None)
+    assert [p.name for p in built] == ["Plate.fmu"]
+    assert read_record(built[0])["executable"] == str(python.absolute())
+    bare = make_venv(tmp_path / "bare_env", with_packages=False)
+    with pytest.raises(BuildError, match="No module named 'numpy'"):
+        build_all(tmp_path / "other", laws=[], python=bare, log=lambda _m: None)
+    assert not list((tmp_path / "other").glob("*.fmu"))
