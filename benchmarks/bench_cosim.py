@@ -11,7 +11,9 @@ of ``--repeat`` interleaved runs of the paper's scenario (1e-4 s step, Gauss-Sei
   stepped in-process, no FMI) and the Python do-nothing FMU pair (pythonfmu's own overhead);
 * the 20-mode plate alone (2 patches) against the native do-nothing FMU with its variables;
 * libcosim (libcosimpy) on the exported OSP system against the fmpy master with the Jacobi
-  ordering (what libcosim's fixed-step algorithm does) on the same FMUs.
+  ordering (what libcosim's fixed-step algorithm does) on the same FMUs; libcosim once with its
+  setup (loading and instantiating the FMUs), as the fmpy runs are timed, and once stepping
+  only.
 """
 
 from __future__ import annotations
@@ -112,10 +114,13 @@ def main() -> None:
         engine_runs: dict[str, Callable[[], None]] = {
             "fmpy master, Jacobi (Plate + ControllerVVEC)": cosim(
                 plate, fmus / "ControllerVVEC.fmu", "jacobi"),
-            "libcosim, exported OSP system": lambda: libcosim_simulate(osp, args.stop_time)}
+            "libcosim, exported OSP system, with its setup": lambda: libcosim_simulate(
+                osp, args.stop_time) and None}
         pair = fastest(pair_runs, args.repeat)
         alone = fastest(big_runs, args.repeat)
         engines = fastest(engine_runs, args.repeat)
+        engines["libcosim, exported OSP system, stepping only"] = min(
+            libcosim_simulate(osp, args.stop_time) for _ in range(args.repeat))
 
     print(f"{args.stop_time:g} s simulated, step {args.step:g} s ({steps} steps), minimum of "
           f"{args.repeat} interleaved runs\n")
@@ -124,18 +129,22 @@ def main() -> None:
           args.markdown)
     table("libcosim against the fmpy master", engines, steps, args.stop_time, args.markdown,
           floor=pair[next(iter(pair))])
-    fmpy_jacobi, libcosim = engines.values()
-    print(f"libcosim / fmpy master: {libcosim / fmpy_jacobi:.2f}")
+    fmpy_jacobi, with_setup, stepping = engines.values()
+    print(f"libcosim / fmpy master: {with_setup / fmpy_jacobi:.2f} with libcosim's setup, "
+          f"{stepping / fmpy_jacobi:.2f} stepping only")
 
 
-def libcosim_simulate(osp_dir: Path, stop_time: float) -> None:
+def libcosim_simulate(osp_dir: Path, stop_time: float) -> float:
+    """Run the OSP system in libcosim; returns the wall time of the stepping alone."""
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 
     log_output_level(CosimLogLevel.ERROR)
     execution = CosimExecution.from_osp_config_file(str(osp_dir))
+    start = time.perf_counter()
     if not execution.simulate_until(int(round(stop_time * 1e9))):
         raise RuntimeError("libcosim could not run the exported system")
+    return time.perf_counter() - start
 
 
 def table(title: str, runs: dict[str, float], steps: int, stop_time: float, markdown: bool,

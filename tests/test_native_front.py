@@ -123,3 +123,25 @@ def test_steps_inputs_and_outputs_do_not_enter_python(fmu_dir: Path,
         assert calls["Plate.get_real"] == 0
         plate.set(probe_x=0.1)
         assert plate.get("w_probe")[0] != w_probe
+
+
+def test_step_sizes_that_differ_by_rounding_stay_native(fmu_dir: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A master counting time in integer nanoseconds (libcosim) passes step sizes that differ
+    in the last bits; only a real change of the step size goes back to Python."""
+    steps: Counter[float] = Counter()
+    do_step = GlueSlave.do_step
+
+    def counted(self: GlueSlave, t: float, h: float) -> bool:
+        steps[h] += 1
+        return do_step(self, t, h)
+
+    monkeypatch.setattr(GlueSlave, "do_step", counted)
+    with FmuInstance(fmu_dir / "ControllerVVEC.fmu", "ctrl") as ctrl:
+        ctrl.initialize()
+        t = 0.0
+        for k in range(30):
+            h = (k * 100_000 + 100_000) * 1e-9 - k * 100_000 * 1e-9  # 1e-4 s give or take
+            ctrl.do_step(t, h if k < 20 else 2e-4)
+            t += h
+    assert sum(steps.values()) == 2 and 2e-4 in steps, steps

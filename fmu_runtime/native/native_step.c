@@ -103,7 +103,10 @@ static int controller_step(ns_plan *p, double t, double h, void *instance, ns_lo
 
 int ns_do_step(ns_plan *p, double t, double h, void *instance, ns_logger *log)
 {
-    if (p->kind == NS_CONTROLLER && h != p->prepared_step) return -1;
+    /* A step size that differs from the prepared one by rounding only (a master counting
+     * time in integer nanoseconds, like libcosim) keeps the discretization. */
+    if (p->kind == NS_CONTROLLER && !(fabs(h - p->prepared_step) <= 1e-12 * p->prepared_step))
+        return -1;
     double now = *p->time;
     if (fabs(t - now) > 1e-9 * fmax(1.0, fabs(now))) {
         char message[256];

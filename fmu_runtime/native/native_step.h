@@ -33,8 +33,8 @@ typedef struct {
     const double *outputs_matrix;
     const double *blow_up_weights;
     double blow_up_thicknesses;
-    /* controller: the kernel is discretized for this step size only (other sizes go to
-     * Python, which discretizes and updates the plan) */
+    /* controller: the kernel is discretized for this step size (to 1e-12 relative; other
+     * sizes go to Python, which discretizes and updates the plan) */
     double prepared_step;
 } ns_plan;
 
