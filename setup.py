@@ -11,6 +11,6 @@ setup(ext_modules=[Extension(
     sources=["fmu_runtime/native/step_kernel.c"],
     depends=["fmu_runtime/native/step_kernel.h"],
     # No fused multiply-adds: the kernel rounds like the numpy reference on every CPU.
-    extra_compile_args=["-O2", "-ffp-contract=off"],
+    extra_compile_args=["-O3", "-ffp-contract=off"],
     optional=True,
 )])

@@ -118,7 +118,7 @@ def compile_front(out_dir: Path) -> Path:
         raise BuildError("no C compiler found (install gcc or set CC): it builds the FMUs' "
                          "native front")
     target = out_dir / "fmu_front.so"
-    cmd = [compiler, "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-Werror",
+    cmd = [compiler, "-shared", "-fPIC", "-O3", "-Wall", "-Wextra", "-Werror",
            "-ffp-contract=off", f"-I{fmi_headers()}", str(NATIVE_SOURCE),
            *(str(source) for source in KERNEL_SOURCES if source.suffix == ".c"),
            "-o", str(target), "-ldl", "-lm"]
