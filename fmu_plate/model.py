@@ -32,6 +32,22 @@ from .modes import lowest_modes, natural_frequency, shapes_at
 from .params import PlateParams
 from .piezo import actuator_matrix, sensor_matrix
 
+# The most RK4 substeps one step may take (a step spans at most three stretches, split at the
+# pulse's edges): beyond it the step is refused instead of running for minutes or forever.
+MAX_SUBSTEPS = 20_000
+
+
+class StepTooCostly(FloatingPointError):
+    """A step would need more than MAX_SUBSTEPS RK4 substeps."""
+
+    def __init__(self, span: float, needed: float, max_phase_step: float) -> None:
+        # (native_step.c words the FMUs' discard the same way)
+        super().__init__(
+            f"a step of {span:g} s needs {needed:.3g} RK4 substeps, more than the "
+            f"{MAX_SUBSTEPS} allowed: use a communication step of at most "
+            f"{span * MAX_SUBSTEPS / needed:.3g} s or a larger max_phase_step (now "
+            f"{max_phase_step:g} rad)")
+
 
 def _per_mode(value: float | tuple[float, ...], n: int) -> np.ndarray:
     if isinstance(value, tuple):
@@ -153,7 +169,7 @@ class PlateModel:
         bound.set_array("load_accel", native_kernel.doubles(self._load_y[self.n_modes:]))
         bound.set_array("actuator_accel",
                         native_kernel.doubles(self._actuator_y[self.n_modes:]))
-        s.max_phase_step = p.max_phase_step
+        s.max_phase_step, s.max_substeps = p.max_phase_step, MAX_SUBSTEPS
         s.pulse_F, s.pulse_t0, s.pulse_T = p.pulse_F, p.pulse_t0, p.pulse_T
 
     # ---- matrices (paper Eq. 11a) -------------------------------------------------------
@@ -219,11 +235,11 @@ class PlateModel:
             v_address = self._native_v_address
         status = self._native_step(self._native_address, self._native_y_address, float(t),
                                    float(dt), v_address, float(f_ext))
+        if status == native_kernel.STATUS_TOO_MANY_SUBSTEPS:
+            s = self._native.struct
+            raise StepTooCostly(s.failed_span, s.failed_needed, self.params.max_phase_step)
         if status != native_kernel.STATUS_OK:
-            raise FloatingPointError("the plate state is not finite (numerical blow-up)"
-                                     if status == native_kernel.STATUS_NOT_FINITE else
-                                     "the plate state needs more than 1e8 RK4 substeps per "
-                                     "step (numerical blow-up)")
+            raise FloatingPointError("the plate state is not finite (numerical blow-up)")
         return y.copy()
 
     def step_reference(self, x: np.ndarray, t: float, dt: float,
@@ -259,7 +275,10 @@ class PlateModel:
         if not math.isfinite(amplitude2):
             raise FloatingPointError("the plate state is not finite (numerical blow-up)")
         omega_eff = math.sqrt(self.omega_max**2 + self._kappa * amplitude2)
-        return max(1, math.ceil(span * omega_eff / self.params.max_phase_step - 1e-9))
+        needed = span * omega_eff / self.params.max_phase_step
+        if not needed <= MAX_SUBSTEPS:  # bounded work per step: no input makes a step hang
+            raise StepTooCostly(span, needed, self.params.max_phase_step)
+        return max(1, math.ceil(needed - 1e-9))
 
     def _rk4(self, y: np.ndarray, b: np.ndarray, span: float) -> np.ndarray:
         """Classical RK4 on y = [q, q'] with the input term b held; returns the new y."""

@@ -44,8 +44,9 @@ class PlateStruct(ctypes.Structure):
         ("omega_max", ctypes.c_double), ("kappa", ctypes.c_double),
         ("max_phase_step", ctypes.c_double),
         ("pulse_F", ctypes.c_double), ("pulse_t0", ctypes.c_double),
-        ("pulse_T", ctypes.c_double),
+        ("pulse_T", ctypes.c_double), ("max_substeps", ctypes.c_double),
         ("work", _double_p),
+        ("failed_span", ctypes.c_double), ("failed_needed", ctypes.c_double),
     ]
 
 

@@ -143,6 +143,21 @@ def _native_synced(method: Callable[..., Any]) -> Callable[..., Any]:
     return synced
 
 
+class _Refused(ValueError):
+    """A value that cannot be set; the message says why."""
+
+
+def _all_finite(tree: Any) -> bool:
+    """Whether every number in a JSON tree is finite."""
+    if isinstance(tree, float):
+        return math.isfinite(tree)
+    if isinstance(tree, dict):
+        return all(_all_finite(v) for v in tree.values())
+    if isinstance(tree, list):
+        return all(_all_finite(v) for v in tree)
+    return True
+
+
 class GlueSlave(Fmi2Slave):
     """Base class of the project's FMUs: variable table, checks, errors, state."""
 
@@ -281,58 +296,87 @@ class GlueSlave(Fmi2Slave):
 
     # ---- setting and getting ------------------------------------------------------------
     def _set(self, name: str, value: Any) -> None:
+        """pythonfmu's setter of one variable."""
+        self._set_all([(name, value)])
+
+    def _set_all(self, pairs: list[tuple[str, Any]]) -> None:
+        """Check every value of one fmi2SetXXX call, then apply all of them, or none."""
+        checked = []
+        for name, value in pairs:
+            try:
+                checked.append((name, self._checked(name, value)))
+            except _Refused as exc:
+                others = "" if len(pairs) == 1 else " (nor any other value of this call)"
+                self.error(f"{exc}{others}")
+                return
+            except Exception as exc:  # never let Python errors become fmi2Fatal
+                self.error(f"setting '{name}' failed: {exc!r}; no value was applied")
+                return
+        self._apply(checked)
+
+    def _checked(self, name: str, value: Any) -> Any:
+        """``value`` converted for ``name``, or _Refused saying why it cannot be set."""
         spec = self.spec_of[name]
         if spec.kind == "Real":
             value = float(value)
             if not math.isfinite(value):
-                self.error(f"{spec.causality} '{name}' must be a finite number (got {value!r});"
-                           " the value was not applied")
-                return
+                raise _Refused(f"{spec.causality} '{name}' must be a finite number (got "
+                               f"{value!r}); the value was not applied")
         elif spec.kind == "Integer":
             value = int(value)
         else:
             value = bool(value)
         if spec.causality not in ("parameter", "input"):
-            self.error(f"'{name}' is an {spec.causality} and cannot be set")
-            return
+            raise _Refused(f"'{name}' is an {spec.causality} and cannot be set")
         if (spec.causality == "parameter" and spec.variability != "tunable"
                 and self.phase not in (INSTANTIATED, INITIALIZATION)):
-            self.error(f"parameter '{name}' is fixed after initialization; set it before "
-                       "fmi2ExitInitializationMode (or fmi2Reset the instance)")
-            return
+            raise _Refused(f"parameter '{name}' is fixed after initialization; set it before "
+                           "fmi2ExitInitializationMode (or fmi2Reset the instance)")
         if spec.causality == "parameter":
             problem = self.check(name, value)
             if problem:
-                self.error(problem)
-                return
-        old = self.values[name]
-        self.values[name] = value
-        if self.phase == STEP_COMPLETE and spec.causality == "parameter":
+                raise _Refused(problem)
+        return value
+
+    def _apply(self, changes: list[tuple[str, Any]]) -> None:
+        """Apply checked values together; a parameter the model refuses undoes all of them."""
+        old = {name: self.values[name] for name, _ in changes}
+        self.values.update(changes)
+        if self.phase != STEP_COMPLETE:
+            return
+        tuned = [name for name, _ in changes if self.spec_of[name].causality == "parameter"]
+        for k, name in enumerate(tuned):
             try:
                 self.retune(name)
-            except ValueError as exc:
-                self.values[name] = old
-                self.error(f"{exc}; the value was not applied")
-            except Exception:  # a bug: keep the instance consistent and say so
-                self.values[name] = old
-                self.error(f"applying '{name}' failed; the value was not applied:\n"
-                           + traceback.format_exc())
+            except Exception as exc:
+                self.values.update(old)
+                for done in tuned[:k]:  # the model back to the old values
+                    self.retune(done)
+                if isinstance(exc, ValueError):
+                    self.error(f"{exc}; the value was not applied")
+                else:  # a bug: keep the instance consistent and say so
+                    self.error(f"applying '{name}' failed; the value was not applied:\n"
+                               + traceback.format_exc())
+                return
 
     def _each(self, vrs: list[int], values: list[Any] | None, kind: str) -> list[Any]:
         out: list[Any] = []
+        pairs: list[tuple[str, Any]] = []
         for k, vr in enumerate(vrs):
             var = self.vars.get(vr)
             if var is None or self.spec_of[var.name].kind != kind:
-                self.error(f"value reference {vr} is not a variable of type {kind}")
+                self.error(f"value reference {vr} is not a variable of type {kind}"
+                           + ("" if values is None else "; no value was applied"))
+                if values is not None:
+                    return out
                 out.append(_PY_TYPES[kind]())
                 continue
             if values is None:
                 out.append(self.values[var.name])
             else:
-                try:
-                    self._set(var.name, values[k])
-                except Exception as exc:  # never let Python errors become fmi2Fatal
-                    self.error(f"setting '{var.name}' failed: {exc!r}")
+                pairs.append((var.name, values[k]))
+        if values is not None:
+            self._set_all(pairs)
         return out
 
     @_native_synced
@@ -365,12 +409,14 @@ class GlueSlave(Fmi2Slave):
         # Hot path (inputs, every step): finite Reals go straight into the table.
         inputs, table = self._real_inputs, self.values
         if all(vr in inputs for vr in vrs):
-            for vr, value in zip(vrs, values, strict=True):
-                value = float(value)
-                if value - value != 0.0:  # NaN or infinite
+            floats = [float(v) for v in values]
+            for vr, value in zip(vrs, floats, strict=True):
+                if value - value != 0.0:  # NaN or infinite: all or nothing
+                    others = "" if len(vrs) == 1 else " (nor any other value of this call)"
                     self.error(f"input '{inputs[vr]}' must be a finite number (got {value!r}); "
-                               "the value was not applied")
-                    continue
+                               f"the value was not applied{others}")
+                    return
+            for vr, value in zip(vrs, floats, strict=True):
                 table[inputs[vr]] = value
             return
         self._each(vrs, values, "Real")
@@ -416,8 +462,23 @@ class GlueSlave(Fmi2Slave):
         except Exception:  # a bug, but the host must survive it
             self.error("building the model failed:\n" + traceback.format_exc())
             return
+        problem = self._non_finite_outputs()
+        if problem:
+            self.error(f"invalid parameters: {problem}")
+            return
         self.phase = STEP_COMPLETE
         self._native_attach()
+
+    def _non_finite_outputs(self) -> str | None:
+        """A message naming the non-finite outputs and the parameters set, or None."""
+        bad = [s.name for s in self.specs if s.causality == "output" and s.kind == "Real"
+               and not math.isfinite(self.values[s.name])]
+        if not bad:
+            return None
+        changed = [f"{s.name} = {self.values[s.name]!r}" for s in self.specs
+                   if s.causality == "parameter" and self.values[s.name] != s.start]
+        return (f"the outputs {', '.join(bad[:4])} are not finite after initialization; the "
+                f"parameters set away from their defaults: {', '.join(changed) or 'none'}")
 
     @_native_synced
     def do_step(self, current_time: float, step_size: float) -> bool:
@@ -427,8 +488,9 @@ class GlueSlave(Fmi2Slave):
             self.error(f"communication step size must be > 0 and finite (got {step_size!r})")
             return False
         if abs(current_time - self.time) > 1e-9 * max(1.0, abs(self.time)):
-            self.warn(f"fmi2DoStep at t = {current_time!r} but the FMU is at t = {self.time!r}; "
-                      "continuing from its own state")
+            self.error(f"fmi2DoStep: currentCommunicationPoint {current_time!r} differs from "
+                       f"this FMU's time {self.time!r}; nothing was done")
+            return False
         try:
             problem = self.step(current_time, step_size)
         except Exception:  # the model may be inconsistent now: state error (see fmu_front.c)
@@ -457,7 +519,11 @@ class GlueSlave(Fmi2Slave):
                 "model": self.model_state() if self._model_built() else {}}
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        # All or nothing: whatever fails, the instance is left exactly as it was (the model is
+        # rebuilt into new objects, so the attributes saved here are the old instance).
+        before = dict(self.__dict__)
         try:
+            self._check_state(state)
             self.values = dict(state["values"])
             self.phase = state["phase"]
             self.time = float(state["time"])
@@ -466,7 +532,35 @@ class GlueSlave(Fmi2Slave):
                 self.load_model_state(state["model"])
             self._native_attach()
         except Exception as exc:
-            self.error(f"restoring the FMU state failed: {exc!r}")
+            self.__dict__.clear()
+            self.__dict__.update(before)
+            self.error(f"the FMU state was not restored ({exc}); the instance is unchanged")
+
+    def _check_state(self, state: Any) -> None:
+        """Raise ValueError unless ``state`` is a complete state of this FMU."""
+        if not isinstance(state, dict) or set(state) != {"values", "phase", "time", "model"}:
+            raise ValueError(state.get("invalid", "not a state of this FMU")
+                             if isinstance(state, dict) else "not a state of this FMU")
+        values = state["values"]
+        if not isinstance(values, dict) or set(values) != set(self.values):
+            raise ValueError("its variables are not this FMU's")
+        for name, value in values.items():
+            kind = self.spec_of[name].kind
+            if kind == "Real" and not (isinstance(value, float) and math.isfinite(value)):
+                raise ValueError(f"'{name}' = {value!r} is not a finite number")
+            if kind == "Integer" and (isinstance(value, bool) or not isinstance(value, int)):
+                raise ValueError(f"'{name}' = {value!r} is not an integer")
+            if kind == "Boolean" and not isinstance(value, bool):
+                raise ValueError(f"'{name}' = {value!r} is not a Boolean")
+        if state["phase"] not in ANY_STATE:
+            raise ValueError(f"unknown state {state['phase']!r}")
+        time = state["time"]
+        if not (isinstance(time, float) and math.isfinite(time)):
+            raise ValueError(f"time {time!r} is not a finite number")
+        if not isinstance(state["model"], dict):
+            raise ValueError("its model state is not a table")
+        if not _all_finite(state["model"]):  # a step never leaves a non-finite model state
+            raise ValueError("its model state is not finite")
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
@@ -475,4 +569,10 @@ class GlueSlave(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
-        return json.loads(state.decode("utf-8"))
+        # Never raise (pythonfmu would return fmi2Fatal): bytes that are no state become a
+        # marker that _set_fmu_state refuses with a message.
+        try:
+            loaded = json.loads(state.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError) as exc:
+            return {"invalid": f"the bytes are not a state ({exc})"}
+        return loaded if isinstance(loaded, dict) else {"invalid": "the bytes are not a state"}

@@ -142,6 +142,7 @@ def test_step_sizes_that_differ_by_rounding_stay_native(fmu_dir: Path,
         t = 0.0
         for k in range(30):
             h = (k * 100_000 + 100_000) * 1e-9 - k * 100_000 * 1e-9  # 1e-4 s give or take
-            ctrl.do_step(t, h if k < 20 else 2e-4)
+            h = h if k < 20 else 2e-4
+            ctrl.do_step(t, h)
             t += h
     assert sum(steps.values()) == 2 and 2e-4 in steps, steps

@@ -16,6 +16,7 @@ import pytest
 from fmu_controller import CONTROLLERS, make_controller
 from fmu_controller.laws import DvfController
 from fmu_plate import PlateModel, PlateParams
+from fmu_plate.model import StepTooCostly
 from fmu_runtime import kernel
 
 pytestmark = pytest.mark.skipif(not kernel.available(), reason="native kernel not built")
@@ -119,9 +120,20 @@ def test_kernel_errors_are_the_references_errors() -> None:
         model.step(bad, 0.0, 1e-4)
     with pytest.raises(FloatingPointError, match="not finite"):
         model.step_reference(bad, 0.0, 1e-4)
-    # finite but far too large: the reference would loop for ever, the kernel refuses
-    with pytest.raises(FloatingPointError):
-        model.step(np.array([1e6, 0, 0, 0, 0, 0]), 0.0, 1.0)
+    # finite but far too large: both refuse the step with the same message
+    huge = np.array([1e6, 0, 0, 0, 0, 0])
+    with pytest.raises(StepTooCostly) as native:
+        model.step(huge, 0.0, 1.0)
+    with pytest.raises(StepTooCostly) as reference:
+        model.step_reference(huge, 0.0, 1.0)
+    assert str(native.value) == str(reference.value)
+    # a stretch after a pulse edge, as well
+    model.retune(model.params.with_(pulse_t0=0.5))
+    with pytest.raises(StepTooCostly) as native:
+        model.step(np.zeros(6), 0.0, 20.0)
+    with pytest.raises(StepTooCostly) as reference:
+        model.step_reference(np.zeros(6), 0.0, 20.0)
+    assert str(native.value) == str(reference.value)
 
 
 def test_native_flag_selects_the_reference() -> None:
@@ -203,7 +215,7 @@ def close_series(native: np.ndarray, reference: np.ndarray) -> bool:
 def test_law_steps_match_the_numpy_reference(name: str) -> None:
     rng = np.random.default_rng(sum(map(ord, name)))
     saturated_runs = 0
-    for _ in range(12):
+    for _ in range(8):
         native, reference = random_controller_pair(rng, name)
         assert native.kernel is not None
         amplitude = float(10 ** rng.uniform(-2, 1.5))

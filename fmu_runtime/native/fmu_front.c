@@ -21,13 +21,17 @@
  * Built by cosim/build.py with the system C compiler against the standard FMI 2.0 headers.
  */
 #define _GNU_SOURCE
+#include <ctype.h>
 #include <dlfcn.h>
 #include <math.h>
 #include <stdarg.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
 #include <wchar.h>
 
 #include "fmi2Functions.h"
@@ -121,8 +125,7 @@ static const char *phase_name(Phase p) {
     X(SetReal) X(SetInteger) X(SetBoolean) X(SetString)                                     \
     X(GetFMUstate) X(SetFMUstate) X(FreeFMUstate)                                           \
     X(SerializedFMUstateSize) X(SerializeFMUstate) X(DeSerializeFMUstate)                   \
-    X(DoStep) X(GetStatus) X(GetRealStatus) X(GetIntegerStatus) X(GetBooleanStatus)         \
-    X(GetStringStatus)
+    X(DoStep)
 
 static struct {
     void *handle;
@@ -130,6 +133,8 @@ static struct {
     FORWARDED(FIELD)
 #undef FIELD
 } py;
+
+#define GUID_SIZE 64
 
 typedef struct {
     fmi2Component inner;
@@ -142,16 +147,45 @@ typedef struct {
     char **categories;
     int call_error; /* an error-level message was logged during the current call */
     void *native;   /* ns_plan of the native per-step path (native_step.c), owned by Python */
+    double time;    /* the communication point the next fmi2DoStep must start from */
+    char guid[GUID_SIZE];
 } Instance;
 
 typedef struct {
     uint32_t magic;
     uint32_t phase;
+    double time;
+    char guid[GUID_SIZE];
     fmi2FMUstate inner;
 } SavedState;
 
 #define STATE_MAGIC 0x53504c54u /* "SPLT" */
-#define HEADER_SIZE 8
+
+/* A serialized state: this header, then the Python slave's bytes (exact JSON). Every field is
+ * checked before anything is restored, so bytes from another build, another format, a
+ * truncated or altered copy are refused with fmi2Error and the instance stays as it was. */
+#define STATE_FORMAT 2u
+typedef struct {
+    uint32_t magic;
+    uint32_t format;
+    uint32_t phase;
+    uint32_t reserved;
+    double time;
+    char guid[GUID_SIZE]; /* the build's GUID */
+    uint64_t payload_size;
+    uint64_t checksum; /* FNV-1a 64 of the header up to here and the payload */
+} StateHeader;
+
+static uint64_t fnv1a(uint64_t hash, const void *data, size_t size) {
+    const unsigned char *p = (const unsigned char *)data;
+    for (size_t k = 0; k < size; k++) hash = (hash ^ p[k]) * 0x100000001b3ull;
+    return hash;
+}
+
+static uint64_t state_checksum(const StateHeader *header, const void *payload) {
+    uint64_t hash = fnv1a(0xcbf29ce484222325ull, header, offsetof(StateHeader, checksum));
+    return fnv1a(hash, payload, (size_t)header->payload_size);
+}
 
 /* ---- logging ---------------------------------------------------------------------------- */
 
@@ -213,19 +247,28 @@ static void log_host(const fmi2CallbackFunctions *f, fmi2String name, const char
     f->logger(f->componentEnvironment, name, fmi2Error, "logStatusError", "%s", buf);
 }
 
-/* file:///abs/path or file:/abs/path -> /abs/path, percent-decoded */
-static int uri_to_path(const char *uri, char *out, size_t size) {
-    if (!uri) return -1;
+/* fmuResourceLocation as a local directory: file:///abs, file://localhost/abs, file:/abs or a
+ * plain absolute path, percent-decoded. Anything else (another host, http://, a relative path)
+ * is refused: the resources must be readable files on this machine. */
+static const char *resource_path(const char *uri, char *out, size_t size) {
+    if (!uri || !uri[0]) return "fmuResourceLocation is missing";
     const char *p = uri;
     if (strncmp(p, "file://", 7) == 0) {
         p += 7;
-        if (strncmp(p, "localhost", 9) == 0) p += 9;
+        if (strncmp(p, "localhost/", 10) == 0) p += 9;
+        if (*p != '/') return "fmuResourceLocation names another host (only file:///path, "
+                              "file://localhost/path and plain paths are supported)";
     } else if (strncmp(p, "file:", 5) == 0) {
         p += 5;
+    } else if (strstr(p, "://")) {
+        return "fmuResourceLocation is not a file URI (only file:///path, "
+               "file://localhost/path and plain paths are supported)";
     }
+    if (*p != '/') return "fmuResourceLocation must be an absolute path or file URI";
     size_t n = 0;
-    while (*p && n + 1 < size) {
-        if (p[0] == '%' && p[1] && p[2]) {
+    while (*p) {
+        if (n + 1 >= size) return "fmuResourceLocation is too long";
+        if (p[0] == '%' && isxdigit((unsigned char)p[1]) && isxdigit((unsigned char)p[2])) {
             char hex[3] = {p[1], p[2], 0};
             out[n++] = (char)strtol(hex, NULL, 16);
             p += 3;
@@ -235,16 +278,117 @@ static int uri_to_path(const char *uri, char *out, size_t size) {
     }
     out[n] = 0;
     while (n > 1 && out[n - 1] == '/') out[--n] = 0;
+    return NULL;
+}
+
+/* The whole of a small text file, NUL-terminated (free it), or NULL. */
+static char *read_text(const char *path, size_t limit) {
+    FILE *f = fopen(path, "rb");
+    if (!f) return NULL;
+    char *text = (char *)malloc(limit + 1);
+    size_t n = text ? fread(text, 1, limit, f) : 0;
+    int complete = text && feof(f);
+    fclose(f);
+    if (!complete) {
+        free(text);
+        return NULL;
+    }
+    text[n] = 0;
+    return text;
+}
+
+/* The value of `key` in a "key<TAB>value" file, into out. */
+static int record_value(const char *text, const char *key, char *out, size_t size) {
+    size_t n = strlen(key);
+    for (const char *line = text; line && *line;) {
+        const char *next = strchr(line, '\n');
+        if (strncmp(line, key, n) == 0 && line[n] == '\t') {
+            const char *value = line + n + 1;
+            size_t len = strcspn(value, "\r\n");
+            if (len >= size) return -1;
+            memcpy(out, value, len);
+            out[len] = 0;
+            return 0;
+        }
+        line = next ? next + 1 : NULL;
+    }
+    return -1;
+}
+
+/* This binary's model identifier: its file name without ".so". */
+static int own_identifier(char *out, size_t size) {
+    Dl_info info;
+    if (!dladdr((void *)&own_identifier, &info) || !info.dli_fname) return -1;
+    const char *base = strrchr(info.dli_fname, '/');
+    base = base ? base + 1 : info.dli_fname;
+    const char *dot = strrchr(base, '.');
+    if (!dot || (size_t)(dot - base) >= size) return -1;
+    memcpy(out, base, (size_t)(dot - base));
+    out[dot - base] = 0;
     return 0;
 }
 
-static int read_runtime(const char *resources, char *libpython, char *executable, size_t size) {
-    char path[4096];
+/* Everything fmi2Instantiate is given must belong to this FMU before Python sees it: the
+ * resources folder with the FMU script and the build record (written with the model
+ * description's GUID and model identifier), that GUID, and this binary's model identifier.
+ * Returns a message or NULL. */
+static const char *check_fmu(const char *resources, const char *guid, char *why, size_t size,
+                             char *build_guid) {
+    struct stat st;
+    if (stat(resources, &st) != 0 || !S_ISDIR(st.st_mode)) {
+        snprintf(why, size, "the resource folder %s does not exist", resources);
+        return why;
+    }
+    char path[4200];
+    snprintf(path, sizeof path, "%s/slavemodule.txt", resources);
+    char *module = read_text(path, 256);
+    if (!module) {
+        snprintf(why, size, "%s holds no FMU resources (no slavemodule.txt): pass the FMU's "
+                 "resources folder", resources);
+        return why;
+    }
+    module[strcspn(module, "\r\n")] = 0;
+    snprintf(path, sizeof path, "%s/%s.py", resources, module);
+    int script_ok = module[0] && strchr(module, '/') == NULL && access(path, R_OK) == 0;
+    free(module);
+    if (!script_ok) {
+        snprintf(why, size, "%s lacks the FMU script named in slavemodule.txt", resources);
+        return why;
+    }
+    snprintf(path, sizeof path, "%s/fmu_build.txt", resources);
+    char *record = read_text(path, 4096);
+    char md_guid[GUID_SIZE], md_id[256], my_id[256];
+    int ok = record && record_value(record, "guid", md_guid, sizeof md_guid) == 0 &&
+             record_value(record, "modelIdentifier", md_id, sizeof md_id) == 0;
+    free(record);
+    if (!ok) {
+        snprintf(why, size, "%s/fmu_build.txt (this build's GUID and model identifier) is "
+                 "missing or incomplete", resources);
+        return why;
+    }
+    if (own_identifier(my_id, sizeof my_id) != 0 || strcmp(my_id, md_id) != 0) {
+        snprintf(why, size, "%s belongs to FMU '%s', not to this binary '%s'", resources, md_id,
+                 my_id);
+        return why;
+    }
+    if (!guid || strcmp(guid, md_guid) != 0) {
+        snprintf(why, size, "fmuGUID %s does not match this FMU's GUID %s (the model "
+                 "description the host read belongs to another build)", guid ? guid : "(null)",
+                 md_guid);
+        return why;
+    }
+    memcpy(build_guid, md_guid, GUID_SIZE);
+    return NULL;
+}
+
+static int read_runtime(const char *resources, char *libpython, char *executable, char *version,
+                        size_t size) {
+    char path[4200];
     snprintf(path, sizeof path, "%s/python_runtime.txt", resources);
     FILE *f = fopen(path, "r");
     if (!f) return -1;
     char line[4096];
-    libpython[0] = executable[0] = 0;
+    libpython[0] = executable[0] = version[0] = 0;
     while (fgets(line, sizeof line, f)) {
         line[strcspn(line, "\r\n")] = 0;
         char *tab = strchr(line, '\t');
@@ -252,26 +396,90 @@ static int read_runtime(const char *resources, char *libpython, char *executable
         *tab = 0;
         if (strcmp(line, "libpython") == 0) snprintf(libpython, size, "%s", tab + 1);
         if (strcmp(line, "executable") == 0) snprintf(executable, size, "%s", tab + 1);
+        if (strcmp(line, "version") == 0) snprintf(version, size, "%s", tab + 1);
     }
     fclose(f);
-    return libpython[0] && executable[0] ? 0 : -1;
+    return libpython[0] && executable[0] && version[0] ? 0 : -1;
+}
+
+/* "3.11.7" -> "3.11" */
+static void major_minor(const char *version, char *out, size_t size) {
+    snprintf(out, size, "%s", version);
+    char *dot = strchr(out, '.');
+    if (dot) dot = strchr(dot + 1, '.');
+    if (dot) *dot = 0;
+}
+
+#define PYTHON_ENV "SMARTPLATE_PYTHON"
+
+/* The interpreter named by SMARTPLATE_PYTHON: its libpython, after checking that it is the
+ * version the FMU was built with and that numpy and scipy import. Returns a message or NULL. */
+static const char *python_from_env(const char *exe, const char *built, char *libpython,
+                                   size_t size, char *why, size_t why_size) {
+    if (strchr(exe, '\'') || access(exe, X_OK) != 0) {
+        snprintf(why, why_size, PYTHON_ENV "=%s is not an executable Python interpreter", exe);
+        return why;
+    }
+    char cmd[4400];
+    snprintf(cmd, sizeof cmd, "'%s' -c 'import sys, os, sysconfig, numpy, scipy; "
+             "print(os.path.join(sysconfig.get_config_var(\"LIBDIR\") or \"\", "
+             "sysconfig.get_config_var(\"INSTSONAME\") or \"\"), "
+             "\"%%d.%%d\" %% sys.version_info[:2], sep=\"\\t\")' 2>/dev/null", exe);
+    FILE *p = popen(cmd, "r");
+    char line[4200] = "";
+    if (p) {
+        if (!fgets(line, sizeof line, p)) line[0] = 0;
+        if (pclose(p) != 0) line[0] = 0;
+    }
+    line[strcspn(line, "\r\n")] = 0;
+    char *tab = strchr(line, '\t');
+    if (!tab) {
+        snprintf(why, why_size, PYTHON_ENV "=%s: this interpreter cannot import numpy and "
+                 "scipy", exe);
+        return why;
+    }
+    *tab = 0;
+    char wanted[64];
+    major_minor(built, wanted, sizeof wanted);
+    if (strcmp(tab + 1, wanted) != 0) {
+        snprintf(why, why_size, PYTHON_ENV "=%s is Python %s, but this FMU was built with "
+                 "Python %s", exe, tab + 1, wanted);
+        return why;
+    }
+    snprintf(libpython, size, "%s", line);
+    return NULL;
 }
 
 static int ensure_python(const char *resources, const fmi2CallbackFunctions *f, fmi2String name) {
-    char libpython[4096], executable[4096];
+    char libpython[4096], executable[4096], version[64], why[8192];
     int have_api = dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL;
     if (have_api) {
         int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
         if (is_initialized()) return 0; /* a Python host, or one that started Python itself */
     }
-    if (read_runtime(resources, libpython, executable, sizeof libpython) != 0) {
+    if (read_runtime(resources, libpython, executable, version, sizeof libpython) != 0) {
         log_host(f, name, "cannot read %s/python_runtime.txt (the Python runtime this FMU was "
                  "built with)", resources);
         return -1;
     }
+    /* Never another Python than the recorded one or the one the user names: a Python found
+     * some other way would run with other packages, or fail far from the cause. */
+    const char *chosen = getenv(PYTHON_ENV);
+    if (chosen && chosen[0]) {
+        if (python_from_env(chosen, version, libpython, sizeof libpython, why, sizeof why)) {
+            log_host(f, name, "%s", why);
+            return -1;
+        }
+        snprintf(executable, sizeof executable, "%s", chosen);
+    } else if (access(executable, X_OK) != 0 || (!have_api && access(libpython, R_OK) != 0)) {
+        log_host(f, name, "the Python this FMU was built with is missing: %s (interpreter) or "
+                 "%s (libpython) does not exist. Set the environment variable " PYTHON_ENV
+                 " to a Python %s interpreter with numpy and scipy, or rebuild the FMU",
+                 executable, libpython, version);
+        return -1;
+    }
     if (!have_api && !dlopen(libpython, RTLD_NOW | RTLD_GLOBAL)) {
-        log_host(f, name, "cannot load the Python runtime %s: %s. This FMU needs the Python it "
-                 "was built with (see its documentation)", libpython, dlerror());
+        log_host(f, name, "cannot load the Python runtime %s: %s", libpython, dlerror());
         return -1;
     }
     int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
@@ -411,7 +619,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
                               fmi2String resource_location,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                               fmi2Boolean logging_on) {
-    if (!functions) return NULL;
+    if (!functions || !functions->logger) return NULL; /* the standard requires a logger */
     if (!name || !name[0]) {
         log_host(functions, "", "fmi2Instantiate: instanceName must be a non-empty string");
         return NULL;
@@ -420,9 +628,11 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
         log_host(functions, name, "fmi2Instantiate: this FMU supports Co-Simulation only");
         return NULL;
     }
-    char resources[4096];
-    if (!resource_location || uri_to_path(resource_location, resources, sizeof resources) != 0) {
-        log_host(functions, name, "fmi2Instantiate: fmuResourceLocation is missing");
+    char resources[4096], why[8192], build_guid[GUID_SIZE] = {0};
+    const char *problem = resource_path(resource_location, resources, sizeof resources);
+    if (!problem) problem = check_fmu(resources, guid, why, sizeof why, build_guid);
+    if (problem) {
+        log_host(functions, name, "fmi2Instantiate: %s", problem);
         return NULL;
     }
     if (ensure_python(resources, functions, name) != 0) return NULL;
@@ -438,7 +648,9 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     w->name = strdup(name);
     w->logging_on = logging_on ? 1 : 0;
     w->phase = ST_INSTANTIATED;
-    w->inner = py.Instantiate(name, type, guid, resource_location, &w->mine, visible, fmi2True);
+    memcpy(w->guid, build_guid, GUID_SIZE);
+    /* pythonfmu gets the checked, decoded path: it only strips "file://" and decodes "%20". */
+    w->inner = py.Instantiate(name, type, guid, resources, &w->mine, visible, fmi2True);
     if (!w->inner) {
         logf_(w, fmi2Error, "fmi2Instantiate: the Python model could not be instantiated");
         free(w->name);
@@ -493,8 +705,10 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolerance_defined,
               "(got %g, %g)", start_time, stop_time);
         return fmi2Error;
     }
-    return finish(w, py.SetupExperiment(w->inner, tolerance_defined, tolerance, start_time,
-                                        stop_time_defined, stop_time));
+    fmi2Status s = finish(w, py.SetupExperiment(w->inner, tolerance_defined, tolerance,
+                                                start_time, stop_time_defined, stop_time));
+    if (s <= fmi2Warning) w->time = start_time;
+    return s;
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
@@ -522,7 +736,10 @@ fmi2Status fmi2Reset(fmi2Component c) {
     ENTER(Reset);
     w->native = NULL; /* pythonfmu answers with a new slave object, which attaches anew */
     fmi2Status s = finish(w, py.Reset(w->inner));
-    if (s <= fmi2Warning) w->phase = ST_INSTANTIATED;
+    if (s <= fmi2Warning) {
+        w->phase = ST_INSTANTIATED;
+        w->time = 0.0;
+    }
     return s;
 }
 
@@ -557,41 +774,58 @@ SETTER(Integer, fmi2Integer)
 SETTER(Boolean, fmi2Boolean)
 SETTER(String, fmi2String)
 
+static SavedState *own_state(Instance *w, fmi2FMUstate state) {
+    SavedState *saved = (SavedState *)state;
+    if (!saved || saved->magic != STATE_MAGIC || !saved->inner) return NULL;
+    return strcmp(saved->guid, w->guid) == 0 ? saved : NULL;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     ENTER(GetFMUstate);
     NEED(state, "fmi2GetFMUstate");
     SavedState *saved = (SavedState *)*state;
-    if (saved && saved->magic != STATE_MAGIC) {
+    if (saved && (saved->magic != STATE_MAGIC || strcmp(saved->guid, w->guid) != 0)) {
         logf_(w, fmi2Error, "fmi2GetFMUstate: *FMUstate is not a state of this FMU");
         return fmi2Error;
     }
+    fmi2FMUstate inner = NULL;
+    fmi2Status s = finish(w, py.GetFMUstate(w->inner, &inner));
+    if (s > fmi2Warning || !inner) {
+        if (inner) py.FreeFMUstate(w->inner, &inner);
+        return s > fmi2Warning ? s : fmi2Error;
+    }
     if (!saved) {
         saved = (SavedState *)calloc(1, sizeof *saved);
-        if (!saved) return fmi2Error;
+        if (!saved) {
+            py.FreeFMUstate(w->inner, &inner);
+            return fmi2Error;
+        }
         saved->magic = STATE_MAGIC;
-    } else if (saved->inner) {
+    } else if (saved->inner) { /* overwrite the given state, only once the new one exists */
         py.FreeFMUstate(w->inner, &saved->inner);
-        saved->inner = NULL;
     }
-    fmi2Status s = finish(w, py.GetFMUstate(w->inner, &saved->inner));
-    if (s > fmi2Warning) {
-        if (!*state) free(saved);
-        return s;
-    }
+    saved->inner = inner;
     saved->phase = (uint32_t)w->phase;
+    saved->time = w->time;
+    memcpy(saved->guid, w->guid, GUID_SIZE);
     *state = saved;
     return s;
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     ENTER(SetFMUstate);
-    SavedState *saved = (SavedState *)state;
-    if (!saved || saved->magic != STATE_MAGIC || !saved->inner) {
-        logf_(w, fmi2Error, "fmi2SetFMUstate: not a (complete) state of this FMU");
+    SavedState *saved = own_state(w, state);
+    if (!saved) {
+        logf_(w, fmi2Error, "fmi2SetFMUstate: not a state of this FMU (build %s); the instance "
+              "is unchanged", w->guid);
         return fmi2Error;
     }
+    /* The Python slave restores all or nothing: on an error the instance is as it was. */
     fmi2Status s = ATTACHING(w, finish(w, py.SetFMUstate(w->inner, saved->inner)));
-    if (s <= fmi2Warning) w->phase = (Phase)saved->phase;
+    if (s <= fmi2Warning) {
+        w->phase = (Phase)saved->phase;
+        w->time = saved->time;
+    }
     return s;
 }
 
@@ -614,56 +848,96 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
     ENTER(SerializedFMUstateSize);
     NEED(size, "fmi2SerializedFMUstateSize");
-    SavedState *saved = (SavedState *)state;
-    if (!saved || saved->magic != STATE_MAGIC || !saved->inner) {
-        logf_(w, fmi2Error, "fmi2SerializedFMUstateSize: not a (complete) state of this FMU");
+    SavedState *saved = own_state(w, state);
+    if (!saved) {
+        logf_(w, fmi2Error, "fmi2SerializedFMUstateSize: not a state of this FMU");
         return fmi2Error;
     }
     size_t inner_size = 0;
     fmi2Status s = finish(w, py.SerializedFMUstateSize(w->inner, saved->inner, &inner_size));
-    *size = inner_size + HEADER_SIZE;
+    *size = inner_size + sizeof(StateHeader);
     return s;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte data[],
                                  size_t size) {
     ENTER(SerializeFMUstate);
-    SavedState *saved = (SavedState *)state;
-    if (!saved || saved->magic != STATE_MAGIC || !saved->inner || !data ||
-        size < HEADER_SIZE) {
+    SavedState *saved = own_state(w, state);
+    if (!saved || !data || size < sizeof(StateHeader)) {
         logf_(w, fmi2Error, "fmi2SerializeFMUstate: invalid state or buffer");
         return fmi2Error;
     }
-    uint32_t header[2] = {STATE_MAGIC, saved->phase};
-    memcpy(data, header, HEADER_SIZE);
-    return finish(w, py.SerializeFMUstate(w->inner, saved->inner, data + HEADER_SIZE,
-                                          size - HEADER_SIZE));
+    size_t inner_size = 0;
+    fmi2Status s = finish(w, py.SerializedFMUstateSize(w->inner, saved->inner, &inner_size));
+    if (s > fmi2Warning) return s;
+    if (size != inner_size + sizeof(StateHeader)) {
+        logf_(w, fmi2Error, "fmi2SerializeFMUstate: the buffer must have the size "
+              "fmi2SerializedFMUstateSize gave (%zu bytes, got %zu)",
+              inner_size + sizeof(StateHeader), size);
+        return fmi2Error;
+    }
+    StateHeader header;
+    memset(&header, 0, sizeof header);
+    header.magic = STATE_MAGIC;
+    header.format = STATE_FORMAT;
+    header.phase = saved->phase;
+    header.time = saved->time;
+    memcpy(header.guid, w->guid, GUID_SIZE);
+    header.payload_size = inner_size;
+    fmi2Byte *payload = data + sizeof header;
+    s = finish(w, py.SerializeFMUstate(w->inner, saved->inner, payload, inner_size));
+    if (s > fmi2Warning) return s;
+    header.checksum = state_checksum(&header, payload);
+    memcpy(data, &header, sizeof header);
+    return s;
+}
+
+static int one_phase(uint32_t phase) {
+    return phase != 0 && (phase & (phase - 1)) == 0 && (phase & ~(uint32_t)ST_ANY) == 0;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_t size,
                                    fmi2FMUstate *state) {
     ENTER(DeSerializeFMUstate);
     NEED(state, "fmi2DeSerializeFMUstate");
-    uint32_t header[2];
-    if (!data || size < HEADER_SIZE) {
-        logf_(w, fmi2Error, "fmi2DeSerializeFMUstate: buffer too short");
-        return fmi2Error;
+    StateHeader header;
+    const char *problem = NULL;
+    if (!data || size < sizeof header) {
+        problem = "too short to be a state of this FMU";
+    } else {
+        memcpy(&header, data, sizeof header);
+        header.guid[GUID_SIZE - 1] = 0;
+        if (header.magic != STATE_MAGIC) problem = "not a serialized state of this FMU";
+        else if (header.format != STATE_FORMAT) problem = "a state of another format version";
+        else if (strcmp(header.guid, w->guid) != 0)
+            problem = "a state of another build of this FMU (another GUID)";
+        else if (header.payload_size != size - sizeof header)
+            problem = "truncated or padded (its length does not match)";
+        else if (header.checksum != state_checksum(&header, data + sizeof header))
+            problem = "altered (its checksum does not match)";
+        else if (!one_phase(header.phase) || !isfinite(header.time))
+            problem = "inconsistent (state or time)";
     }
-    memcpy(header, data, HEADER_SIZE);
-    if (header[0] != STATE_MAGIC || !(header[1] & ST_ANY)) {
-        logf_(w, fmi2Error, "fmi2DeSerializeFMUstate: not a serialized state of this FMU");
+    if (problem) {
+        logf_(w, fmi2Error, "fmi2DeSerializeFMUstate: the bytes are %s; nothing was restored",
+              problem);
         return fmi2Error;
     }
     SavedState *saved = (SavedState *)calloc(1, sizeof *saved);
     if (!saved) return fmi2Error;
     saved->magic = STATE_MAGIC;
-    saved->phase = header[1];
-    fmi2Status s = finish(w, py.DeSerializeFMUstate(w->inner, data + HEADER_SIZE,
-                                                    size - HEADER_SIZE, &saved->inner));
-    if (s > fmi2Warning) {
+    saved->phase = header.phase;
+    saved->time = header.time;
+    memcpy(saved->guid, w->guid, GUID_SIZE);
+    fmi2Status s = finish(w, py.DeSerializeFMUstate(w->inner, data + sizeof header,
+                                                    (size_t)header.payload_size, &saved->inner));
+    if (s > fmi2Warning || !saved->inner) {
+        if (saved->inner) py.FreeFMUstate(w->inner, &saved->inner);
         free(saved);
-        return s;
+        return s > fmi2Warning ? s : fmi2Error;
     }
+    /* A state of this FMU given in *FMUstate is replaced, as fmi2GetFMUstate does. */
+    if (*state && own_state(w, *state)) fmi2FreeFMUstate(c, state);
     *state = saved;
     return s;
 }
@@ -705,11 +979,20 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
               "communicationStepSize > 0 (got %g, %g)", t, h);
         return fmi2Error;
     }
+    /* The state is at w->time: a step from elsewhere (a master that lost track, or went back
+     * without fmi2SetFMUstate) would integrate the wrong interval. Rounding of t = k h is fine. */
+    if (fabs(t - w->time) > 1e-9 * fmax(1.0, fabs(w->time))) {
+        logf_(w, fmi2Error, "fmi2DoStep: currentCommunicationPoint %.17g differs from this "
+              "FMU's time %.17g (restore a state with fmi2SetFMUstate to go back); nothing was "
+              "done", t, w->time);
+        return fmi2Error;
+    }
     int native = w->native ? ns_do_step((ns_plan *)w->native, t, h, w, native_log) : -1;
     fmi2Status s = native >= 0 ? (fmi2Status)native
                                : ATTACHING(w, finish(w, py.DoStep(w->inner, t, h, no_prior)));
-    if (s == fmi2Discard) w->phase = ST_STEP_FAILED;
-    else if (s >= fmi2Error) w->phase = ST_ERROR;
+    if (s <= fmi2Warning) w->time = t + h;
+    else if (s == fmi2Discard) w->phase = ST_STEP_FAILED;
+    else w->phase = ST_ERROR;
     return s;
 }
 
@@ -718,32 +1001,48 @@ fmi2Status fmi2CancelStep(fmi2Component c) {
     return fmi2Error;
 }
 
+/* fmi2Get*Status (FMI 2.0 section 4.2.3): fmi2DoStep is synchronous and never returns
+ * fmi2Pending, so fmi2DoStepStatus and fmi2PendingStatus have nothing to report (fmi2Discard);
+ * fmi2LastSuccessfulTime is the end of the last completed step (the FMU's time), and
+ * fmi2Terminated is false: after a discarded step the FMU does not ask to end the simulation
+ * (a master may restore a state and retry). Other kinds do not exist for a type: fmi2Discard. */
+static fmi2Status no_status(Instance *w, const char *function, fmi2StatusKind kind) {
+    logf_(w, fmi2Discard, "%s: no status of kind %d (fmi2DoStep is synchronous; available: "
+          "fmi2GetRealStatus(fmi2LastSuccessfulTime), fmi2GetBooleanStatus(fmi2Terminated))",
+          function, (int)kind);
+    return fmi2Discard;
+}
+
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Status *value) {
     ENTER(GetStatus);
     NEED(value, "fmi2GetStatus");
-    return finish(w, py.GetStatus(w->inner, kind, value));
+    return no_status(w, "fmi2GetStatus", kind);
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value) {
     ENTER(GetRealStatus);
     NEED(value, "fmi2GetRealStatus");
-    return finish(w, py.GetRealStatus(w->inner, kind, value));
+    if (kind != fmi2LastSuccessfulTime) return no_status(w, "fmi2GetRealStatus", kind);
+    *value = w->time;
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Integer *value) {
     ENTER(GetIntegerStatus);
     NEED(value, "fmi2GetIntegerStatus");
-    return finish(w, py.GetIntegerStatus(w->inner, kind, value));
+    return no_status(w, "fmi2GetIntegerStatus", kind);
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Boolean *value) {
     ENTER(GetBooleanStatus);
     NEED(value, "fmi2GetBooleanStatus");
-    return finish(w, py.GetBooleanStatus(w->inner, kind, value));
+    if (kind != fmi2Terminated) return no_status(w, "fmi2GetBooleanStatus", kind);
+    *value = fmi2False;
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind kind, fmi2String *value) {
     ENTER(GetStringStatus);
     NEED(value, "fmi2GetStringStatus");
-    return finish(w, py.GetStringStatus(w->inner, kind, value));
+    return no_status(w, "fmi2GetStringStatus", kind);
 }

@@ -46,18 +46,24 @@ static int discard(ns_plan *p, void *instance, ns_logger *log, const char *messa
 
 static int plate_step(ns_plan *p, double t, double h, void *instance, ns_logger *log)
 {
-    const sk_plate *plate = (const sk_plate *)p->kernel;
+    sk_plate *plate = (sk_plate *)p->kernel;
     int n2 = 2 * plate->n;
     const double *v_act = p->io, *f_ext = p->io + plate->n_patches;
     char message[512];
     memcpy(p->trial, p->x, (size_t)n2 * sizeof(double));
     int status = sk_plate_step(plate, p->trial, t, h, v_act, *f_ext);
+    if (status == SK_TOO_MANY_SUBSTEPS) { /* as fmu_plate.model.StepTooCostly says it */
+        snprintf(message, sizeof message, "a step of %g s needs %.3g RK4 substeps, more than "
+                 "the %d allowed: use a communication step of at most %.3g s or a larger "
+                 "max_phase_step (now %g rad) at t = %g s; the step was discarded",
+                 plate->failed_span, plate->failed_needed, (int)plate->max_substeps,
+                 plate->failed_span * plate->max_substeps / plate->failed_needed,
+                 plate->max_phase_step, t);
+        return discard(p, instance, log, message);
+    }
     if (status != SK_OK) {
-        snprintf(message, sizeof message, "%s at t = %g s; the step was discarded",
-                 status == SK_NOT_FINITE
-                     ? "the plate state is not finite (numerical blow-up)"
-                     : "the plate state needs more than 1e8 RK4 substeps per step "
-                       "(numerical blow-up)", t);
+        snprintf(message, sizeof message, "the plate state is not finite (numerical blow-up) "
+                 "at t = %g s; the step was discarded", t);
         return discard(p, instance, log, message);
     }
     double measure = 0.0;
@@ -107,13 +113,7 @@ int ns_do_step(ns_plan *p, double t, double h, void *instance, ns_logger *log)
      * time in integer nanoseconds, like libcosim) keeps the discretization. */
     if (p->kind == NS_CONTROLLER && !(fabs(h - p->prepared_step) <= 1e-12 * p->prepared_step))
         return -1;
-    double now = *p->time;
-    if (fabs(t - now) > 1e-9 * fmax(1.0, fabs(now))) {
-        char message[256];
-        snprintf(message, sizeof message, "fmi2DoStep at t = %.17g but the FMU is at t = %.17g; "
-                 "continuing from its own state", t, now);
-        log(instance, fmi2Warning, message);
-    }
+    /* (the front has checked that t is this FMU's time) */
     *p->dirty = 1;
     int status = p->kind == NS_PLATE ? plate_step(p, t, h, instance, log)
                                      : controller_step(p, t, h, instance, log);

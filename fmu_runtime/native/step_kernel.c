@@ -10,16 +10,20 @@
 
 /* ---- plate ------------------------------------------------------------------------------ */
 
-int sk_plate_substeps(const sk_plate *p, const double *y, double span, long *substeps)
+int sk_plate_substeps(sk_plate *p, const double *y, double span, long *substeps)
 {
     int n2 = 2 * p->n;
     double amplitude2 = 0.0;
     for (int i = 0; i < n2; i++) amplitude2 += y[i] * (y[i] * p->amplitude_weights[i]);
     if (!isfinite(amplitude2)) return SK_NOT_FINITE;
     double omega_eff = sqrt(p->omega_max * p->omega_max + p->kappa * amplitude2);
-    double count = ceil(span * omega_eff / p->max_phase_step - 1e-9);
-    if (!isfinite(count)) return SK_NOT_FINITE;
-    if (count > SK_MAX_SUBSTEPS) return SK_TOO_MANY_SUBSTEPS;
+    double needed = span * omega_eff / p->max_phase_step;
+    if (!(needed <= p->max_substeps)) { /* bounded work per step: no input makes a step hang */
+        p->failed_span = span;
+        p->failed_needed = needed;
+        return SK_TOO_MANY_SUBSTEPS;
+    }
+    double count = ceil(needed - 1e-9);
     *substeps = count < 1.0 ? 1 : (long)count;
     return SK_OK;
 }
@@ -50,7 +54,7 @@ static void plate_rhs(const sk_plate *p, const double *y, const double *b, doubl
     }
 }
 
-static int plate_rk4(const sk_plate *p, double *y, const double *b, double span)
+static int plate_rk4(sk_plate *p, double *y, const double *b, double span)
 {
     int n2 = 2 * p->n;
     long substeps = 1;
@@ -84,7 +88,7 @@ static void plate_input(const sk_plate *p, const double *b, double pulse, double
     for (int i = 0; i < p->n; i++) out[i] = pulse != 0.0 ? b[i] + p->load_accel[i] * pulse : b[i];
 }
 
-int sk_plate_step(const sk_plate *p, double *y, double t, double dt, const double *v_act,
+int sk_plate_step(sk_plate *p, double *y, double t, double dt, const double *v_act,
                   double f_ext)
 {
     if (!(dt > 0.0)) return SK_BAD_STEP;

@@ -13,9 +13,7 @@
 #define SK_OK 0
 #define SK_NOT_FINITE 1      /* the state is not finite (numerical blow-up) */
 #define SK_BAD_STEP 2        /* step size not > 0 */
-#define SK_TOO_MANY_SUBSTEPS 3 /* the amplitude asks for more than SK_MAX_SUBSTEPS substeps */
-
-#define SK_MAX_SUBSTEPS 100000000
+#define SK_TOO_MANY_SUBSTEPS 3 /* a stretch needs more than max_substeps RK4 substeps */
 
 /* The plate: y' = [q'; -(K/M) q - (C/M) q' - sigma(q)/M + b], b = (B v + phi f) / M held over
  * the step, classical RK4 with substeps sized from the amplitude (fmu_plate.model). */
@@ -40,11 +38,14 @@ typedef struct {
     double kappa;
     double max_phase_step;
     double pulse_F, pulse_t0, pulse_T;
+    double max_substeps;   /* the most RK4 substeps one stretch may take */
     double *work;          /* scratch: 12 n + S n doubles */
+    /* after SK_TOO_MANY_SUBSTEPS: the stretch (s) and the substeps it needed */
+    double failed_span, failed_needed;
 } sk_plate;
 
-int sk_plate_substeps(const sk_plate *p, const double *y, double span, long *substeps);
-int sk_plate_step(const sk_plate *p, double *y, double t, double dt, const double *v_act,
+int sk_plate_substeps(sk_plate *p, const double *y, double span, long *substeps);
+int sk_plate_step(sk_plate *p, double *y, double t, double dt, const double *v_act,
                   double f_ext);
 
 /* The built-in control laws (fmu_controller.laws). */
