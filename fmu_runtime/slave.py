@@ -243,12 +243,16 @@ class GlueSlave(Fmi2Slave):
     def _native_attach(self) -> None:
         """Attach the built model's native path to the front (or detach a stale one)."""
         binary = front_binary(self.resources, type(self).__name__)
-        native = self.native_io() if self._model_built() else None
-        if native is not None:
-            native.push(self.values, self.time)
-            if not native.attach(binary):
-                native = None
-        elif self._native is not None:
+        try:
+            native = self.native_io() if self._model_built() else None
+            if native is not None:
+                native.push(self.values, self.time)
+                if not native.attach(binary):
+                    native = None
+        except Exception as exc:  # a bug; the Python path still works, so say so and use it
+            self.warn(f"the native per-step path is unavailable ({exc!r}); steps run in Python")
+            native = None
+        if native is None and self._native is not None:
             NativeIO.detach(binary)
         self._native = native
 
