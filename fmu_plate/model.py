@@ -126,7 +126,7 @@ class PlateModel:
         return self._native_address
 
     def _init_native(self) -> None:
-        """The kernel's structure: the structural arrays, G' in CSR form, scratch."""
+        """The kernel's structure: the structural arrays, the non-zero entries of G', scratch."""
         n, p = self.n_modes, self.n_patches
         bound = self._native = native_kernel.Bound(native_kernel.PlateStruct())
         s = bound.struct
@@ -134,27 +134,22 @@ class PlateModel:
         n_terms = self.membrane.n_terms if self.membrane is not None else 0
         s.n_terms = n_terms
         if self.membrane is not None:
-            # Only the non-zero entries (a few percent of G' for many modes), by term.
+            # Only the non-zero entries (a few percent of G' for many modes), term by term.
             g = self._g_accel
-            rows, cols = np.nonzero(g)
-            per_row = np.bincount(rows, minlength=g.shape[0])
-            non_empty = np.flatnonzero(per_row)
-            term_of_row = non_empty // n
-            term_rows = np.searchsorted(term_of_row, np.arange(n_terms + 1))
-            bound.set_array("term_rows", term_rows.astype(np.int32))
-            bound.set_array("g_row", (non_empty % n).astype(np.int32))
-            rowptr = np.concatenate([[0], np.cumsum(per_row[non_empty])])
-            bound.set_array("g_rowptr", rowptr.astype(np.int32))
+            rows, cols = np.nonzero(g)  # row-major: grouped by term
+            term_entries = np.searchsorted(rows // n, np.arange(n_terms + 1))
+            bound.set_array("term_entries", term_entries.astype(np.int32))
+            bound.set_array("g_row", (rows % n).astype(np.int32))
             bound.set_array("g_col", cols.astype(np.int32))
             bound.set_array("g_val", native_kernel.doubles(g[rows, cols]))
         else:
-            for name in ("term_rows", "g_row", "g_rowptr", "g_col"):
+            for name in ("term_entries", "g_row", "g_col"):
                 bound.set_array(name, np.zeros(1, dtype=np.int32))
             bound.set_array("g_val", np.zeros(1))
         bound.set_array("stiffness_over_mass", native_kernel.doubles(self.stiffness / self.mass))
         bound.set_array("amplitude_weights", native_kernel.doubles(self._amplitude_weights))
         s.omega_max, s.kappa = self.omega_max, self._kappa
-        bound.set_array("work", np.zeros(12 * n + n_terms * n))
+        bound.set_array("work", np.zeros(12 * n + bound.arrays["g_val"].size))
         self._native_y = np.zeros(2 * n)
         self._native_v = np.zeros(p)
         self._native_y_address = self._native_y.ctypes.data

@@ -36,8 +36,7 @@ _int_p = ctypes.POINTER(ctypes.c_int)
 class PlateStruct(ctypes.Structure):
     _fields_ = [
         ("n", ctypes.c_int), ("n_patches", ctypes.c_int), ("n_terms", ctypes.c_int),
-        ("term_rows", _int_p), ("g_row", _int_p), ("g_rowptr", _int_p), ("g_col", _int_p),
-        ("g_val", _double_p),
+        ("term_entries", _int_p), ("g_row", _int_p), ("g_col", _int_p), ("g_val", _double_p),
         ("stiffness_over_mass", _double_p), ("damping_over_mass", _double_p),
         ("load_accel", _double_p), ("actuator_accel", _double_p),
         ("amplitude_weights", _double_p),

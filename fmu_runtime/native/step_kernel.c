@@ -39,18 +39,18 @@ static void plate_rhs(const sk_plate *p, const double *y, const double *b, doubl
         d[n + i] = -p->stiffness_over_mass[i] * q[i] - p->damping_over_mass[i] * qd[i] + b[i];
     }
     if (p->n_terms == 0) return;
-    /* per term s: gq = G'_s q on its non-empty rows, then sigma/m -= (gq . q) gq */
+    /* per term s, over its non-zero entries G'_s[i, j] only: with t_k = G'_s[i, j] q_j,
+     * c_s = q^T G'_s q = sum_k t_k q_i and sigma/m = sum_s c_s G'_s q, i.e. row i gets c_s t_k */
     for (int s = 0; s < p->n_terms; s++) {
+        int first = p->term_entries[s], last = p->term_entries[s + 1];
         double c = 0.0;
-        for (int r = p->term_rows[s]; r < p->term_rows[s + 1]; r++) {
-            double sum = 0.0;
-            for (int k = p->g_rowptr[r]; k < p->g_rowptr[r + 1]; k++)
-                sum += p->g_val[k] * q[p->g_col[k]];
-            gq[r] = sum;
-            c += sum * q[p->g_row[r]];
+        for (int k = first; k < last; k++) {
+            double t_k = p->g_val[k] * q[p->g_col[k]];
+            gq[k] = t_k;
+            c += t_k * q[p->g_row[k]];
         }
         if (c == 0.0) continue;
-        for (int r = p->term_rows[s]; r < p->term_rows[s + 1]; r++) d[n + p->g_row[r]] -= c * gq[r];
+        for (int k = first; k < last; k++) d[n + p->g_row[k]] -= c * gq[k];
     }
 }
 
@@ -62,8 +62,9 @@ static int plate_rk4(sk_plate *p, double *y, const double *b, double span)
     if (status != SK_OK) return status;
     double h = span / (double)substeps;
     double h2 = 0.5 * h, h6 = h / 6.0;
+    /* scratch: k1..k4, tmp (2n each), the held inputs (2n, see sk_plate_step), entries */
     double *k1 = p->work, *k2 = k1 + n2, *k3 = k2 + n2, *k4 = k3 + n2, *tmp = k4 + n2;
-    double *gq = tmp + n2;
+    double *gq = tmp + 2 * n2;
     for (long step = 0; step < substeps; step++) {
         plate_rhs(p, y, b, k1, gq);
         for (int i = 0; i < n2; i++) tmp[i] = y[i] + h2 * k1[i];
@@ -94,7 +95,7 @@ int sk_plate_step(sk_plate *p, double *y, double t, double dt, const double *v_a
     if (!(dt > 0.0)) return SK_BAD_STEP;
     int n = p->n, np = p->n_patches;
     /* b and b + pulse live after the RK4 scratch */
-    double *b = p->work + 5 * 2 * n + p->n_terms * n, *segment_b = b + n;
+    double *b = p->work + 5 * 2 * n, *segment_b = b + n;
     for (int i = 0; i < n; i++) {
         double sum = 0.0;
         if (v_act != NULL)

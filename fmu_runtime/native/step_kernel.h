@@ -21,12 +21,11 @@ typedef struct {
     int n;                 /* modes */
     int n_patches;
     int n_terms;           /* S, stress terms; 0 for the linear plate */
-    /* G' = G_stacked sqrt(4/m), (S n) x n, as CSR of its R non-empty rows: term s owns the
-     * rows term_rows[s] .. term_rows[s + 1] - 1, row k is mode g_row[k] of its term and has
-     * the entries g_rowptr[k] .. g_rowptr[k + 1] - 1 */
-    const int *term_rows;  /* S + 1 */
-    const int *g_row;      /* R */
-    const int *g_rowptr;   /* R + 1 */
+    /* the non-zero entries of G'_s = G_s sqrt(4/m) (membrane.py, g_stacked), term by term:
+     * term s owns the entries term_entries[s] .. term_entries[s + 1] - 1, entry k is
+     * G'_s[g_row[k], g_col[k]] = g_val[k] */
+    const int *term_entries; /* S + 1 */
+    const int *g_row;
     const int *g_col;
     const double *g_val;
     const double *stiffness_over_mass;  /* K_i / M_i, n */
@@ -39,7 +38,7 @@ typedef struct {
     double max_phase_step;
     double pulse_F, pulse_t0, pulse_T;
     double max_substeps;   /* the most RK4 substeps one stretch may take */
-    double *work;          /* scratch: 12 n + S n doubles */
+    double *work;          /* scratch: 12 n + (non-zero entries of G') doubles */
     /* after SK_TOO_MANY_SUBSTEPS: the stretch (s) and the substeps it needed */
     double failed_span, failed_needed;
 } sk_plate;
