@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from cosim.fmi import FmuInstance
+from cosim.fmi import FmuError, FmuInstance
 from fmu_runtime import kernel
 from fmu_runtime.slave import GlueSlave
 
@@ -26,7 +26,7 @@ HERE = Path(__file__).parent
 CLOSED_LOOP = """
 import json, sys
 import numpy as np
-from cosim.fmi import FmuInstance
+from cosim.fmi import FmuError, FmuInstance
 
 fmu_dir, laws, steps = sys.argv[1], sys.argv[2].split(","), int(sys.argv[3])
 sizes = (1e-4, 1e-4, 1e-4, 5e-5, 2e-4)
@@ -146,3 +146,31 @@ def test_step_sizes_that_differ_by_rounding_stay_native(fmu_dir: Path,
             ctrl.do_step(t, h)
             t += h
     assert sum(steps.values()) == 2 and 2e-4 in steps, steps
+
+
+def test_a_native_step_that_diverges_is_discarded(fmu_dir: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    steps: Counter[str] = Counter()
+    do_step = GlueSlave.do_step
+
+    def counted(self: GlueSlave, t: float, h: float) -> bool:
+        steps[type(self).__name__] += 1
+        return do_step(self, t, h)
+
+    monkeypatch.setattr(GlueSlave, "do_step", counted)
+    with FmuInstance(fmu_dir / "ControllerVVEC.fmu", "ctrl") as ctrl:
+        ctrl.initialize()
+        ctrl.set(**{"v_sens[1]": 0.1, "v_sens[2]": -0.1})
+        ctrl.do_step(0.0, 1e-4)  # in Python: discretizes
+        saved = ctrl.get_state()
+        ctrl.set(**{"v_sens[1]": 1e308, "v_sens[2]": -1e308})  # finite, but overflows the law
+        with pytest.raises(FmuError) as failure:
+            ctrl.do_step(1e-4, 1e-4)
+        assert failure.value.discard and "non-finite voltages" in str(failure.value)
+        assert steps == Counter({"ControllerVVEC": 1})  # the discarded step was native
+        with pytest.raises(FmuError, match="not allowed"):
+            ctrl.do_step(1e-4, 1e-4)  # step failed: only a restore (or reset) goes on
+        ctrl.set_state(saved)
+        ctrl.set(**{"v_sens[1]": 0.1, "v_sens[2]": -0.1})
+        ctrl.do_step(1e-4, 1e-4)
+        assert all(np.isfinite(ctrl.get("v_act[1]", "v_act[2]")))
