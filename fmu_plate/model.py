@@ -40,6 +40,14 @@ MAX_SUBSTEPS = 20_000
 class StepTooCostly(FloatingPointError):
     """A step would need more than MAX_SUBSTEPS RK4 substeps."""
 
+    def __init__(self, span: float, needed: float, max_phase_step: float) -> None:
+        # (native_step.c words the FMUs' discard the same way)
+        super().__init__(
+            f"a step of {span:g} s needs {needed:.3g} RK4 substeps, more than the "
+            f"{MAX_SUBSTEPS} allowed: use a communication step of at most "
+            f"{span * MAX_SUBSTEPS / needed:.3g} s or a larger max_phase_step (now "
+            f"{max_phase_step:g} rad)")
+
 
 def _per_mode(value: float | tuple[float, ...], n: int) -> np.ndarray:
     if isinstance(value, tuple):
@@ -118,7 +126,7 @@ class PlateModel:
         return self._native_address
 
     def _init_native(self) -> None:
-        """The kernel's structure: the structural arrays, G' in CSR form, scratch."""
+        """The kernel's structure: the structural arrays, the non-zero entries of G', scratch."""
         n, p = self.n_modes, self.n_patches
         bound = self._native = native_kernel.Bound(native_kernel.PlateStruct())
         s = bound.struct
@@ -126,27 +134,22 @@ class PlateModel:
         n_terms = self.membrane.n_terms if self.membrane is not None else 0
         s.n_terms = n_terms
         if self.membrane is not None:
-            # Only the non-zero entries (a few percent of G' for many modes), by term.
+            # Only the non-zero entries (a few percent of G' for many modes), term by term.
             g = self._g_accel
-            rows, cols = np.nonzero(g)
-            per_row = np.bincount(rows, minlength=g.shape[0])
-            non_empty = np.flatnonzero(per_row)
-            term_of_row = non_empty // n
-            term_rows = np.searchsorted(term_of_row, np.arange(n_terms + 1))
-            bound.set_array("term_rows", term_rows.astype(np.int32))
-            bound.set_array("g_row", (non_empty % n).astype(np.int32))
-            rowptr = np.concatenate([[0], np.cumsum(per_row[non_empty])])
-            bound.set_array("g_rowptr", rowptr.astype(np.int32))
+            rows, cols = np.nonzero(g)  # row-major: grouped by term
+            term_entries = np.searchsorted(rows // n, np.arange(n_terms + 1))
+            bound.set_array("term_entries", term_entries.astype(np.int32))
+            bound.set_array("g_row", (rows % n).astype(np.int32))
             bound.set_array("g_col", cols.astype(np.int32))
             bound.set_array("g_val", native_kernel.doubles(g[rows, cols]))
         else:
-            for name in ("term_rows", "g_row", "g_rowptr", "g_col"):
+            for name in ("term_entries", "g_row", "g_col"):
                 bound.set_array(name, np.zeros(1, dtype=np.int32))
             bound.set_array("g_val", np.zeros(1))
         bound.set_array("stiffness_over_mass", native_kernel.doubles(self.stiffness / self.mass))
         bound.set_array("amplitude_weights", native_kernel.doubles(self._amplitude_weights))
         s.omega_max, s.kappa = self.omega_max, self._kappa
-        bound.set_array("work", np.zeros(12 * n + n_terms * n))
+        bound.set_array("work", np.zeros(12 * n + bound.arrays["g_val"].size))
         self._native_y = np.zeros(2 * n)
         self._native_v = np.zeros(p)
         self._native_y_address = self._native_y.ctypes.data
@@ -161,7 +164,7 @@ class PlateModel:
         bound.set_array("load_accel", native_kernel.doubles(self._load_y[self.n_modes:]))
         bound.set_array("actuator_accel",
                         native_kernel.doubles(self._actuator_y[self.n_modes:]))
-        s.max_phase_step = p.max_phase_step
+        s.max_phase_step, s.max_substeps = p.max_phase_step, MAX_SUBSTEPS
         s.pulse_F, s.pulse_t0, s.pulse_T = p.pulse_F, p.pulse_t0, p.pulse_T
 
     # ---- matrices (paper Eq. 11a) -------------------------------------------------------
@@ -227,11 +230,11 @@ class PlateModel:
             v_address = self._native_v_address
         status = self._native_step(self._native_address, self._native_y_address, float(t),
                                    float(dt), v_address, float(f_ext))
+        if status == native_kernel.STATUS_TOO_MANY_SUBSTEPS:
+            s = self._native.struct
+            raise StepTooCostly(s.failed_span, s.failed_needed, self.params.max_phase_step)
         if status != native_kernel.STATUS_OK:
-            raise FloatingPointError("the plate state is not finite (numerical blow-up)"
-                                     if status == native_kernel.STATUS_NOT_FINITE else
-                                     "the plate state needs more than 1e8 RK4 substeps per "
-                                     "step (numerical blow-up)")
+            raise FloatingPointError("the plate state is not finite (numerical blow-up)")
         return y.copy()
 
     def step_reference(self, x: np.ndarray, t: float, dt: float,
@@ -269,11 +272,7 @@ class PlateModel:
         omega_eff = math.sqrt(self.omega_max**2 + self._kappa * amplitude2)
         needed = span * omega_eff / self.params.max_phase_step
         if not needed <= MAX_SUBSTEPS:  # bounded work per step: no input makes a step hang
-            raise StepTooCostly(
-                f"a step of {span:g} s needs {needed:.3g} RK4 substeps, more than the "
-                f"{MAX_SUBSTEPS} allowed: use a communication step of at most "
-                f"{span * MAX_SUBSTEPS / needed:.3g} s or a larger max_phase_step (now "
-                f"{self.params.max_phase_step:g} rad)")
+            raise StepTooCostly(span, needed, self.params.max_phase_step)
         return max(1, math.ceil(needed - 1e-9))
 
     def _rk4(self, y: np.ndarray, b: np.ndarray, span: float) -> np.ndarray:

@@ -36,16 +36,16 @@ _int_p = ctypes.POINTER(ctypes.c_int)
 class PlateStruct(ctypes.Structure):
     _fields_ = [
         ("n", ctypes.c_int), ("n_patches", ctypes.c_int), ("n_terms", ctypes.c_int),
-        ("term_rows", _int_p), ("g_row", _int_p), ("g_rowptr", _int_p), ("g_col", _int_p),
-        ("g_val", _double_p),
+        ("term_entries", _int_p), ("g_row", _int_p), ("g_col", _int_p), ("g_val", _double_p),
         ("stiffness_over_mass", _double_p), ("damping_over_mass", _double_p),
         ("load_accel", _double_p), ("actuator_accel", _double_p),
         ("amplitude_weights", _double_p),
         ("omega_max", ctypes.c_double), ("kappa", ctypes.c_double),
         ("max_phase_step", ctypes.c_double),
         ("pulse_F", ctypes.c_double), ("pulse_t0", ctypes.c_double),
-        ("pulse_T", ctypes.c_double),
+        ("pulse_T", ctypes.c_double), ("max_substeps", ctypes.c_double),
         ("work", _double_p),
+        ("failed_span", ctypes.c_double), ("failed_needed", ctypes.c_double),
     ]
 
 

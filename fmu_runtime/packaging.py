@@ -44,7 +44,7 @@ from .slave import VarSpec
 
 RUNTIME_DIR = Path(__file__).resolve().parent
 NATIVE_SOURCE = RUNTIME_DIR / "native" / "fmu_front.c"
-FRONT_FLAGS = ["-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"]
+FRONT_FLAGS = ["-shared", "-fPIC", "-O3", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"]
 FRONT_LIBS = ["-ldl", "-lm"]
 # The per-step kernels, compiled into the same binary (fmu_runtime.kernel loads them from it).
 KERNEL_SOURCES = [RUNTIME_DIR / "native" / "step_kernel.c",

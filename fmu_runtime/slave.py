@@ -132,21 +132,6 @@ def read_structure(resources: str | None, filename: str) -> dict[str, Any]:
     return json.loads((Path(resources) / filename).read_text())
 
 
-class _Refused(ValueError):
-    """A value that cannot be set; the message says why."""
-
-
-def _all_finite(tree: Any) -> bool:
-    """Whether every number in a JSON tree is finite."""
-    if isinstance(tree, float):
-        return math.isfinite(tree)
-    if isinstance(tree, dict):
-        return all(_all_finite(v) for v in tree.values())
-    if isinstance(tree, list):
-        return all(_all_finite(v) for v in tree)
-    return True
-
-
 def _native_synced(method: Callable[..., Any]) -> Callable[..., Any]:
     """A call that enters Python sees the values the native path left, and leaves its own."""
     @functools.wraps(method)
@@ -160,6 +145,21 @@ def _native_synced(method: Callable[..., Any]) -> Callable[..., Any]:
             self._native.push(self.values, self.time)
         return result
     return synced
+
+
+class _Refused(ValueError):
+    """A value that cannot be set; the message says why."""
+
+
+def _all_finite(tree: Any) -> bool:
+    """Whether every number in a JSON tree is finite."""
+    if isinstance(tree, float):
+        return math.isfinite(tree)
+    if isinstance(tree, dict):
+        return all(_all_finite(v) for v in tree.values())
+    if isinstance(tree, list):
+        return all(_all_finite(v) for v in tree)
+    return True
 
 
 class GlueSlave(Fmi2Slave):
@@ -247,12 +247,16 @@ class GlueSlave(Fmi2Slave):
     def _native_attach(self) -> None:
         """Attach the built model's native path to the front (or detach a stale one)."""
         binary = front_binary(self.resources, type(self).__name__)
-        native = self.native_io() if self._model_built() else None
-        if native is not None:
-            native.push(self.values, self.time)
-            if not native.attach(binary):
-                native = None
-        elif self._native is not None:
+        try:
+            native = self.native_io() if self._model_built() else None
+            if native is not None:
+                native.push(self.values, self.time)
+                if not native.attach(binary):
+                    native = None
+        except Exception as exc:  # a bug; the Python path still works, so say so and use it
+            self.warn(f"the native per-step path is unavailable ({exc!r}); steps run in Python")
+            native = None
+        if native is None and self._native is not None:
             NativeIO.detach(binary)
         self._native = native
 

@@ -146,9 +146,9 @@ typedef struct {
     size_t n_categories;
     char **categories;
     int call_error; /* an error-level message was logged during the current call */
+    void *native;   /* ns_plan of the native per-step path (native_step.c), owned by Python */
     double time;    /* the communication point the next fmi2DoStep must start from */
     char guid[GUID_SIZE];
-    void *native;   /* ns_plan of the native per-step path (native_step.c), owned by Python */
 } Instance;
 
 typedef struct {

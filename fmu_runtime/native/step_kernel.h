@@ -13,9 +13,7 @@
 #define SK_OK 0
 #define SK_NOT_FINITE 1      /* the state is not finite (numerical blow-up) */
 #define SK_BAD_STEP 2        /* step size not > 0 */
-#define SK_TOO_MANY_SUBSTEPS 3 /* the amplitude asks for more than SK_MAX_SUBSTEPS substeps */
-
-#define SK_MAX_SUBSTEPS 100000000
+#define SK_TOO_MANY_SUBSTEPS 3 /* a stretch needs more than max_substeps RK4 substeps */
 
 /* The plate: y' = [q'; -(K/M) q - (C/M) q' - sigma(q)/M + b], b = (B v + phi f) / M held over
  * the step, classical RK4 with substeps sized from the amplitude (fmu_plate.model). */
@@ -23,12 +21,11 @@ typedef struct {
     int n;                 /* modes */
     int n_patches;
     int n_terms;           /* S, stress terms; 0 for the linear plate */
-    /* G' = G_stacked sqrt(4/m), (S n) x n, as CSR of its R non-empty rows: term s owns the
-     * rows term_rows[s] .. term_rows[s + 1] - 1, row k is mode g_row[k] of its term and has
-     * the entries g_rowptr[k] .. g_rowptr[k + 1] - 1 */
-    const int *term_rows;  /* S + 1 */
-    const int *g_row;      /* R */
-    const int *g_rowptr;   /* R + 1 */
+    /* the non-zero entries of G'_s = G_s sqrt(4/m) (membrane.py, g_stacked), term by term:
+     * term s owns the entries term_entries[s] .. term_entries[s + 1] - 1, entry k is
+     * G'_s[g_row[k], g_col[k]] = g_val[k] */
+    const int *term_entries; /* S + 1 */
+    const int *g_row;
     const int *g_col;
     const double *g_val;
     const double *stiffness_over_mass;  /* K_i / M_i, n */
@@ -40,11 +37,14 @@ typedef struct {
     double kappa;
     double max_phase_step;
     double pulse_F, pulse_t0, pulse_T;
-    double *work;          /* scratch: 12 n + S n doubles */
+    double max_substeps;   /* the most RK4 substeps one stretch may take */
+    double *work;          /* scratch: 12 n + (non-zero entries of G') doubles */
+    /* after SK_TOO_MANY_SUBSTEPS: the stretch (s) and the substeps it needed */
+    double failed_span, failed_needed;
 } sk_plate;
 
-int sk_plate_substeps(const sk_plate *p, const double *y, double span, long *substeps);
-int sk_plate_step(const sk_plate *p, double *y, double t, double dt, const double *v_act,
+int sk_plate_substeps(sk_plate *p, const double *y, double span, long *substeps);
+int sk_plate_step(sk_plate *p, double *y, double t, double dt, const double *v_act,
                   double f_ext);
 
 /* The built-in control laws (fmu_controller.laws). */
