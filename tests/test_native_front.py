@@ -15,6 +15,7 @@ import pytest
 
 from cosim.fmi import FmuError, FmuInstance
 from fmu_runtime import kernel
+from fmu_runtime.packaging import VENDOR_PREFIX
 from fmu_runtime.slave import GlueSlave
 
 pytestmark = pytest.mark.skipif(not kernel.available(), reason="native kernel not built")
@@ -88,22 +89,37 @@ def check_close(law: str, native: np.ndarray, reference: np.ndarray) -> None:
             (law, columns)
 
 
+def vendored_slaves() -> list[type[GlueSlave]]:
+    """The slave base class of every FMU build loaded in this process (each build runs its own
+    copy of fmu_runtime, under a name of its own)."""
+    return [module.GlueSlave for name, module in list(sys.modules.items())
+            if name.startswith(VENDOR_PREFIX) and name.endswith(".fmu_runtime.slave")]
+
+
+def patch_slaves(monkeypatch: pytest.MonkeyPatch, name: str, wrap: Any) -> None:
+    """Wrap method ``name`` of every loaded build's slave base."""
+    bases = vendored_slaves()
+    assert bases, "no FMU loaded"
+    for base in bases:
+        monkeypatch.setattr(base, name, wrap(getattr(base, name)))
+
+
 def test_steps_inputs_and_outputs_do_not_enter_python(fmu_dir: Path,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     calls: Counter[str] = Counter()
 
     def counting(name: str) -> Any:
-        method = getattr(GlueSlave, name)
+        def wrap(method: Any) -> Any:
+            def counted(self: GlueSlave, *args: Any) -> Any:
+                calls[f"{type(self).__name__}.{name}"] += 1
+                return method(self, *args)
+            return counted
+        return wrap
 
-        def counted(self: GlueSlave, *args: Any) -> Any:
-            calls[f"{type(self).__name__}.{name}"] += 1
-            return method(self, *args)
-        return counted
-
-    for name in ("do_step", "get_real", "set_real"):
-        monkeypatch.setattr(GlueSlave, name, counting(name))
     with FmuInstance(fmu_dir / "Plate.fmu", "plate") as plate, \
             FmuInstance(fmu_dir / "ControllerVVEC.fmu", "ctrl") as ctrl:
+        for name in ("do_step", "get_real", "set_real"):
+            patch_slaves(monkeypatch, name, counting(name))
         plate.initialize()
         ctrl.initialize()
         sens = [plate.vr(f"v_sens[{k}]") for k in (1, 2)]
@@ -130,14 +146,15 @@ def test_step_sizes_that_differ_by_rounding_stay_native(fmu_dir: Path,
     """A master counting time in integer nanoseconds (libcosim) passes step sizes that differ
     in the last bits; only a real change of the step size goes back to Python."""
     steps: Counter[float] = Counter()
-    do_step = GlueSlave.do_step
 
-    def counted(self: GlueSlave, t: float, h: float) -> bool:
-        steps[h] += 1
-        return do_step(self, t, h)
+    def wrap(do_step: Any) -> Any:
+        def counted(self: GlueSlave, t: float, h: float) -> bool:
+            steps[h] += 1
+            return do_step(self, t, h)
+        return counted
 
-    monkeypatch.setattr(GlueSlave, "do_step", counted)
     with FmuInstance(fmu_dir / "ControllerVVEC.fmu", "ctrl") as ctrl:
+        patch_slaves(monkeypatch, "do_step", wrap)
         ctrl.initialize()
         t = 0.0
         for k in range(30):
@@ -151,14 +168,15 @@ def test_step_sizes_that_differ_by_rounding_stay_native(fmu_dir: Path,
 def test_a_native_step_that_diverges_is_discarded(fmu_dir: Path,
                                                   monkeypatch: pytest.MonkeyPatch) -> None:
     steps: Counter[str] = Counter()
-    do_step = GlueSlave.do_step
 
-    def counted(self: GlueSlave, t: float, h: float) -> bool:
-        steps[type(self).__name__] += 1
-        return do_step(self, t, h)
+    def wrap(do_step: Any) -> Any:
+        def counted(self: GlueSlave, t: float, h: float) -> bool:
+            steps[type(self).__name__] += 1
+            return do_step(self, t, h)
+        return counted
 
-    monkeypatch.setattr(GlueSlave, "do_step", counted)
     with FmuInstance(fmu_dir / "ControllerVVEC.fmu", "ctrl") as ctrl:
+        patch_slaves(monkeypatch, "do_step", wrap)
         ctrl.initialize()
         ctrl.set(**{"v_sens[1]": 0.1, "v_sens[2]": -0.1})
         ctrl.do_step(0.0, 1e-4)  # in Python: discretizes

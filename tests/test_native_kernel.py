@@ -332,7 +332,8 @@ inst.setup_experiment(0.0, None, None)
 inst.enter_initialization_mode()
 inst.exit_initialization_mode()
 assert inst.do_step(0.0, 1e-4), [str(m.msg) for m in inst.log_queue]
-from fmu_runtime import kernel
+kernel = next(mod for name, mod in sys.modules.items()  # the build's own copy
+              if name.startswith("vendored_") and name.endswith(".fmu_runtime.kernel"))
 assert kernel.library()._name == {str(binary)!r}, kernel.library()
 native = inst.model.native if hasattr(inst, "model") else inst.controller.kernel is not None
 assert native

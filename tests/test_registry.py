@@ -83,7 +83,10 @@ def test_a_new_law_gets_an_fmu_that_the_master_runs(proportional_law: type[Modal
     assert (k_p.causality, k_p.unit, float(k_p.start)) == ("parameter", "N/m", 1000.0)
     assert "registry test" in md.description
     with zipfile.ZipFile(out / "ControllerProp.fmu") as archive:  # the law travels with it
-        assert {"resources/prop_law.py", "resources/prop_fmu.py"} <= set(archive.namelist())
+        names = archive.namelist()
+        assert any(n.startswith("resources/vendored_") and n.endswith("/prop_law.py")
+                   for n in names), names
+        assert any(n.startswith("resources/prop_fmu_") for n in names), names
 
     settings = ["ctrl.k_p=20000", "plate.q0[1]=0.0005", "pulse_F=0"]
     run = CoSimulation(out / "Plate.fmu", out / "ControllerProp.fmu", settings,
