@@ -283,13 +283,13 @@ def test_an_interrupted_sweep_resumes_without_recomputing_finished_runs(
 @pytest.mark.slow
 def test_a_failing_run_is_a_row(fmu_dir: Path, tmp_path: Path, cluster: str) -> None:
     spec = SweepSpec(controllers=["dvf", str(fmu_dir / "Plate.fmu")], scenarios=["paper"],
-                     fixed=["plate.pulse_t0=0.005"], vary=["plate.pulse_F=1:2e9"], samples=2,
+                     fixed=["plate.pulse_t0=0.005"], vary=["plate.pulse_F=1:1e9"], samples=2,
                      grid=True, stop_time=0.02, step=1e-3, fmu_dir=fmu_dir)
     result = run_sweep(spec, tmp_path, scheduler=cluster, progress=False)
     runs = result.runs.set_index(["controller", "sample"])
     assert len(runs) == 6 and result.failed == 4
     assert runs.loc[("dvf", 0), "status"] == "ok" and runs.loc[(OPEN_LOOP, 0), "status"] == "ok"
-    for who in (OPEN_LOOP, "dvf"):  # 2e9 N blows the plate up
+    for who in (OPEN_LOOP, "dvf"):  # 1e9 N (the bound) blows the plate up
         assert runs.loc[(who, 1), "status"] == "failed"
         assert "blow-up" in runs.loc[(who, 1), "error"]
         assert "failed at t = 0.005" in runs.loc[(who, 1), "error"]
