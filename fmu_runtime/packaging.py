@@ -270,6 +270,17 @@ def content_guid(recipe: FmuRecipe) -> str:
 
 VENDOR_PREFIX = "vendored_"
 
+# The FMU script pythonfmu runs. Its binary compiles and runs the script at every instantiation
+# and keeps what that creates (about 20 KiB per instance for a script that defines the model
+# class), so the script only imports the class, which the build's package defines once.
+SCRIPT_SHIM = '''"""FMU script of {ident}: the model class from this build's packages."""
+
+from {top}.{module} import {ident}  # noqa: F401
+from {top}.{runtime}.slave import guard_module_dict
+
+guard_module_dict(globals())
+'''
+
 
 def build_tag(recipe: FmuRecipe) -> str:
     """A name part unique to what the FMU contains (from its content GUID)."""
@@ -346,8 +357,9 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None) -> Pa
         tag = build_tag(recipe)
         top = f"{VENDOR_PREFIX}{tag}"
         vendored = {package.stem for package in recipe.packages}
-        script = stage / f"{recipe.script_name}_{tag}.py"
-        script.write_text(prefix_imports(recipe.script_source, vendored, top))
+        if RUNTIME_DIR not in [package.resolve() for package in recipe.packages]:
+            raise BuildError(f"{recipe.model_identifier}: the recipe must ship {RUNTIME_DIR.name}"
+                             " (its FMU script needs the slave base)")
         top_dir = stage / top
         top_dir.mkdir()
         (top_dir / "__init__.py").write_text(f'"""The Python packages of one build ({tag})."""\n')
@@ -357,6 +369,12 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None) -> Pa
                     "__pycache__", "*.pyc", *recipe.exclude))
             else:
                 shutil.copy2(package, top_dir / package.name)
+        (top_dir / f"{recipe.script_name}.py").write_text(recipe.script_source)
+        vendored.add(recipe.script_name)
+        script = stage / f"{recipe.script_name}_{tag}.py"
+        script.write_text(SCRIPT_SHIM.format(ident=recipe.model_identifier, top=top,
+                                             module=recipe.script_name,
+                                             runtime=RUNTIME_DIR.name))
         for module in sorted(top_dir.rglob("*.py")):
             depth = len(module.relative_to(top_dir).parts)
             module.write_text(relative_imports(module.read_text(), vendored, depth))

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import traceback
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -147,6 +149,9 @@ class GlueSlave(Fmi2Slave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
+        # pythonfmu puts the resources folder in front of sys.path at every instantiation.
+        while self.resources and sys.path.count(self.resources) > 1:
+            sys.path.remove(self.resources)
         self.specs: list[VarSpec] = self.declare()
         self.values: dict[str, Any] = {s.name: s.start for s in self.specs}
         self.spec_of: dict[str, VarSpec] = {s.name: s for s in self.specs}
@@ -244,16 +249,19 @@ class GlueSlave(Fmi2Slave):
 
     # ---- registration -----------------------------------------------------------------
     def _register(self, spec: VarSpec) -> None:
+        # Through a weak proxy: no reference cycle, so the slave is freed as soon as pythonfmu
+        # releases it (fmi2FreeInstance), not at some later garbage collection.
+        me = weakref.proxy(self)
         kwargs: dict[str, Any] = {
             "causality": getattr(Fmi2Causality, spec.causality),
             "variability": getattr(Fmi2Variability, spec.variability),
             "description": spec.description,
-            "getter": lambda name=spec.name: self.values[name],
+            "getter": lambda name=spec.name: me.values[name],
         }
         if spec.causality == "parameter" or spec.variability == "constant":
             kwargs["initial"] = Fmi2Initial.exact  # (inputs must not declare initial)
         if spec.causality in ("parameter", "input"):
-            kwargs["setter"] = lambda value, name=spec.name: self._set(name, value)
+            kwargs["setter"] = lambda value, name=spec.name: me._set(name, value)
         self.register_variable(_KINDS[spec.kind](spec.name, **kwargs), nested=False)
 
     # ---- setting and getting ------------------------------------------------------------
