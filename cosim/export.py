@@ -5,7 +5,8 @@ connections, parameter values, default experiment with the Open Simulation Platf
 fixed-step annotation) plus the FMUs under ``resources/``. fmpy.ssp reads it, libcosim runs it.
 ``export_osp`` writes an ``OspSystemStructure.xml`` with the FMUs beside it, for libcosim and the
 OSP tools. Both describe the same system as ``cosim run``: plate ``v_sens[k]`` -> controller
-``v_sens[k]``, controller ``v_act[k]`` -> plate ``v_act[k]``, with the same parameter values.
+``v_sens[k]``, controller ``v_act[k]`` -> plate ``v_act[k]``, with the same parameter values,
+which the FMUs themselves check (through their initialization) before anything is written.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from xml.etree import ElementTree as ET
 
 from fmpy import read_model_description
 
+from .fmi import FmuError, FmuInstance
 from .system import CTRL, PLATE, Assignment, ConfigurationError, connections, resolve_assignments
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -50,6 +52,18 @@ class _System:
         for key, name, value in resolve_assignments([Assignment.parse(p) for p in parameters],
                                                     kinds):
             self.values[key][name] = (kinds[key][name][0], value)
+        self._check_in_the_fmus()
+
+    def _check_in_the_fmus(self) -> None:
+        """Set every value in the FMU itself and end its initialization: the FMU's own checks
+        (ranges, rules between parameters) refuse what a master would, before a file exists."""
+        for key, path in self.fmus.items():
+            values = {name: value for name, (_kind, value) in self.values[key].items()}
+            try:
+                with FmuInstance(path, f"export-check-{key}") as inst:
+                    inst.initialize(parameters=values)
+            except FmuError as exc:
+                raise ConfigurationError(f"{path.name} refuses the values: {exc}") from exc
 
     def connectors(self, key: str) -> list[tuple[str, str]]:
         """(name, kind) of every connected variable of one element."""

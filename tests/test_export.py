@@ -97,6 +97,20 @@ def test_export_refuses_unknown_parameters(fmu_dir: Path, tmp_path: Path) -> Non
                    ["bogus=1"])
 
 
+@pytest.mark.parametrize(("setting", "message"), [
+    ("plate.E=-1", "parameter 'E' must be > 0"),
+    ("plate.max_phase_step=1e-300", "parameter 'max_phase_step' must be in [0.001, 1] rad"),
+    ("plate.a=0.3", "patch_x[2]"),  # a rule between parameters: checked at initialization
+])
+def test_export_checks_values_in_the_fmus_before_writing(fmu_dir: Path, tmp_path: Path,
+                                                        setting: str, message: str) -> None:
+    for export, target in ((export_ssp, tmp_path / "x.ssp"), (export_osp, tmp_path / "osp")):
+        with pytest.raises(ConfigurationError) as err:
+            export(target, fmu_dir / "Plate.fmu", fmu_dir / "ControllerDVF.fmu", [setting])
+        assert message in str(err.value) and "Plate.fmu" in str(err.value)
+        assert not target.exists()
+
+
 def test_cli_export(fmu_dir: Path, tmp_path: Path) -> None:
     assert cli(["export", "--controller", "ppf", "--fmus", str(fmu_dir), "--out",
                 str(tmp_path), "--set", "g=0.4", "--quiet"]) == 0
