@@ -3,20 +3,63 @@
 from __future__ import annotations
 
 import argparse
+import math
 import shlex
+import signal
 import sys
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 from fmu_controller.registry import model_identifiers
 
 from .build import ROOT, BuildError, add_build_arguments, build_all, modes_arg
+from .fmi import FmuFileError
 from .master import ConfigurationError, CoSimulation, CoSimulationError
 from .results import metrics_table, run_metrics, scenario_assignments, write_csv, write_run
 from .scenarios import SCENARIOS, Scenario
 from .system import GAUSS_SEIDEL, JACOBI
 
 DEFAULT_FMUS = ROOT / "fmus"
+
+# Signals received (SIGINT, SIGTERM): a run they stop is reported as interrupted.
+_signals: list[int] = []
+
+
+def _interrupt(signum: int, _frame: object) -> None:
+    _signals.append(signum)
+    raise KeyboardInterrupt
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line on stderr, exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        sys.exit(2)
+
+
+def finite_float(text: str) -> float:
+    """A finite number for an option (argparse type)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value
+
+
+def writable_folder(out: Path) -> None:
+    """Raise ConfigurationError unless ``out`` can be created and written, before a run."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".cosim-write-check-") as probe:
+            probe.write(b"x")
+            probe.flush()
+    except OSError as exc:
+        raise ConfigurationError(f"--out {out}: cannot write results there "
+                                 f"({exc.strerror or exc})") from exc
 
 
 def ensure_fmus(fmu_dir: Path, quiet: bool) -> None:
@@ -63,6 +106,7 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
     plate = fmu_dir / "Plate.fmu"
     runs, metrics = {}, {}
     try:
+        writable_folder(out)
         runs["open-loop"] = simulate(plate, None, scenario, args.set, stop_time, args.step,
                                      args.ordering, args.leave, args.quiet, "open loop")
         for name in controllers:
@@ -78,7 +122,13 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
         write_csv(exc.results, failed)
         for name, results in runs.items():
             write_csv(results, out / f"{name}.csv")
-        print(f"error: {exc}\nthe results up to the failure are in {failed}", file=sys.stderr)
+        if _signals:  # the signal may have hit inside an FMU: not the FMU's failure
+            name = signal.Signals(_signals[-1]).name
+            reached = exc.results.time[-1] if len(exc.results.time) else 0.0
+            print(f"interrupted by {name} at t = {reached:.6g} s; the results up to then are "
+                  f"in {failed}", file=sys.stderr)
+            return 130
+        print(f"error: {exc}; the results up to the failure are in {failed}", file=sys.stderr)
         return 1
     for name, results in runs.items():
         metrics[name] = run_metrics(results, runs["open-loop"], scenario)
@@ -161,7 +211,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    top = argparse.ArgumentParser(
+    top = _Parser(
         prog="cosim", description="Co-simulation of the nonlinear smart plate (Plate.fmu) with "
         "vibration controllers (Controller*.fmu) on fmpy. SI units throughout.")
     sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -180,9 +230,9 @@ def parser() -> argparse.ArgumentParser:
                        help="parameter on every FMU that has NAME; plate.NAME=VALUE or "
                             "ctrl.NAME=VALUE for one (repeatable), e.g. --set K_ds=150 "
                             "--set plate.nonlinear=false")
-        p.add_argument("--stop-time", type=float, default=None,
+        p.add_argument("--stop-time", type=finite_float, default=None,
                        help="simulated time in s (default: the scenario's)")
-        p.add_argument("--step", type=float, default=1e-4,
+        p.add_argument("--step", type=finite_float, default=1e-4,
                        help="communication step in s (default 1e-4)")
         p.add_argument("--ordering", default=GAUSS_SEIDEL, choices=[GAUSS_SEIDEL, JACOBI],
                        help="Gauss-Seidel: controller then plate, zero delay (default); Jacobi: "
@@ -248,6 +298,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser().parse_args(argv)
     args.command_line = shlex.join(["cosim", *argv])
+    # SIGTERM (timeout, CI cancels, batch schedulers) ends a run like Ctrl-C: partial results
+    # are saved and temporary folders removed.
+    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    _signals.clear()
     try:
         return int(args.func(args))
     except KeyboardInterrupt:
@@ -256,3 +310,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BuildError as exc:
         print(f"build failed: {exc}", file=sys.stderr)
         return 1
+    except (FmuFileError, ConfigurationError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # writing the results (a full disk, a vanished folder)
+        print(f"error: {exc.strerror or exc}: {exc.filename or ''}; the run's results were "
+              "not written completely (no partial file was left)", file=sys.stderr)
+        return 1
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

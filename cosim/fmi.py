@@ -71,12 +71,20 @@ def load(path: str | Path) -> tuple[Any, str]:
     global _tmp_root
     key = Path(path).resolve()
     if key not in _extracted:
-        if not key.exists():
-            raise FileNotFoundError(f"no FMU at {key}")
+        if not key.is_file():
+            raise FmuFileError(f"no FMU at {key}")
+        try:
+            md = read_model_description(str(key))
+        except Exception as exc:  # fmpy raises several kinds for a file that is no FMU
+            reason = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+            raise FmuFileError(f"{key} is not a readable FMU ({type(exc).__name__}: {reason})") \
+                from exc
+        if md.coSimulation is None:
+            raise FmuFileError(f"{key} has no Co-Simulation interface (a Model Exchange FMU?); "
+                               "this master runs FMI 2.0 Co-Simulation FMUs")
         if _tmp_root is None:
             _tmp_root = Path(tempfile.mkdtemp(prefix="cosim_fmus_"))
             atexit.register(_cleanup)
-        md = read_model_description(str(key))
         target = _tmp_root / f"{md.coSimulation.modelIdentifier}_{len(_extracted)}"
         _extracted[key] = (md, extract(str(key), unzipdir=str(target)))
     return _extracted[key]
@@ -90,6 +98,10 @@ class LogMessage:
 
     def __str__(self) -> str:
         return f"[{STATUS_NAMES.get(self.status, self.status)}] {self.message}"
+
+
+class FmuFileError(ValueError):
+    """A path that is not a usable FMI 2.0 Co-Simulation FMU (missing, no zip, no CS)."""
 
 
 class FmuError(RuntimeError):

@@ -7,9 +7,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import platform
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -46,6 +48,20 @@ class Results:
         return np.column_stack(cols) if cols else np.zeros((len(self.time), 0))
 
 
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A temporary name beside ``path``, renamed to it only when writing succeeded: a failed or
+    interrupted write (a full disk, a signal) never leaves a partial file under the real name,
+    and an older complete file stays until the new one is complete."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.partial")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def write_csv(results: Results, path: Path) -> Path:
     """CSV: one column per variable, header 'name [unit]', full double precision.
 
@@ -54,8 +70,10 @@ def write_csv(results: Results, path: Path) -> Path:
     header = ",".join(f"{n} [{results.units.get(n, '')}]" if results.units.get(n) else n
                       for n in names)
     table = np.column_stack([results.time, *results.columns.values()])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savetxt(path, table, delimiter=",", header=header, comments="", fmt="%.17g")
+    with atomic_path(path) as tmp, open(tmp, "w") as stream:
+        np.savetxt(stream, table, delimiter=",", header=header, comments="", fmt="%.17g")
+        stream.flush()
+        os.fsync(stream.fileno())  # the data is on disk before the rename makes it visible
     return path
 
 
@@ -126,7 +144,8 @@ def write_run(out_dir: Path, runs: dict[str, Results], metrics: dict[str, dict],
               "runs": {name: {**r.metadata, "completed": r.completed, "error": r.error}
                        for name, r in runs.items()},
               "metrics": metrics, **(extra or {})}
-    (out_dir / "metrics.json").write_text(json.dumps(record, indent=2, default=_jsonable))
+    with atomic_path(out_dir / "metrics.json") as tmp:
+        tmp.write_text(json.dumps(record, indent=2, default=_jsonable))
     plot_runs(out_dir, runs, scenario)
 
 
@@ -172,8 +191,11 @@ def plot_runs(out_dir: Path, runs: dict[str, Results], scenario: Scenario) -> li
         axes[-1, 0].set_xlabel("time [s]")
         fig.suptitle(f"{scenario.description}", fontsize=10)
         path = out_dir / filename
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        try:
+            with atomic_path(path) as tmp:
+                fig.savefig(tmp, dpi=110, format="png")
+        finally:
+            plt.close(fig)
         written.append(path)
     return written
 

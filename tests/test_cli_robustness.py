@@ -1,0 +1,116 @@
+"""The CLI never loses work: --out checked before the run, atomic result files, SIGTERM like
+SIGINT (partial results, an 'interrupted' message, temporary folders removed), and every user
+error one line on stderr with exit status 2 (usage, configuration) or 1 (a failed run)."""
+
+from __future__ import annotations
+
+import errno
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.results import Results, write_csv
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def cosim(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True,
+                          text=True, timeout=300, cwd=ROOT, env=env)
+
+
+def one_line_error(result: subprocess.CompletedProcess[str], status: int, text: str) -> None:
+    assert result.returncode == status, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    assert text in lines[0], lines[0]
+
+
+def me_only_copy(fmu: Path, target: Path) -> Path:
+    """A copy of an FMU whose model description offers Model Exchange only."""
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(target, "w") as dst:
+        for name in src.namelist():
+            data = src.read(name)
+            if name == "modelDescription.xml":
+                text = data.decode()
+                ident = re.search(r'<CoSimulation[^>]*modelIdentifier="([^"]+)"', text)
+                assert ident is not None
+                text = re.sub(r"<CoSimulation[^>]*/>",
+                              f'<ModelExchange modelIdentifier="{ident.group(1)}"/>', text)
+                data = text.encode()
+            dst.writestr(name, data)
+    return target
+
+
+def test_user_errors_are_one_line_with_status_2(fmu_dir: Path, tmp_path: Path) -> None:
+    run = ["run", "--fmus", str(fmu_dir), "--quiet", "--stop-time", "0.01"]
+    one_line_error(cosim(*run, "--controller", "dvf", "--stop-time", "nan",
+                         "--out", str(tmp_path / "a")), 2, "not a finite number")
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    one_line_error(cosim(*run, "--controller", "dvf", "--out", str(blocker / "out")), 2,
+                   "cannot write results there")
+    one_line_error(cosim(*run, "--controller", "dvf", "--out", "/dev/full"), 2,
+                   "cannot write results there")
+    not_zip = tmp_path / "garbage.fmu"
+    not_zip.write_bytes(b"this is not a zip archive")
+    one_line_error(cosim(*run, "--controller", str(not_zip), "--out", str(tmp_path / "b")), 2,
+                   "is not a readable FMU")
+    corrupt = tmp_path / "corrupt.fmu"
+    corrupt.write_bytes((fmu_dir / "ControllerDVF.fmu").read_bytes()[:5000])
+    one_line_error(cosim(*run, "--controller", str(corrupt), "--out", str(tmp_path / "c")), 2,
+                   "is not a readable FMU")
+    me_only = me_only_copy(fmu_dir / "ControllerDVF.fmu", tmp_path / "me.fmu")
+    one_line_error(cosim(*run, "--controller", str(me_only), "--out", str(tmp_path / "d")), 2,
+                   "has no Co-Simulation interface")
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b" / "dvf.csv").exists()
+
+
+def test_sigterm_saves_partial_results_and_says_it_was_interrupted(fmu_dir: Path,
+                                                                  tmp_path: Path) -> None:
+    out, tmp = tmp_path / "out", tmp_path / "tmp"
+    tmp.mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp)}
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "run", "--controller", "dvf",
+                             "--fmus", str(fmu_dir), "--out", str(out), "--stop-time", "50"],
+                            cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    line = proc.stderr.readline()
+    while line and "running open loop" not in line:
+        line = proc.stderr.readline()
+    time.sleep(2.0)  # well into the run (50 s simulated take far longer than this)
+    proc.send_signal(signal.SIGTERM)
+    rest = proc.stderr.read()
+    assert proc.wait(timeout=120) == 130, rest
+    assert "interrupted by SIGTERM at t = " in rest and "failed_run.csv" in rest
+    assert "failed" not in rest.replace("failed_run.csv", ""), "no FMU is blamed"
+    data = np.loadtxt(out / "failed_run.csv", delimiter=",", skiprows=1)
+    assert 1 < len(data) < 500_001 and data[-1, 0] < 50.0
+    assert list(tmp.iterdir()) == [], "temporary folders are removed"
+
+
+def test_result_files_are_written_atomically(tmp_path: Path,
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    path = tmp_path / "run.csv"
+    results = Results(time=np.array([0.0, 1.0]), columns={"plate.q[1]": np.array([1.0, 2.0])},
+                      units={"plate.q[1]": "m"})
+    write_csv(results, path)
+    complete = path.read_text()
+
+    def disk_full(stream: object, *args: object, **kwargs: object) -> None:
+        stream.write("time,plate.q[1] [m]\n0,")  # type: ignore[attr-defined]
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(np, "savetxt", disk_full)
+    with pytest.raises(OSError):
+        write_csv(results, path)
+    assert path.read_text() == complete, "the complete older file is kept"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv"], "no partial file left"
