@@ -50,6 +50,7 @@ def me_only_copy(fmu: Path, target: Path) -> Path:
     return target
 
 
+@pytest.mark.slow  # seven fresh cosim processes
 def test_user_errors_are_one_line_with_status_2(fmu_dir: Path, tmp_path: Path) -> None:
     run = ["run", "--fmus", str(fmu_dir), "--quiet", "--stop-time", "0.01"]
     one_line_error(cosim(*run, "--controller", "dvf", "--stop-time", "nan",
@@ -74,6 +75,7 @@ def test_user_errors_are_one_line_with_status_2(fmu_dir: Path, tmp_path: Path) -
     assert not (tmp_path / "a").exists() and not (tmp_path / "b" / "dvf.csv").exists()
 
 
+@pytest.mark.slow  # a real run, stopped by a signal
 def test_sigterm_saves_partial_results_and_says_it_was_interrupted(fmu_dir: Path,
                                                                   tmp_path: Path) -> None:
     out, tmp = tmp_path / "out", tmp_path / "tmp"

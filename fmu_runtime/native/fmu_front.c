@@ -4,21 +4,30 @@
  * pythonfmu's prebuilt binary (shipped next to this one as <id>.pythonfmu.so) runs the Python
  * model, but it (1) turns every Python error into fmi2Fatal, (2) has no FMI state machine,
  * (3) forwards log messages only when logging is on, passing them as printf formats, and (4)
- * expects the Python C API to be loaded already, which only a Python host provides. This front
- * forwards every FMI 2.0 Co-Simulation call to it and adds:
+ * expects the Python C API to be loaded already, which only a Python host provides; (5) it
+ * crashes on resources that are not its own and accepts any GUID, and (6) it returns fmi2Fatal
+ * or crashes on serialized states it cannot parse. This front forwards the FMI 2.0
+ * Co-Simulation calls to it and adds:
  *
- *  - the FMI 2.0 state machine of the Modelica Reference FMUs: calls not allowed in the current
- *    state return fmi2Error with a logged message;
+ *  - the FMI 2.0 state machine (one mask per function, as in the Modelica Reference FMUs):
+ *    calls not allowed in the current state return fmi2Error with a logged message;
+ *  - fmi2Instantiate checks the resource location, the resources, the GUID and the model
+ *    identifier (resources/fmu_build.txt) before Python sees them, and returns NULL otherwise;
+ *  - the FMU's time: fmi2DoStep from another communication point is refused, states restore
+ *    it, fmi2GetRealStatus(fmi2LastSuccessfulTime) reports it;
+ *  - serialized states with a checked header (magic, format, GUID, length, checksum);
  *  - fmi2Error for any call during which the Python glue logged an error-level message (the glue
  *    never raises; it logs and refuses the value or the call);
  *  - messages of status Warning and worse always reach the host's logger; others only with
  *    logging on, filtered by the categories given to fmi2SetDebugLogging;
  *  - the Python runtime for non-Python hosts: if the process has no Python C API, the libpython
  *    recorded at build time (resources/python_runtime.txt) is loaded with RTLD_GLOBAL and, when
- *    Python is not initialized yet, pointed at the build environment's interpreter, so its
- *    standard library and site-packages are found without PYTHON* or LD_* variables.
+ *    Python is not initialized yet, pointed at the build environment's interpreter (or the one
+ *    named by SMARTPLATE_PYTHON, checked), so its standard library and site-packages are found
+ *    without PYTHON* or LD_* variables; a missing interpreter is refused, never replaced.
  *
- * Built by cosim/build.py with the system C compiler against the standard FMI 2.0 headers.
+ * Built by fmu_runtime/packaging.py with the system C compiler against the standard FMI 2.0
+ * headers.
  */
 #define _GNU_SOURCE
 #include <ctype.h>
