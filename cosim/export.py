@@ -12,7 +12,8 @@ them); fmpy.ssp ignores an SSD's bindings, so the package also carries them as a
 ``resources/parameters.ssv`` to pass as ``parameter_set``; the OSP file sets them as initial
 values. Every external master tested steps in Jacobi order (``ORDERING_NOTE``). The FMUs in an
 export declare their options as Integers (``options_as_integers``: libcosim ignores FMI 2.0
-Enumerations).
+Enumerations). The values are checked by the FMUs themselves (through their initialization)
+before anything is written.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from xml.etree import ElementTree as ET
 
 from fmpy import read_model_description
 
+from .fmi import FmuError, FmuInstance
 from .system import (
     CTRL,
     PLATE,
@@ -71,6 +73,18 @@ class _System:
         for key, name, value in resolve_assignments([Assignment.parse(p) for p in parameters],
                                                     kinds):
             self.values[key][name] = (kinds[key][name][0], value)
+        self._check_in_the_fmus()
+
+    def _check_in_the_fmus(self) -> None:
+        """Set every value in the FMU itself and end its initialization: the FMU's own checks
+        (ranges, rules between parameters) refuse what a master would, before a file exists."""
+        for key, path in self.fmus.items():
+            values = {name: value for name, (_kind, value) in self.values[key].items()}
+            try:
+                with FmuInstance(path, f"export-check-{key}") as inst:
+                    inst.initialize(parameters=values)
+            except FmuError as exc:
+                raise ConfigurationError(f"{path.name} refuses the values: {exc}") from exc
 
     def connectors(self, key: str) -> list[tuple[str, str]]:
         """(name, kind) of every connected variable of one element."""
