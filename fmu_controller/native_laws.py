@@ -11,6 +11,7 @@ with the kernel: before a step every state attribute the Python code may have re
 
 from __future__ import annotations
 
+import weakref
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -44,7 +45,8 @@ class NativeLaw:
     """One controller's kernel structure and buffers; ``step`` replaces the numpy step."""
 
     def __init__(self, controller: ModalController, name: str, lib: Any) -> None:
-        self.controller = controller
+        # The controller holds this object: a weak link back, so neither waits for the GC.
+        self.controller = weakref.proxy(controller)
         self.name = name
         self._step = lib.sk_controller_step
         c: Any = controller

@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +57,16 @@ print(json.dumps(results))
 """
 
 
+def patch_slaves(monkeypatch: pytest.MonkeyPatch, name: str,
+                 wrap: Callable[[Callable[..., Any]], Callable[..., Any]]) -> None:
+    """Wrap GlueSlave.<name> in the installed sources and in every FMU build loaded (each
+    build runs its own vendored copy)."""
+    for module_name, module in list(sys.modules.items()):
+        if module_name == "fmu_runtime.slave" or module_name.endswith(".fmu_runtime.slave"):
+            cls = module.GlueSlave
+            monkeypatch.setattr(cls, name, wrap(getattr(cls, name)))
+
+
 LAWS = ["ControllerVVEC", "ControllerFBL", "ControllerBSC", "ControllerDVF", "ControllerPPF"]
 
 
@@ -92,18 +103,18 @@ def test_steps_inputs_and_outputs_do_not_enter_python(fmu_dir: Path,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     calls: Counter[str] = Counter()
 
-    def counting(name: str) -> Any:
-        method = getattr(GlueSlave, name)
+    def counting(name: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+        def wrap(method: Callable[..., Any]) -> Callable[..., Any]:
+            def counted(self: GlueSlave, *args: Any) -> Any:
+                calls[f"{type(self).__name__}.{name}"] += 1
+                return method(self, *args)
+            return counted
+        return wrap
 
-        def counted(self: GlueSlave, *args: Any) -> Any:
-            calls[f"{type(self).__name__}.{name}"] += 1
-            return method(self, *args)
-        return counted
-
-    for name in ("do_step", "get_real", "set_real"):
-        monkeypatch.setattr(GlueSlave, name, counting(name))
     with FmuInstance(fmu_dir / "Plate.fmu", "plate") as plate, \
             FmuInstance(fmu_dir / "ControllerVVEC.fmu", "ctrl") as ctrl:
+        for name in ("do_step", "get_real", "set_real"):
+            patch_slaves(monkeypatch, name, counting(name))
         plate.initialize()
         ctrl.initialize()
         sens = [plate.vr(f"v_sens[{k}]") for k in (1, 2)]
@@ -130,14 +141,15 @@ def test_step_sizes_that_differ_by_rounding_stay_native(fmu_dir: Path,
     """A master counting time in integer nanoseconds (libcosim) passes step sizes that differ
     in the last bits; only a real change of the step size goes back to Python."""
     steps: Counter[float] = Counter()
-    do_step = GlueSlave.do_step
 
-    def counted(self: GlueSlave, t: float, h: float) -> bool:
-        steps[h] += 1
-        return do_step(self, t, h)
+    def wrap(do_step: Callable[..., Any]) -> Callable[..., Any]:
+        def counted(self: GlueSlave, t: float, h: float) -> bool:
+            steps[h] += 1
+            return do_step(self, t, h)
+        return counted
 
-    monkeypatch.setattr(GlueSlave, "do_step", counted)
     with FmuInstance(fmu_dir / "ControllerVVEC.fmu", "ctrl") as ctrl:
+        patch_slaves(monkeypatch, "do_step", wrap)
         ctrl.initialize()
         t = 0.0
         for k in range(30):
@@ -151,14 +163,15 @@ def test_step_sizes_that_differ_by_rounding_stay_native(fmu_dir: Path,
 def test_a_native_step_that_diverges_is_discarded(fmu_dir: Path,
                                                   monkeypatch: pytest.MonkeyPatch) -> None:
     steps: Counter[str] = Counter()
-    do_step = GlueSlave.do_step
 
-    def counted(self: GlueSlave, t: float, h: float) -> bool:
-        steps[type(self).__name__] += 1
-        return do_step(self, t, h)
+    def wrap(do_step: Callable[..., Any]) -> Callable[..., Any]:
+        def counted(self: GlueSlave, t: float, h: float) -> bool:
+            steps[type(self).__name__] += 1
+            return do_step(self, t, h)
+        return counted
 
-    monkeypatch.setattr(GlueSlave, "do_step", counted)
     with FmuInstance(fmu_dir / "ControllerVVEC.fmu", "ctrl") as ctrl:
+        patch_slaves(monkeypatch, "do_step", wrap)
         ctrl.initialize()
         ctrl.set(**{"v_sens[1]": 0.1, "v_sens[2]": -0.1})
         ctrl.do_step(0.0, 1e-4)  # in Python: discretizes
