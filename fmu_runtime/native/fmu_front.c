@@ -24,7 +24,9 @@
  *    recorded at build time (resources/python_runtime.txt) is loaded with RTLD_GLOBAL and, when
  *    Python is not initialized yet, pointed at the build environment's interpreter (or the one
  *    named by SMARTPLATE_PYTHON, checked), so its standard library and site-packages are found
- *    without PYTHON* or LD_* variables; a missing interpreter is refused, never replaced.
+ *    without PYTHON* or LD_* variables; a missing interpreter is refused, never replaced;
+ *  - the native per-step path (native_step.c): once the slave attaches its plan, fmi2DoStep
+ *    and fmi2SetReal/fmi2GetReal of inputs and outputs run in C, without entering Python.
  *
  * Built by fmu_runtime/packaging.py with the system C compiler against the standard FMI 2.0
  * headers.
