@@ -9,6 +9,7 @@ FMU's resources, and the variable list follows it.
 
 from __future__ import annotations
 
+import weakref
 from typing import Any
 
 import numpy as np
@@ -189,13 +190,15 @@ class Plate(GlueSlave):
         if model is None or not model.native:
             return None
         trial = np.zeros(2 * model.n_modes)
+        me = weakref.proxy(self)  # the plan must not keep the slave alive
 
         def point_at_arrays(plan: PlanStruct, bound: Any) -> None:
             # (re)point at what the Python side may have replaced: state, retuned outputs
-            bound.set_array("x", self.x)
+            assert me.model is not None
+            bound.set_array("x", me.x)
             bound.set_array("trial", trial)
-            bound.set_array("outputs_matrix", model.outputs_matrix)
-            bound.set_array("blow_up_weights", self._blow_up_weights)
+            bound.set_array("outputs_matrix", me.model.outputs_matrix)
+            bound.set_array("blow_up_weights", me._blow_up_weights)
             plan.blow_up_thicknesses = BLOW_UP_W_OVER_H
 
         vr_of = {var.name: vr for vr, var in self.vars.items()}

@@ -53,10 +53,6 @@ class VarSpec:
     unit: str | None = None
     min: float | None = None
     max: float | None = None
-    # An Integer option with named values 0, 1, ...: declared as an FMI Enumeration of this
-    # type name, with (item name, description) per value.
-    enumeration: str | None = None
-    items: tuple[tuple[str, str], ...] = ()
 
 
 # The FMI 2.0 Co-Simulation states (section 4.2.4) an instance can be in, named as the native
@@ -173,11 +169,11 @@ class GlueSlave(Fmi2Slave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        prepare_fmu_process(self.resources, type(self).__name__)
-        self._native: NativeIO | None = None  # the native per-step path, once attached
         # pythonfmu puts the resources folder in front of sys.path at every instantiation.
         while self.resources and sys.path.count(self.resources) > 1:
             sys.path.remove(self.resources)
+        prepare_fmu_process(self.resources, type(self).__name__)
+        self._native: NativeIO | None = None  # the native per-step path, once attached
         self.specs: list[VarSpec] = self.declare()
         self.values: dict[str, Any] = {s.name: s.start for s in self.specs}
         self.spec_of: dict[str, VarSpec] = {s.name: s for s in self.specs}

@@ -1,9 +1,7 @@
 """Per-build isolation: every FMU runs the Python code it ships, under names unique to its
 build, beside other builds and the installed sources in one process.
 
-Two Plate builds that differ in physics (one doubles the load's modal projection, so the pulse
-acts twice as strongly, in the numpy code and through it in the native kernel's arrays) are
-loaded together
+Two Plate builds that differ in physics (one doubles the point force) are loaded together
 in both orders, after the installed fmu_plate was imported, each giving what it gives alone;
 the master run on the modified build gives the modified result.
 """
@@ -30,7 +28,9 @@ STEPS, H = 20, 1e-3
 
 @pytest.fixture(scope="module")
 def doubled_pulse_plate(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A Plate build from a copy of fmu_plate whose point load acts twice as strongly."""
+    """A Plate build from a copy of fmu_plate whose point force (the built-in pulse, f_ext)
+    acts twice as strongly: its modal load vector, which the numpy step and the native kernel
+    both take from the Python model, is doubled."""
     tmp = tmp_path_factory.mktemp("doubled")
     source = tmp / "src" / "fmu_plate"
     shutil.copytree(ROOT / "fmu_plate", source, ignore=shutil.ignore_patterns("__pycache__"))
@@ -38,7 +38,7 @@ def doubled_pulse_plate(tmp_path_factory: pytest.TempPathFactory) -> Path:
     original = "self.load_shape = shapes_at(self.modes, p.a, p.b, p.load_x, p.load_y)"
     assert original in model.read_text()
     model.write_text(model.read_text().replace(original, original.replace(
-        "= shapes_at(", "= 2.0 * shapes_at(")))
+        "= shapes_at", "= 2.0 * shapes_at")))
     recipe = plate_recipe(structure_for())
     recipe = dataclasses.replace(recipe, packages=[ROOT / "fmu_runtime", source])
     return build_fmu(recipe, tmp / "fmus")
@@ -56,7 +56,7 @@ def test_two_builds_with_different_physics_coexist_in_both_orders(
         plate_fmu: Path, doubled_pulse_plate: Path) -> None:
     (alone,) = q1_runs([plate_fmu])
     (doubled_alone,) = q1_runs([doubled_pulse_plate])
-    # The doubled load gives twice the response while the amplitude is small (the von Karman
+    # The doubled pulse gives twice the response while the amplitude is small (the von Karman
     # stiffening then lowers it by a few per cent).
     assert doubled_alone[0] / alone[0] == pytest.approx(2.0, rel=1e-5)
     doubled = 2 * np.array(alone)

@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +16,6 @@ import pytest
 
 from cosim.fmi import FmuError, FmuInstance
 from fmu_runtime import kernel
-from fmu_runtime.packaging import VENDOR_PREFIX
 from fmu_runtime.slave import GlueSlave
 
 pytestmark = pytest.mark.skipif(not kernel.available(), reason="native kernel not built")
@@ -57,6 +57,16 @@ print(json.dumps(results))
 """
 
 
+def patch_slaves(monkeypatch: pytest.MonkeyPatch, name: str,
+                 wrap: Callable[[Callable[..., Any]], Callable[..., Any]]) -> None:
+    """Wrap GlueSlave.<name> in the installed sources and in every FMU build loaded (each
+    build runs its own vendored copy)."""
+    for module_name, module in list(sys.modules.items()):
+        if module_name == "fmu_runtime.slave" or module_name.endswith(".fmu_runtime.slave"):
+            cls = module.GlueSlave
+            monkeypatch.setattr(cls, name, wrap(getattr(cls, name)))
+
+
 LAWS = ["ControllerVVEC", "ControllerFBL", "ControllerBSC", "ControllerDVF", "ControllerPPF"]
 
 
@@ -89,27 +99,12 @@ def check_close(law: str, native: np.ndarray, reference: np.ndarray) -> None:
             (law, columns)
 
 
-def vendored_slaves() -> list[type[GlueSlave]]:
-    """The slave base class of every FMU build loaded in this process (each build runs its own
-    copy of fmu_runtime, under a name of its own)."""
-    return [module.GlueSlave for name, module in list(sys.modules.items())
-            if name.startswith(VENDOR_PREFIX) and name.endswith(".fmu_runtime.slave")]
-
-
-def patch_slaves(monkeypatch: pytest.MonkeyPatch, name: str, wrap: Any) -> None:
-    """Wrap method ``name`` of every loaded build's slave base."""
-    bases = vendored_slaves()
-    assert bases, "no FMU loaded"
-    for base in bases:
-        monkeypatch.setattr(base, name, wrap(getattr(base, name)))
-
-
 def test_steps_inputs_and_outputs_do_not_enter_python(fmu_dir: Path,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     calls: Counter[str] = Counter()
 
-    def counting(name: str) -> Any:
-        def wrap(method: Any) -> Any:
+    def counting(name: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+        def wrap(method: Callable[..., Any]) -> Callable[..., Any]:
             def counted(self: GlueSlave, *args: Any) -> Any:
                 calls[f"{type(self).__name__}.{name}"] += 1
                 return method(self, *args)
@@ -147,7 +142,7 @@ def test_step_sizes_that_differ_by_rounding_stay_native(fmu_dir: Path,
     in the last bits; only a real change of the step size goes back to Python."""
     steps: Counter[float] = Counter()
 
-    def wrap(do_step: Any) -> Any:
+    def wrap(do_step: Callable[..., Any]) -> Callable[..., Any]:
         def counted(self: GlueSlave, t: float, h: float) -> bool:
             steps[h] += 1
             return do_step(self, t, h)
@@ -169,7 +164,7 @@ def test_a_native_step_that_diverges_is_discarded(fmu_dir: Path,
                                                   monkeypatch: pytest.MonkeyPatch) -> None:
     steps: Counter[str] = Counter()
 
-    def wrap(do_step: Any) -> Any:
+    def wrap(do_step: Callable[..., Any]) -> Callable[..., Any]:
         def counted(self: GlueSlave, t: float, h: float) -> bool:
             steps[type(self).__name__] += 1
             return do_step(self, t, h)
