@@ -53,6 +53,10 @@ class VarSpec:
     unit: str | None = None
     min: float | None = None
     max: float | None = None
+    # An Integer option with named values 0, 1, ...: declared as an FMI Enumeration of this
+    # type name, with (item name, description) per value.
+    enumeration: str | None = None
+    items: tuple[tuple[str, str], ...] = ()
 
 
 # The FMI 2.0 Co-Simulation states (section 4.2.4) an instance can be in, named as the native
