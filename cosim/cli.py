@@ -47,10 +47,32 @@ def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings:
     if not quiet:
         print(f"running {label} ({scenario.name}, {stop_time:g} s, step {step:g} s, "
               f"{ordering})", file=sys.stderr)
+    if controller is not None:
+        for line in run_warnings(plate, controller, scenario, settings, stop_time, step,
+                                 ordering):
+            print(f"warning: {label}: {line}", file=sys.stderr)
     sim = CoSimulation(plate, controller, [*scenario_assignments(scenario), *settings],
                        f_ext=scenario.f_ext(), leave_unconnected=["f_ext", *leave],
                        skip_foreign_parameters=controller is None)
     return sim.run(stop_time, step, ordering, progress=not quiet)
+
+
+def run_warnings(plate: Path, controller: Path, scenario: Scenario, settings: Sequence[str],
+                 stop_time: float, step: float, ordering: str) -> list[str]:
+    """``cosim.advice`` warnings for a built-in law's FMU ([] for other FMUs or settings the
+    master will refuse with its own message)."""
+    from .advice import pre_run_warnings
+    from .frf import pure_models
+
+    try:
+        params, pure = pure_models(plate, controller,
+                                   [*scenario_assignments(scenario), *settings],
+                                   quiet_plate=False)
+        if pure is None:
+            return []
+        return pre_run_warnings(params, pure, stop_time, step, ordering, scenario.f_ext())
+    except (ConfigurationError, ValueError):
+        return []
 
 
 def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:

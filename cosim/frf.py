@@ -275,6 +275,30 @@ class LinearLoop:
             out[j] = c @ np.linalg.solve(z * eye - self.A, b)
         return out
 
+    def simulate(self, force: np.ndarray, plate_state: np.ndarray | None = None) -> np.ndarray:
+        """Actuator voltages (K, P) the linear loop applies for the point force force[k] held
+        over each step, from the plate state [q, q'] (default rest)."""
+        c, pl = self.controller, self.plant
+        if c is None:
+            raise ConfigurationError("a voltage needs a controller")
+        nx = pl.A.shape[0]
+        x = np.zeros(self.n_states)
+        if plate_state is not None:
+            x[:nx] = plate_state
+        b = self._embed(pl.Gamma_force)
+        if self.ordering == GAUSS_SEIDEL:
+            rows = np.hstack([c.D @ pl.C_sens, c.C])
+        else:
+            rows = np.zeros((pl.n_patches, self.n_states))
+            rows[:, nx + c.A.shape[0]:] = np.eye(pl.n_patches)
+        rows = np.pad(rows, ((0, 0), (0, self.n_states - rows.shape[1])))
+        out = np.empty((len(force), pl.n_patches))
+        a = self.A
+        for k, f in enumerate(force):
+            out[k] = rows @ x
+            x = a @ x + b * f
+        return out
+
     def poles(self) -> np.ndarray:
         return np.linalg.eigvals(self.A)
 
@@ -476,9 +500,11 @@ def fmu_values(path: str | Path) -> dict[str, object]:
 
 
 def pure_models(plate_fmu: str | Path, controller_fmu: str | Path | None,
-                parameters: Sequence[str]) -> tuple[PlateParams, ModalController | None]:
+                parameters: Sequence[str],
+                quiet_plate: bool = True) -> tuple[PlateParams, ModalController | None]:
     """The pure plate parameters and controller the FMUs hold after the assignments, read from
-    their model descriptions (a controller not built from a registered law gives None)."""
+    their model descriptions (a controller not built from a registered law gives None);
+    ``quiet_plate``: the built-in pulse off first, as in a frequency response."""
     from fmpy import read_model_description
 
     from fmu_controller.controller_fmu import controller_from_values
@@ -492,7 +518,8 @@ def pure_models(plate_fmu: str | Path, controller_fmu: str | Path | None,
     tables = {key: fmu_values(p) for key, p in paths.items()}
     variables = {key: {v.name: (v.type, v.causality) for v in md.modelVariables}
                  for key, md in descriptions.items()}
-    assignments = [Assignment.parse(a) for a in ["plate.pulse_F=0", *parameters]]
+    assignments = [Assignment.parse(a) for a in
+                   [*(["plate.pulse_F=0"] if quiet_plate else []), *parameters]]
     for key, name, value in resolve_assignments(assignments, variables, skip_foreign=True):
         tables[key][name] = value
     plate_vars = {v.name: v for v in descriptions["plate"].modelVariables}

@@ -5,10 +5,12 @@ Every controller sees only the sensor voltages. Per communication step of length
 1. the shared ``ModalEstimator`` turns v_sens(t) into (q^, q^');
 2. the law gives a desired modal force u_d (the FAT laws also their weight derivatives);
 3. u_d becomes voltages through the pseudo-inverse of the nominal actuator matrix,
-   v = B^+ u_d (paper, end of Section 4), clipped to +-v_max when v_max > 0;
+   v = B^+ u_d (paper, end of Section 4), clipped to +-v_max when v_max > 0 (and to the field
+   limit E_max patch_h when E_max > 0; the lower wins), and when slew_rate > 0 kept within
+   slew_rate h of the previous step's voltage (the first step is not limited);
 4. the adaptive weights are integrated over the step (explicit Euler, frozen while an actuator
-   saturates: anti-windup), and the estimator is propagated with the modal force B v actually
-   applied.
+   saturates or is slew-limited: anti-windup), and the estimator is propagated with the modal
+   force B v actually applied.
 
 Regulation to q_d = 0: e = q^, s = e' + Lambda e, r = -Lambda e, r' = -Lambda e'.
 The plant (paper Eq. 11a) is M q'' + eta(q, q', t) = u with eta = C q' + K q + sigma(q) + d.
@@ -134,12 +136,18 @@ class CommonGains:
 
     v_max: float = gain(0.0, "V", "actuator saturation |v_act| <= v_max; 0 = no limit (the "
                         "paper's setting)")
+    E_max: float = gain(0.0, "V/m", "field limit of the piezo patches: |v_act| <= E_max patch_h "
+                        "(with v_max the lower limit wins); 0 = none")
+    slew_rate: float = gain(0.0, "V/s", "amplifier slew rate: |v_k - v_k-1| <= slew_rate h; "
+                            "0 = unlimited")
     est_bandwidth: float = gain(2 * math.pi * 1000.0, "rad/s",
                                 "bandwidth of the modal observer (error poles)")
     est_damping: float = gain(0.7, "1", "damping ratio of the observer's error poles")
 
     def validate(self) -> None:
         _non_negative("v_max", self.v_max, " V (0 means no saturation)")
+        _non_negative("E_max", self.E_max, " V/m (0 means no field limit)")
+        _non_negative("slew_rate", self.slew_rate, " V/s (0 means unlimited)")
         _positive("est_bandwidth", self.est_bandwidth, " rad/s")
         if not 0 < self.est_damping <= 1:
             raise ValueError(f"parameter 'est_damping' must be in (0, 1] "
@@ -407,6 +415,8 @@ class ModalController:
                                         self.gains.est_damping)
         self.actuator = nominal.actuator
         self.force_to_voltage = checked_pinv(nominal.actuator, "drive", nominal.modes)  # (P, N)
+        limits = [v for v in (self.gains.v_max, self.gains.E_max * self.plate.patch_h) if v > 0]
+        self.v_limit = min(limits) if limits else 0.0  # V; 0 = none
         self.last = StepRecord()
         self.setup()
         self.derive_gains()
@@ -442,6 +452,7 @@ class ModalController:
     # ---- the common step ------------------------------------------------------------------------
     def reset(self) -> None:
         self.estimator.reset()
+        self.last = StepRecord()
         self.reset_law()
 
     def step(self, t: float, h: float, v_sens: np.ndarray) -> np.ndarray:
@@ -450,10 +461,16 @@ class ModalController:
         u_desired = self.command(t, q, qd)
         v = self.force_to_voltage @ u_desired
         saturated = False
-        v_max = self.gains.v_max
+        v_max = self.v_limit
         if v_max > 0:
             saturated = bool(np.abs(v).max() > v_max)
             v = np.minimum(np.maximum(v, -v_max), v_max)
+        slew = self.gains.slew_rate
+        if slew > 0 and self.last.v.size:
+            previous = self.last.v
+            limited = np.minimum(np.maximum(v, previous - slew * h), previous + slew * h)
+            saturated = saturated or bool(np.any(limited != v))
+            v = limited
         u_applied = self.actuator @ v
         self.saturated = saturated
         self.adapt(t, h)

@@ -55,14 +55,21 @@ def quasi_static_time_constant(law: str, **gains: float) -> float:
     return -1.0 / slope
 
 
-@pytest.mark.parametrize("law, gains", [
-    ("vvec", {"fat_window": 0.02}),
-    ("vvec", {"fat_window": 0.01}),
-    ("bsc", {"fat_window": 0.02}),
+@pytest.mark.parametrize("law, tau, gains", [
+    ("vvec", 0.3, {"fat_n": 1, "fat_window": 0.01}),
+    ("vvec", 0.3, {"fat_n": 3, "fat_window": 0.02}),
+    ("vvec", 1.0, {"fat_window": 0.05}),
+    ("bsc", 0.3, {"fat_n": 3, "fat_window": 0.02}),
 ])
-def test_adapt_time_gives_the_requested_time_constant(law: str, gains: dict) -> None:
-    tau = quasi_static_time_constant(law, adapt_time=0.3, **gains)
-    assert tau == pytest.approx(0.3, rel=0.10), (law, gains, tau)
+def test_adapt_time_gives_the_requested_time_constant(law: str, tau: float, gains: dict) -> None:
+    """Settings whose linearized loop is stable (15 basis terms at tau = 0.3 s are not: see the
+    warnings' tests)."""
+    from cosim.frf import LinearLoop
+
+    linear = PlateParams(nonlinear=False)
+    assert LinearLoop(linear, make_controller(law, linear, adapt_time=tau, **gains), STEP).stable
+    measured = quasi_static_time_constant(law, adapt_time=tau, **gains)
+    assert measured == pytest.approx(tau, rel=0.10), (law, gains, measured)
 
 
 def test_paper_gains_have_a_time_constant_far_beyond_the_run() -> None:
@@ -71,7 +78,7 @@ def test_paper_gains_have_a_time_constant_far_beyond_the_run() -> None:
 
     controller = make_controller("vvec", PlateParams())
     assert adaptation_time(controller) > 100.0
-    fast = make_controller("vvec", PlateParams(), adapt_time=0.3, fat_window=0.02)
+    fast = make_controller("vvec", PlateParams(), adapt_time=0.3, fat_window=0.02, fat_n=3)
     assert adaptation_time(fast) == pytest.approx(0.3, rel=1e-6)
 
 

@@ -1,0 +1,66 @@
+"""One-line warnings before a run, from the controller's linear model and its gains.
+
+* **adaptation inert**: a FAT law whose integral action (``laws.adaptation_time``) is slower than
+  the run cannot learn anything in it;
+* **field limit**: the peak voltage the linear closed loop needs for the scenario's load exceeds
+  the patches' field limit, E_max patch_h (E_max as set on the controller, else
+  ``TYPICAL_FIELD_LIMIT``);
+* **unstable gains**: the linearized sampled-data closed loop (``cosim.frf.LinearLoop``) has a
+  pole outside the unit circle that grows within the run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from fmu_controller.laws import ModalController, adaptation_time
+from fmu_plate import PlateModel, PlateParams
+
+from .frf import LinearLoop
+from .system import GAUSS_SEIDEL
+
+TYPICAL_FIELD_LIMIT = 1e6
+"""V/m: about the coercive field of soft PZT, a usual limit of a bipolar drive (1 kV/mm)."""
+
+
+def peak_voltage(plate: PlateParams, controller: ModalController, stop_time: float, step: float,
+                 ordering: str = GAUSS_SEIDEL,
+                 f_ext: Callable[[float], float] | None = None) -> float:
+    """The peak |v_act| (V) of the linear closed loop under the plate's pulse, f_ext and its
+    initial state (an estimate: no saturation, no cubic stiffening)."""
+    loop = LinearLoop(plate, controller, step, ordering)
+    model = PlateModel(plate.with_(nonlinear=False))
+    steps = max(1, round(stop_time / step))
+    times = np.arange(steps) * step
+    force = np.array([model.pulse(t) + (f_ext(t) if f_ext else 0.0) for t in times])
+    volts = loop.simulate(force, model.initial_state())
+    return float(np.abs(volts).max())
+
+
+def pre_run_warnings(plate: PlateParams, controller: ModalController, stop_time: float,
+                     step: float, ordering: str = GAUSS_SEIDEL,
+                     f_ext: Callable[[float], float] | None = None) -> list[str]:
+    """The warnings that apply to this run (each one line)."""
+    out = []
+    tau = adaptation_time(controller)
+    if math.isfinite(tau) and tau > stop_time:
+        out.append(f"adaptation inert: its time constant is {tau:.3g} s for a {stop_time:g} s "
+                   "run (set adapt_time, or Q_eta)")
+    loop = LinearLoop(plate, controller, step, ordering)
+    growth = loop.growth_time()
+    if growth < stop_time:
+        out.append(f"gain outside the stable range: the linearized closed loop is unstable, a "
+                   f"mode grows with time constant {growth:.3g} s")
+        return out  # a peak voltage of an unstable loop means nothing
+    e_max = controller.gains.E_max if controller.gains.E_max > 0 else TYPICAL_FIELD_LIMIT
+    limit = e_max * controller.plate.patch_h
+    needed = peak_voltage(plate, controller, stop_time, step, ordering, f_ext)
+    if needed > limit:
+        source = "E_max" if controller.gains.E_max > 0 else "a typical PZT drive limit"
+        out.append(f"peak voltage {needed:.0f} V exceeds the field limit {limit:.0f} V "
+                   f"({e_max / 1e6:g} kV/mm, {source}, in {controller.plate.patch_h * 1e3:g} "
+                   "mm patches); lower the gains or use larger patches")
+    return out
