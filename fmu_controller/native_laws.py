@@ -41,11 +41,15 @@ def native_law(controller: ModalController) -> NativeLaw | None:
     return NativeLaw(controller, name, lib)
 
 
+# Settings the kernel does not model: gains in physical terms (per-mode gains, another basis)
+# and the actuator's field limit and slew rate. A law that uses one runs its numpy step.
+_NOT_IN_KERNEL = ("zeta_add", "adapt_time", "period", "E_max", "slew_rate")
+
+
 def _physical_gains(controller: ModalController) -> bool:
-    """Whether gains in physical terms (zeta_add, adapt_time, period) set per-mode gains or the
-    basis: the kernel takes the raw scalar gains only, so such a law runs its numpy step."""
+    """Whether the law uses a setting the kernel does not model (``_NOT_IN_KERNEL``)."""
     g: Any = controller.gains
-    return any(getattr(g, name, 0.0) > 0 for name in ("zeta_add", "adapt_time", "period"))
+    return any(getattr(g, name, 0.0) > 0 for name in _NOT_IN_KERNEL)
 
 
 class NativeLaw:
