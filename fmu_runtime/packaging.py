@@ -94,6 +94,7 @@ QUANTITIES: dict[str, tuple[str, tuple[str, float] | None]] = {
     "m/V": ("PiezoelectricStrainConstant", ("pm/V", 1e12)),
     "N/V": ("ForcePerVoltage", None),
     "V/m": ("ElectricFieldStrength", ("kV/mm", 1e-6)),
+    "V/s": ("VoltageRate", None),
     "1/s2": ("RateSquared", None),
     "N.s/m": ("DampingCoefficient", None),
     "N/m": ("Stiffness", None),
