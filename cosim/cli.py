@@ -114,8 +114,8 @@ def run_warnings(plate: Path, controller: Path, scenario: Scenario, settings: Se
         if pure is None:
             return []
         return pre_run_warnings(params, pure, stop_time, step, ordering, scenario.f_ext())
-    except (ConfigurationError, ValueError):
-        return []
+    except Exception:  # advice never stops a run: the master refuses a bad FMU or setting
+        return []       # with its own one-line message
 
 
 def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:

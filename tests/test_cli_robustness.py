@@ -86,9 +86,10 @@ def test_sigterm_saves_partial_results_and_says_it_was_interrupted(fmu_dir: Path
                             cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True)
     assert proc.stderr is not None
     line = proc.stderr.readline()
-    while line and "running open loop" not in line:
+    # The controlled run starts after its pre-run warnings (computed from the linear loop).
+    while line and "warning: dvf:" not in line:
         line = proc.stderr.readline()
-    time.sleep(2.0)  # well into the run (50 s simulated take far longer than this)
+    time.sleep(1.0)  # well into the run (50 s simulated take far longer than this)
     proc.send_signal(signal.SIGTERM)
     rest = proc.stderr.read()
     assert proc.wait(timeout=120) == 130, rest
