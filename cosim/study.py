@@ -581,6 +581,9 @@ def run_sweep(spec: SweepSpec, out: Path | str, client: Any = None, workers: int
             computed, failed = _submit_and_collect(client, todo, blobs, done, writer,
                                                    len(runs), progress)
     table = load_runs(out) if path.exists() else pd.DataFrame(columns=columns)
+    order = {r.key: i for i, r in enumerate(runs)}  # the plan's order, not completion order
+    table = table.iloc[np.argsort([order.get(k, len(order)) for k in table["key"]],
+                                  kind="stable")].reset_index(drop=True)
     result = SweepResult(out, table, len(runs), len(runs) - len(todo), computed, failed,
                          time.perf_counter() - start, spec.varied_names)
     if report and len(table):
@@ -660,8 +663,8 @@ def _definition(spec: SweepSpec) -> dict[str, Any]:
 def summarize(runs: pd.DataFrame, metrics: Sequence[str] = METRICS) -> pd.DataFrame:
     """Per controller and scenario: runs, failures, median and 5th/95th percentile of each
     metric over the runs that succeeded."""
-    rows = []
-    for (controller, scenario), group in runs.groupby(["controller", "scenario"], sort=False):
+    rows = []  # ordered as the runs first appear (run_sweep orders them as planned)
+    for (scenario, controller), group in runs.groupby(["scenario", "controller"], sort=False):
         ok = group[group["status"] == STATUS_OK]
         row: dict[str, Any] = {"controller": controller, "scenario": scenario,
                                "runs": len(group), "failed": int((group["status"]
@@ -673,13 +676,14 @@ def summarize(runs: pd.DataFrame, metrics: Sequence[str] = METRICS) -> pd.DataFr
                 row[f"{metric}_{label}"] = _percentile(values, q)
         rows.append(row)
     table = pd.DataFrame(rows)
-    order = {name: i for i, name in enumerate(
-        [OPEN_LOOP, *dict.fromkeys(runs["controller"]).keys()])}
-    if len(table):
-        table = table.sort_values(["scenario", "controller"],
-                                  key=lambda s: s.map(order) if s.name == "controller" else s,
-                                  kind="stable").reset_index(drop=True)
-    return table
+    if table.empty:
+        return table
+    scenario_rank = {name: i for i, name in enumerate(dict.fromkeys(runs["scenario"]))}
+    controller_rank = {name: i for i, name in enumerate(dict.fromkeys(runs["controller"]))}
+    controller_rank[OPEN_LOOP] = -1
+    rank = [(scenario_rank[s], controller_rank[c])
+            for s, c in zip(table["scenario"], table["controller"], strict=True)]
+    return table.iloc[sorted(range(len(rank)), key=rank.__getitem__)].reset_index(drop=True)
 
 
 def _percentile(values: np.ndarray, q: float) -> float:
@@ -735,7 +739,8 @@ def _plot_distributions(runs: pd.DataFrame, out: Path) -> list[Path]:
         cols = min(4, len(panels))
         rows = math.ceil(len(panels) / cols)
         fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols + 0.4, 2.7 * rows + 0.5),
-                                 squeeze=False, constrained_layout=True)
+                                 squeeze=False)
+        _margins(fig, left=0.55, bottom=0.65, top=0.55, wspace=0.3, hspace=0.55)
         for ax, scenario in zip(axes.flat, panels, strict=False):
             data, names = [], []
             for c in controllers:
@@ -777,7 +782,8 @@ def _plot_against_parameters(runs: pd.DataFrame, out: Path, varied: Sequence[str
         metrics = ["attenuation_db", "peak_v"]
         fig, axes = plt.subplots(len(metrics), len(scenarios),
                                  figsize=(3.0 * len(scenarios) + 1.2, 2.5 * len(metrics) + 0.5),
-                                 squeeze=False, constrained_layout=True, sharex=True)
+                                 squeeze=False, sharex=True)
+        _margins(fig, left=0.9, bottom=0.6, top=0.55, wspace=0.35, hspace=0.25)
         for j, scenario in enumerate(scenarios):
             part = ok[ok["scenario"] == scenario]
             for i, metric in enumerate(metrics):
@@ -800,6 +806,14 @@ def _plot_against_parameters(runs: pd.DataFrame, out: Path, varied: Sequence[str
         plt.close(fig)
         written.append(path)
     return written
+
+
+def _margins(fig: Any, left: float, bottom: float, top: float, wspace: float,
+             hspace: float) -> None:
+    """Fixed margins in inches (a layout engine costs seconds on figures with many axes)."""
+    width, height = fig.get_size_inches()
+    fig.subplots_adjust(left=left / width, right=1 - 0.15 / width, bottom=bottom / height,
+                        top=1 - top / height, wspace=wspace, hspace=hspace)
 
 
 def _safe(name: str) -> str:

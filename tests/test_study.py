@@ -34,6 +34,7 @@ from cosim.study import (
     plan,
     run_sweep,
     study_metrics,
+    summarize,
     unit_samples,
 )
 from cosim.system import ConfigurationError
@@ -136,12 +137,13 @@ def test_the_disturbance_library() -> None:
 
 # ---- clusters ---------------------------------------------------------------------------------
 def _stop(processes: list[subprocess.Popen]) -> None:
+    """Stop the workers, then the scheduler (a worker stopping after its scheduler would wait
+    for it to come back)."""
     for p in reversed(processes):
         if p.poll() is None:
             p.terminate()
-    for p in reversed(processes):
         try:
-            p.wait(timeout=15)
+            p.wait(timeout=20)
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
@@ -234,6 +236,13 @@ def test_a_sweep_on_a_local_cluster_equals_the_same_sweep_on_a_separate_cluster(
     assert (controlled["attenuation_db"] < -3).all() and (controlled["peak_v"] > 0).all()
     assert controlled[controlled["scenario"] == "impulse"]["settling_s"].notna().all()
     assert controlled[controlled["scenario"] == "sine"]["settling_s"].isna().all()
+    summary = summarize(a).set_index(["controller", "scenario"])
+    values = controlled[(controlled["controller"] == "ppf")
+                        & (controlled["scenario"] == "sine")]["peak_v"].to_numpy()
+    assert summary.loc[("ppf", "sine"), "peak_v_median"] == pytest.approx(values.mean())
+    assert summary.loc[("ppf", "sine"), "peak_v_p95"] == pytest.approx(
+        values.min() + 0.95 * (values.max() - values.min()))  # two samples: linear in between
+    assert summary.loc[(OPEN_LOOP, "impulse"), "runs"] == 2
     for name in ("box_attenuation_db.png", "box_peak_v.png", "vs_plate.E.png",
                  "vs_plate.zeta_1.png"):
         assert (local / name).stat().st_size > 1000, name
