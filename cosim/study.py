@@ -193,8 +193,13 @@ class SweepSpec:
             raise ConfigurationError(str(exc)) from None
 
     @property
+    def variations(self) -> list[Variation]:
+        """``vary`` parsed (``__post_init__`` turns every text into a Variation)."""
+        return [v if isinstance(v, Variation) else Variation.parse(v) for v in self.vary]
+
+    @property
     def varied_names(self) -> list[str]:
-        return [v.name for v in self.vary]  # type: ignore[union-attr]
+        return [v.name for v in self.variations]
 
 
 @dataclass(frozen=True)
@@ -299,7 +304,8 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
     plate = _read_fmu(PLATE, fmu_dir / "Plate.fmu")
     controllers = [_read_fmu(label, path) for label, path in _controller_files(spec, fmu_dir)]
     blobs = {f.digest: f.data for f in [plate, *controllers] if f.digest and f.data}
-    units = unit_samples(len(spec.vary), spec.samples, spec.seed, spec.grid)
+    variations = spec.variations
+    units = unit_samples(len(variations), spec.samples, spec.seed, spec.grid)
     fixed = [Assignment.parse(a) for a in spec.fixed]
     runs: list[RunSpec] = []
     for scenario_name in spec.scenarios:
@@ -314,14 +320,14 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
                 fmus = {PLATE: plate, CTRL: ctrl}
                 values: dict[str, float] = {}
                 varied: list[str] = []
-                for variation, coordinate in zip(spec.vary, u, strict=True):
-                    nominal = _nominal(variation, fmus, base)  # type: ignore[arg-type]
+                for variation, coordinate in zip(variations, u, strict=True):
+                    nominal = _nominal(variation, fmus, base)
                     if nominal is None:
-                        values[variation.name] = math.nan  # type: ignore[union-attr]
+                        values[variation.name] = math.nan
                         continue
-                    value = variation.value(nominal, float(coordinate))  # type: ignore[union-attr]
-                    values[variation.name] = value  # type: ignore[union-attr]
-                    varied.append(f"{variation.name}={value!r}")  # type: ignore[union-attr]
+                    value = variation.value(nominal, float(coordinate))
+                    values[variation.name] = value
+                    varied.append(f"{variation.name}={value!r}")
                 assignments = (*(str(a) for a in base), *varied)
                 closed = ctrl.path is not None
                 payload = {"plate": plate.digest, "controller": ctrl.digest,
@@ -333,16 +339,15 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
                 run = RunSpec(_key(payload), ctrl.label, scenario_name, sample, values,
                               assignments, stop_time, spec.step, spec.ordering,
                               spec.sensor_noise if closed else 0.0,
-                              spec.delay if closed else 0, noise_seed, plate.digest,  # type: ignore[arg-type]
+                              spec.delay if closed else 0, noise_seed, str(plate.digest),
                               ctrl.digest, reference_key)
                 if not closed:
                     reference_key = run.key
                 runs.append(run)
-    for variation in spec.vary:
-        name = variation.name  # type: ignore[union-attr]
-        if all(math.isnan(r.values[name]) for r in runs):
-            raise ConfigurationError(f"--vary {variation}: no FMU of this study has a "
-                                     f"parameter {Assignment.parse(name + '=0').name!r}")
+    for variation in variations:
+        if all(math.isnan(r.values[variation.name]) for r in runs):
+            raise ConfigurationError(f"--vary {variation}: no FMU of this study has a parameter "
+                                     f"{Assignment.parse(variation.name + '=0').name!r}")
     return runs, blobs
 
 

@@ -95,6 +95,8 @@ def test_the_plan_keys_runs_by_what_defines_them(fmu_dir: Path) -> None:
     assert not {r.key for r in plan(spec)[0]} & {r.key for r in runs}
     with pytest.raises(ConfigurationError, match="unknown"):
         SweepSpec(controllers=["dvf"], scenarios=["bogus"])
+    with pytest.raises(ConfigurationError, match="no FMU of this study has a parameter 'Gv'"):
+        plan(SweepSpec(controllers=["dvf"], vary=["ctrl.Gv=1:2"], fmu_dir=fmu_dir))
     with pytest.raises(ConfigurationError, match="only Real parameters can be varied"):
         plan(SweepSpec(controllers=["dvf"], vary=["plate.inplane=0:1"], fmu_dir=fmu_dir))
 
