@@ -7,8 +7,10 @@ plate.zeta[1], plus the open loops) is timed three ways in the same run: the sam
 the other in this process without dask (the floor), on a LocalCluster of 1 single-threaded worker
 process and on one of 2. Each cluster is warmed up first (FMUs shipped and unpacked, modules
 imported) with a sweep of other samples; the timed sweep then writes its rows to a fresh folder.
-Parallel efficiency = (runs/s with 2 workers) / (2 x runs/s with 1 worker). FMUs are built into
-fmus/ if missing.
+Parallel efficiency = (runs/s with 2 workers) / (2 x runs/s with 1 worker). It is the product of
+how busy the workers were (time inside runs over the time they had: what dask and the client
+cost) and of how much slower one run became with 2 workers (cores shared with other processes,
+memory bandwidth), both printed. FMUs are built into fmus/ if missing.
 """
 
 from __future__ import annotations
@@ -74,6 +76,8 @@ def main() -> None:
     serial = time.perf_counter() - start
     assert len(by_key) == len(runs)
     rates = {"serial, in-process (no dask)": len(runs) / serial}
+    busy = {"serial, in-process (no dask)": 1.0}
+    per_run = {"serial, in-process (no dask)": serial / len(runs)}
     for workers in (1, 2):
         with connect(workers=workers) as client, tempfile.TemporaryDirectory() as tmp:
             threads = blas_threads(client)
@@ -84,20 +88,29 @@ def main() -> None:
                                report=False)
             wall = time.perf_counter() - start
             assert result.computed == len(runs) and result.failed == 0
-            rates[f"LocalCluster, {workers} worker{'s' if workers > 1 else ''}"] = \
-                len(runs) / wall
+            label = f"LocalCluster, {workers} worker{'s' if workers > 1 else ''}"
+            rates[label] = len(runs) / wall
+            # Busy fraction: time the workers spent inside runs over the time they had; the
+            # rest is dask's and this client's overhead (scheduling, transfers, row writing).
+            busy[label] = float(result.runs["wall_s"].sum()) / (workers * wall)
+            per_run[label] = float(result.runs["wall_s"].mean())
             print(f"  {workers} worker(s): BLAS threads per worker {sorted(threads)}")
     print()
-    print("| sweep | runs/s | wall time |")
-    print("|---|---:|---:|")
+    print("| sweep | runs/s | wall time | mean time per run | workers busy |")
+    print("|---|---:|---:|---:|---:|")
     for label, rate in rates.items():
-        print(f"| {label} | {rate:.2f} | {len(runs) / rate:.1f} s |")
+        print(f"| {label} | {rate:.2f} | {len(runs) / rate:.1f} s | {per_run[label]:.3f} s | "
+              f"{100 * busy[label]:.0f} % |")
     one = rates["LocalCluster, 1 worker"]
     two = rates["LocalCluster, 2 workers"]
     print()
     serial_rate = rates["serial, in-process (no dask)"]
+    one_label, two_label = "LocalCluster, 1 worker", "LocalCluster, 2 workers"
     print(f"1 worker / serial: {one / serial_rate:.2f}; parallel efficiency on 2 workers: "
-          f"{100 * two / (2 * one):.0f} %; load average before/after: "
+          f"{100 * two / (2 * one):.0f} % = workers busy {100 * busy[two_label]:.0f} % x "
+          f"run-time ratio {per_run[one_label] / per_run[two_label]:.2f} "
+          f"(1 worker / 2 workers) / busy with 1 worker {100 * busy[one_label]:.0f} %; "
+          "load average before/after: "
           f"{load_before:.2f} / {os.getloadavg()[0]:.2f} (other processes compete for the "
           "cores when it exceeds the workers)")
 
