@@ -193,8 +193,13 @@ class SweepSpec:
             raise ConfigurationError(str(exc)) from None
 
     @property
+    def variations(self) -> list[Variation]:
+        """``vary`` parsed (``__post_init__`` turns every text into a Variation)."""
+        return [v if isinstance(v, Variation) else Variation.parse(v) for v in self.vary]
+
+    @property
     def varied_names(self) -> list[str]:
-        return [v.name for v in self.vary]  # type: ignore[union-attr]
+        return [v.name for v in self.variations]
 
 
 @dataclass(frozen=True)
@@ -299,7 +304,8 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
     plate = _read_fmu(PLATE, fmu_dir / "Plate.fmu")
     controllers = [_read_fmu(label, path) for label, path in _controller_files(spec, fmu_dir)]
     blobs = {f.digest: f.data for f in [plate, *controllers] if f.digest and f.data}
-    units = unit_samples(len(spec.vary), spec.samples, spec.seed, spec.grid)
+    variations = spec.variations
+    units = unit_samples(len(variations), spec.samples, spec.seed, spec.grid)
     fixed = [Assignment.parse(a) for a in spec.fixed]
     runs: list[RunSpec] = []
     for scenario_name in spec.scenarios:
@@ -314,14 +320,14 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
                 fmus = {PLATE: plate, CTRL: ctrl}
                 values: dict[str, float] = {}
                 varied: list[str] = []
-                for variation, coordinate in zip(spec.vary, u, strict=True):
-                    nominal = _nominal(variation, fmus, base)  # type: ignore[arg-type]
+                for variation, coordinate in zip(variations, u, strict=True):
+                    nominal = _nominal(variation, fmus, base)
                     if nominal is None:
-                        values[variation.name] = math.nan  # type: ignore[union-attr]
+                        values[variation.name] = math.nan
                         continue
-                    value = variation.value(nominal, float(coordinate))  # type: ignore[union-attr]
-                    values[variation.name] = value  # type: ignore[union-attr]
-                    varied.append(f"{variation.name}={value!r}")  # type: ignore[union-attr]
+                    value = variation.value(nominal, float(coordinate))
+                    values[variation.name] = value
+                    varied.append(f"{variation.name}={value!r}")
                 assignments = (*(str(a) for a in base), *varied)
                 closed = ctrl.path is not None
                 payload = {"plate": plate.digest, "controller": ctrl.digest,
@@ -333,16 +339,15 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
                 run = RunSpec(_key(payload), ctrl.label, scenario_name, sample, values,
                               assignments, stop_time, spec.step, spec.ordering,
                               spec.sensor_noise if closed else 0.0,
-                              spec.delay if closed else 0, noise_seed, plate.digest,  # type: ignore[arg-type]
+                              spec.delay if closed else 0, noise_seed, str(plate.digest),
                               ctrl.digest, reference_key)
                 if not closed:
                     reference_key = run.key
                 runs.append(run)
-    for variation in spec.vary:
-        name = variation.name  # type: ignore[union-attr]
-        if all(math.isnan(r.values[name]) for r in runs):
-            raise ConfigurationError(f"--vary {variation}: no FMU of this study has a "
-                                     f"parameter {Assignment.parse(name + '=0').name!r}")
+    for variation in variations:
+        if all(math.isnan(r.values[variation.name]) for r in runs):
+            raise ConfigurationError(f"--vary {variation}: no FMU of this study has a parameter "
+                                     f"{Assignment.parse(variation.name + '=0').name!r}")
     return runs, blobs
 
 
@@ -581,6 +586,9 @@ def run_sweep(spec: SweepSpec, out: Path | str, client: Any = None, workers: int
             computed, failed = _submit_and_collect(client, todo, blobs, done, writer,
                                                    len(runs), progress)
     table = load_runs(out) if path.exists() else pd.DataFrame(columns=columns)
+    order = {r.key: i for i, r in enumerate(runs)}  # the plan's order, not completion order
+    table = table.iloc[np.argsort([order.get(k, len(order)) for k in table["key"]],
+                                  kind="stable")].reset_index(drop=True)
     result = SweepResult(out, table, len(runs), len(runs) - len(todo), computed, failed,
                          time.perf_counter() - start, spec.varied_names)
     if report and len(table):
@@ -660,8 +668,8 @@ def _definition(spec: SweepSpec) -> dict[str, Any]:
 def summarize(runs: pd.DataFrame, metrics: Sequence[str] = METRICS) -> pd.DataFrame:
     """Per controller and scenario: runs, failures, median and 5th/95th percentile of each
     metric over the runs that succeeded."""
-    rows = []
-    for (controller, scenario), group in runs.groupby(["controller", "scenario"], sort=False):
+    rows = []  # ordered as the runs first appear (run_sweep orders them as planned)
+    for (scenario, controller), group in runs.groupby(["scenario", "controller"], sort=False):
         ok = group[group["status"] == STATUS_OK]
         row: dict[str, Any] = {"controller": controller, "scenario": scenario,
                                "runs": len(group), "failed": int((group["status"]
@@ -673,13 +681,14 @@ def summarize(runs: pd.DataFrame, metrics: Sequence[str] = METRICS) -> pd.DataFr
                 row[f"{metric}_{label}"] = _percentile(values, q)
         rows.append(row)
     table = pd.DataFrame(rows)
-    order = {name: i for i, name in enumerate(
-        [OPEN_LOOP, *dict.fromkeys(runs["controller"]).keys()])}
-    if len(table):
-        table = table.sort_values(["scenario", "controller"],
-                                  key=lambda s: s.map(order) if s.name == "controller" else s,
-                                  kind="stable").reset_index(drop=True)
-    return table
+    if table.empty:
+        return table
+    scenario_rank = {name: i for i, name in enumerate(dict.fromkeys(runs["scenario"]))}
+    controller_rank = {name: i for i, name in enumerate(dict.fromkeys(runs["controller"]))}
+    controller_rank[OPEN_LOOP] = -1
+    rank = [(scenario_rank[s], controller_rank[c])
+            for s, c in zip(table["scenario"], table["controller"], strict=True)]
+    return table.iloc[sorted(range(len(rank)), key=rank.__getitem__)].reset_index(drop=True)
 
 
 def _percentile(values: np.ndarray, q: float) -> float:
@@ -735,7 +744,8 @@ def _plot_distributions(runs: pd.DataFrame, out: Path) -> list[Path]:
         cols = min(4, len(panels))
         rows = math.ceil(len(panels) / cols)
         fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols + 0.4, 2.7 * rows + 0.5),
-                                 squeeze=False, constrained_layout=True)
+                                 squeeze=False)
+        _margins(fig, left=0.55, bottom=0.65, top=0.55, wspace=0.3, hspace=0.55)
         for ax, scenario in zip(axes.flat, panels, strict=False):
             data, names = [], []
             for c in controllers:
@@ -777,7 +787,8 @@ def _plot_against_parameters(runs: pd.DataFrame, out: Path, varied: Sequence[str
         metrics = ["attenuation_db", "peak_v"]
         fig, axes = plt.subplots(len(metrics), len(scenarios),
                                  figsize=(3.0 * len(scenarios) + 1.2, 2.5 * len(metrics) + 0.5),
-                                 squeeze=False, constrained_layout=True, sharex=True)
+                                 squeeze=False, sharex=True)
+        _margins(fig, left=0.9, bottom=0.6, top=0.55, wspace=0.35, hspace=0.25)
         for j, scenario in enumerate(scenarios):
             part = ok[ok["scenario"] == scenario]
             for i, metric in enumerate(metrics):
@@ -800,6 +811,14 @@ def _plot_against_parameters(runs: pd.DataFrame, out: Path, varied: Sequence[str
         plt.close(fig)
         written.append(path)
     return written
+
+
+def _margins(fig: Any, left: float, bottom: float, top: float, wspace: float,
+             hspace: float) -> None:
+    """Fixed margins in inches (a layout engine costs seconds on figures with many axes)."""
+    width, height = fig.get_size_inches()
+    fig.subplots_adjust(left=left / width, right=1 - 0.15 / width, bottom=bottom / height,
+                        top=1 - top / height, wspace=wspace, hspace=hspace)
 
 
 def _safe(name: str) -> str:
