@@ -75,6 +75,39 @@ def run_warnings(plate: Path, controller: Path, scenario: Scenario, settings: Se
         return []
 
 
+WINDOW_SETTINGS = ("period", "fat_window", "fat_mapping")
+
+
+def _law_prefix(setting: str, labels: Sequence[str]) -> str | None:
+    """'vvec' for 'vvec.Q_eta=3e4' when vvec is one of the runs' labels."""
+    head = setting.split("=", 1)[0]
+    prefix = head.split(".", 1)[0] if "." in head else ""
+    return prefix if prefix in labels else None
+
+
+def law_settings(settings: Sequence[str], label: str, labels: Sequence[str],
+                 scenario: Scenario) -> list[str]:
+    """The settings of one controller's run: the shared ones, its own ``LABEL.NAME=VALUE``
+    (as ``ctrl.NAME=VALUE``), and for a FAT law on a periodic scenario the restarted window of
+    the scenario's period unless the user set the window."""
+    out = []
+    for s in settings:
+        prefix = _law_prefix(s, labels)
+        if prefix is None:
+            out.append(s)
+        elif prefix == label:
+            out.append("ctrl." + s[len(prefix) + 1:])
+    from fmu_controller.laws import FatGains
+    from fmu_controller.registry import CONTROLLERS
+
+    law = CONTROLLERS.get(label)
+    names = {s.split("=", 1)[0].split(".")[-1] for s in out}
+    if scenario.period > 0 and law is not None and issubclass(law.gains_type, FatGains) \
+            and not names & set(WINDOW_SETTINGS):
+        out.insert(0, f"ctrl.period={scenario.period!r}")
+    return out
+
+
 def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
     """The open loop and each controller on one scenario; write results, metrics, figures."""
     fmu_dir = Path(args.fmus)
@@ -84,13 +117,16 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
     out = Path(args.out)
     plate = fmu_dir / "Plate.fmu"
     runs, metrics = {}, {}
+    labels = [name.lower() if name.lower() in model_identifiers()
+              else Path(name).stem for name in controllers]
+    shared = [s for s in args.set if not _law_prefix(s, labels)]
     try:
-        runs["open-loop"] = simulate(plate, None, scenario, args.set, stop_time, args.step,
+        runs["open-loop"] = simulate(plate, None, scenario, shared, stop_time, args.step,
                                      args.ordering, args.leave, args.quiet, "open loop")
-        for name in controllers:
+        for name, label in zip(controllers, labels, strict=True):
             path = controller_path(name, fmu_dir)
-            label = name if name.lower() in model_identifiers() else path.stem
-            runs[label] = simulate(plate, path, scenario, args.set, stop_time, args.step,
+            settings = law_settings(args.set, label, labels, scenario)
+            runs[label] = simulate(plate, path, scenario, settings, stop_time, args.step,
                                    args.ordering, args.leave, args.quiet, label)
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -200,8 +236,11 @@ def parser() -> argparse.ArgumentParser:
                                                       for s in SCENARIOS.values()))
         p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                        help="parameter on every FMU that has NAME; plate.NAME=VALUE or "
-                            "ctrl.NAME=VALUE for one (repeatable), e.g. --set K_ds=150 "
-                            "--set plate.nonlinear=false")
+                            "ctrl.NAME=VALUE for one, LAW.NAME=VALUE for one controller's run "
+                            "(repeatable), e.g. --set K_ds=150 --set plate.nonlinear=false "
+                            "--set vvec.Q_eta=3e4. On a periodic scenario (sine, periodic) "
+                            "the FAT laws get period=<the scenario's period> unless period, "
+                            "fat_window or fat_mapping is set")
         p.add_argument("--stop-time", type=float, default=None,
                        help="simulated time in s (default: the scenario's)")
         p.add_argument("--step", type=float, default=1e-4,

@@ -1,7 +1,9 @@
 """Load cases for comparing controllers on the same plate.
 
 A scenario fixes the plate's parameters (load, initial state, nonlinearity), an optional
-external force f_ext(t), the run length and the window in which vibration is measured.
+external force f_ext(t), the run length and the window in which vibration is measured. A
+periodic load knows its period (``period``, s): ``cosim compare`` sets the FAT laws' restarted
+window to it unless the user sets the window.
 """
 
 from __future__ import annotations
@@ -24,11 +26,17 @@ class Scenario:
     sine_amplitude: float = 0.0  # N, f_ext = F sin(2 pi f t)
     sine_frequency: float = 0.0  # Hz
     settles: bool = True  # a free decay: settling time is meaningful
+    harmonics: tuple[tuple[int, float], ...] = ()  # (k, N): F_k sin(2 pi k f0 t), f0 = 1/period
+    period: float = 0.0  # s, of a periodic f_ext (0: not periodic)
 
     def plate_params(self, base: PlateParams | None = None) -> PlateParams:
         return (base or PlateParams()).with_(**self.plate_changes)
 
     def f_ext(self) -> Callable[[float], float] | None:
+        if self.harmonics:
+            base = 2 * math.pi / self.period
+            terms = [(amplitude, k * base) for k, amplitude in self.harmonics]
+            return lambda t: sum(a * math.sin(w * t) for a, w in terms)
         if self.sine_amplitude == 0.0:
             return None
         amplitude, omega = self.sine_amplitude, 2 * math.pi * self.sine_frequency
@@ -60,5 +68,11 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in [
     Scenario("sine", "1 N sinusoidal force at 0.98 x the first natural frequency, at the centre; "
              "metrics on the steady state", stop_time=1.0, window_start=0.5,
              plate_changes={"pulse_F": 0.0}, sine_amplitude=1.0,
-             sine_frequency=0.98 * _first_frequency(), settles=False),
+             sine_frequency=0.98 * _first_frequency(), settles=False,
+             period=1.0 / (0.98 * _first_frequency())),
+    Scenario("periodic", "periodic force at the centre, harmonics 1, 3, 5 of f1/3 (1, 0.1, "
+             "0.5 N; the third at the first resonance f1); metrics on the steady state",
+             stop_time=1.0, window_start=0.5, plate_changes={"pulse_F": 0.0},
+             harmonics=((1, 1.0), (3, 0.1), (5, 0.5)), period=3.0 / _first_frequency(),
+             settles=False),
 ]}
