@@ -1,5 +1,6 @@
 /*
- * Native front of the project's FMUs (Linux): binaries/linux64/<id>.so.
+ * Native front of the project's FMUs: binaries/linux64/<id>.so (and, cross-compiled with
+ * MinGW-w64, binaries/win64/<id>.dll; the few platform differences are in "platform" below).
  *
  * pythonfmu's prebuilt binary (shipped next to this one as <id>.pythonfmu.so) runs the Python
  * model, but it (1) turns every Python error into fmi2Fatal, (2) has no FMI state machine,
@@ -21,19 +22,19 @@
  *  - messages of status Warning and worse always reach the host's logger; others only with
  *    logging on, filtered by the categories given to fmi2SetDebugLogging;
  *  - the Python runtime for non-Python hosts: if the process has no Python C API, the libpython
- *    recorded at build time (resources/python_runtime.txt) is loaded with RTLD_GLOBAL and, when
+ *    recorded at build time (resources/python_runtime.txt; on Windows a pythonXY.dll, with the
+ *    python3.dll beside it that pythonfmu's DLL imports) is loaded with RTLD_GLOBAL and, when
  *    Python is not initialized yet, pointed at the build environment's interpreter (or the one
  *    named by SMARTPLATE_PYTHON, checked), so its standard library and site-packages are found
  *    without PYTHON* or LD_* variables; a missing interpreter is refused, never replaced;
  *  - the native per-step path (native_step.c): once the slave attaches its plan, fmi2DoStep
  *    and fmi2SetReal/fmi2GetReal of inputs and outputs run in C, without entering Python.
  *
- * Built by fmu_runtime/packaging.py with the system C compiler against the standard FMI 2.0
- * headers.
+ * Built by fmu_runtime/packaging.py with the system C compiler (and, for win64, MinGW-w64)
+ * against the standard FMI 2.0 headers.
  */
 #define _GNU_SOURCE
 #include <ctype.h>
-#include <dlfcn.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -42,11 +43,153 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
-#include <unistd.h>
 #include <wchar.h>
 
 #include "fmi2Functions.h"
 #include "native_step.h"
+
+/* ---- platform: loading libraries, finding symbols and this binary's own file ------------- */
+
+#ifdef _WIN32
+#define WIN32_LEAN_AND_MEAN /* (without DDE, whose ST_ names clash with the states below) */
+#include <io.h>
+#include <windows.h>
+#include <psapi.h>
+#define popen _popen
+#define pclose _pclose
+#define access _access
+#undef X_OK
+#define X_OK 0 /* no execute bit on Windows: the CRT's _access checks existence (mode 0) */
+#ifndef R_OK
+#define R_OK 4
+#endif
+#define BINARY_SUFFIX ".dll"
+#define PATH_SEPARATORS "/\\"
+typedef HMODULE Library;
+
+static Library library_open(const char *path, int global) {
+    (void)global; /* a DLL's exports are found by GetProcAddress, never through a namespace */
+    /* The altered search path finds the library's own dependencies in its folder. */
+    return LoadLibraryExA(path, NULL, LOAD_WITH_ALTERED_SEARCH_PATH);
+}
+
+static void *library_symbol(Library library, const char *symbol) {
+    return (void *)GetProcAddress(library, symbol);
+}
+
+static const char *library_error(void) {
+    static char text[64];
+    snprintf(text, sizeof text, "Windows error %lu", (unsigned long)GetLastError());
+    return text;
+}
+
+/* The first module of the process that exports `symbol`, as dlsym(RTLD_DEFAULT) on Linux. */
+static void *process_symbol(const char *symbol) {
+    HMODULE modules[1024];
+    DWORD needed = 0;
+    if (!K32EnumProcessModules(GetCurrentProcess(), modules, sizeof modules, &needed)) return NULL;
+    size_t count = needed / sizeof(HMODULE);
+    if (count > sizeof modules / sizeof(HMODULE)) count = sizeof modules / sizeof(HMODULE);
+    for (size_t k = 0; k < count; k++) {
+        FARPROC address = GetProcAddress(modules[k], symbol);
+        if (address) return (void *)address;
+    }
+    return NULL;
+}
+
+static int own_path(char *out, size_t size) {
+    HMODULE self;
+    if (!GetModuleHandleExA(GET_MODULE_HANDLE_EX_FLAG_FROM_ADDRESS |
+                            GET_MODULE_HANDLE_EX_FLAG_UNCHANGED_REFCOUNT,
+                            (LPCSTR)(void *)&own_path, &self)) return -1;
+    DWORD n = GetModuleFileNameA(self, out, (DWORD)size);
+    return n == 0 || n >= size ? -1 : 0;
+}
+
+/* The start of an absolute local path ("C:/x" or "C:\\x", also as "/C:/x" from file:///C:/x),
+ * or NULL. */
+static const char *local_absolute(const char *p) {
+    if (p[0] == '/') p++;
+    int drive = isalpha((unsigned char)p[0]) && p[1] == ':' && (p[2] == '/' || p[2] == '\\');
+    return drive ? p : NULL;
+}
+
+/* pythonfmu's DLL imports python3.dll (the stable ABI), which forwards to the loaded
+ * pythonXY.dll: load it from that DLL's folder, so that the import resolves to it. */
+static int prepare_pythonfmu_imports(void) {
+    if (GetModuleHandleA("python3.dll")) return 0;
+    HMODULE python;
+    if (!GetModuleHandleExA(GET_MODULE_HANDLE_EX_FLAG_FROM_ADDRESS |
+                            GET_MODULE_HANDLE_EX_FLAG_UNCHANGED_REFCOUNT,
+                            (LPCSTR)process_symbol("Py_IsInitialized"), &python)) return -1;
+    char path[4096];
+    DWORD n = GetModuleFileNameA(python, path, (DWORD)sizeof path);
+    char *slash = n > 0 && n < sizeof path ? strrchr(path, '\\') : NULL;
+    if (!slash || (size_t)(slash - path) + sizeof "\\python3.dll" > sizeof path) return -1;
+    strcpy(slash, "\\python3.dll");
+    return library_open(path, 0) ? 0 : -1;
+}
+
+/* The exit handler of release_pythonfmu is for the Linux loader: a DLL's exit handlers run when
+ * it is detached, and pythonfmu's DLL (loaded after this one) is detached first, so releasing
+ * its guard then would come too late. Its own detach cleans up on Windows. */
+static void release_at_exit(void (*release)(void)) { (void)release; }
+
+/* The interpreter's pythonXY.dll and version; cmd.exe strips the outer quotes. */
+#define SHELL_QUOTE '"'
+#define PYTHON_QUERY                                                                        \
+    "\"\"%s\" -c \"import sys, os, numpy, scipy; v = sys.version_info; "                    \
+    "print(os.path.join(sys.base_prefix, f'python{v[0]}{v[1]}.dll'), f'{v[0]}.{v[1]}', "     \
+    "sep=chr(9))\" 2>NUL\""
+#else
+#include <dlfcn.h>
+#include <unistd.h>
+#define BINARY_SUFFIX ".so"
+#define PATH_SEPARATORS "/"
+typedef void *Library;
+
+static Library library_open(const char *path, int global) {
+    return dlopen(path, RTLD_NOW | (global ? RTLD_GLOBAL : RTLD_LOCAL));
+}
+
+static void *library_symbol(Library library, const char *symbol) {
+    return dlsym(library, symbol);
+}
+
+static const char *library_error(void) { return dlerror(); }
+
+static void *process_symbol(const char *symbol) { return dlsym(RTLD_DEFAULT, symbol); }
+
+static int own_path(char *out, size_t size) {
+    Dl_info info;
+    if (!dladdr((void *)&own_path, &info) || !info.dli_fname) return -1;
+    return snprintf(out, size, "%s", info.dli_fname) < (int)size ? 0 : -1;
+}
+
+/* The start of an absolute local path, or NULL. */
+static const char *local_absolute(const char *p) { return *p == '/' ? p : NULL; }
+
+/* The libpython loaded with RTLD_GLOBAL satisfies pythonfmu's library. */
+static int prepare_pythonfmu_imports(void) { return 0; }
+
+static void release_at_exit(void (*release)(void)) { atexit(release); }
+
+/* The interpreter's shared libpython and version. */
+#define SHELL_QUOTE '\''
+#define PYTHON_QUERY                                                                        \
+    "'%s' -c 'import sys, os, sysconfig, numpy, scipy; "                                     \
+    "print(os.path.join(sysconfig.get_config_var(\"LIBDIR\") or \"\", "                       \
+    "sysconfig.get_config_var(\"INSTSONAME\") or \"\"), "                                    \
+    "\"%%d.%%d\" %% sys.version_info[:2], sep=\"\\t\")' 2>/dev/null"
+#endif
+
+/* The file name part of a path. */
+static const char *base_name(const char *path) {
+    const char *base = path;
+    for (const char *p = path; *p; p++)
+        if (strchr(PATH_SEPARATORS, *p)) base = p + 1;
+    return base;
+}
 
 /* The states of FMI 2.0 Co-Simulation (section 4.2.4) this FMU can be in. fmi2DoStep is
  * synchronous, so stepInProgress and stepCanceled are never entered; start/end and fatal are
@@ -139,7 +282,7 @@ static const char *phase_name(Phase p) {
     X(DoStep)
 
 static struct {
-    void *handle;
+    Library handle;
 #define FIELD(name) fmi2##name##TYPE *name;
     FORWARDED(FIELD)
 #undef FIELD
@@ -275,7 +418,8 @@ static const char *resource_path(const char *uri, char *out, size_t size) {
         return "fmuResourceLocation is not a file URI (only file:///path, "
                "file://localhost/path and plain paths are supported)";
     }
-    if (*p != '/') return "fmuResourceLocation must be an absolute path or file URI";
+    p = local_absolute(p);
+    if (!p) return "fmuResourceLocation must be an absolute path or file URI";
     size_t n = 0;
     while (*p) {
         if (n + 1 >= size) return "fmuResourceLocation is too long";
@@ -326,12 +470,11 @@ static int record_value(const char *text, const char *key, char *out, size_t siz
     return -1;
 }
 
-/* This binary's model identifier: its file name without ".so". */
+/* This binary's model identifier: its file name without ".so" (".dll"). */
 static int own_identifier(char *out, size_t size) {
-    Dl_info info;
-    if (!dladdr((void *)&own_identifier, &info) || !info.dli_fname) return -1;
-    const char *base = strrchr(info.dli_fname, '/');
-    base = base ? base + 1 : info.dli_fname;
+    char path[4096];
+    if (own_path(path, sizeof path) != 0) return -1;
+    const char *base = base_name(path);
     const char *dot = strrchr(base, '.');
     if (!dot || (size_t)(dot - base) >= size) return -1;
     memcpy(out, base, (size_t)(dot - base));
@@ -427,15 +570,12 @@ static void major_minor(const char *version, char *out, size_t size) {
  * version the FMU was built with and that numpy and scipy import. Returns a message or NULL. */
 static const char *python_from_env(const char *exe, const char *built, char *libpython,
                                    size_t size, char *why, size_t why_size) {
-    if (strchr(exe, '\'') || access(exe, X_OK) != 0) {
+    if (strchr(exe, SHELL_QUOTE) || access(exe, X_OK) != 0) {
         snprintf(why, why_size, PYTHON_ENV "=%s is not an executable Python interpreter", exe);
         return why;
     }
     char cmd[4400];
-    snprintf(cmd, sizeof cmd, "'%s' -c 'import sys, os, sysconfig, numpy, scipy; "
-             "print(os.path.join(sysconfig.get_config_var(\"LIBDIR\") or \"\", "
-             "sysconfig.get_config_var(\"INSTSONAME\") or \"\"), "
-             "\"%%d.%%d\" %% sys.version_info[:2], sep=\"\\t\")' 2>/dev/null", exe);
+    snprintf(cmd, sizeof cmd, PYTHON_QUERY, exe);
     FILE *p = popen(cmd, "r");
     char line[4200] = "";
     if (p) {
@@ -463,9 +603,9 @@ static const char *python_from_env(const char *exe, const char *built, char *lib
 
 static int ensure_python(const char *resources, const fmi2CallbackFunctions *f, fmi2String name) {
     char libpython[4096], executable[4096], version[64], why[8192];
-    int have_api = dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL;
+    int have_api = process_symbol("Py_IsInitialized") != NULL;
     if (have_api) {
-        int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+        int (*is_initialized)(void) = (int (*)(void))process_symbol("Py_IsInitialized");
         if (is_initialized()) return 0; /* a Python host, or one that started Python itself */
     }
     if (read_runtime(resources, libpython, executable, version, sizeof libpython) != 0) {
@@ -489,15 +629,15 @@ static int ensure_python(const char *resources, const fmi2CallbackFunctions *f, 
                  executable, libpython, version);
         return -1;
     }
-    if (!have_api && !dlopen(libpython, RTLD_NOW | RTLD_GLOBAL)) {
-        log_host(f, name, "cannot load the Python runtime %s: %s", libpython, dlerror());
+    if (!have_api && !library_open(libpython, 1)) {
+        log_host(f, name, "cannot load the Python runtime %s: %s", libpython, library_error());
         return -1;
     }
-    int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    int (*is_initialized)(void) = (int (*)(void))process_symbol("Py_IsInitialized");
     wchar_t *(*decode)(const char *, size_t *) =
-        (wchar_t * (*)(const char *, size_t *)) dlsym(RTLD_DEFAULT, "Py_DecodeLocale");
+        (wchar_t * (*)(const char *, size_t *)) process_symbol("Py_DecodeLocale");
     void (*set_program_name)(const wchar_t *) =
-        (void (*)(const wchar_t *))dlsym(RTLD_DEFAULT, "Py_SetProgramName");
+        (void (*)(const wchar_t *))process_symbol("Py_SetProgramName");
     if (!is_initialized || !decode || !set_program_name) {
         log_host(f, name, "the Python runtime %s lacks the C API this FMU needs", libpython);
         return -1;
@@ -519,40 +659,43 @@ static int ensure_python(const char *resources, const fmi2CallbackFunctions *f, 
  * their destructors, releases the guard in time; the late destructor then finds it empty. */
 static void release_pythonfmu(void) {
     if (!py.handle) return;
-    void (*finalize)(void) = (void (*)(void))dlsym(py.handle, "finalizePythonInterpreter");
+    void (*finalize)(void) = (void (*)(void))library_symbol(py.handle,
+                                                             "finalizePythonInterpreter");
     memset(&py, 0, sizeof py);
     if (finalize) finalize();
 }
 
 static int load_pythonfmu(const fmi2CallbackFunctions *f, fmi2String name) {
     if (py.handle) return 0;
-    Dl_info info;
-    if (!dladdr((void *)&load_pythonfmu, &info) || !info.dli_fname) {
+    char path[4096];
+    if (own_path(path, sizeof path) != 0) {
         log_host(f, name, "cannot locate this FMU's binary");
         return -1;
     }
-    char path[4096];
-    snprintf(path, sizeof path, "%s", info.dli_fname);
     char *dot = strrchr(path, '.');
-    if (!dot || strcmp(dot, ".so") != 0) {
+    if (!dot || strcmp(dot, BINARY_SUFFIX) != 0) {
         log_host(f, name, "unexpected binary name %s", path);
         return -1;
     }
-    snprintf(dot, sizeof path - (size_t)(dot - path), ".pythonfmu.so");
-    py.handle = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    snprintf(dot, sizeof path - (size_t)(dot - path), ".pythonfmu" BINARY_SUFFIX);
+    if (prepare_pythonfmu_imports() != 0) {
+        log_host(f, name, "cannot load the Python runtime's python3 library for %s", path);
+        return -1;
+    }
+    py.handle = library_open(path, 0);
     if (!py.handle) {
-        log_host(f, name, "cannot load %s: %s", path, dlerror());
+        log_host(f, name, "cannot load %s: %s", path, library_error());
         return -1;
     }
 #define LOAD(fn)                                                                            \
-    *(void **)(&py.fn) = dlsym(py.handle, "fmi2" #fn);                                      \
+    *(void **)(&py.fn) = library_symbol(py.handle, "fmi2" #fn);                             \
     if (!py.fn) {                                                                           \
         log_host(f, name, "%s has no symbol fmi2" #fn, path);                               \
         return -1;                                                                          \
     }
     FORWARDED(LOAD)
 #undef LOAD
-    atexit(release_pythonfmu);
+    release_at_exit(release_pythonfmu);
     return 0;
 }
 
