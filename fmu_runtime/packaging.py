@@ -12,6 +12,9 @@ post-processes the archive where pythonfmu falls short:
 * ``binaries/linux64``: the native front (``native/fmu_front.c`` beside this file, compiled with
   the system C compiler, together with the step kernels ``native/step_kernel.c``) becomes
   ``<id>.so`` and pythonfmu's binary moves to ``<id>.pythonfmu.so``;
+* ``binaries/win64``: when a MinGW-w64 cross-compiler is found (``MINGW_CC`` or
+  ``x86_64-w64-mingw32-gcc``), the same front built for Windows becomes ``<id>.dll`` and
+  pythonfmu's DLL moves to ``<id>.pythonfmu.dll``; without one, pythonfmu's DLL stays as it is;
 * ``resources/python_runtime.txt``: the libpython and interpreter the FMU was built with, for
   non-Python hosts; ``resources/fmu_build.txt``: the GUID and model identifier, which the front
   checks ``fmi2Instantiate``'s arguments against; ``documentation/index.html``: what the FMU is
@@ -23,6 +26,7 @@ the old one atomically: a failed build leaves no half-written FMU behind.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import html
 import json
@@ -46,6 +50,14 @@ RUNTIME_DIR = Path(__file__).resolve().parent
 NATIVE_SOURCE = RUNTIME_DIR / "native" / "fmu_front.c"
 FRONT_FLAGS = ["-shared", "-fPIC", "-O3", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"]
 FRONT_LIBS = ["-ldl", "-lm"]
+# The win64 front (MinGW-w64): C99 printf formats, libgcc linked in (the DLL imports only
+# KERNEL32 and msvcrt), the kernels' symbols exported as on Linux, and a reproducible file (no
+# time stamp, a fixed image base).
+WIN64_COMPILER = "x86_64-w64-mingw32-gcc"
+WIN64_FLAGS = ["-shared", "-O3", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off",
+               "-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc", "-s"]
+WIN64_LINK = ["-Wl,--export-all-symbols,--exclude-libs,ALL,--no-insert-timestamp,"
+              "--disable-auto-image-base"]
 # The per-step kernels, compiled into the same binary (fmu_runtime.kernel loads them from it).
 KERNEL_SOURCES = [RUNTIME_DIR / "native" / "step_kernel.c",
                   RUNTIME_DIR / "native" / "native_step.c",
@@ -163,17 +175,60 @@ def compile_front(out_dir: Path) -> Path:
     return target
 
 
+def win64_compiler() -> str | None:
+    """The MinGW-w64 cross-compiler for the win64 front (``MINGW_CC``), or None."""
+    return os.environ.get("MINGW_CC") or shutil.which(WIN64_COMPILER)
+
+
+def win64_front_command(compiler: str, headers: str, ident: str) -> list[str]:
+    """The command that compiles the win64 front as ``<ident>.dll`` in the sources' folder."""
+    c_files = [s.name for s in [NATIVE_SOURCE, *KERNEL_SOURCES] if s.suffix == ".c"]
+    return [compiler, *WIN64_FLAGS, f"-I{headers}", *c_files, "-o", f"{ident}.dll", *WIN64_LINK]
+
+
+@functools.cache
+def _win64_front(compiler: str, ident: str, sources_digest: str) -> bytes:
+    del sources_digest  # (part of the cache key only)
+    with tempfile.TemporaryDirectory(prefix="win64_front_") as tmp:
+        for source in [NATIVE_SOURCE, *KERNEL_SOURCES]:
+            shutil.copy2(source, Path(tmp) / source.name)
+        cmd = win64_front_command(compiler, str(fmi_headers()), ident)
+        result = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
+        if result.returncode != 0:
+            raise BuildError(f"compiling the win64 front failed:\n{' '.join(cmd)}\n"
+                             f"{result.stderr}")
+        return (Path(tmp) / f"{ident}.dll").read_bytes()
+
+
+def compile_win64_front(ident: str) -> bytes | None:
+    """The win64 front as ``<ident>.dll`` (its export table names it), or None without MinGW."""
+    compiler = win64_compiler()
+    if compiler is None:
+        return None
+    digest = hashlib.sha256(b"".join(s.read_bytes() for s in [NATIVE_SOURCE, *KERNEL_SOURCES]))
+    return _win64_front(compiler, ident, digest.hexdigest())
+
+
 def build_note(ident: str) -> str:
     """sources/BUILD.txt: how to compile this FMU's native binary on another platform."""
     c_files = " ".join(s.name for s in [NATIVE_SOURCE, *KERNEL_SOURCES] if s.suffix == ".c")
+    win64 = win64_front_command(WIN64_COMPILER, "<FMI 2.0 headers>", ident)
+    flags, link = len(WIN64_FLAGS) + 1, -len(WIN64_LINK)
+    win64_lines = [" ".join(win64[:flags]), " ".join(win64[flags:link]), " ".join(win64[link:])]
     return f"""The native front of {ident} (FMI 2.0 Co-Simulation), with the per-step kernels.
 
 binaries/linux64/{ident}.so is compiled from these files; pythonfmu's own library, which runs
 the Python model, sits beside it as {ident}.pythonfmu.so and is loaded by the front. To build
-the front for another POSIX platform (the front uses dlopen/dladdr; Windows is not supported):
+the front for another POSIX platform (the front uses dlopen/dladdr there):
 
     cc {" ".join(FRONT_FLAGS)} -I<FMI 2.0 headers> {c_files} \\
        -o {ident}.so {" ".join(FRONT_LIBS)}
+
+For Windows (x86_64), with the MinGW-w64 cross-compiler (Debian: gcc-mingw-w64-x86-64), in
+this folder; the result is binaries/win64/{ident}.dll when the FMU was built with it, beside
+pythonfmu's DLL as {ident}.pythonfmu.dll (see documentation/index.html):
+
+    {(" " + chr(92) + chr(10) + "       ").join(win64_lines)}
 
 The FMI 2.0 headers are the standard ones (fmi2Functions.h, fmi2FunctionTypes.h,
 fmi2TypesPlatform.h; fmpy ships them in fmpy/c-code). Put the result in binaries/<platform>/
@@ -189,6 +244,8 @@ def python_runtime() -> dict[str, str]:
     libdir = Path(sysconfig.get_config_var("LIBDIR") or "")
     names = [sysconfig.get_config_var(k) or "" for k in ("INSTSONAME", "LDLIBRARY")]
     libpython = next((str(libdir / n) for n in names if ".so" in n and (libdir / n).exists()), "")
+    if sys.platform == "win32":  # pythonXY.dll lives in the base installation
+        libpython = str(Path(sys.base_prefix) / "python{}{}.dll".format(*sys.version_info[:2]))
     return {"libpython": libpython, "executable": sys.executable,
             "version": sys.version.split()[0]}
 
@@ -306,7 +363,20 @@ def complete_model_description(xml_text: bytes, recipe: FmuRecipe, guid: str) ->
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
-def documentation_html(recipe: FmuRecipe, runtime: dict[str, str]) -> str:
+WIN64_FRONT_DOC = """<li>Windows (x86_64): <code>binaries/win64/{ident}.dll</code> is the same
+native front, cross-compiled with MinGW-w64 (it imports only KERNEL32 and msvcrt), beside
+pythonfmu's DLL as <code>{ident}.pythonfmu.dll</code>. It loads the <code>pythonXY.dll</code>
+recorded in <code>resources/python_runtime.txt</code> or that of the interpreter named by
+<code>SMARTPLATE_PYTHON</code>; a record written on Linux names Linux paths, so on Windows set
+that variable or retarget the FMU there. This DLL was built and inspected, never run, on
+Windows.</li>"""
+WIN64_PYTHONFMU_DOC = """<li>The Windows binary is pythonfmu's own, without the native front
+(this FMU was built without a MinGW-w64 cross-compiler): errors come back as fmi2Fatal and
+illegal call sequences are not rejected there.</li>"""
+
+
+def documentation_html(recipe: FmuRecipe, runtime: dict[str, str],
+                       win64_front: bool = False) -> str:
     """documentation/index.html: what the FMU is, its variables, what a host needs."""
     rows = "\n".join(
         f"<tr><td>{html.escape(s.name)}</td><td>{s.causality}</td><td>{s.variability}</td>"
@@ -329,8 +399,8 @@ the Python it was built with, Python {runtime['version']} and {packages}.</p>
 <code>resources/python_runtime.txt</code> ({html.escape(runtime['libpython'] or 'none found')})
 and points it at the interpreter {html.escape(runtime['executable'])}, whose environment must
 exist on the host machine. No PYTHON* or LD_* variables are needed.</li>
-<li>The Windows binary is pythonfmu's own, without the native front: errors come back as
-fmi2Fatal and illegal call sequences are not rejected there.</li>
+{(WIN64_FRONT_DOC if win64_front else WIN64_PYTHONFMU_DOC).format(
+    ident=recipe.model_identifier)}
 </ul>
 <h2>Variables</h2>
 <table border="1" cellspacing="0" cellpadding="3">
@@ -482,9 +552,11 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None,
         (stage / recipe.structure_file).write_text(json.dumps(recipe.structure, indent=1))
         project_files.append(stage / recipe.structure_file)
         runtime = runtime or python_runtime()
+        win64_front = compile_win64_front(recipe.model_identifier)
         docs = tmp_dir / "documentation"
         docs.mkdir()
-        (docs / "index.html").write_text(documentation_html(recipe, runtime))
+        (docs / "index.html").write_text(documentation_html(recipe, runtime,
+                                                            win64_front is not None))
 
         raw = tmp_dir / "raw.fmu"
         try:
@@ -494,7 +566,8 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None,
             raise BuildError(f"pythonfmu could not build {recipe.model_identifier}: {exc}") \
                 from exc
         finished = tmp_dir / f"{recipe.model_identifier}.fmu"
-        _post_process(raw, finished, recipe, front, runtime, content_guid(recipe))
+        _post_process(raw, finished, recipe, front, runtime, content_guid(recipe),
+                      win64_front)
         problems = validate_fmu(str(finished))
         if problems:
             raise BuildError(f"fmpy validate found problems in {recipe.model_identifier}:\n"
@@ -506,14 +579,17 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None,
 
 
 def _post_process(raw: Path, finished: Path, recipe: FmuRecipe, front: Path,
-                  runtime: dict[str, str], guid: str) -> None:
+                  runtime: dict[str, str], guid: str, win64_front: bytes | None = None) -> None:
     ident = recipe.model_identifier
     linux_binary = f"binaries/linux64/{ident}.so"
+    win64_binary = f"binaries/win64/{ident}.dll"
     with zipfile.ZipFile(raw) as src, zipfile.ZipFile(finished, "w",
                                                        zipfile.ZIP_DEFLATED) as dst:
         names = src.namelist()
         if linux_binary not in names:
             raise BuildError(f"pythonfmu produced no {linux_binary}")
+        if win64_front is not None and win64_binary not in names:
+            raise BuildError(f"pythonfmu produced no {win64_binary}")
         for name in names:
             data = src.read(name)
             if name == "modelDescription.xml":
@@ -521,6 +597,10 @@ def _post_process(raw: Path, finished: Path, recipe: FmuRecipe, front: Path,
             if name == linux_binary:
                 dst.writestr(f"binaries/linux64/{ident}.pythonfmu.so", data)
                 dst.write(front, linux_binary)
+                continue
+            if name == win64_binary and win64_front is not None:
+                dst.writestr(f"binaries/win64/{ident}.pythonfmu.dll", data)
+                dst.writestr(win64_binary, win64_front)
                 continue
             if "__pycache__" in name or name in PYTHONFMU_BUILD_ONLY:
                 continue

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from . import kernel
@@ -10,8 +11,10 @@ _prepared: list[bool] = []
 
 
 def front_binary(resources: str | None, model_identifier: str) -> Path:
-    """The FMU's native binary (front and kernels) on Linux."""
+    """The FMU's native binary (front and kernels) for this platform."""
     base = Path(resources).parent if resources is not None else Path()
+    if sys.platform == "win32":
+        return base / "binaries" / "win64" / f"{model_identifier}.dll"
     return base / "binaries" / "linux64" / f"{model_identifier}.so"
 
 

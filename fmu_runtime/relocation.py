@@ -30,6 +30,8 @@ from pathlib import Path
 libdir = Path(sysconfig.get_config_var("LIBDIR") or "")
 names = [sysconfig.get_config_var(k) or "" for k in ("INSTSONAME", "LDLIBRARY")]
 lib = next((str(libdir / n) for n in names if ".so" in n and (libdir / n).exists()), "")
+if sys.platform == "win32":
+    lib = str(Path(sys.base_prefix) / "python{}{}.dll".format(*sys.version_info[:2]))
 print(json.dumps({"libpython": lib, "executable": sys.executable,
                   "version": sys.version.split()[0]}))
 """
