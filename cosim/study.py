@@ -498,6 +498,8 @@ class RowWriter:
 def _cell(value: Any) -> Any:
     if isinstance(value, float | np.floating):
         return repr(float(value))  # full precision, inf and nan included
+    if isinstance(value, str):
+        return _one_line(value)  # one line per row: a cut line is then a whole row
     return value
 
 

@@ -122,6 +122,29 @@ def test_row_metrics_equal_the_run_metrics(fmu_dir: Path) -> None:
     assert reference["settling_s"] == expected["open_loop_settling_time_s"]
 
 
+def test_a_line_cut_by_a_crash_is_dropped_and_appending_goes_on(tmp_path: Path) -> None:
+    from cosim.study import RowWriter, columns_for
+
+    columns = columns_for(["plate.E"])
+    writer = RowWriter(tmp_path / "runs.csv", columns)
+    writer.write({"key": "a", "controller": "dvf", "scenario": "impulse", "sample": 0,
+                  "plate.E": 2.1e11, "status": "ok", "error": "", "attenuation_db": -12.5,
+                  "settling_s": math.inf, "wall_s": 0.25})
+    writer.close()
+    with (tmp_path / "runs.csv").open("a") as fh:
+        fh.write("b,dvf,impulse,1,2.2e11,o")  # the client died in the middle of a row
+    writer = RowWriter(tmp_path / "runs.csv", columns)
+    writer.write({"key": "c", "controller": "ppf", "scenario": "sine", "sample": 0,
+                  "plate.E": 1.9e11, "status": "failed", "error": "CoSimulationError: x\ny"})
+    writer.close()
+    runs = load_runs(tmp_path)
+    assert runs["key"].tolist() == ["a", "c"]
+    assert runs.loc[0, "settling_s"] == math.inf and runs.loc[0, "plate.E"] == 2.1e11
+    assert runs.loc[1, "status"] == "failed" and math.isnan(runs.loc[1, "attenuation_db"])
+    assert runs.loc[1, "error"] == "CoSimulationError: x | y"  # one line per row
+    assert len((tmp_path / "runs.csv").read_text().splitlines()) == 3
+
+
 def test_the_disturbance_library() -> None:
     assert {"static-load", "slow-load", "sine", "noise", "impulse", "amplitude-0.5",
             "amplitude-1"} <= set(battery_scenarios())
