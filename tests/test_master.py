@@ -92,7 +92,10 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
 
 class ThirdPartyRateFeedback(Fmi2Slave):
-    """Sensor-rate feedback written without this project's code: v = -gain * d(v_sens)/dt."""
+    """Sensor-rate feedback written without this project's code: v = gain * d(v_sens)/dt.
+
+    A collocated pair's sensor voltage is -B^T q / C_p, so this is velocity feedback
+    u = B v = -gain B B^T q' / C_p: damping for gain > 0."""
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -113,7 +116,7 @@ class ThirdPartyRateFeedback(Fmi2Slave):
 
     def do_step(self, t, h):
         for k in range(2):
-            self.v_act[k] = -self.gain * (self.v_sens[k] - self.previous[k]) / h * 1e3
+            self.v_act[k] = self.gain * (self.v_sens[k] - self.previous[k]) / h * 1e3
             self.previous[k] = self.v_sens[k]
         return True
 '''
@@ -127,12 +130,13 @@ def test_a_third_party_controller_fmu_can_be_swapped_in(fmu_dir: Path, tmp_path:
     script.write_text(THIRD_PARTY)
     fmu = FmuBuilder.build_FMU(script, dest=tmp_path)
     code = cli(["run", "--controller", str(fmu), "--fmus", str(fmu_dir), "--out",
-                str(tmp_path / "out"), "--stop-time", "0.3", "--quiet"])
+                str(tmp_path / "out"), "--scenario", "impulse", "--stop-time", "0.3", "--quiet"])
     assert code == 0
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())["metrics"]
     third = metrics["third_party_rate_feedback"] if "third_party_rate_feedback" in metrics \
         else metrics[Path(fmu).stem]
     assert third["peak_voltage_V"] > 0
+    assert third["attenuation_dB"] < -6  # it damps the plate, as rate feedback should
 
 
 def test_a_failing_run_keeps_its_results(fmu_dir: Path) -> None:
