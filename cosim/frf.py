@@ -537,7 +537,11 @@ def pure_models(plate_fmu: str | Path, controller_fmu: str | Path | None,
         return plate, None
     try:
         return plate, controller_from_values(law, tables["ctrl"], modes, n_patches)
-    except (ValueError, KeyError) as exc:
+    except KeyError as exc:
+        raise ConfigurationError(f"{Path(controller_fmu).name} has no parameter {exc} of the "
+                                 f"current {law.name} law: it was built from another version; "
+                                 "rebuild it (cosim build)") from exc
+    except ValueError as exc:
         raise ConfigurationError(f"controller parameters: {exc}") from exc
 
 

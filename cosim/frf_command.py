@@ -231,8 +231,8 @@ def _report(loop, controller, args, out: Path) -> None:  # noqa: ANN001
             print(f"{'actuator':<10}{'gain margin [dB]':>18}{'at [Hz]':>10}"
                   f"{'phase margin [deg]':>20}{'at [Hz]':>10}")
             for m in margins:
-                print(f"{m.channel:<10}{m.gain_margin_db:>18.2f}{m.gain_margin_hz:>10.1f}"
-                      f"{m.phase_margin_deg:>20.1f}{m.phase_margin_hz:>10.1f}")
+                print(f"{m.channel:<10}{m.gain_margin_db:>18.2f}{m.gain_margin_hz:>10.4g}"
+                      f"{m.phase_margin_deg:>20.1f}{m.phase_margin_hz:>10.4g}")
             info["margins"] = [m.__dict__ for m in margins]
     out.mkdir(parents=True, exist_ok=True)
     (out / "analysis.json").write_text(json.dumps(_finite(info), indent=2))
