@@ -75,6 +75,11 @@ layer (kappa / Phi on s), M^ at its start value (the M^ update is quadratic in t
 the eta^ update as the basis's resonator bank (``ChebyshevBasis.harmonics``): the explicit
 Euler update makes eta^_k = -Q_eta h sum_{j<k} K((k - j) h) y_j, y the law's driver.
 
+DOB (sixth baseline, fixed gains): u = -G_v q^' - dob_share d_f with d_f the estimator's
+unknown-force state m a^ through a first-order low-pass of ``dob_bandwidth`` (exact for a
+held input), updated after the command like the adaptive weights: the honest competitor of the
+FAT laws' integral action on slow loads. No linear model is provided (``linear_law`` is None).
+
 Baselines: DVF u = -G_v q^' (G_v = 300 N s/m: the same damping as K_ds); PPF per mode,
 xi'' + 2 zeta_f w_i xi' + w_i^2 xi = w_i^2 q^, u_i = g k_i xi (k_i the nominal modal stiffness,
 w_i its frequency), stable for 0 < g < 1 (default g = 0.5, zeta_f = 0.3), the filter integrated
@@ -259,6 +264,22 @@ class DvfGains(CommonGains):
         super().validate()
         _positive("G_v", self.G_v, " N s/m (positive definite G_v I)")
         _damping_ratio("zeta_add", self.zeta_add)
+
+
+@dataclass(frozen=True)
+class DobGains(CommonGains):
+    G_v: float = gain(300.0, "N.s/m", "velocity feedback gain (G_v I)")
+    dob_bandwidth: float = gain(2 * math.pi * 20.0, "rad/s",
+                                "bandwidth of the low-pass on the estimated disturbance force")
+    dob_share: float = gain(1.0, "1", "share of the filtered disturbance estimate cancelled, "
+                                      "in [0, 1]")
+
+    def validate(self) -> None:
+        super().validate()
+        _positive("G_v", self.G_v, " N s/m (positive definite G_v I)")
+        _positive("dob_bandwidth", self.dob_bandwidth, " rad/s")
+        if not (math.isfinite(self.dob_share) and 0 <= self.dob_share <= 1):
+            raise ValueError(f"parameter 'dob_share' must be in [0, 1] (got {self.dob_share!r})")
 
 
 @dataclass(frozen=True)
@@ -747,6 +768,41 @@ class DvfController(ModalController):
     def linear_law(self, h: float) -> LinearLaw:
         n = self.n_modes
         return LinearLaw.static(np.hstack([np.zeros((n, n)), -np.diag(self.g_v)]))
+
+
+@register_law
+class DobController(ModalController):
+    """Fixed-gain disturbance observer: DVF plus the cancellation of the estimator's low-passed
+    unknown-force state."""
+
+    name = "dob"
+    model_identifier = "ControllerDOB"
+    title = "disturbance-observer control (DOB): DVF plus cancellation of the estimated load"
+    gains_type = DobGains
+
+    def reset_law(self) -> None:
+        self.d_filtered = np.zeros(self.n_modes)
+        self._d = np.zeros(self.n_modes)
+
+    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        g = self.gains
+        assert isinstance(g, DobGains)
+        # The estimator's force state a = d / m (m/s^2) of the corrected estimate at t.
+        self._d = self.m_nom * self.estimator.current[:, 2]
+        return -g.G_v * qd - g.dob_share * self.d_filtered
+
+    def adapt(self, t: float, h: float) -> None:
+        g = self.gains
+        assert isinstance(g, DobGains)
+        # First-order low-pass, exact for a held input.
+        self.d_filtered += (1.0 - math.exp(-g.dob_bandwidth * h)) * (self._d - self.d_filtered)
+
+    def law_state(self) -> dict[str, Any]:
+        return {"d_filtered": self.d_filtered.tolist(), "d": self._d.tolist()}
+
+    def load_law_state(self, state: dict[str, Any]) -> None:
+        self.d_filtered = np.array(state["d_filtered"], dtype=float)
+        self._d = np.array(state["d"], dtype=float)
 
 
 @register_law

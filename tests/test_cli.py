@@ -12,6 +12,7 @@ import pytest
 from fmpy.util import read_csv
 
 from cosim.cli import main as cli
+from fmu_controller.registry import model_identifiers
 
 
 def test_cli_run_writes_results_metrics_and_figures(fmu_dir: Path, tmp_path: Path,
@@ -53,7 +54,7 @@ def test_cli_compare_scenario_and_failures(fmu_dir: Path, tmp_path: Path,
 
 def test_cli_validate_and_help(fmu_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert cli(["validate", "--fmus", str(fmu_dir)]) == 0
-    assert capsys.readouterr().out.count(": ok") == 6
+    assert capsys.readouterr().out.count(": ok") == 1 + len(model_identifiers())
     for command in ("demo", "run", "compare", "export", "build", "validate"):
         result = subprocess.run([sys.executable, "-m", "cosim", command, "--help"],
                                 capture_output=True, text=True, timeout=60)
