@@ -103,7 +103,7 @@ def test_build_warns_when_the_default_layout_cannot_observe_the_modes(tmp_path: 
     assert any("cannot observe the modes" in m and "(1, 2)" in m for m in messages)
     assert sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".fmu") == sorted(
         ["Plate.fmu", "ControllerVVEC.fmu", "ControllerFBL.fmu", "ControllerBSC.fmu",
-         "ControllerDVF.fmu", "ControllerPPF.fmu"])
+         "ControllerDVF.fmu", "ControllerPPF.fmu", "ControllerDOB.fmu"])
     assert not [p for p in tmp_path.iterdir() if p.is_dir()], "no staging left behind"
 
 
