@@ -166,7 +166,7 @@ def test_cli_refuses_bad_channels_and_frequencies(fmu_dir: Path, tmp_path: Path,
 
 
 def test_a_third_party_controller_fmu_is_measured(plate_fmu: Path, tmp_path: Path) -> None:
-    """A user's FMU (a rate feedback v_k = -c (y_k - y_{k-1}), c = 1e3 gain / h < 0, no linear
+    """A user's FMU (a rate feedback v_k = c (y_k - y_{k-1}), c = 1e3 gain / h, no linear
     model known to the project): measured, and equal to the hand-written model of that law."""
     from pythonfmu.builder import FmuBuilder
     from test_master import THIRD_PARTY
@@ -174,12 +174,12 @@ def test_a_third_party_controller_fmu_is_measured(plate_fmu: Path, tmp_path: Pat
     script = tmp_path / "third_party_rate_feedback.py"
     script.write_text(THIRD_PARTY)
     fmu = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
-    settings = ["ctrl.gain=-2e-3"]
+    settings = ["ctrl.gain=3e-3"]  # not the FMU's default (2e-3)
     plate, controller = frf.pure_models(plate_fmu, fmu, settings)
     assert controller is None
-    c = 1e3 * -2e-3 / STEP
-    eye = np.eye(2)
-    model = frf.DiscreteController(np.zeros((2, 2)), eye, c * eye, -c * eye, exact=True)
+    c = 1e3 * 3e-3 / STEP
+    eye = np.eye(2)  # state z_k = y_{k-1}: v_k = c y_k - c z_k
+    model = frf.DiscreteController(np.zeros((2, 2)), eye, -c * eye, c * eye, exact=True)
     loop = frf.LinearLoop(plate, model, STEP)
     assert loop.stable, np.abs(loop.poles()).max()
     freqs = [60.0, 107.0, 400.0]

@@ -425,7 +425,9 @@ def test_score_a_controller_fmu_from_another_tool(fmu_dir: Path, tmp_path: Path,
     card = pd.read_csv(out / "scorecard.csv")
     label = fmu.stem
     scenarios = battery_scenarios()
-    expected = {(c, s) for c in [OPEN_LOOP, label, "vvec", "fbl", "bsc", "dvf", "ppf"]
+    from fmu_controller.registry import model_identifiers
+
+    expected = {(c, s) for c in [OPEN_LOOP, label, *model_identifiers()]  # every built-in law
                 for s in scenarios}
     assert set(zip(card["controller"], card["scenario"], strict=True)) == expected
     assert (card["runs"] == 2).all() and (card["failed"] == 0).all()
