@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from fmu_controller.laws import ModalController, adaptation_time
-from fmu_plate import PlateModel, PlateParams
+from fmu_plate import PlateParams
 
 from .frf import LinearLoop
 from .system import GAUSS_SEIDEL
@@ -28,11 +28,13 @@ TYPICAL_FIELD_LIMIT = 1e6
 
 def peak_voltage(plate: PlateParams, controller: ModalController, stop_time: float, step: float,
                  ordering: str = GAUSS_SEIDEL,
-                 f_ext: Callable[[float], float] | None = None) -> float:
+                 f_ext: Callable[[float], float] | None = None,
+                 loop: LinearLoop | None = None) -> float:
     """The peak |v_act| (V) of the linear closed loop under the plate's pulse, f_ext and its
-    initial state (an estimate: no saturation, no cubic stiffening)."""
-    loop = LinearLoop(plate, controller, step, ordering)
-    model = PlateModel(plate.with_(nonlinear=False))
+    initial state (an estimate: no saturation, no cubic stiffening); ``loop``: that closed
+    loop, if already built."""
+    loop = loop or LinearLoop(plate, controller, step, ordering)
+    model = loop.plant.model
     steps = max(1, round(stop_time / step))
     times = np.arange(steps) * step
     force = np.array([model.pulse(t) + (f_ext(t) if f_ext else 0.0) for t in times])
@@ -57,7 +59,7 @@ def pre_run_warnings(plate: PlateParams, controller: ModalController, stop_time:
         return out  # a peak voltage of an unstable loop means nothing
     e_max = controller.gains.E_max if controller.gains.E_max > 0 else TYPICAL_FIELD_LIMIT
     limit = e_max * controller.plate.patch_h
-    needed = peak_voltage(plate, controller, stop_time, step, ordering, f_ext)
+    needed = peak_voltage(plate, controller, stop_time, step, ordering, f_ext, loop)
     if needed > limit:
         source = "E_max" if controller.gains.E_max > 0 else "a typical PZT drive limit"
         out.append(f"peak voltage {needed:.0f} V exceeds the field limit {limit:.0f} V "

@@ -229,7 +229,7 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     """cosim export: SSP 1.0 package and OSP system structure of plate and controller."""
-    from .export import ORDERING_NOTE, export_osp, export_ssp
+    from .export import ORDERING_NOTE, SSV_RESOURCE, export_osp, export_ssp
 
     fmu_dir = Path(args.fmus)
     ensure_fmus(fmu_dir, args.quiet)
@@ -254,7 +254,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         return 2
     print(f"wrote {ssp} (SSP 1.0) and {osp} (OSP, with the FMUs beside it)")
     print(f"note: {ORDERING_NOTE}\nnote: fmpy.ssp ignores the SSD's parameter bindings; pass "
-          "parameter_set=fmpy.ssp.ssd.read_ssv(SSP, resource='resources/parameters.ssv')")
+          f"parameter_set=fmpy.ssp.ssd.read_ssv(SSP, resource={SSV_RESOURCE!r})")
     return 0
 
 

@@ -26,7 +26,7 @@ from xml.etree import ElementTree as ET
 
 from fmpy import read_model_description
 
-from .fmi import FmuError, FmuInstance
+from .fmi import FmuError, FmuInstance, access_type
 from .system import (
     CTRL,
     PLATE,
@@ -97,11 +97,6 @@ class _System:
         return sorted(set(out))
 
 
-def _ssv_kind(kind: str) -> str:
-    # An FMI Enumeration is accessed as an Integer; its number is what every tool here reads.
-    return "Integer" if kind == "Enumeration" else kind
-
-
 def _literal(kind: str, value: object) -> str:
     if kind == "Boolean":
         return "true" if value else "false"
@@ -135,7 +130,7 @@ def export_ssp(path: str | Path, plate_fmu: str | Path, controller_fmu: str | Pa
             params = ET.SubElement(pset, f"{{{SSV}}}Parameters")
             for var, (kind, value) in system.values[key].items():
                 p = ET.SubElement(params, f"{{{SSV}}}Parameter", {"name": var})
-                ET.SubElement(p, f"{{{SSV}}}{_ssv_kind(kind)}", {"value": _literal(kind, value)})
+                ET.SubElement(p, f"{{{SSV}}}{access_type(kind)}", {"value": _literal(kind, value)})
     connections = ET.SubElement(sys_el, f"{{{SSD}}}Connections")
     for src, src_var, dst, dst_var in system.connections:
         ET.SubElement(connections, f"{{{SSD}}}Connection", {
@@ -197,7 +192,7 @@ def _parameter_values_file(system: _System, name: str) -> bytes:
     for key, values in system.values.items():
         for var, (kind, value) in values.items():
             p = ET.SubElement(params, f"{{{SSV}}}Parameter", {"name": f"{key}.{var}"})
-            ET.SubElement(p, f"{{{SSV}}}{_ssv_kind(kind)}", {"value": _literal(kind, value)})
+            ET.SubElement(p, f"{{{SSV}}}{access_type(kind)}", {"value": _literal(kind, value)})
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
@@ -224,7 +219,7 @@ def export_osp(out_dir: str | Path, plate_fmu: str | Path, controller_fmu: str |
             initial = ET.SubElement(sim, f"{{{OSP}}}InitialValues")
             for var, (kind, value) in system.values[key].items():
                 iv = ET.SubElement(initial, f"{{{OSP}}}InitialValue", {"variable": var})
-                ET.SubElement(iv, f"{{{OSP}}}{_ssv_kind(kind)}",
+                ET.SubElement(iv, f"{{{OSP}}}{access_type(kind)}",
                               {"value": _literal(kind, value)})
     connections = ET.SubElement(root, f"{{{OSP}}}Connections")
     for src, src_var, dst, dst_var in system.connections:

@@ -90,6 +90,11 @@ def load(path: str | Path) -> tuple[Any, str]:
     return _extracted[key]
 
 
+def access_type(kind: str) -> str:
+    """The FMI type a variable is read and written as: an Enumeration is an Integer (2.2.7)."""
+    return "Integer" if kind == "Enumeration" else kind
+
+
 @dataclass
 class LogMessage:
     status: int
@@ -186,17 +191,15 @@ class FmuInstance:
             var = self.variables.get(name)
             if var is None:
                 raise KeyError(f"{self.name} has no variable '{name}'")
-            refs, vals = by_type.setdefault(var.type, ([], []))
+            refs, vals = by_type.setdefault(access_type(var.type), ([], []))
             refs.append(var.valueReference)
             vals.append(value)
         for kind, (refs, vals) in by_type.items():
             method = {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
-                      "Enumeration": self.slave.setInteger, "Boolean": self.slave.setBoolean,
-                      "String": self.slave.setString}[kind]
+                      "Boolean": self.slave.setBoolean, "String": self.slave.setString}[kind]
             if kind == "String":
                 vals = [str(v).encode() for v in vals]
-            self._call(f"fmi2Set{'Integer' if kind == 'Enumeration' else kind}", method, refs,
-                       vals)
+            self._call(f"fmi2Set{kind}", method, refs, vals)
 
     def get(self, *names: str) -> list[Any]:
         out: list[Any] = []
@@ -204,10 +207,9 @@ class FmuInstance:
             var = self.variables.get(name)
             if var is None:
                 raise KeyError(f"{self.name} has no variable '{name}'")
+            kind = access_type(var.type)
             method = {"Real": self.slave.getReal, "Integer": self.slave.getInteger,
-                      "Enumeration": self.slave.getInteger, "Boolean": self.slave.getBoolean,
-                      "String": self.slave.getString}[var.type]
-            kind = "Integer" if var.type == "Enumeration" else var.type
+                      "Boolean": self.slave.getBoolean, "String": self.slave.getString}[kind]
             out.append(self._call(f"fmi2Get{kind}", method, [var.valueReference])[0])
         return out
 

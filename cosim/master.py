@@ -107,9 +107,13 @@ class CoSimulation:
         if len(p_act) != len(p_sens):
             problems.append(f"{self.plate_path.name} has {len(p_act)} v_act inputs but "
                             f"{len(p_sens)} v_sens outputs")
-        connected_plate = set(p_act) if CTRL in self.instances else set()
+        connected_plate: set[str] = set()
         if CTRL in self.instances:
             ctrl = self.instances[CTRL]
+            # What the loop will wire (the one connection rule); anything else is unconnected.
+            links = connections(_causalities(plate), _causalities(ctrl))
+            connected_plate = {dst for src, _, _, dst in links if src == CTRL}
+            connected_ctrl = {dst for src, _, _, dst in links if src == PLATE}
             c_in, c_out = names(ctrl, "input"), names(ctrl, "output")
             c_sens, c_act = index_names(c_in, "v_sens"), index_names(c_out, "v_act")
             label = self.controller_path.name if self.controller_path else CTRL
@@ -136,7 +140,7 @@ class CoSimulation:
                                 f"{self.plate_path.name} for {plate_modes}: build both with the "
                                 "same --modes or --mode-list")
             for name in c_in:
-                if name not in c_sens and name not in self.leave:
+                if name not in connected_ctrl and name not in self.leave:
                     problems.append(f"input {CTRL}.{name} is not connected; connect it or "
                                     f"leave it at its start value explicitly (--leave {name})")
         for name in self.signals:

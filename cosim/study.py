@@ -914,7 +914,4 @@ def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,
     return card, result
 
 
-def progress_default(quiet: bool) -> bool | None:
-    """The CLI's progress setting: none when quiet, else only on a terminal."""
-    return False if quiet else None
 

@@ -143,10 +143,6 @@ def variable_kinds(model_variables: Sequence[Any]) -> dict[str, tuple[str, str, 
     return out
 
 
-def _items(entry: tuple) -> dict[str, int] | None:
-    return entry[2] if len(entry) > 2 else None
-
-
 # ---- parameter assignments ---------------------------------------------------------------------
 @dataclass
 class Assignment:
@@ -210,12 +206,12 @@ def convert(value: str | float | bool, kind: str, name: str,
 
 
 def resolve_assignments(assignments: Sequence[Assignment],
-                        variables: Mapping[str, Mapping[str, tuple[str, str]]],
+                        variables: Mapping[str, Mapping[str, tuple[str, str, Mapping[str, int]]]],
                         skip_foreign: bool = False) -> list[tuple[str, str, Any]]:
     """(FMU key, variable, typed value) for every assignment, by the master's rules.
 
-    ``variables`` maps each FMU key ('plate', 'ctrl') to {name: (type, causality)} or
-    {name: (type, causality, items)} (items: option names -> values). NAME goes
+    ``variables`` maps each FMU key ('plate', 'ctrl') to {name: (type, causality, items)}
+    (items: option names -> values, as ``variable_kinds`` gives them). NAME goes
     to every FMU with a parameter or input of that name, plate.NAME / ctrl.NAME to one; an
     unknown name or an FMU not in the run is an error unless ``skip_foreign``."""
     out = []
@@ -234,5 +230,5 @@ def resolve_assignments(assignments: Sequence[Assignment],
             raise ConfigurationError(f"unknown parameter {a.name!r}: {where} has no parameter "
                                      "or input of that name")
         out += [(key, a.name, convert(a.text, variables[key][a.name][0], f"{key}.{a.name}",
-                                      _items(variables[key][a.name]))) for key in hits]
+                                      variables[key][a.name][2])) for key in hits]
     return out

@@ -118,12 +118,11 @@ class NativeLaw:
         c: Any = self.controller
         bound = self.bound
         estimator = c.estimator
-        if h != estimator._dt:
-            estimator._discretize(h)
         if h != self._est_dt:
-            bound.set_array("est_gain", kernel.doubles(estimator._gain))
-            bound.set_array("est_phi", kernel.doubles(estimator._phi))
-            bound.set_array("est_gamma", kernel.doubles(estimator._gamma))
+            phi, gamma, gain = estimator.discrete_model(h)
+            bound.set_array("est_gain", kernel.doubles(gain))
+            bound.set_array("est_phi", kernel.doubles(phi))
+            bound.set_array("est_gamma", kernel.doubles(gamma))
             self._est_dt = h
         if self.name == "ppf" and h != self._law_dt:
             if h != c._dt:

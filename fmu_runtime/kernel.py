@@ -26,7 +26,7 @@ ENV_SELECT = "SMARTPLATE_KERNEL"
 ENV_LIBRARY = "SMARTPLATE_KERNEL_LIBRARY"
 """Path of a shared library that exports the kernel (the FMU's own binary)."""
 
-STATUS_OK, STATUS_NOT_FINITE, STATUS_BAD_STEP, STATUS_TOO_MANY_SUBSTEPS = 0, 1, 2, 3
+STATUS_OK, STATUS_TOO_MANY_SUBSTEPS = 0, 3  # sk_plate_step's results (step_kernel.h)
 LAW_IDS = {"vvec": 1, "fbl": 2, "bsc": 3, "dvf": 4, "ppf": 5}
 
 _double_p = ctypes.POINTER(ctypes.c_double)

@@ -44,6 +44,7 @@ from importlib import metadata
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from .relocation import RUNTIME_RECORD, record_text
 from .slave import VarSpec
 
 RUNTIME_DIR = Path(__file__).resolve().parent
@@ -448,9 +449,9 @@ guard_module_dict(globals())
 '''
 
 
-def build_tag(recipe: FmuRecipe) -> str:
+def build_tag(recipe: FmuRecipe, guid: str | None = None) -> str:
     """A name part unique to what the FMU contains (from its content GUID)."""
-    return content_guid(recipe).replace("-", "")[:16]
+    return (guid or content_guid(recipe)).replace("-", "")[:16]
 
 
 def _rewrite_imports(source: str, vendored: set[str],
@@ -498,12 +499,6 @@ def relative_imports(source: str, vendored: set[str], depth: int) -> str:
     return _rewrite_imports(source, vendored, lambda module: f"{dots}{module}")
 
 
-def prefix_imports(source: str, vendored: set[str], top: str) -> str:
-    """The FMU script's imports of vendored modules, taken from the top-level package."""
-    return _rewrite_imports(source, vendored,
-                            lambda module: f"{top}.{module}" if module else top)
-
-
 def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None,
               runtime: dict[str, str] | None = None) -> Path:
     """Build, post-process and validate one FMU; returns its path in ``out_dir``.
@@ -523,7 +518,8 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None,
         # Per-build names: the packages under a top-level package named after the content, the
         # script as a module of its own, so different builds (and the installed sources) run
         # side by side in one process, each with its own code.
-        tag = build_tag(recipe)
+        guid = content_guid(recipe)  # hashes every shipped file: once per FMU
+        tag = build_tag(recipe, guid)
         top = f"{VENDOR_PREFIX}{tag}"
         vendored = {package.stem for package in recipe.packages}
         if RUNTIME_DIR not in [package.resolve() for package in recipe.packages]:
@@ -566,7 +562,7 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None,
             raise BuildError(f"pythonfmu could not build {recipe.model_identifier}: {exc}") \
                 from exc
         finished = tmp_dir / f"{recipe.model_identifier}.fmu"
-        _post_process(raw, finished, recipe, front, runtime, content_guid(recipe),
+        _post_process(raw, finished, recipe, front, runtime, guid,
                       win64_front)
         problems = validate_fmu(str(finished))
         if problems:
@@ -605,8 +601,7 @@ def _post_process(raw: Path, finished: Path, recipe: FmuRecipe, front: Path,
             if "__pycache__" in name or name in PYTHONFMU_BUILD_ONLY:
                 continue
             dst.writestr(name, data)
-        dst.writestr("resources/python_runtime.txt",
-                     "".join(f"{k}\t{v}\n" for k, v in runtime.items()))
+        dst.writestr(RUNTIME_RECORD, record_text(runtime))
         if recipe.icon is not None:
             dst.writestr("model.png", recipe.icon)
         for source in [NATIVE_SOURCE, *KERNEL_SOURCES]:
