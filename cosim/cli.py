@@ -16,9 +16,9 @@ from fmu_controller.registry import model_identifiers
 from .build import ROOT, BuildError, add_build_arguments, build_all, modes_arg
 from .fmi import FmuFileError
 from .master import ConfigurationError, CoSimulation, CoSimulationError
-from .results import metrics_table, run_metrics, scenario_assignments, write_csv, write_run
+from .results import metrics_table, run_metrics, write_csv, write_run
 from .scenarios import SCENARIOS, Scenario
-from .system import GAUSS_SEIDEL, JACOBI
+from .system import GAUSS_SEIDEL, JACOBI, registered_law
 
 DEFAULT_FMUS = ROOT / "fmus"
 
@@ -86,31 +86,32 @@ def controller_path(name: str, fmu_dir: Path) -> Path:
 def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings: Sequence[str],
              stop_time: float, step: float, ordering: str, leave: Sequence[str],
              quiet: bool, label: str):  # noqa: ANN201 - Results
-    """One run of the scenario: the plate, optionally a controller."""
+    """One run of the scenario: the plate, optionally a controller; ``settings`` after the
+    scenario's own assignments (a built-in law's included), so the user's win."""
     if not quiet:
         print(f"running {label} ({scenario.name}, {stop_time:g} s, step {step:g} s, "
               f"{ordering})", file=sys.stderr)
+    law = registered_law(controller) if controller is not None else None
+    assignments = [*scenario.assignments(law), *settings]
     if controller is not None:
-        for line in run_warnings(plate, controller, scenario, settings, stop_time, step,
+        for line in run_warnings(plate, controller, scenario, assignments, stop_time, step,
                                  ordering):
             print(f"warning: {label}: {line}", file=sys.stderr)
-    sim = CoSimulation(plate, controller, [*scenario_assignments(scenario), *settings],
+    sim = CoSimulation(plate, controller, assignments,
                        f_ext=scenario.f_ext(), leave_unconnected=["f_ext", *leave],
                        skip_foreign_parameters=controller is None)
     return sim.run(stop_time, step, ordering, progress=False if quiet else None)
 
 
-def run_warnings(plate: Path, controller: Path, scenario: Scenario, settings: Sequence[str],
+def run_warnings(plate: Path, controller: Path, scenario: Scenario, assignments: Sequence[str],
                  stop_time: float, step: float, ordering: str) -> list[str]:
     """``cosim.advice`` warnings for a built-in law's FMU ([] for other FMUs or settings the
-    master will refuse with its own message)."""
+    master will refuse with its own message); ``assignments`` include the scenario's."""
     from .advice import pre_run_warnings
     from .frf import pure_models
 
     try:
-        params, pure = pure_models(plate, controller,
-                                   [*scenario_assignments(scenario), *settings],
-                                   quiet_plate=False)
+        params, pure = pure_models(plate, controller, assignments, quiet_plate=False)
         if pure is None:
             return []
         return pre_run_warnings(params, pure, stop_time, step, ordering, scenario.f_ext())
@@ -235,7 +236,6 @@ def cmd_export(args: argparse.Namespace) -> int:
     ensure_fmus(fmu_dir, args.quiet)
     scenario = SCENARIOS[args.scenario]
     stop_time = args.stop_time if args.stop_time is not None else scenario.stop_time
-    settings = [*scenario_assignments(scenario), *args.set]
     if scenario.f_ext() is not None:
         print(f"error: scenario {scenario.name!r} drives f_ext with a time function, which a "
               "system structure file cannot express; choose another scenario", file=sys.stderr)
@@ -244,6 +244,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         ctrl = controller_path(args.controller, fmu_dir)
         label = args.controller.lower() if args.controller.lower() in model_identifiers() \
             else ctrl.stem
+        settings = [*scenario.assignments(registered_law(ctrl)), *args.set]
         out = Path(args.out)
         ssp = export_ssp(out / f"SmartPlate_{label}.ssp", fmu_dir / "Plate.fmu", ctrl,
                          settings, args.step, stop_time)

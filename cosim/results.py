@@ -10,7 +10,7 @@ import math
 import os
 import platform
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -198,14 +198,3 @@ def plot_runs(out_dir: Path, runs: dict[str, Results], scenario: Scenario) -> li
             plt.close(fig)
         written.append(path)
     return written
-
-
-def scenario_assignments(scenario: Scenario) -> list[str]:
-    """The scenario's plate parameters as plate.NAME=VALUE assignments."""
-    out = []
-    for name, value in scenario.plate_changes.items():
-        if isinstance(value, Sequence) and not isinstance(value, str):
-            out += [f"plate.{name}[{k + 1}]={v!r}" for k, v in enumerate(value)]
-        else:
-            out.append(f"plate.{name}={value!r}")
-    return out

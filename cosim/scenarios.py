@@ -4,12 +4,20 @@ A scenario fixes the plate's parameters (load, initial state, nonlinearity), an 
 external force f_ext(t), the run length and the window in which vibration is measured. A
 periodic load knows its period (``period``, s): ``cosim compare`` sets the FAT laws' restarted
 window to it unless the user sets the window.
+
+Parameters reach the FMUs by the rule of ``cosim run --set`` (``cosim.system``):
+``plate_changes`` are the plate's alone (``plate.NAME``: the load, the initial state, a plant
+the controllers do not know); ``shared_changes`` go to every FMU that has the name (``NAME``:
+the plate and the controller's nominal model alike, e.g. a patch size, which is a configuration,
+not a model error); ``law_changes`` go to one built-in law's controller (``ctrl.NAME`` in that
+law's runs only). ``Scenario.assignments`` gives them as assignments, ``plate_params`` and
+``controller`` the same values for the pure models.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,9 +41,61 @@ class Scenario:
     noise_seed: int = 0
     harmonics: tuple[tuple[int, float], ...] = ()  # (k, N): F_k sin(2 pi k f0 t), f0 = 1/period
     period: float = 0.0  # s, of a periodic f_ext (0: not periodic)
+    shared_changes: dict[str, Any] = field(default_factory=dict)  # plate and every controller
+    law_changes: dict[str, dict[str, Any]] = field(default_factory=dict)  # law name -> gains
+
+    def __post_init__(self) -> None:
+        from fmu_controller.laws import gain_names
+        from fmu_controller.registry import CONTROLLERS
+
+        plate_fields = set(PlateParams.__dataclass_fields__)
+        gains = {name: set(gain_names(law.gains_type)) for name, law in CONTROLLERS.items()}
+        every_gain = set().union(*gains.values())
+        unknown = sorted(set(self.shared_changes) - plate_fields - every_gain)
+        if unknown:
+            raise ValueError(f"scenario {self.name!r}: shared_changes {unknown} are neither "
+                             "plate parameters nor gains of a built-in law")
+        for law, changes in self.law_changes.items():
+            if law not in gains:
+                raise ValueError(f"scenario {self.name!r}: law_changes for {law!r}, which is "
+                                 f"not one of {sorted(gains)}")
+            if set(changes) - gains[law]:
+                raise ValueError(f"scenario {self.name!r}: {law} has no gain(s) "
+                                 f"{sorted(set(changes) - gains[law])}")
+
+    def _plate_shared(self) -> dict[str, Any]:
+        return {k: v for k, v in self.shared_changes.items()
+                if k in PlateParams.__dataclass_fields__}
 
     def plate_params(self, base: PlateParams | None = None) -> PlateParams:
-        return (base or PlateParams()).with_(**self.plate_changes)
+        """The plate of this scenario: plate and shared changes on ``base`` (the paper's)."""
+        return (base or PlateParams()).with_(**self.plate_changes, **self._plate_shared())
+
+    def nominal_params(self, base: PlateParams | None = None) -> PlateParams:
+        """The controllers' nominal plate: only the shared changes on ``base``."""
+        return (base or PlateParams()).with_(**self._plate_shared())
+
+    def law_gains(self, law: str) -> dict[str, Any]:
+        """The gains this scenario gives the built-in law ``law`` (shared, then its own)."""
+        from fmu_controller.laws import gain_names
+        from fmu_controller.registry import law_named
+
+        names = set(gain_names(law_named(law).gains_type))
+        return ({k: v for k, v in self.shared_changes.items() if k in names}
+                | self.law_changes.get(law.lower(), {}))
+
+    def controller(self, law: str, **gains: Any) -> Any:  # noqa: ANN401 - a ModalController
+        """The pure controller ``law`` as this scenario configures it; ``gains`` override."""
+        from fmu_controller.laws import make_controller
+
+        return make_controller(law, self.nominal_params(), **(self.law_gains(law) | gains))
+
+    def assignments(self, law: str | None = None) -> list[str]:
+        """The scenario's parameters as assignments: ``plate.NAME=VALUE`` (plate changes),
+        ``NAME=VALUE`` (shared) and, for the built-in law ``law``, ``ctrl.NAME=VALUE``."""
+        law_changes = self.law_changes.get(law.lower(), {}) if law else {}
+        return (_assignments("plate.", self.plate_changes) + _assignments("", self.shared_changes)
+                + _assignments("ctrl.", law_changes))
 
     def f_ext(self) -> Callable[[float], float] | None:
         if self.noise_rms > 0.0:
@@ -48,6 +108,16 @@ class Scenario:
             return None
         amplitude, omega = self.sine_amplitude, 2 * math.pi * self.sine_frequency
         return lambda t: amplitude * math.sin(omega * t)
+
+
+def _assignments(prefix: str, changes: dict[str, Any]) -> list[str]:
+    out = []
+    for name, value in changes.items():
+        if isinstance(value, Sequence) and not isinstance(value, str):
+            out += [f"{prefix}{name}[{k + 1}]={v!r}" for k, v in enumerate(value)]
+        else:
+            out.append(f"{prefix}{name}={value!r}")
+    return out
 
 
 class HeldNoise:
@@ -91,6 +161,15 @@ def _amplitude(w_over_h: float, nonlinear: bool = True) -> Scenario:
                        "nonlinear": nonlinear})
 
 
+# The low-voltage configuration of the paper's plate: 100 mm square patches at the paper's
+# centres (a/4, b/2) and (3a/4, b/2), 50 mm from the edges and 100 mm apart. Each gives 15 times
+# the 25 mm patch's modal force per volt on mode (1,1), so the paper's gains need 80-90 V instead
+# of 1.2-1.3 kV. PPF and DOB hold the quasi-static load of the paper's pulse, which takes more
+# voltage than the ring-down: g = 0.3 (172 V instead of 322 V at g = 0.5) and dob_share = 0.8
+# (169 V instead of 211 V) keep them under 200 V too (benchmarks/low_voltage.py measures it).
+LOW_VOLTAGE_PATCH = 0.1  # m, patch_a = patch_b
+LOW_VOLTAGE_LAWS = {"ppf": {"g": 0.3}, "dob": {"dob_share": 0.8}}
+
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in [
     Scenario("paper", "10 N pulse for 1 s at the centre (Al-Shuka et al.); metrics on the "
              "ring-down after the release at 1 s", stop_time=2.0, window_start=1.0),
@@ -123,4 +202,9 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in [
     Scenario("impulse", "10 N for 1 ms at the centre (0.01 N s impulse), then free decay; "
              "metrics from the end of the impulse", stop_time=0.5, window_start=1e-3,
              plate_changes={"pulse_F": 10.0, "pulse_t0": 0.0, "pulse_T": 1e-3}),
+    Scenario("low-voltage", "the paper's load case with 100 mm square patches (plate and "
+             "controllers; PPF g = 0.3, DOB dob_share = 0.8): every built-in law under 200 V; "
+             "metrics on the ring-down after 1 s", stop_time=2.0, window_start=1.0,
+             shared_changes={"patch_a": LOW_VOLTAGE_PATCH, "patch_b": LOW_VOLTAGE_PATCH},
+             law_changes=LOW_VOLTAGE_LAWS),
 ]}

@@ -42,13 +42,21 @@ import numpy as np
 import pandas as pd
 
 from .metrics import attenuation_db, settling_time, window_mask
-from .results import Results, run_metrics, scenario_assignments
+from .results import Results, run_metrics
 from .scenarios import SCENARIOS, Scenario
-from .system import CTRL, GAUSS_SEIDEL, PLATE, Assignment, ConfigurationError, check_ordering
+from .system import (
+    CTRL,
+    GAUSS_SEIDEL,
+    PLATE,
+    Assignment,
+    ConfigurationError,
+    check_ordering,
+    registered_law,
+)
 
 __all__ = ["BATTERY_SCENARIOS", "BATTERY_VARIATIONS", "METRICS", "OPEN_LOOP", "RunSpec",
            "SweepResult", "SweepSpec", "Variation", "battery_scenarios", "connect",
-           "execute_run", "load_runs", "plan", "run_sweep", "score", "scorecard",
+           "execute_run", "load_runs", "plan", "run_sweep", "score", "score_spec", "scorecard",
            "study_metrics", "summarize", "unit_samples", "write_report"]
 
 OPEN_LOOP = "open-loop"
@@ -230,6 +238,7 @@ class _Fmu:
     digest: str | None = None
     data: bytes | None = None
     starts: dict[str, tuple[str, float | None]] = field(default_factory=dict)
+    law: str | None = None  # the built-in law it was built from (a scenario's law_changes)
 
 
 def _read_fmu(label: str, path: Path | None) -> _Fmu:
@@ -247,7 +256,8 @@ def _read_fmu(label: str, path: Path | None) -> _Fmu:
             except ValueError:
                 start = None
             starts[v.name] = (v.type, start)
-    return _Fmu(label, path, hashlib.sha256(data).hexdigest(), data, starts)
+    return _Fmu(label, path, hashlib.sha256(data).hexdigest(), data, starts,
+                registered_law(path))
 
 
 def _nominal(variation: Variation, fmus: dict[str, _Fmu],
@@ -311,13 +321,13 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
     for scenario_name in spec.scenarios:
         scenario = SCENARIOS[scenario_name]
         stop_time = spec.stop_time if spec.stop_time is not None else scenario.stop_time
-        base = [*(Assignment.parse(a) for a in scenario_assignments(scenario)), *fixed]
         scenario_def = dataclasses.asdict(scenario)
         for sample, u in enumerate(units):
             noise_seed = int(np.random.default_rng([spec.seed, sample]).integers(2**31))
             reference_key = None
             for ctrl in [_Fmu(OPEN_LOOP, None), *controllers]:
                 fmus = {PLATE: plate, CTRL: ctrl}
+                base = [*(Assignment.parse(a) for a in scenario.assignments(ctrl.law)), *fixed]
                 values: dict[str, float] = {}
                 varied: list[str] = []
                 for variation, coordinate in zip(variations, u, strict=True):
@@ -889,21 +899,35 @@ def scorecard(runs: pd.DataFrame) -> pd.DataFrame:
     return summarize(runs)
 
 
+def score_spec(controller: str, samples: int = BATTERY_SAMPLES, seed: int = BATTERY_SEED,
+               baselines: Sequence[str] | None = None, stop_time: float | None = None,
+               step: float = 1e-4, sensor_noise: float = 0.0, delay: int = 0,
+               fmu_dir: Path | str | None = None,
+               scenarios: Sequence[str] | None = None) -> SweepSpec:
+    """The study a scorecard runs: ``controller`` and the baselines (default: every built-in
+    law) on ``scenarios`` (default: the battery) x the battery's plant variations."""
+    from fmu_controller.registry import model_identifiers
+
+    names = [controller, *(baselines if baselines is not None else model_identifiers())]
+    return SweepSpec(controllers=list(dict.fromkeys(names)),
+                     scenarios=list(scenarios) if scenarios is not None else battery_scenarios(),
+                     vary=list(BATTERY_VARIATIONS), samples=samples, seed=seed,
+                     stop_time=stop_time, step=step, sensor_noise=sensor_noise, delay=delay,
+                     fmu_dir=fmu_dir)
+
+
 def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,
           seed: int = BATTERY_SEED, baselines: Sequence[str] | None = None,
           stop_time: float | None = None, step: float = 1e-4, sensor_noise: float = 0.0,
           delay: int = 0, fmu_dir: Path | str | None = None, client: Any = None,
           workers: int | None = None, scheduler: str | None = None,
-          progress: bool | None = None) -> tuple[pd.DataFrame, SweepResult]:
-    """The battery for ``controller`` (a law name or an FMU path) and the built-in baselines:
-    writes ``OUT/runs.csv``, ``OUT/scorecard.csv`` and ``OUT/report.html``."""
-    from fmu_controller.registry import model_identifiers
-
-    names = [controller, *(baselines if baselines is not None else model_identifiers())]
-    spec = SweepSpec(controllers=list(dict.fromkeys(names)), scenarios=battery_scenarios(),
-                     vary=list(BATTERY_VARIATIONS), samples=samples, seed=seed,
-                     stop_time=stop_time, step=step, sensor_noise=sensor_noise, delay=delay,
-                     fmu_dir=fmu_dir)
+          progress: bool | None = None,
+          scenarios: Sequence[str] | None = None) -> tuple[pd.DataFrame, SweepResult]:
+    """The battery (or ``scenarios``) for ``controller`` (a law name or an FMU path) and the
+    built-in baselines: writes ``OUT/runs.csv``, ``OUT/scorecard.csv`` and
+    ``OUT/report.html``."""
+    spec = score_spec(controller, samples, seed, baselines, stop_time, step, sensor_noise,
+                      delay, fmu_dir, scenarios)
     result = run_sweep(spec, out, client=client, workers=workers, scheduler=scheduler,
                        progress=progress, report=False)
     card = scorecard(result.runs)

@@ -88,6 +88,9 @@ def add_study_commands(sub: argparse._SubParsersAction,
                             "(default: each scenario's own)")
     score.add_argument("--step", type=float, default=1e-4,
                        help="communication step in s (default 1e-4)")
+    score.add_argument("--scenarios", default=None,
+                       help="comma-separated scenarios instead of the battery's, e.g. "
+                            "low-voltage (the battery's plant variations stay)")
     _cluster_options(score)
     common(score, "out/score")
     score.set_defaults(func=cmd_score)
@@ -128,7 +131,9 @@ def cmd_score(args: argparse.Namespace) -> int:
                              seed=args.seed, stop_time=args.stop_time, step=args.step,
                              sensor_noise=args.sensor_noise, delay=args.delay,
                              fmu_dir=Path(args.fmus), workers=args.workers,
-                             scheduler=args.scheduler, progress=_progress(args))
+                             scheduler=args.scheduler, progress=_progress(args),
+                             scenarios=None if args.scenarios is None else
+                             [s.strip() for s in args.scenarios.split(",") if s.strip()])
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

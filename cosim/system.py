@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from fmu_controller.closed_loop import GAUSS_SEIDEL, JACOBI
@@ -27,8 +28,8 @@ ORDERINGS = (GAUSS_SEIDEL, JACOBI)
 
 __all__ = ["CTRL", "GAUSS_SEIDEL", "JACOBI", "ORDERINGS", "PLATE", "Assignment",
            "ConfigurationError", "Structure", "check_ordering", "connections", "convert",
-           "declared_modes", "index_names", "resolve_assignments", "step_count", "structure_for",
-           "variable_kinds"]
+           "declared_modes", "index_names", "registered_law", "resolve_assignments", "step_count",
+           "structure_for", "variable_kinds"]
 
 
 class ConfigurationError(ValueError):
@@ -115,6 +116,21 @@ def declared_modes(variables: Mapping[str, Any]) -> list[tuple[int, int]]:
                       int(variables[f"mode_n[{i}]"].start)))
         i += 1
     return modes
+
+
+def registered_law(controller_fmu: str | Path) -> str | None:
+    """The short name of the built-in law a controller FMU was built from, by its model
+    identifier (None for any other FMU, or a file that is no readable FMU)."""
+    from fmpy import read_model_description
+
+    from fmu_controller.registry import CONTROLLERS
+
+    try:
+        identifier = read_model_description(str(controller_fmu)).coSimulation.modelIdentifier
+    except Exception:  # noqa: BLE001 - not a readable FMU: the master says why when it loads it
+        return None
+    return next((name for name, law in CONTROLLERS.items()
+                 if law.model_identifier == identifier), None)
 
 
 # ---- orderings and the step grid --------------------------------------------------------------

@@ -22,7 +22,7 @@ import pytest
 
 from cosim.cli import main as cli
 from cosim.master import CoSimulation
-from cosim.results import run_metrics, scenario_assignments
+from cosim.results import run_metrics
 from cosim.scenarios import SCENARIOS
 from cosim.study import (
     METRICS,
@@ -103,7 +103,7 @@ def test_the_plan_keys_runs_by_what_defines_them(fmu_dir: Path) -> None:
 
 def test_row_metrics_equal_the_run_metrics(fmu_dir: Path) -> None:
     scenario = SCENARIOS["impulse"]
-    settings = scenario_assignments(scenario)
+    settings = scenario.assignments()
 
     def run(ctrl: str | None):  # noqa: ANN202
         return CoSimulation(fmu_dir / "Plate.fmu", fmu_dir / ctrl if ctrl else None, settings,
