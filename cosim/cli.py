@@ -94,13 +94,31 @@ def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings:
     law = registered_law(controller) if controller is not None else None
     assignments = [*scenario.assignments(law), *settings]
     if controller is not None:
-        for line in run_warnings(plate, controller, scenario, assignments, stop_time, step,
-                                 ordering):
+        for line in [*unshared_warnings(controller, scenario),
+                     *run_warnings(plate, controller, scenario, assignments, stop_time, step,
+                                   ordering)]:
             print(f"warning: {label}: {line}", file=sys.stderr)
     sim = CoSimulation(plate, controller, assignments,
                        f_ext=scenario.f_ext(), leave_unconnected=["f_ext", *leave],
                        skip_foreign_parameters=controller is None)
     return sim.run(stop_time, step, ordering, progress=False if quiet else None)
+
+
+def unshared_warnings(controller: Path, scenario: Scenario) -> list[str]:
+    """A warning if the scenario's shared plate parameters do not all reach the controller."""
+    from fmpy import read_model_description
+
+    try:
+        names = {v.name for v in read_model_description(str(controller)).modelVariables
+                 if v.causality == "parameter"}
+    except Exception:  # noqa: BLE001 - not a readable FMU: the master says why when it loads it
+        return []
+    missing = scenario.unshared(names)
+    if not missing:
+        return []
+    return [f"scenario {scenario.name!r} sets {', '.join(missing)} on the plate, but "
+            f"{controller.name} has no parameter of that name: its model of the plate differs "
+            "from the plate"]
 
 
 def run_warnings(plate: Path, controller: Path, scenario: Scenario, assignments: Sequence[str],

@@ -17,7 +17,7 @@ law's runs only). ``Scenario.assignments`` gives them as assignments, ``plate_pa
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -89,6 +89,12 @@ class Scenario:
         from fmu_controller.laws import make_controller
 
         return make_controller(law, self.nominal_params(), **(self.law_gains(law) | gains))
+
+    def unshared(self, controller_parameters: Collection[str]) -> list[str]:
+        """The shared plate parameters a controller with these parameter names would not get
+        (its nominal model would then differ from the plate it runs on)."""
+        names = [text.split("=", 1)[0] for text in _assignments("", self._plate_shared())]
+        return [name for name in names if name not in controller_parameters]
 
     def assignments(self, law: str | None = None) -> list[str]:
         """The scenario's parameters as assignments: ``plate.NAME=VALUE`` (plate changes),

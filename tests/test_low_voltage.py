@@ -18,6 +18,7 @@ import pytest
 from fmpy.ssp.ssd import read_ssv
 
 from cosim.cli import main as cli
+from cosim.cli import unshared_warnings
 from cosim.master import CoSimulation
 from cosim.metrics import attenuation_db, rms, window_mask
 from cosim.scenarios import LOW_VOLTAGE_PATCH, SCENARIOS, Scenario
@@ -234,3 +235,19 @@ def test_sweeps_and_scorecards_apply_the_scenario_per_controller(fmu_dir: Path) 
     row = execute_run(ppf, blobs[ppf.plate_digest], blobs[ppf.controller_digest], None)
     assert row["status"] == "ok", row["error"]
     assert 20.0 < row["peak_v"] < LIMIT
+
+
+def test_a_shared_change_a_controller_lacks_is_reported(fmu_dir: Path) -> None:
+    assert LOW.unshared({"patch_a", "patch_b"}) == [] and LOW.unshared({"patch_b"}) == ["patch_a"]
+    assert unshared_warnings(fmu_dir / "ControllerDVF.fmu", LOW) == []
+    load = Scenario("shared-load", "", 1.0, 0.0, shared_changes={"patch_a": 0.05, "pulse_F": 5.0})
+    [warning] = unshared_warnings(fmu_dir / "ControllerDVF.fmu", load)
+    assert "sets pulse_F on the plate" in warning and "ControllerDVF.fmu" in warning
+
+
+def test_cosim_score_takes_the_scenarios(fmu_dir: Path, tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli(["score", "--controller", "dvf", "--scenarios", "low-voltage,bogus", "--fmus",
+                str(fmu_dir), "--out", str(tmp_path), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "'bogus'" in err and "low-voltage" in err
