@@ -69,7 +69,7 @@ class Scenario:
 
     def plate_params(self, base: PlateParams | None = None) -> PlateParams:
         """The plate of this scenario: plate and shared changes on ``base`` (the paper's)."""
-        return (base or PlateParams()).with_(**self.plate_changes, **self._plate_shared())
+        return (base or PlateParams()).with_(**(self.plate_changes | self._plate_shared()))
 
     def nominal_params(self, base: PlateParams | None = None) -> PlateParams:
         """The controllers' nominal plate: only the shared changes on ``base``."""
@@ -170,7 +170,7 @@ def _amplitude(w_over_h: float, nonlinear: bool = True) -> Scenario:
 # The low-voltage configuration of the paper's plate: 100 mm square patches at the paper's
 # centres (a/4, b/2) and (3a/4, b/2), 50 mm from the edges and 100 mm apart. Each gives 15 times
 # the 25 mm patch's modal force per volt on mode (1,1), so the paper's gains need 80-90 V instead
-# of 1.2-1.3 kV. PPF and DOB hold the quasi-static load of the paper's pulse, which takes more
+# of 1.2-1.35 kV. PPF and DOB hold the quasi-static load of the paper's pulse, which takes more
 # voltage than the ring-down: g = 0.3 (172 V instead of 322 V at g = 0.5) and dob_share = 0.8
 # (169 V instead of 211 V) keep them under 200 V too (benchmarks/low_voltage.py measures it).
 LOW_VOLTAGE_PATCH = 0.1  # m, patch_a = patch_b
