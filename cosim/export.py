@@ -13,7 +13,9 @@ them); fmpy.ssp ignores an SSD's bindings, so the package also carries them as a
 values. Every external master tested steps in Jacobi order (``ORDERING_NOTE``). The FMUs in an
 export declare their options as Integers (``options_as_integers``: libcosim ignores FMI 2.0
 Enumerations). The values are checked by the FMUs themselves (through their initialization)
-before anything is written.
+before anything is written. The SSD tells libcosim how many worker threads to step the FMUs in
+(``worker_threads``, default none: the FMUs step in the calling thread, see ``export_ssp``); an
+OSP file has no place for that, so libcosim uses its default pool there.
 """
 
 from __future__ import annotations
@@ -105,8 +107,19 @@ def _literal(kind: str, value: object) -> str:
 
 def export_ssp(path: str | Path, plate_fmu: str | Path, controller_fmu: str | Path,
                parameters: Sequence[str] = (), step: float = 1e-4, stop_time: float = 2.0,
-               name: str = "SmartPlate") -> Path:
-    """Write an SSP 1.0 package (.ssp) of the plate and controller."""
+               name: str = "SmartPlate", worker_threads: int | None = 0) -> Path:
+    """Write an SSP 1.0 package (.ssp) of the plate and controller.
+
+    ``worker_threads`` becomes libcosim's ``numWorkerThreads`` (None: libcosim's default, one
+    thread fewer than the cores). With worker threads libcosim hands every step of every FMU to
+    a thread and waits for it: several context switches per step, which cost more than the
+    step of these FMUs itself (a few microseconds) and vary with where the scheduler puts the
+    threads; in the calling thread (0) libcosim steps them faster and steadily."""
+    if worker_threads is not None and (isinstance(worker_threads, bool)
+                                       or not isinstance(worker_threads, int)
+                                       or worker_threads < 0):
+        raise ConfigurationError(f"worker_threads must be None or an integer >= 0, got "
+                                 f"{worker_threads!r}")
     system = _System(Path(plate_fmu), Path(controller_fmu), parameters)
     for prefix, uri in (("ssd", SSD), ("ssc", SSC), ("ssv", SSV), ("osp", OSP_SSP)):
         ET.register_namespace(prefix, uri)
@@ -142,8 +155,10 @@ def export_ssp(path: str | Path, plate_fmu: str | Path, controller_fmu: str | Pa
     annotation = ET.SubElement(annotations, f"{{{SSC}}}Annotation",
                                {"type": "com.opensimulationplatform"})
     algorithm = ET.SubElement(annotation, f"{{{OSP_SSP}}}Algorithm")
-    ET.SubElement(algorithm, f"{{{OSP_SSP}}}FixedStepAlgorithm",
-                  {"baseStepSize": repr(float(step))})
+    fixed_step = {"baseStepSize": repr(float(step))}
+    if worker_threads is not None:
+        fixed_step["numWorkerThreads"] = str(worker_threads)
+    ET.SubElement(algorithm, f"{{{OSP_SSP}}}FixedStepAlgorithm", fixed_step)
     ET.indent(root)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -114,6 +114,41 @@ def test_libcosim_runs_the_exported_system_like_the_jacobi_master(fmu_dir: Path,
     assert not np.allclose(got, master(fmu_dir, "gauss-seidel")[1:], rtol=1e-6)
 
 
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="counts threads in /proc")
+def test_libcosim_steps_the_exported_ssp_in_as_many_worker_threads_as_it_says(
+        fmu_dir: Path, tmp_path: Path) -> None:
+    """The SSD's numWorkerThreads reaches libcosim: by default (0) it steps the FMUs in the
+    calling thread and starts no thread; 1 starts one (libcosim's own default is one fewer
+    than the cores, and it never starts more)."""
+    pytest.importorskip("libcosimpy")
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    log_output_level(CosimLogLevel.WARNING)
+    counts = {0: 0, 1: 1} if (os.cpu_count() or 1) >= 2 else {0: 0}
+    for requested, started in counts.items():
+        kwargs = {} if requested == 0 else {"worker_threads": requested}
+        path = export_ssp(tmp_path / f"w{requested}.ssp", fmu_dir / "Plate.fmu",
+                          fmu_dir / "ControllerVVEC.fmu", step=STEP, stop_time=STOP, **kwargs)
+        with zipfile.ZipFile(path) as archive:
+            assert f'numWorkerThreads="{requested}"' in archive.read(
+                "SystemStructure.ssd").decode()
+        before = len(os.listdir("/proc/self/task"))
+        execution = CosimExecution.from_ssp_file(str(path))
+        assert execution.step(3)
+        assert len(os.listdir("/proc/self/task")) - before == started
+        del execution
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, True, "2"])
+def test_export_refuses_a_bad_worker_thread_count(fmu_dir: Path, tmp_path: Path,
+                                                  bad: object) -> None:
+    with pytest.raises(ConfigurationError, match="worker_threads must be None or an integer"):
+        export_ssp(tmp_path / "x.ssp", fmu_dir / "Plate.fmu", fmu_dir / "ControllerDVF.fmu",
+                   worker_threads=bad)  # type: ignore[arg-type]
+    assert not (tmp_path / "x.ssp").exists()
+
+
 def test_export_refuses_unknown_parameters(fmu_dir: Path, tmp_path: Path) -> None:
     with pytest.raises(ConfigurationError, match="unknown parameter 'bogus'"):
         export_ssp(tmp_path / "x.ssp", fmu_dir / "Plate.fmu", fmu_dir / "ControllerDVF.fmu",
