@@ -1,6 +1,7 @@
 """Co-simulation cost as multiples of the FMI floor measured in the same run.
 
     .venv/bin/python benchmarks/bench_cosim.py [--stop-time 0.5] [--repeat 3] [--markdown]
+                                               [--libcosim-only]
 
 The floor is the same fmpy master driving do-nothing **native C** FMUs with exactly the
 variables of Plate.fmu and ControllerVVEC.fmu (generated from their model descriptions,
@@ -10,10 +11,13 @@ of ``--repeat`` interleaved runs of the paper's scenario (1e-4 s step, Gauss-Sei
 * every built-in controller with the 2-mode plate, the monolithic reference (the same pure code
   stepped in-process, no FMI) and the Python do-nothing FMU pair (pythonfmu's own overhead);
 * the 20-mode plate alone (2 patches) against the native do-nothing FMU with its variables;
-* libcosim (libcosimpy) on the exported OSP system against the fmpy master with the Jacobi
-  ordering (what libcosim's fixed-step algorithm does) on the same FMUs; libcosim once with its
-  setup (loading and instantiating the FMUs), as the fmpy runs are timed, and once stepping
-  only.
+* libcosim (libcosimpy) on the exported systems against the fmpy master with the Jacobi
+  ordering (what libcosim's fixed-step algorithm does) on the same FMUs, and against its own
+  floor: libcosim driving the do-nothing FMUs, exported the same way. Two exports: the OSP
+  file (libcosim's default pool of worker threads, one fewer than the cores) and the SSP
+  package (``numWorkerThreads`` 0, the export's default: the FMUs step in the calling thread).
+  libcosim is timed with its setup (loading and instantiating the FMUs, as the fmpy runs are
+  timed) and stepping only. ``--libcosim-only`` runs just this part.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ sys.path[:0] = [str(ROOT), str(HERE)]
 from native_null import native_null_fmu  # noqa: E402
 
 from cosim.build import build_all, controller_recipe, plate_recipe  # noqa: E402
-from cosim.export import export_osp  # noqa: E402
+from cosim.export import export_osp, export_ssp  # noqa: E402
 from cosim.master import CoSimulation  # noqa: E402
 from cosim.reference import run_reference  # noqa: E402
 from cosim.system import structure_for  # noqa: E402
@@ -77,80 +81,174 @@ def main() -> None:
     parser.add_argument("--plate-modes", type=int, default=20,
                         help="modes of the plate-alone run")
     parser.add_argument("--markdown", action="store_true", help="print Markdown tables")
+    parser.add_argument("--libcosim-only", action="store_true",
+                        help="only libcosim against the fmpy master and its own floor")
     args = parser.parse_args()
     steps = int(round(args.stop_time / args.step))
     laws = model_identifiers()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         fmus, big = out / "fmus", out / "fmus_big"
-        build_all(fmus, log=lambda _m: None)
-        build_all(big, modes=args.plate_modes, n_patches=2, laws=[], log=lambda _m: None)
-        front = compile_front(out)
-        py_null_plate, py_null_ctrl = (build_fmu(r, out, front) for r in python_null_recipes())
-        plate = fmus / "Plate.fmu"
+        build_all(fmus, laws=["vvec"] if args.libcosim_only else None, log=lambda _m: None)
+        plate, ctrl = fmus / "Plate.fmu", fmus / "ControllerVVEC.fmu"
         null_plate = native_null_fmu(plate, out)
-        null_ctrl = native_null_fmu(fmus / "ControllerVVEC.fmu", out)
-        big_plate = big / "Plate.fmu"
-        (out / "big_null").mkdir()
-        null_big = native_null_fmu(big_plate, out / "big_null")
-        osp = export_osp(out / "osp", plate, fmus / "ControllerVVEC.fmu", step=args.step,
-                         stop_time=args.stop_time).parent
+        null_ctrl = native_null_fmu(ctrl, out)
 
         def cosim(p: Path, c: Path | None, ordering: str = "gauss-seidel") -> Callable[[], None]:
             return lambda: CoSimulation(p, c, leave_unconnected=["f_ext"]).run(
                 args.stop_time, args.step, ordering) and None
 
-        pair_runs: dict[str, Callable[[], None]] = {
-            "native floor (C do-nothing FMUs)": cosim(null_plate, null_ctrl)}
-        for name, identifier in laws.items():
-            pair_runs[f"co-simulation, {name} (Plate + {identifier})"] = cosim(
-                plate, fmus / f"{identifier}.fmu")
-        pair_runs["monolithic reference, vvec (no FMI)"] = lambda: run_reference(
-            "vvec", stop_time=args.stop_time, step=args.step) and None
-        pair_runs["Python do-nothing FMUs (pythonfmu)"] = cosim(py_null_plate, py_null_ctrl)
-        big_runs: dict[str, Callable[[], None]] = {
-            f"native floor ({args.plate_modes}-mode plate variables)": cosim(null_big, None),
-            f"plate alone, {args.plate_modes} modes": cosim(big_plate, None)}
-        engine_runs: dict[str, Callable[[], None]] = {
-            "fmpy master, Jacobi (Plate + ControllerVVEC)": cosim(
-                plate, fmus / "ControllerVVEC.fmu", "jacobi"),
-            "libcosim, exported OSP system, with its setup": lambda: libcosim_simulate(
-                osp, args.stop_time) and None}
-        pair = fastest(pair_runs, args.repeat)
-        alone = fastest(big_runs, args.repeat)
-        engines = fastest(engine_runs, args.repeat)
-        engines["libcosim, exported OSP system, stepping only"] = min(
-            libcosim_simulate(osp, args.stop_time) for _ in range(args.repeat))
+        engines = libcosim_comparison(out, (plate, ctrl), (null_plate, null_ctrl), cosim, args)
+        if not args.libcosim_only:
+            build_all(big, modes=args.plate_modes, n_patches=2, laws=[], log=lambda _m: None)
+            front = compile_front(out)
+            py_null_plate, py_null_ctrl = (build_fmu(r, out, front)
+                                           for r in python_null_recipes())
+            big_plate = big / "Plate.fmu"
+            (out / "big_null").mkdir()
+            null_big = native_null_fmu(big_plate, out / "big_null")
+            pair_runs: dict[str, Callable[[], None]] = {
+                "native floor (C do-nothing FMUs)": cosim(null_plate, null_ctrl)}
+            for name, identifier in laws.items():
+                pair_runs[f"co-simulation, {name} (Plate + {identifier})"] = cosim(
+                    plate, fmus / f"{identifier}.fmu")
+            pair_runs["monolithic reference, vvec (no FMI)"] = lambda: run_reference(
+                "vvec", stop_time=args.stop_time, step=args.step) and None
+            pair_runs["Python do-nothing FMUs (pythonfmu)"] = cosim(py_null_plate, py_null_ctrl)
+            big_runs: dict[str, Callable[[], None]] = {
+                f"native floor ({args.plate_modes}-mode plate variables)": cosim(null_big, None),
+                f"plate alone, {args.plate_modes} modes": cosim(big_plate, None)}
+            pair = fastest(pair_runs, args.repeat)
+            alone = fastest(big_runs, args.repeat)
+        samples = engines.measure(args.repeat)
 
     print(f"{args.stop_time:g} s simulated, step {args.step:g} s ({steps} steps), minimum of "
           f"{args.repeat} interleaved runs\n")
-    table("paper scenario, 2 modes, 2 patches", pair, steps, args.stop_time, args.markdown)
-    table(f"plate alone, {args.plate_modes} modes, 2 patches", alone, steps, args.stop_time,
-          args.markdown)
-    table("libcosim against the fmpy master", engines, steps, args.stop_time, args.markdown,
-          floor=pair[next(iter(pair))])
-    fmpy_jacobi, with_setup, stepping = engines.values()
-    print(f"libcosim / fmpy master: {with_setup / fmpy_jacobi:.2f} with libcosim's setup, "
-          f"{stepping / fmpy_jacobi:.2f} stepping only")
+    if not args.libcosim_only:
+        table("paper scenario, 2 modes, 2 patches", pair, steps, args.stop_time, args.markdown)
+        table(f"plate alone, {args.plate_modes} modes, 2 patches", alone, steps,
+              args.stop_time, args.markdown)
+    engines.report(samples, steps, args.stop_time, args.markdown)
 
 
-def libcosim_simulate(osp_dir: Path, stop_time: float) -> float:
-    """Run the OSP system in libcosim; returns the wall time of the stepping alone."""
+class LibcosimComparison:
+    """libcosim on the exported systems, the fmpy master (Jacobi) and their floors.
+
+    Every run is timed in each of ``repeat`` interleaved rounds; a libcosim run gives its time
+    with setup and stepping only. Each row is compared with its floor (the same master on the
+    do-nothing FMUs, exported the same way) and with the fmpy master on the same FMUs."""
+
+    FMPY_FLOOR = "fmpy master, Jacobi, do-nothing FMUs (fmpy floor)"
+    FMPY = "fmpy master, Jacobi (Plate + ControllerVVEC)"
+
+    def __init__(self, fmpy_runs: dict[str, Callable[[], None]],
+                 systems: dict[str, tuple[Path, Path]], stop_time: float) -> None:
+        self.fmpy_runs = fmpy_runs
+        self.systems = systems  # configuration -> (exported system, its do-nothing twin)
+        self.stop_time = stop_time
+
+    def measure(self, repeat: int) -> dict[str, list[float]]:
+        samples: dict[str, list[float]] = {}
+        for _ in range(repeat):
+            for name, run in self.fmpy_runs.items():
+                start = time.perf_counter()
+                run()
+                samples.setdefault(name, []).append(time.perf_counter() - start)
+            for config, (system, floor) in self.systems.items():
+                for label, path in ((f"libcosim floor ({config})", floor),
+                                    (f"libcosim ({config})", system)):
+                    with_setup, stepping = libcosim_simulate(path, self.stop_time)
+                    samples.setdefault(f"{label}, stepping only", []).append(stepping)
+                    samples.setdefault(f"{label}, with its setup", []).append(with_setup)
+        return samples
+
+    def report(self, samples: dict[str, list[float]], steps: int, stop_time: float,
+               markdown: bool) -> None:
+        best = {name: min(values) for name, values in samples.items()}
+        rows = []  # (name, wall, floor wall, fmpy master wall or None)
+        rows.append((self.FMPY_FLOOR, best[self.FMPY_FLOOR], best[self.FMPY_FLOOR], None))
+        rows.append((self.FMPY, best[self.FMPY], best[self.FMPY_FLOOR], best[self.FMPY]))
+        for config in self.systems:
+            for timing in ("stepping only", "with its setup"):
+                floor = best[f"libcosim floor ({config}), {timing}"]
+                rows.append((f"libcosim floor ({config}), {timing}", floor, floor,
+                             best[self.FMPY]))
+            for timing in ("stepping only", "with its setup"):
+                rows.append((f"libcosim ({config}), {timing}",
+                             best[f"libcosim ({config}), {timing}"],
+                             best[f"libcosim floor ({config}), {timing}"], best[self.FMPY]))
+        title = "libcosim against the fmpy master and against its own floor"
+        if markdown:
+            print(f"**{title}**\n")
+            print("| run | per step | real-time factor | floor per step | multiple of the floor "
+                  "| multiple of the fmpy master |")
+            print("|---|---:|---:|---:|---:|---:|")
+            for name, wall, floor, fmpy in rows:
+                versus = "" if fmpy is None else f"{wall / fmpy:.2f}"
+                print(f"| {name} | {1e6 * wall / steps:.1f} µs | {stop_time / wall:.2f} | "
+                      f"{1e6 * floor / steps:.1f} µs | {wall / floor:.1f} | {versus} |")
+            print()
+        else:
+            print(title)
+            print(f"{'run':<56}{'per step [us]':>14}{'RTF':>8}{'floor [us]':>12}"
+                  f"{'x floor':>9}{'x fmpy':>8}")
+            for name, wall, floor, fmpy in rows:
+                versus = "" if fmpy is None else f"{wall / fmpy:.2f}"
+                print(f"{name:<56}{1e6 * wall / steps:>14.1f}{stop_time / wall:>8.2f}"
+                      f"{1e6 * floor / steps:>12.1f}{wall / floor:>9.1f}{versus:>8}")
+            print()
+        print("per step, fastest and slowest round:")
+        for name, values in samples.items():
+            if name.startswith("libcosim") and name.endswith("stepping only"):
+                print(f"  {name}: {1e6 * min(values) / steps:.1f} to "
+                      f"{1e6 * max(values) / steps:.1f} µs")
+        print()
+
+
+def libcosim_comparison(out: Path, fmus: tuple[Path, Path], null_fmus: tuple[Path, Path],
+                        cosim: Callable[..., Callable[[], None]],
+                        args: argparse.Namespace) -> LibcosimComparison:
+    """Export the system and its do-nothing twin as OSP and as SSP, as ``cosim export`` does."""
+    systems: dict[str, tuple[Path, Path]] = {}
+    osp = {kind: export_osp(out / f"osp_{kind}", *pair, step=args.step,
+                            stop_time=args.stop_time).parent
+           for kind, pair in (("fmus", fmus), ("null", null_fmus))}
+    systems["OSP, worker threads"] = (osp["fmus"], osp["null"])
+    ssp = {kind: export_ssp(out / f"system_{kind}.ssp", *pair, step=args.step,
+                            stop_time=args.stop_time)
+           for kind, pair in (("fmus", fmus), ("null", null_fmus))}
+    systems["SSP, calling thread"] = (ssp["fmus"], ssp["null"])
+    return LibcosimComparison({LibcosimComparison.FMPY_FLOOR: cosim(*null_fmus, "jacobi"),
+                               LibcosimComparison.FMPY: cosim(*fmus, "jacobi")},
+                              systems, args.stop_time)
+
+
+def libcosim_simulate(system: Path, stop_time: float) -> tuple[float, float]:
+    """Run an exported system (OSP folder or SSP package) in libcosim.
+
+    Returns the wall time with the setup (loading and instantiating the FMUs) and of the
+    stepping alone."""
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 
     log_output_level(CosimLogLevel.ERROR)
-    execution = CosimExecution.from_osp_config_file(str(osp_dir))
     start = time.perf_counter()
+    if system.suffix == ".ssp":
+        execution = CosimExecution.from_ssp_file(str(system))
+    else:
+        execution = CosimExecution.from_osp_config_file(str(system))
+    stepping = time.perf_counter()
     if not execution.simulate_until(int(round(stop_time * 1e9))):
-        raise RuntimeError("libcosim could not run the exported system")
-    return time.perf_counter() - start
+        raise RuntimeError(f"libcosim could not run {system}")
+    end = time.perf_counter()
+    del execution  # frees the FMU instances (and libcosim's worker threads)
+    return end - start, end - stepping
 
 
-def table(title: str, runs: dict[str, float], steps: int, stop_time: float, markdown: bool,
-          floor: float | None = None) -> None:
-    """One table; the floor is the first run unless given."""
-    floor_wall = floor if floor is not None else next(iter(runs.values()))
+def table(title: str, runs: dict[str, float], steps: int, stop_time: float,
+          markdown: bool) -> None:
+    """One table; the floor is its first run."""
+    floor_wall = next(iter(runs.values()))
     floor_us = 1e6 * floor_wall / steps
     if markdown:
         print(f"**{title}**\n")
