@@ -128,7 +128,7 @@ def main() -> None:
         table("paper scenario, 2 modes, 2 patches", pair, steps, args.stop_time, args.markdown)
         table(f"plate alone, {args.plate_modes} modes, 2 patches", alone, steps,
               args.stop_time, args.markdown)
-    engines.report(samples, steps, args.stop_time, args.markdown)
+    engines.report(samples, steps, args.markdown)
 
 
 class LibcosimComparison:
@@ -162,8 +162,8 @@ class LibcosimComparison:
                     samples.setdefault(f"{label}, with its setup", []).append(with_setup)
         return samples
 
-    def report(self, samples: dict[str, list[float]], steps: int, stop_time: float,
-               markdown: bool) -> None:
+    def report(self, samples: dict[str, list[float]], steps: int, markdown: bool) -> None:
+        stop_time = self.stop_time
         best = {name: min(values) for name, values in samples.items()}
         rows = []  # (name, wall, floor wall, fmpy master wall or None)
         rows.append((self.FMPY_FLOOR, best[self.FMPY_FLOOR], best[self.FMPY_FLOOR], None))

@@ -14,7 +14,7 @@ values. Every external master tested steps in Jacobi order (``ORDERING_NOTE``). 
 export declare their options as Integers (``options_as_integers``: libcosim ignores FMI 2.0
 Enumerations). The values are checked by the FMUs themselves (through their initialization)
 before anything is written. The SSD tells libcosim how many worker threads to step the FMUs in
-(``worker_threads``, default none: the FMUs step in the calling thread, see ``export_ssp``); an
+(``worker_threads``, default 0: the FMUs step in the calling thread, see ``export_ssp``); an
 OSP file has no place for that, so libcosim uses its default pool there.
 """
 
