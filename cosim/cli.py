@@ -92,7 +92,7 @@ def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings:
         print(f"running {label} ({scenario.name}, {stop_time:g} s, step {step:g} s, "
               f"{ordering})", file=sys.stderr)
     law = registered_law(controller) if controller is not None else None
-    assignments = [*scenario.assignments(law), *settings]
+    assignments = [*scenario.assignments(law, settings), *settings]
     if controller is not None:
         for line in [*unshared_warnings(controller, scenario),
                      *run_warnings(plate, controller, scenario, assignments, stop_time, step,
@@ -137,9 +137,6 @@ def run_warnings(plate: Path, controller: Path, scenario: Scenario, assignments:
         return []       # with its own one-line message
 
 
-WINDOW_SETTINGS = ("period", "fat_window", "fat_mapping")
-
-
 def _law_prefix(setting: str, labels: Sequence[str]) -> str | None:
     """'vvec' for 'vvec.Q_eta=3e4' when vvec is one of the runs' labels."""
     head = setting.split("=", 1)[0]
@@ -147,11 +144,9 @@ def _law_prefix(setting: str, labels: Sequence[str]) -> str | None:
     return prefix if prefix in labels else None
 
 
-def law_settings(settings: Sequence[str], label: str, labels: Sequence[str],
-                 scenario: Scenario) -> list[str]:
-    """The settings of one controller's run: the shared ones, its own ``LABEL.NAME=VALUE``
-    (as ``ctrl.NAME=VALUE``), and for a FAT law on a periodic scenario the restarted window of
-    the scenario's period unless the user set the window."""
+def law_settings(settings: Sequence[str], label: str, labels: Sequence[str]) -> list[str]:
+    """The settings of one controller's run: the shared ones and its own ``LABEL.NAME=VALUE``
+    (as ``ctrl.NAME=VALUE``)."""
     out = []
     for s in settings:
         prefix = _law_prefix(s, labels)
@@ -159,14 +154,6 @@ def law_settings(settings: Sequence[str], label: str, labels: Sequence[str],
             out.append(s)
         elif prefix == label:
             out.append("ctrl." + s[len(prefix) + 1:])
-    from fmu_controller.laws import FatGains
-    from fmu_controller.registry import CONTROLLERS
-
-    law = CONTROLLERS.get(label)
-    names = {s.split("=", 1)[0].split(".")[-1] for s in out}
-    if scenario.period > 0 and law is not None and issubclass(law.gains_type, FatGains) \
-            and not names & set(WINDOW_SETTINGS):
-        out.insert(0, f"ctrl.period={scenario.period!r}")
     return out
 
 
@@ -188,7 +175,7 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
                                      args.ordering, args.leave, args.quiet, "open loop")
         for name, label in zip(controllers, labels, strict=True):
             path = controller_path(name, fmu_dir)
-            settings = law_settings(args.set, label, labels, scenario)
+            settings = law_settings(args.set, label, labels)
             runs[label] = simulate(plate, path, scenario, settings, stop_time, args.step,
                                    args.ordering, args.leave, args.quiet, label)
     except ConfigurationError as exc:
@@ -262,7 +249,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         ctrl = controller_path(args.controller, fmu_dir)
         label = args.controller.lower() if args.controller.lower() in model_identifiers() \
             else ctrl.stem
-        settings = [*scenario.assignments(registered_law(ctrl)), *args.set]
+        settings = [*scenario.assignments(registered_law(ctrl), args.set), *args.set]
         out = Path(args.out)
         ssp = export_ssp(out / f"SmartPlate_{label}.ssp", fmu_dir / "Plate.fmu", ctrl,
                          settings, args.step, stop_time)

@@ -2,8 +2,9 @@
 
 A scenario fixes the plate's parameters (load, initial state, nonlinearity), an optional
 external force f_ext(t), the run length and the window in which vibration is measured. A
-periodic load knows its period (``period``, s): ``cosim compare`` sets the FAT laws' restarted
-window to it unless the user sets the window.
+periodic load knows its period (``period``, s): every run of a FAT law on it (``cosim run``,
+``compare``, ``export``, sweeps and scorecards) gets the restarted window of that period unless
+the user or the scenario sets the window.
 
 Parameters reach the FMUs by the rule of ``cosim run --set`` (``cosim.system``):
 ``plate_changes`` are the plate's alone (``plate.NAME``: the load, the initial state, a plant
@@ -96,12 +97,19 @@ class Scenario:
         names = [text.split("=", 1)[0] for text in _assignments("", self._plate_shared())]
         return [name for name in names if name not in controller_parameters]
 
-    def assignments(self, law: str | None = None) -> list[str]:
+    def assignments(self, law: str | None = None, settings: Sequence[str] = ()) -> list[str]:
         """The scenario's parameters as assignments: ``plate.NAME=VALUE`` (plate changes),
-        ``NAME=VALUE`` (shared) and, for the built-in law ``law``, ``ctrl.NAME=VALUE``."""
+        ``NAME=VALUE`` (shared) and, for the built-in law ``law``, ``ctrl.NAME=VALUE``; for a
+        FAT law on a periodic scenario also ``ctrl.period=<the period>`` (the restarted window)
+        unless the law's changes or the user's ``settings`` set the window."""
         law_changes = self.law_changes.get(law.lower(), {}) if law else {}
-        return (_assignments("plate.", self.plate_changes) + _assignments("", self.shared_changes)
-                + _assignments("ctrl.", law_changes))
+        out = (_assignments("plate.", self.plate_changes) + _assignments("", self.shared_changes)
+               + _assignments("ctrl.", law_changes))
+        named = {text.split("=", 1)[0].split(".")[-1] for text in settings} | set(law_changes)
+        if self.period > 0 and law is not None and _is_fat(law) \
+                and not named & set(WINDOW_SETTINGS):
+            out.append(f"ctrl.period={self.period!r}")
+        return out
 
     def f_ext(self) -> Callable[[float], float] | None:
         if self.noise_rms > 0.0:
@@ -114,6 +122,19 @@ class Scenario:
             return None
         amplitude, omega = self.sine_amplitude, 2 * math.pi * self.sine_frequency
         return lambda t: amplitude * math.sin(omega * t)
+
+
+# The settings that choose the FAT laws' basis window; a periodic scenario sets ``period``
+# only when none of them is set.
+WINDOW_SETTINGS = ("period", "fat_window", "fat_mapping")
+
+
+def _is_fat(law: str) -> bool:
+    from fmu_controller.laws import FatGains
+    from fmu_controller.registry import CONTROLLERS
+
+    cls = CONTROLLERS.get(law.lower())
+    return cls is not None and issubclass(cls.gains_type, FatGains)
 
 
 def _assignments(prefix: str, changes: dict[str, Any]) -> list[str]:

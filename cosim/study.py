@@ -327,7 +327,8 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
             reference_key = None
             for ctrl in [_Fmu(OPEN_LOOP, None), *controllers]:
                 fmus = {PLATE: plate, CTRL: ctrl}
-                base = [*(Assignment.parse(a) for a in scenario.assignments(ctrl.law)), *fixed]
+                base = [*(Assignment.parse(a) for a in scenario.assignments(ctrl.law, spec.fixed)),
+                        *fixed]
                 values: dict[str, float] = {}
                 varied: list[str] = []
                 for variation, coordinate in zip(variations, u, strict=True):

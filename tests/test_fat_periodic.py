@@ -30,16 +30,39 @@ def test_periodic_scenario_has_harmonics_1_3_5_with_the_third_at_resonance() -> 
     assert SCENARIOS["sine"].period == pytest.approx(1 / SCENARIOS["sine"].sine_frequency)
 
 
-def test_compare_sets_the_fat_window_from_the_period_unless_the_user_does() -> None:
+def test_periodic_scenarios_set_the_fat_window_unless_the_user_does() -> None:
     periodic, paper = SCENARIOS["periodic"], SCENARIOS["paper"]
+    window = f"ctrl.period={periodic.period!r}"
+    assert periodic.assignments("vvec", ["K_ds=100"])[-1] == window
+    assert window in periodic.assignments("bsc")
+    for user in (["ctrl.fat_window=0.5"], ["ctrl.period=0.1"], ["fat_mapping=0"]):
+        assert not any(a.startswith("ctrl.period=" + repr(periodic.period))
+                       for a in periodic.assignments("vvec", user))
+    assert not any("period" in a for a in periodic.assignments("dvf"))
+    assert not any("period" in a for a in periodic.assignments(None))
+    assert not any("period" in a for a in paper.assignments("vvec"))
+
+
+def test_compare_routes_a_law_prefixed_setting_to_that_law_only() -> None:
     labels = ["vvec", "dvf"]
-    assert law_settings(["K_ds=100"], "vvec", labels, periodic) == [
-        f"ctrl.period={periodic.period!r}", "K_ds=100"]
-    assert law_settings(["vvec.fat_window=0.5"], "vvec", labels, periodic) == [
-        "ctrl.fat_window=0.5"]
-    assert law_settings(["vvec.Q_eta=3e4"], "dvf", labels, periodic) == []
-    assert law_settings([], "dvf", labels, periodic) == []
-    assert law_settings([], "vvec", labels, paper) == []
+    assert law_settings(["K_ds=100"], "vvec", labels) == ["K_ds=100"]
+    assert law_settings(["vvec.fat_window=0.5"], "vvec", labels) == ["ctrl.fat_window=0.5"]
+    assert law_settings(["vvec.Q_eta=3e4"], "dvf", labels) == []
+
+
+def test_a_sweep_gives_the_fat_laws_the_periodic_window() -> None:
+    from cosim.study import SweepSpec, plan
+
+    spec = SweepSpec(controllers=("vvec", "dvf"), scenarios=("periodic",), samples=1,
+                     fixed=("Q_eta=100",))
+    runs, _ = plan(spec)
+    by_label = {run.controller: run.assignments for run in runs}
+    window = f"ctrl.period={SCENARIOS['periodic'].period!r}"
+    assert window in by_label["vvec"]
+    assert not any("period" in a for a in by_label["dvf"])
+    user = SweepSpec(controllers=("vvec",), scenarios=("periodic",), samples=1,
+                     fixed=("ctrl.fat_window=0.5",))
+    assert not any(a.startswith("ctrl.period") for a in plan(user)[0][-1].assignments)
 
 
 @pytest.mark.slow  # five 1 s closed loops
