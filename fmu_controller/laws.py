@@ -8,8 +8,9 @@ Every controller sees only the sensor voltages. Per communication step of length
    v = B^+ u_d (paper, end of Section 4), clipped to +-v_max when v_max > 0 (and to the field
    limit E_max patch_h when E_max > 0; the lower wins), and when slew_rate > 0 kept within
    slew_rate h of the previous step's voltage (the first step is not limited);
-4. the adaptive weights are integrated over the step (explicit Euler, frozen while an actuator
-   saturates or is slew-limited: anti-windup), and the estimator is propagated with the modal
+4. the adaptive weights are integrated over the step (explicit Euler; while an actuator
+   saturates or is slew-limited they are frozen, or with ``saturation_adaptation = augmented``
+   keep learning on the augmented error, below), and the estimator is propagated with the modal
    force B v actually applied.
 
 Regulation to q_d = 0: e = q^, s = e' + Lambda e, r = -Lambda e, r' = -Lambda e'.
@@ -42,6 +43,25 @@ Robust term: kappa = 0.5 N with boundary layer Phi = 0.01 m/s (sat instead of sg
 Drift protection of the weights (``drift``): 1 = projection (default): each W^_eta column is
 kept in the ball |w| <= w_max (N), each M^ weight vector in |w| <= m_max (kg); 2 = sigma
 modification, W' -= sigma_leak Q (W - W(0)) (eta^ leaks to 0, M^ to its start); 0 = none.
+
+Adaptation under actuator limits (``saturation_adaptation``, FAT laws). 0 = freeze (default):
+no update on a step where a limit acted (anti-windup; the weights learn only from unclipped
+steps). 1 = augmented error (after Karason and Annaswamy, "Adaptive control in the presence of
+input constraints", IEEE TAC 39(11), 1994): with the shortfall du = B (v - v_desired), the modal
+force the limits took away, the driver y = D [e; e'] (VVEC: s) obeys M y' = (terms of the
+weight errors) + du, so the weights would also integrate a force that was never applied
+(windup). Filter du through the loop it passes: chi = [chi_e; chi_e'] per mode with
+    m chi_e'' + c chi_e' + k chi_e = F_fb chi + du
+(the law's linear loop around the nominal plate, F_fb = ``linear_parts`` feedback: for VVEC
+F_fb chi = -(K_ds + kappa/Phi)(chi_e' + Lambda chi_e)), integrated exactly for du held over the
+step, and adapt on y_aug = y - D chi (VVEC: s_aug = s - chi_s, chi_s = chi_e' + Lambda chi_e):
+the driver the unclipped command would have produced. If eta^ cancelled the plate's stiffness
+and damping too, this would reduce to Karason-Annaswamy's chi_s' = -(K_ds/m) chi_s + du/m; but
+eta^ is a function of time, so the deviation a shortfall causes meets the plate's own k and c,
+and the filter keeps them (the reduced filter, tried, winds the weights up where the demand
+stays above the limit). Drift protection acts on the augmented update as on the plain one; chi
+is the output of a stable linear filter of a bounded shortfall. Without a limit acting du = 0,
+chi stays 0 and the law is freeze's exactly. Steps where the limit acts still update.
 
 Gains in physical terms (alternatives to the raw gains, which stay; 0 = use the raw gain):
 
@@ -103,6 +123,7 @@ from .native_laws import native_law
 from .registry import law_named, register_law
 
 DRIFT_NONE, DRIFT_PROJECTION, DRIFT_SIGMA = 0, 1, 2
+SATURATION_FREEZE, SATURATION_AUGMENTED = 0, 1
 
 
 def sat(x: np.ndarray) -> np.ndarray:
@@ -182,6 +203,11 @@ class FatGains(CommonGains):
                       (("none", "no drift protection"),
                        ("projection", "weights kept in balls of radius w_max, m_max"),
                        ("sigma", "sigma modification: leakage sigma_leak toward the start")))
+    saturation_adaptation: int = gain(
+        SATURATION_FREEZE, None, "adaptation while the actuator clips: 0 freeze, 1 augmented "
+                                 "error (Karason-Annaswamy)",
+        (("freeze", "no learning on a clipped or slew-limited step (anti-windup)"),
+         ("augmented", "keep learning on the error minus the filtered force shortfall")))
     w_max: float = gain(1e3, "N", "projection bound of each eta weight vector")
     m_max: float = gain(1e2, "kg", "projection bound of each inertia weight vector")
     sigma_leak: float = gain(0.01, None, "sigma-modification leakage (drift = 2)")
@@ -205,6 +231,9 @@ class FatGains(CommonGains):
         if self.drift not in (DRIFT_NONE, DRIFT_PROJECTION, DRIFT_SIGMA):
             raise ValueError(f"parameter 'drift' must be 0 (none), 1 (projection) or 2 (sigma "
                              f"modification) (got {self.drift!r})")
+        if self.saturation_adaptation not in (SATURATION_FREEZE, SATURATION_AUGMENTED):
+            raise ValueError(f"parameter 'saturation_adaptation' must be 0 (freeze) or 1 "
+                             f"(augmented) (got {self.saturation_adaptation!r})")
         ChebyshevBasis(self.fat_n, self.fat_window, self.fat_mapping)
 
 
@@ -486,6 +515,7 @@ class ModalController:
     def reset(self) -> None:
         self.estimator.reset()
         self.last = StepRecord()
+        self.force_shortfall: np.ndarray | None = None
         self.reset_law()
 
     def step(self, t: float, h: float, v_sens: np.ndarray) -> np.ndarray:
@@ -494,7 +524,8 @@ class ModalController:
             return self.kernel.step(t, h, v_sens)
         q, qd = self.estimator.correct(v_sens, h)
         u_desired = self.command(t, q, qd)
-        v = self.force_to_voltage @ u_desired
+        v_desired = self.force_to_voltage @ u_desired
+        v = v_desired
         saturated = False
         v_max = self.v_limit
         if v_max > 0:
@@ -508,6 +539,8 @@ class ModalController:
             v = limited
         u_applied = self.actuator @ v
         self.saturated = saturated
+        # The modal force the limits took away, B (v - v_desired): 0 unless a limit acted.
+        self.force_shortfall = self.actuator @ (v - v_desired) if saturated else None
         self.adapt(t, h)
         self.estimator.predict(u_applied)
         last = self.last
@@ -558,6 +591,8 @@ class FatController(ModalController):
     def derive_gains(self) -> None:
         g = self.gains
         assert isinstance(g, FatGains)
+        self._driver_matrix = self.linear_parts()[0]  # driver = D [e; e']
+        self._filter_step = -1.0
         if g.adapt_time > 0:
             if g.adapt_time < 5 * self.basis.period:
                 raise ValueError(
@@ -586,6 +621,9 @@ class FatController(ModalController):
         self._phi = self.basis(0.0)
         self._diag = np.arange(n) * (n + 1)  # flat indices of M^'s diagonal
         self._has_floor = bool(np.any(self.m_floor > 0))
+        # The augmented error's filter state [chi_q; chi_q'] (2 x N), zero until a limit acts.
+        self.chi = np.zeros((2, n))
+        self._chi_active = False
 
     def estimates(self, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(M^, eta^) at basis values phi; the diagonal of M^ kept >= the floor."""
@@ -595,12 +633,55 @@ class FatController(ModalController):
         n = self.n_modes
         return m_flat.reshape(n, n), phi @ self.w_eta
 
+    def shortfall_dynamics(self) -> np.ndarray:
+        """(N, 2, 2): per mode, the state matrix on [e; e'] of the law's linear loop around the
+        nominal plate, m e'' + c e' + k e = feedback [e; e'] + du (the path of a force
+        shortfall du / m to the adaptation's driver)."""
+        n = self.n_modes
+        feedback = self.linear_parts()[1]
+        m, nominal = self.m_nom, self.nominal
+        stiffness = nominal.stiffness - np.diag(feedback[:, :n])
+        damping = nominal.damping - np.diag(feedback[:, n:])
+        a = np.zeros((n, 2, 2))
+        a[:, 0, 1] = 1.0
+        a[:, 1, 0], a[:, 1, 1] = -stiffness / m, -damping / m
+        return a
+
+    def _shortfall_filter(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Phi (N, 2, 2), Gamma (N, 2)): chi_{k+1} = Phi chi_k + Gamma du_k / m, exact for a
+        shortfall held over the step."""
+        if h != self._filter_step:
+            a = self.shortfall_dynamics()
+            n = self.n_modes
+            self._filter = (np.empty((n, 2, 2)), np.empty((n, 2)))
+            for i in range(n):
+                aug = np.zeros((3, 3))
+                aug[:2, :2] = a[i]
+                aug[1, 2] = 1.0
+                e = expm(aug * h)
+                self._filter[0][i], self._filter[1][i] = e[:2, :2], e[:2, 2]
+            self._filter_step = h
+        return self._filter
+
     def adapt(self, t: float, h: float) -> None:
-        if self.saturated:
-            return  # anti-windup: no learning from a force that was not applied
         g = self.gains
         assert isinstance(g, FatGains)
+        augmented = g.saturation_adaptation == SATURATION_AUGMENTED
+        if self.saturated and not augmented:
+            return  # anti-windup: no learning from a force that was not applied
         phi, s, r = self._phi, self._driver, self._regressor
+        if augmented:
+            shortfall = self.force_shortfall
+            if self._chi_active:
+                # The error the commanded (unclipped) force would have left: s - D chi.
+                s = s - self._driver_matrix @ self.chi.ravel()
+            if shortfall is not None or self._chi_active:
+                self._chi_active = True
+                transition, gamma = self._shortfall_filter(h)
+                chi = np.einsum("nij,jn->in", transition, self.chi)
+                if shortfall is not None:
+                    chi += gamma.T * (shortfall / self.m_nom)
+                self.chi = chi
         step_eta = (self.adaptation_sign * h) * phi
         step_m = (self.adaptation_sign * h * self.q_m) * phi
         if g.drift == DRIFT_SIGMA:
@@ -622,7 +703,8 @@ class FatController(ModalController):
     def law_state(self) -> dict[str, Any]:
         return {"w_eta": self.w_eta.tolist(), "w_m": self.w_m.tolist(),
                 "driver": self._driver.tolist(), "regressor": self._regressor.tolist(),
-                "phi": self._phi.tolist()}
+                "phi": self._phi.tolist(), "chi": self.chi.tolist(),
+                "chi_active": self._chi_active}
 
     def load_law_state(self, state: dict[str, Any]) -> None:
         self.w_eta = np.array(state["w_eta"], dtype=float)
@@ -630,6 +712,8 @@ class FatController(ModalController):
         self._driver = np.array(state["driver"], dtype=float)
         self._regressor = np.array(state["regressor"], dtype=float)
         self._phi = np.array(state["phi"], dtype=float)
+        self.chi = np.array(state["chi"], dtype=float).reshape(2, self.n_modes)
+        self._chi_active = bool(state["chi_active"])
 
     def weight_norm(self) -> float:
         return float(np.sqrt(np.sum(self.w_eta**2) + np.sum(self.w_m**2)))

@@ -44,6 +44,7 @@ def native_law(controller: ModalController) -> NativeLaw | None:
 # Settings the kernel does not model: gains in physical terms (per-mode gains, another basis)
 # and the actuator's field limit and slew rate. A law that uses one runs its numpy step.
 _NOT_IN_KERNEL = ("zeta_add", "adapt_time", "period", "E_max", "slew_rate")
+_NOT_IN_KERNEL += ("saturation_adaptation",)  # the augmented error's filter is numpy-only
 
 
 def _physical_gains(controller: ModalController) -> bool:
