@@ -1,12 +1,15 @@
 """Where FAT earns its keep: the `periodic` and `sine` scenarios, FAT-VVEC as a repetitive
 controller (restarted window = the load's period) against DVF, DVF at raised gains, and
-FAT-VVEC's own PD part (Q_eta = Q_M = 0); and the robust term's share in the paper's scenario.
-Pure closed loop (identical to the co-simulation).
+FAT-VVEC's own PD part (Q_eta = Q_M = 0); the equal-effort comparison (FAT-VVEC held at DVF's
+peak voltage by v_max); freeze against the augmented error under actuator limits; and the
+robust term's share in the paper's scenario. Pure closed loop (identical to the co-simulation).
 
     .venv/bin/python benchmarks/fat_periodic.py
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -16,50 +19,102 @@ from fmu_controller import make_controller, run_closed_loop
 from fmu_plate import PlateModel
 
 STEP = 1e-4
-# FAT-VVEC tuned as a repetitive controller: a steeper sliding surface (the adaptation's driver
+# FAT-VVEC tuned as a repetitive controller: a steep sliding surface (the adaptation's driver
 # s = q' + Lambda q then follows the position at the low harmonics), 30 basis terms (the fifth
-# harmonic needs them), Q_eta = 3e4; the window is the scenario's period.
-REPETITIVE = {"Lambda": 300.0, "Q_eta": 3e4, "fat_n": 30}
+# harmonic needs them), Q_eta = 3e4; the window is the scenario's period. Lambda = 200 is the
+# best of Lambda in {150, 200, 250, 300, 500} x Q_eta in {1e4, 2e4, 3e4, 5e4, 1e5} on `periodic`
+# (with fat_n = 45 no better).
+REPETITIVE = {"Lambda": 200.0, "Q_eta": 3e4, "fat_n": 30}
 RUNS = [("dvf", {}), ("dvf G_v=3e3", {"G_v": 3e3}), ("dvf G_v=1.5e4", {"G_v": 1.5e4}),
-        ("vvec PD part", {"Lambda": 300.0, "Q_eta": 0.0, "Q_M": 0.0}),
+        ("vvec PD part", {"Lambda": 200.0, "Q_eta": 0.0, "Q_M": 0.0}),
         ("vvec repetitive", REPETITIVE)]
+# DVF's gain raised toward its stability limit (G_v = 1.7e4 diverges on `periodic`).
+DVF_GAINS = (1e4, 1.5e4, 1.6e4, 1.7e4)
+# Limits under which freeze and the augmented error are compared (same gains, same limit).
+LIMITS = [("periodic", {"v_max": 350.0}), ("periodic", {"v_max": 100.0}),
+          ("periodic", {"slew_rate": 2e5}), ("sine", {"v_max": 300.0}),
+          ("sine", {"v_max": 200.0})]
+
+
+class Scenario:
+    """A scenario's plate, load and open-loop reference RMS over its metric window."""
+
+    def __init__(self, name: str) -> None:
+        self.spec = SCENARIOS[name]
+        self.params = self.spec.plate_params()
+        self.force = self.spec.f_ext()
+        open_loop = run_closed_loop(PlateModel(self.params), None, self.spec.stop_time, STEP,
+                                    self.force)
+        self.mask = window_mask(open_loop.t, self.spec.window_start)
+        self.reference = rms(open_loop.q[self.mask])
+
+    def run(self, law: str, **gains: Any) -> tuple[float, float]:
+        """(attenuation dB in the window, peak V over the run); the FAT laws' window is the
+        period."""
+        if law == "vvec" and gains.get("Q_eta", 1.0) > 0:
+            gains = {"period": self.spec.period, **gains}
+        controller = make_controller(law, self.params, **gains)
+        result = run_closed_loop(PlateModel(self.params), controller, self.spec.stop_time,
+                                 STEP, self.force)
+        return (attenuation_db(rms(result.q[self.mask]), self.reference),
+                float(np.abs(result.v_act).max()))
 
 
 def table(name: str) -> list[tuple[str, float, float]]:
     """(run, attenuation dB, peak V) in the scenario's window."""
-    scenario = SCENARIOS[name]
-    params = scenario.plate_params()
-    force = scenario.f_ext()
-    open_loop = run_closed_loop(PlateModel(params), None, scenario.stop_time, STEP, force)
-    mask = window_mask(open_loop.t, scenario.window_start)
-    reference = rms(open_loop.q[mask])
+    scenario = Scenario(name)
+    return [(label, *scenario.run(label.split()[0], **gains)) for label, gains in RUNS]
+
+
+def dvf_limit(scenario: Scenario) -> list[tuple[float, float | None, float | None]]:
+    """(G_v, dB, peak V) of DVF at raised gains; None where the loop diverges."""
+    rows: list[tuple[float, float | None, float | None]] = []
+    for g_v in DVF_GAINS:
+        try:
+            rows.append((g_v, *scenario.run("dvf", G_v=g_v)))
+        except FloatingPointError:  # the plate's step refuses a diverging state
+            rows.append((g_v, None, None))
+    return rows
+
+
+def equal_effort() -> tuple[list[tuple[float, float | None, float | None]],
+                            list[tuple[str, float, float]], float]:
+    """`periodic`: DVF's gain raised to its stability limit, and FAT-VVEC unclipped and held
+    by v_max at DVF's peak voltage at its highest stable gain (freeze and augmented); the lead
+    (dB) of the better FAT run at equal peak voltage."""
+    scenario = Scenario("periodic")
+    dvf = dvf_limit(scenario)
+    g_v, dvf_db, dvf_volts = [row for row in dvf if row[1] is not None][-1]
+    assert dvf_db is not None and dvf_volts is not None
+    fat = [("unclipped", *scenario.run("vvec", **REPETITIVE))]
+    for mode, label in ((0, "freeze"), (1, "augmented")):
+        fat.append((f"v_max = {dvf_volts:.0f} V, {label}",
+                    *scenario.run("vvec", v_max=dvf_volts, saturation_adaptation=mode,
+                                  **REPETITIVE)))
+    lead = dvf_db - min(db for _, db, _ in fat[1:])
+    return dvf, fat, lead
+
+
+def saturation_table() -> list[tuple[str, str, float, float]]:
+    """(scenario, limit, freeze dB, augmented dB) of the repetitive FAT-VVEC."""
     rows = []
-    for label, gains in RUNS:
-        law = label.split()[0]
-        settings = dict(gains)
-        if label == "vvec repetitive":
-            settings["period"] = scenario.period
-        result = run_closed_loop(PlateModel(params), make_controller(law, params, **settings),
-                                 scenario.stop_time, STEP, force)
-        rows.append((label, attenuation_db(rms(result.q[mask]), reference),
-                     float(np.abs(result.v_act).max())))
+    cache: dict[str, Scenario] = {}
+    for name, limit in LIMITS:
+        scenario = cache.setdefault(name, Scenario(name))
+        frozen, _ = scenario.run("vvec", **limit, **REPETITIVE)
+        augmented, _ = scenario.run("vvec", saturation_adaptation=1, **limit, **REPETITIVE)
+        text = ", ".join(f"{key} = {value:g}" for key, value in limit.items())
+        rows.append((name, text, frozen, augmented))
     return rows
 
 
 def robust_share() -> list[tuple[str, float]]:
     """The paper's scenario: VVEC, VVEC without its robust term (kappa = 0), DVF (dB)."""
-    scenario = SCENARIOS["paper"]
-    params = scenario.plate_params()
-    open_loop = run_closed_loop(PlateModel(params), None, scenario.stop_time, STEP)
-    mask = window_mask(open_loop.t, scenario.window_start)
-    reference = rms(open_loop.q[mask])
-    rows = []
-    for label, law, gains in [("vvec", "vvec", {}), ("vvec kappa=0", "vvec", {"kappa": 0.0}),
-                              ("dvf", "dvf", {})]:
-        result = run_closed_loop(PlateModel(params), make_controller(law, params, **gains),
-                                 scenario.stop_time, STEP)
-        rows.append((label, attenuation_db(rms(result.q[mask]), reference)))
-    return rows
+    scenario = Scenario("paper")
+    return [(label, scenario.run(law, **gains)[0])
+            for label, law, gains in [("vvec", "vvec", {}),
+                                      ("vvec kappa=0", "vvec", {"kappa": 0.0}),
+                                      ("dvf", "dvf", {})]]
 
 
 def long_run(seconds: int = 5) -> list[tuple[int, float, float]]:
@@ -86,6 +141,20 @@ def main() -> None:
         print("| run | attenuation [dB] | peak V |\n|---|---:|---:|")
         for label, db, volts in table(name):
             print(f"| {label} | {db:.1f} | {volts:.0f} |")
+    dvf, fat, lead = equal_effort()
+    print("\nequal effort on periodic: DVF's gain raised")
+    print("| G_v [N s/m] | attenuation [dB] | peak V |\n|---:|---:|---:|")
+    for g_v, db, volts in dvf:
+        print(f"| {g_v:g} | diverges | - |" if db is None or volts is None
+              else f"| {g_v:g} | {db:.1f} | {volts:.0f} |")
+    print("| FAT-VVEC repetitive | attenuation [dB] | peak V |\n|---|---:|---:|")
+    for label, db, volts in fat:
+        print(f"| {label} | {db:.1f} | {volts:.0f} |")
+    print(f"lead of FAT-VVEC at DVF's peak voltage: {lead:.1f} dB")
+    print("\nrepetitive FAT-VVEC under actuator limits, freeze vs augmented error:")
+    print("| scenario | limit | freeze [dB] | augmented [dB] |\n|---|---|---:|---:|")
+    for name, limit, frozen, augmented in saturation_table():
+        print(f"| {name} | {limit} | {frozen:.1f} | {augmented:.1f} |")
     print("\nrepetitive FAT-VVEC, periodic, per second of a 5 s run:")
     for k, value, volts in long_run():
         print(f"  {k}-{k + 1} s: RMS q {value:.3g} m, peak {volts:.0f} V")

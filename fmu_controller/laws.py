@@ -48,9 +48,10 @@ Adaptation under actuator limits (``saturation_adaptation``, FAT laws). 0 = free
 no update on a step where a limit acted (anti-windup; the weights learn only from unclipped
 steps). 1 = augmented error (after Karason and Annaswamy, "Adaptive control in the presence of
 input constraints", IEEE TAC 39(11), 1994): with the shortfall du = B (v - v_desired), the modal
-force the limits took away, the driver y = D [e; e'] (VVEC: s) obeys M y' = (terms of the
-weight errors) + du, so the weights would also integrate a force that was never applied
-(windup). Filter du through the loop it passes: chi = [chi_e; chi_e'] per mode with
+force the limits took away, enters the error dynamics like the weight errors do (VVEC:
+M s' = -K_ds s + (weight-error terms) + du), so learning on the driver y = D [e; e'] (VVEC: s)
+of a clipped step integrates a force that was never applied (windup). Filter du through the
+loop it passes: chi = [chi_e; chi_e'] per mode with
     m chi_e'' + c chi_e' + k chi_e = F_fb chi + du
 (the law's linear loop around the nominal plate, F_fb = ``linear_parts`` feedback: for VVEC
 F_fb chi = -(K_ds + kappa/Phi)(chi_e' + Lambda chi_e)), integrated exactly for du held over the
@@ -58,10 +59,12 @@ step, and adapt on y_aug = y - D chi (VVEC: s_aug = s - chi_s, chi_s = chi_e' + 
 the driver the unclipped command would have produced. If eta^ cancelled the plate's stiffness
 and damping too, this would reduce to Karason-Annaswamy's chi_s' = -(K_ds/m) chi_s + du/m; but
 eta^ is a function of time, so the deviation a shortfall causes meets the plate's own k and c,
-and the filter keeps them (the reduced filter, tried, winds the weights up where the demand
-stays above the limit). Drift protection acts on the augmented update as on the plain one; chi
-is the output of a stable linear filter of a bounded shortfall. Without a limit acting du = 0,
-chi stays 0 and the law is freeze's exactly. Steps where the limit acts still update.
+and the filter keeps them (the reduced filter, tried, wound the weights up within 1 s where
+the demand stays above the limit). chi is a stable linear filter of a bounded shortfall; drift
+protection acts on the augmented update as on the plain one, and it is needed: where the
+demand stays infeasible (most steps clipped) the weights still grow slowly, so set the
+projection bound w_max to the size of the load (a few times the unclipped loop's weights).
+Without a limit acting du = 0, chi stays 0 and the law is freeze's exactly.
 
 Gains in physical terms (alternatives to the raw gains, which stay; 0 = use the raw gain):
 

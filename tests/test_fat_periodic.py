@@ -12,7 +12,7 @@ from fmu_controller import make_controller, run_closed_loop
 from fmu_plate import PlateModel
 
 STEP = 1e-4
-REPETITIVE = {"Lambda": 300.0, "Q_eta": 3e4, "fat_n": 30}
+REPETITIVE = {"Lambda": 200.0, "Q_eta": 3e4, "fat_n": 30}
 
 
 def test_periodic_scenario_has_harmonics_1_3_5_with_the_third_at_resonance() -> None:
@@ -42,27 +42,34 @@ def test_compare_sets_the_fat_window_from_the_period_unless_the_user_does() -> N
     assert law_settings([], "vvec", labels, paper) == []
 
 
-@pytest.mark.slow  # five 1 s closed loops
-def test_repetitive_fat_vvec_beats_dvf_and_its_pd_part_by_15_db() -> None:
+@pytest.mark.slow  # eight 1 s closed loops
+def test_repetitive_fat_vvec_leads_by_15_db_and_by_10_at_dvfs_peak_voltage() -> None:
     scenario = SCENARIOS["periodic"]
     params, force = scenario.plate_params(), scenario.f_ext()
 
     def run(law: str, **gains: float) -> tuple[float, float]:
         result = run_closed_loop(PlateModel(params), make_controller(law, params, **gains),
                                  scenario.stop_time, STEP, force)
-        return rms(result.q[mask]), float(np.abs(result.v_act).max())
+        return attenuation_db(rms(result.q[mask]), reference), float(np.abs(result.v_act).max())
 
     open_loop = run_closed_loop(PlateModel(params), None, scenario.stop_time, STEP, force)
     mask = window_mask(open_loop.t, scenario.window_start)
     reference = rms(open_loop.q[mask])
     fat, fat_volts = run("vvec", period=scenario.period, **REPETITIVE)
     dvf, _ = run("dvf")
-    pd, _ = run("vvec", Lambda=300.0, Q_eta=0.0, Q_M=0.0)
-    strong_dvf, strong_volts = run("dvf", G_v=1.5e4)
-    fat_db = attenuation_db(fat, reference)
-    assert fat_db - attenuation_db(dvf, reference) < -15.0
-    assert fat_db - attenuation_db(pd, reference) < -15.0
-    # DVF at 50 times its gain (close to its stability limit near G_v = 3e4) spends less
-    # voltage than FAT-VVEC and is still clearly worse.
+    pd, _ = run("vvec", Lambda=200.0, Q_eta=0.0, Q_M=0.0)
+    assert fat - dvf < -15.0
+    assert fat - pd < -15.0
+    # DVF at its highest stable gain tried (it diverges at 1.7e4) spends less than the
+    # unclipped FAT-VVEC: its peak voltage levels off near 466 V.
+    strong_dvf, strong_volts = run("dvf", G_v=1.6e4)
+    with pytest.raises(FloatingPointError):
+        run("dvf", G_v=1.7e4)
     assert strong_volts < fat_volts
-    assert fat_db - attenuation_db(strong_dvf, reference) < -8.0
+    # Equal effort: FAT-VVEC held at DVF's peak voltage by v_max, with either adaptation under
+    # the limit (12.3 and 11.7 dB measured).
+    for mode in (0, 1):
+        held, held_volts = run("vvec", period=scenario.period, v_max=strong_volts,
+                               saturation_adaptation=mode, **REPETITIVE)
+        assert held_volts <= strong_volts
+        assert held - strong_dvf < -10.0, (mode, held, strong_dvf)
