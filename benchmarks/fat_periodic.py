@@ -21,9 +21,9 @@ from fmu_plate import PlateModel
 STEP = 1e-4
 # FAT-VVEC tuned as a repetitive controller: a steep sliding surface (the adaptation's driver
 # s = q' + Lambda q then follows the position at the low harmonics), 30 basis terms (the fifth
-# harmonic needs them), Q_eta = 3e4; the window is the scenario's period. Lambda = 200 is the
-# best of Lambda in {150, 200, 250, 300, 500} x Q_eta in {1e4, 2e4, 3e4, 5e4, 1e5} on `periodic`
-# (with fat_n = 45 no better).
+# harmonic needs them), Q_eta = 3e4; the window is the scenario's period. Lambda = 200 came
+# from a coarse grid on `periodic` (Lambda 150-500, Q_eta 1e4-1e5, fat_n 30 or 45): the best
+# unclipped, within 0.5 dB of the best at v_max = 466 V.
 REPETITIVE = {"Lambda": 200.0, "Q_eta": 3e4, "fat_n": 30}
 RUNS = [("dvf", {}), ("dvf G_v=3e3", {"G_v": 3e3}), ("dvf G_v=1.5e4", {"G_v": 1.5e4}),
         ("vvec PD part", {"Lambda": 200.0, "Q_eta": 0.0, "Q_M": 0.0}),
@@ -95,6 +95,19 @@ def equal_effort() -> tuple[list[tuple[float, float | None, float | None]],
     return dvf, fat, lead
 
 
+def at_field_limit(e_max: float = 1e6) -> list[tuple[str, float, float]]:
+    """`periodic` with both laws held at a typical PZT field limit (E_max = 1 kV/mm, 250 V in
+    the 0.25 mm patches): DVF at raised gains, the repetitive FAT-VVEC with either adaptation."""
+    scenario = Scenario("periodic")
+    rows = [(f"DVF, G_v = {g_v:g}", *scenario.run("dvf", G_v=g_v, E_max=e_max))
+            for g_v in (3e3, 1.6e4)]
+    for mode, label in ((0, "freeze"), (1, "augmented")):
+        rows.append((f"FAT-VVEC repetitive, {label}",
+                     *scenario.run("vvec", E_max=e_max, saturation_adaptation=mode,
+                                   **REPETITIVE)))
+    return rows
+
+
 def saturation_table() -> list[tuple[str, str, float, float]]:
     """(scenario, limit, freeze dB, augmented dB) of the repetitive FAT-VVEC."""
     rows = []
@@ -151,6 +164,10 @@ def main() -> None:
     for label, db, volts in fat:
         print(f"| {label} | {db:.1f} | {volts:.0f} |")
     print(f"lead of FAT-VVEC at DVF's peak voltage: {lead:.1f} dB")
+    print("\nperiodic, both held at the field limit E_max = 1 kV/mm (250 V):")
+    print("| run | attenuation [dB] | peak V |\n|---|---:|---:|")
+    for label, db, volts in at_field_limit():
+        print(f"| {label} | {db:.1f} | {volts:.0f} |")
     print("\nrepetitive FAT-VVEC under actuator limits, freeze vs augmented error:")
     print("| scenario | limit | freeze [dB] | augmented [dB] |\n|---|---|---:|---:|")
     for name, limit, frozen, augmented in saturation_table():

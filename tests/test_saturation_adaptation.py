@@ -156,7 +156,8 @@ def test_augmented_learns_where_a_slew_limit_stalls_freeze() -> None:
 def test_augmented_beats_freeze_where_v_max_clips_most_steps() -> None:
     """`periodic` with v_max = 100 V (the unclipped loop peaks near 550 V, three quarters of the
     steps clip): same gains, same limit. A small gain (1.4 dB measured): clipping this deep
-    leaves little to learn; where clipping is occasional freeze is as good or better (README)."""
+    leaves little to learn; where clipping is occasional freeze is as good or better
+    (benchmarks/fat_periodic.py)."""
     frozen, _ = periodic_run(1.0, v_max=100.0)
     augmented, _ = periodic_run(1.0, v_max=100.0, saturation_adaptation=1)
     assert augmented < frozen - 0.7, (augmented, frozen)
