@@ -65,19 +65,25 @@ class Membrane:
             mat = rhs.setdefault((p, r), np.zeros((n, n)))
             mat[i, j] += value
 
+        # alpha_i beta_j = m_i n_j pi^2 / (a b)
+        unit = math.pi**2 / (a * b)
         for i in range(n):
             for j in range(n):
-                # w_xy^2 -> alpha_i beta_i alpha_j beta_j cos cos cos cos
-                c1 = alpha[i] * beta[i] * alpha[j] * beta[j]
-                # -w_xx w_yy -> -(alpha_i^2 beta_j^2, symmetrized) sin sin sin sin
-                gam = 0.5 * (alpha[i] ** 2 * beta[j] ** 2 + alpha[j] ** 2 * beta[i] ** 2)
+                # w_xy^2 -> c1 = alpha_i beta_i alpha_j beta_j cos cos cos cos, and
+                # -w_xx w_yy -> -gam sin sin sin sin, gam = (alpha_i^2 beta_j^2 + alpha_j^2
+                # beta_i^2) / 2. With x = alpha_i beta_j, y = alpha_j beta_i the combinations are
+                # c1 -+ gam = -+(x -+ y)^2 / 2, formed from the integers m_i n_j -+ m_j n_i: the
+                # matrices come out exactly symmetric, and exactly zero where x = y (modes with
+                # m_i / n_i = m_j / n_j) instead of a rounding residue the kernel would carry.
+                minus = -0.5 * ((m_idx[i] * n_idx[j] - m_idx[j] * n_idx[i]) * unit) ** 2
+                plus = 0.5 * ((m_idx[i] * n_idx[j] + m_idx[j] * n_idx[i]) * unit) ** 2
                 px = (abs(m_idx[i] - m_idx[j]), m_idx[i] + m_idx[j])  # (difference, sum)
                 ry = (abs(n_idx[i] - n_idx[j]), n_idx[i] + n_idx[j])
                 # cos*cos = (D + S)/2 and sin*sin = (D - S)/2 in each direction.
-                add(px[0], ry[0], i, j, 0.25 * (c1 - gam))
-                add(px[0], ry[1], i, j, 0.25 * (c1 + gam))
-                add(px[1], ry[0], i, j, 0.25 * (c1 + gam))
-                add(px[1], ry[1], i, j, 0.25 * (c1 - gam))
+                add(px[0], ry[0], i, j, 0.25 * minus)
+                add(px[0], ry[1], i, j, 0.25 * plus)
+                add(px[1], ry[0], i, j, 0.25 * plus)
+                add(px[1], ry[1], i, j, 0.25 * minus)
 
         zero = rhs.pop((0, 0), None)
         if zero is not None and np.abs(zero).max() > 1e-9 * max(np.abs(c).max()

@@ -134,22 +134,31 @@ class PlateModel:
         n_terms = self.membrane.n_terms if self.membrane is not None else 0
         s.n_terms = n_terms
         if self.membrane is not None:
-            # Only the non-zero entries (a few percent of G' for many modes), term by term.
-            g = self._g_accel
-            rows, cols = np.nonzero(g)  # row-major: grouped by term
-            term_entries = np.searchsorted(rows // n, np.arange(n_terms + 1))
-            bound.set_array("term_entries", term_entries.astype(np.int32))
-            bound.set_array("g_row", (rows % n).astype(np.int32))
-            bound.set_array("g_col", cols.astype(np.int32))
-            bound.set_array("g_val", native_kernel.doubles(g[rows, cols]))
+            # G'_s is symmetric and sparse: per pair of modes i <= j the few terms that are
+            # non-zero on it (step_kernel.h), padded with zeros for the term S.
+            g = self._g_accel.reshape(n_terms, n, n)
+            upper_i, upper_j = np.triu_indices(n)  # the pairs i <= j, row by row
+            on_pair = g[:, upper_i, upper_j].T  # (pairs, S)
+            counts = np.count_nonzero(on_pair, axis=1)
+            slots = native_kernel.PAIR_SLOTS
+            if counts.max() > slots:
+                raise AssertionError(f"a pair of modes has {counts.max()} stress terms, more "
+                                     f"than the {slots} the kernel provides")
+            pair_term = np.full((len(upper_i), slots), n_terms, dtype=np.int32)
+            pair_val = np.zeros((len(upper_i), slots))
+            pairs, terms = np.nonzero(on_pair)  # grouped by pair
+            slot = np.arange(len(pairs)) - np.repeat(np.cumsum(counts) - counts, counts)
+            pair_term[pairs, slot] = terms
+            pair_val[pairs, slot] = on_pair[pairs, terms]
+            bound.set_array("pair_term", pair_term.ravel())
+            bound.set_array("pair_val", pair_val.ravel())
         else:
-            for name in ("term_entries", "g_row", "g_col"):
-                bound.set_array(name, np.zeros(1, dtype=np.int32))
-            bound.set_array("g_val", np.zeros(1))
+            bound.set_array("pair_term", np.zeros(1, dtype=np.int32))
+            bound.set_array("pair_val", np.zeros(1))
         bound.set_array("stiffness_over_mass", native_kernel.doubles(self.stiffness / self.mass))
         bound.set_array("amplitude_weights", native_kernel.doubles(self._amplitude_weights))
         s.omega_max, s.kappa = self.omega_max, self._kappa
-        bound.set_array("work", np.zeros(12 * n + bound.arrays["g_val"].size))
+        bound.set_array("work", np.zeros(13 * n + n * (n + 1) // 2 + n_terms + 1))
         self._native_y = np.zeros(2 * n)
         self._native_v = np.zeros(p)
         self._native_y_address = self._native_y.ctypes.data

@@ -27,6 +27,7 @@ ENV_LIBRARY = "SMARTPLATE_KERNEL_LIBRARY"
 """Path of a shared library that exports the kernel (the FMU's own binary)."""
 
 STATUS_OK, STATUS_TOO_MANY_SUBSTEPS = 0, 3  # sk_plate_step's results (step_kernel.h)
+PAIR_SLOTS = 4  # SK_PAIR_SLOTS: stress terms per pair of modes, at most (step_kernel.h)
 LAW_IDS = {"vvec": 1, "fbl": 2, "bsc": 3, "dvf": 4, "ppf": 5}
 
 _double_p = ctypes.POINTER(ctypes.c_double)
@@ -36,7 +37,7 @@ _int_p = ctypes.POINTER(ctypes.c_int)
 class PlateStruct(ctypes.Structure):
     _fields_ = [
         ("n", ctypes.c_int), ("n_patches", ctypes.c_int), ("n_terms", ctypes.c_int),
-        ("term_entries", _int_p), ("g_row", _int_p), ("g_col", _int_p), ("g_val", _double_p),
+        ("pair_term", _int_p), ("pair_val", _double_p),
         ("stiffness_over_mass", _double_p), ("damping_over_mass", _double_p),
         ("load_accel", _double_p), ("actuator_accel", _double_p),
         ("amplitude_weights", _double_p),

@@ -1,8 +1,10 @@
 /* Per-step kernels of the smart plate and the built-in control laws; see step_kernel.h.
  *
  * Every loop mirrors the numpy reference operation by operation (same association order of
- * sums and products where numpy's is defined), so the two agree to rounding; there is no
- * state outside the structures, so identical inputs give bit-identical results. */
+ * sums and products where numpy's is defined), so the two agree to rounding, except the
+ * plate's cubic force: it evaluates the same cubic form in another order, over the upper
+ * triangles of the symmetric G'_s only. There is no state outside the structures, so
+ * identical inputs give bit-identical results. */
 #include "step_kernel.h"
 
 #include <math.h>
@@ -28,30 +30,68 @@ int sk_plate_substeps(sk_plate *p, const double *y, double span, long *substeps)
     return SK_OK;
 }
 
-/* d = f(y) with the input term b (accelerations, n) held. */
+_Static_assert(SK_PAIR_SLOTS == 4, "pair_sum adds four slots");
+
+/* sum_l val[l] c[term[l]] over one pair's slots, as two independent halves */
+static inline double pair_sum(const int *term, const double *val, const double *c)
+{
+    return (val[0] * c[term[0]] + val[1] * c[term[1]])
+           + (val[2] * c[term[2]] + val[3] * c[term[3]]);
+}
+
+/* d = f(y) with the input term b (accelerations, n) held; scratch: n (n + 1) / 2 + S + 1 + n. */
 static void plate_rhs(const sk_plate *p, const double *y, const double *b, double *d,
-                      double *gq)
+                      double *scratch)
 {
     int n = p->n;
     const double *q = y, *qd = y + n;
+    double *accel = d + n;
     for (int i = 0; i < n; i++) {
         d[i] = qd[i];
-        d[n + i] = -p->stiffness_over_mass[i] * q[i] - p->damping_over_mass[i] * qd[i] + b[i];
+        accel[i] = -p->stiffness_over_mass[i] * q[i] - p->damping_over_mass[i] * qd[i] + b[i];
     }
     if (p->n_terms == 0) return;
-    /* per term s, over its non-zero entries G'_s[i, j] only: with t_k = G'_s[i, j] q_j,
-     * c_s = q^T G'_s q = sum_k t_k q_i and sigma/m = sum_s c_s G'_s q, i.e. row i gets c_s t_k */
-    for (int s = 0; s < p->n_terms; s++) {
-        int first = p->term_entries[s], last = p->term_entries[s + 1];
-        double c = 0.0;
-        for (int k = first; k < last; k++) {
-            double t_k = p->g_val[k] * q[p->g_col[k]];
-            gq[k] = t_k;
-            c += t_k * q[p->g_row[k]];
-        }
-        if (c == 0.0) continue;
-        for (int k = first; k < last; k++) d[n + p->g_row[k]] -= c * gq[k];
+    /* sigma/m = sum_s c_s G'_s q = H q with c_s = q^T G'_s q and H = sum_s c_s G'_s, both
+     * over the upper triangles: pair (i, j) adds G'_s[i, j] w_ij to c_s, w_ij = (2 - delta_ij)
+     * q_i q_j, and c_s G'_s[i, j] to H_ij; a fixed number of slots per pair, so no inner loop
+     * of data-dependent length */
+    int n_pairs = n * (n + 1) / 2, n_c = p->n_terms + 1;
+    double *weight = scratch, *c = weight + n_pairs, *sigma = c + n_c;
+    double *row = weight;
+    for (int i = 0; i < n; i++) {
+        row[0] = q[i] * q[i];
+        for (int j = i + 1; j < n; j++) row[j - i] = 2.0 * (q[i] * q[j]);
+        row += n - i;
     }
+    for (int s = 0; s < n_c; s++) c[s] = 0.0;
+    const int *term = p->pair_term;
+    const double *val = p->pair_val;
+    for (int pair = 0; pair < n_pairs; pair++) {
+        double w = weight[pair];
+        for (int l = 0; l < SK_PAIR_SLOTS; l++) c[term[l]] += val[l] * w;
+        term += SK_PAIR_SLOTS;
+        val += SK_PAIR_SLOTS;
+    }
+    c[p->n_terms] = 0.0;  /* the padding's term: exactly zero whatever 0 w gave */
+    /* H q with H symmetric: row i of the upper triangle serves sigma_i and, as column i of the
+     * lower one, every sigma_j for j > i */
+    for (int i = 0; i < n; i++) sigma[i] = 0.0;
+    term = p->pair_term;
+    val = p->pair_val;
+    for (int i = 0; i < n; i++) {
+        double sum = pair_sum(term, val, c) * q[i];
+        term += SK_PAIR_SLOTS;
+        val += SK_PAIR_SLOTS;
+        for (int j = i + 1; j < n; j++) {
+            double h = pair_sum(term, val, c);
+            term += SK_PAIR_SLOTS;
+            val += SK_PAIR_SLOTS;
+            sum += h * q[j];
+            sigma[j] += h * q[i];
+        }
+        sigma[i] += sum;
+    }
+    for (int i = 0; i < n; i++) accel[i] -= sigma[i];
 }
 
 static int plate_rk4(sk_plate *p, double *y, const double *b, double span)
@@ -62,17 +102,17 @@ static int plate_rk4(sk_plate *p, double *y, const double *b, double span)
     if (status != SK_OK) return status;
     double h = span / (double)substeps;
     double h2 = 0.5 * h, h6 = h / 6.0;
-    /* scratch: k1..k4, tmp (2n each), the held inputs (2n, see sk_plate_step), entries */
+    /* scratch: k1..k4, tmp (2n each), the held inputs (2n, see sk_plate_step), plate_rhs's */
     double *k1 = p->work, *k2 = k1 + n2, *k3 = k2 + n2, *k4 = k3 + n2, *tmp = k4 + n2;
-    double *gq = tmp + 2 * n2;
+    double *rhs_scratch = tmp + 2 * n2;
     for (long step = 0; step < substeps; step++) {
-        plate_rhs(p, y, b, k1, gq);
+        plate_rhs(p, y, b, k1, rhs_scratch);
         for (int i = 0; i < n2; i++) tmp[i] = y[i] + h2 * k1[i];
-        plate_rhs(p, tmp, b, k2, gq);
+        plate_rhs(p, tmp, b, k2, rhs_scratch);
         for (int i = 0; i < n2; i++) tmp[i] = y[i] + h2 * k2[i];
-        plate_rhs(p, tmp, b, k3, gq);
+        plate_rhs(p, tmp, b, k3, rhs_scratch);
         for (int i = 0; i < n2; i++) tmp[i] = y[i] + h * k3[i];
-        plate_rhs(p, tmp, b, k4, gq);
+        plate_rhs(p, tmp, b, k4, rhs_scratch);
         for (int i = 0; i < n2; i++) y[i] = y[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
     }
     return SK_OK;

@@ -15,19 +15,22 @@
 #define SK_BAD_STEP 2        /* step size not > 0 */
 #define SK_TOO_MANY_SUBSTEPS 3 /* a stretch needs more than max_substeps RK4 substeps */
 
+#define SK_PAIR_SLOTS 4      /* stress terms per pair of modes, at most (sk_plate) */
+
 /* The plate: y' = [q'; -(K/M) q - (C/M) q' - sigma(q)/M + b], b = (B v + phi f) / M held over
  * the step, classical RK4 with substeps sized from the amplitude (fmu_plate.model). */
 typedef struct {
     int n;                 /* modes */
     int n_patches;
     int n_terms;           /* S, stress terms; 0 for the linear plate */
-    /* the non-zero entries of G'_s = G_s sqrt(4/m) (membrane.py, g_stacked), term by term:
-     * term s owns the entries term_entries[s] .. term_entries[s + 1] - 1, entry k is
-     * G'_s[g_row[k], g_col[k]] = g_val[k] */
-    const int *term_entries; /* S + 1 */
-    const int *g_row;
-    const int *g_col;
-    const double *g_val;
+    /* G'_s = G_s sqrt(4/m) (membrane.py, g_stacked) is symmetric, and on a pair i <= j of
+     * modes at most SK_PAIR_SLOTS of the G'_s are non-zero (the four cosine terms (|m_i -+ m_j|,
+     * |n_i -+ n_j|); on i = i two of them vanish and the two uniform stresses take their place).
+     * So G' is kept pair by pair, the n (n + 1) / 2 pairs i <= j numbered row by row: slot l of
+     * pair p is G'_s[i, j] = pair_val[SK_PAIR_SLOTS p + l] for the term s = pair_term[...];
+     * unused slots hold 0 for the term S, a slot that stays zero. */
+    const int *pair_term;
+    const double *pair_val;
     const double *stiffness_over_mass;  /* K_i / M_i, n */
     const double *damping_over_mass;    /* C_i / M_i, n */
     const double *load_accel;           /* phi_i / M_i, n */
@@ -38,7 +41,7 @@ typedef struct {
     double max_phase_step;
     double pulse_F, pulse_t0, pulse_T;
     double max_substeps;   /* the most RK4 substeps one stretch may take */
-    double *work;          /* scratch: 12 n + (non-zero entries of G') doubles */
+    double *work;          /* scratch: 13 n + n (n + 1) / 2 + S + 1 doubles */
     /* after SK_TOO_MANY_SUBSTEPS: the stretch (s) and the substeps it needed */
     double failed_span, failed_needed;
 } sk_plate;
