@@ -158,7 +158,7 @@ class PlateModel:
         bound.set_array("stiffness_over_mass", native_kernel.doubles(self.stiffness / self.mass))
         bound.set_array("amplitude_weights", native_kernel.doubles(self._amplitude_weights))
         s.omega_max, s.kappa = self.omega_max, self._kappa
-        bound.set_array("work", np.zeros(13 * n + n * (n + 1) // 2 + n_terms + 1))
+        bound.set_array("work", np.zeros(13 * n + n_terms + 1))
         self._native_y = np.zeros(2 * n)
         self._native_v = np.zeros(p)
         self._native_y_address = self._native_y.ctypes.data

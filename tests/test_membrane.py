@@ -114,3 +114,20 @@ def test_evaluation_cost_scaling_is_stated() -> None:
     p = square_params()
     model = PlateModel(p.with_(n_modes=20))
     assert model.membrane.n_terms <= 12 * 20
+
+
+@pytest.mark.parametrize("inplane", [0, 1])
+def test_stress_matrices_are_exactly_symmetric_with_exact_zeros(inplane: int) -> None:
+    """G_s is symmetric to the bit, and a pair of proportional modes (m_i n_j = m_j n_i) has
+    exactly zero on the two cosine terms whose coefficient is -(alpha_i beta_j - alpha_j
+    beta_i)^2 / 2, not a rounding residue (the native kernel relies on both)."""
+    p = PlateParams(inplane=inplane)
+    modes = ((1, 1), (2, 2), (3, 3), (2, 1), (4, 2))
+    g = membrane_for(p, modes)._g
+    assert all(np.array_equal(gs, gs.T) for gs in g)
+    for i, j in [(0, 1), (0, 2), (1, 2), (3, 4)]:  # proportional pairs
+        assert np.count_nonzero(g[:, i, j]) == 2
+    assert np.count_nonzero(g[:, 0, 3]) == 4  # (1,1) and (2,1): all four terms
+    # at most four stress terms on any pair of modes, diagonal included (uniform stresses)
+    many = membrane_for(p, tuple((m, n) for m in range(1, 7) for n in range(1, 7)))._g
+    assert np.count_nonzero(many, axis=0).max() == 4

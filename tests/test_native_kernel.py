@@ -76,6 +76,22 @@ def test_plate_step_matches_the_numpy_reference(inplane: int, nonlinear: bool) -
             assert not np.array_equal(native, x)
 
 
+@pytest.mark.parametrize("inplane", [0, 1])
+def test_the_kernels_pair_slots_hold_exactly_the_stress_matrices(inplane: int) -> None:
+    model = PlateModel(PlateParams(n_modes=20, inplane=inplane))
+    n, n_terms = 20, model.membrane.n_terms
+    arrays = model._native.arrays
+    term = arrays["pair_term"].reshape(-1, kernel.PAIR_SLOTS)
+    value = arrays["pair_val"].reshape(-1, kernel.PAIR_SLOTS)
+    rebuilt = np.zeros((n_terms + 1, n, n))  # the last: the padding's term
+    for pair, (i, j) in enumerate(zip(*np.triu_indices(n), strict=True)):
+        for s, g in zip(term[pair], value[pair], strict=True):
+            assert rebuilt[s, i, j] == 0.0  # one slot per term and pair
+            rebuilt[s, i, j] = rebuilt[s, j, i] = g
+    assert not np.any(rebuilt[n_terms])
+    assert np.array_equal(rebuilt[:n_terms].reshape(n_terms * n, n), model._g_accel)
+
+
 def test_pulse_switching_inside_a_step_matches() -> None:
     model = PlateModel(PlateParams(n_modes=6, pulse_F=15.0, pulse_t0=2e-4, pulse_T=3e-4))
     x = np.zeros(12)

@@ -39,7 +39,7 @@ static inline double pair_sum(const int *term, const double *val, const double *
            + (val[2] * c[term[2]] + val[3] * c[term[3]]);
 }
 
-/* d = f(y) with the input term b (accelerations, n) held; scratch: n (n + 1) / 2 + S + 1 + n. */
+/* d = f(y) with the input term b (accelerations, n) held; scratch: S + 1 + n doubles. */
 static void plate_rhs(const sk_plate *p, const double *y, const double *b, double *d,
                       double *scratch)
 {
@@ -55,22 +55,18 @@ static void plate_rhs(const sk_plate *p, const double *y, const double *b, doubl
      * over the upper triangles: pair (i, j) adds G'_s[i, j] w_ij to c_s, w_ij = (2 - delta_ij)
      * q_i q_j, and c_s G'_s[i, j] to H_ij; a fixed number of slots per pair, so no inner loop
      * of data-dependent length */
-    int n_pairs = n * (n + 1) / 2, n_c = p->n_terms + 1;
-    double *weight = scratch, *c = weight + n_pairs, *sigma = c + n_c;
-    double *row = weight;
-    for (int i = 0; i < n; i++) {
-        row[0] = q[i] * q[i];
-        for (int j = i + 1; j < n; j++) row[j - i] = 2.0 * (q[i] * q[j]);
-        row += n - i;
-    }
+    int n_c = p->n_terms + 1;
+    double *c = scratch, *sigma = c + n_c;
     for (int s = 0; s < n_c; s++) c[s] = 0.0;
     const int *term = p->pair_term;
     const double *val = p->pair_val;
-    for (int pair = 0; pair < n_pairs; pair++) {
-        double w = weight[pair];
-        for (int l = 0; l < SK_PAIR_SLOTS; l++) c[term[l]] += val[l] * w;
-        term += SK_PAIR_SLOTS;
-        val += SK_PAIR_SLOTS;
+    for (int i = 0; i < n; i++) {
+        for (int j = i; j < n; j++) {
+            double w = j == i ? q[i] * q[i] : 2.0 * (q[i] * q[j]);
+            for (int l = 0; l < SK_PAIR_SLOTS; l++) c[term[l]] += val[l] * w;
+            term += SK_PAIR_SLOTS;
+            val += SK_PAIR_SLOTS;
+        }
     }
     c[p->n_terms] = 0.0;  /* the padding's term: exactly zero whatever 0 w gave */
     /* H q with H symmetric: row i of the upper triangle serves sigma_i and, as column i of the

@@ -41,7 +41,7 @@ typedef struct {
     double max_phase_step;
     double pulse_F, pulse_t0, pulse_T;
     double max_substeps;   /* the most RK4 substeps one stretch may take */
-    double *work;          /* scratch: 13 n + n (n + 1) / 2 + S + 1 doubles */
+    double *work;          /* scratch: 13 n + S + 1 doubles */
     /* after SK_TOO_MANY_SUBSTEPS: the stretch (s) and the substeps it needed */
     double failed_span, failed_needed;
 } sk_plate;
