@@ -1,6 +1,7 @@
 """Co-simulation cost as multiples of the FMI floor measured in the same run.
 
     .venv/bin/python benchmarks/bench_cosim.py [--stop-time 0.5] [--repeat 3] [--markdown]
+    .venv/bin/python benchmarks/bench_cosim.py --plate-alone [--plate-modes 20]   # that table only
 
 The floor is the same fmpy master driving do-nothing **native C** FMUs with exactly the
 variables of Plate.fmu and ControllerVVEC.fmu (generated from their model descriptions,
@@ -76,29 +77,34 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--plate-modes", type=int, default=20,
                         help="modes of the plate-alone run")
+    parser.add_argument("--plate-alone", action="store_true",
+                        help="run only the plate-alone table (the plate and its floor)")
     parser.add_argument("--markdown", action="store_true", help="print Markdown tables")
     args = parser.parse_args()
     steps = int(round(args.stop_time / args.step))
+    if args.plate_alone:
+        with tempfile.TemporaryDirectory() as tmp:
+            alone = fastest(plate_alone_runs(Path(tmp), args), args.repeat)
+        print(f"{args.stop_time:g} s simulated, step {args.step:g} s ({steps} steps), minimum "
+              f"of {args.repeat} interleaved runs\n")
+        table(f"plate alone, {args.plate_modes} modes, 2 patches", alone, steps,
+              args.stop_time, args.markdown)
+        return
     laws = model_identifiers()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        fmus, big = out / "fmus", out / "fmus_big"
+        fmus = out / "fmus"
         build_all(fmus, log=lambda _m: None)
-        build_all(big, modes=args.plate_modes, n_patches=2, laws=[], log=lambda _m: None)
         front = compile_front(out)
         py_null_plate, py_null_ctrl = (build_fmu(r, out, front) for r in python_null_recipes())
         plate = fmus / "Plate.fmu"
         null_plate = native_null_fmu(plate, out)
         null_ctrl = native_null_fmu(fmus / "ControllerVVEC.fmu", out)
-        big_plate = big / "Plate.fmu"
-        (out / "big_null").mkdir()
-        null_big = native_null_fmu(big_plate, out / "big_null")
         osp = export_osp(out / "osp", plate, fmus / "ControllerVVEC.fmu", step=args.step,
                          stop_time=args.stop_time).parent
 
         def cosim(p: Path, c: Path | None, ordering: str = "gauss-seidel") -> Callable[[], None]:
-            return lambda: CoSimulation(p, c, leave_unconnected=["f_ext"]).run(
-                args.stop_time, args.step, ordering) and None
+            return cosim_run(p, c, args, ordering)
 
         pair_runs: dict[str, Callable[[], None]] = {
             "native floor (C do-nothing FMUs)": cosim(null_plate, null_ctrl)}
@@ -108,9 +114,7 @@ def main() -> None:
         pair_runs["monolithic reference, vvec (no FMI)"] = lambda: run_reference(
             "vvec", stop_time=args.stop_time, step=args.step) and None
         pair_runs["Python do-nothing FMUs (pythonfmu)"] = cosim(py_null_plate, py_null_ctrl)
-        big_runs: dict[str, Callable[[], None]] = {
-            f"native floor ({args.plate_modes}-mode plate variables)": cosim(null_big, None),
-            f"plate alone, {args.plate_modes} modes": cosim(big_plate, None)}
+        big_runs = plate_alone_runs(out, args)
         engine_runs: dict[str, Callable[[], None]] = {
             "fmpy master, Jacobi (Plate + ControllerVVEC)": cosim(
                 plate, fmus / "ControllerVVEC.fmu", "jacobi"),
@@ -132,6 +136,24 @@ def main() -> None:
     fmpy_jacobi, with_setup, stepping = engines.values()
     print(f"libcosim / fmpy master: {with_setup / fmpy_jacobi:.2f} with libcosim's setup, "
           f"{stepping / fmpy_jacobi:.2f} stepping only")
+
+
+def cosim_run(plate: Path, controller: Path | None, args: argparse.Namespace,
+              ordering: str = "gauss-seidel") -> Callable[[], None]:
+    return lambda: CoSimulation(plate, controller, leave_unconnected=["f_ext"]).run(
+        args.stop_time, args.step, ordering) and None
+
+
+def plate_alone_runs(out: Path, args: argparse.Namespace) -> dict[str, Callable[[], None]]:
+    """The plate with ``--plate-modes`` modes (2 patches) alone, and its native floor."""
+    big = out / "fmus_big"
+    build_all(big, modes=args.plate_modes, n_patches=2, laws=[], log=lambda _m: None)
+    big_plate = big / "Plate.fmu"
+    (out / "big_null").mkdir()
+    null_big = native_null_fmu(big_plate, out / "big_null")
+    return {f"native floor ({args.plate_modes}-mode plate variables)": cosim_run(
+                null_big, None, args),
+            f"plate alone, {args.plate_modes} modes": cosim_run(big_plate, None, args)}
 
 
 def libcosim_simulate(osp_dir: Path, stop_time: float) -> float:
