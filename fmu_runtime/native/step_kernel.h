@@ -25,10 +25,11 @@ typedef struct {
     int n_terms;           /* S, stress terms; 0 for the linear plate */
     /* G'_s = G_s sqrt(4/m) (membrane.py, g_stacked) is symmetric, and on a pair i <= j of
      * modes at most SK_PAIR_SLOTS of the G'_s are non-zero (the four cosine terms (|m_i -+ m_j|,
-     * |n_i -+ n_j|); on i = i two of them vanish and the two uniform stresses take their place).
+     * |n_i -+ n_j|); for i = j two of them vanish and the two uniform stresses take their place).
      * So G' is kept pair by pair, the n (n + 1) / 2 pairs i <= j numbered row by row: slot l of
-     * pair p is G'_s[i, j] = pair_val[SK_PAIR_SLOTS p + l] for the term s = pair_term[...];
-     * unused slots hold 0 for the term S, a slot that stays zero. */
+     * pair p holds G'_s[i, j] = pair_val[SK_PAIR_SLOTS p + l] of the term
+     * s = pair_term[SK_PAIR_SLOTS p + l]; unused slots hold 0 of the term S, which the kernel
+     * keeps at zero. */
     const int *pair_term;
     const double *pair_val;
     const double *stiffness_over_mass;  /* K_i / M_i, n */
