@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_cosim.py [--stop-time 0.5] [--repeat 3] [--markdown]
                                                [--libcosim-only]
+    .venv/bin/python benchmarks/bench_cosim.py --plate-alone [--plate-modes 20]   # that table only
 
 The floor is the same fmpy master driving do-nothing **native C** FMUs with exactly the
 variables of Plate.fmu and ControllerVVEC.fmu (generated from their model descriptions,
@@ -80,33 +81,38 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--plate-modes", type=int, default=20,
                         help="modes of the plate-alone run")
+    parser.add_argument("--plate-alone", action="store_true",
+                        help="run only the plate-alone table (the plate and its floor)")
     parser.add_argument("--markdown", action="store_true", help="print Markdown tables")
     parser.add_argument("--libcosim-only", action="store_true",
                         help="only libcosim against the fmpy master and its own floor")
     args = parser.parse_args()
     steps = int(round(args.stop_time / args.step))
+    if args.plate_alone:
+        with tempfile.TemporaryDirectory() as tmp:
+            alone = fastest(plate_alone_runs(Path(tmp), args), args.repeat)
+        print(f"{args.stop_time:g} s simulated, step {args.step:g} s ({steps} steps), minimum "
+              f"of {args.repeat} interleaved runs\n")
+        table(f"plate alone, {args.plate_modes} modes, 2 patches", alone, steps,
+              args.stop_time, args.markdown)
+        return
     laws = model_identifiers()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        fmus, big = out / "fmus", out / "fmus_big"
+        fmus = out / "fmus"
         build_all(fmus, laws=["vvec"] if args.libcosim_only else None, log=lambda _m: None)
         plate, ctrl = fmus / "Plate.fmu", fmus / "ControllerVVEC.fmu"
         null_plate = native_null_fmu(plate, out)
         null_ctrl = native_null_fmu(ctrl, out)
 
         def cosim(p: Path, c: Path | None, ordering: str = "gauss-seidel") -> Callable[[], None]:
-            return lambda: CoSimulation(p, c, leave_unconnected=["f_ext"]).run(
-                args.stop_time, args.step, ordering) and None
+            return cosim_run(p, c, args, ordering)
 
         engines = libcosim_comparison(out, (plate, ctrl), (null_plate, null_ctrl), cosim, args)
         if not args.libcosim_only:
-            build_all(big, modes=args.plate_modes, n_patches=2, laws=[], log=lambda _m: None)
             front = compile_front(out)
             py_null_plate, py_null_ctrl = (build_fmu(r, out, front)
                                            for r in python_null_recipes())
-            big_plate = big / "Plate.fmu"
-            (out / "big_null").mkdir()
-            null_big = native_null_fmu(big_plate, out / "big_null")
             pair_runs: dict[str, Callable[[], None]] = {
                 "native floor (C do-nothing FMUs)": cosim(null_plate, null_ctrl)}
             for name, identifier in laws.items():
@@ -115,9 +121,7 @@ def main() -> None:
             pair_runs["monolithic reference, vvec (no FMI)"] = lambda: run_reference(
                 "vvec", stop_time=args.stop_time, step=args.step) and None
             pair_runs["Python do-nothing FMUs (pythonfmu)"] = cosim(py_null_plate, py_null_ctrl)
-            big_runs: dict[str, Callable[[], None]] = {
-                f"native floor ({args.plate_modes}-mode plate variables)": cosim(null_big, None),
-                f"plate alone, {args.plate_modes} modes": cosim(big_plate, None)}
+            big_runs = plate_alone_runs(out, args)
             pair = fastest(pair_runs, args.repeat)
             alone = fastest(big_runs, args.repeat)
         samples = engines.measure(args.repeat)
@@ -221,6 +225,24 @@ def libcosim_comparison(out: Path, fmus: tuple[Path, Path], null_fmus: tuple[Pat
     return LibcosimComparison({LibcosimComparison.FMPY_FLOOR: cosim(*null_fmus, "jacobi"),
                                LibcosimComparison.FMPY: cosim(*fmus, "jacobi")},
                               systems, args.stop_time)
+
+
+def cosim_run(plate: Path, controller: Path | None, args: argparse.Namespace,
+              ordering: str = "gauss-seidel") -> Callable[[], None]:
+    return lambda: CoSimulation(plate, controller, leave_unconnected=["f_ext"]).run(
+        args.stop_time, args.step, ordering) and None
+
+
+def plate_alone_runs(out: Path, args: argparse.Namespace) -> dict[str, Callable[[], None]]:
+    """The plate with ``--plate-modes`` modes (2 patches) alone, and its native floor."""
+    big = out / "fmus_big"
+    build_all(big, modes=args.plate_modes, n_patches=2, laws=[], log=lambda _m: None)
+    big_plate = big / "Plate.fmu"
+    (out / "big_null").mkdir()
+    null_big = native_null_fmu(big_plate, out / "big_null")
+    return {f"native floor ({args.plate_modes}-mode plate variables)": cosim_run(
+                null_big, None, args),
+            f"plate alone, {args.plate_modes} modes": cosim_run(big_plate, None, args)}
 
 
 def libcosim_simulate(system: Path, stop_time: float) -> tuple[float, float]:
