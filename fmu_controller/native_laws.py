@@ -1,16 +1,21 @@
 """The built-in laws' per-step work in the native kernel (``sk_controller_step``).
 
 ``native_law(controller)`` gives a ``NativeLaw`` for exactly the built-in law classes (VVEC,
-FBL, BSC, DVF, PPF) and None for any other law, subclasses included, which then runs its numpy
-``step``: the numpy laws are the reference the kernel is tested against, and a new law needs no
-kernel. Everything but the step stays in Python: the discretizations (recomputed here when the
-step size changes), the gains, the state save and restore. The law's state arrays are shared
-with the kernel: before a step every state attribute the Python code may have replaced (reset,
-``load_state``) is copied into the kernel's buffer and rebound to it.
+FBL, BSC, DVF, PPF, DOB) and None for any other law, subclasses included, which then runs its
+numpy ``step``: the numpy laws are the reference the kernel is tested against, and a new law
+needs no kernel. Everything but the step stays in Python: the discretizations (recomputed here
+when the step size changes), the gains, the state save and restore. The kernel takes the gains
+the law resolved (per-mode ``k_ds``, ``g_v``, ``q_eta`` and ``q_m`` after ``zeta_add`` and
+``adapt_time``, the basis after ``period``, ``v_limit`` after ``E_max``, the slew rate), so every
+gain setting runs natively. The law's state arrays and per-mode gains are shared with the
+kernel: before a step every such attribute the Python code may have replaced (reset,
+``load_state``) is copied into the kernel's buffer and rebound to it; the slew limit's previous
+voltages are the law's ``last.v`` (which the FMU state saves), copied in when replaced.
 """
 
 from __future__ import annotations
 
+import math
 import weakref
 from typing import TYPE_CHECKING, Any
 
@@ -23,12 +28,14 @@ if TYPE_CHECKING:
 
 _LAWS_MODULE = __name__.rsplit(".", 1)[0] + ".laws"
 _BUILT_IN = {"VvecController": "vvec", "FblController": "fbl", "BscController": "bsc",
-             "DvfController": "dvf", "PpfController": "ppf"}
+             "DvfController": "dvf", "PpfController": "ppf", "DobController": "dob"}
 _FAT = ("vvec", "fbl", "bsc")
-# (attribute of the law, kernel field) of the adaptive laws' state
-_FAT_STATE = (("w_eta", "w_eta"), ("w_m", "w_m"), ("_driver", "driver"),
-              ("_regressor", "regressor"), ("_phi", "phi"))
-_PPF_STATE = (("xi", "xi"), ("_q", "ppf_q"))
+# (attribute of the law, kernel field) of the laws' state and resolved per-mode gains
+_FAT_SHARED = (("w_eta", "w_eta"), ("w_m", "w_m"), ("_driver", "driver"),
+               ("_regressor", "regressor"), ("_phi", "phi"), ("q_eta", "q_eta"))
+_SHARED = {"vvec": (*_FAT_SHARED, ("k_ds", "k_ds")), "fbl": _FAT_SHARED, "bsc": _FAT_SHARED,
+           "dvf": (("g_v", "g_v"),), "ppf": (("xi", "xi"), ("_q", "ppf_q")),
+           "dob": (("d_filtered", "d_filtered"), ("_d", "dob_d"))}
 
 
 def native_law(controller: ModalController) -> NativeLaw | None:
@@ -36,18 +43,18 @@ def native_law(controller: ModalController) -> NativeLaw | None:
     cls = type(controller)
     name = _BUILT_IN.get(cls.__qualname__) if cls.__module__ == _LAWS_MODULE else None
     lib = kernel.library()
-    if name is None or lib is None or _physical_gains(controller):
+    if name is None or lib is None or _uses_numpy_only_setting(controller):
         return None
     return NativeLaw(controller, name, lib)
 
 
-# Settings the kernel does not model: gains in physical terms (per-mode gains, another basis)
-# and the actuator's field limit and slew rate. A law that uses one runs its numpy step.
-_NOT_IN_KERNEL = ("zeta_add", "adapt_time", "period", "E_max", "slew_rate")
+# Gain settings the kernel does not model; a law that sets one (> 0) runs its numpy step.
+# Every setting of the built-in laws is in the kernel at present.
+_NOT_IN_KERNEL: tuple[str, ...] = ()
 
 
-def _physical_gains(controller: ModalController) -> bool:
-    """Whether the law uses a setting the kernel does not model (``_NOT_IN_KERNEL``)."""
+def _uses_numpy_only_setting(controller: ModalController) -> bool:
+    """Whether the law sets a gain the kernel does not model (``_NOT_IN_KERNEL``)."""
     g: Any = controller.gains
     return any(getattr(g, name, 0.0) > 0 for name in _NOT_IN_KERNEL)
 
@@ -69,7 +76,10 @@ class NativeLaw:
         bound.set_array("force_to_voltage", kernel.doubles(c.force_to_voltage))
         bound.set_array("actuator", kernel.doubles(c.actuator))
         g: Any = c.gains
-        s.v_max = g.v_max
+        s.v_limit, s.slew_rate = c.v_limit, g.slew_rate
+        self.v_previous = bound.set_array("v_previous", np.zeros(p))
+        self.has_previous = bound.set_array("has_previous", np.zeros(1, dtype=np.int32))
+        self._published_v: np.ndarray | None = None  # the last.v the kernel wrote
         self.predicted = bound.set_array("est_predicted", np.zeros((n, 3)))
         self.current = bound.set_array("est_current", np.zeros((n, 3)))
         self.started = bound.set_array("est_started", np.zeros(1, dtype=np.int32))
@@ -78,37 +88,36 @@ class NativeLaw:
         self.u_applied = bound.set_array("u_applied", np.zeros(n))
         self.saturated = bound.set_array("saturated", np.zeros(1, dtype=np.int32))
         bound.set_array("work", np.zeros(6 * n + n * n))
-        self.state_fields: tuple[tuple[str, str], ...] = ()
         empty = np.zeros(1)
         for field in ("w_eta", "w_m", "w_m_start", "driver", "regressor", "phi", "m_floor",
-                      "PB", "stiffness", "xi", "ppf_q", "ppf_phi", "ppf_gamma"):
+                      "q_eta", "k_ds", "g_v", "PB", "stiffness", "xi", "ppf_q", "ppf_phi",
+                      "ppf_gamma", "mass", "d_filtered", "dob_d"):
             bound.set_array(field, empty)
+        self.shared_fields = _SHARED[name]
+        for attribute, field in self.shared_fields:
+            bound.set_array(field, kernel.doubles(getattr(c, attribute)))
         if name in _FAT:
-            basis: Any = c.basis
+            basis: Any = c.basis  # the restarted window when ``period`` is set
             s.n_basis, s.mapping, s.window = basis.n, basis.mapping, basis.window
             s.adaptation_sign = c.adaptation_sign
-            s.Q_eta, s.Q_M, s.kappa, s.Phi = g.Q_eta, g.Q_M, g.kappa, g.Phi
+            s.Q_M, s.kappa, s.Phi = c.q_m, g.kappa, g.Phi
             s.drift, s.w_max, s.m_max, s.sigma_leak = g.drift, g.w_max, g.m_max, g.sigma_leak
             bound.set_array("m_floor", kernel.doubles(c.m_floor))
             s.has_floor = int(c._has_floor)
-            for attribute, field in _FAT_STATE:
-                bound.set_array(field, kernel.doubles(getattr(c, attribute)))
-            self.state_fields = _FAT_STATE
             if name == "vvec":
-                s.Lambda, s.K_ds = g.Lambda, g.K_ds
+                s.Lambda = g.Lambda
             elif name == "fbl":
                 s.K_p, s.K_d = c.K_p, c.K_d
                 bound.set_array("PB", kernel.doubles(c.PB))
             else:
                 s.c1, s.c2 = c.c1, c.c2
-        elif name == "dvf":
-            s.G_v = g.G_v
-        else:  # ppf
+        elif name == "ppf":
             s.ppf_g = g.g
             bound.set_array("stiffness", kernel.doubles(c.nominal.stiffness))
-            for attribute, field in _PPF_STATE:
-                bound.set_array(field, kernel.doubles(getattr(c, attribute)))
-            self.state_fields = _PPF_STATE
+        elif name == "dob":
+            bound.set_array("g_v", np.full(n, float(g.G_v)))  # one gain for every mode
+            bound.set_array("mass", kernel.doubles(c.m_nom))
+            s.dob_share = g.dob_share
         self._est_dt = -1.0
         self._law_dt = -1.0
         self._w_m_start: np.ndarray | None = None
@@ -130,17 +139,27 @@ class NativeLaw:
             bound.set_array("ppf_phi", kernel.doubles(c._phi))
             bound.set_array("ppf_gamma", kernel.doubles(c._gamma))
             self._law_dt = h
+        if self.name == "dob" and h != self._law_dt:
+            # the numpy law's own expression, so both filters use the same coefficient
+            bound.struct.dob_alpha = 1.0 - math.exp(-c.gains.dob_bandwidth * h)
+            self._law_dt = h
         if estimator.predicted is not self.predicted:
             self.predicted[:] = estimator.predicted
             estimator.predicted = self.predicted
         self.started[0] = estimator.started
         arrays = bound.arrays
-        for attribute, field in self.state_fields:
+        for attribute, field in self.shared_fields:
             value = getattr(c, attribute)
             buffer = arrays[field]
             if value is not buffer:
                 buffer[...] = value
                 setattr(c, attribute, buffer)
+        previous = c.last.v
+        if previous is not self._published_v:  # a reset or a restored state
+            self.has_previous[0] = previous.size > 0
+            if previous.size:
+                self.v_previous[:] = previous
+            self._published_v = previous
         if self.name in _FAT:
             bound.struct.adaptation_sign = c.adaptation_sign  # an instance may override it
             if c._w_m_start is not self._w_m_start:
@@ -174,6 +193,7 @@ class NativeLaw:
         last = c.last
         last.q_hat, last.qd_hat = estimator.current[:, 0], estimator.current[:, 1]
         last.u, last.v, last.saturated = self.u_applied.copy(), v, saturated
+        self._published_v = v
         return v
 
     def prepared_step(self) -> float:

@@ -27,7 +27,7 @@ ENV_LIBRARY = "SMARTPLATE_KERNEL_LIBRARY"
 """Path of a shared library that exports the kernel (the FMU's own binary)."""
 
 STATUS_OK, STATUS_TOO_MANY_SUBSTEPS = 0, 3  # sk_plate_step's results (step_kernel.h)
-LAW_IDS = {"vvec": 1, "fbl": 2, "bsc": 3, "dvf": 4, "ppf": 5}
+LAW_IDS = {"vvec": 1, "fbl": 2, "bsc": 3, "dvf": 4, "ppf": 5, "dob": 6}
 
 _double_p = ctypes.POINTER(ctypes.c_double)
 _int_p = ctypes.POINTER(ctypes.c_int)
@@ -55,23 +55,26 @@ class ControllerStruct(ctypes.Structure):
         ("est_filter", _double_p), ("est_gain", _double_p), ("est_phi", _double_p),
         ("est_gamma", _double_p), ("est_predicted", _double_p), ("est_current", _double_p),
         ("est_started", _int_p),
-        ("force_to_voltage", _double_p), ("actuator", _double_p), ("v_max", ctypes.c_double),
+        ("force_to_voltage", _double_p), ("actuator", _double_p), ("v_limit", ctypes.c_double),
+        ("slew_rate", ctypes.c_double), ("v_previous", _double_p), ("has_previous", _int_p),
         ("v", _double_p), ("u_desired", _double_p), ("u_applied", _double_p),
         ("saturated", _int_p),
         ("n_basis", ctypes.c_int), ("mapping", ctypes.c_int), ("window", ctypes.c_double),
         ("adaptation_sign", ctypes.c_double),
-        ("Q_eta", ctypes.c_double), ("Q_M", ctypes.c_double), ("kappa", ctypes.c_double),
+        ("q_eta", _double_p), ("Q_M", ctypes.c_double), ("kappa", ctypes.c_double),
         ("Phi", ctypes.c_double), ("drift", ctypes.c_int),
         ("w_max", ctypes.c_double), ("m_max", ctypes.c_double),
         ("sigma_leak", ctypes.c_double),
         ("w_eta", _double_p), ("w_m", _double_p), ("w_m_start", _double_p),
         ("driver", _double_p), ("regressor", _double_p), ("phi", _double_p),
         ("m_floor", _double_p), ("has_floor", ctypes.c_int),
-        ("Lambda", ctypes.c_double), ("K_ds", ctypes.c_double), ("K_p", ctypes.c_double),
+        ("Lambda", ctypes.c_double), ("K_p", ctypes.c_double),
         ("K_d", ctypes.c_double), ("c1", ctypes.c_double), ("c2", ctypes.c_double),
-        ("G_v", ctypes.c_double), ("PB", _double_p),
+        ("k_ds", _double_p), ("g_v", _double_p), ("PB", _double_p),
         ("ppf_g", ctypes.c_double), ("stiffness", _double_p), ("xi", _double_p),
         ("ppf_q", _double_p), ("ppf_phi", _double_p), ("ppf_gamma", _double_p),
+        ("dob_share", ctypes.c_double), ("dob_alpha", ctypes.c_double), ("mass", _double_p),
+        ("d_filtered", _double_p), ("dob_d", _double_p),
         ("work", _double_p),
     ]
 

@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -182,28 +183,42 @@ def random_gains(rng: np.random.Generator, gains_type: type) -> dict[str, float 
         "c1": lambda: float(rng.uniform(5, 50)), "c2": lambda: float(rng.choice([0.0, 30.0])),
         "G_v": lambda: float(rng.uniform(50, 500)), "g": lambda: float(rng.uniform(0.1, 0.9)),
         "zeta_f": lambda: float(rng.uniform(0.1, 0.9)),
+        "dob_bandwidth": lambda: log(10.0, 1e3), "dob_share": lambda: float(rng.uniform(0, 1)),
     }
     names = [f.name for f in dataclasses.fields(gains_type)]
     return {name: samplers[name]() for name in names if name in samplers}
 
 
-def random_controller_pair(rng: np.random.Generator, name: str) -> tuple[Any, Any]:
-    """(kernel, numpy reference) controllers of one law with the same random settings."""
+Sampler = Callable[[], float]
+
+
+def random_controller_pair(rng: np.random.Generator, name: str,
+                           settings: dict[str, float | Sampler] | None = None
+                           ) -> tuple[Any, Any]:
+    """(kernel, numpy reference) controllers of one law with the same random settings;
+    ``settings`` override the random gains the law has (a callable is drawn again with every
+    draw)."""
     law = CONTROLLERS[name]
-    while True:
+    for _attempt in range(500):
         n = int(rng.integers(1, 5))
         p = n + int(rng.integers(0, 2))
         plate = PlateParams(n_modes=n, zeta=float(rng.uniform(0.001, 0.05)),
                             patch_x=tuple(0.03 + 0.07 * k + float(rng.uniform(0, 0.03))
                                           for k in range(p)),
                             patch_y=tuple(float(y) for y in rng.uniform(0.03, 0.32, p)))
-        gains = law.gains_type(**random_gains(rng, law.gains_type))
+        values = random_gains(rng, law.gains_type)
+        names = {f.name for f in dataclasses.fields(law.gains_type)}
+        for key, value in (settings or {}).items():
+            if key in names:  # settings the law does not have are left out
+                values[key] = value() if callable(value) else value
         try:
+            gains = law.gains_type(**values)
             native, reference = law(plate, gains), law(plate, gains)
-        except ValueError:  # a layout that cannot observe the modes: draw again
+        except ValueError:  # a layout that cannot observe the modes, a refused setting
             continue
         reference.kernel = None
         return native, reference
+    raise AssertionError(f"no valid random {name} controller for {settings} in 500 draws")
 
 
 def close_series(native: np.ndarray, reference: np.ndarray) -> bool:
@@ -211,40 +226,165 @@ def close_series(native: np.ndarray, reference: np.ndarray) -> bool:
     return bool(np.max(np.abs(native - reference), initial=0.0) <= RTOL * scale)
 
 
-@pytest.mark.parametrize("name", ["vvec", "fbl", "bsc", "dvf", "ppf"])
+Inputs = list[tuple[float, float, np.ndarray]]
+
+
+def random_inputs(rng: np.random.Generator, n_patches: int, steps: int = 150) -> Inputs:
+    """(t, h, v_sens) of a run: a noisy sine of random amplitude, then step-size changes
+    (each re-discretizes)."""
+    amplitude = float(10 ** rng.uniform(-2, 1.5))
+    sizes = (1e-4, 1e-4, 5e-5, 1e-4, 2e-4)
+    t = float(rng.uniform(0, 3))
+    inputs = []
+    for k in range(steps):
+        h = sizes[k % len(sizes)] if k > 100 else 1e-4
+        v_sens = amplitude * np.sin(2 * np.pi * 180 * t + np.arange(n_patches)) \
+            + 0.1 * amplitude * rng.normal(size=n_patches)
+        inputs.append((t, h, v_sens))
+        t += h
+    return inputs
+
+
+def drive(controller: Any, inputs: Inputs) -> dict[str, np.ndarray]:
+    """The step records of a run: v, q_hat, qd_hat, u (one row per step) and saturated."""
+    records: dict[str, list[Any]] = {"v": [], "q_hat": [], "qd_hat": [], "u": [],
+                                     "saturated": []}
+    for t, h, v_sens in inputs:
+        controller.step(t, h, v_sens)
+        last = controller.last
+        for key in records:
+            records[key].append(np.copy(getattr(last, key)))
+    return {key: np.array(rows) for key, rows in records.items()}
+
+
+def assert_kernel_matches(native: Any, reference: Any, inputs: Inputs) -> dict[str, np.ndarray]:
+    """The kernel's run equals the numpy run (records and final state); the kernel's records."""
+    assert native.kernel is not None and reference.kernel is None
+    ours, theirs = drive(native, inputs), drive(reference, inputs)
+    assert np.array_equal(ours["saturated"], theirs["saturated"])
+    for key in ("v", "q_hat", "qd_hat", "u"):
+        assert close_series(ours[key], theirs[key]), key
+    for key, a, b in _flat_states(native.state(), reference.state()):
+        assert close_series(np.asarray(a, dtype=float), np.asarray(b, dtype=float)), key
+    return ours
+
+
+@pytest.mark.parametrize("name", ["vvec", "fbl", "bsc", "dvf", "ppf", "dob"])
 def test_law_steps_match_the_numpy_reference(name: str) -> None:
     rng = np.random.default_rng(sum(map(ord, name)))
     saturated_runs = 0
     for _ in range(8):
         native, reference = random_controller_pair(rng, name)
-        assert native.kernel is not None
-        amplitude = float(10 ** rng.uniform(-2, 1.5))
-        records: dict[str, list[list[np.ndarray]]] = {"v": [], "q_hat": [], "qd_hat": [],
-                                                       "u": []}
-        steps = (1e-4, 1e-4, 5e-5, 1e-4, 2e-4)  # step-size changes re-discretize
-        t = float(rng.uniform(0, 3))
-        saturated = False
-        for k in range(150):
-            h = steps[k % len(steps)] if k > 100 else 1e-4
-            v_sens = amplitude * np.sin(2 * np.pi * 180 * t + np.arange(native.n_patches)) \
-                + 0.1 * amplitude * rng.normal(size=native.n_patches)
-            outputs = []
-            for controller in (native, reference):
-                controller.step(t, h, v_sens)
-                last = controller.last
-                outputs.append((last.v, last.q_hat, last.qd_hat, last.u, last.saturated))
-            assert outputs[0][4] == outputs[1][4]
-            saturated |= outputs[0][4]
-            for key, a, b in zip(records, outputs[0], outputs[1], strict=False):
-                records[key].append([a, b])
-            t += h
-        saturated_runs += saturated
-        for key, pairs in records.items():
-            a, b = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
-            assert close_series(a, b), (name, key)
-        for key, a, b in _flat_states(native.state(), reference.state()):
-            assert close_series(np.asarray(a, dtype=float), np.asarray(b, dtype=float)), key
+        records = assert_kernel_matches(native, reference, random_inputs(rng, native.n_patches))
+        saturated_runs += bool(records["saturated"].any())
     assert saturated_runs > 0  # saturation and anti-windup were exercised
+
+
+def _without(controller: Any, **defaults: float) -> Any:
+    """The same law, plate and gains with the given settings back at their defaults."""
+    return type(controller)(controller.plate, dataclasses.replace(controller.gains, **defaults))
+
+
+LAWS = ("vvec", "fbl", "bsc", "dvf", "ppf", "dob")
+# Settings that change the law's gains or basis: random non-default values. Saturation stays
+# off (v_max = 0) and the drift protection is the projection at its default bounds, so nothing
+# masks the setting and the fast adaptations adapt_time asks for stay finite.
+GAIN_SETTINGS = [
+    ("vvec", "zeta_add"), ("dvf", "zeta_add"),
+    *((law, setting) for law in ("vvec", "fbl", "bsc") for setting in ("adapt_time", "period")),
+]
+
+
+def gain_setting(rng: np.random.Generator, setting: str) -> dict[str, float | Sampler]:
+    log = lambda lo, hi: float(10 ** rng.uniform(np.log10(lo), np.log10(hi)))  # noqa: E731
+    fixed: dict[str, float | Sampler] = {"v_max": 0.0, "drift": 1, "w_max": 1e3, "m_max": 1e2}
+    if setting == "zeta_add":
+        return {**fixed, "zeta_add": lambda: float(rng.uniform(0.02, 0.4)),
+                "kappa": lambda: float(rng.uniform(0, 0.5)), "Phi": lambda: log(1e-3, 0.1)}
+    if setting == "adapt_time":  # a short basis period, so the time constant spans it
+        return {**fixed, "adapt_time": lambda: log(0.3, 300.0),
+                "fat_window": lambda: log(1e-3, 0.05)}
+    return {**fixed, "period": lambda: log(2e-3, 0.5)}
+
+
+def stays_finite(controller: Any, inputs: Inputs) -> bool:
+    """Whether a fresh numpy copy of the law runs ``inputs`` without an overflow."""
+    copy = type(controller)(controller.plate, controller.gains)
+    copy.kernel = None
+    try:
+        with np.errstate(over="raise", invalid="raise"):
+            drive(copy, inputs)
+    except FloatingPointError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("name, setting", GAIN_SETTINGS)
+def test_gain_settings_run_in_the_kernel(name: str, setting: str) -> None:
+    """zeta_add, adapt_time, period: the kernel equals numpy and differs from the run without
+    the setting (so the kernel cannot have ignored it)."""
+    rng = np.random.default_rng(sum(map(ord, name + setting)))
+    runs = 0
+    for _attempt in range(40):
+        native, reference = random_controller_pair(rng, name, gain_setting(rng, setting))
+        assert getattr(native.gains, setting) > 0
+        inputs = random_inputs(rng, native.n_patches)
+        if setting == "adapt_time" and not stays_finite(native, inputs):
+            continue  # near its lower bound adapt_time asks for an adaptation that overflows
+        records = assert_kernel_matches(native, reference, inputs)
+        plain = drive(_without(native, **{setting: 0.0}), inputs)
+        scale = float(np.abs(plain["v"]).max())
+        assert np.abs(records["v"] - plain["v"]).max() > 1e-6 * scale, (name, setting)
+        runs += 1
+        if runs == 4:
+            break
+    assert runs == 4
+
+
+@pytest.mark.parametrize("name", LAWS)
+def test_field_limit_saturates_in_the_kernel(name: str) -> None:
+    """E_max below the voltages the law asks for, with a v_max above it: the kernel clips at
+    E_max patch_h (the lower limit), as numpy does."""
+    rng = np.random.default_rng(sum(map(ord, name)) + 1)
+    for _ in range(4):
+        free, _unused = random_controller_pair(rng, name, {"v_max": 0.0})
+        inputs = random_inputs(rng, free.n_patches)
+        peak = float(np.abs(drive(free, inputs)["v"]).max())
+        limit = float(rng.uniform(0.2, 0.8)) * peak
+        e_max = limit / free.plate.patch_h
+        gains = dataclasses.replace(free.gains, E_max=e_max, v_max=2 * limit)
+        native, reference = type(free)(free.plate, gains), type(free)(free.plate, gains)
+        reference.kernel = None
+        assert native.v_limit == pytest.approx(limit, rel=1e-12)
+        records = assert_kernel_matches(native, reference, inputs)
+        assert records["saturated"].any()
+        assert np.abs(records["v"]).max() == pytest.approx(limit, rel=1e-12)
+        clipped_at_v_max = drive(_without(native, E_max=0.0), inputs)
+        assert np.abs(clipped_at_v_max["v"]).max() > 1.2 * limit
+
+
+@pytest.mark.parametrize("name", LAWS)
+def test_slew_rate_limits_in_the_kernel(name: str) -> None:
+    """A slew rate below the law's voltage rate: every step after the first moves at most
+    slew_rate h, the first is not limited, the limited steps count as saturated."""
+    rng = np.random.default_rng(sum(map(ord, name)) + 2)
+    for _ in range(4):
+        free, _unused = random_controller_pair(rng, name, {"v_max": 0.0})
+        inputs = random_inputs(rng, free.n_patches)
+        steps = np.array([h for _t, h, _v in inputs])
+        free_v = drive(free, inputs)["v"]
+        fastest = float((np.abs(np.diff(free_v, axis=0)).max(axis=1) / steps[1:]).max())
+        slew = float(rng.uniform(0.1, 0.5)) * fastest
+        gains = dataclasses.replace(free.gains, slew_rate=slew)
+        native, reference = type(free)(free.plate, gains), type(free)(free.plate, gains)
+        reference.kernel = None
+        records = assert_kernel_matches(native, reference, inputs)
+        v = records["v"]
+        assert np.array_equal(v[0], free_v[0])  # the first step is not limited
+        moves = np.abs(np.diff(v, axis=0)).max(axis=1)
+        assert np.all(moves <= slew * steps[1:] * (1 + 1e-9))
+        assert np.any(moves >= slew * steps[1:] * (1 - 1e-9))  # the limit acted
+        assert records["saturated"][1:].any()
 
 
 def _flat_states(a: Any, b: Any, key: str = "") -> list[tuple[str, Any, Any]]:
@@ -253,7 +393,7 @@ def _flat_states(a: Any, b: Any, key: str = "") -> list[tuple[str, Any, Any]]:
     return [(key, a, b)]
 
 
-@pytest.mark.parametrize("name", ["vvec", "ppf"])
+@pytest.mark.parametrize("name", ["vvec", "ppf", "dob"])
 def test_law_state_restore_and_reset_reach_the_kernel(name: str) -> None:
     params = PlateParams()
     native = make_controller(name, params)

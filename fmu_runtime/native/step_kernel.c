@@ -142,6 +142,10 @@ static double clip_unit(double x)
     return upper;
 }
 
+/* np.maximum and np.minimum: a NaN in either argument is the result */
+static double np_maximum(double a, double b) { return (isnan(a) || a >= b) ? a : b; }
+static double np_minimum(double a, double b) { return (isnan(a) || a <= b) ? a : b; }
+
 static void chebyshev_basis(const sk_controller *c, double t, double *phi)
 {
     double tau;
@@ -196,16 +200,20 @@ static void fat_adapt(const sk_controller *c, double h)
 {
     int n = c->n, nn = n * n, nb = c->n_basis;
     const double *phi = c->phi, *s = c->driver, *r = c->regressor;
-    double a_eta = c->adaptation_sign * h * c->Q_eta, a_m = c->adaptation_sign * h * c->Q_M;
+    /* as numpy groups them: (sign h phi_k) (q_eta_j s_j) and (sign h Q_M phi_k) (s_i r_j) */
+    double a_eta = c->adaptation_sign * h, a_m = c->adaptation_sign * h * c->Q_M;
+    double *driven = c->work + n;  /* n: q_eta_j s_j (the command's scratch is free by now) */
     if (c->drift == SK_DRIFT_SIGMA) {
-        double keep = 1.0 - h * c->sigma_leak * c->Q_eta, leak = h * c->sigma_leak * c->Q_M;
-        for (int k = 0; k < nb * n; k++) c->w_eta[k] *= keep;
+        double leak_eta = h * c->sigma_leak, leak = h * c->sigma_leak * c->Q_M;
+        for (int k = 0; k < nb; k++)
+            for (int j = 0; j < n; j++) c->w_eta[k * n + j] *= 1.0 - leak_eta * c->q_eta[j];
         for (int k = 0; k < nb * nn; k++) c->w_m[k] -= leak * (c->w_m[k] - c->w_m_start[k]);
     }
+    for (int j = 0; j < n; j++) driven[j] = c->q_eta[j] * s[j];
     for (int k = 0; k < nb; k++) {
         double step_eta = a_eta * phi[k], step_m = a_m * phi[k];
         double *w_eta = c->w_eta + k * n, *w_m = c->w_m + k * nn;
-        for (int j = 0; j < n; j++) w_eta[j] += step_eta * s[j];
+        for (int j = 0; j < n; j++) w_eta[j] += step_eta * driven[j];
         for (int i = 0; i < n; i++)
             for (int j = 0; j < n; j++) w_m[i * n + j] += step_m * (s[i] * r[j]);
     }
@@ -234,13 +242,21 @@ static void fat_adapt(const sk_controller *c, double h)
     }
 }
 
-/* u (n) of the law from the estimate (q, qd) at t; FAT laws also set phi, driver, regressor. */
+/* u (n) of the law from the estimate (q, qd) at t; FAT laws also set phi, driver, regressor,
+ * DOB its d. */
 static void law_command(const sk_controller *c, double t, const double *q, const double *qd,
                         double *u)
 {
     int n = c->n;
     if (c->law == SK_LAW_DVF) {
-        for (int i = 0; i < n; i++) u[i] = -c->G_v * qd[i];
+        for (int i = 0; i < n; i++) u[i] = -c->g_v[i] * qd[i];
+        return;
+    }
+    if (c->law == SK_LAW_DOB) {
+        for (int i = 0; i < n; i++) {
+            c->dob_d[i] = c->mass[i] * c->est_current[3 * i + 2];
+            u[i] = -c->g_v[i] * qd[i] - c->dob_share * c->d_filtered[i];
+        }
         return;
     }
     if (c->law == SK_LAW_PPF) {
@@ -275,7 +291,7 @@ static void law_command(const sk_controller *c, double t, const double *q, const
         for (int j = 0; j < n; j++) sum += m_hat[i * n + j] * regressor[j];
         u[i] = sum + eta_hat[i];
         if (c->law == SK_LAW_VVEC)
-            u[i] = u[i] - c->K_ds * driver[i] - c->kappa * clip_unit(driver[i] / c->Phi);
+            u[i] = u[i] - c->k_ds[i] * driver[i] - c->kappa * clip_unit(driver[i] / c->Phi);
         else if (c->law == SK_LAW_BSC)
             u[i] = u[i] - c->kappa * clip_unit(driver[i] / c->Phi);
     }
@@ -311,7 +327,7 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
         qd[i] = cur[3 * i + 1];
     }
     law_command(c, t, q, qd, c->u_desired);
-    /* force to voltage, saturation, applied force */
+    /* force to voltage, saturation, slew limit, applied force */
     int saturated = 0;
     double largest = 0.0;
     for (int k = 0; k < np; k++) {
@@ -321,13 +337,25 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
         double magnitude = fabs(sum);
         if (k == 0 || magnitude > largest || isnan(magnitude)) largest = magnitude;
     }
-    if (c->v_max > 0) {
-        saturated = largest > c->v_max;
+    double limit = c->v_limit;
+    if (limit > 0) {
+        saturated = largest > limit;
         for (int k = 0; k < np; k++) {
             double v = c->v[k];
-            if (!isnan(v)) c->v[k] = v > c->v_max ? c->v_max : (v < -c->v_max ? -c->v_max : v);
+            if (!isnan(v)) c->v[k] = v > limit ? limit : (v < -limit ? -limit : v);
         }
     }
+    if (c->slew_rate > 0 && *c->has_previous) {
+        double reach = c->slew_rate * h;
+        for (int k = 0; k < np; k++) {
+            double v = c->v[k], previous = c->v_previous[k];
+            double limited = np_minimum(np_maximum(v, previous - reach), previous + reach);
+            if (limited != v) saturated = 1;  /* NaN != NaN as well, like numpy's != */
+            c->v[k] = limited;
+        }
+    }
+    memcpy(c->v_previous, c->v, (size_t)np * sizeof(double));
+    *c->has_previous = 1;
     *c->saturated = saturated;
     for (int i = 0; i < n; i++) {
         double sum = 0.0;
@@ -344,6 +372,9 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
             c->xi[2 * i] = (f[0] * x0 + f[1] * x1) + c->ppf_gamma[2 * i] * c->ppf_q[i];
             c->xi[2 * i + 1] = (f[2] * x0 + f[3] * x1) + c->ppf_gamma[2 * i + 1] * c->ppf_q[i];
         }
+    } else if (c->law == SK_LAW_DOB) { /* the low-pass runs whether clipped or not, as numpy */
+        for (int i = 0; i < n; i++)
+            c->d_filtered[i] = c->d_filtered[i] + c->dob_alpha * (c->dob_d[i] - c->d_filtered[i]);
     }
     /* estimator prediction with the applied force */
     for (int i = 0; i < n; i++) {

@@ -53,6 +53,7 @@ int sk_plate_step(sk_plate *p, double *y, double t, double dt, const double *v_a
 #define SK_LAW_BSC 3
 #define SK_LAW_DVF 4
 #define SK_LAW_PPF 5
+#define SK_LAW_DOB 6
 
 #define SK_DRIFT_NONE 0
 #define SK_DRIFT_PROJECTION 1
@@ -73,7 +74,11 @@ typedef struct {
     /* force to voltage and back */
     const double *force_to_voltage;  /* P x n */
     const double *actuator;          /* n x P */
-    double v_max;
+    double v_limit;         /* |v| <= v_limit (the lower of v_max and E_max patch_h); 0 none */
+    /* slew limit |v - v_previous| <= slew_rate h (0 none), not on the first step */
+    double slew_rate;
+    double *v_previous;     /* P: the voltages of the last step */
+    int *has_previous;      /* 0 until the first step (and after a reset) */
     /* outputs of the last step */
     double *v;              /* P */
     double *u_desired;      /* n */
@@ -84,7 +89,8 @@ typedef struct {
     int mapping;            /* 0 fold, 1 restart */
     double window;
     double adaptation_sign;
-    double Q_eta, Q_M, kappa, Phi;
+    const double *q_eta;    /* n: W^_eta column i adapts with q_eta[i] */
+    double Q_M, kappa, Phi;
     int drift;
     double w_max, m_max, sigma_leak;
     double *w_eta;          /* n_basis x n */
@@ -95,8 +101,11 @@ typedef struct {
     double *phi;            /* n_basis */
     const double *m_floor;  /* n */
     int has_floor;
-    /* law gains: VVEC Lambda, K_ds; FBL K_p, K_d and P B (2n x n); BSC c1, c2; DVF G_v */
-    double Lambda, K_ds, K_p, K_d, c1, c2, G_v;
+    /* law gains: VVEC Lambda, k_ds (n); FBL K_p, K_d and P B (2n x n); BSC c1, c2;
+     * DVF and DOB g_v (n) */
+    double Lambda, K_p, K_d, c1, c2;
+    const double *k_ds;
+    const double *g_v;
     const double *PB;
     /* PPF: g, nominal stiffness (n), filters xi (n x 2), their ZOH Phi (n x 4), Gamma (n x 2) */
     double ppf_g;
@@ -105,6 +114,12 @@ typedef struct {
     double *ppf_q;          /* n: the estimate the filters are driven by */
     const double *ppf_phi;
     const double *ppf_gamma;
+    /* DOB: u = -g_v q' - dob_share d_filtered, d = mass a^ (the estimator's force state) and
+     * d_filtered += dob_alpha (d - d_filtered), dob_alpha = 1 - exp(-bandwidth h) */
+    double dob_share, dob_alpha;
+    const double *mass;     /* n: nominal modal masses */
+    double *d_filtered;     /* n */
+    double *dob_d;          /* n: d of the last command */
     double *work;           /* scratch: 6 n + n^2 doubles */
 } sk_controller;
 
