@@ -67,7 +67,8 @@ def patch_slaves(monkeypatch: pytest.MonkeyPatch, name: str,
             monkeypatch.setattr(cls, name, wrap(getattr(cls, name)))
 
 
-LAWS = ["ControllerVVEC", "ControllerFBL", "ControllerBSC", "ControllerDVF", "ControllerPPF"]
+LAWS = ["ControllerVVEC", "ControllerFBL", "ControllerBSC", "ControllerDVF", "ControllerPPF",
+        "ControllerDOB"]
 
 
 def closed_loops(fmu_dir: Path, steps: int, **env: str) -> dict[str, np.ndarray]:

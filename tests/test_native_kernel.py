@@ -7,14 +7,18 @@ import os
 import subprocess
 import sys
 import zipfile
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from test_controller_fmus import STEP, fmu_closed_loop
+from test_native_front import patch_slaves
 
-from fmu_controller import CONTROLLERS, make_controller
+from cosim.fmi import FmuInstance
+from fmu_controller import CONTROLLERS, make_controller, run_closed_loop
 from fmu_controller.laws import DvfController
 from fmu_plate import PlateModel, PlateParams
 from fmu_plate.model import StepTooCostly
@@ -484,3 +488,64 @@ print("ok")
     result = subprocess.run([sys.executable, "-S", "-c", script], capture_output=True,
                             text=True, timeout=120)
     assert result.returncode == 0 and result.stdout.strip() == "ok", result.stderr[-2000:]
+
+
+@pytest.mark.parametrize("identifier, law, parameters", [
+    ("ControllerDOB", "dob", {}),
+    ("ControllerDOB", "dob", {"slew_rate": 2e5, "E_max": 2e6, "dob_share": 0.7}),
+    ("ControllerVVEC", "vvec", {"zeta_add": 0.2, "adapt_time": 0.5, "fat_window": 0.02,
+                                "slew_rate": 2e5}),
+])
+def test_fmu_state_restore_on_the_native_path_is_bit_identical(
+        fmu_dir: Path, plate_fmu: Path, monkeypatch: pytest.MonkeyPatch, identifier: str,
+        law: str, parameters: dict[str, float]) -> None:
+    """DOB's filter state and the slew limit's previous voltages are saved and restored by
+    the FMU state (same instance and a fresh one) and continue bit-identically on the native
+    path; the FMU applies the settings as the numpy law does."""
+    python_steps: Counter[str] = Counter()
+
+    def wrap(do_step: Callable[..., Any]) -> Callable[..., Any]:
+        def counted(self: Any, t: float, h: float) -> bool:
+            python_steps[f"{type(self).__name__} {t:.4f}"] += 1
+            return do_step(self, t, h)
+        return counted
+
+    saved_at = 12  # while the slew rate limits the voltages
+    ctrl_fmu = fmu_dir / f"{identifier}.fmu"
+    with FmuInstance(plate_fmu, "plate") as plate, FmuInstance(ctrl_fmu, "ctrl") as ctrl, \
+            FmuInstance(ctrl_fmu, "fresh") as fresh:
+        patch_slaves(monkeypatch, "do_step", wrap)
+        plate.initialize()
+        ctrl.initialize(parameters=parameters)
+        fresh.initialize(parameters=parameters)
+        start = fmu_closed_loop(plate, ctrl, saved_at)
+        plate_state, ctrl_state = plate.get_state(), ctrl.get_state()
+        blob = ctrl.serialize_state(ctrl_state)
+        reference = fmu_closed_loop(plate, ctrl, 100, t0=saved_at * STEP)
+        plate.set_state(plate_state)
+        ctrl.set_state(ctrl.deserialize_state(blob))
+        again = fmu_closed_loop(plate, ctrl, 100, t0=saved_at * STEP)
+        plate.set_state(plate_state)
+        fresh.set_state(fresh.deserialize_state(blob))
+        elsewhere = fmu_closed_loop(plate, fresh, 100, t0=saved_at * STEP)
+    assert np.array_equal(reference, again) and np.array_equal(reference, elsewhere)
+    # A restore rebuilds the model, which discretizes in its first step: that step and the
+    # very first run in Python (from the restored state), every other step natively.
+    assert python_steps == Counter({f"{identifier} 0.0000": 1,
+                                    f"{identifier} {saved_at * STEP:.4f}": 2}), python_steps
+    params = PlateParams()
+    numpy_law = make_controller(law, params, **parameters)
+    numpy_law.kernel = None
+    pure = run_closed_loop(PlateModel(params), numpy_law, (saved_at + 100) * STEP, STEP)
+    expected = np.column_stack([pure.q[1:], pure.qd[1:], pure.v_act[:-1]])
+    got = np.vstack([start, reference])
+    for kind in ([0, 1], [2, 3], [4, 5]):  # q, q', v, each to its largest value (by symmetry
+        # the paper's load hardly excites mode 2: rounding noise)
+        scale = np.abs(expected[:, kind]).max()
+        assert np.all(np.abs(got[:, kind] - expected[:, kind]) <= RTOL * scale), (law, kind)
+    if "slew_rate" in parameters:
+        moves = np.abs(np.diff(got[:, 4:], axis=0)).max(axis=1)
+        reach = parameters["slew_rate"] * STEP
+        assert np.all(moves <= reach * (1 + 1e-9)) and moves[saved_at] >= reach * (1 - 1e-9)
+    if "E_max" in parameters:
+        assert np.abs(got[:, 4:]).max() == pytest.approx(parameters["E_max"] * params.patch_h)
