@@ -7,8 +7,10 @@ variables of Plate.fmu and ControllerVVEC.fmu (generated from their model descri
 ``native_null.py``): what the master and the FMI calls alone cost. Timed, each as the minimum
 of ``--repeat`` interleaved runs of the paper's scenario (1e-4 s step, Gauss-Seidel):
 
-* every built-in controller with the 2-mode plate, the monolithic reference (the same pure code
-  stepped in-process, no FMI) and the Python do-nothing FMU pair (pythonfmu's own overhead);
+* every built-in controller with the 2-mode plate, VVEC once more with its gains in physical
+  terms (``PHYSICAL_GAINS``: per-mode gains, field limit, slew rate, all in the native kernel),
+  the monolithic reference (the same pure code stepped in-process, no FMI) and the Python
+  do-nothing FMU pair (pythonfmu's own overhead);
 * the 20-mode plate alone (2 patches) against the native do-nothing FMU with its variables;
 * libcosim (libcosimpy) on the exported OSP system against the fmpy master with the Jacobi
   ordering (what libcosim's fixed-step algorithm does) on the same FMUs; libcosim once with its
@@ -38,6 +40,11 @@ from cosim.reference import run_reference  # noqa: E402
 from cosim.system import structure_for  # noqa: E402
 from fmu_controller.registry import model_identifiers  # noqa: E402
 from fmu_runtime.packaging import FmuRecipe, build_fmu, compile_front  # noqa: E402
+
+# VVEC with added damping, an adaptation time constant (on a 0.1 s fold period), the patches'
+# field limit (1 kV in 0.25 mm patches) and an amplifier slew rate.
+PHYSICAL_GAINS = ("ctrl.zeta_add=0.1", "ctrl.adapt_time=1", "ctrl.fat_window=0.05",
+                  "ctrl.E_max=4e6", "ctrl.slew_rate=5e5")
 
 
 def python_null_recipes() -> list[FmuRecipe]:
@@ -96,8 +103,9 @@ def main() -> None:
         osp = export_osp(out / "osp", plate, fmus / "ControllerVVEC.fmu", step=args.step,
                          stop_time=args.stop_time).parent
 
-        def cosim(p: Path, c: Path | None, ordering: str = "gauss-seidel") -> Callable[[], None]:
-            return lambda: CoSimulation(p, c, leave_unconnected=["f_ext"]).run(
+        def cosim(p: Path, c: Path | None, ordering: str = "gauss-seidel",
+                  parameters: tuple[str, ...] = ()) -> Callable[[], None]:
+            return lambda: CoSimulation(p, c, parameters, leave_unconnected=["f_ext"]).run(
                 args.stop_time, args.step, ordering) and None
 
         pair_runs: dict[str, Callable[[], None]] = {
@@ -105,6 +113,9 @@ def main() -> None:
         for name, identifier in laws.items():
             pair_runs[f"co-simulation, {name} (Plate + {identifier})"] = cosim(
                 plate, fmus / f"{identifier}.fmu")
+        pair_runs["co-simulation, vvec, physical gains (zeta_add, adapt_time, E_max, "
+                  "slew_rate)"] = cosim(plate, fmus / "ControllerVVEC.fmu",
+                                        parameters=PHYSICAL_GAINS)
         pair_runs["monolithic reference, vvec (no FMI)"] = lambda: run_reference(
             "vvec", stop_time=args.stop_time, step=args.step) and None
         pair_runs["Python do-nothing FMUs (pythonfmu)"] = cosim(py_null_plate, py_null_ctrl)
