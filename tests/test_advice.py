@@ -61,8 +61,10 @@ def test_unstable_gains_are_flagged_and_do_diverge(law: str, gains: dict) -> Non
     found = warnings_for(law, **gains)
     assert len(found) >= 1 and found[-1].startswith("gain outside the stable range")
     # The linear plate (the cubic terms would shrink the integrator's substeps as it grows):
-    # the voltage grows past 1e5 V within 2 s (the FAT case after the release at 1 s).
-    params = PAPER.plate_params().with_(nonlinear=False)
+    # the voltage grows past 1e5 V within 2 s. The FAT case grows in mode (2,1), which the
+    # centre load does not excite: a 1 nm start seeds it, so the outcome does not hang on
+    # rounding noise (which differs between the kernel and numpy).
+    params = PAPER.plate_params().with_(nonlinear=False, q0=(0.0, 1e-9))
     plate, controller = PlateModel(params), make_controller(law, params, **gains)
     x = plate.initial_state()
     peak = 0.0
