@@ -55,6 +55,7 @@ def test_augmented_equals_freeze_exactly_when_no_limit_acts() -> None:
     for mode in (SATURATION_FREEZE, SATURATION_AUGMENTED):
         controller = make_controller("vvec", params, period=scenario.period, v_max=1e4,
                                      saturation_adaptation=mode, **REPETITIVE)
+        controller.kernel = None  # both on the numpy reference: bit-identity is the law's
         runs.append((run_closed_loop(PlateModel(params), controller, 0.2, STEP, force),
                      controller))
     (frozen, a), (augmented, b) = runs
