@@ -6,8 +6,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from threadpoolctl import threadpool_limits
 
 from fmu_plate import PlateModel, PlateParams
+
+# The tests' matrices are tiny, so BLAS threads only contend for the cores; and a loaded FMU caps
+# them at one for the whole process anyway, so cap them from the start: the same numerics
+# whatever the order of the tests. Subprocesses (the FMUs' own checks) are not affected.
+threadpool_limits(limits=1, user_api="blas")
 
 # tests/ holds independent reference implementations imported by the tests.
 sys.path.insert(0, str(Path(__file__).parent))
