@@ -6,11 +6,13 @@ numpy ``step``: the numpy laws are the reference the kernel is tested against, a
 needs no kernel. Everything but the step stays in Python: the discretizations (recomputed here
 when the step size changes), the gains, the state save and restore. The kernel takes the gains
 the law resolved (per-mode ``k_ds``, ``g_v``, ``q_eta`` and ``q_m`` after ``zeta_add`` and
-``adapt_time``, the basis after ``period``, ``v_limit`` after ``E_max``, the slew rate), so every
-gain setting runs natively. The law's state arrays and per-mode gains are shared with the
-kernel: before a step every such attribute the Python code may have replaced (reset,
-``load_state``) is copied into the kernel's buffer and rebound to it; the slew limit's previous
-voltages are the law's ``last.v`` (which the FMU state saves), copied in when replaced.
+``adapt_time``, the basis after ``period``, ``v_limit`` after ``E_max``, the slew rate, the
+augmented error's shortfall filter discretized for the step size), so every gain setting runs
+natively. The law's state arrays (the FAT laws' weights and the augmented error's filter state
+``chi`` among them) and per-mode gains are shared with the kernel: before a step every such
+attribute the Python code may have replaced (reset, ``load_state``) is copied into the kernel's
+buffer and rebound to it; the slew limit's previous voltages are the law's ``last.v`` (which the
+FMU state saves), copied in when replaced.
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ _BUILT_IN = {"VvecController": "vvec", "FblController": "fbl", "BscController": 
 _FAT = ("vvec", "fbl", "bsc")
 # (attribute of the law, kernel field) of the laws' state and resolved per-mode gains
 _FAT_SHARED = (("w_eta", "w_eta"), ("w_m", "w_m"), ("_driver", "driver"),
-               ("_regressor", "regressor"), ("_phi", "phi"), ("q_eta", "q_eta"))
+               ("_regressor", "regressor"), ("_phi", "phi"), ("q_eta", "q_eta"),
+               ("chi", "chi"))
 _SHARED = {"vvec": (*_FAT_SHARED, ("k_ds", "k_ds")), "fbl": _FAT_SHARED, "bsc": _FAT_SHARED,
            "dvf": (("g_v", "g_v"),), "ppf": (("xi", "xi"), ("_q", "ppf_q")),
            "dob": (("d_filtered", "d_filtered"), ("_d", "dob_d"))}
@@ -49,8 +52,8 @@ def native_law(controller: ModalController) -> NativeLaw | None:
 
 
 # Gain settings the kernel does not model; a law that sets one (> 0) runs its numpy step.
-# The augmented error's filter (saturation_adaptation) is numpy-only at present.
-_NOT_IN_KERNEL: tuple[str, ...] = ("saturation_adaptation",)
+# Every setting of the built-in laws is in the kernel at present.
+_NOT_IN_KERNEL: tuple[str, ...] = ()
 
 
 def _uses_numpy_only_setting(controller: ModalController) -> bool:
@@ -87,12 +90,14 @@ class NativeLaw:
         bound.set_array("u_desired", np.zeros(n))
         self.u_applied = bound.set_array("u_applied", np.zeros(n))
         self.saturated = bound.set_array("saturated", np.zeros(1, dtype=np.int32))
-        bound.set_array("work", np.zeros(6 * n + n * n))
+        bound.set_array("work", np.zeros(7 * n + n * n + p))
         empty = np.zeros(1)
         for field in ("w_eta", "w_m", "w_m_start", "driver", "regressor", "phi", "m_floor",
                       "q_eta", "k_ds", "g_v", "PB", "stiffness", "xi", "ppf_q", "ppf_phi",
-                      "ppf_gamma", "mass", "d_filtered", "dob_d"):
+                      "ppf_gamma", "mass", "d_filtered", "dob_d", "driver_matrix", "chi_phi",
+                      "chi_gamma", "chi"):
             bound.set_array(field, empty)
+        self.chi_active = bound.set_array("chi_active", np.zeros(1, dtype=np.int32))
         self.shared_fields = _SHARED[name]
         for attribute, field in self.shared_fields:
             bound.set_array(field, kernel.doubles(getattr(c, attribute)))
@@ -104,6 +109,9 @@ class NativeLaw:
             s.drift, s.w_max, s.m_max, s.sigma_leak = g.drift, g.w_max, g.m_max, g.sigma_leak
             bound.set_array("m_floor", kernel.doubles(c.m_floor))
             s.has_floor = int(c._has_floor)
+            s.saturation_adaptation = g.saturation_adaptation
+            bound.set_array("driver_matrix", kernel.doubles(c._driver_matrix))
+            bound.set_array("mass", kernel.doubles(c.m_nom))
             if name == "vvec":
                 s.Lambda = g.Lambda
             elif name == "fbl":
@@ -139,6 +147,11 @@ class NativeLaw:
             bound.set_array("ppf_phi", kernel.doubles(c._phi))
             bound.set_array("ppf_gamma", kernel.doubles(c._gamma))
             self._law_dt = h
+        if self.name in _FAT and c.gains.saturation_adaptation and h != self._law_dt:
+            transition, gamma = c._shortfall_filter(h)  # the numpy law's own matrices
+            bound.set_array("chi_phi", kernel.doubles(transition))
+            bound.set_array("chi_gamma", kernel.doubles(gamma))
+            self._law_dt = h
         if self.name == "dob" and h != self._law_dt:
             # the numpy law's own expression, so both filters use the same coefficient
             bound.struct.dob_alpha = 1.0 - math.exp(-c.gains.dob_bandwidth * h)
@@ -162,6 +175,7 @@ class NativeLaw:
             self._published_v = previous
         if self.name in _FAT:
             bound.struct.adaptation_sign = c.adaptation_sign  # an instance may override it
+            self.chi_active[0] = c._chi_active
             if c._w_m_start is not self._w_m_start:
                 self._w_m_start = c._w_m_start
                 bound.set_array("w_m_start", kernel.doubles(c._w_m_start))
@@ -189,6 +203,8 @@ class NativeLaw:
         estimator.current = self.current.copy()
         saturated = bool(self.saturated[0])
         c.saturated = saturated
+        if self.name in _FAT:
+            c._chi_active = bool(self.chi_active[0])
         v = self.v.copy()
         last = c.last
         last.q_hat, last.qd_hat = estimator.current[:, 0], estimator.current[:, 1]

@@ -407,6 +407,86 @@ def test_slew_rate_limits_in_the_kernel(name: str) -> None:
         assert records["saturated"][1:].any()
 
 
+def _limited(free: Any, limit: str, inputs: Inputs, rng: np.random.Generator) -> Any:
+    """The gains of ``free`` with ``limit`` (v_max, E_max or slew_rate) set well below what the
+    unlimited law asks for over ``inputs``, so it acts on many steps."""
+    v = drive(free, inputs)["v"]
+    share = float(rng.uniform(0.2, 0.6))  # of the 90th percentile: a start transient's peak
+    if limit == "slew_rate":              # would leave the rest of the run unlimited
+        steps = np.array([h for _t, h, _v in inputs])
+        rates = np.abs(np.diff(v, axis=0)).max(axis=1) / steps[1:]
+        return dataclasses.replace(free.gains, slew_rate=share * float(np.quantile(rates, 0.9)))
+    volts = share * float(np.quantile(np.abs(v).max(axis=1), 0.9))
+    if limit == "E_max":
+        return dataclasses.replace(free.gains, E_max=volts / free.plate.patch_h, v_max=2 * volts)
+    return dataclasses.replace(free.gains, v_max=volts)
+
+
+@pytest.mark.parametrize("limit", ["v_max", "E_max", "slew_rate"])
+@pytest.mark.parametrize("name", ["vvec", "fbl", "bsc"])
+def test_augmented_adaptation_runs_in_the_kernel(name: str, limit: str) -> None:
+    """saturation_adaptation = augmented under each limit, from random weights and filter
+    states: the kernel equals numpy (records, weights, chi), and its weights differ from the
+    same run with freeze far beyond the tolerance (so the kernel cannot have ignored the
+    option)."""
+    rng = np.random.default_rng(sum(map(ord, name + limit)))
+    runs = 0
+    for _attempt in range(40):
+        free, _unused = random_controller_pair(rng, name, {"v_max": 0.0})
+        inputs = random_inputs(rng, free.n_patches)
+        if not stays_finite(free, inputs):
+            continue
+        # A random start: weights and a filter state already driven by an earlier limit.
+        state = free.state()
+        law = state["law"]
+        law["w_eta"] = (0.1 * rng.normal(size=np.shape(law["w_eta"]))).tolist()
+        scale = np.array([[1e-6], [1e-3]]) * rng.uniform(0.1, 10.0)
+        law["chi"] = (scale * rng.normal(size=(2, free.n_modes))).tolist()
+        law["chi_active"] = True
+        free.load_state(state)
+        gains = dataclasses.replace(_limited(free, limit, inputs, rng), saturation_adaptation=1)
+        native, reference = type(free)(free.plate, gains), type(free)(free.plate, gains)
+        reference.kernel = None
+        assert native.kernel is not None
+        native.load_state(state)
+        reference.load_state(state)
+        records = assert_kernel_matches(native, reference, inputs)
+        assert records["saturated"].sum() > 10
+        assert np.any(native.chi != 0.0) and native._chi_active
+        frozen = type(free)(free.plate, dataclasses.replace(gains, saturation_adaptation=0))
+        frozen.load_state(state)
+        drive(frozen, inputs)
+        # Far outside the comparison's tolerance: freeze's weights would have failed it.
+        change = np.abs(native.w_eta - frozen.w_eta).max()
+        assert change > 1e3 * RTOL * np.abs(native.w_eta).max(), (name, limit)
+        runs += 1
+        if runs == 3:
+            break
+    assert runs == 3
+
+
+def test_augmented_adaptation_from_rest_activates_the_filter_in_the_kernel() -> None:
+    """From reset (chi = 0, inactive) the first clipped step switches the kernel's filter on,
+    as numpy's; a reset switches it off again."""
+    native = make_controller("vvec", PlateParams(), Q_eta=1e4, v_max=5.0,
+                             saturation_adaptation=1)
+    reference = make_controller("vvec", PlateParams(), Q_eta=1e4, v_max=5.0,
+                                saturation_adaptation=1)
+    reference.kernel = None
+    rng = np.random.default_rng(11)
+    for k in range(60):
+        v_sens = (0.01 if k < 20 else 2.0) * rng.normal(size=2)
+        assert close_series(native.step(k * 1e-4, 1e-4, v_sens),
+                            reference.step(k * 1e-4, 1e-4, v_sens))
+        assert native._chi_active == reference._chi_active
+    assert native._chi_active and close_series(native.chi, reference.chi)
+    native.reset()
+    assert not native._chi_active and not native.chi.any()
+    for k in range(20):  # nothing to clip: the kernel's filter must stay off after the reset
+        assert not native.step(k * 1e-4, 1e-4, np.zeros(2)).any()
+    assert not native._chi_active and not native.chi.any()
+
+
 def _flat_states(a: Any, b: Any, key: str = "") -> list[tuple[str, Any, Any]]:
     if isinstance(a, dict):
         return [item for k in a for item in _flat_states(a[k], b[k], f"{key}.{k}")]
@@ -511,13 +591,17 @@ print("ok")
     ("ControllerDOB", "dob", {"slew_rate": 2e5, "E_max": 2e6, "dob_share": 0.7}),
     ("ControllerVVEC", "vvec", {"zeta_add": 0.2, "adapt_time": 0.5, "fat_window": 0.02,
                                 "slew_rate": 2e5}),
+    ("ControllerVVEC", "vvec", {"saturation_adaptation": 1, "Q_eta": 1e4, "v_max": 150.0}),
+    ("ControllerFBL", "fbl", {"saturation_adaptation": 1, "Q_eta": 1e4, "E_max": 2e5}),
+    ("ControllerBSC", "bsc", {"saturation_adaptation": 1, "Q_eta": 1e4, "slew_rate": 2e5}),
 ])
 def test_fmu_state_restore_on_the_native_path_is_bit_identical(
         fmu_dir: Path, plate_fmu: Path, monkeypatch: pytest.MonkeyPatch, identifier: str,
         law: str, parameters: dict[str, float]) -> None:
-    """DOB's filter state and the slew limit's previous voltages are saved and restored by
-    the FMU state (same instance and a fresh one) and continue bit-identically on the native
-    path; the FMU applies the settings as the numpy law does."""
+    """DOB's filter state, the augmented error's filter state and the slew limit's previous
+    voltages are saved and restored by the FMU state (same instance and a fresh one) and
+    continue bit-identically on the native path; the FMU applies the settings as the numpy law
+    does."""
     python_steps: Counter[str] = Counter()
 
     def wrap(do_step: Callable[..., Any]) -> Callable[..., Any]:
@@ -565,3 +649,10 @@ def test_fmu_state_restore_on_the_native_path_is_bit_identical(
         assert np.all(moves <= reach * (1 + 1e-9)) and moves[saved_at] >= reach * (1 - 1e-9)
     if "E_max" in parameters:
         assert np.abs(got[:, 4:]).max() == pytest.approx(parameters["E_max"] * params.patch_h)
+    if parameters.get("saturation_adaptation"):
+        assert pure.saturated[:saved_at].any()  # the filter was running when the state was saved
+        frozen_law = make_controller(law, params, **{**parameters, "saturation_adaptation": 0})
+        frozen_law.kernel = None
+        frozen = run_closed_loop(PlateModel(params), frozen_law, (saved_at + 100) * STEP, STEP)
+        assert np.abs(frozen.v_act[:-1] - pure.v_act[:-1]).max() > 1e-6 * np.abs(
+            pure.v_act).max()  # the option took effect

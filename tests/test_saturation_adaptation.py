@@ -208,8 +208,9 @@ def test_fmu_runs_the_augmented_adaptation(fmu_dir: Path, plate_fmu: Path) -> No
             plate.do_step(k * STEP, STEP)
             got.append(v)
     params = PlateParams()
-    pure = run_closed_loop(PlateModel(params), make_controller("vvec", params, **gains),
-                           400 * STEP, STEP)
+    numpy_law = make_controller("vvec", params, **gains)
+    numpy_law.kernel = None  # the reference: the FMU steps in its native kernel
+    pure = run_closed_loop(PlateModel(params), numpy_law, 400 * STEP, STEP)
     frozen = run_closed_loop(PlateModel(params),
                              make_controller("vvec", params, Q_eta=1e4, v_max=150.0),
                              400 * STEP, STEP)

@@ -232,10 +232,46 @@ static void project_columns(double *w, int rows, int cols, double bound)
     }
 }
 
-static void fat_adapt(const sk_controller *c, double h)
+/* The augmented error's part of a step (numpy's FatController.adapt): the driver to adapt on,
+ * driver - D chi with the filter state before the step once a limit has acted, and the filter
+ * advanced over the step, driven by the shortfall (n, NULL when no limit acted). */
+static const double *augmented_driver(const sk_controller *c, const double *shortfall)
+{
+    int n = c->n, n2 = 2 * n;
+    const double *s = c->driver;
+    double *chi = c->chi;
+    if (*c->chi_active) {
+        double *augmented = c->work + 2 * n;  /* n, free as fat_adapt's other scratch */
+        for (int i = 0; i < n; i++) {
+            double sum = 0.0;
+            for (int j = 0; j < n2; j++) sum += c->driver_matrix[i * n2 + j] * chi[j];
+            augmented[i] = s[i] - sum;
+        }
+        s = augmented;
+    }
+    if (shortfall != NULL || *c->chi_active) {
+        *c->chi_active = 1;
+        for (int i = 0; i < n; i++) {
+            const double *f = c->chi_phi + 4 * i;
+            double x0 = chi[i], x1 = chi[n + i];
+            chi[i] = f[0] * x0 + f[1] * x1;
+            chi[n + i] = f[2] * x0 + f[3] * x1;
+            if (shortfall != NULL) {
+                double scaled = shortfall[i] / c->mass[i];
+                chi[i] += c->chi_gamma[2 * i] * scaled;
+                chi[n + i] += c->chi_gamma[2 * i + 1] * scaled;
+            }
+        }
+    }
+    return s;
+}
+
+/* The weights over one step; shortfall (n) is the force a limit took away, NULL if none. */
+static void fat_adapt(const sk_controller *c, double h, const double *shortfall)
 {
     int n = c->n, nn = n * n, nb = c->n_basis;
     const double *phi = c->phi, *s = c->driver, *r = c->regressor;
+    if (c->saturation_adaptation == SK_SATURATION_AUGMENTED) s = augmented_driver(c, shortfall);
     /* as numpy groups them: (sign h phi_k) (q_eta_j s_j) and (sign h Q_M phi_k) (s_i r_j) */
     double a_eta = c->adaptation_sign * h, a_m = c->adaptation_sign * h * c->Q_M;
     double *driven = c->work + n;  /* n: q_eta_j s_j (the command's scratch is free by now) */
@@ -337,6 +373,7 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
 {
     int n = c->n, np = c->n_patches;
     double *q_m = c->work + 3 * n + n * n;  /* n, after the command's scratch */
+    double *shortfall = c->work + 6 * n + n * n, *v_desired = shortfall + n;  /* n, P */
     double *pred = c->est_predicted, *cur = c->est_current;
     /* estimator correction */
     for (int i = 0; i < n; i++) {
@@ -370,6 +407,7 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
         double sum = 0.0;
         for (int i = 0; i < n; i++) sum += c->force_to_voltage[k * n + i] * c->u_desired[i];
         c->v[k] = sum;
+        v_desired[k] = sum;
         double magnitude = fabs(sum);
         if (k == 0 || magnitude > largest || isnan(magnitude)) largest = magnitude;
     }
@@ -400,7 +438,18 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
     }
     /* adaptation */
     if (c->law == SK_LAW_VVEC || c->law == SK_LAW_FBL || c->law == SK_LAW_BSC) {
-        if (!saturated) fat_adapt(c, h);
+        if (!saturated) {
+            fat_adapt(c, h, NULL);
+        } else if (c->saturation_adaptation == SK_SATURATION_AUGMENTED) {
+            /* the modal force the limits took away, B (v - v_desired) */
+            for (int i = 0; i < n; i++) {
+                double sum = 0.0;
+                for (int k = 0; k < np; k++)
+                    sum += c->actuator[i * np + k] * (c->v[k] - v_desired[k]);
+                shortfall[i] = sum;
+            }
+            fat_adapt(c, h, shortfall);
+        } /* else freeze: no learning from a force that was not applied */
     } else if (c->law == SK_LAW_PPF) {
         for (int i = 0; i < n; i++) {
             const double *f = c->ppf_phi + 4 * i;

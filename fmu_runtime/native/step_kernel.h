@@ -63,6 +63,9 @@ int sk_plate_step(sk_plate *p, double *y, double t, double dt, const double *v_a
 #define SK_DRIFT_PROJECTION 1
 #define SK_DRIFT_SIGMA 2
 
+#define SK_SATURATION_FREEZE 0
+#define SK_SATURATION_AUGMENTED 1
+
 typedef struct {
     int law;
     int n;                  /* modes */
@@ -105,6 +108,16 @@ typedef struct {
     double *phi;            /* n_basis */
     const double *m_floor;  /* n */
     int has_floor;
+    /* adaptation on a clipped step: 0 freeze (none), 1 augmented error; the shortfall filter
+     * chi (2 x n: chi_e, chi_e') follows chi <- chi_phi chi + chi_gamma du / mass per mode
+     * (chi_phi n x 4, chi_gamma n x 2, the ZOH of the law's loop around the nominal plate) and
+     * the weights adapt on driver - driver_matrix [chi_e; chi_e'] (driver_matrix n x 2n) */
+    int saturation_adaptation;
+    const double *driver_matrix;
+    const double *chi_phi;
+    const double *chi_gamma;
+    double *chi;
+    int *chi_active;        /* 0 until a limit first acts (chi is exactly 0 until then) */
     /* law gains: VVEC Lambda, k_ds (n); FBL K_p, K_d and P B (2n x n); BSC c1, c2;
      * DVF and DOB g_v (n) */
     double Lambda, K_p, K_d, c1, c2;
@@ -121,10 +134,10 @@ typedef struct {
     /* DOB: u = -g_v q' - dob_share d_filtered, d = mass a^ (the estimator's force state) and
      * d_filtered += dob_alpha (d - d_filtered), dob_alpha = 1 - exp(-bandwidth h) */
     double dob_share, dob_alpha;
-    const double *mass;     /* n: nominal modal masses */
+    const double *mass;     /* n: nominal modal masses (DOB, and the FAT laws' chi filter) */
     double *d_filtered;     /* n */
     double *dob_d;          /* n: d of the last command */
-    double *work;           /* scratch: 6 n + n^2 doubles */
+    double *work;           /* scratch: 7 n + n^2 + n_patches doubles */
 } sk_controller;
 
 int sk_controller_step(const sk_controller *c, double t, double h, const double *v_sens);
