@@ -1,8 +1,9 @@
 """Where FAT earns its keep: the `periodic` and `sine` scenarios, FAT-VVEC as a repetitive
 controller (restarted window = the load's period) against DVF, DVF at raised gains, and
 FAT-VVEC's own PD part (Q_eta = Q_M = 0); the equal-effort comparison (FAT-VVEC held at DVF's
-peak voltage by v_max); freeze against the augmented error under actuator limits; and the
-robust term's share in the paper's scenario. Pure closed loop (identical to the co-simulation).
+peak voltage by v_max); freeze against the augmented error under actuator limits and its
+drift protection; and the robust term's share in the paper's scenario. Pure closed loop
+(identical to the co-simulation).
 
     .venv/bin/python benchmarks/fat_periodic.py
 """
@@ -145,6 +146,35 @@ def long_run(seconds: int = 5) -> list[tuple[int, float, float]]:
     return rows
 
 
+# The sigma modification's leakage rate (1/s) compared with the projection below.
+SIGMA_LEAK = 3.0
+
+
+def drift_protection(seconds: int = 5) -> tuple[list[tuple[str, float, float]], float, float]:
+    """`sine` at v_max = 200 V with the augmented error over ``seconds``: (drift protection,
+    weight norm at the end, RMS q of the last second over the second's); and the unclipped
+    repetitive FAT-VVEC's attenuation (dB) on `periodic` with the projection and with the
+    sigma modification at SIGMA_LEAK."""
+    spec = SCENARIOS["sine"]
+    params = spec.plate_params()
+    per_second = round(1.0 / STEP)
+    rows = []
+    for label, gains in (("projection, w_max = 2 N", {"w_max": 2.0}),
+                         (f"sigma, sigma_leak = {SIGMA_LEAK:g} 1/s",
+                          {"drift": 2, "sigma_leak": SIGMA_LEAK}),
+                         ("projection, default w_max = 1e3 N", {})):
+        controller = make_controller("vvec", params, period=spec.period, v_max=200.0,
+                                     saturation_adaptation=1, **REPETITIVE, **gains)
+        result = run_closed_loop(PlateModel(params), controller, float(seconds), STEP,
+                                 spec.f_ext())
+        growth = rms(result.q[-per_second:]) / rms(result.q[per_second:2 * per_second])
+        rows.append((label, controller.weight_norm(), growth))
+    periodic = Scenario("periodic")
+    projected, _ = periodic.run("vvec", **REPETITIVE)
+    leaking, _ = periodic.run("vvec", drift=2, sigma_leak=SIGMA_LEAK, **REPETITIVE)
+    return rows, projected, leaking
+
+
 def main() -> None:
     print("paper (robust term's share):")
     for label, db in robust_share():
@@ -172,6 +202,13 @@ def main() -> None:
     print("| scenario | limit | freeze [dB] | augmented [dB] |\n|---|---|---:|---:|")
     for name, limit, frozen, augmented in saturation_table():
         print(f"| {name} | {limit} | {frozen:.1f} | {augmented:.1f} |")
+    rows, projected, leaking = drift_protection()
+    print("\nsine, v_max = 200 V, augmented error, 5 s: drift protection")
+    print("| drift protection | weight norm at 5 s | RMS q 4-5 s / 1-2 s |\n|---|---:|---:|")
+    for label, norm, growth in rows:
+        print(f"| {label} | {norm:.3g} | {growth:.2f} |")
+    print(f"periodic, unclipped: projection {projected:.1f} dB, sigma_leak = {SIGMA_LEAK:g} 1/s "
+          f"{leaking:.1f} dB")
     print("\nrepetitive FAT-VVEC, periodic, per second of a 5 s run:")
     for k, value, volts in long_run():
         print(f"  {k}-{k + 1} s: RMS q {value:.3g} m, peak {volts:.0f} V")

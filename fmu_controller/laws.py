@@ -42,7 +42,11 @@ Robust term: kappa = 0.5 N with boundary layer Phi = 0.01 m/s (sat instead of sg
 
 Drift protection of the weights (``drift``): 1 = projection (default): each W^_eta column is
 kept in the ball |w| <= w_max (N), each M^ weight vector in |w| <= m_max (kg); 2 = sigma
-modification, W' -= sigma_leak Q (W - W(0)) (eta^ leaks to 0, M^ to its start); 0 = none.
+modification, W' = (adaptation term) - sigma_leak (W - W(0)) (eta^ leaks to 0, M^ to its
+start), sigma_leak a rate (1/s), the same for both weight sets whatever Q_eta and Q_M are: a
+weight left without a driver decays with the time constant 1/sigma_leak. The leak is applied
+exactly over the step, W - W(0) times exp(-sigma_leak h), so it is stable for every step size;
+0 = none.
 
 Adaptation under actuator limits (``saturation_adaptation``, FAT laws). 0 = freeze (default):
 no update on a step where a limit acted (anti-windup; the weights learn only from unclipped
@@ -213,7 +217,8 @@ class FatGains(CommonGains):
          ("augmented", "keep learning on the error minus the filtered force shortfall")))
     w_max: float = gain(1e3, "N", "projection bound of each eta weight vector")
     m_max: float = gain(1e2, "kg", "projection bound of each inertia weight vector")
-    sigma_leak: float = gain(0.01, None, "sigma-modification leakage (drift = 2)")
+    sigma_leak: float = gain(0.75, "1/s", "sigma-modification leakage rate toward the start "
+                                       "weights, both weight sets (drift = 2)")
     adapt_time: float = gain(0.0, "s", "adaptation time constant against a quasi-static load; "
                                        "> 0 sets Q_eta per mode and Q_M = Q_eta 0.01/75; 0 = "
                                        "use Q_eta, Q_M")
@@ -230,7 +235,7 @@ class FatGains(CommonGains):
         _positive("Phi", self.Phi, " m/s (boundary layer)")
         _positive("w_max", self.w_max, " N")
         _positive("m_max", self.m_max, " kg")
-        _non_negative("sigma_leak", self.sigma_leak)
+        _non_negative("sigma_leak", self.sigma_leak, " 1/s (a leakage rate)")
         if self.drift not in (DRIFT_NONE, DRIFT_PROJECTION, DRIFT_SIGMA):
             raise ValueError(f"parameter 'drift' must be 0 (none), 1 (projection) or 2 (sigma "
                              f"modification) (got {self.drift!r})")
@@ -688,9 +693,11 @@ class FatController(ModalController):
         step_eta = (self.adaptation_sign * h) * phi
         step_m = (self.adaptation_sign * h * self.q_m) * phi
         if g.drift == DRIFT_SIGMA:
-            # Leak toward the start values: eta^ toward 0, M^ toward its nominal start.
-            self.w_eta *= 1.0 - h * g.sigma_leak * self.q_eta
-            self.w_m -= (h * g.sigma_leak * self.q_m) * (self.w_m - self._w_m_start)
+            # Leak toward the start values (eta^ toward 0, M^ toward its start) at the rate
+            # sigma_leak, exact over the step; math.exp, as the kernel's libm exp.
+            kept = math.exp(-g.sigma_leak * h)
+            self.w_eta *= kept
+            self.w_m -= (1.0 - kept) * (self.w_m - self._w_m_start)
         self.w_eta += np.multiply.outer(step_eta, self.q_eta * s)
         self.w_m += np.multiply.outer(step_m, np.multiply.outer(s, r).ravel())
         if g.drift == DRIFT_PROJECTION:

@@ -27,7 +27,7 @@ DERIVED = {
     "F": "C/V",  # farad
 }
 # Real variables whose dimension has no consistent SI expression (documented on the gain).
-UNITLESS_BY_DESIGN = {"sigma_leak"}
+UNITLESS_BY_DESIGN: set[str] = set()
 
 
 def dimension(unit: str) -> dict[str, int]:

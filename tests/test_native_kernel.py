@@ -407,6 +407,41 @@ def test_slew_rate_limits_in_the_kernel(name: str) -> None:
         assert records["saturated"][1:].any()
 
 
+def _random_start(controller: Any, rng: np.random.Generator) -> dict[str, Any]:
+    """The law's state with random eta weights and M^ weights moved upward on T_0 (M^'s
+    diagonal stays above any floor)."""
+    state = controller.state()
+    law = state["law"]
+    law["w_eta"] = (0.1 * rng.normal(size=np.shape(law["w_eta"]))).tolist()
+    w_m = np.array(law["w_m"])
+    w_m[0] += 0.1 * np.abs(rng.normal(size=w_m.shape[1]))
+    law["w_m"] = w_m.tolist()
+    return state
+
+
+@pytest.mark.parametrize("name", ["vvec", "fbl", "bsc"])
+def test_sigma_leak_runs_in_the_kernel(name: str) -> None:
+    """drift = sigma at random leakage rates from random weights, no limit (a frozen step does
+    not leak): the kernel equals numpy (both weight sets), and differs from the run without
+    drift protection far beyond the tolerance."""
+    rng = np.random.default_rng(sum(map(ord, name)) + 3)
+    log = lambda lo, hi: float(10 ** rng.uniform(np.log10(lo), np.log10(hi)))  # noqa: E731
+    for _ in range(3):
+        native, reference = random_controller_pair(
+            rng, name, {"drift": 2, "sigma_leak": lambda: log(0.1, 1e3), "v_max": 0.0})
+        state = _random_start(native, rng)
+        native.load_state(state)
+        reference.load_state(state)
+        inputs = random_inputs(rng, native.n_patches)
+        assert_kernel_matches(native, reference, inputs)
+        plain = _without(native, drift=0)
+        plain.load_state(state)
+        drive(plain, inputs)
+        for weights in ("w_eta", "w_m"):
+            ours, theirs = getattr(native, weights), getattr(plain, weights)
+            assert np.abs(ours - theirs).max() > 1e3 * RTOL * np.abs(ours).max(), weights
+
+
 def _limited(free: Any, limit: str, inputs: Inputs, rng: np.random.Generator) -> Any:
     """The gains of ``free`` with ``limit`` (v_max, E_max or slew_rate) set well below what the
     unlimited law asks for over ``inputs``, so it acts on many steps."""
@@ -437,9 +472,8 @@ def test_augmented_adaptation_runs_in_the_kernel(name: str, limit: str) -> None:
         if not stays_finite(free, inputs):
             continue
         # A random start: weights and a filter state already driven by an earlier limit.
-        state = free.state()
+        state = _random_start(free, rng)
         law = state["law"]
-        law["w_eta"] = (0.1 * rng.normal(size=np.shape(law["w_eta"]))).tolist()
         scale = np.array([[1e-6], [1e-3]]) * rng.uniform(0.1, 10.0)
         law["chi"] = (scale * rng.normal(size=(2, free.n_modes))).tolist()
         law["chi_active"] = True

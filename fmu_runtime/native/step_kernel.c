@@ -276,9 +276,9 @@ static void fat_adapt(const sk_controller *c, double h, const double *shortfall)
     double a_eta = c->adaptation_sign * h, a_m = c->adaptation_sign * h * c->Q_M;
     double *driven = c->work + n;  /* n: q_eta_j s_j (the command's scratch is free by now) */
     if (c->drift == SK_DRIFT_SIGMA) {
-        double leak_eta = h * c->sigma_leak, leak = h * c->sigma_leak * c->Q_M;
-        for (int k = 0; k < nb; k++)
-            for (int j = 0; j < n; j++) c->w_eta[k * n + j] *= 1.0 - leak_eta * c->q_eta[j];
+        /* the leak at the rate sigma_leak (1/s), exact over the step */
+        double kept = exp(-c->sigma_leak * h), leak = 1.0 - kept;
+        for (int k = 0; k < nb * n; k++) c->w_eta[k] *= kept;
         for (int k = 0; k < nb * nn; k++) c->w_m[k] -= leak * (c->w_m[k] - c->w_m_start[k]);
     }
     for (int j = 0; j < n; j++) driven[j] = c->q_eta[j] * s[j];

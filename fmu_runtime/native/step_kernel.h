@@ -99,7 +99,8 @@ typedef struct {
     const double *q_eta;    /* n: W^_eta column i adapts with q_eta[i] */
     double Q_M, kappa, Phi;
     int drift;
-    double w_max, m_max, sigma_leak;
+    double w_max, m_max;
+    double sigma_leak;      /* 1/s: W - W(0) decays as exp(-sigma_leak t) (drift sigma) */
     double *w_eta;          /* n_basis x n */
     double *w_m;            /* n_basis x n^2 */
     const double *w_m_start;
