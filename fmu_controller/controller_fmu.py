@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import numpy as np
 
 from fmu_plate.params import InconsistentParameters, PlateParams, scalar_fields
 from fmu_runtime.native_io import NS_CONTROLLER, NativeIO, PlanStruct
-from fmu_runtime.slave import GlueSlave, VarSpec, mode_constants, read_structure
+from fmu_runtime.slave import GlueSlave, VarSpec, mode_constants
 
 from .laws import ModalController
 
@@ -40,7 +41,7 @@ def _plate_scalars() -> list[tuple[str, str, str]]:
             for name in NOMINAL_PLATE]
 
 
-def controller_variables(law: type[ModalController], modes: list[tuple[int, int]],
+def controller_variables(law: type[ModalController], modes: Sequence[tuple[int, int]],
                          n_patches: int, plate: PlateParams) -> list[VarSpec]:
     """The variables of the controller FMU for the law class ``law``."""
     n = len(modes)
@@ -80,7 +81,7 @@ def controller_variables(law: type[ModalController], modes: list[tuple[int, int]
     return specs + mode_constants(modes)
 
 
-def nominal_plate(values: dict[str, Any], modes: list[tuple[int, int]],
+def nominal_plate(values: dict[str, Any], modes: Sequence[tuple[int, int]],
                   n_patches: int) -> PlateParams:
     """The controller's nominal (linear) plate from its value table."""
     return PlateParams(
@@ -100,7 +101,7 @@ def law_gains(law: type[ModalController], values: dict[str, Any]) -> Any:
 
 
 def controller_from_values(law: type[ModalController], values: dict[str, Any],
-                           modes: list[tuple[int, int]], n_patches: int) -> ModalController:
+                           modes: Sequence[tuple[int, int]], n_patches: int) -> ModalController:
     """The pure controller an FMU with this value table runs."""
     return law(nominal_plate(values, modes, n_patches), law_gains(law, values))
 
@@ -110,19 +111,15 @@ class ControllerSlave(GlueSlave):
 
     law_class: ClassVar[type[ModalController]]
     deferred_errors = (InconsistentParameters,)
-    author = "smartplate-cosim"
-    version = "0.1.0"
-    license = "MIT"
+    structure_file = STRUCTURE_FILE
 
     def declare(self) -> list[VarSpec]:
         self.description = (f"Smart-plate vibration controller: {self.law_class.title}; modal "
                             "estimator from the collocated sensors (Al-Shuka et al., FME "
                             "Transactions 2022)")
-        structure = read_structure(self.resources, STRUCTURE_FILE)
-        self.modes = [tuple(mn) for mn in structure["modes"]]
-        self.n_patches = int(structure["n_patches"])
-        plate = PlateParams(modes=tuple(self.modes), patch_x=tuple(structure["patch_x"]),
-                            patch_y=tuple(structure["patch_y"]))
+        structure = self.structure
+        plate = PlateParams(modes=structure.modes, patch_x=structure.patch_x,
+                            patch_y=structure.patch_y)
         self.controller: ModalController | None = None
         self.gain_fields = [f.name for f in dataclasses.fields(self.law_class.gains_type)]
         return controller_variables(self.law_class, self.modes, self.n_patches, plate)
@@ -136,10 +133,6 @@ class ControllerSlave(GlueSlave):
     def build(self) -> None:
         self.controller = controller_from_values(self.law_class, self.values, self.modes,
                                                  self.n_patches)
-        n = len(self.modes)
-        self._output_names = ([f"v_act[{k + 1}]" for k in range(self.n_patches)]
-                              + [f"q_hat[{i + 1}]" for i in range(n)]
-                              + [f"qd_hat[{i + 1}]" for i in range(n)])
         self._publish()
 
     def step(self, t: float, h: float) -> str | None:
@@ -157,14 +150,11 @@ class ControllerSlave(GlueSlave):
         controller = self.controller
         assert controller is not None
         last = controller.last
-        n = len(self.modes)
-        values = self.values
+        # [v_act..., q_hat..., qd_hat...], the declared order
         if not last.v.size:  # before the first step
-            outputs = [0.0] * (self.n_patches + 2 * n)
+            self.publish([0.0] * len(self.output_names))
         else:
-            outputs = np.concatenate([last.v, last.q_hat, last.qd_hat]).tolist()
-        for name, value in zip(self._output_names, outputs, strict=True):
-            values[name] = value
+            self.publish(np.concatenate([last.v, last.q_hat, last.qd_hat]).tolist())
 
     def native_io(self) -> NativeIO | None:
         """fmi2DoStep in the front for a law with a kernel (``native_laws``)."""
@@ -176,10 +166,9 @@ class ControllerSlave(GlueSlave):
             # the first step and every change of step size run in Python (discretization)
             plan.prepared_step = law.prepared_step()
 
-        vr_of = {var.name: vr for vr, var in self.vars.items()}
-        inputs = [f"v_sens[{k + 1}]" for k in range(self.n_patches)]
-        return NativeIO(NS_CONTROLLER, law.bound.address, vr_of, inputs, self._output_names,
-                        on_pull=law.pull, on_push=sync_state)
+        # inputs [v_sens...] and outputs as declared: the kernel's io layout
+        return self.native_plan(NS_CONTROLLER, law.bound.address, on_pull=law.pull,
+                                on_push=sync_state)
 
     def model_state(self) -> dict[str, Any]:
         assert self.controller is not None

@@ -10,6 +10,7 @@ FMU's resources, and the variable list follows it.
 from __future__ import annotations
 
 import weakref
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -17,14 +18,7 @@ import numpy as np
 from fmu_plate.model import PlateModel
 from fmu_plate.params import InconsistentParameters, PlateParams, scalar_fields
 from fmu_runtime.native_io import NS_PLATE, NativeIO, PlanStruct
-from fmu_runtime.slave import (
-    GlueSlave,
-    VarSpec,
-    guard_module_dict,
-    indexed,
-    mode_constants,
-    read_structure,
-)
+from fmu_runtime.slave import GlueSlave, VarSpec, guard_module_dict, indexed, mode_constants
 
 guard_module_dict(globals())
 
@@ -46,7 +40,7 @@ INPLANE_ITEMS = (
 TUNABLE = {"pulse_F", "pulse_t0", "pulse_T", "load_x", "load_y", "probe_x", "probe_y", "zeta"}
 
 
-def plate_variables(n_modes: int, n_patches: int, modes: list[tuple[int, int]],
+def plate_variables(n_modes: int, n_patches: int, modes: Sequence[tuple[int, int]],
                     defaults: PlateParams) -> list[VarSpec]:
     """The Plate FMU's variables for N modes and P patches, starts from ``defaults``."""
     specs: list[VarSpec] = []
@@ -95,7 +89,7 @@ def plate_variables(n_modes: int, n_patches: int, modes: list[tuple[int, int]],
     return specs + mode_constants(modes)
 
 
-def params_from_values(values: dict[str, Any], modes: list[tuple[int, int]],
+def params_from_values(values: dict[str, Any], modes: Sequence[tuple[int, int]],
                        n_patches: int) -> PlateParams:
     """PlateParams from the FMU's value table (raises ValueError naming a bad parameter)."""
     n = len(modes)
@@ -117,20 +111,15 @@ class Plate(GlueSlave):
     """Von Karman smart plate with collocated piezo sensor/actuator pairs."""
 
     deferred_errors = (InconsistentParameters,)
+    structure_file = STRUCTURE_FILE
 
     description = ("Nonlinear (von Karman) simply supported smart plate with collocated piezo "
                    "patch pairs, Galerkin modal model (Al-Shuka et al., FME Transactions 2022)")
-    author = "smartplate-cosim"
-    version = "0.1.0"
-    license = "MIT"
 
     def declare(self) -> list[VarSpec]:
-        structure = read_structure(self.resources, STRUCTURE_FILE)
-        self.modes = [tuple(mn) for mn in structure["modes"]]
-        self.n_patches = int(structure["n_patches"])
-        defaults = PlateParams(modes=tuple(self.modes),
-                               patch_x=tuple(structure["patch_x"]),
-                               patch_y=tuple(structure["patch_y"]))
+        structure = self.structure
+        defaults = PlateParams(modes=structure.modes, patch_x=structure.patch_x,
+                               patch_y=structure.patch_y)
         self.model: PlateModel | None = None
         self.x = np.zeros(2 * len(self.modes))
         return plate_variables(len(self.modes), self.n_patches, self.modes, defaults)
@@ -143,9 +132,6 @@ class Plate(GlueSlave):
         self.model = PlateModel(params)
         self.x = self.model.initial_state()
         n = len(self.modes)
-        self._output_names = ([f"v_sens[{k + 1}]" for k in range(self.n_patches)]
-                              + [f"q[{i + 1}]" for i in range(n)]
-                              + [f"qd[{i + 1}]" for i in range(n)] + ["w_probe"])
         limit = BLOW_UP_W_OVER_H * params.h
         self._blow_up_weights = np.concatenate([np.full(n, 1.0 / limit**2), np.full(n, 1e-300)])
         self._publish()
@@ -178,11 +164,8 @@ class Plate(GlueSlave):
     def _publish(self) -> None:
         model = self.model
         assert model is not None
-        values = self.values
-        # [v_sens..., q..., qd..., w_probe] in the order of self._output_names
-        for name, value in zip(self._output_names, (model.outputs_matrix @ self.x).tolist(),
-                               strict=True):
-            values[name] = value
+        # The rows of outputs_matrix are [v_sens..., q..., qd..., w_probe], the declared order.
+        self.publish((model.outputs_matrix @ self.x).tolist())
 
     def native_io(self) -> NativeIO | None:
         """fmi2DoStep in the front: the kernel steps self.x in place, as ``step`` would."""
@@ -201,10 +184,8 @@ class Plate(GlueSlave):
             bound.set_array("blow_up_weights", me._blow_up_weights)
             plan.blow_up_thicknesses = BLOW_UP_W_OVER_H
 
-        vr_of = {var.name: vr for vr, var in self.vars.items()}
-        inputs = [*(f"v_act[{k + 1}]" for k in range(self.n_patches)), "f_ext"]
-        return NativeIO(NS_PLATE, model.native_address, vr_of, inputs, self._output_names,
-                        on_push=point_at_arrays)
+        # inputs [v_act..., f_ext] and outputs as declared: the kernel's io layout
+        return self.native_plan(NS_PLATE, model.native_address, on_push=point_at_arrays)
 
     def model_state(self) -> dict[str, Any]:
         return {"x": [float(v) for v in self.x]}

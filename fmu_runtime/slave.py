@@ -4,7 +4,9 @@ A subclass declares its variables as ``VarSpec`` rows and implements ``build`` (
 model from the parameter values when initialization ends), ``step`` and, optionally, ``retune``
 and the state hooks. This base class does the rest, the same way for every FMU:
 
+* the build-time structure (modes, patches) read from the FMU's resources (``structure_file``);
 * value references in declaration order; getters and setters routed through one value table;
+  the Real inputs and outputs in declaration order, which ``publish`` and ``native_plan`` use;
 * the FMI 2.0 Co-Simulation state machine for the calls that reach Python (``ALLOWED_STATES``):
   the native front enforces the same table before a call gets here; these checks serve
   pythonfmu's own binary, which runs without the front (Windows);
@@ -25,7 +27,7 @@ import math
 import sys
 import traceback
 import weakref
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -33,7 +35,7 @@ from typing import Any, ClassVar
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
-from .native_io import NativeIO
+from .native_io import NativeIO, PlanStruct
 from .process import front_binary, prepare_fmu_process
 
 _KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
@@ -127,11 +129,40 @@ def indexed(name: str, count: int) -> list[str]:
     return [f"{name}[{k + 1}]" for k in range(count)]
 
 
-def read_structure(resources: str | None, filename: str) -> dict[str, Any]:
+@dataclass(frozen=True)
+class BuildStructure:
+    """The structural choices fixed at build time: the modes and the patch centres."""
+
+    modes: tuple[tuple[int, int], ...] = ()
+    patch_x: tuple[float, ...] = ()
+    patch_y: tuple[float, ...] = ()
+
+    @property
+    def n_patches(self) -> int:
+        return len(self.patch_x)
+
+    @classmethod
+    def from_json(cls, data: Any, source: str = "the structure") -> BuildStructure:
+        """Decode the build's JSON (modes, n_patches, patch_x, patch_y); ValueError if broken."""
+        try:
+            structure = cls(tuple((int(m), int(n)) for m, n in data["modes"]),
+                            tuple(float(x) for x in data["patch_x"]),
+                            tuple(float(y) for y in data["patch_y"]))
+            n_patches = int(data["n_patches"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{source} is not a structure of this project ({exc!r})") from None
+        if not n_patches == len(structure.patch_x) == len(structure.patch_y):
+            raise ValueError(f"{source} declares {n_patches} patches but gives "
+                             f"{len(structure.patch_x)} x and {len(structure.patch_y)} y centres")
+        return structure
+
+
+def read_structure(resources: str | None, filename: str) -> BuildStructure:
     """The build-time structure (modes, patches) stored in the FMU's resources."""
     if resources is None:
         raise RuntimeError("the FMU was instantiated without a resources folder")
-    return json.loads((Path(resources) / filename).read_text())
+    path = Path(resources) / filename
+    return BuildStructure.from_json(json.loads(path.read_text()), str(path))
 
 
 def _native_synced(method: Callable[..., Any]) -> Callable[..., Any]:
@@ -170,6 +201,12 @@ class GlueSlave(Fmi2Slave):
     # Errors of rules that involve several parameters (a patch inside the plate, ...): at set
     # time they are deferred to the end of initialization (see ``check``).
     deferred_errors: ClassVar[tuple[type[Exception], ...]] = ()
+    # resources/<structure_file>: the modes and patches the build fixed (None: the FMU has none,
+    # and its structure is empty). Read before ``declare``, so the variables can follow it.
+    structure_file: ClassVar[str | None] = None
+    author = "smartplate-cosim"
+    version = "0.1.0"
+    license = "MIT"
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -178,6 +215,8 @@ class GlueSlave(Fmi2Slave):
             sys.path.remove(self.resources)
         prepare_fmu_process(self.resources, type(self).__name__)
         self._native: NativeIO | None = None  # the native per-step path, once attached
+        self.structure = (read_structure(self.resources, self.structure_file)
+                          if self.structure_file is not None else BuildStructure())
         self.specs: list[VarSpec] = self.declare()
         self.values: dict[str, Any] = {s.name: s.start for s in self.specs}
         self.spec_of: dict[str, VarSpec] = {s.name: s for s in self.specs}
@@ -186,6 +225,12 @@ class GlueSlave(Fmi2Slave):
         self.phase = INSTANTIATED  # the FMI state; see ALLOWED_STATES
         for spec in self.specs:
             self._register(spec)
+        self.value_references = {var.name: vr for vr, var in self.vars.items()}
+        # The Real inputs and outputs in declaration order: what a step reads and publishes.
+        self.input_names = [s.name for s in self.specs
+                            if s.kind == "Real" and s.causality == "input"]
+        self.output_names = [s.name for s in self.specs
+                             if s.kind == "Real" and s.causality == "output"]
         # value reference -> name, for the per-step fast paths
         self._real_names = {vr: var.name for vr, var in self.vars.items()
                             if self.spec_of[var.name].kind == "Real"}
@@ -269,6 +314,29 @@ class GlueSlave(Fmi2Slave):
         pass
 
     # ---- helpers ------------------------------------------------------------------------
+    @property
+    def modes(self) -> tuple[tuple[int, int], ...]:
+        """The modes of the build's structure."""
+        return self.structure.modes
+
+    @property
+    def n_patches(self) -> int:
+        """The number of patches of the build's structure."""
+        return self.structure.n_patches
+
+    def publish(self, outputs: Sequence[float]) -> None:
+        """Set the Real outputs to ``outputs``, given in the order of ``output_names``."""
+        values = self.values
+        for name, value in zip(self.output_names, outputs, strict=True):
+            values[name] = value
+
+    def native_plan(self, kind: int, kernel_address: int,
+                    on_pull: Callable[[], None] | None = None,
+                    on_push: Callable[[PlanStruct, Any], None] | None = None) -> NativeIO:
+        """A native per-step path serving the Real inputs and outputs (declaration order)."""
+        return NativeIO(kind, kernel_address, self.value_references, self.input_names,
+                        self.output_names, on_pull=on_pull, on_push=on_push)
+
     def array(self, base: str, count: int) -> list[Any]:
         """Values of base[1] ... base[count]."""
         key = (base, count)
