@@ -296,20 +296,28 @@ class BscGains(NominalMassGains):
 
 
 @dataclass(frozen=True)
-class DvfGains(CommonGains):
+class VelocityFeedbackGains(CommonGains):
+    """The velocity feedback u = -G_v q^' of DVF and DOB."""
+
     G_v: float = gain(300.0, "N.s/m", "velocity feedback gain (G_v I)")
+
+    def validate(self) -> None:
+        super().validate()
+        _positive("G_v", self.G_v, " N s/m (positive definite G_v I)")
+
+
+@dataclass(frozen=True)
+class DvfGains(VelocityFeedbackGains):
     zeta_add: float = gain(0.0, "1", "added damping ratio of every mode; > 0 sets G_v per "
                                      "mode; 0 = use G_v")
 
     def validate(self) -> None:
         super().validate()
-        _positive("G_v", self.G_v, " N s/m (positive definite G_v I)")
         _damping_ratio("zeta_add", self.zeta_add)
 
 
 @dataclass(frozen=True)
-class DobGains(CommonGains):
-    G_v: float = gain(300.0, "N.s/m", "velocity feedback gain (G_v I)")
+class DobGains(VelocityFeedbackGains):
     dob_bandwidth: float = gain(2 * math.pi * 20.0, "rad/s",
                                 "bandwidth of the low-pass on the estimated disturbance force")
     dob_share: float = gain(1.0, "1", "share of the filtered disturbance estimate cancelled, "
@@ -317,7 +325,6 @@ class DobGains(CommonGains):
 
     def validate(self) -> None:
         super().validate()
-        _positive("G_v", self.G_v, " N s/m (positive definite G_v I)")
         _positive("dob_bandwidth", self.dob_bandwidth, " rad/s")
         if not (math.isfinite(self.dob_share) and 0 <= self.dob_share <= 1):
             raise ValueError(f"parameter 'dob_share' must be in [0, 1] (got {self.dob_share!r})")
@@ -847,6 +854,20 @@ class BscController(FatController):
         return z2, feedback
 
 
+def velocity_gains(controller: ModalController, G_v: float,
+                   zeta_add: float = 0.0) -> np.ndarray:
+    """Per-mode velocity feedback gains g_v (N s/m) of DVF and DOB: G_v on every mode, or,
+    with zeta_add > 0, the gains that add that damping ratio to each nominal mode."""
+    if zeta_add > 0:
+        return damping_gains(zeta_add, controller.m_nom, controller.nominal.stiffness)
+    return np.full(controller.n_modes, G_v)
+
+
+def velocity_feedback(g_v: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """The modal force -g_v q^' (N) of DVF, and DOB's feedback part."""
+    return -g_v * qd
+
+
 @register_law
 class DvfController(ModalController):
     """Direct velocity feedback."""
@@ -859,12 +880,10 @@ class DvfController(ModalController):
     def setup(self) -> None:
         g = self.gains
         assert isinstance(g, DvfGains)
-        self.g_v = np.full(self.n_modes, g.G_v)
-        if g.zeta_add > 0:
-            self.g_v = damping_gains(g.zeta_add, self.m_nom, self.nominal.stiffness)
+        self.g_v = velocity_gains(self, g.G_v, g.zeta_add)
 
     def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return -self.g_v * qd
+        return velocity_feedback(self.g_v, qd)
 
     def linear_law(self, h: float) -> LinearLaw:
         n = self.n_modes
@@ -874,12 +893,20 @@ class DvfController(ModalController):
 @register_law
 class DobController(ModalController):
     """Fixed-gain disturbance observer: DVF plus the cancellation of the estimator's low-passed
-    unknown-force state."""
+    unknown-force state.
+
+    DVF's parts come as functions, not by subclassing DvfController: DOB has no ``zeta_add``
+    (its kernel takes G_v on every mode), and DVF's static ``linear_law`` is not DOB's."""
 
     name = "dob"
     model_identifier = "ControllerDOB"
     title = "disturbance-observer control (DOB): DVF plus cancellation of the estimated load"
     gains_type = DobGains
+
+    def setup(self) -> None:
+        g = self.gains
+        assert isinstance(g, DobGains)
+        self.g_v = velocity_gains(self, g.G_v)
 
     def reset_law(self) -> None:
         self.d_filtered = np.zeros(self.n_modes)
@@ -890,7 +917,7 @@ class DobController(ModalController):
         assert isinstance(g, DobGains)
         # The estimator's force state a = d / m (m/s^2) of the corrected estimate at t.
         self._d = self.m_nom * self.estimator.current[:, 2]
-        return -g.G_v * qd - g.dob_share * self.d_filtered
+        return velocity_feedback(self.g_v, qd) - g.dob_share * self.d_filtered
 
     def adapt(self, t: float, h: float) -> None:
         g = self.gains
