@@ -33,7 +33,29 @@ def test_dob_removes_the_quasi_static_deflection_that_dvf_leaves() -> None:
 
 
 def test_dob_gains_are_checked() -> None:
-    for gains, name in [({"dob_share": 1.5}, "dob_share"), ({"dob_bandwidth": 0.0},
-                                                            "dob_bandwidth")]:
+    for gains, name in [({"dob_share": 1.5}, "dob_share"),
+                        ({"dob_bandwidth": 0.0}, "dob_bandwidth"), ({"G_v": -1.0}, "G_v")]:
         with pytest.raises(ValueError, match=f"'{name}'"):
             make_controller("dob", SCENARIOS["paper"].plate_params(), **gains)
+
+
+@pytest.mark.parametrize("native", [False, True])
+def test_dob_without_cancellation_is_dvf_with_the_same_gain(native: bool) -> None:
+    """DOB's feedback is DVF's: with dob_share = 0 both give the same voltages, bit for bit
+    (numpy, and each law's kernel); with a share they differ."""
+    params = SCENARIOS["paper"].plate_params()
+    rng = np.random.default_rng(5)
+    inputs = rng.normal(scale=0.5, size=(300, params.n_patches))
+    runs = {}
+    for key, law, gains in [("dvf", "dvf", {}), ("dob", "dob", {"dob_share": 0.0}),
+                            ("shared", "dob", {"dob_share": 0.5})]:
+        controller = make_controller(law, params, G_v=150.0, **gains)
+        if native and controller.kernel is None:
+            pytest.skip("native kernel not built")
+        if not native:
+            controller.kernel = None
+        runs[key] = np.array([controller.step(k * STEP, STEP, v).copy()
+                              for k, v in enumerate(inputs)])
+    assert np.abs(runs["dvf"]).max() > 0
+    assert np.array_equal(runs["dob"], runs["dvf"])
+    assert not np.allclose(runs["shared"], runs["dvf"])
