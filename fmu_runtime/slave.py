@@ -162,7 +162,11 @@ def read_structure(resources: str | None, filename: str) -> BuildStructure:
     if resources is None:
         raise RuntimeError("the FMU was instantiated without a resources folder")
     path = Path(resources) / filename
-    return BuildStructure.from_json(json.loads(path.read_text()), str(path))
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"the FMU's structure file {path} cannot be read ({exc})") from None
+    return BuildStructure.from_json(data, str(path))
 
 
 def _native_synced(method: Callable[..., Any]) -> Callable[..., Any]:

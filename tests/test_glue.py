@@ -144,17 +144,29 @@ def test_every_output_is_served_natively_under_its_own_name(
         assert scale > 0 and np.abs(got - want).max() <= RTOL * scale, name
 
 
-def test_a_broken_structure_file_is_refused_at_instantiation(three_patch_fmus: Path,
-                                                             tmp_path: Path) -> None:
+@pytest.mark.parametrize("damage, message", [
+    ("count", f"plate_structure.json declares {PATCHES + 1} patches but gives {PATCHES} x and "
+              f"{PATCHES} y centres"),
+    ("truncated", "plate_structure.json cannot be read ("),
+    ("missing", "plate_structure.json cannot be read ([Errno 2]"),
+])
+def test_a_broken_structure_file_is_refused_at_instantiation(
+        three_patch_fmus: Path, tmp_path: Path, damage: str, message: str) -> None:
     """fmi2Instantiate returns NULL with a message naming the file (in a subprocess, so that a
     crash would fail this test, not the suite)."""
     target = tmp_path / "Plate"
     with zipfile.ZipFile(three_patch_fmus / "Plate.fmu") as archive:
         archive.extractall(target)
     structure_file = target / "resources" / "plate_structure.json"
-    structure = json.loads(structure_file.read_text())
-    structure["n_patches"] = PATCHES + 1
-    structure_file.write_text(json.dumps(structure))
+    text = structure_file.read_text()
+    if damage == "count":
+        structure = json.loads(text)
+        structure["n_patches"] = PATCHES + 1
+        structure_file.write_text(json.dumps(structure))
+    elif damage == "truncated":
+        structure_file.write_text(text[:len(text) // 2])
+    else:
+        structure_file.unlink()
     script = f"""
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
@@ -171,5 +183,4 @@ else:
                             timeout=120)
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.strip().splitlines()[-1].startswith("refused:"), result.stdout
-    assert (f"plate_structure.json declares {PATCHES + 1} patches but gives {PATCHES} x and "
-            f"{PATCHES} y centres") in result.stdout + result.stderr
+    assert message in result.stdout + result.stderr, result.stdout + result.stderr
