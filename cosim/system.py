@@ -22,6 +22,7 @@ from typing import Any
 
 from fmu_controller.closed_loop import GAUSS_SEIDEL, JACOBI
 from fmu_plate.simulate import communication_steps
+from fmu_runtime.slave import BuildStructure
 
 PLATE, CTRL = "plate", "ctrl"
 ORDERINGS = (GAUSS_SEIDEL, JACOBI)
@@ -38,17 +39,9 @@ class ConfigurationError(ValueError):
 
 # ---- structure ------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class Structure:
-    """The structural choices fixed at build time: modes and patch layout."""
-
-    modes: tuple[tuple[int, int], ...]
-    patch_x: tuple[float, ...]
-    patch_y: tuple[float, ...]
-
-    @property
-    def as_json(self) -> dict:
-        return {"modes": [list(mn) for mn in self.modes], "n_patches": len(self.patch_x),
-                "patch_x": list(self.patch_x), "patch_y": list(self.patch_y)}
+class Structure(BuildStructure):
+    """The structural choices fixed at build time (modes and patch layout), as the FMUs read
+    them, with the default plate they give."""
 
     def params(self):  # noqa: ANN201 - PlateParams, imported lazily
         """The default plate of this structure."""

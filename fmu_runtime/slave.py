@@ -141,6 +141,12 @@ class BuildStructure:
     def n_patches(self) -> int:
         return len(self.patch_x)
 
+    @property
+    def as_json(self) -> dict[str, Any]:
+        """The build's JSON, as ``from_json`` reads it."""
+        return {"modes": [list(mn) for mn in self.modes], "n_patches": self.n_patches,
+                "patch_x": list(self.patch_x), "patch_y": list(self.patch_y)}
+
     @classmethod
     def from_json(cls, data: Any, source: str = "the structure") -> BuildStructure:
         """Decode the build's JSON (modes, n_patches, patch_x, patch_y); ValueError if broken."""
