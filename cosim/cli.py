@@ -235,7 +235,7 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     """cosim export: SSP 1.0 package and OSP system structure of plate and controller."""
-    from .export import ORDERING_NOTE, SSV_RESOURCE, export_osp, export_ssp
+    from .export import ORDERING_NOTE, SSV_RESOURCE, export_ssp_and_osp
 
     fmu_dir = Path(args.fmus)
     ensure_fmus(fmu_dir, args.quiet)
@@ -251,10 +251,9 @@ def cmd_export(args: argparse.Namespace) -> int:
             else ctrl.stem
         settings = [*scenario.assignments(registered_law(ctrl), args.set), *args.set]
         out = Path(args.out)
-        ssp = export_ssp(out / f"SmartPlate_{label}.ssp", fmu_dir / "Plate.fmu", ctrl,
-                         settings, args.step, stop_time)
-        osp = export_osp(out / f"osp_{label}", fmu_dir / "Plate.fmu", ctrl, settings,
-                         args.step, stop_time)
+        ssp, osp = export_ssp_and_osp(out / f"SmartPlate_{label}.ssp", out / f"osp_{label}",
+                                      fmu_dir / "Plate.fmu", ctrl, settings, args.step,
+                                      stop_time)
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -13,7 +13,8 @@ them); fmpy.ssp ignores an SSD's bindings, so the package also carries them as a
 values. Every external master tested steps in Jacobi order (``ORDERING_NOTE``). The FMUs in an
 export declare their options as Integers (``options_as_integers``: libcosim ignores FMI 2.0
 Enumerations). The values are checked by the FMUs themselves (through their initialization)
-before anything is written. The SSD tells libcosim how many worker threads to step the FMUs in
+before anything is written, once per export: ``export_ssp_and_osp`` writes both files from one
+``ExportedSystem``. The SSD tells libcosim how many worker threads to step the FMUs in
 (``worker_threads``, default 0: the FMUs step in the calling thread, see ``export_ssp``); an
 OSP file has no place for that, so libcosim uses its default pool there.
 """
@@ -26,9 +27,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from fmpy import read_model_description
-
-from .fmi import FmuError, FmuInstance, access_type
+from .fmi import FmuError, FmuInstance, access_type, model_description
 from .system import (
     CTRL,
     PLATE,
@@ -53,13 +52,17 @@ ORDERING_NOTE = (
     "run cosim with --ordering jacobi.")
 
 
-class _System:
-    """The two FMUs, their connections and resolved parameter values."""
+class ExportedSystem:
+    """The two FMUs, their connections and resolved parameter values, checked in the FMUs.
 
-    def __init__(self, plate_fmu: Path, controller_fmu: Path, parameters: Sequence[str]) -> None:
+    Building one instantiates each FMU once (``_check_in_the_fmus``); pass it to
+    ``export_ssp`` and ``export_osp`` as ``system`` to write both files from one check."""
+
+    def __init__(self, plate_fmu: str | Path, controller_fmu: str | Path,
+                 parameters: Sequence[str] = ()) -> None:
         self.fmus = {PLATE: Path(plate_fmu), CTRL: Path(controller_fmu)}
-        self.variables = {key: {v.name: v for v in read_model_description(str(path))
-                                .modelVariables} for key, path in self.fmus.items()}
+        self.variables = {key: {v.name: v for v in model_description(path).modelVariables}
+                          for key, path in self.fmus.items()}
         causalities = {key: {n: v.causality for n, v in vs.items()}
                        for key, vs in self.variables.items()}
         # (source element, source variable, target element, target variable)
@@ -115,12 +118,41 @@ def export_ssp(path: str | Path, plate_fmu: str | Path, controller_fmu: str | Pa
     a thread and waits for it: several context switches per step, which cost more than the
     step of these FMUs itself (a few microseconds) and vary with where the scheduler puts the
     threads; in the calling thread (0) libcosim steps them faster and steadily."""
+    _check_worker_threads(worker_threads)
+    system = ExportedSystem(plate_fmu, controller_fmu, parameters)
+    return _write_ssp(path, system, step, stop_time, name, worker_threads)
+
+
+def export_osp(out_dir: str | Path, plate_fmu: str | Path, controller_fmu: str | Path,
+               parameters: Sequence[str] = (), step: float = 1e-4,
+               stop_time: float | None = None) -> Path:
+    """Write OspSystemStructure.xml and copy the FMUs beside it."""
+    return _write_osp(out_dir, ExportedSystem(plate_fmu, controller_fmu, parameters), step,
+                      stop_time)
+
+
+def export_ssp_and_osp(ssp_path: str | Path, osp_dir: str | Path, plate_fmu: str | Path,
+                       controller_fmu: str | Path, parameters: Sequence[str] = (),
+                       step: float = 1e-4, stop_time: float = 2.0, name: str = "SmartPlate",
+                       worker_threads: int | None = 0) -> tuple[Path, Path]:
+    """``export_ssp`` and ``export_osp`` of one system, its values checked in the FMUs once;
+    returns (the .ssp package, the OspSystemStructure.xml)."""
+    _check_worker_threads(worker_threads)
+    system = ExportedSystem(plate_fmu, controller_fmu, parameters)
+    return (_write_ssp(ssp_path, system, step, stop_time, name, worker_threads),
+            _write_osp(osp_dir, system, step, stop_time))
+
+
+def _check_worker_threads(worker_threads: object) -> None:
     if worker_threads is not None and (isinstance(worker_threads, bool)
                                        or not isinstance(worker_threads, int)
                                        or worker_threads < 0):
         raise ConfigurationError(f"worker_threads must be None or an integer >= 0, got "
                                  f"{worker_threads!r}")
-    system = _System(Path(plate_fmu), Path(controller_fmu), parameters)
+
+
+def _write_ssp(path: str | Path, system: ExportedSystem, step: float, stop_time: float,
+               name: str, worker_threads: int | None) -> Path:
     for prefix, uri in (("ssd", SSD), ("ssc", SSC), ("ssv", SSV), ("osp", OSP_SSP)):
         ET.register_namespace(prefix, uri)
     root = ET.Element(f"{{{SSD}}}SystemStructureDescription", {"name": name, "version": "1.0"})
@@ -196,7 +228,7 @@ def options_as_integers(fmu: Path) -> bytes:
     return buffer.getvalue()
 
 
-def _parameter_values_file(system: _System, name: str) -> bytes:
+def _parameter_values_file(system: ExportedSystem, name: str) -> bytes:
     """A standalone SSV file with every value under its component path (``plate.pulse_F``).
 
     The SSD binds the same values inline, which libcosim applies; fmpy.ssp ignores an SSD's
@@ -212,11 +244,8 @@ def _parameter_values_file(system: _System, name: str) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
-def export_osp(out_dir: str | Path, plate_fmu: str | Path, controller_fmu: str | Path,
-               parameters: Sequence[str] = (), step: float = 1e-4,
-               stop_time: float | None = None) -> Path:
-    """Write OspSystemStructure.xml and copy the FMUs beside it."""
-    system = _System(Path(plate_fmu), Path(controller_fmu), parameters)
+def _write_osp(out_dir: str | Path, system: ExportedSystem, step: float,
+               stop_time: float | None) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ET.register_namespace("", OSP)

@@ -1,5 +1,6 @@
 """One FMI 2.0 Co-Simulation instance through fmpy, addressed by variable names.
 
+``model_description`` reads an FMU's model description once per version of the file;
 ``FmuInstance`` loads an FMU (extracting it once per path and process), instantiates it with a
 logger that keeps every message, and offers typed set/get by name. Calls that fail raise
 ``FmuError`` carrying the FMI function, the status and the messages the FMU logged during the
@@ -31,6 +32,7 @@ from fmpy.logging import addLoggerProxy
 STATUS_NAMES = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
 _extracted: dict[Path, tuple[Any, str]] = {}
+_descriptions: dict[tuple[Path, int, int], Any] = {}  # by (path, size, mtime)
 _tmp_root: Path | None = None
 
 # fmpy's printf-formatting logger proxy keeps ONE target logger per process (the last one
@@ -66,13 +68,19 @@ def _cleanup() -> None:
         shutil.rmtree(_tmp_root, ignore_errors=True)
 
 
-def load(path: str | Path) -> tuple[Any, str]:
-    """(model description, unzip directory) of an FMU, extracted once per process."""
-    global _tmp_root
+def model_description(path: str | Path) -> Any:
+    """fmpy's model description of an FMI 2.0 Co-Simulation FMU, read once per version of the
+    file (its path, size and modification time: a rebuilt FMU is read again), not extracted."""
     key = Path(path).resolve()
-    if key not in _extracted:
-        if not key.is_file():
-            raise FmuFileError(f"no FMU at {key}")
+    try:
+        stat = key.stat()
+    except OSError:
+        stat = None
+    if stat is None or not key.is_file():
+        raise FmuFileError(f"no FMU at {key}")
+    version = (key, stat.st_size, stat.st_mtime_ns)
+    md = _descriptions.get(version)
+    if md is None:
         try:
             md = read_model_description(str(key))
         except Exception as exc:  # fmpy raises several kinds for a file that is no FMU
@@ -82,6 +90,16 @@ def load(path: str | Path) -> tuple[Any, str]:
         if md.coSimulation is None:
             raise FmuFileError(f"{key} has no Co-Simulation interface (a Model Exchange FMU?); "
                                "this master runs FMI 2.0 Co-Simulation FMUs")
+        _descriptions[version] = md
+    return md
+
+
+def load(path: str | Path) -> tuple[Any, str]:
+    """(model description, unzip directory) of an FMU, extracted once per process."""
+    global _tmp_root
+    key = Path(path).resolve()
+    if key not in _extracted:
+        md = model_description(key)
         if _tmp_root is None:
             _tmp_root = Path(tempfile.mkdtemp(prefix="cosim_fmus_"))
             atexit.register(_cleanup)

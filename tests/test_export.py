@@ -16,8 +16,10 @@ from fmpy import read_model_description
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd, read_ssv
 
+import cosim.export
 from cosim.cli import main as cli
-from cosim.export import export_osp, export_ssp
+from cosim.export import export_osp, export_ssp, export_ssp_and_osp
+from cosim.fmi import FmuInstance
 from cosim.master import ConfigurationError, CoSimulation
 from fmu_runtime.packaging import fmi_headers
 
@@ -167,6 +169,37 @@ def test_export_checks_values_in_the_fmus_before_writing(fmu_dir: Path, tmp_path
             export(target, fmu_dir / "Plate.fmu", fmu_dir / "ControllerDVF.fmu", [setting])
         assert message in str(err.value) and "Plate.fmu" in str(err.value)
         assert not target.exists()
+    with pytest.raises(ConfigurationError) as err:
+        export_ssp_and_osp(tmp_path / "both.ssp", tmp_path / "both_osp", fmu_dir / "Plate.fmu",
+                           fmu_dir / "ControllerDVF.fmu", [setting])
+    assert message in str(err.value) and "Plate.fmu" in str(err.value)
+    assert not (tmp_path / "both.ssp").exists() and not (tmp_path / "both_osp").exists()
+
+
+def test_cli_export_instantiates_each_fmu_once(fmu_dir: Path, tmp_path: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """One check of the values in the real FMUs serves both files; what it refused before it
+    still refuses, before either file exists."""
+    instantiated: list[str] = []
+
+    class CountingInstance(FmuInstance):
+        def __init__(self, path: str | Path, name: str | None = None,
+                     logging_on: bool = False) -> None:
+            super().__init__(path, name, logging_on)
+            instantiated.append(Path(path).name)
+
+    monkeypatch.setattr(cosim.export, "FmuInstance", CountingInstance)
+    args = ["export", "--controller", "ppf", "--fmus", str(fmu_dir), "--out", str(tmp_path),
+            "--set", "g=0.4", "--quiet"]
+    assert cli(args) == 0
+    assert sorted(instantiated) == ["ControllerPPF.fmu", "Plate.fmu"]
+    assert (tmp_path / "SmartPlate_ppf.ssp").exists()
+    assert (tmp_path / "osp_ppf" / "OspSystemStructure.xml").exists()
+    refused = tmp_path / "refused"
+    instantiated.clear()
+    assert cli([*args[:5], "--out", str(refused), "--set", "plate.E=-1", "--quiet"]) == 2
+    assert instantiated == ["Plate.fmu"]  # the plate refuses; the controller is not reached
+    assert not refused.exists()
 
 
 def test_cli_export(fmu_dir: Path, tmp_path: Path,
