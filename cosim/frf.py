@@ -35,6 +35,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
@@ -488,12 +489,17 @@ def default_settle(loop: LinearLoop | None, plate: PlateParams, cap: float = 4.0
 # ---- parameters of the FMUs, for the analytic side -----------------------------------------
 def fmu_values(path: str | Path) -> dict[str, object]:
     """{name: start value} of an FMU's variables, typed."""
-    from fmpy import read_model_description
+    from .fmi import model_description
 
+    return _start_values(model_description(path))
+
+
+def _start_values(md: Any) -> dict[str, object]:
+    """{name: start value} of the variables of an fmpy model description, typed."""
     from .system import convert
 
     table: dict[str, object] = {}
-    for v in read_model_description(str(path)).modelVariables:
+    for v in md.modelVariables:
         if v.start is not None and v.type in ("Real", "Integer", "Enumeration", "Boolean"):
             table[v.name] = convert(v.start, v.type, v.name)
     return table
@@ -505,17 +511,16 @@ def pure_models(plate_fmu: str | Path, controller_fmu: str | Path | None,
     """The pure plate parameters and controller the FMUs hold after the assignments, read from
     their model descriptions (a controller not built from a registered law gives None);
     ``quiet_plate``: the built-in pulse off first, as in a frequency response."""
-    from fmpy import read_model_description
-
     from fmu_controller.controller_fmu import controller_from_values
     from fmu_controller.registry import CONTROLLERS
     from fmu_plate.plate_fmu import params_from_values
 
+    from .fmi import model_description
     from .system import Assignment, declared_modes, resolve_assignments, variable_kinds
 
     paths = {"plate": plate_fmu} | ({"ctrl": controller_fmu} if controller_fmu else {})
-    descriptions = {key: read_model_description(str(p)) for key, p in paths.items()}
-    tables = {key: fmu_values(p) for key, p in paths.items()}
+    descriptions = {key: model_description(p) for key, p in paths.items()}
+    tables = {key: _start_values(md) for key, md in descriptions.items()}
     variables = {key: variable_kinds(md.modelVariables) for key, md in descriptions.items()}
     assignments = [Assignment.parse(a) for a in
                    [*(["plate.pulse_F=0"] if quiet_plate else []), *parameters]]

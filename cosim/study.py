@@ -244,10 +244,10 @@ class _Fmu:
 def _read_fmu(label: str, path: Path | None) -> _Fmu:
     if path is None:
         return _Fmu(label, None)
-    from fmpy import read_model_description
+    from .fmi import model_description
 
     data = path.read_bytes()
-    md = read_model_description(str(path))
+    md = model_description(path)
     starts = {}
     for v in md.modelVariables:
         if v.causality in ("parameter", "input"):

@@ -121,12 +121,12 @@ def declared_modes(variables: Mapping[str, Any]) -> list[tuple[int, int]]:
 def registered_law(controller_fmu: str | Path) -> str | None:
     """The short name of the built-in law a controller FMU was built from, by its model
     identifier (None for any other FMU, or a file that is no readable FMU)."""
-    from fmpy import read_model_description
-
     from fmu_controller.registry import CONTROLLERS
 
+    from .fmi import model_description
+
     try:
-        identifier = read_model_description(str(controller_fmu)).coSimulation.modelIdentifier
+        identifier = model_description(controller_fmu).coSimulation.modelIdentifier
     except Exception:  # noqa: BLE001 - not a readable FMU: the master says why when it loads it
         return None
     return next((name for name, law in CONTROLLERS.items()
