@@ -52,6 +52,8 @@ from .system import (
     ConfigurationError,
     check_ordering,
     registered_law,
+    resolve_assignments,
+    variable_kinds,
 )
 
 __all__ = ["BATTERY_SCENARIOS", "BATTERY_VARIATIONS", "METRICS", "OPEN_LOOP", "RunSpec",
@@ -239,6 +241,7 @@ class _Fmu:
     data: bytes | None = None
     starts: dict[str, tuple[str, float | None]] = field(default_factory=dict)
     law: str | None = None  # the built-in law it was built from (a scenario's law_changes)
+    kinds: dict[str, tuple[str, str, dict[str, int]]] = field(default_factory=dict)
 
 
 def _read_fmu(label: str, path: Path | None) -> _Fmu:
@@ -257,31 +260,39 @@ def _read_fmu(label: str, path: Path | None) -> _Fmu:
                 start = None
             starts[v.name] = (v.type, start)
     return _Fmu(label, path, hashlib.sha256(data).hexdigest(), data, starts,
-                registered_law(path))
+                registered_law(path), variable_kinds(md.modelVariables))
 
 
 def _nominal(variation: Variation, fmus: dict[str, _Fmu],
              assignments: Sequence[Assignment]) -> float | None:
-    """The value the varied parameter has without the variation (None: no FMU of the run has
-    it, as ctrl.NAME in an open-loop run)."""
+    """The value the varied parameter has without the variation, in every FMU the variation
+    reaches, by the master's assignment rule (None: no FMU of the run has it, as ctrl.NAME in
+    an open-loop run)."""
     target = Assignment.parse(f"{variation.name}=0")
-    keys = [target.target] if target.target else [PLATE, CTRL]
-    for key in keys:
-        fmu = fmus.get(key)
-        if fmu is None or fmu.path is None or target.name not in fmu.starts:
-            continue
-        kind, start = fmu.starts[target.name]
-        if kind != "Real":
+    present = {key: fmu for key, fmu in fmus.items() if fmu.path is not None}
+    kinds = {key: fmu.kinds for key, fmu in present.items()}
+    for key in [target.target] if target.target else list(present):
+        kind, causality, _items = kinds.get(key, {}).get(target.name, ("", "", {}))
+        if causality in ("parameter", "input") and kind != "Real":
             raise ConfigurationError(f"--vary {variation}: {key}.{target.name} is {kind}; only "
                                      "Real parameters can be varied")
-        for a in reversed(assignments):  # the last assignment that reaches it wins
-            if a.name == target.name and a.target in (None, key):
-                return float(a.text)
-        if start is None:
+    reached = [key for key, _name, _value in resolve_assignments([target], kinds,
+                                                                 skip_foreign=True)]
+    nominal = {key: present[key].starts[target.name][1] for key in reached}
+    same_name = [a for a in assignments if a.name == target.name]
+    for key, _name, value in resolve_assignments(same_name, kinds, skip_foreign=True):
+        if key in nominal:  # in order: the last assignment that reaches an FMU wins
+            nominal[key] = value
+    for key, value in nominal.items():
+        if value is None:
             raise ConfigurationError(f"--vary {variation}: {key}.{target.name} has no start "
                                      "value to vary around; give an absolute range LOW:HIGH")
-        return start
-    return None
+    if len(set(nominal.values())) > 1:
+        held = " and ".join(f"{key}.{target.name} = {value!r}" for key, value in nominal.items())
+        raise ConfigurationError(f"--vary {variation} sets {target.name} on every FMU, which "
+                                 f"hold different values without it ({held}); vary "
+                                 f"plate.{target.name} or ctrl.{target.name}")
+    return next(iter(nominal.values()), None)
 
 
 def _key(payload: dict[str, Any]) -> str:

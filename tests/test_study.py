@@ -38,6 +38,7 @@ from cosim.study import (
     unit_samples,
 )
 from cosim.system import ConfigurationError
+from fmu_plate import PlateParams
 
 BIN = Path(sys.executable).parent
 WORKER_ENV = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
@@ -99,6 +100,34 @@ def test_the_plan_keys_runs_by_what_defines_them(fmu_dir: Path) -> None:
         plan(SweepSpec(controllers=["dvf"], vary=["ctrl.Gv=1:2"], fmu_dir=fmu_dir))
     with pytest.raises(ConfigurationError, match="only Real parameters can be varied"):
         plan(SweepSpec(controllers=["dvf"], vary=["plate.inplane=0:1"], fmu_dir=fmu_dir))
+
+
+def test_the_nominal_of_a_variation_is_the_value_the_fmus_get(fmu_dir: Path) -> None:
+    """The nominal follows the master's assignment rule (resolve_assignments): per FMU, the
+    last assignment that reaches it. A variation of NAME sets it on both FMUs, so it is refused
+    when they hold different values without it."""
+    default = PlateParams().zeta
+    assert default != 0.02
+
+    def varied(fixed: list[str], vary: str) -> list[float]:
+        spec = SweepSpec(controllers=["dvf"], scenarios=["impulse"], fixed=fixed, vary=[vary],
+                         samples=3, seed=4, fmu_dir=fmu_dir)
+        return [r.values[vary.split("=")[0]] for r in plan(spec)[0] if r.controller == "dvf"]
+
+    u = np.random.default_rng(4).random((3, 1))[:, 0]
+    spread = 0.9 + 0.2 * u
+    assert varied(["ctrl.zeta[1]=0.02"], "ctrl.zeta[1]=10%") == pytest.approx(0.02 * spread)
+    assert varied(["ctrl.zeta[1]=0.02"], "plate.zeta[1]=10%") == pytest.approx(default * spread)
+    assert varied(["ctrl.zeta[1]=0.02", "zeta[1]=0.03"], "zeta[1]=10%") == \
+        pytest.approx(0.03 * spread)
+    # Before, the plate's value served as the controller's nominal too.
+    for fixed in (["ctrl.zeta[1]=0.02"], ["zeta[1]=0.03", "ctrl.zeta[1]=0.02"]):
+        with pytest.raises(ConfigurationError) as err:
+            varied(fixed, "zeta[1]=10%")
+        assert "ctrl.zeta[1] = 0.02" in str(err.value) and "vary plate.zeta[1]" in str(err.value)
+    # The value is typed by the master's rule: a bad number is a configuration error.
+    with pytest.raises(ConfigurationError, match="plate.E is Real: 'abc' is not a number"):
+        varied(["plate.E=abc"], "plate.E=10%")
 
 
 def test_row_metrics_equal_the_run_metrics(fmu_dir: Path) -> None:
