@@ -4,7 +4,7 @@ Pure numpy/scipy, no FMI imports: ``PlateParams`` holds the parameters, ``PlateM
 matrices, forces, outputs and the zero-order-hold integrator. The FMU glue lives elsewhere.
 """
 
-from .model import PlateModel
+from .model import PlateModel, PlateStepError
 from .params import EPS0, PlateParams
 
-__all__ = ["EPS0", "PlateModel", "PlateParams"]
+__all__ = ["EPS0", "PlateModel", "PlateParams", "PlateStepError"]

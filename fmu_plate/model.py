@@ -17,6 +17,12 @@ bit-identical results.
 matrices) when it is built; ``step_reference`` is the numpy implementation it is tested against,
 and ``PlateModel(params, native=False)`` (or ``SMARTPLATE_KERNEL=numpy``) selects it for
 ``step``.
+
+Both refuse a step rather than run without bound or return nonsense, with a ``PlateStepError``
+that says at which time: ``StepTooCostly`` (more than ``MAX_SUBSTEPS`` RK4 substeps, as the
+cubic stiffening of a diverging state demands), ``StateNotFinite`` (NaN or infinite state, or
+inputs that make it so) and ``AmplitudeBlowUp`` (amplitudes beyond ``BLOW_UP_W_OVER_H`` plate
+thicknesses), the same bounds at which the plate FMU discards a step.
 """
 
 from __future__ import annotations
@@ -29,24 +35,56 @@ from fmu_runtime import kernel as native_kernel
 
 from .membrane import Membrane
 from .modes import lowest_modes, natural_frequency, shapes_at
-from .params import PlateParams
+from .params import Q0_OVER_H, PlateParams
 from .piezo import actuator_matrix, sensor_matrix
 
 # The most RK4 substeps one step may take (a step spans at most three stretches, split at the
 # pulse's edges): beyond it the step is refused instead of running for minutes or forever.
 MAX_SUBSTEPS = 20_000
+# Amplitudes beyond this many plate thicknesses are far outside von Karman plate theory: a state
+# there is a numerical blow-up and the step is refused (the plate FMU discards it at the same
+# bound).
+BLOW_UP_W_OVER_H = 100.0
 
 
-class StepTooCostly(FloatingPointError):
+class PlateStepError(FloatingPointError):
+    """The plate refused a step; ``time`` is the step's start (s). The state passed in is
+    unchanged, so a caller can keep it."""
+
+    def __init__(self, message: str, time: float | None = None) -> None:
+        self.time = time
+        super().__init__(message if time is None else f"at t = {time:g} s: {message}")
+
+
+class StepTooCostly(PlateStepError):
     """A step would need more than MAX_SUBSTEPS RK4 substeps."""
 
-    def __init__(self, span: float, needed: float, max_phase_step: float) -> None:
+    def __init__(self, span: float, needed: float, max_phase_step: float,
+                 time: float | None = None, amplitude: float = 0.0,
+                 thickness: float = math.inf) -> None:
+        self.span, self.needed = span, needed
+        # A large amplitude makes the cubic stiffening shrink the substeps: say so, it is the
+        # usual cause (a diverging loop), not the step size.
+        diverging = (f" (the state's amplitude bound is {amplitude:.3g} m, "
+                     f"{amplitude / thickness:.3g} plate thicknesses: a diverging loop?)"
+                     if amplitude > Q0_OVER_H * thickness else "")
         # (native_step.c words the FMUs' discard the same way)
         super().__init__(
             f"a step of {span:g} s needs {needed:.3g} RK4 substeps, more than the "
-            f"{MAX_SUBSTEPS} allowed: use a communication step of at most "
+            f"{MAX_SUBSTEPS} allowed{diverging}: use a communication step of at most "
             f"{span * MAX_SUBSTEPS / needed:.3g} s or a larger max_phase_step (now "
-            f"{max_phase_step:g} rad)")
+            f"{max_phase_step:g} rad)", time)
+
+
+class StateNotFinite(PlateStepError):
+    """The plate state is, or a step made it, NaN or infinite."""
+
+
+class AmplitudeBlowUp(PlateStepError):
+    """A step ended with modal amplitudes beyond BLOW_UP_W_OVER_H plate thicknesses."""
+
+
+NOT_FINITE = "the plate state is not finite (numerical blow-up)"
 
 
 def _per_mode(value: float | tuple[float, ...], n: int) -> np.ndarray:
@@ -84,6 +122,10 @@ class PlateModel:
         if self.membrane is not None:
             self._kappa = 12.0 * self.membrane.stiffening_bound() / float(self.mass.min())
             self._g_accel = self.membrane.g_stacked * math.sqrt(4.0 / float(self.mass[0]))
+        # One weighted square after each step: |q|^2 / limit^2 plus a vanishing weight on q' so
+        # that a NaN or an infinite velocity fails the test as well.
+        limit = BLOW_UP_W_OVER_H * p.h
+        self._blow_up_weights = np.concatenate([np.full(n, 1.0 / limit**2), np.full(n, 1e-300)])
         self._native_lib = native_kernel.library() if native else None
         if self._native_lib is not None:
             self._init_native()
@@ -241,10 +283,12 @@ class PlateModel:
                                    float(dt), v_address, float(f_ext))
         if status == native_kernel.STATUS_TOO_MANY_SUBSTEPS:
             s = self._native.struct
-            raise StepTooCostly(s.failed_span, s.failed_needed, self.params.max_phase_step)
+            raise StepTooCostly(s.failed_span, s.failed_needed, self.params.max_phase_step, t,
+                                self._amplitude_bound(np.asarray(x, dtype=float)),
+                                self.params.h)
         if status != native_kernel.STATUS_OK:
-            raise FloatingPointError("the plate state is not finite (numerical blow-up)")
-        return y.copy()
+            raise StateNotFinite(NOT_FINITE, t)
+        return self._checked(y.copy(), t, dt, v_act, f_ext)
 
     def step_reference(self, x: np.ndarray, t: float, dt: float,
                        v_act: np.ndarray | None = None, f_ext: float = 0.0) -> np.ndarray:
@@ -259,15 +303,43 @@ class PlateModel:
         p = self.params
         on, off = p.pulse_t0, p.pulse_t0 + p.pulse_T
         y = np.array(x, dtype=float)
-        if not (t < on < t_end or t < off < t_end):  # the common case: no switching inside
-            pulse = self.pulse(0.5 * (t + t_end))
-            return self._rk4(y, b + self._load_y * pulse if pulse else b, dt)
-        edges = sorted(e for e in (on, off) if t < e < t_end)
-        start = t
-        for stop in [*edges, t_end]:
-            y = self._rk4(y, b + self._load_y * self.pulse(0.5 * (start + stop)), stop - start)
-            start = stop
-        return y
+        try:
+            if not (t < on < t_end or t < off < t_end):  # the common case: no switching inside
+                pulse = self.pulse(0.5 * (t + t_end))
+                y = self._rk4(y, b + self._load_y * pulse if pulse else b, dt)
+            else:
+                start = t
+                for stop in [*sorted(e for e in (on, off) if t < e < t_end), t_end]:
+                    y = self._rk4(y, b + self._load_y * self.pulse(0.5 * (start + stop)),
+                                  stop - start)
+                    start = stop
+        except StepTooCostly as exc:  # the same words as the kernel's, with the time
+            raise StepTooCostly(exc.span, exc.needed, p.max_phase_step, t,
+                                self._amplitude_bound(np.asarray(x, dtype=float)), p.h) from None
+        except StateNotFinite:
+            raise StateNotFinite(NOT_FINITE, t) from None
+        return self._checked(y, t, dt, v_act, f_ext)
+
+    def _amplitude_bound(self, y: np.ndarray) -> float:
+        """sqrt(sum_i q_i^2 + (q'_i / omega_i)^2) (m): the amplitude ``substeps`` sizes for."""
+        return math.sqrt(float(y @ (y * self._amplitude_weights)))
+
+    def _checked(self, y: np.ndarray, t: float, dt: float, v_act: np.ndarray | None,
+                 f_ext: float) -> np.ndarray:
+        """``y``, the state after the step from t, unless it is not finite or blew up."""
+        if float(y @ (y * self._blow_up_weights)) <= 1.0:
+            return y
+        if not np.all(np.isfinite(y)):
+            inputs = [] if math.isfinite(f_ext) else ["f_ext"]
+            if v_act is not None and not np.all(np.isfinite(v_act)):
+                inputs.insert(0, "v_act")
+            cause = f": the input {' and '.join(inputs)} is not finite" if inputs else ""
+            raise StateNotFinite(f"the plate state became not finite in the step to "
+                                 f"t = {t + dt:g} s (numerical blow-up){cause}", t)
+        n = self.n_modes
+        raise AmplitudeBlowUp(f"numerical blow-up: the step to t = {t + dt:g} s ends with modal "
+                              f"amplitudes {y[:n]} m, beyond {BLOW_UP_W_OVER_H:g} plate "
+                              "thicknesses (Euclidean norm)", t)
 
     def substeps(self, y: np.ndarray, span: float) -> int:
         """Number of RK4 substeps for ``span`` seconds starting from the state y = [q, q'].
@@ -277,7 +349,7 @@ class PlateModel:
         starts near a zero crossing is sized for the peak it will reach."""
         amplitude2 = float(y @ (y * self._amplitude_weights))
         if not math.isfinite(amplitude2):
-            raise FloatingPointError("the plate state is not finite (numerical blow-up)")
+            raise StateNotFinite(NOT_FINITE)
         omega_eff = math.sqrt(self.omega_max**2 + self._kappa * amplitude2)
         needed = span * omega_eff / self.params.max_phase_step
         if not needed <= MAX_SUBSTEPS:  # bounded work per step: no input makes a step hang
