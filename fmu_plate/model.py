@@ -327,7 +327,7 @@ class PlateModel:
     def _checked(self, y: np.ndarray, t: float, dt: float, v_act: np.ndarray | None,
                  f_ext: float) -> np.ndarray:
         """``y``, the state after the step from t, unless it is not finite or blew up."""
-        if float(y @ (y * self._blow_up_weights)) <= 1.0:
+        if y.dot(y * self._blow_up_weights) <= 1.0:  # False for NaN too
             return y
         if not np.all(np.isfinite(y)):
             inputs = [] if math.isfinite(f_ext) else ["f_ext"]
