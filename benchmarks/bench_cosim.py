@@ -39,7 +39,7 @@ sys.path[:0] = [str(ROOT), str(HERE)]
 from native_null import native_null_fmu  # noqa: E402
 
 from cosim.build import build_all, controller_recipe, plate_recipe  # noqa: E402
-from cosim.export import export_osp, export_ssp  # noqa: E402
+from cosim.export import export_ssp_and_osp  # noqa: E402
 from cosim.master import CoSimulation  # noqa: E402
 from cosim.reference import run_reference  # noqa: E402
 from cosim.system import structure_for  # noqa: E402
@@ -224,13 +224,12 @@ def libcosim_comparison(out: Path, fmus: tuple[Path, Path], null_fmus: tuple[Pat
                         args: argparse.Namespace) -> LibcosimComparison:
     """Export the system and its do-nothing twin as OSP and as SSP, as ``cosim export`` does."""
     systems: dict[str, tuple[Path, Path]] = {}
-    osp = {kind: export_osp(out / f"osp_{kind}", *pair, step=args.step,
-                            stop_time=args.stop_time).parent
-           for kind, pair in (("fmus", fmus), ("null", null_fmus))}
+    ssp, osp = {}, {}
+    for kind, pair in (("fmus", fmus), ("null", null_fmus)):
+        ssp[kind], osp_file = export_ssp_and_osp(out / f"system_{kind}.ssp", out / f"osp_{kind}",
+                                                 *pair, step=args.step, stop_time=args.stop_time)
+        osp[kind] = osp_file.parent
     systems["OSP, worker threads"] = (osp["fmus"], osp["null"])
-    ssp = {kind: export_ssp(out / f"system_{kind}.ssp", *pair, step=args.step,
-                            stop_time=args.stop_time)
-           for kind, pair in (("fmus", fmus), ("null", null_fmus))}
     systems["SSP, calling thread"] = (ssp["fmus"], ssp["null"])
     return LibcosimComparison({LibcosimComparison.FMPY_FLOOR: cosim(*null_fmus, "jacobi"),
                                LibcosimComparison.FMPY: cosim(*fmus, "jacobi")},
