@@ -106,10 +106,10 @@ def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings:
 
 def unshared_warnings(controller: Path, scenario: Scenario) -> list[str]:
     """A warning if the scenario's shared plate parameters do not all reach the controller."""
-    from fmpy import read_model_description
+    from .fmi import model_description
 
     try:
-        names = {v.name for v in read_model_description(str(controller)).modelVariables
+        names = {v.name for v in model_description(controller).modelVariables
                  if v.causality == "parameter"}
     except Exception:  # noqa: BLE001 - not a readable FMU: the master says why when it loads it
         return []

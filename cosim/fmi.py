@@ -31,7 +31,7 @@ from fmpy.logging import addLoggerProxy
 
 STATUS_NAMES = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
-_extracted: dict[Path, tuple[Any, str]] = {}
+_extracted: dict[tuple[Path, int, int], tuple[Any, str]] = {}
 _descriptions: dict[tuple[Path, int, int], Any] = {}  # by (path, size, mtime)
 _tmp_root: Path | None = None
 
@@ -71,14 +71,8 @@ def _cleanup() -> None:
 def model_description(path: str | Path) -> Any:
     """fmpy's model description of an FMI 2.0 Co-Simulation FMU, read once per version of the
     file (its path, size and modification time: a rebuilt FMU is read again), not extracted."""
-    key = Path(path).resolve()
-    try:
-        stat = key.stat()
-    except OSError:
-        stat = None
-    if stat is None or not key.is_file():
-        raise FmuFileError(f"no FMU at {key}")
-    version = (key, stat.st_size, stat.st_mtime_ns)
+    version = _version(path)
+    key = version[0]
     md = _descriptions.get(version)
     if md is None:
         try:
@@ -94,17 +88,30 @@ def model_description(path: str | Path) -> Any:
     return md
 
 
-def load(path: str | Path) -> tuple[Any, str]:
-    """(model description, unzip directory) of an FMU, extracted once per process."""
-    global _tmp_root
+def _version(path: str | Path) -> tuple[Path, int, int]:
+    """(resolved path, size, modification time) of an FMU file: what identifies one build."""
     key = Path(path).resolve()
+    try:
+        stat = key.stat()
+    except OSError:
+        stat = None
+    if stat is None or not key.is_file():
+        raise FmuFileError(f"no FMU at {key}")
+    return key, stat.st_size, stat.st_mtime_ns
+
+
+def load(path: str | Path) -> tuple[Any, str]:
+    """(model description, unzip directory) of an FMU, extracted once per version of the file
+    (a rebuilt FMU is extracted again)."""
+    global _tmp_root
+    key = _version(path)
     if key not in _extracted:
-        md = model_description(key)
+        md = model_description(key[0])
         if _tmp_root is None:
             _tmp_root = Path(tempfile.mkdtemp(prefix="cosim_fmus_"))
             atexit.register(_cleanup)
         target = _tmp_root / f"{md.coSimulation.modelIdentifier}_{len(_extracted)}"
-        _extracted[key] = (md, extract(str(key), unzipdir=str(target)))
+        _extracted[key] = (md, extract(str(key[0]), unzipdir=str(target)))
     return _extracted[key]
 
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from fmu_plate.model import PlateModel
+from fmu_plate.model import BLOW_UP_W_OVER_H, PlateModel, PlateStepError
 from fmu_plate.params import InconsistentParameters, PlateParams, scalar_fields
 from fmu_runtime.native_io import NS_PLATE, NativeIO, PlanStruct
 from fmu_runtime.slave import GlueSlave, VarSpec, guard_module_dict, indexed, mode_constants
@@ -23,10 +23,6 @@ from fmu_runtime.slave import GlueSlave, VarSpec, guard_module_dict, indexed, mo
 guard_module_dict(globals())
 
 STRUCTURE_FILE = "plate_structure.json"
-
-# Amplitudes beyond this many plate thicknesses are far outside von Karman plate theory: a state
-# there is a numerical blow-up, and the step is discarded.
-BLOW_UP_W_OVER_H = 100.0
 
 # (name, unit, description, min, max) of the scalar Real parameters; fixed unless in TUNABLE.
 SCALARS: list[tuple[str, str, str, float | None, float | None]] = [
@@ -146,17 +142,12 @@ class Plate(GlueSlave):
         assert model is not None
         v_act = np.array(self.array("v_act", self.n_patches))
         try:
-            with np.errstate(all="ignore"):  # a blow-up is reported below, not as warnings
+            with np.errstate(all="ignore"):  # the model reports a blow-up, not numpy warnings
                 x = model.step(self.x, t, h, v_act, self.values["f_ext"])
+        except PlateStepError as exc:  # its message starts with the time
+            return f"{exc}; the step was discarded and the state kept at t = {t:g} s"
         except FloatingPointError as exc:
             return f"{exc} at t = {t:g} s; the step was discarded"
-        # One weighted square: |q|^2 / limit^2 plus a vanishing weight on q' so that a NaN or an
-        # infinite velocity fails the test as well.
-        if not float(x @ (x * self._blow_up_weights)) <= 1.0:
-            n = model.n_modes
-            return (f"numerical blow-up at t = {t + h:g} s: modal amplitudes {x[:n]} "
-                    f"beyond {BLOW_UP_W_OVER_H:g} plate thicknesses (Euclidean norm); the step "
-                    f"was discarded and the state kept at t = {t:g} s")
         self.x = x
         self._publish()
         return None
