@@ -115,6 +115,11 @@ def _load() -> ctypes.CDLL | None:
                 _log.warning("native step kernel %s unusable (%s); using the numpy reference",
                              path, exc)
                 return None
+            stale = _layout_mismatch(lib)
+            if stale:
+                _log.warning("native step kernel %s was built from other sources (%s; rebuild: "
+                             "pip install -e .); using the numpy reference", path, stale)
+                return None
             plate_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
                                    ctypes.c_double, ctypes.c_void_p, ctypes.c_double]
             plate_step.restype = ctypes.c_int
@@ -125,6 +130,20 @@ def _load() -> ctypes.CDLL | None:
     _log.warning("native step kernel not built (no C compiler at install?); using the numpy "
                  "reference")
     return None
+
+
+def _layout_mismatch(lib: ctypes.CDLL) -> str:
+    """'' when the library's structures are the ones declared here, else what differs."""
+    try:
+        size = lib.sk_struct_size
+    except AttributeError:
+        return "it has no sk_struct_size"
+    size.argtypes, size.restype = [ctypes.c_int], ctypes.c_long
+    differ = [f"{name} is {size(which)} bytes there, {ctypes.sizeof(struct)} here"
+              for which, (name, struct) in enumerate((("sk_plate", PlateStruct),
+                                                      ("sk_controller", ControllerStruct)))
+              if size(which) != ctypes.sizeof(struct)]
+    return "; ".join(differ)
 
 
 def _exports_kernel(path: Path) -> bool:

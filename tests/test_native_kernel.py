@@ -181,6 +181,39 @@ def test_without_the_kernel_numpy_runs_after_one_warning_line() -> None:
     assert selected.returncode == 0 and selected.stderr == "", selected.stderr
 
 
+@pytest.mark.parametrize("kind", ["without the layout check", "with other structures"])
+def test_a_kernel_built_from_other_sources_is_refused_not_used(tmp_path: Path, kind: str) -> None:
+    """A stale build (older sources, other structures) would read its arguments wrongly and
+    crash: the loader refuses it with one warning line and numpy runs."""
+    import shutil
+
+    compiler = shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        pytest.skip("no C compiler")
+    source = tmp_path / "stale.c"
+    size = "" if kind == "without the layout check" else \
+        "long sk_struct_size(int which) { return 8 + which; }\n"
+    source.write_text("int sk_plate_step(void *p, double *y, double t, double dt, "
+                      "const double *v, double f) { return 0; }\n"
+                      "int sk_controller_step(const void *c, double t, double h, "
+                      "const double *v) { return 0; }\n" + size)
+    library = tmp_path / "stale.so"
+    subprocess.run([compiler, "-shared", "-fPIC", "-o", str(library), str(source)], check=True)
+    code = ("import numpy as np\n"
+            "from fmu_plate import PlateModel, PlateParams\n"
+            "from fmu_runtime import kernel\n"
+            "m = PlateModel(PlateParams())\n"
+            "assert kernel.library() is None and not m.native\n"
+            "x = np.full(4, 1e-4)\n"
+            "assert np.array_equal(m.step(x, 0.0, 1e-4), m.step_reference(x, 0.0, 1e-4))\n")
+    run = _run_python(code, SMARTPLATE_KERNEL_LIBRARY=str(library))
+    assert run.returncode == 0, run.stderr[-2000:]
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "built from other sources" in lines[0], run.stderr
+    assert ("sk_struct_size" if kind == "without the layout check" else "sk_plate is 8 bytes") \
+        in lines[0]
+
+
 # ---- control laws ---------------------------------------------------------------------------
 def random_gains(rng: np.random.Generator, gains_type: type) -> dict[str, float | int]:
     """Random valid values of the gains this test knows; any other gain keeps its default."""

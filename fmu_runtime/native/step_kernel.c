@@ -471,3 +471,8 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
     }
     return SK_OK;
 }
+
+long sk_struct_size(int which)
+{
+    return which == 0 ? (long)sizeof(sk_plate) : which == 1 ? (long)sizeof(sk_controller) : 0;
+}

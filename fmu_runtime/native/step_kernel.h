@@ -143,4 +143,9 @@ typedef struct {
 
 int sk_controller_step(const sk_controller *c, double t, double h, const double *v_sens);
 
+/* sizeof(sk_plate) for which = 0, sizeof(sk_controller) for 1, else 0: the loader compares them
+ * with its own declarations, so a kernel built from other sources (a stale build) is refused
+ * instead of reading its structures wrongly. */
+long sk_struct_size(int which);
+
 #endif
