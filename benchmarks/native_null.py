@@ -3,7 +3,8 @@
 ``native_null_fmu(source, out_dir)`` reads ``source``'s model description, generates a C
 implementation of FMI 2.0 Co-Simulation whose variables are a value buffer initialised with the
 start values and whose ``fmi2DoStep`` does nothing, compiles it and packs it with the same model
-description (model identifier ``Null<identifier>``). A master driving such FMUs costs what
+description (model identifier ``NativeNull<identifier>``, apart from the Python do-nothing FMUs'
+``Null*``). A master driving such FMUs costs what
 the FMI calls alone cost: the floor every co-simulation run is reported against.
 """
 
@@ -174,13 +175,13 @@ def _start_values(root: ET.Element) -> tuple[int, list[float], list[int]]:
 
 
 def native_null_fmu(source: Path, out_dir: Path) -> Path:
-    """Build Null<identifier>.fmu in ``out_dir`` with the variables of the FMU ``source``."""
+    """Build NativeNull<identifier>.fmu in ``out_dir`` with the variables of the FMU ``source``."""
     with zipfile.ZipFile(source) as archive:
         xml = archive.read("modelDescription.xml")
     root = ET.fromstring(xml)
     cs = root.find("CoSimulation")
     assert cs is not None
-    identifier = "Null" + cs.get("modelIdentifier", "")
+    identifier = "NativeNull" + cs.get("modelIdentifier", "")
     cs.set("modelIdentifier", identifier)
     root.set("modelName", identifier)
     n, reals, ints = _start_values(root)
