@@ -233,6 +233,16 @@ def cmd_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _worker_threads(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (got {text!r})")
+    return value
+
+
 def cmd_export(args: argparse.Namespace) -> int:
     """cosim export: SSP 1.0 package and OSP system structure of plate and controller."""
     from .export import ORDERING_NOTE, SSV_RESOURCE, export_ssp_and_osp
@@ -253,7 +263,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         out = Path(args.out)
         ssp, osp = export_ssp_and_osp(out / f"SmartPlate_{label}.ssp", out / f"osp_{label}",
                                       fmu_dir / "Plate.fmu", ctrl, settings, args.step,
-                                      stop_time)
+                                      stop_time, worker_threads=args.worker_threads)
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -369,6 +379,10 @@ def parser() -> argparse.ArgumentParser:
                             "in this project's Jacobi ordering.")
     export.add_argument("--controller", default="vvec", metavar="NAME|PATH",
                         help="controller name or FMU path (default vvec)")
+    export.add_argument("--worker-threads", type=_worker_threads, default=0, metavar="N",
+                        help="libcosim worker threads the SSP package asks for "
+                             "(numWorkerThreads; default 0: libcosim steps the FMUs in the "
+                             "calling thread, which is fastest for two small FMUs)")
     common(export, "out/export")
     sim_options(export)
     export.set_defaults(func=cmd_export)

@@ -211,6 +211,20 @@ def test_cli_export(fmu_dir: Path, tmp_path: Path,
     assert "Jacobi" in printed and "--ordering jacobi" in printed and "parameters.ssv" in printed
     osp = (tmp_path / "osp_ppf" / "OspSystemStructure.xml").read_text()
     assert 'variable="g"' in osp and "ControllerPPF.fmu" in osp
+    with zipfile.ZipFile(tmp_path / "SmartPlate_ppf.ssp") as package:
+        assert 'numWorkerThreads="0"' in package.read("SystemStructure.ssd").decode()
+
+
+def test_cli_export_asks_libcosim_for_the_worker_threads_given(
+        fmu_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli(["export", "--controller", "dvf", "--fmus", str(fmu_dir), "--out",
+                str(tmp_path), "--worker-threads", "3", "--quiet"]) == 0
+    with zipfile.ZipFile(tmp_path / "SmartPlate_dvf.ssp") as package:
+        assert 'numWorkerThreads="3"' in package.read("SystemStructure.ssd").decode()
+    with pytest.raises(SystemExit):
+        cli(["export", "--fmus", str(fmu_dir), "--out", str(tmp_path / "x"),
+             "--worker-threads", "-1"])
+    assert "--worker-threads: must be an integer >= 0 (got '-1')" in capsys.readouterr().err
 
 
 def test_plain_c_master_runs_plate_and_controller(fmu_dir: Path, tmp_path: Path) -> None:
