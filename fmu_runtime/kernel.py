@@ -13,6 +13,7 @@ alive and contiguous.
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import importlib.machinery
 import logging
 import os
@@ -132,17 +133,34 @@ def _load() -> ctypes.CDLL | None:
     return None
 
 
-def _layout_mismatch(lib: ctypes.CDLL) -> str:
-    """'' when the library's structures are the ones declared here, else what differs."""
+HEADER = Path(__file__).resolve().parent / "native" / "step_kernel.h"
+
+
+def header_digest(path: Path = HEADER) -> str:
+    """The first 16 hex digits of the SHA-256 of the kernel's header (what setup.py compiles in);
+    '' where the header is not shipped."""
     try:
-        size = lib.sk_struct_size
-    except AttributeError:
-        return "it has no sk_struct_size"
+        return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    except OSError:
+        return ""
+
+
+def _layout_mismatch(lib: ctypes.CDLL) -> str:
+    """'' when the library was built from the header declared here, else what differs: the
+    header's digest where both sides know it, and the structures' sizes always."""
+    try:
+        size, digest = lib.sk_struct_size, lib.sk_header_digest
+    except AttributeError as missing:
+        return f"it has no {str(missing).rsplit(' ', 1)[-1].strip(chr(39))}"
     size.argtypes, size.restype = [ctypes.c_int], ctypes.c_long
+    digest.argtypes, digest.restype = [], ctypes.c_char_p
     differ = [f"{name} is {size(which)} bytes there, {ctypes.sizeof(struct)} here"
               for which, (name, struct) in enumerate((("sk_plate", PlateStruct),
                                                       ("sk_controller", ControllerStruct)))
               if size(which) != ctypes.sizeof(struct)]
+    built, shipped = (digest() or b"").decode(), header_digest()
+    if built and shipped and built != shipped:
+        differ.insert(0, f"its step_kernel.h digest is {built}, the installed one {shipped}")
     return "; ".join(differ)
 
 

@@ -181,22 +181,36 @@ def test_without_the_kernel_numpy_runs_after_one_warning_line() -> None:
     assert selected.returncode == 0 and selected.stderr == "", selected.stderr
 
 
-@pytest.mark.parametrize("kind", ["without the layout check", "with other structures"])
+STALE_KERNELS = {
+    # (extra C source, what the one warning line must name)
+    "without the layout check": ("", "it has no sk_struct_size"),
+    "with other structures": ("long sk_struct_size(int which) { return 8 + which; }\n"
+                              'const char *sk_header_digest(void) { return ""; }\n',
+                              "sk_plate is 8 bytes there"),
+    "from another header": ("long sk_struct_size(int which) { return which ? @C@ : @P@; }\n"
+                            'const char *sk_header_digest(void) { return "0123456789abcdef"; }\n',
+                            "step_kernel.h digest is 0123456789abcdef"),
+}
+
+
+@pytest.mark.parametrize("kind", list(STALE_KERNELS))
 def test_a_kernel_built_from_other_sources_is_refused_not_used(tmp_path: Path, kind: str) -> None:
     """A stale build (older sources, other structures) would read its arguments wrongly and
     crash: the loader refuses it with one warning line and numpy runs."""
+    import ctypes
     import shutil
 
     compiler = shutil.which("cc") or shutil.which("gcc")
     if compiler is None:
         pytest.skip("no C compiler")
+    extra, named = STALE_KERNELS[kind]
+    extra = (extra.replace("@P@", str(ctypes.sizeof(kernel.PlateStruct)))
+             .replace("@C@", str(ctypes.sizeof(kernel.ControllerStruct))))
     source = tmp_path / "stale.c"
-    size = "" if kind == "without the layout check" else \
-        "long sk_struct_size(int which) { return 8 + which; }\n"
     source.write_text("int sk_plate_step(void *p, double *y, double t, double dt, "
                       "const double *v, double f) { return 0; }\n"
                       "int sk_controller_step(const void *c, double t, double h, "
-                      "const double *v) { return 0; }\n" + size)
+                      "const double *v) { return 0; }\n" + extra)
     library = tmp_path / "stale.so"
     subprocess.run([compiler, "-shared", "-fPIC", "-o", str(library), str(source)], check=True)
     code = ("import numpy as np\n"
@@ -210,8 +224,19 @@ def test_a_kernel_built_from_other_sources_is_refused_not_used(tmp_path: Path, k
     assert run.returncode == 0, run.stderr[-2000:]
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and "built from other sources" in lines[0], run.stderr
-    assert ("sk_struct_size" if kind == "without the layout check" else "sk_plate is 8 bytes") \
-        in lines[0]
+    assert named in lines[0], lines[0]
+
+
+def test_the_installed_kernel_carries_the_digest_of_its_header() -> None:
+    import ctypes
+
+    built_here = sorted(Path(kernel.__file__).parent.glob("_step_kernel*"))
+    if not built_here:
+        pytest.skip("no native kernel in this installation")
+    lib = ctypes.CDLL(str(built_here[0]))  # the install's own build, not an FMU's binary
+    lib.sk_header_digest.restype = ctypes.c_char_p
+    built = lib.sk_header_digest().decode()
+    assert built == kernel.header_digest() and len(built) == 16
 
 
 # ---- control laws ---------------------------------------------------------------------------

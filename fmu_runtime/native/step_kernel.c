@@ -476,3 +476,9 @@ long sk_struct_size(int which)
 {
     return which == 0 ? (long)sizeof(sk_plate) : which == 1 ? (long)sizeof(sk_controller) : 0;
 }
+
+#ifndef SK_HEADER_DIGEST
+#define SK_HEADER_DIGEST ""
+#endif
+
+const char *sk_header_digest(void) { return SK_HEADER_DIGEST; }

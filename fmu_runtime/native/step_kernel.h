@@ -148,4 +148,9 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
  * instead of reading its structures wrongly. */
 long sk_struct_size(int which);
 
+/* The SHA-256 (first 16 hex digits) of this header the library was compiled from, as the
+ * install's build defines it (SK_HEADER_DIGEST); "" when the build did not (an FMU's binary,
+ * compiled together with its Python): then only the structure sizes are checked. */
+const char *sk_header_digest(void);
+
 #endif
