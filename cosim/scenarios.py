@@ -86,10 +86,23 @@ class Scenario:
                 | self.law_changes.get(law.lower(), {}))
 
     def controller(self, law: str, **gains: Any) -> Any:  # noqa: ANN401 - a ModalController
-        """The pure controller ``law`` as this scenario configures it; ``gains`` override."""
+        """The pure controller ``law`` as this scenario configures it (the FAT laws' window of
+        a periodic scenario included, as in ``assignments``); ``gains`` override."""
         from fmu_controller.laws import make_controller
 
-        return make_controller(law, self.nominal_params(), **(self.law_gains(law) | gains))
+        configured = self.law_gains(law)
+        if self._sets_window(law, [*configured, *gains]):
+            configured["period"] = self.period
+        return make_controller(law, self.nominal_params(), **(configured | gains))
+
+    def _sets_window(self, law: str | None, names: Collection[str]) -> bool:
+        """Whether a run of ``law`` gets this scenario's period as its window: a FAT law on a
+        periodic scenario, unless ``names`` (bare parameter names) or the scenario's own
+        shared or law changes already choose the window."""
+        if self.period <= 0 or law is None or not _is_fat(law):
+            return False
+        chosen = set(names) | set(self.shared_changes) | set(self.law_changes.get(law.lower(), {}))
+        return not chosen & set(WINDOW_SETTINGS)
 
     def unshared(self, controller_parameters: Collection[str]) -> list[str]:
         """The shared plate parameters a controller with these parameter names would not get
@@ -101,13 +114,13 @@ class Scenario:
         """The scenario's parameters as assignments: ``plate.NAME=VALUE`` (plate changes),
         ``NAME=VALUE`` (shared) and, for the built-in law ``law``, ``ctrl.NAME=VALUE``; for a
         FAT law on a periodic scenario also ``ctrl.period=<the period>`` (the restarted window)
-        unless the law's changes or the user's ``settings`` set the window."""
+        unless the scenario or the user's ``settings`` (``NAME=VALUE`` assignments, or the bare
+        names of varied parameters) choose the window."""
         law_changes = self.law_changes.get(law.lower(), {}) if law else {}
         out = (_assignments("plate.", self.plate_changes) + _assignments("", self.shared_changes)
                + _assignments("ctrl.", law_changes))
-        named = {text.split("=", 1)[0].split(".")[-1] for text in settings} | set(law_changes)
-        if self.period > 0 and law is not None and _is_fat(law) \
-                and not named & set(WINDOW_SETTINGS):
+        named = [text.split("=", 1)[0].split(".")[-1] for text in settings]
+        if self._sets_window(law, named):
             out.append(f"ctrl.period={self.period!r}")
         return out
 

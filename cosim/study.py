@@ -338,7 +338,9 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
             reference_key = None
             for ctrl in [_Fmu(OPEN_LOOP, None), *controllers]:
                 fmus = {PLATE: plate, CTRL: ctrl}
-                base = [*(Assignment.parse(a) for a in scenario.assignments(ctrl.law, spec.fixed)),
+                # a varied window, like a set one, keeps the periodic scenario's window off
+                chosen = [*spec.fixed, *(v.name for v in variations)]
+                base = [*(Assignment.parse(a) for a in scenario.assignments(ctrl.law, chosen)),
                         *fixed]
                 values: dict[str, float] = {}
                 varied: list[str] = []

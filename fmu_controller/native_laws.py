@@ -6,13 +6,13 @@ numpy ``step``: the numpy laws are the reference the kernel is tested against, a
 needs no kernel. Everything but the step stays in Python: the discretizations (recomputed here
 when the step size changes), the gains, the state save and restore. The kernel takes the gains
 the law resolved (per-mode ``k_ds``, ``g_v`` and ``q_eta``, and the scalar ``q_m``, after
-``zeta_add`` and ``adapt_time``, the basis after ``period``, ``v_limit`` after ``E_max``, the slew rate, the
-augmented error's shortfall filter discretized for the step size), so every gain setting runs
-natively. The law's state arrays (the FAT laws' weights and the augmented error's filter state
-``chi`` among them) and per-mode gains are shared with the kernel: before a step every such
-attribute the Python code may have replaced (reset, ``load_state``) is copied into the kernel's
-buffer and rebound to it; the slew limit's previous voltages are the law's ``last.v`` (which the
-FMU state saves), copied in when replaced.
+``zeta_add`` and ``adapt_time``, the basis after ``period``, ``v_limit`` after ``E_max``, the
+slew rate, the augmented error's shortfall filter discretized for the step size), so every gain
+setting runs natively. The law's state arrays (the FAT laws' weights and the augmented error's
+filter state ``chi`` among them) and per-mode gains are shared with the kernel: before a step
+every such attribute the Python code may have replaced (reset, ``load_state``) is copied into
+the kernel's buffer and rebound to it; the slew limit's previous voltages are the law's
+``last.v`` (which the FMU state saves), copied in when replaced.
 """
 
 from __future__ import annotations

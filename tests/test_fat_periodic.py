@@ -63,6 +63,19 @@ def test_a_sweep_gives_the_fat_laws_the_periodic_window() -> None:
     user = SweepSpec(controllers=("vvec",), scenarios=("periodic",), samples=1,
                      fixed=("ctrl.fat_window=0.5",))
     assert not any(a.startswith("ctrl.period") for a in plan(user)[0][-1].assignments)
+    varied = SweepSpec(controllers=("vvec",), scenarios=("periodic",), samples=2,
+                       vary=("ctrl.fat_window=0.02:0.2",))
+    windows = [run.assignments for run in plan(varied)[0] if run.controller == "vvec"]
+    assert len(windows) == 2 and not any(a.startswith("ctrl.period") for w in windows for a in w)
+
+
+def test_the_pure_controller_of_a_periodic_scenario_gets_its_window() -> None:
+    periodic = SCENARIOS["periodic"]
+    vvec = periodic.controller("vvec")
+    assert vvec.gains.period == periodic.period and vvec.basis.window == periodic.period
+    assert periodic.controller("vvec", fat_window=0.5).basis.window == 0.5
+    assert periodic.controller("dvf").gains == SCENARIOS["paper"].controller("dvf").gains
+    assert SCENARIOS["paper"].controller("vvec").gains.period == 0.0
 
 
 @pytest.mark.slow  # eight 1 s closed loops
