@@ -72,9 +72,10 @@ Without a limit acting du = 0, chi stays 0 and the law is freeze's exactly.
 
 Gains in physical terms (alternatives to the raw gains, which stay; 0 = use the raw gain):
 
-* ``zeta_add`` (VVEC, DVF): the damping ratio added to every mode. It sets the velocity gain per
+* ``zeta_add`` (VVEC, DVF, DOB): the damping ratio added to every mode. It sets the velocity
+  gain per
   mode, so the laws' K_ds (G_v) becomes a per-mode vector: the law's linear part
-  c (q' + Lambda q) (Lambda = 0 for DVF) adds damping c and stiffness c Lambda, so
+  c (q' + Lambda q) (Lambda = 0 for DVF and DOB) adds damping c and stiffness c Lambda, so
   c_i = 2 z^2 m_i Lambda + sqrt((2 z^2 m_i Lambda)^2 + 4 z^2 m_i k_i), and K_ds_i = c_i - kappa/Phi
   (the robust term is linear, kappa/Phi, inside its boundary layer). The adaptation's own
   stiffness is not counted (small unless Q_eta is large).
@@ -305,20 +306,18 @@ class VelocityFeedbackGains(CommonGains):
     """The velocity feedback u = -G_v q^' of DVF and DOB."""
 
     G_v: float = gain(300.0, "N.s/m", "velocity feedback gain (G_v I)")
-
-    def validate(self) -> None:
-        super().validate()
-        _positive("G_v", self.G_v, " N s/m (positive definite G_v I)")
-
-
-@dataclass(frozen=True)
-class DvfGains(VelocityFeedbackGains):
     zeta_add: float = gain(0.0, "1", "added damping ratio of every mode; > 0 sets G_v per "
                                      "mode; 0 = use G_v")
 
     def validate(self) -> None:
         super().validate()
+        _positive("G_v", self.G_v, " N s/m (positive definite G_v I)")
         _damping_ratio("zeta_add", self.zeta_add)
+
+
+@dataclass(frozen=True)
+class DvfGains(VelocityFeedbackGains):
+    """DVF's gains: the velocity feedback alone."""
 
 
 @dataclass(frozen=True)
@@ -902,8 +901,8 @@ class DobController(ModalController):
     """Fixed-gain disturbance observer: DVF plus the cancellation of the estimator's low-passed
     unknown-force state.
 
-    DVF's parts come as functions, not by subclassing DvfController: DOB has no ``zeta_add``
-    (its kernel takes G_v on every mode), and DVF's static ``linear_law`` is not DOB's."""
+    DVF's parts (the per-mode velocity gains from G_v or zeta_add, the feedback) come as
+    functions, not by subclassing DvfController: DVF's static ``linear_law`` is not DOB's."""
 
     name = "dob"
     model_identifier = "ControllerDOB"
@@ -913,7 +912,7 @@ class DobController(ModalController):
     def setup(self) -> None:
         g = self.gains
         assert isinstance(g, DobGains)
-        self.g_v = velocity_gains(self, g.G_v)
+        self.g_v = velocity_gains(self, g.G_v, g.zeta_add)
 
     def reset_law(self) -> None:
         self.d_filtered = np.zeros(self.n_modes)

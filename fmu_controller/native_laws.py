@@ -38,7 +38,7 @@ _FAT_SHARED = (("w_eta", "w_eta"), ("w_m", "w_m"), ("_driver", "driver"),
                ("chi", "chi"))
 _SHARED = {"vvec": (*_FAT_SHARED, ("k_ds", "k_ds")), "fbl": _FAT_SHARED, "bsc": _FAT_SHARED,
            "dvf": (("g_v", "g_v"),), "ppf": (("xi", "xi"), ("_q", "ppf_q")),
-           "dob": (("d_filtered", "d_filtered"), ("_d", "dob_d"))}
+           "dob": (("g_v", "g_v"), ("d_filtered", "d_filtered"), ("_d", "dob_d"))}
 
 
 def native_law(controller: ModalController) -> NativeLaw | None:
@@ -123,7 +123,6 @@ class NativeLaw:
             s.ppf_g = g.g
             bound.set_array("stiffness", kernel.doubles(c.nominal.stiffness))
         elif name == "dob":
-            bound.set_array("g_v", np.full(n, float(g.G_v)))  # one gain for every mode
             bound.set_array("mass", kernel.doubles(c.m_nom))
             s.dob_share = g.dob_share
         self._est_dt = -1.0

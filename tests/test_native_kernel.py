@@ -368,7 +368,7 @@ LAWS = ("vvec", "fbl", "bsc", "dvf", "ppf", "dob")
 # off (v_max = 0) and the drift protection is the projection at its default bounds, so nothing
 # masks the setting and the fast adaptations adapt_time asks for stay finite.
 GAIN_SETTINGS = [
-    ("vvec", "zeta_add"), ("dvf", "zeta_add"),
+    ("vvec", "zeta_add"), ("dvf", "zeta_add"), ("dob", "zeta_add"),
     *((law, setting) for law in ("vvec", "fbl", "bsc") for setting in ("adapt_time", "period")),
 ]
 

@@ -24,7 +24,7 @@ def decay_damping(signal: np.ndarray, skip: int = 1, count: int = 6) -> float:
     return delta / math.sqrt(4 * math.pi**2 + delta**2)
 
 
-@pytest.mark.parametrize("law", ["vvec", "dvf"])
+@pytest.mark.parametrize("law", ["vvec", "dvf", "dob"])
 @pytest.mark.parametrize("mode", [0, 1])
 def test_zeta_add_gives_the_requested_damping(law: str, mode: int) -> None:
     q0 = [0.0, 0.0]
