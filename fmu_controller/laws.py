@@ -73,8 +73,7 @@ Without a limit acting du = 0, chi stays 0 and the law is freeze's exactly.
 Gains in physical terms (alternatives to the raw gains, which stay; 0 = use the raw gain):
 
 * ``zeta_add`` (VVEC, DVF, DOB): the damping ratio added to every mode. It sets the velocity
-  gain per
-  mode, so the laws' K_ds (G_v) becomes a per-mode vector: the law's linear part
+  gain per mode, so the laws' K_ds (G_v) becomes a per-mode vector: the law's linear part
   c (q' + Lambda q) (Lambda = 0 for DVF and DOB) adds damping c and stiffness c Lambda, so
   c_i = 2 z^2 m_i Lambda + sqrt((2 z^2 m_i Lambda)^2 + 4 z^2 m_i k_i), and K_ds_i = c_i - kappa/Phi
   (the robust term is linear, kappa/Phi, inside its boundary layer). The adaptation's own
