@@ -561,11 +561,16 @@ class ModalController:
         return v
 
     def state(self) -> dict[str, Any]:
-        return {"estimator": self.estimator.state(), "law": self.law_state()}
+        """Everything the next step depends on: the estimator, the law, and the last voltages
+        (the slew limit starts from them)."""
+        return {"estimator": self.estimator.state(), "law": self.law_state(),
+                "last_v": self.last.v.tolist()}
 
     def load_state(self, state: dict[str, Any]) -> None:
         self.estimator.load_state(state["estimator"])
         self.load_law_state(state["law"])
+        if "last_v" in state:  # (states saved before the slew limit existed have none)
+            self.last.v = np.array(state["last_v"], dtype=float)
 
 
 class FatController(ModalController):

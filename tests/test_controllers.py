@@ -267,3 +267,29 @@ def test_state_save_and_restore_continue_identically() -> None:
         fresh = make_controller(name, params)
         fresh.load_state(saved_state)
         assert np.array_equal(continue_run(fresh, plate, x), reference), name
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_a_restored_state_continues_the_slew_limit_from_the_saved_voltages(native: bool) -> None:
+    """The slew limit starts from the last voltages, so a state carries them: without them the
+    restored controller's first step would jump (tested to differ)."""
+    params = PlateParams()
+    for name in CONTROLLERS:
+        plate = PlateModel(params)
+        controller = make_controller(name, params, slew_rate=5e4)
+        if not native:
+            controller.kernel = None
+        x = plate.initial_state()
+        for k in range(200):
+            x = plate.step(x, k * STEP, STEP, controller.step(k * STEP, STEP,
+                                                              plate.sensor_voltages(x)))
+        saved_state = controller.state()
+        reference = continue_run(controller, plate, x)
+        fresh = make_controller(name, params, slew_rate=5e4)
+        without = make_controller(name, params, slew_rate=5e4)
+        if not native:
+            fresh.kernel = without.kernel = None
+        fresh.load_state(saved_state)
+        assert np.array_equal(continue_run(fresh, plate, x), reference), name
+        without.load_state({key: value for key, value in saved_state.items() if key != "last_v"})
+        assert not np.array_equal(continue_run(without, plate, x), reference), name
