@@ -260,6 +260,8 @@ def cmd_export(args: argparse.Namespace) -> int:
         label = args.controller.lower() if args.controller.lower() in model_identifiers() \
             else ctrl.stem
         settings = [*scenario.assignments(registered_law(ctrl), args.set), *args.set]
+        for line in unshared_warnings(ctrl, scenario):
+            print(f"warning: {label}: {line}", file=sys.stderr)
         out = Path(args.out)
         ssp, osp = export_ssp_and_osp(out / f"SmartPlate_{label}.ssp", out / f"osp_{label}",
                                       fmu_dir / "Plate.fmu", ctrl, settings, args.step,

@@ -251,3 +251,19 @@ def test_cosim_score_takes_the_scenarios(fmu_dir: Path, tmp_path: Path,
                 str(fmu_dir), "--out", str(tmp_path), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "'bogus'" in err and "low-voltage" in err
+
+
+def test_cosim_export_reports_a_shared_change_the_controller_lacks(
+        fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    import cosim.cli
+
+    load = Scenario("shared-load", "", 1.0, 0.0, shared_changes={"pulse_F": 5.0})
+    monkeypatch.setitem(cosim.cli.SCENARIOS, load.name, load)
+    assert cli(["export", "--controller", "dvf", "--scenario", load.name, "--fmus", str(fmu_dir),
+                "--out", str(tmp_path), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "warning: dvf: scenario 'shared-load' sets pulse_F on the plate" in err
+    assert cli(["export", "--controller", "dvf", "--scenario", "low-voltage", "--fmus",
+                str(fmu_dir), "--out", str(tmp_path / "low"), "--quiet"]) == 0
+    assert "warning" not in capsys.readouterr().err
