@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -253,15 +254,21 @@ def continue_run(controller: ModalController, plate: PlateModel, x0: np.ndarray)
     return np.array(out)
 
 
+def run_steps(controller: Any, plate: PlateModel, steps: int) -> np.ndarray:
+    """The plate's state after ``steps`` closed-loop steps from its initial state."""
+    x = plate.initial_state()
+    for k in range(steps):
+        x = plate.step(x, k * STEP, STEP, controller.step(k * STEP, STEP,
+                                                          plate.sensor_voltages(x)))
+    return x
+
+
 def test_state_save_and_restore_continue_identically() -> None:
     params = PlateParams()
     for name in CONTROLLERS:
         plate = PlateModel(params)
         controller = make_controller(name, params)
-        x = plate.initial_state()
-        for k in range(200):
-            x = plate.step(x, k * STEP, STEP, controller.step(k * STEP, STEP,
-                                                              plate.sensor_voltages(x)))
+        x = run_steps(controller, plate, 200)
         saved_state = controller.state()
         reference = continue_run(controller, plate, x)
         fresh = make_controller(name, params)
@@ -279,10 +286,7 @@ def test_a_restored_state_continues_the_slew_limit_from_the_saved_voltages(nativ
         controller = make_controller(name, params, slew_rate=5e4)
         if not native:
             controller.kernel = None
-        x = plate.initial_state()
-        for k in range(200):
-            x = plate.step(x, k * STEP, STEP, controller.step(k * STEP, STEP,
-                                                              plate.sensor_voltages(x)))
+        x = run_steps(controller, plate, 200)
         saved_state = controller.state()
         reference = continue_run(controller, plate, x)
         fresh = make_controller(name, params, slew_rate=5e4)
