@@ -864,22 +864,23 @@ class BscController(FatController):
         return z2, feedback
 
 
-def velocity_gains(controller: ModalController, G_v: float,
-                   zeta_add: float = 0.0) -> np.ndarray:
-    """Per-mode velocity feedback gains g_v (N s/m) of DVF and DOB: G_v on every mode, or,
-    with zeta_add > 0, the gains that add that damping ratio to each nominal mode."""
-    if zeta_add > 0:
-        return damping_gains(zeta_add, controller.m_nom, controller.nominal.stiffness)
-    return np.full(controller.n_modes, G_v)
+class VelocityFeedbackController(ModalController):
+    """DVF's and DOB's velocity feedback -g_v q^': g_v (N s/m) is G_v on every mode, or, with
+    zeta_add > 0, the per-mode gains that add that damping ratio to each nominal mode."""
 
+    def setup(self) -> None:
+        g = self.gains
+        assert isinstance(g, VelocityFeedbackGains)
+        self.g_v = (damping_gains(g.zeta_add, self.m_nom, self.nominal.stiffness)
+                    if g.zeta_add > 0 else np.full(self.n_modes, g.G_v))
 
-def velocity_feedback(g_v: np.ndarray, qd: np.ndarray) -> np.ndarray:
-    """The modal force -g_v q^' (N) of DVF, and DOB's feedback part."""
-    return -g_v * qd
+    def velocity_feedback(self, qd: np.ndarray) -> np.ndarray:
+        """The modal force -g_v q^' (N)."""
+        return -self.g_v * qd
 
 
 @register_law
-class DvfController(ModalController):
+class DvfController(VelocityFeedbackController):
     """Direct velocity feedback."""
 
     name = "dvf"
@@ -887,13 +888,8 @@ class DvfController(ModalController):
     title = "direct velocity feedback (DVF), baseline"
     gains_type = DvfGains
 
-    def setup(self) -> None:
-        g = self.gains
-        assert isinstance(g, DvfGains)
-        self.g_v = velocity_gains(self, g.G_v, g.zeta_add)
-
     def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return velocity_feedback(self.g_v, qd)
+        return self.velocity_feedback(qd)
 
     def linear_law(self, h: float) -> LinearLaw:
         n = self.n_modes
@@ -901,22 +897,17 @@ class DvfController(ModalController):
 
 
 @register_law
-class DobController(ModalController):
+class DobController(VelocityFeedbackController):
     """Fixed-gain disturbance observer: DVF plus the cancellation of the estimator's low-passed
     unknown-force state.
 
-    DVF's parts (the per-mode velocity gains from G_v or zeta_add, the feedback) come as
-    functions, not by subclassing DvfController: DVF's static ``linear_law`` is not DOB's."""
+    It shares DVF's velocity gains and feedback, not DvfController itself: DVF's static
+    ``linear_law`` is not DOB's."""
 
     name = "dob"
     model_identifier = "ControllerDOB"
     title = "disturbance-observer control (DOB): DVF plus cancellation of the estimated load"
     gains_type = DobGains
-
-    def setup(self) -> None:
-        g = self.gains
-        assert isinstance(g, DobGains)
-        self.g_v = velocity_gains(self, g.G_v, g.zeta_add)
 
     def reset_law(self) -> None:
         self.d_filtered = np.zeros(self.n_modes)
@@ -927,7 +918,7 @@ class DobController(ModalController):
         assert isinstance(g, DobGains)
         # The estimator's force state a = d / m (m/s^2) of the corrected estimate at t.
         self._d = self.m_nom * self.estimator.current[:, 2]
-        return velocity_feedback(self.g_v, qd) - g.dob_share * self.d_filtered
+        return self.velocity_feedback(qd) - g.dob_share * self.d_filtered
 
     def adapt(self, t: float, h: float) -> None:
         g = self.gains
