@@ -71,7 +71,10 @@ def _cleanup() -> None:
 def model_description(path: str | Path) -> Any:
     """fmpy's model description of an FMI 2.0 Co-Simulation FMU, read once per version of the
     file (its path, size and modification time: a rebuilt FMU is read again), not extracted."""
-    version = _version(path)
+    return _description(_version(path))
+
+
+def _description(version: tuple[Path, int, int]) -> Any:
     key = version[0]
     md = _descriptions.get(version)
     if md is None:
@@ -106,7 +109,7 @@ def load(path: str | Path) -> tuple[Any, str]:
     global _tmp_root
     key = _version(path)
     if key not in _extracted:
-        md = model_description(key[0])
+        md = _description(key)  # the same version as the extraction's key
         if _tmp_root is None:
             _tmp_root = Path(tempfile.mkdtemp(prefix="cosim_fmus_"))
             atexit.register(_cleanup)
