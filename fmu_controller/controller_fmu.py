@@ -180,11 +180,25 @@ class ControllerSlave(GlueSlave):
 
     def load_model_state(self, state: dict[str, Any]) -> None:
         assert self.controller is not None
-        self.controller.load_state(state["controller"])
+        n, p = len(self.modes), self.n_patches
         last = state["last"]
-        self.controller.last.q_hat = np.array(last["q_hat"], dtype=float)
-        self.controller.last.qd_hat = np.array(last["qd_hat"], dtype=float)
-        self.controller.last.u = np.array(last["u"], dtype=float)
-        self.controller.last.v = np.array(last["v"], dtype=float)
-        self.controller.last.saturated = bool(last["saturated"])
+        # Before the first step every record is empty; after it, one entry per mode or patch.
+        vectors = {name: _record(last, name, size)
+                   for name, size in (("q_hat", n), ("qd_hat", n), ("u", n), ("v", p))}
+        if "last_v" in state["controller"]:
+            _record(state["controller"], "last_v", p)
+        if not isinstance(last.get("saturated"), bool):
+            raise ValueError("its 'saturated' flag is not a Boolean")
+        self.controller.load_state(state["controller"])
+        for name, values in vectors.items():
+            setattr(self.controller.last, name, values)
+        self.controller.last.saturated = last["saturated"]
         self._publish()
+
+
+def _record(table: dict[str, Any], name: str, size: int) -> np.ndarray:
+    """``table[name]`` of a saved state as a vector of ``size`` numbers (or none yet)."""
+    values = np.array(table.get(name), dtype=float)
+    if values.ndim != 1 or values.size not in (0, size):
+        raise ValueError(f"its '{name}' has {values.size} entries, not {size}")
+    return values

@@ -24,6 +24,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import re
 import sys
 import traceback
 import weakref
@@ -192,6 +193,35 @@ def _native_synced(method: Callable[..., Any]) -> Callable[..., Any]:
 
 class _Refused(ValueError):
     """A value that cannot be set; the message says why."""
+
+
+# A saved state is a table of a few levels (values, model, controller, law, weights); the
+# weights of a 24-mode FAT law are a few hundred kB. Anything deeper or larger is no state, and
+# is refused before json reads it (deep nesting would exhaust Python's stack in the decoder).
+STATE_KEYS = ("phase", "time", "values", "model")  # the native front reads the first two
+MAX_STATE_DEPTH = 16
+MAX_STATE_BYTES = 64 * 1024 * 1024
+_JSON_NESTING = re.compile(rb'"(?:[^"\\]|\\.)*"|[\[\]{}]')
+
+
+def _nesting_depth(data: bytes) -> int:
+    """The deepest nesting of arrays and objects in JSON text (brackets inside strings skipped)."""
+    depth = deepest = 0
+    for match in _JSON_NESTING.finditer(data):
+        token = match.group()
+        if token in (b"[", b"{"):
+            depth += 1
+            deepest = max(deepest, depth)
+        elif token in (b"]", b"}"):
+            depth -= 1
+    return deepest
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    table = dict(pairs)
+    if len(table) != len(pairs):
+        raise ValueError("a key is repeated")
+    return table
 
 
 def _all_finite(tree: Any) -> bool:
@@ -609,7 +639,9 @@ class GlueSlave(Fmi2Slave):
 
     @_native_synced
     def _get_fmu_state(self) -> dict[str, Any]:
-        return {"values": dict(self.values), "phase": self.phase, "time": self.time,
+        # The key order is part of the format (STATE_KEYS): the front checks its header's
+        # phase and time against the first two.
+        return {"phase": self.phase, "time": self.time, "values": dict(self.values),
                 "model": self.model_state() if self._model_built() else {}}
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
@@ -632,7 +664,7 @@ class GlueSlave(Fmi2Slave):
 
     def _check_state(self, state: Any) -> None:
         """Raise ValueError unless ``state`` is a complete state of this FMU."""
-        if not isinstance(state, dict) or set(state) != {"values", "phase", "time", "model"}:
+        if not isinstance(state, dict) or tuple(state) != STATE_KEYS:
             raise ValueError(state.get("invalid", "not a state of this FMU")
                              if isinstance(state, dict) else "not a state of this FMU")
         values = state["values"]
@@ -665,8 +697,13 @@ class GlueSlave(Fmi2Slave):
     def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
         # Never raise (pythonfmu would return fmi2Fatal): bytes that are no state become a
         # marker that _set_fmu_state refuses with a message.
+        if len(state) > MAX_STATE_BYTES:
+            return {"invalid": f"the bytes are not a state (over {MAX_STATE_BYTES} bytes)"}
+        if _nesting_depth(state) > MAX_STATE_DEPTH:
+            return {"invalid": "the bytes are not a state (nested deeper than "
+                               f"{MAX_STATE_DEPTH} levels)"}
         try:
-            loaded = json.loads(state.decode("utf-8"))
-        except (UnicodeDecodeError, ValueError) as exc:
+            loaded = json.loads(state.decode("utf-8"), object_pairs_hook=_unique_keys)
+        except (UnicodeDecodeError, ValueError, RecursionError) as exc:
             return {"invalid": f"the bytes are not a state ({exc})"}
         return loaded if isinstance(loaded, dict) else {"invalid": "the bytes are not a state"}

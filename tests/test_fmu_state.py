@@ -28,6 +28,9 @@ def fnv1a(data: bytes, value: int = 0xCBF29CE484222325) -> int:
     return value
 
 
+GUID_END = 4 * 4 + 8 + 63  # the last byte of the GUID field
+
+
 def envelope(header: tuple, payload: bytes) -> bytes:
     """A serialized state with a correct length and checksum around ``payload``."""
     fields = list(header)
@@ -65,6 +68,11 @@ def scenario(plate: str, other_build: str) -> None:
         short_state["model"]["x"] = short_state["model"]["x"][:-1]
         flipped = bytearray(saved)
         flipped[-10] ^= 0x01
+        guid_flipped = bytearray(saved)
+        guid_flipped[GUID_END] ^= 0x58
+        other_guid = header[5][:-1] + b"X"
+        later = envelope((*header[:4], header[4] + h, *header[5:]), payload)
+        instantiated = envelope((*header[:2], 1, *header[3:]), payload)
         bad_bytes = {
             "truncated": (saved[: len(saved) // 2], "truncated"),
             "too short": (saved[:20], "too short"),
@@ -74,6 +82,11 @@ def scenario(plate: str, other_build: str) -> None:
             "padded": (saved + b"  ", "length"),
             "another build": (foreign, "another build"),
             "another format": (envelope((header[0], 1, *header[2:]), payload), "format"),
+            "the GUID's last byte flipped": (bytes(guid_flipped), "checksum"),
+            "another GUID, checksum made to match": (
+                envelope((*header[:5], other_guid, *header[6:]), payload), "another build"),
+            "a header time that is not the payload's": (later, "not the payload's"),
+            "a header state that is not the payload's": (instantiated, "not the payload's"),
         }
         for case, (data, reason) in bad_bytes.items():
             inst.begin_call()
@@ -88,7 +101,11 @@ def scenario(plate: str, other_build: str) -> None:
         bad_contents = {
             "non-finite modal state": (json.dumps(nan_state).encode(), "not finite"),
             "wrong state length": (json.dumps(short_state).encode(), "finite numbers"),
-            "not JSON": (b"{" + payload[:40], "not a state"),
+            "not JSON": (payload[:-3], "not a state"),
+            "nested a million levels deep": (
+                payload[:payload.index(b'"model"')] + b'"model": ' + b"[" * 10**6
+                + b"]" * 10**6 + b"}", "nested deeper"),
+            "a repeated key": (payload[:-1] + b', "model": {}}', "repeated"),
             "foreign variables": (json.dumps({**state, "values": {"x": 1.0}}).encode(),
                                   "not this FMU's"),
         }
@@ -120,6 +137,49 @@ def scenario(plate: str, other_build: str) -> None:
         assert inst.log[mark:] == [], "the restored run logs nothing"
 
 
+def controller_scenario(controller: str) -> None:
+    """A controller state whose last voltages have the wrong length is refused; a state is
+    freed only by the instance that made it."""
+    from cosim.fmi import FmuError, FmuInstance
+
+    with FmuInstance(controller, "ctrl") as inst, FmuInstance(controller, "other") as other:
+        inst.initialize()
+        other.initialize()
+        inst.set_reals([inst.vr("v_sens[1]")], [0.5])
+        for k in range(3):
+            inst.do_step(k * 1e-4, 1e-4)
+        saved = inst.serialize_state(inst.get_state())
+        header = HEADER.unpack(saved[:HEADER.size])
+        state = json.loads(saved[HEADER.size:])
+        assert len(state["model"]["last"]["v"]) == 2
+        for where in (state["model"]["last"], state["model"]["controller"]):
+            key = "v" if where is state["model"]["last"] else "last_v"
+            bad = json.loads(json.dumps(state))
+            target = bad["model"]["last"] if key == "v" else bad["model"]["controller"]
+            target[key] = [*where[key], 1.0]
+            restored = inst.deserialize_state(envelope(header, json.dumps(bad).encode()))
+            with pytest.raises(FmuError) as err:
+                inst.set_state(restored)
+            assert err.value.status == 3 and f"'{key}' has 3 entries, not 2" in str(err.value)
+            inst.free_state(restored)
+
+        mine = inst.get_state()
+        with pytest.raises(FmuError) as err:
+            other.free_state(mine)
+        assert err.value.status == 3 and "not a state of this instance" in str(err.value)
+        inst.set_state(mine)  # still whole: its own instance restores and frees it
+        inst.free_state(mine)
+
+
+def test_controller_states_with_wrong_lengths_or_a_foreign_owner_are_refused(
+        fmu_dir: Path) -> None:
+    result = subprocess.run([sys.executable, __file__, "controller",
+                             str(fmu_dir / "ControllerDVF.fmu")],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-4000:]
+    assert result.stdout.strip().endswith("scenario passed")
+
+
 def test_bad_states_are_refused_and_good_ones_restore_exactly(plate_fmu: Path,
                                                               tmp_path: Path) -> None:
     from cosim.build import plate_recipe
@@ -135,5 +195,8 @@ def test_bad_states_are_refused_and_good_ones_restore_exactly(plate_fmu: Path,
 
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-    scenario(sys.argv[1], sys.argv[2])
+    if sys.argv[1] == "controller":
+        controller_scenario(sys.argv[2])
+    else:
+        scenario(sys.argv[1], sys.argv[2])
     print("scenario passed")

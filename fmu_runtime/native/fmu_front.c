@@ -310,14 +310,17 @@ typedef struct {
     uint32_t phase;
     double time;
     char guid[GUID_SIZE];
+    const Instance *owner; /* only this instance may free it */
     fmi2FMUstate inner;
 } SavedState;
 
 #define STATE_MAGIC 0x53504c54u /* "SPLT" */
 
-/* A serialized state: this header, then the Python slave's bytes (exact JSON). Every field is
- * checked before anything is restored, so bytes from another build, another format, a
- * truncated or altered copy are refused with fmi2Error and the instance stays as it was. */
+/* A serialized state: this header, then the Python slave's bytes (exact JSON that begins
+ * {"phase": "<name>", "time": <repr>, ...). Every byte of the header is covered by the checksum
+ * as it was received, the GUID field is the NUL-padded GUID, and the header's phase and time
+ * must be the payload's own. Bytes from another build, another format, a truncated, altered
+ * or inconsistent copy are refused with fmi2Error and the instance stays as it was. */
 #define STATE_FORMAT 2u
 typedef struct {
     uint32_t magic;
@@ -511,7 +514,7 @@ static const char *check_fmu(const char *resources, const char *guid, char *why,
     }
     snprintf(path, sizeof path, "%s/fmu_build.txt", resources);
     char *record = read_text(path, 4096);
-    char md_guid[GUID_SIZE], md_id[256], my_id[256];
+    char md_guid[GUID_SIZE] = {0}, md_id[256], my_id[256]; /* padding is serialized */
     int ok = record && record_value(record, "guid", md_guid, sizeof md_guid) == 0 &&
              record_value(record, "modelIdentifier", md_id, sizeof md_id) == 0;
     free(record);
@@ -931,15 +934,15 @@ SETTER(String, fmi2String)
 static SavedState *own_state(Instance *w, fmi2FMUstate state) {
     SavedState *saved = (SavedState *)state;
     if (!saved || saved->magic != STATE_MAGIC || !saved->inner) return NULL;
-    return strcmp(saved->guid, w->guid) == 0 ? saved : NULL;
+    return memcmp(saved->guid, w->guid, GUID_SIZE) == 0 ? saved : NULL;
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     ENTER(GetFMUstate);
     NEED(state, "fmi2GetFMUstate");
     SavedState *saved = (SavedState *)*state;
-    if (saved && (saved->magic != STATE_MAGIC || strcmp(saved->guid, w->guid) != 0)) {
-        logf_(w, fmi2Error, "fmi2GetFMUstate: *FMUstate is not a state of this FMU");
+    if (saved && (saved->magic != STATE_MAGIC || saved->owner != w)) {
+        logf_(w, fmi2Error, "fmi2GetFMUstate: *FMUstate is not a state of this instance");
         return fmi2Error;
     }
     fmi2FMUstate inner = NULL;
@@ -961,6 +964,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     saved->inner = inner;
     saved->phase = (uint32_t)w->phase;
     saved->time = w->time;
+    saved->owner = w;
     memcpy(saved->guid, w->guid, GUID_SIZE);
     *state = saved;
     return s;
@@ -987,8 +991,10 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     ENTER(FreeFMUstate);
     if (!state || !*state) return fmi2OK;
     SavedState *saved = (SavedState *)*state;
-    if (saved->magic != STATE_MAGIC) {
-        logf_(w, fmi2Error, "fmi2FreeFMUstate: not a state of this FMU");
+    /* Freeing another instance's state would hand its Python object to the wrong slave. */
+    if (saved->magic != STATE_MAGIC || saved->owner != w) {
+        logf_(w, fmi2Error, "fmi2FreeFMUstate: not a state of this instance (it was made by "
+              "another instance or FMU); nothing was freed");
         return fmi2Error;
     }
     fmi2Status s = fmi2OK;
@@ -1050,27 +1056,63 @@ static int one_phase(uint32_t phase) {
     return phase != 0 && (phase & (phase - 1)) == 0 && (phase & ~(uint32_t)ST_ANY) == 0;
 }
 
+/* The GUID field holds exactly this build's GUID, NUL-padded: no byte of it is ignored. */
+static int guid_field_is(const char field[GUID_SIZE], const char *guid) {
+    return memcmp(field, guid, GUID_SIZE) == 0;
+}
+
+/* The phase and time the payload itself records, from its fixed opening
+ * {"phase": "<name>", "time": <number>, (the slave writes these keys first and refuses a
+ * payload that repeats a key). Returns 0 and fills both, or -1. */
+static int payload_phase_time(const fmi2Byte *payload, size_t size, uint32_t *phase,
+                              double *time) {
+    static const char open[] = "{\"phase\": \"", mid[] = "\", \"time\": ";
+    char text[128];
+    size_t n = size < sizeof text - 1 ? size : sizeof text - 1;
+    memcpy(text, payload, n);
+    text[n] = 0;
+    if (strncmp(text, open, sizeof open - 1) != 0) return -1;
+    const char *name = text + sizeof open - 1;
+    const char *end = strchr(name, '"');
+    if (!end) return -1;
+    *phase = 0;
+    for (uint32_t p = 1; p & ST_ANY; p <<= 1) {
+        const char *known = phase_name((Phase)p);
+        if (strlen(known) == (size_t)(end - name) && strncmp(known, name, end - name) == 0)
+            *phase = p;
+    }
+    if (!*phase || strncmp(end, mid, sizeof mid - 1) != 0) return -1;
+    char *after = NULL;
+    *time = strtod(end + sizeof mid - 1, &after);
+    return after && *after == ',' ? 0 : -1;
+}
+
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_t size,
                                    fmi2FMUstate *state) {
     ENTER(DeSerializeFMUstate);
     NEED(state, "fmi2DeSerializeFMUstate");
     StateHeader header;
     const char *problem = NULL;
+    uint32_t payload_phase = 0;
+    double payload_time = 0.0;
     if (!data || size < sizeof header) {
         problem = "too short to be a state of this FMU";
     } else {
         memcpy(&header, data, sizeof header);
-        header.guid[GUID_SIZE - 1] = 0;
         if (header.magic != STATE_MAGIC) problem = "not a serialized state of this FMU";
         else if (header.format != STATE_FORMAT) problem = "a state of another format version";
-        else if (strcmp(header.guid, w->guid) != 0)
-            problem = "a state of another build of this FMU (another GUID)";
         else if (header.payload_size != size - sizeof header)
             problem = "truncated or padded (its length does not match)";
         else if (header.checksum != state_checksum(&header, data + sizeof header))
             problem = "altered (its checksum does not match)";
-        else if (!one_phase(header.phase) || !isfinite(header.time))
+        else if (!guid_field_is(header.guid, w->guid))
+            problem = "a state of another build of this FMU (another GUID)";
+        else if (header.reserved != 0 || !one_phase(header.phase) || !isfinite(header.time))
             problem = "inconsistent (state or time)";
+        else if (payload_phase_time(data + sizeof header, (size_t)header.payload_size,
+                                    &payload_phase, &payload_time) != 0 ||
+                 payload_phase != header.phase || payload_time != header.time)
+            problem = "inconsistent (the header's state or time is not the payload's)";
     }
     if (problem) {
         logf_(w, fmi2Error, "fmi2DeSerializeFMUstate: the bytes are %s; nothing was restored",
@@ -1082,6 +1124,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_
     saved->magic = STATE_MAGIC;
     saved->phase = header.phase;
     saved->time = header.time;
+    saved->owner = w;
     memcpy(saved->guid, w->guid, GUID_SIZE);
     fmi2Status s = finish(w, py.DeSerializeFMUstate(w->inner, data + sizeof header,
                                                     (size_t)header.payload_size, &saved->inner));
