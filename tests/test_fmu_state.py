@@ -61,6 +61,9 @@ def scenario(plate: str, other_build: str) -> None:
         payload = saved[HEADER.size:]
         state = json.loads(payload)
         assert header[0] == 0x53504C54 and header[4] == pytest.approx(5 * h)
+        # The GUID field is the GUID and zeros: nothing of the process's memory is serialized.
+        guid = inst.model_description.guid.encode()
+        assert header[5] == guid.ljust(64, b"\0"), header[5]
 
         nan_state = json.loads(payload)
         nan_state["model"]["x"][0] = math.nan
