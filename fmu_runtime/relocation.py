@@ -5,10 +5,10 @@ loads the one recorded in ``resources/python_runtime.txt`` (libpython, interpret
 or the interpreter named by the environment variable ``SMARTPLATE_PYTHON``. ``retarget``
 rewrites that record for another interpreter (another virtual environment, another machine's
 layout, another Python version), after checking that the interpreter runs, is a version
-pythonfmu supports, has a shared libpython, and can import the FMU's own Python code with its
-packages (numpy, scipy). The FMU is rewritten atomically: a refused or failed retarget leaves it
-as it was. Python hosts (fmpy, libcosimpy) ignore the record: they run the FMU in their own
-interpreter.
+pythonfmu supports, has a shared libpython, and can instantiate the FMU's own slave (which
+imports everything the FMU needs at run time: ``RUNTIME_PACKAGES``). The FMU is rewritten
+atomically: a refused or failed retarget leaves it as it was. Python hosts (fmpy, libcosimpy)
+ignore the record: they run the FMU in their own interpreter.
 """
 
 from __future__ import annotations
@@ -19,8 +19,11 @@ import subprocess
 import tempfile
 import zipfile
 from pathlib import Path
+from xml.etree import ElementTree
 
 RUNTIME_RECORD = "resources/python_runtime.txt"
+# What the project's FMUs import at run time beside the standard library and their own code.
+RUNTIME_PACKAGES = ("numpy", "scipy", "threadpoolctl")
 OLDEST_PYTHON = (3, 10)  # pythonfmu's oldest supported Python; this project's code runs there
 
 # Run by the target interpreter: where its shared libpython is, and which version it is.
@@ -50,10 +53,12 @@ def runtime_of(python: str | Path) -> dict[str, str]:
         result = subprocess.run([str(path), "-c", _QUERY], capture_output=True, text=True,
                                 timeout=120)
         record = json.loads(result.stdout)
-    except (OSError, subprocess.TimeoutExpired, json.JSONDecodeError):
+        version = tuple(int(v) for v in record["version"].split(".")[:2])
+        record = {key: str(record[key]) for key in ("libpython", "executable", "version")}
+    except (OSError, subprocess.TimeoutExpired, ValueError, TypeError, KeyError,
+            AttributeError):
         raise RelocationError(f"--python {python}: not a Python interpreter that runs "
                               "(it did not report its version)") from None
-    version = tuple(int(v) for v in record["version"].split(".")[:2])
     if version < OLDEST_PYTHON:
         raise RelocationError(f"--python {python} is Python {record['version']}; the FMUs need "
                               f"Python {'.'.join(map(str, OLDEST_PYTHON))} or newer")
@@ -67,24 +72,71 @@ def runtime_of(python: str | Path) -> dict[str, str]:
     return record
 
 
+# Run by the target interpreter: instantiate the FMU's slave as pythonfmu does, which imports
+# the FMU's code and what it needs at run time (the project's slaves import threadpoolctl when
+# they are instantiated, not when their module is imported).
+_INSTANTIATE = """
+import sys
+sys.path.insert(0, {resources!r})
+import {module} as script
+from pythonfmu import Fmi2Slave
+import {packages}
+named = getattr(script, {identifier!r}, None)
+slaves = [named] if isinstance(named, type) and issubclass(named, Fmi2Slave) else [
+    c for c in vars(script).values() if isinstance(c, type) and issubclass(c, Fmi2Slave)
+    and c is not Fmi2Slave and c.__module__ == script.__name__]
+if len(slaves) != 1:
+    sys.exit("the FMU script holds %d slave classes, not one" % len(slaves))
+slaves[0](instance_name="retarget-check", resources={resources!r})
+"""
+
+
+def check_fmu_file(fmu: str | Path) -> list[str]:
+    """The FMU's archive members; RelocationError unless it is one of this project's FMUs."""
+    try:
+        with zipfile.ZipFile(fmu) as archive:
+            names = archive.namelist()
+    except (OSError, zipfile.BadZipFile) as exc:
+        raise RelocationError(f"{fmu} is not an FMU (not a readable zip archive: {exc})") from None
+    if "resources/slavemodule.txt" not in names:
+        raise RelocationError(f"{fmu} is not a pythonfmu FMU (no resources/slavemodule.txt)")
+    if RUNTIME_RECORD not in names:
+        raise RelocationError(f"{fmu} has no {RUNTIME_RECORD}: its binary is pythonfmu's own, "
+                              "which reads no runtime record, so there is nothing to retarget "
+                              "(in a C host it needs LD_PRELOAD of libpython)")
+    return names
+
+
+def model_identifier(unzipped: Path) -> str:
+    """The Co-Simulation model identifier in an unzipped FMU's model description."""
+    try:
+        root = ElementTree.parse(unzipped / "modelDescription.xml").getroot()
+        return root.find("CoSimulation").attrib["modelIdentifier"]  # type: ignore[union-attr]
+    except (OSError, ElementTree.ParseError, AttributeError, KeyError):
+        raise RelocationError("the FMU has no readable modelDescription.xml with a "
+                              "Co-Simulation model identifier") from None
+
+
 def check_imports(fmu: str | Path, python: str | Path) -> None:
-    """Raise RelocationError unless ``python`` imports the FMU's Python code and packages."""
+    """Raise RelocationError unless ``python`` instantiates the FMU's slave."""
+    check_fmu_file(fmu)
     with tempfile.TemporaryDirectory(prefix="retarget_") as tmp:
         with zipfile.ZipFile(fmu) as archive:
-            names = [n for n in archive.namelist() if n.startswith("resources/")]
-            archive.extractall(tmp, members=names)
+            archive.extractall(tmp)
         resources = Path(tmp) / "resources"
-        module_file = resources / "slavemodule.txt"
-        if not module_file.exists():
-            raise RelocationError(f"{fmu} is not a pythonfmu FMU (no resources/slavemodule.txt)")
-        module = module_file.read_text().strip()
-        code = (f"import sys; sys.path.insert(0, {str(resources)!r}); "
-                f"import {module}; import numpy, scipy")
-        result = subprocess.run([str(python), "-c", code], capture_output=True, text=True,
-                                timeout=300, cwd=tmp)
+        module = (resources / "slavemodule.txt").read_text().strip()
+        code = _INSTANTIATE.format(resources=str(resources), module=module,
+                                   identifier=model_identifier(Path(tmp)),
+                                   packages=", ".join(RUNTIME_PACKAGES))
+        try:
+            result = subprocess.run([str(python), "-c", code], capture_output=True, text=True,
+                                    timeout=300, cwd=tmp)
+        except subprocess.TimeoutExpired:
+            raise RelocationError(f"{python} did not instantiate {Path(fmu).name} within "
+                                  "300 s") from None
     if result.returncode != 0:
         last = (result.stderr.strip().splitlines() or ["(no message)"])[-1]
-        raise RelocationError(f"{python} cannot import the Python code of {Path(fmu).name}: "
+        raise RelocationError(f"{python} cannot run the Python code of {Path(fmu).name}: "
                               f"{last}")
 
 
@@ -103,6 +155,7 @@ def record_text(runtime: dict[str, str]) -> str:
 def retarget(fmu: str | Path, python: str | Path) -> dict[str, str]:
     """Record ``python`` as the FMU's runtime (checked first); returns the new record."""
     fmu = Path(fmu)
+    check_fmu_file(fmu)
     runtime = runtime_of(python)
     check_imports(fmu, runtime["executable"])
     tmp = fmu.with_name(f".{fmu.name}.retarget.tmp")

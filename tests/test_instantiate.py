@@ -143,7 +143,8 @@ def test_a_missing_recorded_python_is_refused_never_replaced(plate_fmu: Path, c_
     wrong = run_c_host(c_host, unzipped, tmp_path, {"SMARTPLATE_PYTHON": str(missing)})
     assert wrong.returncode != 0 and "is not an executable" in wrong.stderr
     no_numpy = run_c_host(c_host, unzipped, tmp_path, {"SMARTPLATE_PYTHON": "/bin/true"})
-    assert no_numpy.returncode != 0 and "cannot import numpy and scipy" in no_numpy.stderr
+    assert no_numpy.returncode != 0
+    assert "cannot import numpy, scipy and threadpoolctl" in no_numpy.stderr
 
 
 if __name__ == "__main__":

@@ -18,19 +18,26 @@ from fmu_runtime.relocation import RelocationError, read_record, retarget
 OUTPUTS = ["q[1]", "v_sens[1]"]
 
 
-def make_venv(folder: Path, with_packages: bool, marker: Path | None = None) -> Path:
-    """A second virtual environment: this one's packages through a .pth file (or none), and
-    a sitecustomize that writes ``marker`` when the interpreter starts (proof of which Python
-    ran the FMU)."""
+def make_venv(folder: Path, with_packages: bool, marker: Path | None = None,
+              only: tuple[str, ...] = ()) -> Path:
+    """A second virtual environment: this one's packages through a .pth file (or none, or
+    ``only`` the distributions named), and a sitecustomize that writes ``marker`` when the
+    interpreter starts (proof of which Python ran the FMU)."""
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(folder)], check=True,
                    timeout=120)
     python = folder / "bin" / "python"
     target = Path(subprocess.run([str(python), "-c", "import sysconfig; "
                                   "print(sysconfig.get_paths()['purelib'])"],
                                  capture_output=True, text=True, check=True).stdout.strip())
+    here = [p for p in site.getsitepackages() if Path(p).exists()]
     if with_packages:
-        here = [p for p in site.getsitepackages() if Path(p).exists()]
         (target / "borrowed.pth").write_text("\n".join(here) + "\n")
+    for name in only:  # the package, its bundled libraries and its metadata
+        for entry in (e for place in here for e in Path(place).glob(f"{name}[-.]*")):
+            (target / entry.name).symlink_to(entry)
+        for entry in (Path(place) / name for place in here):
+            if entry.exists():
+                (target / name).symlink_to(entry)
     if marker is not None:
         (target / "sitecustomize.py").write_text(
             f"import sys\nopen({str(marker)!r}, 'w').write(sys.prefix)\n")
@@ -77,7 +84,7 @@ def test_a_python_that_cannot_run_the_fmu_is_refused_and_nothing_changes(
     shutil.copy2(plate_fmu, fmu)
     before = fmu.read_bytes()
     bare = make_venv(tmp_path / "bare_env", with_packages=False)
-    with pytest.raises(RelocationError, match="cannot import the Python code of Plate.fmu: "
+    with pytest.raises(RelocationError, match="cannot run the Python code of Plate.fmu: "
                                               ".*No module named 'numpy'"):
         retarget(fmu, bare)
     with pytest.raises(RelocationError, match="not an executable file"):
@@ -86,6 +93,46 @@ def test_a_python_that_cannot_run_the_fmu_is_refused_and_nothing_changes(
         retarget(fmu, Path("/bin/true"))
     assert fmu.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["Plate.fmu", "bare_env"]
+
+
+def test_an_fmu_that_could_not_run_on_the_python_is_refused_before_anything_changes(
+        plate_fmu: Path, tmp_path: Path) -> None:
+    """numpy and scipy are not enough: the FMU also imports threadpoolctl at instantiation, and
+    the check instantiates the FMU's slave as a host would."""
+    fmu = tmp_path / "Plate.fmu"
+    shutil.copy2(plate_fmu, fmu)
+    before = fmu.read_bytes()
+    python = make_venv(tmp_path / "no_threadpoolctl", with_packages=False,
+                       only=("numpy", "scipy"))
+    assert subprocess.run([str(python), "-c", "import numpy, scipy.linalg"]).returncode == 0
+    with pytest.raises(RelocationError, match="No module named 'threadpoolctl'"):
+        retarget(fmu, python)
+    assert fmu.read_bytes() == before
+
+
+def test_files_that_are_not_this_projects_fmus_are_refused_by_name(
+        plate_fmu: Path, tmp_path: Path) -> None:
+    from pythonfmu.builder import FmuBuilder
+
+    not_zip = tmp_path / "Broken.fmu"
+    not_zip.write_text("not an archive")
+    with pytest.raises(RelocationError, match="Broken.fmu is not an FMU"):
+        retarget(not_zip, sys.executable)
+    script = tmp_path / "plain_slave.py"
+    script.write_text(
+        "from pythonfmu import Fmi2Slave, Fmi2Causality, Real\n\n"
+        "class plain_slave(Fmi2Slave):\n"
+        "    def __init__(self, **kwargs):\n"
+        "        super().__init__(**kwargs)\n"
+        "        self.y = 0.0\n"
+        "        self.register_variable(Real('y', causality=Fmi2Causality.output))\n\n"
+        "    def do_step(self, t, h):\n"
+        "        return True\n")
+    plain = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    before = plain.read_bytes()
+    with pytest.raises(RelocationError, match="has no resources/python_runtime.txt"):
+        retarget(plain, sys.executable)
+    assert plain.read_bytes() == before
 
 
 def test_cli_retarget(plate_fmu: Path, tmp_path: Path,

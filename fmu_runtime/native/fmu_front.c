@@ -138,7 +138,7 @@ static void release_at_exit(void (*release)(void)) { (void)release; }
 /* The interpreter's pythonXY.dll and version; cmd.exe strips the outer quotes. */
 #define SHELL_QUOTE '"'
 #define PYTHON_QUERY                                                                        \
-    "\"\"%s\" -c \"import sys, os, numpy, scipy; v = sys.version_info; "                    \
+    "\"\"%s\" -c \"import sys, os, numpy, scipy, threadpoolctl; v = sys.version_info; "      \
     "print(os.path.join(sys.base_prefix, f'python{v[0]}{v[1]}.dll'), f'{v[0]}.{v[1]}', "     \
     "sep=chr(9))\" 2>NUL\""
 #else
@@ -177,7 +177,7 @@ static void release_at_exit(void (*release)(void)) { atexit(release); }
 /* The interpreter's shared libpython and version. */
 #define SHELL_QUOTE '\''
 #define PYTHON_QUERY                                                                        \
-    "'%s' -c 'import sys, os, sysconfig, numpy, scipy; "                                     \
+    "'%s' -c 'import sys, os, sysconfig, numpy, scipy, threadpoolctl; "                      \
     "print(os.path.join(sysconfig.get_config_var(\"LIBDIR\") or \"\", "                       \
     "sysconfig.get_config_var(\"INSTSONAME\") or \"\"), "                                    \
     "\"%%d.%%d\" %% sys.version_info[:2], sep=\"\\t\")' 2>/dev/null"
@@ -570,7 +570,8 @@ static void major_minor(const char *version, char *out, size_t size) {
 #define PYTHON_ENV "SMARTPLATE_PYTHON"
 
 /* The interpreter named by SMARTPLATE_PYTHON: its libpython, after checking that it is the
- * version the FMU was built with and that numpy and scipy import. Returns a message or NULL. */
+ * version the FMU was built with and that numpy, scipy and threadpoolctl import. Returns a
+ * message or NULL. */
 static const char *python_from_env(const char *exe, const char *built, char *libpython,
                                    size_t size, char *why, size_t why_size) {
     if (strchr(exe, SHELL_QUOTE) || access(exe, X_OK) != 0) {
@@ -588,8 +589,8 @@ static const char *python_from_env(const char *exe, const char *built, char *lib
     line[strcspn(line, "\r\n")] = 0;
     char *tab = strchr(line, '\t');
     if (!tab) {
-        snprintf(why, why_size, PYTHON_ENV "=%s: this interpreter cannot import numpy and "
-                 "scipy", exe);
+        snprintf(why, why_size, PYTHON_ENV "=%s: this interpreter cannot import numpy, "
+                 "scipy and threadpoolctl", exe);
         return why;
     }
     *tab = 0;
@@ -628,7 +629,8 @@ static int ensure_python(const char *resources, const fmi2CallbackFunctions *f, 
     } else if (access(executable, X_OK) != 0 || (!have_api && access(libpython, R_OK) != 0)) {
         log_host(f, name, "the Python this FMU was built with is missing: %s (interpreter) or "
                  "%s (libpython) does not exist. Set the environment variable " PYTHON_ENV
-                 " to a Python %s interpreter with numpy and scipy, or rebuild the FMU",
+                 " to a Python %s interpreter with numpy, scipy and threadpoolctl, or "
+                 "rebuild the FMU",
                  executable, libpython, version);
         return -1;
     }
