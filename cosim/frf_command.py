@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from . import frf
+from .locate import ensure_fmus, run_labels
 from .master import ConfigurationError, CoSimulationError
 from .system import GAUSS_SEIDEL, JACOBI
 
@@ -62,10 +63,8 @@ def add_parser(sub: argparse._SubParsersAction, common) -> None:  # noqa: ANN001
 
 
 def run(args: argparse.Namespace) -> int:
-    from .cli import controller_path, ensure_fmus
-
     try:
-        return _run(args, controller_path, ensure_fmus)
+        return _run(args)
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -74,11 +73,11 @@ def run(args: argparse.Namespace) -> int:
         return 1
 
 
-def _run(args: argparse.Namespace, controller_path, ensure_fmus) -> int:  # noqa: ANN001
+def _run(args: argparse.Namespace) -> int:
     fmu_dir = Path(args.fmus)
     ensure_fmus(fmu_dir, args.quiet)
     plate_fmu = fmu_dir / "Plate.fmu"
-    ctrl_fmu = controller_path(args.controller, fmu_dir) if args.controller else None
+    ctrl_fmu = run_labels([args.controller], fmu_dir)[0][1] if args.controller else None
     if not (math.isfinite(args.step) and args.step > 0):
         raise ConfigurationError(f"--step must be > 0 s (got {args.step!r})")
     plate, controller = frf.pure_models(plate_fmu, ctrl_fmu, args.set)

@@ -63,3 +63,20 @@ def test_no_module_imports_a_private_name_of_another() -> None:
             for module, names in imports(path):
                 private = [n for n in names if n.startswith("_") and not n.startswith("__")]
                 assert not private, f"{path.relative_to(ROOT)} imports {private} from {module}"
+
+
+# The command line: argparse and printing over the library, imported by nothing in it.
+CLI_MODULES = {"cosim/cli.py", "cosim/study_cli.py", "cosim/frf_command.py", "cosim/__main__.py"}
+
+
+def test_the_library_does_not_import_the_command_line() -> None:
+    for path in sources("cosim"):
+        relative = str(path.relative_to(ROOT))
+        if relative in CLI_MODULES:
+            continue
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                module = ("cosim." if node.level else "") + (node.module or "")
+                assert module not in {f"cosim.{Path(m).stem}" for m in CLI_MODULES}, \
+                    f"{relative} imports {module}"

@@ -1,0 +1,83 @@
+"""Where a run's FMUs come from: the project's built FMUs (built when missing), a controller
+named by its law or by its file, and the labels runs are known by.
+
+One rule for every command (run, compare, frf, export, sweep, score): a registered law's name is
+its label, an FMU file's label is its file stem; a label that is reserved or that another
+controller of the same command already has (case-insensitively, as file names are on some
+systems) is refused with a message naming both.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from fmu_controller.registry import model_identifiers
+
+from .build import ROOT, build_all
+from .master import ConfigurationError
+
+DEFAULT_FMUS = ROOT / "fmus"
+OPEN_LOOP = "open-loop"
+# Labels name result files (LABEL.csv) and per-law settings (LABEL.NAME=VALUE); these are taken.
+RESERVED_LABELS = (OPEN_LOOP, "plate", "ctrl")
+
+
+def ensure_fmus(fmu_dir: Path, quiet: bool, log: Callable[[str], None] | None = None) -> None:
+    """Build every FMU into fmu_dir if one is missing."""
+    needed = ["Plate", *model_identifiers().values()]
+    if all((fmu_dir / f"{name}.fmu").exists() for name in needed):
+        return
+    if not quiet:
+        print(f"building the FMUs into {fmu_dir} ...", file=sys.stderr)
+    build_all(fmu_dir, log=(lambda _m: None) if quiet else (log or print))
+
+
+def controller_path(name: str, fmu_dir: Path) -> Path:
+    """The FMU of a registered law's short name in fmu_dir, or the given .fmu path."""
+    if name.lower() in model_identifiers():
+        return fmu_dir / f"{model_identifiers()[name.lower()]}.fmu"
+    path = Path(name)
+    if path.suffix != ".fmu" or not path.is_file():
+        raise ConfigurationError(f"--controller {name!r}: not one of "
+                                 f"{list(model_identifiers())} and not an existing .fmu file")
+    return path
+
+
+def controller_label(name: str, path: Path) -> str:
+    """The label of a run of controller ``name`` (its FMU ``path``)."""
+    return name.lower() if name.lower() in model_identifiers() else path.stem
+
+
+def run_labels(controllers: Sequence[str], fmu_dir: Path) -> list[tuple[str, Path]]:
+    """(label, FMU) per controller, every one checked before anything runs (module rule)."""
+    taken: dict[str, str] = {}
+    out = []
+    for name in controllers:
+        path = controller_path(name, fmu_dir)
+        label = controller_label(name, path)
+        key = label.lower()
+        if key in RESERVED_LABELS:
+            raise ConfigurationError(f"controller {name!r}: its label {label!r} is reserved "
+                                     f"({', '.join(RESERVED_LABELS)}); rename the FMU file")
+        if key in taken:
+            raise ConfigurationError(f"controllers {taken[key]!r} and {name!r} would both be "
+                                     f"labelled {label!r} (labels name the result files and "
+                                     "LABEL.NAME settings); rename one FMU file or drop the "
+                                     "repeated name")
+        taken[key] = name
+        out.append((label, path))
+    return out
+
+
+def names_list(option: str, text: str) -> list[str]:
+    """The entries of a comma-separated option; empty or repeated entries are refused."""
+    names = [item.strip() for item in text.split(",")]
+    if not any(names) or not all(names):
+        raise ConfigurationError(f"{option} {text!r}: give a comma-separated list without "
+                                 "empty entries")
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ConfigurationError(f"{option} {text!r}: {', '.join(repeated)} is given twice")
+    return names
