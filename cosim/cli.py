@@ -13,14 +13,13 @@ from pathlib import Path
 
 from fmu_controller.registry import model_identifiers
 
-from .build import ROOT, BuildError, add_build_arguments, build_all, modes_arg
+from .build import BuildError, add_build_arguments, build_all, modes_arg
 from .fmi import FmuFileError
+from .locate import DEFAULT_FMUS, OPEN_LOOP, ensure_fmus, names_list, run_labels
 from .master import ConfigurationError, CoSimulation, CoSimulationError
-from .results import metrics_table, run_metrics, write_csv, write_run
+from .results import divergence, divergence_text, metrics_table, run_metrics, write_csv, write_run
 from .scenarios import SCENARIOS, Scenario
 from .system import GAUSS_SEIDEL, JACOBI, registered_law
-
-DEFAULT_FMUS = ROOT / "fmus"
 
 # Signals received (SIGINT, SIGTERM): a run they stop is reported as interrupted.
 _signals: list[int] = []
@@ -62,27 +61,6 @@ def writable_folder(out: Path) -> None:
                                  f"({exc.strerror or exc})") from exc
 
 
-def ensure_fmus(fmu_dir: Path, quiet: bool) -> None:
-    """Build every FMU into fmu_dir if one is missing."""
-    needed = ["Plate", *model_identifiers().values()]
-    if all((fmu_dir / f"{name}.fmu").exists() for name in needed):
-        return
-    if not quiet:
-        print(f"building the FMUs into {fmu_dir} ...", file=sys.stderr)
-    build_all(fmu_dir, log=(lambda _m: None) if quiet else print)
-
-
-def controller_path(name: str, fmu_dir: Path) -> Path:
-    """The FMU of a registered law's short name in fmu_dir, or the given .fmu path."""
-    if name.lower() in model_identifiers():
-        return fmu_dir / f"{model_identifiers()[name.lower()]}.fmu"
-    path = Path(name)
-    if path.suffix != ".fmu" or not path.exists():
-        raise ConfigurationError(f"--controller {name!r}: not one of "
-                                 f"{list(model_identifiers())} and not an existing .fmu file")
-    return path
-
-
 def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings: Sequence[str],
              stop_time: float, step: float, ordering: str, leave: Sequence[str],
              quiet: bool, label: str):  # noqa: ANN201 - Results
@@ -104,16 +82,21 @@ def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings:
     return sim.run(stop_time, step, ordering, progress=False if quiet else None)
 
 
-def unshared_warnings(controller: Path, scenario: Scenario) -> list[str]:
-    """A warning if the scenario's shared plate parameters do not all reach the controller."""
+def parameter_names(fmu: Path) -> set[str]:
+    """The parameters an FMU declares (none if its model description cannot be read)."""
     from .fmi import model_description
 
     try:
-        names = {v.name for v in model_description(controller).modelVariables
-                 if v.causality == "parameter"}
+        return {v.name for v in model_description(fmu).modelVariables
+                if v.causality == "parameter"}
     except Exception:  # noqa: BLE001 - not a readable FMU: the master says why when it loads it
-        return []
-    missing = scenario.unshared(names)
+        return set()
+
+
+def unshared_warnings(controller: Path, scenario: Scenario) -> list[str]:
+    """A warning if the scenario's shared plate parameters do not all reach the controller."""
+    names = parameter_names(controller)
+    missing = scenario.unshared(names) if names else []  # (unreadable: the master says why)
     if not missing:
         return []
     return [f"scenario {scenario.name!r} sets {', '.join(missing)} on the plate, but "
@@ -166,15 +149,14 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
     out = Path(args.out)
     plate = fmu_dir / "Plate.fmu"
     runs, metrics = {}, {}
-    labels = [name.lower() if name.lower() in model_identifiers()
-              else Path(name).stem for name in controllers]
-    shared = [s for s in args.set if not _law_prefix(s, labels)]
     try:
+        labelled = run_labels(controllers, fmu_dir)
+        labels = [label for label, _ in labelled]
+        shared = [s for s in args.set if not _law_prefix(s, labels)]
         writable_folder(out)
-        runs["open-loop"] = simulate(plate, None, scenario, shared, stop_time, args.step,
+        runs[OPEN_LOOP] = simulate(plate, None, scenario, shared, stop_time, args.step,
                                      args.ordering, args.leave, args.quiet, "open loop")
-        for name, label in zip(controllers, labels, strict=True):
-            path = controller_path(name, fmu_dir)
+        for label, path in labelled:
             settings = law_settings(args.set, label, labels)
             runs[label] = simulate(plate, path, scenario, settings, stop_time, args.step,
                                    args.ordering, args.leave, args.quiet, label)
@@ -192,14 +174,30 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
             print(f"interrupted by {name} at t = {reached:.6g} s; the results up to then are "
                   f"in {failed}", file=sys.stderr)
             return 130
+        diverged = divergence(exc.results)
+        if diverged is not None:  # the plate's blow-up guard stopped a diverging loop
+            print(f"error: {divergence_text('the run', diverged)}; then {exc}; the results up "
+                  f"to the failure are in {failed}", file=sys.stderr)
+            return 1
         print(f"error: {exc}; the results up to the failure are in {failed}", file=sys.stderr)
         return 1
+    if stop_time <= scenario.window_start:  # run_metrics then measures the whole run
+        print(f"warning: --stop-time {stop_time:g} s ends before scenario "
+              f"{scenario.name!r} starts measuring (t = {scenario.window_start:g} s): the "
+              f"metrics cover the whole run, [0, {stop_time:g}] s, transient included",
+              file=sys.stderr)
     for name, results in runs.items():
-        metrics[name] = run_metrics(results, runs["open-loop"], scenario)
+        metrics[name] = run_metrics(results, runs[OPEN_LOOP], scenario)
     write_run(out, runs, metrics, scenario, {"command": args.command_line})
-    print(metrics_table(metrics))
+    print(metrics_table(metrics, limited={label for label, path in labelled
+                                          if "v_max" in parameter_names(path)}))
     print(f"results, metrics.json and figures in {out}")
-    return 0
+    diverged = [name for name, m in metrics.items() if m.get("diverged")]
+    for name in diverged:
+        print(f"error: {divergence_text(name, metrics[name]['diverged'])}: its numbers are "
+              "outside the model's range and are not reported as an attenuation",
+              file=sys.stderr)
+    return 1 if diverged else 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -216,9 +214,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """cosim compare: several controllers on one scenario."""
-    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    if not names:
-        print("error: --controllers needs at least one name", file=sys.stderr)
+    try:
+        names = names_list("--controllers", args.controllers)
+    except ConfigurationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     return run_many(args, names)
 
@@ -256,9 +255,7 @@ def cmd_export(args: argparse.Namespace) -> int:
               "system structure file cannot express; choose another scenario", file=sys.stderr)
         return 2
     try:
-        ctrl = controller_path(args.controller, fmu_dir)
-        label = args.controller.lower() if args.controller.lower() in model_identifiers() \
-            else ctrl.stem
+        [(label, ctrl)] = run_labels([args.controller], fmu_dir)
         settings = [*scenario.assignments(registered_law(ctrl), args.set), *args.set]
         for line in unshared_warnings(ctrl, scenario):
             print(f"warning: {label}: {line}", file=sys.stderr)
@@ -403,7 +400,8 @@ def parser() -> argparse.ArgumentParser:
         description="Rewrites resources/python_runtime.txt, the Python runtime a non-Python "
         "host loads, for another interpreter (another virtual environment, machine layout or "
         "Python version), after checking that it is Python 3.10 or newer with a shared "
-        "libpython and that it imports the FMU's code, numpy and scipy. Each FMU is rewritten "
+        "libpython and that it instantiates the FMU's slave (its code, numpy, scipy and "
+        "threadpoolctl). Each FMU is rewritten "
         "atomically; one that is refused stays as it was. Without retargeting, the environment "
         "variable SMARTPLATE_PYTHON names an interpreter of the FMU's Python version at run "
         "time.")

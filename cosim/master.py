@@ -324,7 +324,22 @@ class CoSimulation:
                 "parameters": [str(a) for a in self.assignments],
                 "step": h, "ordering": ordering, "wall_time_s": wall,
                 "real_time_factor": simulated / wall if wall > 0 else math.inf}
+        meta |= _plate_thicknesses(recorders[PLATE].inst)
         return Results(times[:rows].copy(), columns, units, meta)
+
+
+def _plate_thicknesses(plate: FmuInstance) -> dict[str, float]:
+    """The plate's ``h`` and ``patch_h`` as the run used them (``plate_h``, ``patch_h``), for
+    the divergence check; none of a plate FMU that lacks them or cannot say."""
+    out = {}
+    for name, key in (("h", "plate_h"), ("patch_h", "patch_h")):
+        try:
+            value = plate.get_reals([plate.vr(name)])[0]
+        except (KeyError, FmuError):
+            continue
+        if math.isfinite(value) and value > 0:
+            out[key] = value
+    return out
 
 
 def _causalities(inst: FmuInstance) -> dict[str, str]:

@@ -92,5 +92,6 @@ def run_reference(law: str | None, parameters: Sequence[str] = (), stop_time: fl
     all_units = {"time": "s"} | {name: specs_by_name[name].unit or "" for name in columns}
     meta = {"reference": "monolithic", "law": law, "parameters": list(parameters),
             "step": step, "ordering": ordering, "wall_time_s": wall,
-            "real_time_factor": stop_time / wall if wall > 0 else float("inf")}
+            "real_time_factor": stop_time / wall if wall > 0 else float("inf"),
+            "plate_h": plate.params.h, "patch_h": plate.params.patch_h}
     return Results(loop.t, columns, all_units, meta)

@@ -10,7 +10,7 @@ import math
 import os
 import platform
 import sys
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -22,6 +22,13 @@ import numpy as np
 from .metrics import attenuation_db, rms, settling_time, window_mask
 from .scenarios import Scenario
 from .system import CTRL, PLATE
+
+# Where a run leaves the range in which its numbers mean anything: von Karman theory holds for
+# deflections of a few plate thicknesses, and no piezo patch survives 10 kV/mm (ten times the
+# coercive field of soft PZT, several times its dielectric strength). A run beyond either is
+# reported as diverged, never as an attenuation.
+DIVERGED_W_OVER_H = 10.0
+DIVERGED_FIELD = 1e7  # V/m
 
 
 @dataclass
@@ -91,8 +98,52 @@ def command_line() -> str:
     return " ".join([Path(sys.argv[0]).name, *sys.argv[1:]])
 
 
+def divergence(results: Results) -> dict[str, Any] | None:
+    """Where the run left the physically meaningful range (``DIVERGED_W_OVER_H`` plate
+    thicknesses of modal amplitude, ``DIVERGED_FIELD`` in the patches), or None: the time, the
+    growing mode (the one largest against the plate's thickness then) and the peaks. Needs the
+    plate's ``h`` and ``patch_h`` in the metadata (the master records them when the plate FMU
+    has them)."""
+    h, patch_h = results.metadata.get("plate_h"), results.metadata.get("patch_h")
+    q, v = results.matrix(PLATE, "q"), results.matrix(CTRL, "v_act")
+    beyond = np.zeros(len(results.time), dtype=bool)
+    if h and q.size:
+        beyond |= (np.abs(q) > DIVERGED_W_OVER_H * h).any(axis=1)
+    if patch_h and v.size:
+        beyond |= (np.abs(v) > DIVERGED_FIELD * patch_h).any(axis=1)
+    if not beyond.any():
+        return None
+    k = int(np.argmax(beyond))
+    modes = results.metadata.get("modes") or []
+    mode = int(np.argmax(np.abs(q[k]))) if q.size else None
+    return {"time_s": float(results.time[k]),
+            "mode": (list(modes[mode]) if mode is not None and mode < len(modes) else mode),
+            "peak_w_over_h": float(np.abs(q[: k + 1]).max() / h) if h and q.size else None,
+            "peak_voltage_V": float(np.abs(v[: k + 1]).max()) if v.size else 0.0}
+
+
+def divergence_text(label: str, diverged: dict[str, Any]) -> str:
+    """One line: which run diverged, when, in which mode, how far."""
+    mode = diverged["mode"]
+    parts = [f"{label} diverged at t = {diverged['time_s']:.4g} s"]
+    if mode is not None:
+        parts.append(f"growing mode {tuple(mode) if isinstance(mode, list) else mode}")
+    if diverged["peak_w_over_h"] is not None:
+        parts.append(f"modal amplitude {diverged['peak_w_over_h']:.3g} plate thicknesses")
+    parts.append(f"actuators {diverged['peak_voltage_V']:.3g} V")
+    return ", ".join(parts)
+
+
 def run_metrics(results: Results, open_loop: Results | None, scenario: Scenario) -> dict:
-    """Vibration metrics in the scenario's window; attenuation against the open loop."""
+    """Vibration metrics in the scenario's window; attenuation against the open loop. A run
+    that diverged (``divergence``) gets ``diverged`` and no attenuation or settling time."""
+    diverged = divergence(results)
+    if diverged is not None:
+        q, v = results.matrix(PLATE, "q"), results.matrix(CTRL, "v_act")
+        return {"diverged": diverged, "window_start_s": None, "rms_q_m": math.nan,
+                "peak_q_m": float(np.abs(q).max()) if q.size else 0.0,
+                "peak_voltage_V": float(np.abs(v).max()) if v.size else 0.0,
+                "rms_voltage_V": math.nan, "attenuation_dB": None}
     t = results.time
     # A run shorter than the scenario's window is measured over its whole length.
     start = scenario.window_start if t[-1] > scenario.window_start else 0.0
@@ -115,21 +166,26 @@ def run_metrics(results: Results, open_loop: Results | None, scenario: Scenario)
     return out
 
 
-def metrics_table(rows: dict[str, dict]) -> str:
-    """A fixed-width table of run metrics, one row per run."""
+def metrics_table(rows: dict[str, dict], limited: Collection[str] | None = None) -> str:
+    """A fixed-width table of run metrics, one row per run; ``limited``: the runs whose
+    controller has a ``v_max`` parameter (None: all), the only ones the kV note advises."""
     lines = [f"{'run':<10}{'RMS q [m]':>12}{'atten. [dB]':>13}{'settling [s]':>14}"
              f"{'peak V':>11}{'RMS V':>10}"]
     for name, m in rows.items():
+        if m.get("diverged"):
+            lines.append(f"{name:<10}{'DIVERGED':>12}  {divergence_text(name, m['diverged'])}")
+            continue
         settle = m.get("settling_time_s")
         lines.append(f"{name:<10}{m['rms_q_m']:>12.3e}{m.get('attenuation_dB', math.nan):>13.1f}"
                      f"{(settle if settle is not None else math.nan):>14.3f}"
                      f"{m['peak_voltage_V']:>11.0f}{m['rms_voltage_V']:>10.0f}")
-    peak_name, peak = max(((n, m["peak_voltage_V"]) for n, m in rows.items()),
-                          key=lambda item: item[1], default=("", 0.0))
+    peak_name, peak = max(((n, m["peak_voltage_V"]) for n, m in rows.items()
+                           if not m.get("diverged")), key=lambda item: item[1], default=("", 0.0))
     if peak > 1000:
+        advice = (" (set v_max to model a real amplifier)"
+                  if limited is None or peak_name in limited else "")
         lines.append(f"note: {peak_name} needs {peak / 1000:.1f} kV peak on the actuators with "
-                     "these gains and realistic PZT constants; nothing is rescaled (set v_max to "
-                     "model a real amplifier).")
+                     f"these gains and realistic PZT constants; nothing is rescaled{advice}.")
     return "\n".join(lines)
 
 

@@ -41,8 +41,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .locate import DEFAULT_FMUS, OPEN_LOOP, ensure_fmus, names_list, run_labels
 from .metrics import attenuation_db, settling_time, window_mask
-from .results import Results, run_metrics
+from .results import Results, divergence_text, run_metrics
 from .scenarios import SCENARIOS, Scenario
 from .system import (
     CTRL,
@@ -61,13 +62,13 @@ __all__ = ["BATTERY_SCENARIOS", "BATTERY_VARIATIONS", "METRICS", "OPEN_LOOP", "R
            "execute_run", "load_runs", "plan", "run_sweep", "score", "score_spec", "scorecard",
            "study_metrics", "summarize", "unit_samples", "write_report"]
 
-OPEN_LOOP = "open-loop"
 METRICS = ("attenuation_db", "settling_s", "peak_v", "rms_v")
 """The metrics of a study row: attenuation of the RMS modal amplitude against the open loop
 (dB), settling time to 5 % of the open loop's peak (s, scenarios with a free decay), peak and
 RMS actuator voltage (V)."""
 REFERENCE_COLUMNS = ("rms_q_m", "window_peak_q_m")
 STATUS_OK, STATUS_FAILED = "ok", "failed"
+STATUS_DIVERGED = "diverged"  # left the physically meaningful range (results.divergence)
 
 # The scorecard battery: the disturbance library x a Monte Carlo of plant uncertainty. Only the
 # plate's parameters vary (``plate.`` prefix): the controllers keep the nominal model, which is
@@ -181,12 +182,12 @@ class SweepSpec:
         names = [v.name for v in self.vary]
         if len(set(names)) != len(names):
             raise ConfigurationError(f"--vary: a parameter is varied twice in {names}")
+        self.scenarios = names_list("--scenarios", ",".join(self.scenarios))
         unknown = [s for s in self.scenarios if s not in SCENARIOS]
-        if unknown or not self.scenarios:
-            raise ConfigurationError(f"--scenarios: unknown {unknown or 'none given'}; choose "
+        if unknown:
+            raise ConfigurationError(f"--scenarios: unknown {unknown}; choose "
                                      f"from {sorted(SCENARIOS)}")
-        if not self.controllers:
-            raise ConfigurationError("--controllers needs at least one name or FMU path")
+        self.controllers = names_list("--controllers", ",".join(self.controllers))
         check_ordering(self.ordering)
         if not (math.isfinite(self.step) and self.step > 0):
             raise ConfigurationError(f"--step must be > 0 s (got {self.step})")
@@ -301,26 +302,12 @@ def _key(payload: dict[str, Any]) -> str:
 
 
 def _controller_files(spec: SweepSpec, fmu_dir: Path) -> list[tuple[str, Path]]:
-    from fmu_controller.registry import model_identifiers
-
-    from .cli import controller_path
-
-    out: list[tuple[str, Path]] = []
-    for name in dict.fromkeys(c.strip() for c in spec.controllers if c.strip()):
-        path = controller_path(name, fmu_dir)
-        label = name.lower() if name.lower() in model_identifiers() else path.stem
-        if label == OPEN_LOOP or any(label == other for other, _ in out):
-            raise ConfigurationError(f"--controllers: two controllers are called {label!r}")
-        out.append((label, path))
-    return out
+    return run_labels(spec.controllers, fmu_dir)
 
 
 def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
     """Every run of the study (open loops first) and the FMUs' bytes by content hash."""
-    from .build import ROOT
-    from .cli import ensure_fmus
-
-    fmu_dir = Path(spec.fmu_dir) if spec.fmu_dir is not None else ROOT / "fmus"
+    fmu_dir = Path(spec.fmu_dir) if spec.fmu_dir is not None else DEFAULT_FMUS
     ensure_fmus(fmu_dir, quiet=True)
     plate = _read_fmu(PLATE, fmu_dir / "Plate.fmu")
     controllers = [_read_fmu(label, path) for label, path in _controller_files(spec, fmu_dir)]
@@ -412,6 +399,8 @@ def study_metrics(results: Results, reference: dict[str, Any] | None,
     """The row metrics of a run; ``reference`` is the open-loop row of the same scenario and
     sample (None for the open loop itself). Same definitions as ``results.run_metrics``."""
     base = run_metrics(results, None, scenario)
+    if base.get("diverged"):
+        raise Diverged(base["diverged"])
     start = base["window_start_s"]
     q = results.matrix(PLATE, "q")
     mask = window_mask(results.time, start)
@@ -429,6 +418,10 @@ def study_metrics(results: Results, reference: dict[str, Any] | None,
     out["settling_s"] = settling_time(results.time, q, 0.05 * ref_peak, start) \
         if scenario.settles and math.isfinite(ref_peak) else math.nan
     return out
+
+
+class Diverged(RuntimeError):
+    """A run that left the physically meaningful range: a ``diverged`` row."""
 
 
 def _base_row(run: RunSpec) -> dict[str, Any]:
@@ -459,6 +452,8 @@ def execute_run(run: RunSpec, plate_fmu: bytes, controller_fmu: bytes | None,
             results = sim.run(run.stop_time, run.step, run.ordering, progress=False)
             row.update(study_metrics(results, reference, scenario))
         row.update(status=STATUS_OK, error="")
+    except Diverged as exc:
+        row.update(status=STATUS_DIVERGED, error=divergence_text(run.controller, exc.args[0]))
     except Exception as exc:  # noqa: BLE001 - a run that fails is a row, never a lost sweep
         row.update(status=STATUS_FAILED, error=_one_line(f"{type(exc).__name__}: {exc}"))
     row["wall_s"] = time.perf_counter() - start
@@ -484,8 +479,8 @@ def _read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
         reader = csv.reader(fh)
         header = next(reader, [])
         rows = [dict(zip(header, r, strict=True)) for r in reader
-                if len(r) == len(header) and r[header.index("status")] in (STATUS_OK,
-                                                                           STATUS_FAILED)]
+                if len(r) == len(header) and r[header.index("status")] in (
+                    STATUS_OK, STATUS_FAILED, STATUS_DIVERGED)]
     return header, rows
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import errno
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -73,6 +74,36 @@ def test_user_errors_are_one_line_with_status_2(fmu_dir: Path, tmp_path: Path) -
     one_line_error(cosim(*run, "--controller", str(me_only), "--out", str(tmp_path / "d")), 2,
                    "has no Co-Simulation interface")
     assert not (tmp_path / "a").exists() and not (tmp_path / "b" / "dvf.csv").exists()
+
+
+def test_run_labels_are_unique_by_one_rule_checked_before_anything_runs(
+        fmu_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A label names a result file and LABEL.NAME settings: reserved labels, two controllers
+    with one label, repeated or empty names and unknown controllers are refused before the
+    open loop runs."""
+    from cosim.cli import main as cli
+
+    dvf = fmu_dir / "ControllerDVF.fmu"
+    copies = {}
+    for where in ("open-loop.fmu", "Plate.fmu", "a/dvf.fmu", "a/Twin.fmu", "b/twin.fmu"):
+        copies[where] = tmp_path / where
+        copies[where].parent.mkdir(exist_ok=True)
+        shutil.copy2(dvf, copies[where])
+    out = tmp_path / "out"
+    cases = [([str(copies["open-loop.fmu"])], "label 'open-loop' is reserved"),
+             ([str(copies["Plate.fmu"])], "label 'Plate' is reserved"),
+             (["dvf", str(copies["a/dvf.fmu"])], "would both be labelled 'dvf'"),
+             ([str(copies["a/Twin.fmu"]), str(copies["b/twin.fmu"])],
+              "would both be labelled 'twin'"),
+             (["dvf", "dvf"], "dvf is given twice"),
+             (["dvf", ""], "without empty entries"),
+             (["dvf", "dfv"], "--controller 'dfv': not one of")]
+    for names, message in cases:
+        code = cli(["compare", "--controllers", ",".join(names), "--fmus", str(fmu_dir),
+                    "--out", str(out), "--stop-time", "0.01", "--quiet"])
+        err = capsys.readouterr().err
+        assert code == 2 and message in err and len(err.strip().splitlines()) == 1, (names, err)
+        assert not out.exists(), names  # nothing ran, not even the open loop
 
 
 @pytest.mark.slow  # a real run, stopped by a signal

@@ -186,3 +186,35 @@ def test_a_different_mode_set_is_refused(fmu_dir: Path, tmp_path: Path) -> None:
 def test_the_reference_refuses_what_the_master_refuses() -> None:
     with pytest.raises(ConfigurationError, match="unknown parameter 'bogus'"):
         run_reference("vvec", ["bogus=1"], 0.01, STEP)
+
+
+@pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
+def test_an_unstable_outside_controller_is_reported_as_diverged_not_as_decibels(
+        fmu_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The outside rate feedback with the wrong sign pumps energy in: the run is reported as
+    diverged (time, growing mode, how far), exit 1, no attenuation and no v_max advice, and its
+    results are written all the same."""
+    from pythonfmu.builder import FmuBuilder
+
+    script = tmp_path / "third_party_rate_feedback.py"
+    script.write_text(THIRD_PARTY)
+    fmu = FmuBuilder.build_FMU(script, dest=tmp_path)
+    out = tmp_path / "out"
+    code = cli(["run", "--controller", str(fmu), "--fmus", str(fmu_dir), "--out", str(out),
+                "--scenario", "impulse", "--stop-time", "0.5", "--quiet",
+                "--set", "ctrl.gain=-0.05"])
+    captured = capsys.readouterr()
+    assert code == 1, captured.err
+    label = Path(fmu).stem
+    errors = [line for line in captured.err.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and f"{label} diverged at t = " in errors[0], captured.err
+    assert "growing mode (" in errors[0] and "plate thicknesses" in errors[0]
+    assert "DIVERGED" in captured.out and "v_max" not in captured.out
+    metrics = json.loads((out / "metrics.json").read_text())["metrics"]
+    assert metrics[label]["attenuation_dB"] is None
+    diverged = metrics[label]["diverged"]
+    # 10 kV/mm in the 0.25 mm patches is reached long before the plate is 10 thicknesses out
+    assert diverged["peak_voltage_V"] > 1e7 * 0.25e-3 and 0 < diverged["time_s"] < 0.5
+    assert diverged["peak_w_over_h"] < 10 and diverged["mode"] in ([1, 1], [2, 1])
+    assert "diverged" not in metrics["open-loop"]
+    assert (out / f"{label}.csv").exists()

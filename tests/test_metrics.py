@@ -16,3 +16,25 @@ def test_settling_time_needs_the_signal_to_stay_settled() -> None:
     assert settling_time(t, ringing, 0.1) == math.inf
     decaying = np.exp(-20 * t) * np.sin(2 * np.pi * 50 * t)
     assert settling_time(t, decaying, 0.05) == pytest.approx(math.log(20) / 20, abs=0.01)
+
+
+def test_a_run_beyond_ten_plate_thicknesses_is_diverged_at_the_crossing() -> None:
+    from cosim.results import Results, divergence, run_metrics
+    from cosim.scenarios import SCENARIOS
+
+    t = np.linspace(0.0, 5.0, 5001)
+    h = 3e-3
+    growing = 1e-3 * np.exp(t)  # crosses 10 h = 0.03 m at t = ln 30
+    columns = {"plate.q[1]": 1e-4 * np.sin(t), "plate.q[2]": growing,
+               "ctrl.v_act[1]": np.zeros_like(t)}
+    meta = {"plate_h": h, "patch_h": 0.25e-3, "modes": [[1, 1], [2, 1]]}
+    found = divergence(Results(t, columns, {}, meta))
+    assert found is not None and found["mode"] == [2, 1]
+    assert found["time_s"] == pytest.approx(np.log(30.0), abs=1e-3)
+    metrics = run_metrics(Results(t, columns, {}, meta), None, SCENARIOS["impulse"])
+    assert metrics["diverged"] == found and metrics["attenuation_dB"] is None
+    # The same run kept under 10 h is measured as usual.
+    columns["plate.q[2]"] = np.minimum(growing, 9 * h)
+    assert divergence(Results(t, columns, {}, meta)) is None
+    # Without the plate's thickness only the voltage can tell.
+    assert divergence(Results(t, {**columns, "plate.q[2]": growing}, {}, {})) is None

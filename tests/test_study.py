@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -345,7 +346,10 @@ def test_an_interrupted_sweep_resumes_without_recomputing_finished_runs(
 
 @pytest.mark.slow
 def test_a_failing_run_is_a_row(fmu_dir: Path, tmp_path: Path, cluster: str) -> None:
-    spec = SweepSpec(controllers=["dvf", str(fmu_dir / "Plate.fmu")], scenarios=["paper"],
+    not_a_controller = tmp_path / "fmus" / "NotAController.fmu"
+    not_a_controller.parent.mkdir()
+    shutil.copy2(fmu_dir / "Plate.fmu", not_a_controller)
+    spec = SweepSpec(controllers=["dvf", str(not_a_controller)], scenarios=["paper"],
                      fixed=["plate.pulse_t0=0.005"], vary=["plate.pulse_F=1:1e9"], samples=2,
                      grid=True, stop_time=0.02, step=1e-3, fmu_dir=fmu_dir)
     result = run_sweep(spec, tmp_path, scheduler=cluster, progress=False)
@@ -357,9 +361,9 @@ def test_a_failing_run_is_a_row(fmu_dir: Path, tmp_path: Path, cluster: str) -> 
         assert "blow-up" in runs.loc[(who, 1), "error"]
         assert "failed at t = 0.005" in runs.loc[(who, 1), "error"]
     for sample in (0, 1):  # a plate FMU is no controller: refused before it runs
-        assert "ConfigurationError" in runs.loc[("Plate", sample), "error"]
-        assert "v_sens inputs" in runs.loc[("Plate", sample), "error"]
-        assert all(math.isnan(runs.loc[("Plate", sample), m]) for m in METRICS)
+        row = runs.loc[("NotAController", sample)]
+        assert "ConfigurationError" in row["error"] and "v_sens inputs" in row["error"]
+        assert all(math.isnan(row[m]) for m in METRICS)
     page = (tmp_path / "report.html").read_text()
     assert "blow-up" in page  # the failures table
 
@@ -487,6 +491,10 @@ def test_sweep_refuses_bad_options(fmu_dir: Path, tmp_path: Path,
     for args, message in [(["--vary", "plate.E=200%"], "relative spread must be in"),
                           (["--scenarios", "nowhere"], "unknown ['nowhere']"),
                           (["--delay", "-1"], "measurement delay must be a whole number"),
-                          (["--controllers", "lqr"], "not one of")]:
+                          (["--controllers", "lqr"], "not one of"),
+                          (["--controllers", ""], "without empty entries"),
+                          (["--controllers", "dvf,,ppf"], "without empty entries"),
+                          (["--scenarios", "impulse,impulse"], "impulse is given twice"),
+                          (["--controllers", "dvf,DVF"], "would both be labelled")]:
         assert cli(["sweep", "--fmus", str(fmu_dir), "--out", str(tmp_path), *args]) == 2
         assert message in capsys.readouterr().err, args
