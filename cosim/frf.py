@@ -78,12 +78,24 @@ def phase_deg(values: np.ndarray) -> np.ndarray:
     return np.where(deg <= -180.0, deg + 360.0, deg)
 
 
+# The lowest frequency a stepped sine measures: its periods are simulated one by one, and a
+# plate whose lowest modes lie at tens of Hz has nothing to show below it.
+LOWEST_FREQUENCY = 0.1  # Hz
+LONGEST_SETTLE = 60.0  # s of each stepped-sine run before the measured periods
+
+
 def check_frequencies(frequencies_hz: Sequence[float], step: float) -> None:
     nyquist = 0.5 / step
     for f in frequencies_hz:
-        if not 0 < f < nyquist:
-            raise ConfigurationError(f"frequency {f:g} Hz must be in (0, {nyquist:g}) Hz (the "
-                                     "Nyquist frequency of the communication step)")
+        if not LOWEST_FREQUENCY <= f < nyquist:
+            raise ConfigurationError(f"frequency {f:g} Hz must be in [{LOWEST_FREQUENCY:g}, "
+                                     f"{nyquist:g}) Hz (the Nyquist frequency of the "
+                                     "communication step)")
+
+
+def check_settle(settle: float) -> None:
+    if not (math.isfinite(settle) and 0 <= settle <= LONGEST_SETTLE):
+        raise ConfigurationError(f"--settle {settle!r}: must be in [0, {LONGEST_SETTLE:g}] s")
 
 
 # ---- the linear plate ---------------------------------------------------------------------
@@ -506,11 +518,12 @@ def _start_values(md: Any) -> dict[str, object]:
 
 
 def pure_models(plate_fmu: str | Path, controller_fmu: str | Path | None,
-                parameters: Sequence[str],
-                quiet_plate: bool = True) -> tuple[PlateParams, ModalController | None]:
+                parameters: Sequence[str], quiet_plate: bool = True,
+                skip_foreign: bool = True) -> tuple[PlateParams, ModalController | None]:
     """The pure plate parameters and controller the FMUs hold after the assignments, read from
     their model descriptions (a controller not built from a registered law gives None);
-    ``quiet_plate``: the built-in pulse off first, as in a frequency response."""
+    ``quiet_plate``: the built-in pulse off first, as in a frequency response;
+    ``skip_foreign``: ignore a name no FMU has (else ConfigurationError, as the master)."""
     from fmu_controller.controller_fmu import controller_from_values
     from fmu_controller.registry import CONTROLLERS
     from fmu_plate.plate_fmu import params_from_values
@@ -524,7 +537,8 @@ def pure_models(plate_fmu: str | Path, controller_fmu: str | Path | None,
     variables = {key: variable_kinds(md.modelVariables) for key, md in descriptions.items()}
     assignments = [Assignment.parse(a) for a in
                    [*(["plate.pulse_F=0"] if quiet_plate else []), *parameters]]
-    for key, name, value in resolve_assignments(assignments, variables, skip_foreign=True):
+    for key, name, value in resolve_assignments(assignments, variables,
+                                                skip_foreign=skip_foreign):
         tables[key][name] = value
     plate_vars = {v.name: v for v in descriptions["plate"].modelVariables}
     modes = declared_modes(plate_vars)

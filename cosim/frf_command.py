@@ -80,10 +80,12 @@ def _run(args: argparse.Namespace) -> int:
     ctrl_fmu = run_labels([args.controller], fmu_dir)[0][1] if args.controller else None
     if not (math.isfinite(args.step) and args.step > 0):
         raise ConfigurationError(f"--step must be > 0 s (got {args.step!r})")
-    plate, controller = frf.pure_models(plate_fmu, ctrl_fmu, args.set)
+    plate, controller = frf.pure_models(plate_fmu, ctrl_fmu, args.set, skip_foreign=False)
     loop = None
     if ctrl_fmu is None or controller is not None:
         loop = frf.LinearLoop(plate, controller, args.step, args.ordering)
+    if args.settle is not None:
+        frf.check_settle(args.settle)
     settle = args.settle if args.settle is not None else frf.default_settle(loop, plate)
     if args.settle is None and settle >= 4.0 and not args.no_measure and not args.quiet:
         print("note: the slowest transient decays over more than the 4 s each stepped-sine run "
@@ -97,6 +99,7 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.frequencies is not None:
         freqs = parse_frequencies(args.frequencies)
+        frf.check_frequencies(freqs, args.step)
         channel = (args.input or "f_ext", args.output or "w_probe")
         if loop is not None:  # validates the names before any run
             analytic = loop.response(*channel, freqs)

@@ -111,6 +111,9 @@ class ControllerSlave(GlueSlave):
 
     law_class: ClassVar[type[ModalController]]
     deferred_errors = (InconsistentParameters,)
+    # A sampled-data law holds its voltages over the step: beyond a second (hundreds of periods
+    # of the modes it controls) its discretized estimator and filters mean nothing.
+    max_step_size = 1.0
     structure_file = STRUCTURE_FILE
 
     def declare(self) -> list[VarSpec]:
@@ -140,9 +143,11 @@ class ControllerSlave(GlueSlave):
         assert controller is not None
         v_sens = np.array(self.array("v_sens", self.n_patches))
         v_act = controller.step(t, h, v_sens)
-        if not math.isfinite(float(v_act @ v_act)):  # NaN or infinite
-            return (f"the control law produced non-finite voltages at t = {t:g} s (adaptive "
-                    "weights diverged?); the step was discarded")
+        last = controller.last
+        if not all(math.isfinite(float(x @ x)) for x in (v_act, last.q_hat, last.qd_hat)):
+            return (f"the control law produced non-finite voltages or estimates at t = {t:g} s "
+                    f"with a step of {h:g} s (adaptive weights diverged?); the step was "
+                    "discarded")
         self._publish()
         return None
 

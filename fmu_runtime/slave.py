@@ -238,6 +238,10 @@ def _all_finite(tree: Any) -> bool:
 class GlueSlave(Fmi2Slave):
     """Base class of the project's FMUs: variable table, checks, errors, state."""
 
+    # The longest communication step a do_step accepts (s); a model whose step has a
+    # meaningful limit (a sampled-data law) sets its own.
+    max_step_size: ClassVar[float] = math.inf
+
     # Errors of rules that involve several parameters (a patch inside the plate, ...): at set
     # time they are deferred to the end of initialization (see ``check``).
     deferred_errors: ClassVar[tuple[type[Exception], ...]] = ()
@@ -610,6 +614,11 @@ class GlueSlave(Fmi2Slave):
             return False
         if not (math.isfinite(step_size) and step_size > 0):
             self.error(f"communication step size must be > 0 and finite (got {step_size!r})")
+            return False
+        if step_size > self.max_step_size:  # the host may retry with shorter steps
+            self.phase = STEP_FAILED
+            self.warn(f"communication step size {step_size!r} s is longer than this FMU's "
+                      f"limit of {self.max_step_size:g} s; nothing was done", Fmi2Status.discard)
             return False
         if abs(current_time - self.time) > 1e-9 * max(1.0, abs(self.time)):
             self.error(f"fmi2DoStep: currentCommunicationPoint {current_time!r} differs from "

@@ -91,4 +91,7 @@ def test_the_cli_prints_the_warnings_before_the_run(fmu_dir: Path, tmp_path: Pat
     assert sum(line.startswith("warning: vvec: adaptation inert") for line in err) == 1
     assert cli(["run", "--controller", "dvf", "--set", "G_v=30", "--stop-time", "0.05",
                 "--fmus", str(fmu_dir), "--out", str(tmp_path), "--quiet"]) == 0
-    assert "warning" not in capsys.readouterr().err
+    err = capsys.readouterr().err.splitlines()
+    assert not any(line.startswith("warning: dvf:") for line in err), err  # no advice
+    # ... only the note that 0.05 s ends before the paper scenario's metric window opens
+    assert len(err) == 1 and "ends before scenario 'paper' starts measuring" in err[0], err

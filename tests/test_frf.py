@@ -233,3 +233,19 @@ def test_vvec_linear_equivalent_matches_the_adapting_fmu(fmu_dir: Path, plate_fm
     # ... and the adaptation's share is visible: the PD part alone (Q_eta = 0) is further off.
     pd = frf.LinearLoop(plate, make_controller("vvec", plate, Q_eta=0.0), STEP)
     assert np.max(np.abs(np.abs(measured / pd.response("f_ext", "w_probe", freqs)) - 1)) > 0.1
+
+
+@pytest.mark.parametrize(("option", "message"), [
+    (["--set", "bogus=1"], "unknown parameter 'bogus'"),
+    (["--set", "plate.zetaa[1]=0.1"], "zetaa[1]"),
+    (["--settle", "nan"], "--settle nan: must be in [0, 60] s"),
+    (["--settle", "1e9"], "--settle 1000000000.0: must be in [0, 60] s"),
+    (["--frequencies", "1e-9"], "frequency 1e-09 Hz must be in [0.1, 5000) Hz"),
+])
+def test_frf_refuses_what_it_cannot_use_in_one_line(
+        fmu_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], option: list[str],
+        message: str) -> None:
+    code = cli(["frf", "--controller", "dvf", *option, "--fmus", str(fmu_dir),
+                "--out", str(tmp_path), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err

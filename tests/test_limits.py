@@ -3,6 +3,7 @@ one step's work (fmi2Discard saying what to change), outputs checked after initi
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +54,30 @@ def test_a_step_beyond_the_work_cap_is_discarded_saying_what_to_change(plate_fmu
         assert "RK4 substeps" in text and "communication step of at most" in text
         assert "max_phase_step" in text
         assert inst.get("q[1]", "qd[1]") == before, "the state is kept"
+
+
+@pytest.mark.parametrize("identifier", ["ControllerPPF", "ControllerVVEC", "ControllerDOB"])
+def test_a_controller_step_longer_than_a_second_is_discarded_in_one_line(
+        fmu_dir: Path, identifier: str) -> None:
+    """A sampled-data law's step of 1e300 s used to give NaN estimates with status OK (PPF)
+    or a traceback: now a one-line fmi2Discard naming the limit, the outputs unchanged."""
+    names = ("v_act[1]", "q_hat[1]", "qd_hat[1]")
+    for step in (1e300, 2.0):
+        with FmuInstance(fmu_dir / f"{identifier}.fmu") as inst:
+            inst.initialize()
+            inst.set_reals([inst.vr("v_sens[1]")], [0.3])
+            before = inst.get(*names)
+            with pytest.raises(FmuError) as err:
+                inst.do_step(0.0, step)
+            assert err.value.discard
+            text = str(err.value)
+            assert "longer than this FMU's limit of 1 s" in text and "Traceback" not in text
+            assert inst.get(*names) == before
+    with FmuInstance(fmu_dir / f"{identifier}.fmu") as inst:  # a second is still a step
+        inst.initialize()
+        inst.set_reals([inst.vr("v_sens[1]")], [0.3])
+        inst.do_step(0.0, 1.0)
+        assert all(math.isfinite(x) for x in inst.get(*names))
 
 
 class NonFiniteOutput(GlueSlave):
