@@ -27,7 +27,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .fmi import FmuError, FmuInstance, access_type, model_description
+from .fmi import access_type, model_description
+from .master import CoSimulation
 from .system import (
     CTRL,
     PLATE,
@@ -55,12 +56,16 @@ ORDERING_NOTE = (
 class ExportedSystem:
     """The two FMUs, their connections and resolved parameter values, checked in the FMUs.
 
-    Building one instantiates each FMU once (``_check_in_the_fmus``); pass it to
+    Building one instantiates each FMU once (``CoSimulation.check_setup``); pass it to
     ``export_ssp`` and ``export_osp`` as ``system`` to write both files from one check."""
 
     def __init__(self, plate_fmu: str | Path, controller_fmu: str | Path,
-                 parameters: Sequence[str] = ()) -> None:
+                 parameters: Sequence[str] = (), step: float = 1e-4,
+                 stop_time: float = 2.0) -> None:
         self.fmus = {PLATE: Path(plate_fmu), CTRL: Path(controller_fmu)}
+        if self.fmus[PLATE].name == self.fmus[CTRL].name:  # one resources/ folder holds both
+            raise ConfigurationError(f"the controller FMU {controller_fmu} has the plate's file "
+                                     f"name {self.fmus[PLATE].name}; rename it")
         self.variables = {key: {v.name: v for v in model_description(path).modelVariables}
                           for key, path in self.fmus.items()}
         causalities = {key: {n: v.causality for n, v in vs.items()}
@@ -78,18 +83,10 @@ class ExportedSystem:
         for key, name, value in resolve_assignments([Assignment.parse(p) for p in parameters],
                                                     kinds):
             self.values[key][name] = (kinds[key][name][0], value)
-        self._check_in_the_fmus()
-
-    def _check_in_the_fmus(self) -> None:
-        """Set every value in the FMU itself and end its initialization: the FMU's own checks
-        (ranges, rules between parameters) refuse what a master would, before a file exists."""
-        for key, path in self.fmus.items():
-            values = {name: value for name, (_kind, value) in self.values[key].items()}
-            try:
-                with FmuInstance(path, f"export-check-{key}") as inst:
-                    inst.initialize(parameters=values)
-            except FmuError as exc:
-                raise ConfigurationError(f"{path.name} refuses the values: {exc}") from exc
+        # What cosim run refuses, the export refuses: the times, the FMUs' fit (patch counts,
+        # modes, connections) and every value in the FMUs themselves, before a file exists.
+        CoSimulation(plate_fmu, controller_fmu, parameters,
+                     leave_unconnected=["f_ext"]).check_setup(stop_time, step)
 
     def connectors(self, key: str) -> list[tuple[str, str]]:
         """(name, kind) of every connected variable of one element."""
@@ -119,7 +116,7 @@ def export_ssp(path: str | Path, plate_fmu: str | Path, controller_fmu: str | Pa
     step of these FMUs itself (a few microseconds) and vary with where the scheduler puts the
     threads; in the calling thread (0) libcosim steps them faster and steadily."""
     _check_worker_threads(worker_threads)
-    system = ExportedSystem(plate_fmu, controller_fmu, parameters)
+    system = ExportedSystem(plate_fmu, controller_fmu, parameters, step, stop_time)
     return _write_ssp(path, system, step, stop_time, name, worker_threads)
 
 
@@ -127,8 +124,9 @@ def export_osp(out_dir: str | Path, plate_fmu: str | Path, controller_fmu: str |
                parameters: Sequence[str] = (), step: float = 1e-4,
                stop_time: float | None = None) -> Path:
     """Write OspSystemStructure.xml and copy the FMUs beside it."""
-    return _write_osp(out_dir, ExportedSystem(plate_fmu, controller_fmu, parameters), step,
-                      stop_time)
+    system = ExportedSystem(plate_fmu, controller_fmu, parameters, step,
+                            stop_time if stop_time is not None else step)
+    return _write_osp(out_dir, system, step, stop_time)
 
 
 def export_ssp_and_osp(ssp_path: str | Path, osp_dir: str | Path, plate_fmu: str | Path,
@@ -138,7 +136,7 @@ def export_ssp_and_osp(ssp_path: str | Path, osp_dir: str | Path, plate_fmu: str
     """``export_ssp`` and ``export_osp`` of one system, its values checked in the FMUs once;
     returns (the .ssp package, the OspSystemStructure.xml)."""
     _check_worker_threads(worker_threads)
-    system = ExportedSystem(plate_fmu, controller_fmu, parameters)
+    system = ExportedSystem(plate_fmu, controller_fmu, parameters, step, stop_time)
     return (_write_ssp(ssp_path, system, step, stop_time, name, worker_threads),
             _write_osp(osp_dir, system, step, stop_time))
 

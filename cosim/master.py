@@ -170,10 +170,12 @@ class CoSimulation:
                      for key, inst in self.instances.items()}
         for key, name, value in resolve_assignments(self.assignments, variables,
                                                     self.skip_foreign):
+            inst = self.instances[key]
             try:
-                self.instances[key].set_values({name: value})
+                inst.set_values({name: value})
             except FmuError as exc:
-                raise ConfigurationError(str(exc)) from exc
+                raise ConfigurationError(f"{inst.path.name} refuses {name} = {value!r}: "
+                                         f"{exc}") from exc
 
     # ---- running ---------------------------------------------------------------------------
     def run(self, stop_time: float, step: float, ordering: str = GAUSS_SEIDEL,
@@ -185,24 +187,41 @@ class CoSimulation:
         n_steps = step_count(stop_time, step, start_time)
         check_ordering(ordering)
         try:
-            try:
-                self._load()
-                self.check()
-                for inst in self.instances.values():
-                    inst.enter_initialization(start_time, stop_time)
-            except FmuError as exc:
-                raise ConfigurationError(f"could not prepare the FMUs: {exc}") from exc
-            self._apply_parameters()
-            for key, inst in self.instances.items():
-                try:
-                    inst.exit_initialization()
-                except FmuError as exc:
-                    raise ConfigurationError(f"invalid parameters for {key}: {exc}") from exc
+            self._prepare(start_time, stop_time)
             return self._loop(start_time, step, n_steps, ordering, progress)
         finally:
+            self._free()
+
+    def check_setup(self, stop_time: float, step: float, start_time: float = 0.0) -> None:
+        """Everything ``run`` checks before its first step (the times, the FMUs' fit, every
+        parameter in the FMUs themselves, their initialization), without running: what an
+        export must refuse. Raises ConfigurationError."""
+        step_count(stop_time, step, start_time)
+        try:
+            self._prepare(start_time, stop_time)
+        finally:
+            self._free()
+
+    def _prepare(self, start_time: float, stop_time: float) -> None:
+        try:
+            self._load()
+            self.check()
             for inst in self.instances.values():
-                inst.free()
-            self.instances.clear()
+                inst.enter_initialization(start_time, stop_time)
+        except FmuError as exc:
+            raise ConfigurationError(f"could not prepare the FMUs: {exc}") from exc
+        self._apply_parameters()
+        for key, inst in self.instances.items():
+            try:
+                inst.exit_initialization()
+            except FmuError as exc:
+                raise ConfigurationError(f"invalid parameters for {key} ({inst.path.name}): "
+                                         f"{exc}") from exc
+
+    def _free(self) -> None:
+        for inst in self.instances.values():
+            inst.free()
+        self.instances.clear()
 
     def _loop(self, t0: float, h: float, n_steps: int, ordering: str,
               progress: bool | None) -> Results:

@@ -24,11 +24,14 @@ from .scenarios import Scenario
 from .system import CTRL, PLATE
 
 # Where a run leaves the range in which its numbers mean anything: von Karman theory holds for
-# deflections of a few plate thicknesses, and no piezo patch survives 10 kV/mm (ten times the
-# coercive field of soft PZT, several times its dielectric strength). A run beyond either is
-# reported as diverged, never as an attenuation.
+# deflections of a few plate thicknesses, and no amplifier or patch comes near 100 kV/mm, a
+# hundred times the coercive field of soft PZT. The idealised actuators of high gains ask for
+# more at the start of a large-amplitude run and then decay (reported, with the kV note), so
+# the field counts only for voltages that grew ``DIVERGED_GROWTH`` times over the run. A run
+# beyond either is reported as diverged, never as an attenuation.
 DIVERGED_W_OVER_H = 10.0
-DIVERGED_FIELD = 1e7  # V/m
+DIVERGED_FIELD = 1e8  # V/m
+DIVERGED_GROWTH = 10.0
 
 
 @dataclass
@@ -100,7 +103,8 @@ def command_line() -> str:
 
 def divergence(results: Results) -> dict[str, Any] | None:
     """Where the run left the physically meaningful range (``DIVERGED_W_OVER_H`` plate
-    thicknesses of modal amplitude, ``DIVERGED_FIELD`` in the patches), or None: the time, the
+    thicknesses of modal amplitude, or a grown voltage beyond ``DIVERGED_FIELD`` in the
+    patches), or None: the time, the
     growing mode (the one largest against the plate's thickness then) and the peaks. Needs the
     plate's ``h`` and ``patch_h`` in the metadata (the master records them when the plate FMU
     has them)."""
@@ -110,7 +114,11 @@ def divergence(results: Results) -> dict[str, Any] | None:
     if h and q.size:
         beyond |= (np.abs(q) > DIVERGED_W_OVER_H * h).any(axis=1)
     if patch_h and v.size:
-        beyond |= (np.abs(v) > DIVERGED_FIELD * patch_h).any(axis=1)
+        envelope = np.abs(v).max(axis=1)
+        tenth = max(1, len(envelope) // 10)
+        late, early = envelope[-tenth:].max(), envelope[:tenth].max()
+        if late > DIVERGED_FIELD * patch_h and late > DIVERGED_GROWTH * early:
+            beyond |= envelope > DIVERGED_FIELD * patch_h
     if not beyond.any():
         return None
     k = int(np.argmax(beyond))

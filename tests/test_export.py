@@ -16,7 +16,7 @@ from fmpy import read_model_description
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd, read_ssv
 
-import cosim.export
+import cosim.master
 from cosim.cli import main as cli
 from cosim.export import export_osp, export_ssp, export_ssp_and_osp
 from cosim.fmi import FmuInstance
@@ -188,7 +188,7 @@ def test_cli_export_instantiates_each_fmu_once(fmu_dir: Path, tmp_path: Path,
             super().__init__(path, name, logging_on)
             instantiated.append(Path(path).name)
 
-    monkeypatch.setattr(cosim.export, "FmuInstance", CountingInstance)
+    monkeypatch.setattr(cosim.master, "FmuInstance", CountingInstance)
     args = ["export", "--controller", "ppf", "--fmus", str(fmu_dir), "--out", str(tmp_path),
             "--set", "g=0.4", "--quiet"]
     assert cli(args) == 0
@@ -198,7 +198,7 @@ def test_cli_export_instantiates_each_fmu_once(fmu_dir: Path, tmp_path: Path,
     refused = tmp_path / "refused"
     instantiated.clear()
     assert cli([*args[:5], "--out", str(refused), "--set", "plate.E=-1", "--quiet"]) == 2
-    assert instantiated == ["Plate.fmu"]  # the plate refuses; the controller is not reached
+    assert sorted(instantiated) == ["ControllerPPF.fmu", "Plate.fmu"]  # once each, as a run
     assert not refused.exists()
 
 
@@ -317,3 +317,29 @@ def test_ecos_runs_the_exported_fmus_like_the_jacobi_master(fmu_dir: Path,
     reference = master(fmu_dir, "jacobi")[1:]
     scale = np.abs(reference).max(axis=0)
     assert np.all(np.abs(got - reference) <= 1e-12 * scale)
+
+
+def test_export_refuses_what_a_run_refuses(fmu_dir: Path, tmp_path: Path) -> None:
+    """Times a run would refuse, a plate and controller that do not fit, and two FMUs with one
+    file name are refused before either file is written."""
+    from cosim.build import build_fmu, plate_recipe
+    from cosim.system import structure_for
+
+    plate, dvf = fmu_dir / "Plate.fmu", fmu_dir / "ControllerDVF.fmu"
+    three_patches = build_fmu(plate_recipe(structure_for(2, 3)), tmp_path / "three")
+    named_plate = tmp_path / "named" / "Plate.fmu"
+    named_plate.parent.mkdir()
+    shutil.copy2(dvf, named_plate)
+    cases = [((plate, dvf), {"stop_time": 0.0}, "stop"),
+             ((plate, dvf), {"stop_time": -1.0}, "stop"),
+             ((plate, dvf), {"step": 0.0}, "step"),
+             ((plate, dvf), {"step": 0.5, "stop_time": 0.1}, "step"),
+             ((plate, dvf), {"step": 3e-4, "stop_time": 0.001}, "multiple"),
+             ((three_patches, dvf), {}, "v_sens"),
+             ((plate, named_plate), {}, "has the plate's file name Plate.fmu")]
+    for (plate_fmu, ctrl_fmu), times, message in cases:
+        ssp, osp = tmp_path / "x.ssp", tmp_path / "osp"
+        with pytest.raises(ConfigurationError) as err:
+            export_ssp_and_osp(ssp, osp, plate_fmu, ctrl_fmu, **times)
+        assert message in str(err.value), (times, str(err.value))
+        assert not ssp.exists() and not osp.exists()

@@ -213,8 +213,8 @@ def test_an_unstable_outside_controller_is_reported_as_diverged_not_as_decibels(
     metrics = json.loads((out / "metrics.json").read_text())["metrics"]
     assert metrics[label]["attenuation_dB"] is None
     diverged = metrics[label]["diverged"]
-    # 10 kV/mm in the 0.25 mm patches is reached long before the plate is 10 thicknesses out
-    assert diverged["peak_voltage_V"] > 1e7 * 0.25e-3 and 0 < diverged["time_s"] < 0.5
-    assert diverged["peak_w_over_h"] < 10 and diverged["mode"] in ([1, 1], [2, 1])
+    # 100 kV/mm in the 0.25 mm patches or 10 plate thicknesses, whichever comes first
+    assert diverged["peak_voltage_V"] > 1e8 * 0.25e-3 or diverged["peak_w_over_h"] > 10
+    assert 0 < diverged["time_s"] < 0.5 and diverged["mode"] in ([1, 1], [2, 1])
     assert "diverged" not in metrics["open-loop"]
     assert (out / f"{label}.csv").exists()

@@ -38,3 +38,10 @@ def test_a_run_beyond_ten_plate_thicknesses_is_diverged_at_the_crossing() -> Non
     assert divergence(Results(t, columns, {}, meta)) is None
     # Without the plate's thickness only the voltage can tell.
     assert divergence(Results(t, {**columns, "plate.q[2]": growing}, {}, {})) is None
+    # A voltage that grows beyond 100 kV/mm diverges where it crosses; one that starts there
+    # and decays (a large-amplitude run of an idealised actuator) does not.
+    rising = {**columns, "ctrl.v_act[1]": 10.0 * np.exp(2 * t)}  # 25 kV at t = ln(2500)/2
+    found = divergence(Results(t, rising, {}, {"patch_h": 0.25e-3}))
+    assert found is not None and found["time_s"] == pytest.approx(np.log(2500) / 2, abs=1e-3)
+    decaying = {**columns, "ctrl.v_act[1]": 3e5 * np.exp(-5 * t)}
+    assert divergence(Results(t, decaying, {}, {"patch_h": 0.25e-3})) is None
