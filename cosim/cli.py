@@ -63,7 +63,7 @@ def writable_folder(out: Path) -> None:
 
 def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings: Sequence[str],
              stop_time: float, step: float, ordering: str, leave: Sequence[str],
-             quiet: bool, label: str):  # noqa: ANN201 - Results
+             quiet: bool, label: str, logging_on: bool = False):  # noqa: ANN201 - Results
     """One run of the scenario: the plate, optionally a controller; ``settings`` after the
     scenario's own assignments (a built-in law's included), so the user's win."""
     if not quiet:
@@ -78,7 +78,7 @@ def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings:
             print(f"warning: {label}: {line}", file=sys.stderr)
     sim = CoSimulation(plate, controller, assignments,
                        f_ext=scenario.f_ext(), leave_unconnected=["f_ext", *leave],
-                       skip_foreign_parameters=controller is None)
+                       skip_foreign_parameters=controller is None, logging_on=logging_on)
     return sim.run(stop_time, step, ordering, progress=False if quiet else None)
 
 
@@ -154,12 +154,14 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
         labels = [label for label, _ in labelled]
         shared = [s for s in args.set if not _law_prefix(s, labels)]
         writable_folder(out)
+        logging_on = getattr(args, "fmu_log", False)
         runs[OPEN_LOOP] = simulate(plate, None, scenario, shared, stop_time, args.step,
-                                     args.ordering, args.leave, args.quiet, "open loop")
+                                   args.ordering, args.leave, args.quiet, "open loop",
+                                   logging_on)
         for label, path in labelled:
             settings = law_settings(args.set, label, labels)
             runs[label] = simulate(plate, path, scenario, settings, stop_time, args.step,
-                                   args.ordering, args.leave, args.quiet, label)
+                                   args.ordering, args.leave, args.quiet, label, logging_on)
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -341,6 +343,9 @@ def parser() -> argparse.ArgumentParser:
         p.add_argument("--leave", action="append", default=[], metavar="INPUT",
                        help="leave an unconnected input at its start value (plate f_ext is "
                             "always left or driven by the scenario)")
+        p.add_argument("--fmu-log", action="store_true",
+                       help="turn the FMUs' logging on: a pythonfmu FMU from elsewhere forwards "
+                            "its messages (a failure's traceback included) only then")
 
     demo = sub.add_parser("demo", help="the paper's scenario: open loop vs FAT-VVEC, Figs. 2-4",
                           description="Builds the FMUs if missing and runs the paper's scenario "

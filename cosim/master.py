@@ -215,8 +215,13 @@ class CoSimulation:
             try:
                 inst.exit_initialization()
             except FmuError as exc:
-                raise ConfigurationError(f"invalid parameters for {key} ({inst.path.name}): "
-                                         f"{exc}") from exc
+                # The project's FMUs check their parameters here and say which; another FMU
+                # may fail for any reason, and may say nothing (its log is empty).
+                why = (str(exc) if exc.messages else
+                       f"{exc} (it logged nothing; with logging on a pythonfmu FMU "
+                       "forwards its messages: cosim --fmu-log, CoSimulation(logging_on=True))")
+                raise ConfigurationError(f"{key} ({inst.path.name}) could not finish its "
+                                         f"initialization: {why}") from exc
 
     def _free(self) -> None:
         for inst in self.instances.values():
@@ -242,7 +247,8 @@ class CoSimulation:
             ctrl_in = _Inputs(ctrl, [dst for _, dst in to_ctrl])
             plate_in = _Inputs(plate, [dst for _, dst in to_plate])
             sens_idx = _selector([rp.real_names.index(src) for src, _ in to_ctrl])
-            act_idx = _selector([rc.real_names.index(src) for src, _ in to_plate])
+            act_idx_list = [rc.real_names.index(src) for src, _ in to_plate]
+            act_idx = _selector(act_idx_list)
             if self.sensor is not None:
                 measure = self.sensor.channel(len(to_ctrl))
                 measured = np.zeros((n_steps + 1, len(to_ctrl)))
@@ -298,6 +304,17 @@ class CoSimulation:
             results.error = (f"{current.name} ({current.path.name}) failed at t = {times[k]:.6g} "
                              f"s in {exc.function}: "
                              + ("; ".join(m.message for m in exc.messages) or str(exc)))
+            if ctrl is not None and rc is not None and current is plate:
+                # The plate refuses non-finite inputs: then the controller is at fault.
+                sent = {dst: float(rc.reals[j]) for j, (_, dst) in zip(act_idx_list, to_plate,
+                                                                       strict=True)}
+                bad = {name: value for name, value in sent.items() if not math.isfinite(value)}
+                if bad:
+                    results.error = (
+                        f"{ctrl.name} ({ctrl.path.name}) output non-finite "
+                        + ", ".join(f"{name} = {value!r}" for name, value in bad.items())
+                        + f" at t = {times[k]:.6g} s, which the plate refused: "
+                        + results.error)
             raise CoSimulationError(results.error, results) from exc
         except KeyboardInterrupt as exc:
             results = self._results(times, recorders, k + 1, start, ordering, h)

@@ -10,6 +10,7 @@ import math
 import os
 import platform
 import sys
+import tempfile
 from collections.abc import Collection, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -62,9 +63,13 @@ class Results:
 def atomic_path(path: Path) -> Iterator[Path]:
     """A temporary name beside ``path``, renamed to it only when writing succeeded: a failed or
     interrupted write (a full disk, a signal) never leaves a partial file under the real name,
-    and an older complete file stays until the new one is complete."""
+    and an older complete file stays until the new one is complete. The name is unique, so
+    concurrent writers of one file never write into each other's partial file (the last
+    complete one wins)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.partial")
+    handle, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
+    os.close(handle)
+    tmp = Path(name)
     try:
         yield tmp
         os.replace(tmp, path)

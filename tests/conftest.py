@@ -62,6 +62,31 @@ def c_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return exe
 
 
+# Tiers, as markers derived from what a test uses (so they cannot drift): `pytest -m pure` runs
+# the physics and control laws without FMI, `-m fmu` the built FMUs in-process and in hosts,
+# `-m cli` the command line, `-m cluster` the dask studies. Each test is in exactly one tier.
+TIERS = ("pure", "fmu", "cli", "cluster")
+_FMU_FIXTURES = {"fmu_dir", "plate_fmu", "c_host"}
+_CLI_MODULES = {"test_cli", "test_cli_robustness"}
+
+
+def tier_of(item: pytest.Item) -> str:
+    names = set(getattr(item, "fixturenames", ()))
+    module = item.module.__name__.rsplit(".", 1)[-1] if item.module else ""
+    if "cluster" in names or module == "test_study":
+        return "cluster"
+    if module in _CLI_MODULES or "_cli" in item.name or "cli_" in item.name:
+        return "cli"
+    if names & _FMU_FIXTURES:
+        return "fmu"
+    return "pure"
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        item.add_marker(tier_of(item))
+
+
 # Tables that tests record (closed-loop metrics) are printed in pytest's terminal summary.
 RECORDED_TABLES: list[tuple[str, list[str]]] = []
 

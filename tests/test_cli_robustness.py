@@ -148,3 +148,18 @@ def test_result_files_are_written_atomically(tmp_path: Path,
         write_csv(results, path)
     assert path.read_text() == complete, "the complete older file is kept"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv"], "no partial file left"
+
+
+def test_concurrent_writers_of_one_result_file_never_share_a_partial_file(
+        tmp_path: Path) -> None:
+    """Two runs into one --out write the same file names: each writes its own partial file,
+    and the file is whole, the last complete one."""
+    from cosim.results import atomic_path
+
+    path = tmp_path / "metrics.json"
+    with atomic_path(path) as first, atomic_path(path) as second:
+        assert first != second
+        first.write_text("first")
+        second.write_text("second")
+    assert path.read_text() == "first"  # renamed last (the outer context exits last)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.json"]

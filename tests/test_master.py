@@ -218,3 +218,47 @@ def test_an_unstable_outside_controller_is_reported_as_diverged_not_as_decibels(
     assert 0 < diverged["time_s"] < 0.5 and diverged["mode"] in ([1, 1], [2, 1])
     assert "diverged" not in metrics["open-loop"]
     assert (out / f"{label}.csv").exists()
+
+
+@pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
+def test_a_controller_that_outputs_nan_is_blamed_not_the_plate(fmu_dir: Path,
+                                                              tmp_path: Path) -> None:
+    from pythonfmu.builder import FmuBuilder
+
+    script = tmp_path / "third_party_nan_after.py"
+    script.write_text(THIRD_PARTY.replace("class ThirdPartyRateFeedback", "class NanAfter")
+                      .replace("        return True\n",
+                               "        if t >= 0.002:\n"
+                               "            self.v_act[1] = float('nan')\n"
+                               "        return True\n"))
+    fmu = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    sim = CoSimulation(fmu_dir / "Plate.fmu", fmu, leave_unconnected=["f_ext"])
+    with pytest.raises(CoSimulationError) as err:
+        sim.run(0.01, 1e-3)
+    text = str(err.value)
+    assert text.startswith(f"ctrl ({fmu.name}) output non-finite v_act[2] = nan at t = 0.002 s"), \
+        text
+    assert err.value.results.time[-1] == pytest.approx(0.002)  # kept up to the failure
+
+
+@pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
+def test_an_outside_fmu_failing_to_initialize_is_named_and_says_how_to_see_why(
+        fmu_dir: Path, tmp_path: Path) -> None:
+    from pythonfmu.builder import FmuBuilder
+
+    script = tmp_path / "third_party_broken_init.py"
+    script.write_text(THIRD_PARTY.replace("class ThirdPartyRateFeedback", "class BrokenInit")
+                      .replace("    def do_step(self, t, h):",
+                               "    def exit_initialization_mode(self):\n"
+                               "        raise RuntimeError('calibration table missing')\n\n"
+                               "    def do_step(self, t, h):"))
+    fmu = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    for logging_on, expected in ((False, "it logged nothing"),
+                                 (True, "calibration table missing")):
+        sim = CoSimulation(fmu_dir / "Plate.fmu", fmu, leave_unconnected=["f_ext"],
+                           logging_on=logging_on)
+        with pytest.raises(ConfigurationError) as err:
+            sim.run(0.01, 1e-3)
+        text = str(err.value)
+        assert f"ctrl ({fmu.name}) could not finish its initialization" in text, text
+        assert expected in text and "invalid parameters" not in text, text
