@@ -84,13 +84,17 @@ LOWEST_FREQUENCY = 0.1  # Hz
 LONGEST_SETTLE = 60.0  # s of each stepped-sine run before the measured periods
 
 
-def check_frequencies(frequencies_hz: Sequence[float], step: float) -> None:
+def check_frequencies(frequencies_hz: Sequence[float], step: float,
+                      lowest: float = 0.0) -> None:
+    """Every frequency in (0, Nyquist) Hz, or [lowest, Nyquist) for a stepped sine."""
     nyquist = 0.5 / step
     for f in frequencies_hz:
-        if not LOWEST_FREQUENCY <= f < nyquist:
-            raise ConfigurationError(f"frequency {f:g} Hz must be in [{LOWEST_FREQUENCY:g}, "
-                                     f"{nyquist:g}) Hz (the Nyquist frequency of the "
-                                     "communication step)")
+        if not (lowest <= f < nyquist and f > 0):
+            low = f"[{lowest:g}" if lowest > 0 else "(0"
+            raise ConfigurationError(f"frequency {f:g} Hz must be in {low}, {nyquist:g}) Hz "
+                                     "(the Nyquist frequency of the communication step"
+                                     + ("; a stepped sine simulates every period"
+                                        if lowest > 0 else "") + ")")
 
 
 def check_settle(settle: float) -> None:
@@ -448,7 +452,7 @@ def measure(plate_fmu: str | Path, controller_fmu: str | Path | None, input_name
                                  "driven by it; use --input f_ext (or no controller)")
     out = {name: np.empty(len(frequencies_hz), dtype=complex) for name in outputs}
     settings = ["plate.pulse_F=0", *parameters]
-    check_frequencies(frequencies_hz, step)
+    check_frequencies(frequencies_hz, step, LOWEST_FREQUENCY)
     for j, f in enumerate(frequencies_hz):
         periods = max(plan.min_periods, math.ceil(plan.min_window * f))
         window = periods / f

@@ -99,7 +99,7 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.frequencies is not None:
         freqs = parse_frequencies(args.frequencies)
-        frf.check_frequencies(freqs, args.step)
+        frf.check_frequencies(freqs, args.step, 0.0 if args.no_measure else frf.LOWEST_FREQUENCY)
         channel = (args.input or "f_ext", args.output or "w_probe")
         if loop is not None:  # validates the names before any run
             analytic = loop.response(*channel, freqs)
