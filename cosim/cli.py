@@ -63,7 +63,8 @@ def writable_folder(out: Path) -> None:
 
 def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings: Sequence[str],
              stop_time: float, step: float, ordering: str, leave: Sequence[str],
-             quiet: bool, label: str, logging_on: bool = False):  # noqa: ANN201 - Results
+             quiet: bool, label: str, logging_on: bool = False,
+             timeout: float | None = None):  # noqa: ANN201 - Results
     """One run of the scenario: the plate, optionally a controller; ``settings`` after the
     scenario's own assignments (a built-in law's included), so the user's win."""
     if not quiet:
@@ -79,7 +80,8 @@ def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings:
     sim = CoSimulation(plate, controller, assignments,
                        f_ext=scenario.f_ext(), leave_unconnected=["f_ext", *leave],
                        skip_foreign_parameters=controller is None, logging_on=logging_on)
-    return sim.run(stop_time, step, ordering, progress=False if quiet else None)
+    return sim.run(stop_time, step, ordering, progress=False if quiet else None,
+                   timeout=timeout)
 
 
 def parameter_names(fmu: Path) -> set[str]:
@@ -154,14 +156,15 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
         labels = [label for label, _ in labelled]
         shared = [s for s in args.set if not _law_prefix(s, labels)]
         writable_folder(out)
-        logging_on = getattr(args, "fmu_log", False)
+        logging_on, timeout = getattr(args, "fmu_log", False), getattr(args, "timeout", None)
         runs[OPEN_LOOP] = simulate(plate, None, scenario, shared, stop_time, args.step,
                                    args.ordering, args.leave, args.quiet, "open loop",
-                                   logging_on)
+                                   logging_on, timeout)
         for label, path in labelled:
             settings = law_settings(args.set, label, labels)
             runs[label] = simulate(plate, path, scenario, settings, stop_time, args.step,
-                                   args.ordering, args.leave, args.quiet, label, logging_on)
+                                   args.ordering, args.leave, args.quiet, label, logging_on,
+                                   timeout)
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -343,6 +346,9 @@ def parser() -> argparse.ArgumentParser:
         p.add_argument("--leave", action="append", default=[], metavar="INPUT",
                        help="leave an unconnected input at its start value (plate f_ext is "
                             "always left or driven by the scenario)")
+        p.add_argument("--timeout", type=finite_float, default=None, metavar="S",
+                       help="seconds of wall time per run; a run still going then stops with "
+                            "its results so far (checked between steps; default: no limit)")
         p.add_argument("--fmu-log", action="store_true",
                        help="turn the FMUs' logging on: a pythonfmu FMU from elsewhere forwards "
                             "its messages (a failure's traceback included) only then")

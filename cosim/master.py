@@ -179,16 +179,24 @@ class CoSimulation:
 
     # ---- running ---------------------------------------------------------------------------
     def run(self, stop_time: float, step: float, ordering: str = GAUSS_SEIDEL,
-            start_time: float = 0.0, progress: bool | None = False) -> Results:
+            start_time: float = 0.0, progress: bool | None = False,
+            timeout: float | None = None) -> Results:
         """Run from start_time to stop_time with a fixed communication step.
 
         ``progress``: a progress bar on stderr (True), none (False), or one only when stderr is
-        a terminal (None)."""
+        a terminal (None). ``timeout``: seconds of wall time for the steps, after which the
+        run stops as a failure with its results so far (checked between steps: a single FMU
+        call that never returns is not interrupted)."""
         n_steps = step_count(stop_time, step, start_time)
         check_ordering(ordering)
+        if timeout is not None and not (math.isfinite(timeout) and timeout > 0):
+            raise ConfigurationError(f"timeout must be > 0 s (got {timeout!r})")
+        if self.sensor is not None and self.sensor.delay_steps >= n_steps:
+            raise ConfigurationError(f"a measurement delay of {self.sensor.delay_steps} steps "
+                                     f"is not shorter than the run ({n_steps} steps)")
         try:
             self._prepare(start_time, stop_time)
-            return self._loop(start_time, step, n_steps, ordering, progress)
+            return self._loop(start_time, step, n_steps, ordering, progress, timeout)
         finally:
             self._free()
 
@@ -229,7 +237,7 @@ class CoSimulation:
         self.instances.clear()
 
     def _loop(self, t0: float, h: float, n_steps: int, ordering: str,
-              progress: bool | None) -> Results:
+              progress: bool | None, timeout: float | None = None) -> Results:
         plate = self.instances[PLATE]
         ctrl = self.instances.get(CTRL)
         recorders = {key: _Recorder(inst, n_steps + 1) for key, inst in self.instances.items()}
@@ -254,6 +262,7 @@ class CoSimulation:
                 measured = np.zeros((n_steps + 1, len(to_ctrl)))
                 self._measured = ([dst for _, dst in to_ctrl], measured)
         start = time.perf_counter()
+        deadline = start + timeout if timeout is not None else math.inf
         bar = None if progress is False else tqdm(
             total=n_steps, unit="step", desc="co-simulation", dynamic_ncols=True,
             disable=None if progress is None else False)
@@ -291,6 +300,8 @@ class CoSimulation:
                     current = plate
                     rp.step(t, h)
                 rp.sample(k + 1)
+                if time.perf_counter() > deadline:
+                    raise _TimedOut(k + 1)
                 if bar is not None and ((k + 1) % bar_every == 0 or k + 1 == n_steps):
                     bar.set_postfix_str(f"t = {t + h:.4f} s", refresh=False)
                     bar.update(k + 1 - bar.n)
@@ -316,6 +327,14 @@ class CoSimulation:
                         + f" at t = {times[k]:.6g} s, which the plate refused: "
                         + results.error)
             raise CoSimulationError(results.error, results) from exc
+        except _TimedOut as exc:
+            rows = exc.args[0] + 1
+            results = self._results(times, recorders, rows, start, ordering, h)
+            self._add_measured(results, rows)
+            results.completed = False
+            results.error = (f"timed out: {timeout:g} s of wall time reached at t = "
+                             f"{times[rows - 1]:.6g} s of {times[-1]:.6g} s")
+            raise CoSimulationError(results.error, results) from None
         except KeyboardInterrupt as exc:
             results = self._results(times, recorders, k + 1, start, ordering, h)
             self._add_measured(results, k + 1)
@@ -362,6 +381,10 @@ class CoSimulation:
                 "real_time_factor": simulated / wall if wall > 0 else math.inf}
         meta |= _plate_thicknesses(recorders[PLATE].inst)
         return Results(times[:rows].copy(), columns, units, meta)
+
+
+class _TimedOut(Exception):
+    """The run's wall-time limit passed after this many steps."""
 
 
 def _plate_thicknesses(plate: FmuInstance) -> dict[str, float]:

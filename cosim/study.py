@@ -31,6 +31,7 @@ import json
 import math
 import os
 import re
+import socket
 import tempfile
 import time
 from collections.abc import Iterator, Sequence
@@ -69,6 +70,7 @@ RMS actuator voltage (V)."""
 REFERENCE_COLUMNS = ("rms_q_m", "window_peak_q_m")
 STATUS_OK, STATUS_FAILED = "ok", "failed"
 STATUS_DIVERGED = "diverged"  # left the physically meaningful range (results.divergence)
+MAX_RUNS = 100_000  # the default bound of a plan (--max-runs): 10^5 runs are hours of work
 
 # The scorecard battery: the disturbance library x a Monte Carlo of plant uncertainty. Only the
 # plate's parameters vary (``plate.`` prefix): the controllers keep the nominal model, which is
@@ -176,6 +178,8 @@ class SweepSpec:
     sensor_noise: float = 0.0  # V RMS
     delay: int = 0  # communication steps
     fmu_dir: Path | str | None = None  # None: the project's fmus/ (built if missing)
+    run_timeout: float | None = None  # s of wall time per run (None: no limit)
+    max_runs: int = MAX_RUNS  # a plan larger than this is refused before it is built
 
     def __post_init__(self) -> None:
         self.vary = [v if isinstance(v, Variation) else Variation.parse(v) for v in self.vary]
@@ -189,6 +193,13 @@ class SweepSpec:
                                      f"from {sorted(SCENARIOS)}")
         self.controllers = names_list("--controllers", ",".join(self.controllers))
         check_ordering(self.ordering)
+        if self.run_timeout is not None and not (math.isfinite(self.run_timeout)
+                                                 and self.run_timeout > 0):
+            raise ConfigurationError(f"--run-timeout must be > 0 s (got {self.run_timeout})")
+        runs = self.run_count
+        if runs > self.max_runs:
+            raise ConfigurationError(f"the study has {runs:,} runs, more than --max-runs "
+                                     f"{self.max_runs:,}; raise --max-runs to run it")
         if not (math.isfinite(self.step) and self.step > 0):
             raise ConfigurationError(f"--step must be > 0 s (got {self.step})")
         if self.stop_time is not None and not (math.isfinite(self.stop_time)
@@ -202,6 +213,27 @@ class SweepSpec:
             SensorPath(self.sensor_noise, self.delay)
         except ValueError as exc:
             raise ConfigurationError(str(exc)) from None
+        self.check_delay()
+
+    @property
+    def run_count(self) -> int:
+        """How many runs the plan has (open loops included), computed before it is built."""
+        if isinstance(self.samples, bool) or not isinstance(self.samples, int) \
+                or self.samples < 1:
+            raise ConfigurationError(f"--samples must be a whole number >= 1 (got "
+                                     f"{self.samples!r})")
+        n_vary = len(self.vary)
+        per_scenario = (self.samples ** n_vary if n_vary else 1) if self.grid else self.samples
+        return len(self.scenarios) * per_scenario * (1 + len(self.controllers))
+
+    def check_delay(self) -> None:
+        """The measurement delay is shorter than every run of the study."""
+        for name in self.scenarios:
+            stop = self.stop_time if self.stop_time is not None else SCENARIOS[name].stop_time
+            steps = round(stop / self.step)
+            if self.delay >= steps:
+                raise ConfigurationError(f"--delay {self.delay} steps is not shorter than the "
+                                         f"runs of {name!r} ({steps} steps)")
 
     @property
     def variations(self) -> list[Variation]:
@@ -232,6 +264,7 @@ class RunSpec:
     plate_digest: str
     controller_digest: str | None
     reference_key: str | None  # the open-loop run of the same scenario and sample
+    timeout: float | None = None  # s of wall time (not part of the key: it defines no result)
 
 
 @dataclass
@@ -351,7 +384,7 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
                               assignments, stop_time, spec.step, spec.ordering,
                               spec.sensor_noise if closed else 0.0,
                               spec.delay if closed else 0, noise_seed, str(plate.digest),
-                              ctrl.digest, reference_key)
+                              ctrl.digest, reference_key, spec.run_timeout)
                 if not closed:
                     reference_key = run.key
                 runs.append(run)
@@ -449,7 +482,8 @@ def execute_run(run: RunSpec, plate_fmu: bytes, controller_fmu: bytes | None,
             sim = CoSimulation(plate, ctrl, list(run.assignments), f_ext=scenario.f_ext(),
                                leave_unconnected=["f_ext"], skip_foreign_parameters=ctrl is None,
                                sensor=SensorPath(run.sensor_noise, run.delay, run.noise_seed))
-            results = sim.run(run.stop_time, run.step, run.ordering, progress=False)
+            results = sim.run(run.stop_time, run.step, run.ordering, progress=False,
+                              timeout=run.timeout)
             row.update(study_metrics(results, reference, scenario))
         row.update(status=STATUS_OK, error="")
     except Diverged as exc:
@@ -475,12 +509,21 @@ def _read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
     """Header and complete rows of a runs.csv (a line cut by a crash is skipped)."""
     if not path.exists():
         return [], []
-    with path.open(newline="") as fh:
-        reader = csv.reader(fh)
-        header = next(reader, [])
-        rows = [dict(zip(header, r, strict=True)) for r in reader
-                if len(r) == len(header) and r[header.index("status")] in (
-                    STATUS_OK, STATUS_FAILED, STATUS_DIVERGED)]
+    try:
+        with path.open(newline="") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, [])
+            if header and not {"key", "status", "sample"} <= set(header):
+                raise ConfigurationError(f"{path} is not a study's runs table (its header has "
+                                         "no key, status and sample columns); use another "
+                                         "--out")
+            rows = [dict(zip(header, r, strict=True)) for r in reader
+                    if len(r) == len(header) and r[header.index("status")] in (
+                        STATUS_OK, STATUS_FAILED, STATUS_DIVERGED)
+                    and r[header.index("sample")].isdigit()]
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise ConfigurationError(f"{path} is not a readable runs table ({exc}); use another "
+                                 "--out") from None
     return header, rows
 
 
@@ -545,7 +588,12 @@ def connect(workers: int | None = None, scheduler: str | None = None) -> Iterato
     from distributed import Client, LocalCluster
 
     if scheduler:
-        client = Client(scheduler, timeout=30)
+        probe_scheduler(scheduler)
+        try:
+            client = Client(scheduler, timeout=30)
+        except (OSError, TimeoutError) as exc:
+            raise ConfigurationError(f"--scheduler {scheduler}: could not connect ({exc})") \
+                from None
         try:
             yield client
         finally:
@@ -559,6 +607,37 @@ def connect(workers: int | None = None, scheduler: str | None = None) -> Iterato
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                       dashboard_address=":0", env=env) as cluster, Client(cluster) as client:
         yield client
+
+
+SCHEDULER_HANDSHAKE_WAIT = 5.0  # s
+
+
+def probe_scheduler(address: str, wait: float = SCHEDULER_HANDSHAKE_WAIT) -> None:
+    """ConfigurationError unless a dask scheduler answers at a tcp://HOST:PORT address. A
+    scheduler sends its handshake as soon as a connection opens; another server (an HTTP one)
+    sends nothing, and dask's client would wait for it without end. Other protocols (tls://,
+    ucx://) are left to dask."""
+    match = re.fullmatch(r"(?:tcp://)?(\[[0-9a-fA-F:]+\]|[^:/\s\[\]]+):(\d{1,5})", address)
+    if "://" in address and not address.startswith("tcp://"):
+        return
+    if match is None or not 0 < int(match.group(2)) < 65536:
+        raise ConfigurationError(f"--scheduler {address!r}: not an address of the form "
+                                 "tcp://HOST:PORT")
+    host, port = match.group(1).strip("[]"), int(match.group(2))
+    try:
+        with socket.create_connection((host, port), timeout=wait) as conn:
+            conn.settimeout(wait)
+            first = conn.recv(1)
+    except TimeoutError:
+        raise ConfigurationError(f"--scheduler {address}: the server there sent no dask "
+                                 f"handshake within {wait:g} s (another kind of server?)") \
+            from None
+    except OSError as exc:
+        raise ConfigurationError(f"--scheduler {address}: no dask scheduler answers "
+                                 f"({exc.strerror or exc})") from None
+    if not first:
+        raise ConfigurationError(f"--scheduler {address}: the server closed the connection "
+                                 "without a dask handshake")
 
 
 @dataclass
@@ -608,7 +687,10 @@ def run_sweep(spec: SweepSpec, out: Path | str, client: Any = None, workers: int
                                                    len(runs), progress)
     table = load_runs(out) if path.exists() else pd.DataFrame(columns=columns)
     order = {r.key: i for i, r in enumerate(runs)}  # the plan's order, not completion order
-    table = table.iloc[np.argsort([order.get(k, len(order)) for k in table["key"]],
+    # Only this plan's runs: a row of an edited FMU (same label, other content, other key)
+    # stays in runs.csv as history but is no result of this study.
+    table = table[table["key"].isin(order)]
+    table = table.iloc[np.argsort([order[k] for k in table["key"]],
                                   kind="stable")].reset_index(drop=True)
     result = SweepResult(out, table, len(runs), len(runs) - len(todo), computed, failed,
                          time.perf_counter() - start, spec.varied_names)
@@ -912,7 +994,8 @@ def score_spec(controller: str, samples: int = BATTERY_SAMPLES, seed: int = BATT
                baselines: Sequence[str] | None = None, stop_time: float | None = None,
                step: float = 1e-4, sensor_noise: float = 0.0, delay: int = 0,
                fmu_dir: Path | str | None = None,
-               scenarios: Sequence[str] | None = None) -> SweepSpec:
+               scenarios: Sequence[str] | None = None, run_timeout: float | None = None,
+               max_runs: int = MAX_RUNS) -> SweepSpec:
     """The study a scorecard runs: ``controller`` and the baselines (default: every built-in
     law) on ``scenarios`` (default: the battery) x the battery's plant variations."""
     from fmu_controller.registry import model_identifiers
@@ -922,7 +1005,7 @@ def score_spec(controller: str, samples: int = BATTERY_SAMPLES, seed: int = BATT
                      scenarios=list(scenarios) if scenarios is not None else battery_scenarios(),
                      vary=list(BATTERY_VARIATIONS), samples=samples, seed=seed,
                      stop_time=stop_time, step=step, sensor_noise=sensor_noise, delay=delay,
-                     fmu_dir=fmu_dir)
+                     fmu_dir=fmu_dir, run_timeout=run_timeout, max_runs=max_runs)
 
 
 def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,
@@ -930,13 +1013,14 @@ def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,
           stop_time: float | None = None, step: float = 1e-4, sensor_noise: float = 0.0,
           delay: int = 0, fmu_dir: Path | str | None = None, client: Any = None,
           workers: int | None = None, scheduler: str | None = None,
-          progress: bool | None = None,
-          scenarios: Sequence[str] | None = None) -> tuple[pd.DataFrame, SweepResult]:
+          progress: bool | None = None, scenarios: Sequence[str] | None = None,
+          run_timeout: float | None = None,
+          max_runs: int = MAX_RUNS) -> tuple[pd.DataFrame, SweepResult]:
     """The battery (or ``scenarios``) for ``controller`` (a law name or an FMU path) and the
     built-in baselines: writes ``OUT/runs.csv``, ``OUT/scorecard.csv`` and
     ``OUT/report.html``."""
     spec = score_spec(controller, samples, seed, baselines, stop_time, step, sensor_noise,
-                      delay, fmu_dir, scenarios)
+                      delay, fmu_dir, scenarios, run_timeout, max_runs)
     result = run_sweep(spec, out, client=client, workers=workers, scheduler=scheduler,
                        progress=progress, report=False)
     card = scorecard(result.runs)

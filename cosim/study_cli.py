@@ -8,6 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .scenarios import SCENARIOS
+from .study import MAX_RUNS
 from .system import GAUSS_SEIDEL, JACOBI, ConfigurationError
 
 
@@ -22,7 +23,13 @@ def _cluster_options(p: argparse.ArgumentParser) -> None:
                         "V RMS, seeded per sample (default 0)")
     p.add_argument("--delay", type=int, default=0, metavar="STEPS",
                    help="measurement delay between plate and controller, in communication "
-                        "steps (default 0)")
+                        "steps, shorter than the runs (default 0)")
+    p.add_argument("--run-timeout", type=float, default=None, metavar="S",
+                   help="seconds of wall time per run; a run still going then is a failed "
+                        "row (checked between steps; default: no limit)")
+    p.add_argument("--max-runs", type=int, default=MAX_RUNS, metavar="N",
+                   help=f"refuse a study of more runs than this before planning it (default "
+                        f"{MAX_RUNS:,})")
 
 
 def add_study_commands(sub: argparse._SubParsersAction,
@@ -111,7 +118,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                          fixed=args.set, vary=args.vary, samples=samples, seed=args.seed,
                          grid=args.grid, stop_time=args.stop_time, step=args.step,
                          ordering=args.ordering, sensor_noise=args.sensor_noise,
-                         delay=args.delay, fmu_dir=Path(args.fmus))
+                         delay=args.delay, fmu_dir=Path(args.fmus),
+                         run_timeout=args.run_timeout, max_runs=args.max_runs)
         result = run_sweep(spec, Path(args.out), workers=args.workers,
                            scheduler=args.scheduler, progress=_progress(args))
     except ConfigurationError as exc:
@@ -128,6 +136,7 @@ def cmd_score(args: argparse.Namespace) -> int:
 
     try:
         card, result = score(args.controller, Path(args.out), samples=args.samples,
+                             run_timeout=args.run_timeout, max_runs=args.max_runs,
                              seed=args.seed, stop_time=args.stop_time, step=args.step,
                              sensor_noise=args.sensor_noise, delay=args.delay,
                              fmu_dir=Path(args.fmus), workers=args.workers,

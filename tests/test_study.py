@@ -498,3 +498,95 @@ def test_sweep_refuses_bad_options(fmu_dir: Path, tmp_path: Path,
                           (["--controllers", "dvf,DVF"], "would both be labelled")]:
         assert cli(["sweep", "--fmus", str(fmu_dir), "--out", str(tmp_path), *args]) == 2
         assert message in capsys.readouterr().err, args
+
+
+# ---- bad plans, bad addresses, bad files: refused in one line, before any work ----------------
+def test_plans_too_large_and_delays_longer_than_the_run_are_refused_before_planning() -> None:
+    start = time.perf_counter()
+    with pytest.raises(ConfigurationError, match="1,000,002 runs, more than --max-runs 100,000"):
+        SweepSpec(controllers=["dvf"], vary=["plate.E=10%"], samples=10**6 // 2 + 1)
+    with pytest.raises(ConfigurationError, match="2,000,000,000 runs"):  # a 1e9 grid
+        SweepSpec(controllers=["dvf"], vary=["plate.E=10%", "plate.h=10%", "plate.rho=10%"],
+                  samples=1000, grid=True)
+    assert SweepSpec(controllers=["dvf"], vary=["plate.E=10%"], samples=10**6,
+                     max_runs=2 * 10**6).run_count == 2 * 10**6  # a user may raise the bound
+    with pytest.raises(ConfigurationError, match="--delay 100000000 steps is not shorter"):
+        SweepSpec(controllers=["dvf"], delay=10**8)
+    assert time.perf_counter() - start < 5.0
+
+
+def test_a_scheduler_address_that_is_no_scheduler_is_refused_in_seconds() -> None:
+    import http.server
+    import socket
+
+    server = http.server.HTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    from cosim.study import probe_scheduler
+
+    try:
+        start = time.perf_counter()
+        with pytest.raises(ConfigurationError, match="sent no dask handshake within 1 s"):
+            probe_scheduler(f"tcp://127.0.0.1:{server.server_port}", wait=1.0)
+        assert time.perf_counter() - start < 5.0
+    finally:
+        server.shutdown()
+        server.server_close()
+    with socket.socket() as unused:
+        unused.bind(("127.0.0.1", 0))
+        port = unused.getsockname()[1]
+    with pytest.raises(ConfigurationError, match="no dask scheduler answers"):
+        probe_scheduler(f"tcp://127.0.0.1:{port}", wait=1.0)
+    for bad in ("tcp://nohost", "tcp://host:99999", "host port", ""):
+        with pytest.raises(ConfigurationError, match="not an address of the form"):
+            probe_scheduler(bad)
+
+
+def test_a_malformed_runs_table_is_a_one_line_error(fmu_dir: Path, tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    for content in (b"\xff\xfe\x00garbage", b"just,some,columns\n1,2,3\n"):
+        (tmp_path / "runs.csv").write_bytes(content)
+        assert cli(["sweep", "--controllers", "dvf", "--fmus", str(fmu_dir), "--out",
+                    str(tmp_path), "--stop-time", "0.01", "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert "runs.csv is not a" in err and len(err.strip().splitlines()) == 1, err
+
+
+SLOW_STEPPER = THIRD_PARTY_DAMPER.replace("class ThirdPartyRateDamper", "class SlowStepper") \
+    .replace("    def do_step(self, t, h):\n", "    def do_step(self, t, h):\n"
+             "        import time\n        time.sleep(0.05)\n")
+
+
+@pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
+def test_a_run_past_its_timeout_is_a_failed_row_and_the_sweep_goes_on(
+        fmu_dir: Path, tmp_path: Path, cluster: str) -> None:
+    from pythonfmu.builder import FmuBuilder
+
+    script = tmp_path / "slow_stepper.py"
+    script.write_text(SLOW_STEPPER)
+    slow = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    start = time.perf_counter()
+    result = run_sweep(SweepSpec(controllers=["dvf", str(slow)], stop_time=1.0, step=1e-3,
+                                 fmu_dir=fmu_dir, run_timeout=1.0),
+                       tmp_path / "out", scheduler=cluster, progress=False)
+    assert time.perf_counter() - start < 30  # 1000 steps of 50 ms would be 50 s
+    rows = result.runs.set_index("controller")
+    assert rows.loc["SlowStepper", "status"] == "failed"
+    assert "timed out: 1 s of wall time reached at t = " in rows.loc["SlowStepper", "error"]
+    assert rows.loc["dvf", "status"] == "ok" and rows.loc[OPEN_LOOP, "status"] == "ok"
+
+
+def test_resuming_after_an_fmu_was_edited_reports_only_the_new_runs(
+        fmu_dir: Path, tmp_path: Path, cluster: str) -> None:
+    mine = tmp_path / "fmus" / "mine.fmu"
+    mine.parent.mkdir()
+    shutil.copy2(fmu_dir / "ControllerDVF.fmu", mine)
+    spec = dict(controllers=[str(mine)], stop_time=0.02, step=1e-3, fmu_dir=fmu_dir)
+    first = run_sweep(SweepSpec(**spec), tmp_path / "out", scheduler=cluster, progress=False)
+    assert first.computed == 2
+    shutil.copy2(fmu_dir / "ControllerPPF.fmu", mine)  # same name, other content
+    second = run_sweep(SweepSpec(**spec), tmp_path / "out", scheduler=cluster, progress=False)
+    assert (second.skipped, second.computed) == (1, 1)  # the open loop is the same run
+    assert len(second.runs) == 2 and list(second.runs["controller"]) == [OPEN_LOOP, "mine"]
+    assert len(load_runs(tmp_path / "out")) == 3  # runs.csv keeps the older row as history
+    assert second.summary()["runs"].tolist() == [1, 1]
