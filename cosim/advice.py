@@ -32,14 +32,34 @@ def peak_voltage(plate: PlateParams, controller: ModalController, stop_time: flo
                  loop: LinearLoop | None = None) -> float:
     """The peak |v_act| (V) of the linear closed loop under the plate's pulse, f_ext and its
     initial state (an estimate: no saturation, no cubic stiffening); ``loop``: that closed
-    loop, if already built."""
+    loop, if already built.
+
+    A stable loop's voltage after its forcing ends decays with the slowest pole, and under a
+    persistent f_ext it is periodic once the transient has gone: the peak lies within
+    ``horizon`` of the start, which is simulated instead of the whole run."""
     loop = loop or LinearLoop(plate, controller, step, ordering)
     model = loop.plant.model
-    steps = max(1, round(stop_time / step))
+    steps = max(1, round(min(stop_time, horizon(loop, plate, f_ext is not None)) / step))
     times = np.arange(steps) * step
     force = np.array([model.pulse(t) + (f_ext(t) if f_ext else 0.0) for t in times])
     volts = loop.simulate(force, model.initial_state())
     return float(np.abs(volts).max())
+
+
+SETTLING_TIME_CONSTANTS = 7.0  # e^-7 < 1e-3: what is left of a transient after that
+STEADY_PERIODS_WINDOW = 1.0  # s of steady periodic response looked at (periods below 1 s)
+
+
+def horizon(loop: LinearLoop, plate: PlateParams, persistent_load: bool) -> float:
+    """How long (s) the peak voltage of a stable linear loop takes to show: the pulse's end (or,
+    under a persistent load, a window of its steady periods) plus the settling of the slowest
+    pole; inf for a loop that is not stable."""
+    radius = float(np.abs(loop.poles()).max())
+    if radius >= 1.0:
+        return math.inf
+    settle = SETTLING_TIME_CONSTANTS * (loop.step / -math.log(radius) if radius > 0 else 0.0)
+    forcing = plate.pulse_t0 + plate.pulse_T if plate.pulse_F != 0 else 0.0
+    return max(forcing, STEADY_PERIODS_WINDOW if persistent_load else 0.0) + settle
 
 
 def pre_run_warnings(plate: PlateParams, controller: ModalController, stop_time: float,

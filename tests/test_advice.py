@@ -95,3 +95,28 @@ def test_the_cli_prints_the_warnings_before_the_run(fmu_dir: Path, tmp_path: Pat
     assert not any(line.startswith("warning: dvf:") for line in err), err  # no advice
     # ... only the note that 0.05 s ends before the paper scenario's metric window opens
     assert len(err) == 1 and "ends before scenario 'paper' starts measuring" in err[0], err
+
+
+@pytest.mark.slow  # simulates a 60 s run once in full, for the comparison
+def test_the_advice_simulates_only_until_the_peak_can_show_not_the_whole_run(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """On a 60 s paper run the peak estimate simulates the pulse and the settling of the
+    slowest closed-loop pole, a small fraction of the run, and finds the same peak."""
+    from cosim.frf import LinearLoop
+
+    simulated: list[int] = []
+    original = LinearLoop.simulate
+
+    def counting(self: LinearLoop, force: np.ndarray, *args: object) -> np.ndarray:
+        simulated.append(len(force))
+        return original(self, force, *args)
+
+    monkeypatch.setattr(LinearLoop, "simulate", counting)
+    params = PAPER.plate_params()
+    controller = make_controller("dvf", params)
+    short = peak_voltage(params, controller, 60.0, STEP)
+    assert simulated and simulated[-1] * STEP < 0.2 * 60.0, simulated
+    monkeypatch.setattr("cosim.advice.SETTLING_TIME_CONSTANTS", 1e9)  # the whole run
+    whole = peak_voltage(params, controller, 60.0, STEP)
+    assert simulated[-1] == round(60.0 / STEP)
+    assert short == pytest.approx(whole, rel=1e-9)
