@@ -1,5 +1,5 @@
 """``python -m cosim`` = the ``cosim`` command."""
 
-from .cli import main
+from .console import main
 
 raise SystemExit(main())

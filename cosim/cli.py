@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import shlex
 import signal
 import sys
@@ -23,11 +24,18 @@ from .system import GAUSS_SEIDEL, JACOBI, registered_law
 
 # Signals received (SIGINT, SIGTERM): a run they stop is reported as interrupted.
 _signals: list[int] = []
+FORCE_QUIT_SIGNALS = 3  # the third signal ends the process at once, cleanup or not
 
 
 def _interrupt(signum: int, _frame: object) -> None:
+    """The first signal interrupts the work; a second one only is noted, so the cleanup it
+    starts (saving finished runs, freeing FMUs, removing their extraction folders) completes;
+    a third ends the process at once."""
     _signals.append(signum)
-    raise KeyboardInterrupt
+    if len(_signals) >= FORCE_QUIT_SIGNALS:
+        os._exit(130)
+    if len(_signals) == 1:
+        raise KeyboardInterrupt
 
 
 class _Parser(argparse.ArgumentParser):
@@ -151,33 +159,41 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
     out = Path(args.out)
     plate = fmu_dir / "Plate.fmu"
     runs, metrics = {}, {}
+
+    def finished(label: str, results) -> None:  # noqa: ANN001 - Results
+        """A finished run is on disk at once: a later failure or signal does not lose it."""
+        write_csv(results, out / f"{label}.csv")
+        runs[label] = results
+
     try:
         labelled = run_labels(controllers, fmu_dir)
         labels = [label for label, _ in labelled]
         shared = [s for s in args.set if not _law_prefix(s, labels)]
         writable_folder(out)
         logging_on, timeout = getattr(args, "fmu_log", False), getattr(args, "timeout", None)
-        runs[OPEN_LOOP] = simulate(plate, None, scenario, shared, stop_time, args.step,
-                                   args.ordering, args.leave, args.quiet, "open loop",
-                                   logging_on, timeout)
+        finished(OPEN_LOOP, simulate(plate, None, scenario, shared, stop_time, args.step,
+                                     args.ordering, args.leave, args.quiet, "open loop",
+                                     logging_on, timeout))
         for label, path in labelled:
             settings = law_settings(args.set, label, labels)
-            runs[label] = simulate(plate, path, scenario, settings, stop_time, args.step,
-                                   args.ordering, args.leave, args.quiet, label, logging_on,
-                                   timeout)
+            finished(label, simulate(plate, path, scenario, settings, stop_time, args.step,
+                                     args.ordering, args.leave, args.quiet, label, logging_on,
+                                     timeout))
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # outside the stepping loop: the advice, loading the FMUs
+        print(f"interrupted by {_signal_name()} before every run had finished; "
+              f"{_saved(runs, out)}", file=sys.stderr)
+        return 130
     except CoSimulationError as exc:
         failed = Path(out) / "failed_run.csv"
         write_csv(exc.results, failed)
-        for name, results in runs.items():
-            write_csv(results, out / f"{name}.csv")
         if _signals:  # the signal may have hit inside an FMU: not the FMU's failure
             name = signal.Signals(_signals[-1]).name
             reached = exc.results.time[-1] if len(exc.results.time) else 0.0
             print(f"interrupted by {name} at t = {reached:.6g} s; the results up to then are "
-                  f"in {failed}", file=sys.stderr)
+                  f"in {failed}; {_saved(runs, out)}", file=sys.stderr)
             return 130
         diverged = divergence(exc.results)
         if diverged is not None:  # the plate's blow-up guard stopped a diverging loop
@@ -193,7 +209,13 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
               file=sys.stderr)
     for name, results in runs.items():
         metrics[name] = run_metrics(results, runs[OPEN_LOOP], scenario)
-    write_run(out, runs, metrics, scenario, {"command": args.command_line})
+    try:
+        write_run(out, runs, metrics, scenario, {"command": args.command_line},
+                  write_csvs=False)
+    except KeyboardInterrupt:
+        print(f"interrupted by {_signal_name()} while writing the metrics and figures; "
+              f"{_saved(runs, out)}", file=sys.stderr)
+        return 130
     print(metrics_table(metrics, limited={label for label, path in labelled
                                           if "v_max" in parameter_names(path)}))
     print(f"results, metrics.json and figures in {out}")
@@ -203,6 +225,16 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
               "outside the model's range and are not reported as an attenuation",
               file=sys.stderr)
     return 1 if diverged else 0
+
+
+def _signal_name() -> str:
+    return signal.Signals(_signals[0]).name if _signals else "SIGINT"
+
+
+def _saved(runs: dict, out: Path) -> str:
+    if not runs:
+        return "no run had finished"
+    return f"the finished runs ({', '.join(runs)}) are in {out}"
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

@@ -203,10 +203,11 @@ def metrics_table(rows: dict[str, dict], limited: Collection[str] | None = None)
 
 
 def write_run(out_dir: Path, runs: dict[str, Results], metrics: dict[str, dict],
-              scenario: Scenario, extra: dict | None = None) -> None:
-    """CSV per run, metrics.json with provenance, and the figures."""
+              scenario: Scenario, extra: dict | None = None, write_csvs: bool = True) -> None:
+    """CSV per run (unless written already, as each run finished), metrics.json with
+    provenance, and the figures."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    for name, results in runs.items():
+    for name, results in runs.items() if write_csvs else ():
         write_csv(results, out_dir / f"{name}.csv")
     record = {"command": command_line(), "scenario": scenario.name,  # extra may override
               "scenario_description": scenario.description, "versions": versions(),

@@ -129,6 +129,61 @@ def test_sigterm_saves_partial_results_and_says_it_was_interrupted(fmu_dir: Path
     data = np.loadtxt(out / "failed_run.csv", delimiter=",", skiprows=1)
     assert 1 < len(data) < 500_001 and data[-1, 0] < 50.0
     assert list(tmp.iterdir()) == [], "temporary folders are removed"
+    assert "the finished runs (open-loop) are in" in rest
+    assert np.loadtxt(out / "open-loop.csv", delimiter=",", skiprows=1).shape[0] == 500_001
+
+
+@pytest.mark.slow  # a real run, stopped by two signals in a row
+def test_a_second_signal_does_not_cut_the_cleanup_short(fmu_dir: Path, tmp_path: Path) -> None:
+    out, tmp = tmp_path / "out", tmp_path / "tmp"
+    tmp.mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp)}
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "run", "--controller", "dvf",
+                             "--fmus", str(fmu_dir), "--out", str(out), "--stop-time", "50"],
+                            cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    line = proc.stderr.readline()
+    while line and "warning: dvf:" not in line:
+        line = proc.stderr.readline()
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    time.sleep(0.01)
+    proc.send_signal(signal.SIGTERM)  # as an impatient user or a batch system does
+    rest = proc.stderr.read()
+    assert proc.wait(timeout=120) == 130, rest
+    assert "interrupted by SIGTERM" in rest and "Traceback" not in rest
+    assert (out / "open-loop.csv").exists() and (out / "failed_run.csv").exists()
+    assert list(tmp.iterdir()) == [], "temporary folders are removed"
+
+
+def test_ctrl_c_while_the_command_starts_is_one_line_without_a_traceback() -> None:
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "validate", "--fmus", "/nowhere"],
+                            cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    time.sleep(0.15)  # inside the imports of numpy, scipy, fmpy
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=60)[1]
+    assert "Traceback" not in err, err
+    assert proc.returncode in (130, 2), err  # 2: the signal came after it had finished
+
+
+def test_a_signal_before_a_run_started_keeps_the_finished_runs(
+        fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Interrupted in the pre-run advice of the second run (or while its FMUs load), the
+    command saves the open loop that had finished and says so."""
+    import cosim.cli
+
+    def interrupted(*_args: object, **_kwargs: object) -> list[str]:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cosim.cli, "run_warnings", interrupted)
+    out = tmp_path / "out"
+    code = cosim.cli.main(["run", "--controller", "dvf", "--fmus", str(fmu_dir), "--out",
+                           str(out), "--stop-time", "0.05", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 130
+    assert "before every run had finished; the finished runs (open-loop) are in" in err
+    assert (out / "open-loop.csv").exists() and not (out / "dvf.csv").exists()
 
 
 def test_result_files_are_written_atomically(tmp_path: Path,

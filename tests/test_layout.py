@@ -66,7 +66,8 @@ def test_no_module_imports_a_private_name_of_another() -> None:
 
 
 # The command line: argparse and printing over the library, imported by nothing in it.
-CLI_MODULES = {"cosim/cli.py", "cosim/study_cli.py", "cosim/frf_command.py", "cosim/__main__.py"}
+CLI_MODULES = {"cosim/cli.py", "cosim/study_cli.py", "cosim/frf_command.py", "cosim/__main__.py",
+               "cosim/console.py"}
 
 
 def test_the_library_does_not_import_the_command_line() -> None:
