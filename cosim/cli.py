@@ -281,7 +281,7 @@ def _worker_threads(text: str) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     """cosim export: SSP 1.0 package and OSP system structure of plate and controller."""
-    from .export import ORDERING_NOTE, SSV_RESOURCE, export_ssp_and_osp
+    from .export import ORDERING_NOTE, SSV_RESOURCE, c_host_warnings, export_ssp_and_osp
 
     fmu_dir = Path(args.fmus)
     ensure_fmus(fmu_dir, args.quiet)
@@ -294,7 +294,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     try:
         [(label, ctrl)] = run_labels([args.controller], fmu_dir)
         settings = [*scenario.assignments(registered_law(ctrl), args.set), *args.set]
-        for line in unshared_warnings(ctrl, scenario):
+        for line in [*unshared_warnings(ctrl, scenario), *c_host_warnings(ctrl)]:
             print(f"warning: {label}: {line}", file=sys.stderr)
         out = Path(args.out)
         ssp, osp = export_ssp_and_osp(out / f"SmartPlate_{label}.ssp", out / f"osp_{label}",

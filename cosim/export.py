@@ -141,6 +141,25 @@ def export_ssp_and_osp(ssp_path: str | Path, osp_dir: str | Path, plate_fmu: str
             _write_osp(osp_dir, system, step, stop_time))
 
 
+def c_host_warnings(fmu: str | Path) -> list[str]:
+    """Why a C host (libcosim, ecos, a C master) may not load this FMU, or nothing: a plain
+    pythonfmu binary does not link libpython, so outside a Python host it needs libpython
+    preloaded (the project's FMUs carry a native front that loads it)."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(fmu) as archive:
+            names = set(archive.namelist())
+    except (OSError, zipfile.BadZipFile):
+        return []  # the export's own checks say what is wrong with the file
+    if "resources/slavemodule.txt" in names and "resources/python_runtime.txt" not in names:
+        return [f"{Path(fmu).name} is a plain pythonfmu FMU: C hosts (libcosim, ecos, a C "
+                "master) load it only with libpython preloaded (LD_PRELOAD=<libpython3.x.so>), "
+                "else it fails with an undefined Python symbol; fmpy and other Python hosts "
+                "run it as it is"]
+    return []
+
+
 def _check_worker_threads(worker_threads: object) -> None:
     if worker_threads is not None and (isinstance(worker_threads, bool)
                                        or not isinstance(worker_threads, int)

@@ -343,3 +343,35 @@ def test_export_refuses_what_a_run_refuses(fmu_dir: Path, tmp_path: Path) -> Non
             export_ssp_and_osp(ssp, osp, plate_fmu, ctrl_fmu, **times)
         assert message in str(err.value), (times, str(err.value))
         assert not ssp.exists() and not osp.exists()
+
+
+@pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
+def test_export_of_a_plain_pythonfmu_controller_says_c_hosts_need_libpython(
+        fmu_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pythonfmu.builder import FmuBuilder
+
+    script = tmp_path / "plain_gain.py"
+    script.write_text(
+        "from pythonfmu import Fmi2Causality, Fmi2Slave, Real\n\n"
+        "class PlainGain(Fmi2Slave):\n"
+        "    def __init__(self, **kwargs):\n"
+        "        super().__init__(**kwargs)\n"
+        "        self.v_sens = [0.0, 0.0]\n"
+        "        self.v_act = [0.0, 0.0]\n"
+        "        for k in range(2):\n"
+        "            self.register_variable(Real(f'v_sens[{k + 1}]', causality="
+        "Fmi2Causality.input, getter=lambda k=k: self.v_sens[k], "
+        "setter=lambda v, k=k: self.v_sens.__setitem__(k, v)))\n"
+        "            self.register_variable(Real(f'v_act[{k + 1}]', causality="
+        "Fmi2Causality.output, getter=lambda k=k: self.v_act[k]))\n\n"
+        "    def do_step(self, t, h):\n"
+        "        self.v_act = [-0.0 * v for v in self.v_sens]\n"
+        "        return True\n")
+    plain = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    assert cli(["export", "--controller", str(plain), "--fmus", str(fmu_dir), "--out",
+                str(tmp_path / "out"), "--scenario", "impulse", "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "PlainGain.fmu is a plain pythonfmu FMU: C hosts" in err and "LD_PRELOAD" in err
+    assert cli(["export", "--controller", "dvf", "--fmus", str(fmu_dir), "--out",
+                str(tmp_path / "own"), "--scenario", "impulse", "--quiet"]) == 0
+    assert "pythonfmu" not in capsys.readouterr().err  # the project's own FMUs load anywhere
