@@ -599,6 +599,29 @@ def write_channels_csv(path: Path, frequencies_hz: Sequence[float],
     return path
 
 
+AROUND_A_MODE = (0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.25)  # of its frequency
+
+
+def overview_frequencies(f_modes: Sequence[float], step: float, modelled: bool) -> list[float]:
+    """Where ``cosim frf`` measures the overview (Hz, below Nyquist): a few points and the
+    modes when a linear model draws the curves, else a denser grid and seven points around
+    each mode, so that the measured points alone show the peaks."""
+    low, high = 0.3 * min(f_modes), 3 * max(f_modes)
+    if modelled:
+        grid = [np.geomspace(low, high, 6), np.asarray(f_modes)]
+    else:
+        grid = [np.geomspace(low, high, 12), *(f * np.array(AROUND_A_MODE) for f in f_modes)]
+    return sorted({round(float(f), 3) for f in np.concatenate(grid) if f < 0.5 / step})
+
+
+def phase_line(f: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Frequencies and phases (deg, in (-180, 180]) to draw as a line: a NaN where the phase
+    wraps, so the line breaks there instead of crossing the plot."""
+    f, phase = np.asarray(f, dtype=float), phase_deg(np.asarray(h))
+    wraps = np.flatnonzero(np.abs(np.diff(phase)) > 180.0) + 1
+    return np.insert(f, wraps, np.nan), np.insert(phase, wraps, np.nan)
+
+
 def plot_bode(path: Path, curves: dict[str, tuple[np.ndarray, np.ndarray, str]],
               points: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
               title: str = "") -> Path:
@@ -611,7 +634,7 @@ def plot_bode(path: Path, curves: dict[str, tuple[np.ndarray, np.ndarray, str]],
     fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(8, 6), constrained_layout=True)
     for label, (f, h, _unit) in curves.items():
         (line,) = ax_m.loglog(f, np.abs(h), lw=1.2, label=label)
-        ax_p.semilogx(f, phase_deg(h), lw=1.2, color=line.get_color())
+        ax_p.semilogx(*phase_line(f, h), lw=1.2, color=line.get_color())
         if points and label in points:
             fm, hm = points[label]
             ax_m.loglog(fm, np.abs(hm), "o", ms=4, mfc="none", color=line.get_color(),

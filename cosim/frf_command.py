@@ -157,8 +157,7 @@ def _overview(args, plate, loop, plate_fmu, ctrl_fmu, plan, out, say) -> Path:  
     model = PlateModel(plate.with_(nonlinear=False))
     p = model.n_patches
     f_modes = model.omega / (2 * math.pi)
-    freqs = sorted({round(float(f), 3) for f in np.concatenate(
-        [np.geomspace(0.3 * f_modes[0], 3 * f_modes[-1], 6), f_modes])})
+    freqs = frf.overview_frequencies(f_modes, args.step, modelled=loop is not None)
     sensors = [f"v_sens[{k + 1}]" for k in range(p)]
     inputs = {"f_ext": ["w_probe", *sensors]}
     if ctrl_fmu is None:
@@ -208,7 +207,9 @@ def _report(loop, controller, args, out: Path) -> None:  # noqa: ANN001
     info: dict = {"controller": args.controller, "step": args.step, "ordering": args.ordering,
                   "parameters": list(args.set)}
     if loop is None:
-        print(f"no linear model for {args.controller}: measured responses only")
+        print(f"no linear model for {args.controller}: measured closed-loop responses only; "
+              "gain and phase margins and closed-loop damping need the loop's model (a "
+              "registered law, see 'Adding a controller')")
         info["linear_model"] = False
     else:
         info["linear_model"] = True

@@ -249,3 +249,24 @@ def test_frf_refuses_what_it_cannot_use_in_one_line(
                 "--out", str(tmp_path), "--quiet"])
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_the_bode_phase_line_breaks_where_the_phase_wraps() -> None:
+    f = np.array([10.0, 20.0, 30.0, 40.0])
+    h = np.exp(1j * np.deg2rad([170.0, 179.0, -179.0, -170.0]))  # wraps between 20 and 30 Hz
+    fl, pl = frf.phase_line(f, h)
+    assert np.isnan(fl[2]) and np.isnan(pl[2]) and len(fl) == 5
+    assert pl[[0, 1, 3, 4]] == pytest.approx([170.0, 179.0, -179.0, -170.0])
+    smooth = np.exp(1j * np.deg2rad([10.0, 50.0, 90.0, 130.0]))
+    assert not np.isnan(frf.phase_line(f, smooth)[1]).any()
+
+
+def test_without_a_model_the_overview_measures_around_every_mode() -> None:
+    modes = [57.0, 121.0]
+    modelled = frf.overview_frequencies(modes, STEP, modelled=True)
+    measured_only = frf.overview_frequencies(modes, STEP, modelled=False)
+    assert len(modelled) == 8 and len(measured_only) >= 24
+    for f0 in modes:
+        near = [f for f in measured_only if 0.79 * f0 <= f <= 1.26 * f0]
+        assert len(near) >= 7 and min(abs(f - f0) for f in near) < 1e-3
+    assert max(frf.overview_frequencies([4000.0], STEP, modelled=False)) < 0.5 / STEP
