@@ -44,7 +44,7 @@ from importlib import metadata
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .relocation import RUNTIME_RECORD, record_text
+from .relocation import RUNTIME_PACKAGES, RUNTIME_RECORD, record_text
 from .slave import VarSpec
 
 RUNTIME_DIR = Path(__file__).resolve().parent
@@ -383,8 +383,8 @@ def documentation_html(recipe: FmuRecipe, runtime: dict[str, str],
         f"<tr><td>{html.escape(s.name)}</td><td>{s.causality}</td><td>{s.variability}</td>"
         f"<td>{s.kind}</td><td>{html.escape(str(s.start))}</td><td>{s.unit or ''}</td>"
         f"<td>{html.escape(s.description)}</td></tr>" for s in recipe.variables())
-    packages = ", ".join(f"{name} {_version(name)}" for name in
-                         ("numpy", "scipy", "pythonfmu", "fmpy"))
+    packages = ", ".join(f"{name} {_version(name)}" for name in RUNTIME_PACKAGES)
+    tools = ", ".join(f"{name} {_version(name)}" for name in ("pythonfmu", "fmpy"))
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{recipe.model_identifier}</title></head><body>
 <h1>{recipe.model_identifier}</h1>
@@ -393,7 +393,8 @@ def documentation_html(recipe: FmuRecipe, runtime: dict[str, str],
 <h2>Structure</h2><pre>{html.escape(json.dumps(recipe.structure, indent=1))}</pre>
 <h2>Runtime</h2>
 <p>FMI 2.0 Co-Simulation, packaged with pythonfmu. The model is Python code: a host runs it with
-the Python it was built with, Python {runtime['version']} and {packages}.</p>
+the Python it was built with, Python {runtime['version']} with {packages} (what the FMU imports
+at run time; pythonfmu's runtime is inside the FMU; built with {tools}).</p>
 <ul>
 <li>Python hosts (fmpy, libcosimpy) with those packages: nothing else needed.</li>
 <li>Non-Python hosts on Linux (x86_64): the native front loads the Python runtime recorded in

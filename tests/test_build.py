@@ -82,6 +82,7 @@ def test_fmu_carries_only_what_it_needs(plate_fmu: Path) -> None:
     with zipfile.ZipFile(plate_fmu) as archive:
         doc = archive.read("documentation/index.html").decode()
     assert "Python 3." in doc and "numpy" in doc and "v_sens[1]" in doc
+    assert "threadpoolctl" in doc  # every package the FMU imports at run time
 
 
 def test_command_line_prints_what_it_built(tmp_path: Path) -> None:
