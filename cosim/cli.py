@@ -485,8 +485,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FmuFileError, ConfigurationError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:  # writing the results (a full disk, a vanished folder)
-        print(f"error: {exc.strerror or exc}: {exc.filename or ''}; the run's results were "
+    except OSError as exc:
+        if exc.filename is None:  # not a file: a connection (a scheduler that went away)
+            print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
+            return 1
+        # writing the results (a full disk, a vanished folder)
+        print(f"error: {exc.strerror or exc}: {exc.filename}; the run's results were "
               "not written completely (no partial file was left)", file=sys.stderr)
         return 1
     finally:

@@ -218,3 +218,20 @@ def test_concurrent_writers_of_one_result_file_never_share_a_partial_file(
         second.write_text("second")
     assert path.read_text() == "first"  # renamed last (the outer context exits last)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.json"]
+
+
+def test_a_lost_connection_is_not_reported_as_a_failed_write(
+        fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    import cosim.study
+    from cosim.cli import main as cli
+
+    def lost(*_args: object, **_kwargs: object) -> None:
+        raise OSError("Timed out trying to connect to tcp://127.0.0.1:8786 after 30 s")
+
+    monkeypatch.setattr(cosim.study, "run_sweep", lost)
+    assert cli(["sweep", "--controllers", "dvf", "--fmus", str(fmu_dir), "--out",
+                str(tmp_path), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "Timed out trying to connect" in err and "not written" not in err
+    assert len(err.strip().splitlines()) == 1
