@@ -109,6 +109,9 @@ def scenario(plate: str, other_build: str) -> None:
                 payload[:payload.index(b'"model"')] + b'"model": ' + b"[" * 10**6
                 + b"]" * 10**6 + b"}", "nested deeper"),
             "a repeated key": (payload[:-1] + b', "model": {}}', "repeated"),
+            "nested 17 levels deep": (
+                payload[:payload.index(b'"model"')] + b'"model": {"x": ' + b"[" * 16
+                + b"]" * 16 + b"}}", "nested deeper than 16"),
             "foreign variables": (json.dumps({**state, "values": {"x": 1.0}}).encode(),
                                   "not this FMU's"),
         }
@@ -140,12 +143,23 @@ def scenario(plate: str, other_build: str) -> None:
         assert inst.log[mark:] == [], "the restored run logs nothing"
 
 
-def controller_scenario(controller: str) -> None:
-    """A controller state whose last voltages have the wrong length is refused; a state is
-    freed only by the instance that made it."""
+def test_a_payload_over_64_mib_is_no_state_and_is_not_parsed() -> None:
+    from fmu_runtime.slave import MAX_STATE_BYTES, GlueSlave
+
+    big = b'{"phase": "step complete", "time": 0.0, "pad": "' + b"x" * MAX_STATE_BYTES + b'"}'
+    state = GlueSlave._fmu_state_from_bytes(big)
+    assert state == {"invalid": f"the bytes are not a state (over {MAX_STATE_BYTES} bytes)"}
+    small = b'{"phase": "step complete", "time": 0.0, "pad": "xx"}'
+    assert GlueSlave._fmu_state_from_bytes(small)["pad"] == "xx"  # the same text, but small
+
+
+def controller_scenario(controller: str, plate: str) -> None:
+    """A controller state whose last voltages have the wrong length or are not finite is
+    refused; a state is freed only by the instance that made it."""
     from cosim.fmi import FmuError, FmuInstance
 
-    with FmuInstance(controller, "ctrl") as inst, FmuInstance(controller, "other") as other:
+    with FmuInstance(controller, "ctrl") as inst, FmuInstance(controller, "other") as other, \
+            FmuInstance(plate, "plate") as plate_inst:
         inst.initialize()
         other.initialize()
         inst.set_reals([inst.vr("v_sens[1]")], [0.5])
@@ -165,11 +179,19 @@ def controller_scenario(controller: str) -> None:
                 inst.set_state(restored)
             assert err.value.status == 3 and f"'{key}' has 3 entries, not 2" in str(err.value)
             inst.free_state(restored)
+        not_finite = json.loads(json.dumps(state))
+        not_finite["model"]["last"]["v"] = [math.nan, 1.0]
+        restored = inst.deserialize_state(envelope(header, json.dumps(not_finite).encode()))
+        with pytest.raises(FmuError) as err:
+            inst.set_state(restored)
+        assert err.value.status == 3 and "not finite" in str(err.value)
+        inst.free_state(restored)
 
         mine = inst.get_state()
-        with pytest.raises(FmuError) as err:
-            other.free_state(mine)
-        assert err.value.status == 3 and "not a state of this instance" in str(err.value)
+        for stranger in (other, plate_inst):  # another instance, another FMU
+            with pytest.raises(FmuError) as err:
+                stranger.free_state(mine)
+            assert err.value.status == 3 and "not a state of this instance" in str(err.value)
         inst.set_state(mine)  # still whole: its own instance restores and frees it
         inst.free_state(mine)
 
@@ -177,7 +199,7 @@ def controller_scenario(controller: str) -> None:
 def test_controller_states_with_wrong_lengths_or_a_foreign_owner_are_refused(
         fmu_dir: Path) -> None:
     result = subprocess.run([sys.executable, __file__, "controller",
-                             str(fmu_dir / "ControllerDVF.fmu")],
+                             str(fmu_dir / "ControllerDVF.fmu"), str(fmu_dir / "Plate.fmu")],
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-4000:]
     assert result.stdout.strip().endswith("scenario passed")
@@ -199,7 +221,7 @@ def test_bad_states_are_refused_and_good_ones_restore_exactly(plate_fmu: Path,
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
     if sys.argv[1] == "controller":
-        controller_scenario(sys.argv[2])
+        controller_scenario(sys.argv[2], sys.argv[3])
     else:
         scenario(sys.argv[1], sys.argv[2])
     print("scenario passed")
