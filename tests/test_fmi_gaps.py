@@ -58,3 +58,16 @@ def test_status_functions_follow_the_standard(plate_fmu: Path) -> None:
                 call(kind)
             assert err.value.status == 2
         inst.do_step(0.251, 1e-3)  # the instance carries on
+
+
+def test_set_integer_applies_all_values_or_none(fmu_dir: Path) -> None:
+    """As fmi2SetReal: a call with one bad value applies none of its values."""
+    with FmuInstance(fmu_dir / "ControllerVVEC.fmu") as inst:
+        inst.enter_initialization(0.0, None)
+        before = inst.get("fat_n", "drift")
+        with pytest.raises(FmuError) as err:
+            inst.set_values({"fat_n": before[0] + 1, "drift": 7})  # one fmi2SetInteger call
+        assert err.value.status == 3 and "drift" in str(err.value)
+        assert inst.get("fat_n", "drift") == before
+        inst.set_values({"fat_n": before[0] + 1, "drift": 1})
+        assert inst.get("fat_n", "drift") == [before[0] + 1, 1]

@@ -30,6 +30,7 @@ def instantiate_cases(fmu_dir: Path, unzipped: dict[str, Path], tmp: Path) -> li
         {"case": "file://localhost/ URI", "guid": guid,
          "location": "file://localhost" + str(res), "ok": True},
         {"case": "plain path", "guid": guid, "location": str(res), "ok": True},
+        {"case": "file:/path URI", "guid": guid, "location": "file:" + str(res), "ok": True},
         {"case": "nonexistent directory", "guid": guid,
          "location": (tmp / "missing").as_uri(), "ok": False, "message": "does not exist"},
         {"case": "empty directory", "guid": guid, "location": empty.as_uri(), "ok": False,
@@ -145,6 +146,12 @@ def test_a_missing_recorded_python_is_refused_never_replaced(plate_fmu: Path, c_
     no_numpy = run_c_host(c_host, unzipped, tmp_path, {"SMARTPLATE_PYTHON": "/bin/true"})
     assert no_numpy.returncode != 0
     assert "cannot import numpy, scipy and threadpoolctl" in no_numpy.stderr
+    other_version = tmp_path / "python3.2"  # answers the front's query as another Python would
+    other_version.write_text("#!/bin/sh\nprintf '/nowhere/libpython3.2.so\\t3.2\\n'\n")
+    other_version.chmod(0o755)
+    older = run_c_host(c_host, unzipped, tmp_path, {"SMARTPLATE_PYTHON": str(other_version)})
+    assert older.returncode != 0
+    assert "is Python 3.2, but this FMU was built with Python 3." in older.stderr, older.stderr
 
 
 if __name__ == "__main__":
