@@ -30,6 +30,7 @@ from fmpy.fmi2 import (
 from fmpy.logging import addLoggerProxy
 
 STATUS_NAMES = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+FATAL = 4
 
 _extracted: dict[tuple[Path, int, int], tuple[Any, str]] = {}
 _descriptions: dict[tuple[Path, int, int], Any] = {}  # by (path, size, mtime)
@@ -170,6 +171,7 @@ class FmuInstance:
         self.log: list[LogMessage] = []
         self._mark = 0
         self.alive = False
+        self.fatal = False  # the FMU returned fmi2Fatal: no further call into it
         self.slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip_dir,
                                modelIdentifier=md.coSimulation.modelIdentifier,
                                instanceName=self.name)
@@ -200,6 +202,8 @@ class FmuInstance:
 
     def call_failed(self, function: str, status: int) -> FmuError:
         """The error for a call begun with ``begin_call`` that returned ``status``."""
+        if status == FATAL:
+            self.fatal = True
         return FmuError(self.name, function, status, self.log[self._mark:])
 
     # ---- variables ---------------------------------------------------------------------------
@@ -292,10 +296,17 @@ class FmuInstance:
         self._call("fmi2Terminate", self.slave.terminate)
 
     def free(self) -> None:
-        """Terminate if possible and free the instance; safe to call more than once."""
+        """Terminate if possible and free the instance; safe to call more than once. After
+        fmi2Fatal no function of the FMU may be called any more (FMI 2.0, section 2.1.3), not
+        even fmi2FreeInstance: the instance is left allocated (freeing it is where pythonfmu
+        0.7 reads memory it has released after a Python exception, which corrupts the host's
+        heap)."""
         if not self.alive:
             return
         self.alive = False
+        if self.fatal:
+            _by_name.pop(self.name, None)
+            return
         try:
             self.slave.terminate()
         except Exception:  # not allowed in every state; freeing is what matters

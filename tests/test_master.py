@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -253,12 +255,27 @@ def test_an_outside_fmu_failing_to_initialize_is_named_and_says_how_to_see_why(
                                "        raise RuntimeError('calibration table missing')\n\n"
                                "    def do_step(self, t, h):"))
     fmu = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
-    for logging_on, expected in ((False, "it logged nothing"),
-                                 (True, "calibration table missing")):
-        sim = CoSimulation(fmu_dir / "Plate.fmu", fmu, leave_unconnected=["f_ext"],
-                           logging_on=logging_on)
-        with pytest.raises(ConfigurationError) as err:
-            sim.run(0.01, 1e-3)
-        text = str(err.value)
-        assert f"ctrl ({fmu.name}) could not finish its initialization" in text, text
-        assert expected in text and "invalid parameters" not in text, text
+    # In a subprocess: the FMU answers fmi2Fatal, after which the process must stay whole
+    # (pythonfmu 0.7 corrupts the heap if such an instance is freed: the master does not).
+    check = f"""
+import gc, sys
+from cosim.master import ConfigurationError, CoSimulation
+for logging_on, expected in ((False, "it logged nothing"), (True, "calibration table missing")):
+    sim = CoSimulation({str(fmu_dir / "Plate.fmu")!r}, {str(fmu)!r},
+                       leave_unconnected=["f_ext"], logging_on=logging_on)
+    try:
+        sim.run(0.01, 1e-3)
+    except ConfigurationError as exc:
+        text = str(exc)
+    else:
+        sys.exit("no error")
+    assert "ctrl ({fmu.name}) could not finish its initialization" in text, text
+    assert expected in text and "invalid parameters" not in text, text
+for _ in range(20):  # the heap stays whole: garbage collection over many new objects
+    junk = [[object() for _ in range(1000)] for _ in range(100)]
+    gc.collect()
+print("ok")
+"""
+    result = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True,
+                            timeout=300, cwd=tmp_path)
+    assert result.returncode == 0 and result.stdout.strip() == "ok", result.stderr[-3000:]
