@@ -703,7 +703,7 @@ def run_sweep(spec: SweepSpec, out: Path | str, client: Any = None, workers: int
 def _submit_and_collect(client: Any, todo: list[RunSpec], blobs: dict[str, bytes],
                         done: dict[str, dict], writer: RowWriter, total: int,
                         progress: bool | None) -> tuple[int, int]:
-    from distributed import as_completed
+    from distributed import wait
     from tqdm.auto import tqdm  # a widget in notebooks, a text bar in terminals
 
     payloads = {digest: client.submit(_fmu_payload, data, key=f"fmu-{digest}", pure=False)
@@ -727,24 +727,85 @@ def _submit_and_collect(client: Any, todo: list[RunSpec], blobs: dict[str, bytes
     bar = None if progress is False else tqdm(
         total=total, initial=total - len(todo), unit="run", desc="sweep", dynamic_ncols=True,
         disable=None if progress is None else False)
+    timeout = next((r.timeout for r in todo if r.timeout is not None), None)
+    watchdog = _HungRuns(client, timeout) if timeout is not None else None
+
+    def record(run: RunSpec, row: dict[str, Any]) -> None:
+        nonlocal computed, failed
+        writer.write(row)
+        computed += 1
+        failed += row["status"] != STATUS_OK
+        if bar is not None:
+            bar.set_postfix(failed=failed, refresh=False)
+            bar.update(1)
+
     try:
-        for future in as_completed(list(futures)):
-            run = futures.pop(future)
+        pending = set(futures)
+        while pending:
             try:
-                row = future.result()
-            except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker after repeated deaths
-                row = {**_base_row(run), "status": STATUS_FAILED, "wall_s": math.nan,
-                       "error": _one_line(f"{type(exc).__name__}: {exc}")}
-            writer.write(row)
-            computed += 1
-            failed += row["status"] != STATUS_OK
-            if bar is not None:
-                bar.set_postfix(failed=failed, refresh=False)
-                bar.update(1)
+                finished, pending = wait(pending, timeout=WATCH_INTERVAL,
+                                         return_when="FIRST_COMPLETED")
+            except TimeoutError:  # (dask's wait raises where concurrent.futures returns)
+                finished = set()
+            for future in finished:
+                run = futures.pop(future)
+                try:
+                    row = future.result()
+                except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker after deaths
+                    row = {**_base_row(run), "status": STATUS_FAILED, "wall_s": math.nan,
+                           "error": _one_line(f"{type(exc).__name__}: {exc}")}
+                record(run, row)
+            for future in watchdog.hung(pending) if watchdog is not None else ():
+                pending.discard(future)
+                run = futures.pop(future)
+                record(run, {**_base_row(run), "status": STATUS_FAILED, "wall_s": math.nan,
+                             "error": watchdog.message})
     finally:
         if bar is not None:
             bar.close()
     return computed, failed
+
+
+WATCH_INTERVAL = 1.0  # s between looks at the runs in progress
+HUNG_GRACE = 10.0  # s past a run's timeout before its worker is restarted
+
+
+class _HungRuns:
+    """Runs whose worker has not come back ``HUNG_GRACE`` s after their timeout: a call into
+    an FMU that never returns, which the run's own timeout (checked between steps) cannot
+    stop. Each is cancelled and its worker restarted (a nanny starts a fresh process; a
+    worker without a nanny is ended, and the cluster goes on without it)."""
+
+    def __init__(self, client: Any, timeout: float) -> None:
+        self.client, self.limit = client, timeout + HUNG_GRACE
+        self.started: dict[str, float] = {}
+        self.message = (f"hung: no result {self.limit:g} s after the run started (a call into "
+                        "an FMU did not return); its worker was restarted")
+
+    def hung(self, pending: set[Any]) -> list[Any]:
+        now = time.monotonic()
+        by_key = {str(f.key): f for f in pending}
+        out = []
+        for worker, keys in self.client.processing().items():
+            mine = [str(k) for k in keys if str(k) in by_key]
+            for key in mine:
+                self.started.setdefault(key, now)
+            if not mine:
+                continue
+            # A single-threaded worker runs one task; the others it holds wait behind it.
+            oldest = min(mine, key=self.started.__getitem__)
+            if now - self.started[oldest] <= self.limit:
+                continue
+            by_key[oldest].cancel()
+            try:
+                self.client.restart_workers([worker], raise_for_error=True)
+            except Exception:  # noqa: BLE001 - a worker without a nanny: end its process
+                with contextlib.suppress(Exception):  # (it may be gone already)
+                    self.client.run(os._exit, 1, workers=[worker], wait=False)
+            for key in mine:  # the ones that waited start afresh elsewhere
+                self.started.pop(key, None)
+            out.append(by_key[oldest])
+        return out
 
 
 def _typed_row(row: dict[str, str]) -> dict[str, Any]:

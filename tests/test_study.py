@@ -590,3 +590,31 @@ def test_resuming_after_an_fmu_was_edited_reports_only_the_new_runs(
     assert len(second.runs) == 2 and list(second.runs["controller"]) == [OPEN_LOOP, "mine"]
     assert len(load_runs(tmp_path / "out")) == 3  # runs.csv keeps the older row as history
     assert second.summary()["runs"].tolist() == [1, 1]
+
+
+HANGING = THIRD_PARTY_DAMPER.replace("class ThirdPartyRateDamper", "class Hanging") \
+    .replace("    def do_step(self, t, h):\n", "    def do_step(self, t, h):\n"
+             "        import time\n        if t >= 0.005:\n            time.sleep(3600)\n")
+
+
+@pytest.mark.slow  # builds an FMU, starts a LocalCluster and waits out a hung call
+def test_a_hung_controller_is_a_failed_row_and_its_worker_is_restarted(
+        fmu_dir: Path, tmp_path: Path) -> None:
+    """A do_step that never returns cannot be stopped between steps: HUNG_GRACE after the run
+    timeout its worker is restarted and the run is a failed row; the sweep completes."""
+    from pythonfmu.builder import FmuBuilder
+
+    from cosim.study import HUNG_GRACE
+
+    script = tmp_path / "hanging.py"
+    script.write_text(HANGING)
+    hanging = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    start = time.perf_counter()
+    result = run_sweep(SweepSpec(controllers=[str(hanging), "dvf"], stop_time=0.05, step=1e-3,
+                                 fmu_dir=fmu_dir, run_timeout=1.0),
+                       tmp_path / "out", workers=2, progress=False)
+    assert time.perf_counter() - start < 1.0 + HUNG_GRACE + 60
+    rows = result.runs.set_index("controller")
+    assert rows.loc["Hanging", "status"] == "failed"
+    assert rows.loc["Hanging", "error"].startswith("hung: no result 11 s after the run started")
+    assert rows.loc["dvf", "status"] == "ok" and rows.loc[OPEN_LOOP, "status"] == "ok"
