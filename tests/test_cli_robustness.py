@@ -106,9 +106,10 @@ def test_run_labels_are_unique_by_one_rule_checked_before_anything_runs(
         assert not out.exists(), names  # nothing ran, not even the open loop
 
 
-@pytest.mark.slow  # a real run, stopped by a signal
-def test_sigterm_saves_partial_results_and_says_it_was_interrupted(fmu_dir: Path,
-                                                                  tmp_path: Path) -> None:
+def long_run_in_progress(fmu_dir: Path,
+                         tmp_path: Path) -> tuple[subprocess.Popen[str], Path, Path]:
+    """`cosim run --controller dvf` of 50 s in a subprocess, a second into its controlled run
+    (open loop done), with its own TMPDIR; returns the process, --out and that TMPDIR."""
     out, tmp = tmp_path / "out", tmp_path / "tmp"
     tmp.mkdir()
     env = {**os.environ, "TMPDIR": str(tmp)}
@@ -121,6 +122,13 @@ def test_sigterm_saves_partial_results_and_says_it_was_interrupted(fmu_dir: Path
     while line and "warning: dvf:" not in line:
         line = proc.stderr.readline()
     time.sleep(1.0)  # well into the run (50 s simulated take far longer than this)
+    return proc, out, tmp
+
+
+@pytest.mark.slow  # a real run, stopped by a signal
+def test_sigterm_saves_partial_results_and_says_it_was_interrupted(fmu_dir: Path,
+                                                                  tmp_path: Path) -> None:
+    proc, out, tmp = long_run_in_progress(fmu_dir, tmp_path)
     proc.send_signal(signal.SIGTERM)
     rest = proc.stderr.read()
     assert proc.wait(timeout=120) == 130, rest
@@ -135,17 +143,7 @@ def test_sigterm_saves_partial_results_and_says_it_was_interrupted(fmu_dir: Path
 
 @pytest.mark.slow  # a real run, stopped by two signals in a row
 def test_a_second_signal_does_not_cut_the_cleanup_short(fmu_dir: Path, tmp_path: Path) -> None:
-    out, tmp = tmp_path / "out", tmp_path / "tmp"
-    tmp.mkdir()
-    env = {**os.environ, "TMPDIR": str(tmp)}
-    proc = subprocess.Popen([sys.executable, "-m", "cosim", "run", "--controller", "dvf",
-                             "--fmus", str(fmu_dir), "--out", str(out), "--stop-time", "50"],
-                            cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True)
-    assert proc.stderr is not None
-    line = proc.stderr.readline()
-    while line and "warning: dvf:" not in line:
-        line = proc.stderr.readline()
-    time.sleep(1.0)
+    proc, out, tmp = long_run_in_progress(fmu_dir, tmp_path)
     proc.send_signal(signal.SIGTERM)
     time.sleep(0.01)
     proc.send_signal(signal.SIGTERM)  # as an impatient user or a batch system does

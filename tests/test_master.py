@@ -222,18 +222,25 @@ def test_an_unstable_outside_controller_is_reported_as_diverged_not_as_decibels(
     assert (out / f"{label}.csv").exists()
 
 
+def outside_variant(folder: Path, name: str, old: str, new: str) -> Path:
+    """The outside rate feedback as class ``name`` with ``old`` replaced by ``new``, built with
+    pythonfmu's own tool chain."""
+    from pythonfmu.builder import FmuBuilder
+
+    script = folder / f"{name.lower()}.py"
+    script.write_text(THIRD_PARTY.replace("class ThirdPartyRateFeedback", f"class {name}")
+                      .replace(old, new))
+    return Path(FmuBuilder.build_FMU(script, dest=folder))
+
+
 @pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
 def test_a_controller_that_outputs_nan_is_blamed_not_the_plate(fmu_dir: Path,
                                                               tmp_path: Path) -> None:
-    from pythonfmu.builder import FmuBuilder
 
-    script = tmp_path / "third_party_nan_after.py"
-    script.write_text(THIRD_PARTY.replace("class ThirdPartyRateFeedback", "class NanAfter")
-                      .replace("        return True\n",
-                               "        if t >= 0.002:\n"
-                               "            self.v_act[1] = float('nan')\n"
-                               "        return True\n"))
-    fmu = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    fmu = outside_variant(tmp_path, "NanAfter", "        return True\n",
+                          "        if t >= 0.002:\n"
+                          "            self.v_act[1] = float('nan')\n"
+                          "        return True\n")
     sim = CoSimulation(fmu_dir / "Plate.fmu", fmu, leave_unconnected=["f_ext"])
     with pytest.raises(CoSimulationError) as err:
         sim.run(0.01, 1e-3)
@@ -246,15 +253,11 @@ def test_a_controller_that_outputs_nan_is_blamed_not_the_plate(fmu_dir: Path,
 @pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
 def test_an_outside_fmu_failing_to_initialize_is_named_and_says_how_to_see_why(
         fmu_dir: Path, tmp_path: Path) -> None:
-    from pythonfmu.builder import FmuBuilder
 
-    script = tmp_path / "third_party_broken_init.py"
-    script.write_text(THIRD_PARTY.replace("class ThirdPartyRateFeedback", "class BrokenInit")
-                      .replace("    def do_step(self, t, h):",
-                               "    def exit_initialization_mode(self):\n"
-                               "        raise RuntimeError('calibration table missing')\n\n"
-                               "    def do_step(self, t, h):"))
-    fmu = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    fmu = outside_variant(tmp_path, "BrokenInit", "    def do_step(self, t, h):",
+                          "    def exit_initialization_mode(self):\n"
+                          "        raise RuntimeError('calibration table missing')\n\n"
+                          "    def do_step(self, t, h):")
     # In a subprocess: the FMU answers fmi2Fatal, after which the process must stay whole
     # (pythonfmu 0.7 corrupts the heap if such an instance is freed: the master does not).
     check = f"""
