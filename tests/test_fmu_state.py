@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import struct
 import subprocess
 import sys
@@ -218,10 +219,44 @@ def test_bad_states_are_refused_and_good_ones_restore_exactly(plate_fmu: Path,
     assert result.stdout.strip().endswith("scenario passed")
 
 
+
+
+def locale_scenario(plate: str) -> None:
+    """With a decimal comma in the process's LC_NUMERIC (as a host may set), a state saved at
+    t = 0.005 s still restores: the front reads the payload's time whatever the locale."""
+    import locale
+
+    from cosim.fmi import FmuInstance
+
+    locale.setlocale(locale.LC_NUMERIC, "de_DE.UTF-8")
+    assert locale.localeconv()["decimal_point"] == ","
+    with FmuInstance(plate) as inst:
+        inst.initialize()
+        for k in range(5):
+            inst.do_step(k * 1e-3, 1e-3)
+        saved = inst.serialize_state(inst.get_state())
+        inst.set_state(inst.deserialize_state(saved))
+        assert inst.slave.getRealStatus(LAST_SUCCESSFUL_TIME) == pytest.approx(5e-3)
+
+
+def test_a_state_restores_under_a_decimal_comma_locale(plate_fmu: Path, tmp_path: Path) -> None:
+    made = subprocess.run(["localedef", "-i", "de_DE", "-f", "UTF-8",
+                           str(tmp_path / "de_DE.UTF-8")], capture_output=True, text=True)
+    if made.returncode not in (0, 1) or not (tmp_path / "de_DE.UTF-8").exists():
+        pytest.skip(f"no de_DE locale could be made here: {made.stderr.strip()[-200:]}")
+    env = {**os.environ, "LOCPATH": str(tmp_path)}
+    result = subprocess.run([sys.executable, __file__, "locale", str(plate_fmu)],
+                            capture_output=True, text=True, timeout=300, env=env)
+    assert result.returncode == 0, result.stderr[-4000:]
+    assert result.stdout.strip().endswith("scenario passed")
+
+
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
     if sys.argv[1] == "controller":
         controller_scenario(sys.argv[2], sys.argv[3])
+    elif sys.argv[1] == "locale":
+        locale_scenario(sys.argv[2])
     else:
         scenario(sys.argv[1], sys.argv[2])
     print("scenario passed")

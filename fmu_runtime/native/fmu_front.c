@@ -35,6 +35,7 @@
  */
 #define _GNU_SOURCE
 #include <ctype.h>
+#include <locale.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -1063,6 +1064,24 @@ static int guid_field_is(const char field[GUID_SIZE], const char *guid) {
     return memcmp(field, guid, GUID_SIZE) == 0;
 }
 
+/* A JSON number followed by ',' into *value, whatever the host's LC_NUMERIC (strtod reads the
+ * locale's decimal point, which a host may have made ','). Returns 0, or -1. */
+static int json_number(const char *text, double *value) {
+    char number[64];
+    size_t n = strspn(text, "+-0123456789.eE");
+    if (n == 0 || n >= sizeof number || text[n] != ',') return -1;
+    memcpy(number, text, n);
+    number[n] = 0;
+    const struct lconv *conv = localeconv();
+    char point = conv && conv->decimal_point && conv->decimal_point[0] ? conv->decimal_point[0]
+                                                                       : '.';
+    for (char *c = number; *c; c++)
+        if (*c == '.') *c = point;
+    char *after = NULL;
+    *value = strtod(number, &after);
+    return after == number + n ? 0 : -1;
+}
+
 /* The phase and time the payload itself records, from its fixed opening
  * {"phase": "<name>", "time": <number>, (the slave writes these keys first and refuses a
  * payload that repeats a key). Returns 0 and fills both, or -1. */
@@ -1084,9 +1103,7 @@ static int payload_phase_time(const fmi2Byte *payload, size_t size, uint32_t *ph
             *phase = p;
     }
     if (!*phase || strncmp(end, mid, sizeof mid - 1) != 0) return -1;
-    char *after = NULL;
-    *time = strtod(end + sizeof mid - 1, &after);
-    return after && *after == ',' ? 0 : -1;
+    return json_number(end + sizeof mid - 1, time);
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_t size,
