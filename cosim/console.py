@@ -6,6 +6,7 @@ status 130 instead of a traceback. Nothing here imports more than the standard l
 
 from __future__ import annotations
 
+import os
 import sys
 
 
@@ -16,4 +17,9 @@ def main() -> int:
         return command_line()  # handles signals itself once its parser is built
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        sys.stdout.flush()
+        sys.stderr.flush()
+        # Not a return: an interrupt that lands in code an extension module runs through
+        # PyRun_* while it is imported makes the interpreter end itself by SIGINT at exit,
+        # whatever we return (-2 instead of 130). Nothing has been computed or written yet.
+        os._exit(130)

@@ -161,7 +161,11 @@ def test_ctrl_c_while_the_command_starts_is_one_line_without_a_traceback() -> No
     proc.send_signal(signal.SIGINT)
     err = proc.communicate(timeout=60)[1]
     assert "Traceback" not in err, err
-    assert proc.returncode in (130, 2), err  # 2: the signal came after it had finished
+    if "no FMUs in /nowhere" in err:  # the signal came after the command had finished: its
+        # own status, or Python, already exiting, ended by the signal (the default handler)
+        assert proc.returncode in (2, 130, -signal.SIGINT), err
+    else:
+        assert proc.returncode == 130 and err == "interrupted\n", err
 
 
 def test_a_signal_before_a_run_started_keeps_the_finished_runs(
