@@ -73,11 +73,18 @@ def run_labels(controllers: Sequence[str], fmu_dir: Path) -> list[tuple[str, Pat
 
 def names_list(option: str, text: str) -> list[str]:
     """The entries of a comma-separated option; empty or repeated entries are refused."""
-    names = [item.strip() for item in text.split(",")]
+    return checked_names(option, [item.strip() for item in text.split(",")], text)
+
+
+def checked_names(option: str, names: Sequence[str], given: object = None) -> list[str]:
+    """``names`` (an option's entries: no empty one, none twice), as a list. Entries are kept
+    whole, so a path with a comma in it stays one entry when given as a list."""
+    shown = names if given is None else given
+    names = [str(n).strip() for n in names]
     if not any(names) or not all(names):
-        raise ConfigurationError(f"{option} {text!r}: give a comma-separated list without "
+        raise ConfigurationError(f"{option} {shown!r}: give a comma-separated list without "
                                  "empty entries")
     repeated = sorted({n for n in names if names.count(n) > 1})
     if repeated:
-        raise ConfigurationError(f"{option} {text!r}: {', '.join(repeated)} is given twice")
+        raise ConfigurationError(f"{option} {shown!r}: {', '.join(repeated)} is given twice")
     return names

@@ -78,6 +78,7 @@ class CoSimulation:
         # Measurement delay and sensor noise between plate v_sens and controller v_sens.
         self.sensor = sensor if sensor is not None and sensor.active else None
         self._measured: tuple[list[str], np.ndarray] | None = None
+        self._plate_meta: dict[str, float] = {}  # h and patch_h, read as a run starts
         # Further plate inputs driven by time functions, e.g. v_act[k] of an open loop for a
         # frequency response; an input the controller drives cannot be one of them.
         self.signals = dict(input_signals or {})
@@ -241,6 +242,8 @@ class CoSimulation:
         plate = self.instances[PLATE]
         ctrl = self.instances.get(CTRL)
         recorders = {key: _Recorder(inst, n_steps + 1) for key, inst in self.instances.items()}
+        # read before the first step: a plate that returned fmi2Fatal is not called again
+        self._plate_meta = _plate_thicknesses(plate)
         rp = recorders[PLATE]
         rc = recorders.get(CTRL)
         times = t0 + h * np.arange(n_steps + 1)
@@ -379,7 +382,7 @@ class CoSimulation:
                 "parameters": [str(a) for a in self.assignments],
                 "step": h, "ordering": ordering, "wall_time_s": wall,
                 "real_time_factor": simulated / wall if wall > 0 else math.inf}
-        meta |= _plate_thicknesses(recorders[PLATE].inst)
+        meta |= self._plate_meta
         return Results(times[:rows].copy(), columns, units, meta)
 
 

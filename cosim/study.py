@@ -30,6 +30,7 @@ import html
 import json
 import math
 import os
+import queue
 import re
 import socket
 import tempfile
@@ -42,7 +43,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .locate import DEFAULT_FMUS, OPEN_LOOP, ensure_fmus, names_list, run_labels
+from .locate import DEFAULT_FMUS, OPEN_LOOP, checked_names, ensure_fmus, run_labels
 from .metrics import attenuation_db, settling_time, window_mask
 from .results import Results, divergence_text, run_metrics
 from .scenarios import SCENARIOS, Scenario
@@ -161,11 +162,17 @@ def unit_samples(n_params: int, samples: int, seed: int, grid: bool = False) -> 
     return np.random.default_rng(seed).random((samples, n_params))
 
 
+def _entries(value: str | Sequence[str]) -> list[str]:
+    """An option's entries: a comma-separated text (the command line) or a list, whose
+    entries are kept whole (a path may hold a comma)."""
+    return value.split(",") if isinstance(value, str) else list(value)
+
+
 @dataclass
 class SweepSpec:
     """Everything that defines a study (the options of ``cosim sweep``)."""
 
-    controllers: Sequence[str]  # registered law names or .fmu paths
+    controllers: Sequence[str]  # law names or .fmu paths (a list, or one comma-separated text)
     scenarios: Sequence[str] = ("paper",)
     fixed: Sequence[str] = ()  # NAME=VALUE, as --set
     vary: Sequence[Variation | str] = ()
@@ -186,12 +193,12 @@ class SweepSpec:
         names = [v.name for v in self.vary]
         if len(set(names)) != len(names):
             raise ConfigurationError(f"--vary: a parameter is varied twice in {names}")
-        self.scenarios = names_list("--scenarios", ",".join(self.scenarios))
+        self.scenarios = checked_names("--scenarios", _entries(self.scenarios))
         unknown = [s for s in self.scenarios if s not in SCENARIOS]
         if unknown:
             raise ConfigurationError(f"--scenarios: unknown {unknown}; choose "
                                      f"from {sorted(SCENARIOS)}")
-        self.controllers = names_list("--controllers", ",".join(self.controllers))
+        self.controllers = checked_names("--controllers", _entries(self.controllers))
         check_ordering(self.ordering)
         if self.run_timeout is not None and not (math.isfinite(self.run_timeout)
                                                  and self.run_timeout > 0):
@@ -462,9 +469,30 @@ def _base_row(run: RunSpec) -> dict[str, Any]:
             "sample": run.sample, **run.values}
 
 
+# The runs this worker process is executing (key -> time.monotonic() at its start): the
+# watchdog asks every worker for them, so only a run that is executing is timed, never one
+# that waits in a worker's queue.
+_running: dict[str, float] = {}
+
+
+def running_for() -> dict[str, float]:
+    """Seconds each run in this worker process has been executing (run on each worker)."""
+    now = time.monotonic()
+    return {key: now - started for key, started in list(_running.items())}
+
+
 def execute_run(run: RunSpec, plate_fmu: bytes, controller_fmu: bytes | None,
                 reference: dict[str, Any] | None) -> dict[str, Any]:
     """Run one co-simulation and return its row; any failure becomes a ``failed`` row."""
+    _running[run.key] = time.monotonic()
+    try:
+        return _execute_run(run, plate_fmu, controller_fmu, reference)
+    finally:
+        _running.pop(run.key, None)
+
+
+def _execute_run(run: RunSpec, plate_fmu: bytes, controller_fmu: bytes | None,
+                 reference: dict[str, Any] | None) -> dict[str, Any]:
     from threadpoolctl import threadpool_limits
 
     from .master import CoSimulation
@@ -492,6 +520,17 @@ def execute_run(run: RunSpec, plate_fmu: bytes, controller_fmu: bytes | None,
         row.update(status=STATUS_FAILED, error=_one_line(f"{type(exc).__name__}: {exc}"))
     row["wall_s"] = time.perf_counter() - start
     return row
+
+
+TIMED_OUT = "timed out: "  # how the master's wall-time limit starts its error
+HUNG = "hung: "  # how the watchdog's row starts its error
+
+
+def stopped_by_time_limit(row: dict[str, Any]) -> bool:
+    """A failed row of a run that --run-timeout or the watchdog stopped (not a result)."""
+    error = str(row.get("error", ""))
+    return row.get("status") == STATUS_FAILED and (
+        error.startswith(HUNG) or f"CoSimulationError: {TIMED_OUT}" in error)
 
 
 def _one_line(text: str) -> str:
@@ -673,7 +712,10 @@ def run_sweep(spec: SweepSpec, out: Path | str, client: Any = None, workers: int
     if header and header != columns:
         raise ConfigurationError(f"{path} holds a study with other columns ({header}); use "
                                  "another --out for a study with other varied parameters")
-    done = {r["key"]: r for r in old_rows}
+    done = {r["key"]: r for r in old_rows}  # (the last row of a key wins)
+    # A run stopped by the wall-time limit has no result: a resumed study runs it again
+    # (with the --run-timeout it is given now).
+    done = {key: r for key, r in done.items() if not stopped_by_time_limit(r)}
     todo = [r for r in runs if r.key not in done]
     start = time.perf_counter()
     computed = failed = 0
@@ -703,13 +745,13 @@ def run_sweep(spec: SweepSpec, out: Path | str, client: Any = None, workers: int
 def _submit_and_collect(client: Any, todo: list[RunSpec], blobs: dict[str, bytes],
                         done: dict[str, dict], writer: RowWriter, total: int,
                         progress: bool | None) -> tuple[int, int]:
-    from distributed import wait
     from tqdm.auto import tqdm  # a widget in notebooks, a text bar in terminals
 
     payloads = {digest: client.submit(_fmu_payload, data, key=f"fmu-{digest}", pure=False)
                 for digest, data in blobs.items()}
-    futures = {}
+    runs: dict[str, RunSpec] = {}  # future key -> run, while its row is not written
     submitted: dict[str, Any] = {}
+    finished: queue.SimpleQueue[Any] = queue.SimpleQueue()
     for run in todo:  # open loops come first in the plan: their futures feed the others
         if run.reference_key is None:
             reference = None
@@ -722,13 +764,16 @@ def _submit_and_collect(client: Any, todo: list[RunSpec], blobs: dict[str, bytes
                                else None, reference, key=f"run-{run.key}", pure=False,
                                priority=1 if run.reference_key is None else 0)
         submitted[run.key] = future
-        futures[future] = run
+        runs[future.key] = run
+        # (a callback and a queue: one wait per finished run, whatever the number pending)
+        future.add_done_callback(finished.put)
     computed = failed = 0
     bar = None if progress is False else tqdm(
         total=total, initial=total - len(todo), unit="run", desc="sweep", dynamic_ncols=True,
         disable=None if progress is None else False)
     timeout = next((r.timeout for r in todo if r.timeout is not None), None)
     watchdog = _HungRuns(client, timeout) if timeout is not None else None
+    hung_references: set[str] = set()  # keys of open loops the watchdog stopped
 
     def record(run: RunSpec, row: dict[str, Any]) -> None:
         nonlocal computed, failed
@@ -739,27 +784,37 @@ def _submit_and_collect(client: Any, todo: list[RunSpec], blobs: dict[str, bytes
             bar.set_postfix(failed=failed, refresh=False)
             bar.update(1)
 
+    def failed_row(run: RunSpec, error: str) -> dict[str, Any]:
+        return {**_base_row(run), "status": STATUS_FAILED, "wall_s": math.nan, "error": error}
+
     try:
-        pending = set(futures)
-        while pending:
-            try:
-                finished, pending = wait(pending, timeout=WATCH_INTERVAL,
-                                         return_when="FIRST_COMPLETED")
-            except TimeoutError:  # (dask's wait raises where concurrent.futures returns)
-                finished = set()
-            for future in finished:
-                run = futures.pop(future)
-                try:
-                    row = future.result()
-                except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker after deaths
-                    row = {**_base_row(run), "status": STATUS_FAILED, "wall_s": math.nan,
-                           "error": _one_line(f"{type(exc).__name__}: {exc}")}
-                record(run, row)
-            for future in watchdog.hung(pending) if watchdog is not None else ():
-                pending.discard(future)
-                run = futures.pop(future)
-                record(run, {**_base_row(run), "status": STATUS_FAILED, "wall_s": math.nan,
-                             "error": watchdog.message})
+        while runs:
+            with contextlib.suppress(queue.Empty):
+                future = finished.get(timeout=WATCH_INTERVAL)
+                run = runs.pop(future.key, None)  # None: a hung run, written already
+                if run is None:
+                    pass
+                elif future.cancelled():  # cancelled with the open loop it depends on
+                    record(run, failed_row(run, "not run: its open-loop reference run hung"
+                                           if run.reference_key in hung_references else
+                                           "cancelled"))
+                else:
+                    try:
+                        row = future.result()
+                    except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker after deaths
+                        row = failed_row(run, _one_line(f"{type(exc).__name__}: {exc}"))
+                    record(run, row)
+            stuck = watchdog.hung() if watchdog is not None else []
+            for _worker, key in stuck:
+                run = runs.pop(f"run-{key}", None)
+                if run is None:  # it finished meanwhile
+                    continue
+                if run.reference_key is None:
+                    hung_references.add(run.key)
+                submitted[key].cancel()  # not retried elsewhere; its dependents go with it
+                record(run, failed_row(run, watchdog.message))
+            for worker in dict.fromkeys(worker for worker, _key in stuck):
+                watchdog.restart(worker)
     finally:
         if bar is not None:
             bar.close()
@@ -771,41 +826,38 @@ HUNG_GRACE = 10.0  # s past a run's timeout before its worker is restarted
 
 
 class _HungRuns:
-    """Runs whose worker has not come back ``HUNG_GRACE`` s after their timeout: a call into
-    an FMU that never returns, which the run's own timeout (checked between steps) cannot
-    stop. Each is cancelled and its worker restarted (a nanny starts a fresh process; a
-    worker without a nanny is ended, and the cluster goes on without it)."""
+    """Runs that have been executing ``HUNG_GRACE`` s past their timeout: a call into an FMU
+    that never returns, which the run's own timeout (checked between steps) cannot stop. Each
+    is cancelled (with the runs that depend on it) and its worker restarted (a nanny starts a
+    fresh process; a worker without a nanny is ended, and the cluster goes on without it).
+    The time is the worker's own (``running_for``): a run waiting in a queue is not timed."""
 
     def __init__(self, client: Any, timeout: float) -> None:
         self.client, self.limit = client, timeout + HUNG_GRACE
-        self.started: dict[str, float] = {}
-        self.message = (f"hung: no result {self.limit:g} s after the run started (a call into "
+        self.message = (f"{HUNG}no result {self.limit:g} s after the run started (a call into "
                         "an FMU did not return); its worker was restarted")
+        self.next_look = time.monotonic() + WATCH_INTERVAL
 
-    def hung(self, pending: set[Any]) -> list[Any]:
+    def hung(self) -> list[tuple[str, str]]:
+        """(worker, run key) of the runs found hung (at most one look per WATCH_INTERVAL)."""
         now = time.monotonic()
-        by_key = {str(f.key): f for f in pending}
-        out = []
-        for worker, keys in self.client.processing().items():
-            mine = [str(k) for k in keys if str(k) in by_key]
-            for key in mine:
-                self.started.setdefault(key, now)
-            if not mine:
-                continue
-            # A single-threaded worker runs one task; the others it holds wait behind it.
-            oldest = min(mine, key=self.started.__getitem__)
-            if now - self.started[oldest] <= self.limit:
-                continue
-            by_key[oldest].cancel()
-            try:
-                self.client.restart_workers([worker], raise_for_error=True)
-            except Exception:  # noqa: BLE001 - a worker without a nanny: end its process
-                with contextlib.suppress(Exception):  # (it may be gone already)
-                    self.client.run(os._exit, 1, workers=[worker], wait=False)
-            for key in mine:  # the ones that waited start afresh elsewhere
-                self.started.pop(key, None)
-            out.append(by_key[oldest])
-        return out
+        if now < self.next_look:
+            return []
+        self.next_look = now + WATCH_INTERVAL
+        try:
+            running = self.client.run(running_for, on_error="return")
+        except Exception:  # noqa: BLE001 - the cluster is changing; the next look will do
+            return []
+        return [(worker, key) for worker, ages in running.items()
+                if isinstance(ages, dict)  # (a worker that failed to answer: next time)
+                for key, age in ages.items() if age > self.limit]
+
+    def restart(self, worker: str) -> None:
+        try:
+            self.client.restart_workers([worker], raise_for_error=True)
+        except Exception:  # noqa: BLE001 - a worker without a nanny: end its process
+            with contextlib.suppress(Exception):  # (it may be gone already)
+                self.client.run(os._exit, 1, workers=[worker], wait=False)
 
 
 def _typed_row(row: dict[str, str]) -> dict[str, Any]:

@@ -113,8 +113,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     try:
         samples = args.samples if args.samples is not None else \
             (1 if not args.vary else 3 if args.grid else 16)
-        spec = SweepSpec(controllers=args.controllers.split(","),
-                         scenarios=[s.strip() for s in args.scenarios.split(",") if s.strip()],
+        spec = SweepSpec(controllers=args.controllers,
+                         scenarios=args.scenarios,
                          fixed=args.set, vary=args.vary, samples=samples, seed=args.seed,
                          grid=args.grid, stop_time=args.stop_time, step=args.step,
                          ordering=args.ordering, sensor_noise=args.sensor_noise,
@@ -142,7 +142,7 @@ def cmd_score(args: argparse.Namespace) -> int:
                              fmu_dir=Path(args.fmus), workers=args.workers,
                              scheduler=args.scheduler, progress=_progress(args),
                              scenarios=None if args.scenarios is None else
-                             [s.strip() for s in args.scenarios.split(",") if s.strip()])
+                             args.scenarios.split(","))
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

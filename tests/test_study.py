@@ -574,6 +574,51 @@ def test_a_run_past_its_timeout_is_a_failed_row_and_the_sweep_goes_on(
     assert rows.loc["SlowStepper", "status"] == "failed"
     assert "timed out: 1 s of wall time reached at t = " in rows.loc["SlowStepper", "error"]
     assert rows.loc["dvf", "status"] == "ok" and rows.loc[OPEN_LOOP, "status"] == "ok"
+    # A timed-out run has no result: resuming runs it again (the others are done).
+    again = run_sweep(SweepSpec(controllers=["dvf", str(slow)], stop_time=1.0, step=1e-3,
+                                fmu_dir=fmu_dir, run_timeout=0.5),
+                      tmp_path / "out", scheduler=cluster, progress=False)
+    assert (again.skipped, again.computed) == (2, 1)
+    assert "timed out: 0.5 s of wall time" in \
+        again.runs.set_index("controller").loc["SlowStepper", "error"]
+
+
+@pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
+def test_runs_waiting_in_a_workers_queue_are_not_timed_as_hung(
+        fmu_dir: Path, tmp_path: Path, cluster: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every run is sent to a worker at once; only the one it executes is timed. Here each
+    run takes about 0.5 s, and a worker's queue about 2.5 s, past the watchdog's limit."""
+    from pythonfmu.builder import FmuBuilder
+
+    import cosim.study
+
+    monkeypatch.setattr(cosim.study, "HUNG_GRACE", -1.0)  # the limit: 1.5 s of execution
+    script = tmp_path / "slow_stepper.py"
+    script.write_text(SLOW_STEPPER)
+    slow = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    result = run_sweep(SweepSpec(controllers=[str(slow)], stop_time=0.01, step=1e-3,
+                                 vary=["plate.zeta[1]=0.004:0.006"], samples=8,
+                                 fmu_dir=fmu_dir, run_timeout=2.5),
+                       tmp_path / "out", scheduler=cluster, progress=False)
+    assert result.runs["status"].tolist() == ["ok"] * 16, result.runs["error"].tolist()
+
+
+@pytest.mark.slow  # starts a LocalCluster whose worker is restarted
+def test_a_hung_open_loop_fails_the_runs_that_need_it_and_the_sweep_completes(
+        fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The watchdog stops an open loop (here a long one, with the limit set to 0.5 s): the
+    closed loops that take it as their reference are failed rows, not a lost sweep."""
+    import cosim.study
+
+    monkeypatch.setattr(cosim.study, "HUNG_GRACE", -59.5)
+    result = run_sweep(SweepSpec(controllers=["dvf", "ppf"], stop_time=60.0, step=1e-4,
+                                 fmu_dir=fmu_dir, run_timeout=60.0),
+                       tmp_path / "out", workers=2, progress=False)
+    rows = result.runs.set_index("controller")
+    assert rows["status"].tolist() == ["failed"] * 3
+    assert rows.loc[OPEN_LOOP, "error"].startswith("hung: no result 0.5 s after the run")
+    for law in ("dvf", "ppf"):
+        assert rows.loc[law, "error"] == "not run: its open-loop reference run hung"
 
 
 def test_resuming_after_an_fmu_was_edited_reports_only_the_new_runs(
