@@ -207,17 +207,18 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
               f"{scenario.name!r} starts measuring (t = {scenario.window_start:g} s): the "
               f"metrics cover the whole run, [0, {stop_time:g}] s, transient included",
               file=sys.stderr)
-    for name, results in runs.items():
-        metrics[name] = run_metrics(results, runs[OPEN_LOOP], scenario)
     try:
+        for name, results in runs.items():
+            metrics[name] = run_metrics(results, runs[OPEN_LOOP], scenario)
         write_run(out, runs, metrics, scenario, {"command": args.command_line},
                   write_csvs=False)
+        table = metrics_table(metrics, limited={label for label, path in labelled
+                                                if "v_max" in parameter_names(path)})
     except KeyboardInterrupt:
-        print(f"interrupted by {_signal_name()} while writing the metrics and figures; "
-              f"{_saved(runs, out)}", file=sys.stderr)
+        print(f"interrupted by {_signal_name()} while computing or writing the metrics and "
+              f"figures; {_saved(runs, out)}", file=sys.stderr)
         return 130
-    print(metrics_table(metrics, limited={label for label, path in labelled
-                                          if "v_max" in parameter_names(path)}))
+    print(table)
     print(f"results, metrics.json and figures in {out}")
     diverged = [name for name, m in metrics.items() if m.get("diverged")]
     for name in diverged:

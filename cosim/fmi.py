@@ -283,8 +283,10 @@ class FmuInstance:
     def serialize_state(self, state: Any) -> bytes:
         return bytes(self._call("fmi2SerializeFMUstate", self.slave.serializeFMUstate, state))
 
-    def deserialize_state(self, data: bytes) -> Any:
-        return self._call("fmi2DeSerializeFMUstate", self.slave.deSerializeFMUstate, data)
+    def deserialize_state(self, data: bytes, reuse: Any = None) -> Any:
+        """The state of these bytes; ``reuse``: a state of this instance it replaces."""
+        return self._call("fmi2DeSerializeFMUstate", self.slave.deSerializeFMUstate, data,
+                          reuse)
 
     def free_state(self, state: Any) -> None:
         self._call("fmi2FreeFMUstate", self.slave.freeFMUstate, state)

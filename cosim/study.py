@@ -656,7 +656,7 @@ def probe_scheduler(address: str, wait: float = SCHEDULER_HANDSHAKE_WAIT) -> Non
     scheduler sends its handshake as soon as a connection opens; another server (an HTTP one)
     sends nothing, and dask's client would wait for it without end. Other protocols (tls://,
     ucx://) are left to dask."""
-    match = re.fullmatch(r"(?:tcp://)?(\[[0-9a-fA-F:]+\]|[^:/\s\[\]]+):(\d{1,5})", address)
+    match = re.fullmatch(r"(?:tcp://)?(\[[^\]/\s]+\]|[^:/\s\[\]]+):(\d{1,5})", address)
     if "://" in address and not address.startswith("tcp://"):
         return
     if match is None or not 0 < int(match.group(2)) < 65536:
@@ -664,7 +664,15 @@ def probe_scheduler(address: str, wait: float = SCHEDULER_HANDSHAKE_WAIT) -> Non
                                  "tcp://HOST:PORT")
     host, port = match.group(1).strip("[]"), int(match.group(2))
     try:
-        with socket.create_connection((host, port), timeout=wait) as conn:
+        conn = socket.create_connection((host, port), timeout=wait)
+    except TimeoutError:
+        raise ConfigurationError(f"--scheduler {address}: no connection within {wait:g} s "
+                                 "(a host that does not answer, or a firewall)") from None
+    except OSError as exc:
+        raise ConfigurationError(f"--scheduler {address}: no dask scheduler answers "
+                                 f"({exc.strerror or exc})") from None
+    try:
+        with conn:
             conn.settimeout(wait)
             first = conn.recv(1)
     except TimeoutError:

@@ -188,6 +188,25 @@ def test_a_signal_before_a_run_started_keeps_the_finished_runs(
     assert (out / "open-loop.csv").exists() and not (out / "dvf.csv").exists()
 
 
+def test_a_signal_while_the_metrics_are_computed_keeps_every_run(
+        fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    import cosim.cli
+
+    def interrupted(*_args: object, **_kwargs: object) -> dict:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cosim.cli, "run_metrics", interrupted)
+    out = tmp_path / "out"
+    code = cosim.cli.main(["run", "--controller", "dvf", "--fmus", str(fmu_dir), "--out",
+                           str(out), "--stop-time", "0.05", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 130 and "Traceback" not in err
+    assert "while computing or writing the metrics and figures; the finished runs " \
+           "(open-loop, dvf) are in" in err, err
+    assert (out / "open-loop.csv").exists() and (out / "dvf.csv").exists()
+
+
 def test_result_files_are_written_atomically(tmp_path: Path,
                                              monkeypatch: pytest.MonkeyPatch) -> None:
     path = tmp_path / "run.csv"

@@ -193,6 +193,9 @@ def controller_scenario(controller: str, plate: str) -> None:
             with pytest.raises(FmuError) as err:
                 stranger.free_state(mine)
             assert err.value.status == 3 and "not a state of this instance" in str(err.value)
+        with pytest.raises(FmuError) as err:  # restored into another instance's state
+            other.deserialize_state(other.serialize_state(other.get_state()), reuse=mine)
+        assert "*FMUstate is not a state of this instance" in str(err.value)
         inst.set_state(mine)  # still whole: its own instance restores and frees it
         inst.free_state(mine)
 
@@ -221,15 +224,16 @@ def test_bad_states_are_refused_and_good_ones_restore_exactly(plate_fmu: Path,
 
 
 
-def locale_scenario(plate: str) -> None:
-    """With a decimal comma in the process's LC_NUMERIC (as a host may set), a state saved at
-    t = 0.005 s still restores: the front reads the payload's time whatever the locale."""
+def locale_scenario(plate: str, name: str, point: str) -> None:
+    """With another decimal point in the process's LC_NUMERIC (as a host may set), a state
+    saved at t = 0.005 s still restores: the front reads the payload's time whatever the
+    locale."""
     import locale
 
     from cosim.fmi import FmuInstance
 
-    locale.setlocale(locale.LC_NUMERIC, "de_DE.UTF-8")
-    assert locale.localeconv()["decimal_point"] == ","
+    locale.setlocale(locale.LC_NUMERIC, name)
+    assert locale.localeconv()["decimal_point"] == point
     with FmuInstance(plate) as inst:
         inst.initialize()
         for k in range(5):
@@ -239,13 +243,17 @@ def locale_scenario(plate: str) -> None:
         assert inst.slave.getRealStatus(LAST_SUCCESSFUL_TIME) == pytest.approx(5e-3)
 
 
-def test_a_state_restores_under_a_decimal_comma_locale(plate_fmu: Path, tmp_path: Path) -> None:
-    made = subprocess.run(["localedef", "-i", "de_DE", "-f", "UTF-8",
-                           str(tmp_path / "de_DE.UTF-8")], capture_output=True, text=True)
-    if made.returncode not in (0, 1) or not (tmp_path / "de_DE.UTF-8").exists():
-        pytest.skip(f"no de_DE locale could be made here: {made.stderr.strip()[-200:]}")
+@pytest.mark.parametrize(("language", "point"), [("de_DE", ","), ("ps_AF", "\u066b")],
+                         ids=["decimal comma", "multi-byte decimal point"])
+def test_a_state_restores_under_another_decimal_point(plate_fmu: Path, tmp_path: Path,
+                                                     language: str, point: str) -> None:
+    name = f"{language}.UTF-8"
+    made = subprocess.run(["localedef", "-i", language, "-f", "UTF-8", str(tmp_path / name)],
+                          capture_output=True, text=True)
+    if made.returncode not in (0, 1) or not (tmp_path / name).exists():
+        pytest.skip(f"no {name} locale could be made here: {made.stderr.strip()[-200:]}")
     env = {**os.environ, "LOCPATH": str(tmp_path)}
-    result = subprocess.run([sys.executable, __file__, "locale", str(plate_fmu)],
+    result = subprocess.run([sys.executable, __file__, "locale", str(plate_fmu), name, point],
                             capture_output=True, text=True, timeout=300, env=env)
     assert result.returncode == 0, result.stderr[-4000:]
     assert result.stdout.strip().endswith("scenario passed")
@@ -256,7 +264,7 @@ if __name__ == "__main__":
     if sys.argv[1] == "controller":
         controller_scenario(sys.argv[2], sys.argv[3])
     elif sys.argv[1] == "locale":
-        locale_scenario(sys.argv[2])
+        locale_scenario(sys.argv[2], sys.argv[3], sys.argv[4])
     else:
         scenario(sys.argv[1], sys.argv[2])
     print("scenario passed")

@@ -45,3 +45,7 @@ def test_a_run_beyond_ten_plate_thicknesses_is_diverged_at_the_crossing() -> Non
     assert found is not None and found["time_s"] == pytest.approx(np.log(2500) / 2, abs=1e-3)
     decaying = {**columns, "ctrl.v_act[1]": 3e5 * np.exp(-5 * t)}
     assert divergence(Results(t, decaying, {}, {"patch_h": 0.25e-3})) is None
+    # Nor does a steady demand beyond it under a load that starts late in the run.
+    late_load = {**columns, "ctrl.v_act[1]": np.where(t >= 4.0, 5e4 * (1 - np.exp(-50 * (t - 4))),
+                                                      0.0)}
+    assert divergence(Results(t, late_load, {}, {"patch_h": 0.25e-3})) is None

@@ -535,8 +535,9 @@ def test_a_scheduler_address_that_is_no_scheduler_is_refused_in_seconds() -> Non
     with socket.socket() as unused:
         unused.bind(("127.0.0.1", 0))
         port = unused.getsockname()[1]
-    with pytest.raises(ConfigurationError, match="no dask scheduler answers"):
-        probe_scheduler(f"tcp://127.0.0.1:{port}", wait=1.0)
+    for free in (f"tcp://127.0.0.1:{port}", f"[::ffff:127.0.0.1]:{port}", f"[::1]:{port}"):
+        with pytest.raises(ConfigurationError, match="no dask scheduler answers"):
+            probe_scheduler(free, wait=1.0)  # (IPv6 forms are addresses too)
     for bad in ("tcp://nohost", "tcp://host:99999", "host port", ""):
         with pytest.raises(ConfigurationError, match="not an address of the form"):
             probe_scheduler(bad)

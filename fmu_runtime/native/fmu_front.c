@@ -1065,21 +1065,28 @@ static int guid_field_is(const char field[GUID_SIZE], const char *guid) {
 }
 
 /* A JSON number followed by ',' into *value, whatever the host's LC_NUMERIC (strtod reads the
- * locale's decimal point, which a host may have made ','). Returns 0, or -1. */
+ * locale's decimal point, which a host may have made ',' or a multi-byte character such as
+ * U+066B). Returns 0, or -1. */
 static int json_number(const char *text, double *value) {
-    char number[64];
     size_t n = strspn(text, "+-0123456789.eE");
-    if (n == 0 || n >= sizeof number || text[n] != ',') return -1;
-    memcpy(number, text, n);
-    number[n] = 0;
+    if (n == 0 || n >= 64 || text[n] != ',') return -1;
     const struct lconv *conv = localeconv();
-    char point = conv && conv->decimal_point && conv->decimal_point[0] ? conv->decimal_point[0]
-                                                                       : '.';
-    for (char *c = number; *c; c++)
-        if (*c == '.') *c = point;
+    const char *point = conv && conv->decimal_point && conv->decimal_point[0]
+                            ? conv->decimal_point : ".";
+    size_t point_size = strlen(point);
+    char number[64 + 16];
+    size_t m = 0;
+    for (size_t i = 0; i < n; i++) {
+        const char *piece = text[i] == '.' ? point : text + i;
+        size_t piece_size = text[i] == '.' ? point_size : 1;
+        if (m + piece_size >= sizeof number) return -1;
+        memcpy(number + m, piece, piece_size);
+        m += piece_size;
+    }
+    number[m] = 0;
     char *after = NULL;
     *value = strtod(number, &after);
-    return after == number + n ? 0 : -1;
+    return after == number + m ? 0 : -1;
 }
 
 /* The phase and time the payload itself records, from its fixed opening
@@ -1110,6 +1117,12 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_
                                    fmi2FMUstate *state) {
     ENTER(DeSerializeFMUstate);
     NEED(state, "fmi2DeSerializeFMUstate");
+    SavedState *given = (SavedState *)*state; /* replaced, as fmi2GetFMUstate replaces it */
+    if (given && (given->magic != STATE_MAGIC || given->owner != w)) {
+        logf_(w, fmi2Error, "fmi2DeSerializeFMUstate: *FMUstate is not a state of this "
+              "instance (free it with its own instance, or pass NULL); nothing was restored");
+        return fmi2Error;
+    }
     StateHeader header;
     const char *problem = NULL;
     uint32_t payload_phase = 0;
@@ -1152,8 +1165,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_
         free(saved);
         return s > fmi2Warning ? s : fmi2Error;
     }
-    /* A state of this FMU given in *FMUstate is replaced, as fmi2GetFMUstate does. */
-    if (*state && own_state(w, *state)) fmi2FreeFMUstate(c, state);
+    if (given) fmi2FreeFMUstate(c, state);
     *state = saved;
     return s;
 }
