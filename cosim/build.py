@@ -33,10 +33,7 @@ def geometry_icon(structure: Structure, title: str) -> bytes:
     """model.png: the plate of this structure to scale, its patches, load point and probe."""
     import io
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # (no pyplot: no backend to choose)
     from matplotlib.patches import Rectangle
 
     p = structure.params()

@@ -44,6 +44,7 @@ from fmu_controller.closed_loop import GAUSS_SEIDEL, JACOBI
 from fmu_controller.laws import ModalController
 from fmu_plate import PlateModel, PlateParams
 
+from .plotting import pyplot
 from .system import ConfigurationError, index_names
 
 DEFAULT_AMPLITUDE = {"f_ext": 0.01, "v_act": 1.0}
@@ -626,10 +627,7 @@ def plot_bode(path: Path, curves: dict[str, tuple[np.ndarray, np.ndarray, str]],
               points: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
               title: str = "") -> Path:
     """Bode plot: curves {label: (f, H, unit)} as lines, measured points {label: (f, H)}."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(8, 6), constrained_layout=True)
     for label, (f, h, _unit) in curves.items():

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .metrics import attenuation_db, rms, settling_time, window_mask
+from .plotting import pyplot
 from .scenarios import Scenario
 from .system import CTRL, PLATE
 
@@ -233,10 +234,7 @@ def _jsonable(value: Any) -> Any:
 
 def plot_runs(out_dir: Path, runs: dict[str, Results], scenario: Scenario) -> list[Path]:
     """The paper's Figs. 2-4: modal amplitudes, sensor voltages, actuator voltages."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     figures = [("fig2_modal_amplitudes.png", "q", "modal amplitude", 1e6, "µm", PLATE),
                ("fig3_sensor_voltages.png", "v_sens", "sensor voltage", 1.0, "V", PLATE),

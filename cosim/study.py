@@ -45,6 +45,7 @@ import pandas as pd
 
 from .locate import DEFAULT_FMUS, OPEN_LOOP, checked_names, ensure_fmus, run_labels
 from .metrics import attenuation_db, settling_time, window_mask
+from .plotting import pyplot
 from .results import Results, divergence_text, run_metrics
 from .scenarios import SCENARIOS, Scenario
 from .system import (
@@ -951,10 +952,7 @@ _LABELS = {"attenuation_db": "attenuation [dB]", "settling_s": "settling time [s
 
 
 def _plot_distributions(runs: pd.DataFrame, out: Path) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     ok = runs[runs["status"] == STATUS_OK]
     scenarios = list(dict.fromkeys(runs["scenario"]))
@@ -996,10 +994,7 @@ def _plot_distributions(runs: pd.DataFrame, out: Path) -> list[Path]:
 
 
 def _plot_against_parameters(runs: pd.DataFrame, out: Path, varied: Sequence[str]) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     ok = runs[runs["status"] == STATUS_OK]
     controllers = [c for c in dict.fromkeys(runs["controller"]) if c != OPEN_LOOP]
