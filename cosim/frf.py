@@ -504,13 +504,6 @@ def default_settle(loop: LinearLoop | None, plate: PlateParams, cap: float = 4.0
 
 
 # ---- parameters of the FMUs, for the analytic side -----------------------------------------
-def fmu_values(path: str | Path) -> dict[str, object]:
-    """{name: start value} of an FMU's variables, typed."""
-    from .fmi import model_description
-
-    return _start_values(model_description(path))
-
-
 def _start_values(md: Any) -> dict[str, object]:
     """{name: start value} of the variables of an fmpy model description, typed."""
     from .system import convert

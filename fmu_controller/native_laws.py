@@ -46,20 +46,9 @@ def native_law(controller: ModalController) -> NativeLaw | None:
     cls = type(controller)
     name = _BUILT_IN.get(cls.__qualname__) if cls.__module__ == _LAWS_MODULE else None
     lib = kernel.library()
-    if name is None or lib is None or _uses_numpy_only_setting(controller):
+    if name is None or lib is None:
         return None
     return NativeLaw(controller, name, lib)
-
-
-# Gain settings the kernel does not model; a law that sets one (> 0) runs its numpy step.
-# Every setting of the built-in laws is in the kernel at present.
-_NOT_IN_KERNEL: tuple[str, ...] = ()
-
-
-def _uses_numpy_only_setting(controller: ModalController) -> bool:
-    """Whether the law sets a gain the kernel does not model (``_NOT_IN_KERNEL``)."""
-    g: Any = controller.gains
-    return any(getattr(g, name, 0.0) > 0 for name in _NOT_IN_KERNEL)
 
 
 class NativeLaw:

@@ -146,14 +146,6 @@ class Membrane:
         t = np.einsum("skl,sij->kijl", g, g)
         return (4.0 / 3.0) * (t + t.transpose(0, 2, 3, 1) + t.transpose(0, 3, 1, 2))
 
-    def uniform_stresses(self, q: np.ndarray) -> tuple[float, float]:
-        """(sigma_x0, sigma_y0) (Pa): zero for movable edges."""
-        if self.inplane == 0:
-            return 0.0, 0.0
-        ex, ey = q @ self.strain_x @ q, q @ self.strain_y @ q
-        c = self.E / (1.0 - self.nu**2)
-        return c * (ex + self.nu * ey), c * (ey + self.nu * ex)
-
     def stress_function(self, q: np.ndarray) -> dict[tuple[int, int], float]:
         """Cosine coefficients F_pr (N) of the Airy stress function (without uniform part)."""
         return {pr: self.E * float(q @ mat @ q) / k4

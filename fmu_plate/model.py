@@ -144,7 +144,6 @@ class PlateModel:
         self._linear[:n, n:] = np.eye(n)
         self._linear[n:, :n] = -np.diag(self.stiffness * inv_m)
         self._linear[n:, n:] = -np.diag(self.damping * inv_m)
-        self._inv_m = inv_m
         # Input terms in state space: d(q')/dt gets (B v + phi f) / m.
         self._load_y = np.concatenate([np.zeros(n), self.load_shape * inv_m])
         self._actuator_y = np.vstack([np.zeros_like(self.actuator),
