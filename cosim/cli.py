@@ -329,7 +329,7 @@ def cmd_retarget(args: argparse.Namespace) -> int:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """cosim validate: fmpy validation of every FMU in the folder."""
-    from fmpy.validation import validate_fmu
+    from .fmi import validate
 
     fmus = sorted(Path(args.fmus).glob("*.fmu"))
     if not fmus:
@@ -337,7 +337,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
         return 2
     bad = 0
     for path in fmus:
-        problems = validate_fmu(str(path))
+        problems = validate(path)
         print(f"{path.name}: {'ok' if not problems else f'{len(problems)} problem(s)'}")
         for p in problems:
             print(f"  {p}")

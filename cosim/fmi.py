@@ -196,6 +196,16 @@ class FmuInstance:
 
     # For callers that use the raw C functions (the master's inner loop): mark the log before
     # a call, and turn a bad status into an FmuError with the messages logged since the mark.
+    def c_function(self, name: str) -> Any:
+        """The FMU's C function ``name`` (fmpy has set its argument types: no conversion per
+        call); its first argument is ``component``."""
+        return getattr(self.slave.dll, name)
+
+    @property
+    def component(self) -> Any:
+        """The fmi2Component of this instance, for ``c_function``."""
+        return self.slave.component
+
     def begin_call(self) -> None:
         """Mark the start of a call: its messages are the ones logged from here on."""
         self._mark = len(self.log)
@@ -322,3 +332,9 @@ class FmuInstance:
     def __exit__(self, *exc: object) -> None:
         self.free()
 
+
+def validate(path: str | Path) -> list[str]:
+    """fmpy's checks of an FMU's model description: the problems found (none: valid)."""
+    from fmpy.validation import validate_fmu
+
+    return list(validate_fmu(str(path)))

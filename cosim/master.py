@@ -436,12 +436,11 @@ class _Recorder:
         self.real_data = np.zeros((rows, len(reals)))
         self.bool_data = np.zeros((rows, len(bools)))
         # The raw C functions (fmpy has set their argument types): no per-call conversion.
-        dll = inst.slave.dll
-        self._component = inst.slave.component
-        self._get_real = dll.fmi2GetReal
-        self._get_bool = dll.fmi2GetBoolean
-        self._get_int = dll.fmi2GetInteger
-        self._do_step = dll.fmi2DoStep
+        self._component = inst.component
+        self._get_real = inst.c_function("fmi2GetReal")
+        self._get_bool = inst.c_function("fmi2GetBoolean")
+        self._get_int = inst.c_function("fmi2GetInteger")
+        self._do_step = inst.c_function("fmi2DoStep")
         self._n_real, self._n_bool = len(reals), len(bools)
         self._any_int = any(t == "Integer" for t in self._bool_types)
 
@@ -480,8 +479,8 @@ class _Inputs:
         self._buf = (ctypes.c_double * max(1, len(names)))()
         self._values = np.ctypeslib.as_array(self._buf)[: len(names)]
         self._n = len(names)
-        self._set = inst.slave.dll.fmi2SetReal
-        self._component = inst.slave.component
+        self._set = inst.c_function("fmi2SetReal")
+        self._component = inst.component
 
     def set(self, values: np.ndarray) -> None:
         self._values[:] = values
