@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
@@ -10,23 +9,17 @@ from threadpoolctl import threadpool_limits
 
 from fmu_plate import PlateModel, PlateParams
 
+from helpers.tables import RECORDED_TABLES
+
 # The tests' matrices are tiny, so BLAS threads only contend for the cores; and a loaded FMU caps
 # them at one for the whole process anyway, so cap them from the start: the same numerics
 # whatever the order of the tests. Subprocesses (the FMUs' own checks) are not affected.
 threadpool_limits(limits=1, user_api="blas")
 
-# tests/ holds independent reference implementations imported by the tests.
-sys.path.insert(0, str(Path(__file__).parent))
-
 
 @pytest.fixture(scope="session")
 def paper_plate() -> PlateModel:
     return PlateModel(PlateParams())
-
-
-def square_params(**changes: object) -> PlateParams:
-    """A 0.5 m square steel plate, h = 2 mm (the patch layout follows a and b)."""
-    return PlateParams(a=0.5, b=0.5, h=2e-3, **changes)  # type: ignore[arg-type]
 
 
 @pytest.fixture(scope="session")
@@ -85,10 +78,6 @@ def tier_of(item: pytest.Item) -> str:
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         item.add_marker(tier_of(item))
-
-
-# Tables that tests record (closed-loop metrics) are printed in pytest's terminal summary.
-RECORDED_TABLES: list[tuple[str, list[str]]] = []
 
 
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:

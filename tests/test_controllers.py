@@ -7,7 +7,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import RECORDED_TABLES
 
 from cosim.metrics import attenuation_db, rms, settling_time, window_mask
 from cosim.scenarios import SCENARIOS
@@ -15,6 +14,8 @@ from fmu_controller import CONTROLLERS, ModalController, make_controller, run_cl
 from fmu_controller.basis import FOLD, RESTART, ChebyshevBasis
 from fmu_controller.estimator import ModalEstimator
 from fmu_plate import PlateModel, PlateParams
+
+from helpers.tables import RECORDED_TABLES
 
 NAMES = ["vvec", "fbl", "bsc", "dvf", "ppf"]
 STEP = 1e-4

@@ -6,11 +6,12 @@ import math
 
 import numpy as np
 import pytest
-from conftest import square_params
 from scipy.integrate import solve_ivp
 from scipy.special import ellipk
 
 from fmu_plate import PlateModel, PlateParams
+
+from helpers.plates import square_params
 
 
 def free_vibration(model: PlateModel, duration: float, step: float) -> np.ndarray:

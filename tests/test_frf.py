@@ -169,7 +169,8 @@ def test_a_third_party_controller_fmu_is_measured(plate_fmu: Path, tmp_path: Pat
     """A user's FMU (a rate feedback v_k = c (y_k - y_{k-1}), c = 1e3 gain / h, no linear
     model known to the project): measured, and equal to the hand-written model of that law."""
     from pythonfmu.builder import FmuBuilder
-    from test_master import THIRD_PARTY
+
+    from helpers.outside_fmus import THIRD_PARTY
 
     script = tmp_path / "third_party_rate_feedback.py"
     script.write_text(THIRD_PARTY)

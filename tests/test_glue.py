@@ -18,7 +18,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_native_front import patch_slaves
 
 from cosim.build import build_all
 from cosim.fmi import FmuInstance
@@ -27,6 +26,8 @@ from fmu_controller import make_controller, run_closed_loop
 from fmu_plate import PlateModel
 from fmu_runtime import kernel
 from fmu_runtime.slave import BuildStructure
+
+from helpers.slaves import patch_slaves
 
 MODES, PATCHES = 2, 3
 STEP = 1e-4

@@ -81,3 +81,77 @@ def test_the_library_does_not_import_the_command_line() -> None:
                 module = ("cosim." if node.level else "") + (node.module or "")
                 assert module not in {f"cosim.{Path(m).stem}" for m in CLI_MODULES}, \
                     f"{relative} imports {module}"
+
+
+def _runtime_imports(path: Path, package: str) -> set[str]:
+    """The project modules a file imports when it runs (in functions too; not the ones under
+    ``if TYPE_CHECKING:``, which only name types), as dotted names."""
+    tree = ast.parse(path.read_text())
+    type_only = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
+                 and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")
+                 for n in ast.walk(node)}
+    here = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+    parent = here if path.name == "__init__.py" else here.rsplit(".", 1)[0]
+    out = set()
+    for node in ast.walk(tree):
+        if id(node) in type_only:
+            continue
+        if isinstance(node, ast.Import):
+            out |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = parent.split(".")[: len(parent.split(".")) - node.level + 1]
+                base = ".".join([*up, *([node.module] if node.module else [])])
+            out |= {base, *(f"{base}.{alias.name}" for alias in node.names)}
+    return {m.removesuffix(".__init__") for m in out if m.split(".")[0] == package}
+
+
+def _module(path: Path) -> str:
+    return ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_no_import_cycles_inside_a_package(package: str) -> None:
+    modules = {_module(p): p for p in sources(package)}
+    edges = {name: _runtime_imports(path, package) & set(modules) - {name}
+             for name, path in modules.items()}
+
+    def reaches(start: str, goal: str) -> list[str] | None:
+        seen, todo = set(), [[start]]
+        while todo:
+            route = todo.pop()
+            for nxt in edges[route[-1]]:
+                if nxt == goal:
+                    return [*route, nxt]
+                if nxt not in seen:
+                    seen.add(nxt)
+                    todo.append([*route, nxt])
+        return None
+
+    for name in modules:
+        for target in edges[name]:
+            if target == package:  # the package's __init__ re-exports its modules
+                continue
+            back = reaches(target, name)
+            assert back is None, f"import cycle: {name} -> {' -> '.join(back or [])}"
+
+
+def test_cosim_reaches_fmpy_only_through_its_fmi_module() -> None:
+    for path in sources("cosim"):
+        relative = str(path.relative_to(ROOT))
+        used = [m for m, _ in imports(path) if m.split(".")[0] == "fmpy"]
+        assert not used or relative == "cosim/fmi.py", f"{relative} imports {used}"
+        text = path.read_text()
+        if relative != "cosim/fmi.py":
+            assert ".slave.dll" not in text and ".slave.component" not in text, \
+                f"{relative} reaches into fmpy's slave object"
+
+
+def test_no_test_imports_another_test_module_or_conftest() -> None:
+    tests = ROOT / "tests"
+    own = {p.stem for p in tests.glob("test_*.py")} | {"conftest"}
+    for path in sorted(tests.rglob("*.py")):
+        for module, _ in imports(path):
+            assert module.split(".")[0] not in own, \
+                f"{path.relative_to(ROOT)} imports {module}: shared code goes in tests/helpers"

@@ -6,10 +6,11 @@ import math
 
 import numpy as np
 import pytest
-from conftest import square_params
 
 from fmu_plate import PlateModel, PlateParams
 from fmu_plate.modes import lowest_modes
+
+from helpers.plates import square_params
 
 
 def test_papers_frequencies(paper_plate: PlateModel) -> None:

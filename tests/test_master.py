@@ -16,6 +16,8 @@ from cosim.master import ConfigurationError, CoSimulation, CoSimulationError
 from cosim.reference import run_reference
 from fmu_controller.registry import model_identifiers
 
+from helpers.outside_fmus import THIRD_PARTY
+
 STEP = 1e-4
 
 
@@ -87,41 +89,6 @@ def test_mismatched_fmus_are_refused_precisely(fmu_dir: Path, tmp_path: Path) ->
     assert "built for 3 modes" in text
     with pytest.raises(ConfigurationError, match="plate.f_ext is not connected.*--leave f_ext"):
         CoSimulation(fmu_dir / "Plate.fmu", fmu_dir / "ControllerDVF.fmu").run(0.01, STEP)
-
-
-THIRD_PARTY = '''
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
-
-
-class ThirdPartyRateFeedback(Fmi2Slave):
-    """Sensor-rate feedback written without this project's code: v = gain * d(v_sens)/dt.
-
-    A collocated pair's sensor voltage is -B^T q / C_p, so this is velocity feedback
-    u = B v = -gain B B^T q' / C_p: damping for gain > 0."""
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.gain = 2e-3
-        self.v_sens = [0.0, 0.0]
-        self.previous = [0.0, 0.0]
-        self.v_act = [0.0, 0.0]
-        self.register_variable(Real("gain", causality=Fmi2Causality.parameter,
-                                    variability=Fmi2Variability.tunable))
-        for k in range(2):
-            self.register_variable(Real(f"v_sens[{k + 1}]", causality=Fmi2Causality.input,
-                                        variability=Fmi2Variability.continuous,
-                                        getter=lambda k=k: self.v_sens[k],
-                                        setter=lambda v, k=k: self.v_sens.__setitem__(k, v)))
-            self.register_variable(Real(f"v_act[{k + 1}]", causality=Fmi2Causality.output,
-                                        variability=Fmi2Variability.continuous,
-                                        getter=lambda k=k: self.v_act[k]))
-
-    def do_step(self, t, h):
-        for k in range(2):
-            self.v_act[k] = self.gain * (self.v_sens[k] - self.previous[k]) / h * 1e3
-            self.previous[k] = self.v_sens[k]
-        return True
-'''
 
 
 @pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain

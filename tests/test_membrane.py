@@ -6,11 +6,12 @@ import math
 
 import numpy as np
 import pytest
-import reference_vonkarman as ref
-from conftest import square_params
 
 from fmu_plate import PlateModel, PlateParams
 from fmu_plate.membrane import Membrane
+
+import helpers.reference_vonkarman as ref
+from helpers.plates import square_params
 
 COUPLED = ((1, 1), (2, 1), (1, 2), (3, 1), (2, 2), (1, 3), (3, 3))
 

@@ -18,6 +18,8 @@ from cosim.fmi import FmuError, FmuInstance
 from fmu_runtime import kernel
 from fmu_runtime.slave import GlueSlave
 
+from helpers.slaves import patch_slaves
+
 pytestmark = pytest.mark.skipif(not kernel.available(), reason="native kernel not built")
 
 HERE = Path(__file__).parent
@@ -55,16 +57,6 @@ for law in laws:
   results[law] = rows
 print(json.dumps(results))
 """
-
-
-def patch_slaves(monkeypatch: pytest.MonkeyPatch, name: str,
-                 wrap: Callable[[Callable[..., Any]], Callable[..., Any]]) -> None:
-    """Wrap GlueSlave.<name> in the installed sources and in every FMU build loaded (each
-    build runs its own vendored copy)."""
-    for module_name, module in list(sys.modules.items()):
-        if module_name == "fmu_runtime.slave" or module_name.endswith(".fmu_runtime.slave"):
-            cls = module.GlueSlave
-            monkeypatch.setattr(cls, name, wrap(getattr(cls, name)))
 
 
 LAWS = ["ControllerVVEC", "ControllerFBL", "ControllerBSC", "ControllerDVF", "ControllerPPF",

@@ -14,8 +14,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_controller_fmus import STEP, fmu_closed_loop
-from test_native_front import patch_slaves
 
 from cosim.fmi import FmuInstance
 from fmu_controller import CONTROLLERS, make_controller, run_closed_loop
@@ -23,6 +21,9 @@ from fmu_controller.laws import DvfController
 from fmu_plate import PlateModel, PlateParams
 from fmu_plate.model import StepTooCostly
 from fmu_runtime import kernel
+
+from helpers.fmu_loops import STEP, fmu_closed_loop
+from helpers.slaves import patch_slaves
 
 pytestmark = pytest.mark.skipif(not kernel.available(), reason="native kernel not built")
 
