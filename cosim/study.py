@@ -813,16 +813,17 @@ def _submit_and_collect(client: Any, todo: list[RunSpec], blobs: dict[str, bytes
                     except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker after deaths
                         row = failed_row(run, _one_line(f"{type(exc).__name__}: {exc}"))
                     record(run, row)
-            stuck = watchdog.hung() if watchdog is not None else []
-            for _worker, key in stuck:
+            restart: dict[str, None] = {}  # (ordered, once each)
+            for worker, key in watchdog.hung() if watchdog is not None else ():
                 run = runs.pop(f"run-{key}", None)
-                if run is None:  # it finished meanwhile
+                if run is None:  # it finished meanwhile, or is another client's
                     continue
                 if run.reference_key is None:
                     hung_references.add(run.key)
                 submitted[key].cancel()  # not retried elsewhere; its dependents go with it
                 record(run, failed_row(run, watchdog.message))
-            for worker in dict.fromkeys(worker for worker, _key in stuck):
+                restart[worker] = None
+            for worker in restart:
                 watchdog.restart(worker)
     finally:
         if bar is not None:
