@@ -26,6 +26,8 @@ import math
 
 import numpy as np
 
+from fmu_runtime.errors import ParameterError
+
 FOLD, RESTART = 0, 1
 
 
@@ -34,12 +36,12 @@ class ChebyshevBasis:
 
     def __init__(self, n: int = 15, window: float = 2.0, mapping: int = FOLD) -> None:
         if not (isinstance(n, int) and 1 <= n <= 100):
-            raise ValueError(f"parameter 'fat_n' must be an integer in [1, 100] (got {n!r})")
+            raise ParameterError("fat_n", f"must be an integer in [1, 100] (got {n!r})")
         if not (math.isfinite(window) and window > 0):
-            raise ValueError(f"parameter 'fat_window' must be > 0 s (got {window!r})")
+            raise ParameterError("fat_window", f"must be > 0 s (got {window!r})")
         if mapping not in (FOLD, RESTART):
-            raise ValueError(f"parameter 'fat_mapping' must be 0 (fold) or 1 (restart) "
-                             f"(got {mapping!r})")
+            raise ParameterError("fat_mapping", f"must be 0 (fold) or 1 (restart) "
+                                                f"(got {mapping!r})")
         self.n, self.window, self.mapping = n, window, mapping
         self._k = np.arange(n, dtype=float)
 

@@ -21,7 +21,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from fmu_plate.params import InconsistentParameters, PlateParams, scalar_fields
+from fmu_plate.params import PlateParams, scalar_fields
 from fmu_runtime.native_io import NS_CONTROLLER, NativeIO, PlanStruct
 from fmu_runtime.slave import GlueSlave, VarSpec, mode_constants
 
@@ -110,7 +110,6 @@ class ControllerSlave(GlueSlave):
     """Base of the controller FMUs; a subclass sets ``law_class``."""
 
     law_class: ClassVar[type[ModalController]]
-    deferred_errors = (InconsistentParameters,)
     # A sampled-data law holds its voltages over the step: beyond a second (hundreds of periods
     # of the modes it controls) its discretized estimator and filters mean nothing.
     max_step_size = 1.0

@@ -22,6 +22,8 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
+from fmu_runtime.errors import ParameterError
+
 CONDITION_LIMIT = 1e4
 """Largest condition number of the sensor or actuator matrix accepted for a patch layout."""
 
@@ -38,10 +40,10 @@ def checked_pinv(matrix: np.ndarray, what: str, modes: tuple[tuple[int, int], ..
     if cond > CONDITION_LIMIT:
         # Name the mode the layout sees least: the one with the smallest column norm.
         weakest = modes[int(np.argmin(np.linalg.norm(rows, axis=0)))]
-        raise ValueError(
-            f"patch layout cannot {what} the modes: the matrix has condition number {cond:.3g} "
-            f"> {CONDITION_LIMIT:g} (mode {weakest} is nearly invisible to the patches, for "
-            "example a patch pair on one of its nodal lines); move 'patch_x'/'patch_y'")
+        reason = (f"cannot {what} the modes: the matrix has condition number {cond:.3g} > "
+                  f"{CONDITION_LIMIT:g} (mode {weakest} is nearly invisible to the patches, for "
+                  "example a patch pair on one of its nodal lines); move 'patch_x'/'patch_y'")
+        raise ParameterError(("patch_x", "patch_y"), reason, text=f"patch layout {reason}")
     return np.linalg.pinv(matrix)
 
 
@@ -52,9 +54,9 @@ class ModalEstimator:
                  zeta: np.ndarray, mass: np.ndarray, bandwidth: float = 2 * math.pi * 1000.0,
                  damping: float = 0.7) -> None:
         if not bandwidth > 0:
-            raise ValueError(f"parameter 'est_bandwidth' must be > 0 rad/s (got {bandwidth!r})")
+            raise ParameterError("est_bandwidth", f"must be > 0 rad/s (got {bandwidth!r})")
         if not 0 < damping <= 1:
-            raise ValueError(f"parameter 'est_damping' must be in (0, 1] (got {damping!r})")
+            raise ParameterError("est_damping", f"must be in (0, 1] (got {damping!r})")
         self.filter = checked_pinv(sensor, "observe", modes)  # (N, P)
         self.omega, self.zeta, self.mass = omega, zeta, mass
         self.bandwidth, self.damping = bandwidth, damping

@@ -123,6 +123,7 @@ import numpy as np
 from scipy.linalg import block_diag, expm, solve_continuous_lyapunov
 
 from fmu_plate import PlateModel, PlateParams
+from fmu_runtime.errors import ParameterError
 
 from .basis import FOLD, RESTART, ChebyshevBasis
 from .estimator import ModalEstimator, checked_pinv
@@ -149,18 +150,18 @@ def gain(default: Any, unit: str | None, description: str,
 
 def _positive(name: str, value: float, what: str = "") -> None:
     if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"parameter '{name}' must be > 0{what} (got {value!r})")
+        raise ParameterError(name, f"must be > 0{what} (got {value!r})")
 
 
 def _non_negative(name: str, value: float, what: str = "") -> None:
     if not (math.isfinite(value) and value >= 0):
-        raise ValueError(f"parameter '{name}' must be >= 0{what} (got {value!r})")
+        raise ParameterError(name, f"must be >= 0{what} (got {value!r})")
 
 
 def _damping_ratio(name: str, value: float) -> None:
     if not (math.isfinite(value) and 0 <= value < 1):
-        raise ValueError(f"parameter '{name}' must be in [0, 1) (0 means: use the raw gain; "
-                         f"got {value!r})")
+        raise ParameterError(name, f"must be in [0, 1) (0 means: use the raw gain; "
+                                   f"got {value!r})")
 
 
 Q_M_PER_Q_ETA = 0.01 / 75.0
@@ -187,8 +188,7 @@ class CommonGains:
         _non_negative("slew_rate", self.slew_rate, " V/s (0 means unlimited)")
         _positive("est_bandwidth", self.est_bandwidth, " rad/s")
         if not 0 < self.est_damping <= 1:
-            raise ValueError(f"parameter 'est_damping' must be in (0, 1] "
-                             f"(got {self.est_damping!r})")
+            raise ParameterError("est_damping", f"must be in (0, 1] (got {self.est_damping!r})")
 
 
 @dataclass(frozen=True)
@@ -237,11 +237,11 @@ class FatGains(CommonGains):
         _positive("m_max", self.m_max, " kg")
         _non_negative("sigma_leak", self.sigma_leak, " 1/s (a leakage rate)")
         if self.drift not in (DRIFT_NONE, DRIFT_PROJECTION, DRIFT_SIGMA):
-            raise ValueError(f"parameter 'drift' must be 0 (none), 1 (projection) or 2 (sigma "
-                             f"modification) (got {self.drift!r})")
+            raise ParameterError("drift", f"must be 0 (none), 1 (projection) or 2 (sigma "
+                                          f"modification) (got {self.drift!r})")
         if self.saturation_adaptation not in (SATURATION_FREEZE, SATURATION_AUGMENTED):
-            raise ValueError(f"parameter 'saturation_adaptation' must be 0 (freeze) or 1 "
-                             f"(augmented) (got {self.saturation_adaptation!r})")
+            raise ParameterError("saturation_adaptation", f"must be 0 (freeze) or 1 "
+                                 f"(augmented) (got {self.saturation_adaptation!r})")
         ChebyshevBasis(self.fat_n, self.fat_window, self.fat_mapping)
 
 
@@ -269,8 +269,7 @@ class NominalMassGains(FatGains):
     def validate(self) -> None:
         super().validate()
         if not 0 < self.m_min_ratio <= 1:
-            raise ValueError(f"parameter 'm_min_ratio' must be in (0, 1] "
-                             f"(got {self.m_min_ratio!r})")
+            raise ParameterError("m_min_ratio", f"must be in (0, 1] (got {self.m_min_ratio!r})")
 
 
 @dataclass(frozen=True)
@@ -330,7 +329,7 @@ class DobGains(VelocityFeedbackGains):
         super().validate()
         _positive("dob_bandwidth", self.dob_bandwidth, " rad/s")
         if not (math.isfinite(self.dob_share) and 0 <= self.dob_share <= 1):
-            raise ValueError(f"parameter 'dob_share' must be in [0, 1] (got {self.dob_share!r})")
+            raise ParameterError("dob_share", f"must be in [0, 1] (got {self.dob_share!r})")
 
 
 @dataclass(frozen=True)
@@ -341,10 +340,10 @@ class PpfGains(CommonGains):
     def validate(self) -> None:
         super().validate()
         if not 0 < self.g < 1:
-            raise ValueError(f"parameter 'g' must be in (0, 1) for a stable PPF loop "
-                             f"(got {self.g!r})")
+            raise ParameterError("g", f"must be in (0, 1) for a stable PPF loop "
+                                      f"(got {self.g!r})")
         if not 0 < self.zeta_f < 1:
-            raise ValueError(f"parameter 'zeta_f' must be in (0, 1) (got {self.zeta_f!r})")
+            raise ParameterError("zeta_f", f"must be in (0, 1) (got {self.zeta_f!r})")
 
 
 @dataclass(frozen=True)
@@ -414,9 +413,9 @@ def damping_gains(zeta_add: float, mass: np.ndarray, stiffness: np.ndarray,
     total = z2m * slope + np.sqrt((z2m * slope) ** 2 + 2 * z2m * stiffness)
     gains = total - robust
     if np.any(gains <= 0):
-        raise ValueError(f"parameter 'zeta_add' = {zeta_add:g} is below what the robust term "
-                         f"kappa/Phi = {robust:g} N s/m already adds; lower 'kappa' or raise "
-                         "'zeta_add'")
+        raise ParameterError("zeta_add", f"= {zeta_add:g} is below what the robust term "
+                             f"kappa/Phi = {robust:g} N s/m already adds; lower 'kappa' or "
+                             "raise 'zeta_add'", also=("kappa",))
     return gains
 
 
@@ -440,9 +439,9 @@ def adaptation_gains(parts: tuple[np.ndarray, np.ndarray], stiffness: np.ndarray
     k_total = stiffness - np.diag(feedback[:, :n])
     lever = d_p * time_constant - d_v
     if np.any(lever <= 0):
-        raise ValueError(f"parameter 'adapt_time' = {time_constant:g} s is too short: it must "
-                         f"exceed {float(np.max(d_v / d_p)):.3g} s (the sliding surface's own "
-                         "time constant)")
+        raise ParameterError("adapt_time", f"= {time_constant:g} s is too short: it must "
+                             f"exceed {float(np.max(d_v / d_p)):.3g} s (the sliding surface's "
+                             "own time constant)")
     return k_total / (kernel_weight(basis, time_constant) * lever)
 
 
@@ -613,11 +612,12 @@ class FatController(ModalController):
         self._filter_step = -1.0
         if g.adapt_time > 0:
             if g.adapt_time < 5 * self.basis.period:
-                raise ValueError(
-                    f"parameter 'adapt_time' = {g.adapt_time:g} s is shorter than 5 periods of "
-                    f"the basis ({5 * self.basis.period:g} s; the period is 2 fat_window for "
-                    "fold, the window for restart): the adaptation's kernel does not average "
-                    "over it; shorten 'fat_window' or choose a longer 'adapt_time'")
+                raise ParameterError(
+                    "adapt_time", f"= {g.adapt_time:g} s is shorter than 5 periods of the "
+                    f"basis ({5 * self.basis.period:g} s; the period is 2 fat_window for fold, "
+                    "the window for restart): the adaptation's kernel does not average over "
+                    "it; shorten 'fat_window' or choose a longer 'adapt_time'",
+                    also=("fat_window",))
             self.q_eta = adaptation_gains(self.linear_parts(), self.nominal.stiffness,
                                           self.basis, g.adapt_time)
             self.q_m = float(self.q_eta[0]) * Q_M_PER_Q_ETA
@@ -809,8 +809,8 @@ class FblController(FatController):
         a = np.block([[zero, eye], [-self.K_p * eye, -self.K_d * eye]])
         self.P = solve_continuous_lyapunov(a.T, -g.Theta * np.eye(2 * n))
         if np.min(np.linalg.eigvalsh(0.5 * (self.P + self.P.T))) <= 0:
-            raise ValueError("parameters 'K_p', 'K_d': the error dynamics are not stable "
-                             "(the Lyapunov matrix P is not positive definite)")
+            raise ParameterError(("K_p", "K_d"), "the error dynamics are not stable (the "
+                                 "Lyapunov matrix P is not positive definite)")
         self.PB = self.P[:, n:]  # P B with B = [0; I]
 
     def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:

@@ -40,6 +40,8 @@ import math
 
 import numpy as np
 
+from fmu_runtime.errors import ParameterError
+
 from .modes import wavenumbers
 from .params import Mode
 
@@ -50,7 +52,7 @@ class Membrane:
     def __init__(self, modes: tuple[Mode, ...], a: float, b: float, h: float, E: float,
                  nu: float, inplane: int) -> None:
         if inplane not in (0, 1):
-            raise ValueError(f"parameter 'inplane' must be 0 or 1 (got {inplane!r})")
+            raise ParameterError("inplane", f"must be 0 or 1 (got {inplane!r})")
         self.modes = modes
         self.inplane = inplane
         n = len(modes)

@@ -32,6 +32,7 @@ import math
 import numpy as np
 
 from fmu_runtime import kernel as native_kernel
+from fmu_runtime.errors import ParameterError
 
 from .membrane import Membrane
 from .modes import lowest_modes, natural_frequency, shapes_at
@@ -183,8 +184,9 @@ class PlateModel:
             counts = np.count_nonzero(on_pair, axis=1)
             slots = native_kernel.PAIR_SLOTS
             if counts.max() > slots:
-                raise AssertionError(f"a pair of modes has {counts.max()} stress terms, more "
-                                     f"than the {slots} the kernel provides")
+                raise ParameterError("modes", f"give a pair of modes {counts.max()} stress "
+                                     f"terms, more than the {slots} the native kernel provides",
+                                     also=("n_modes",))
             pair_term = np.full((len(upper_i), slots), n_terms, dtype=np.int32)
             pair_val = np.zeros((len(upper_i), slots))
             pairs, terms = np.nonzero(on_pair)  # grouped by pair

@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from fmu_runtime.errors import ParameterError
+
 from .params import Mode
 
 
@@ -25,7 +27,7 @@ def lowest_modes(n_modes: int, a: float, b: float) -> tuple[Mode, ...]:
     broken by (m, n) so the choice is deterministic.
     """
     if n_modes < 1:
-        raise ValueError(f"parameter 'n_modes' must be an integer >= 1 (got {n_modes!r})")
+        raise ParameterError("n_modes", f"must be an integer >= 1 (got {n_modes!r})")
     # Every mode among the n lowest has m <= n_modes and n <= n_modes.
     candidates = [(m, n) for m in range(1, n_modes + 1) for n in range(1, n_modes + 1)]
     candidates.sort(key=lambda mn: ((mn[0] / a) ** 2 + (mn[1] / b) ** 2, mn))

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from fmu_runtime.errors import InconsistentParameters, ParameterError
+
 EPS0 = 8.8541878128e-12
 """Vacuum permittivity (F/m)."""
 
@@ -154,16 +156,9 @@ def scalar_fields() -> list[Any]:
     return [f for f in fields(PlateParams) if f.metadata.get("unit") is not None]
 
 
-class InconsistentParameters(ValueError):
-    """A rule that involves several parameters (a patch on the plate, no overlap, ...) failed.
-
-    An FMU checks these only once all parameters are set (at the end of initialization), so a
-    user can change them one at a time."""
-
-
 def _fail(name: str, allowed: str, value: object, several: bool = False) -> None:
-    error = InconsistentParameters if several else ValueError
-    raise error(f"parameter '{name}' must be {allowed} (got {value!r})")
+    error = InconsistentParameters if several else ParameterError
+    raise error(name, f"must be {allowed} (got {value!r})")
 
 
 def _check_finite(p: PlateParams) -> None:
@@ -216,7 +211,8 @@ QD0_MAX = 1e3
 
 
 def validate(p: PlateParams) -> None:
-    """Raise ``ValueError`` naming the parameter and its allowed range if ``p`` is impossible."""
+    """Raise ``ParameterError`` naming the parameter and its allowed range if ``p`` is
+    impossible (``InconsistentParameters`` for a rule between several)."""
     _check_finite(p)
     _check_positive(p, ("a", "b", "h", "E", "rho", "patch_a", "patch_b", "patch_h", "E_p",
                         "eps33", "max_phase_step"))

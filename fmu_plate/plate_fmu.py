@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from fmu_plate.model import BLOW_UP_W_OVER_H, PlateModel, PlateStepError
-from fmu_plate.params import InconsistentParameters, PlateParams, scalar_fields
+from fmu_plate.params import PlateParams, scalar_fields
 from fmu_runtime.native_io import NS_PLATE, NativeIO, PlanStruct
 from fmu_runtime.slave import GlueSlave, VarSpec, guard_module_dict, indexed, mode_constants
 
@@ -106,7 +106,6 @@ def params_from_values(values: dict[str, Any], modes: Sequence[tuple[int, int]],
 class Plate(GlueSlave):
     """Von Karman smart plate with collocated piezo sensor/actuator pairs."""
 
-    deferred_errors = (InconsistentParameters,)
     structure_file = STRUCTURE_FILE
 
     description = ("Nonlinear (von Karman) simply supported smart plate with collocated piezo "

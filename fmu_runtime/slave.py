@@ -36,6 +36,7 @@ from typing import Any, ClassVar
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
+from .errors import InconsistentParameters, ParameterError
 from .native_io import NativeIO, PlanStruct
 from .process import front_binary, prepare_fmu_process
 
@@ -244,7 +245,7 @@ class GlueSlave(Fmi2Slave):
 
     # Errors of rules that involve several parameters (a patch inside the plate, ...): at set
     # time they are deferred to the end of initialization (see ``check``).
-    deferred_errors: ClassVar[tuple[type[Exception], ...]] = ()
+    deferred_errors: ClassVar[tuple[type[Exception], ...]] = (InconsistentParameters,)
     # resources/<structure_file>: the modes and patches the build fixed (None: the FMU has none,
     # and its structure is empty). Read before ``declare``, so the variables can follow it.
     structure_file: ClassVar[str | None] = None
@@ -314,10 +315,11 @@ class GlueSlave(Fmi2Slave):
                 self.validate_values(name, values)
             except self.deferred_errors:
                 continue
-            except ValueError as exc:
-                message = str(exc)
-                if f"'{name}'" in message or f"'{name.split('[')[0]}'" in message:
-                    return f"{message}; the value was not applied"
+            except ParameterError as exc:
+                if exc.concerns(name):
+                    return f"{exc}; the value was not applied"
+            except ValueError:  # a rule of no one parameter: initialization will tell
+                continue
         return None
 
     def build(self) -> None:

@@ -18,8 +18,9 @@ ALLOWED = {
 }
 # The FMU scripts: the only model modules that may use the FMI runtime.
 FMU_SCRIPTS = {"fmu_plate/plate_fmu.py", "fmu_controller/controller_fmu.py"}
-# Of fmu_runtime, model code may load the native per-step kernels (C code, no FMI).
-NOT_FMI = {"fmu_runtime.kernel"}
+# Of fmu_runtime, model code may load the native per-step kernels (C code, no FMI) and raise
+# its ParameterError.
+NOT_FMI = {"fmu_runtime.kernel", "fmu_runtime.errors"}
 
 
 def imports(path: Path) -> list[tuple[str, list[str]]]:

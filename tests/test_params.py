@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from fmu_plate import PlateParams
+from fmu_plate.params import ParameterError
 
 
 def test_defaults_are_the_papers_plate() -> None:
@@ -79,11 +80,26 @@ def test_positions_follow_the_plate_size() -> None:
     ],
 )
 def test_rejects_impossible_values(changes: dict, name: str, allowed: str) -> None:
-    with pytest.raises(ValueError) as err:
+    with pytest.raises(ParameterError) as err:
         PlateParams(**changes)
     message = str(err.value)
     assert f"'{name}'" in message
     assert allowed in message
+    assert name in err.value.names  # what an FMU refuses the value by, not the message
+
+
+def test_the_errors_of_the_laws_name_every_parameter_their_rule_involves() -> None:
+    """A rule between gains names all of them, so an FMU refuses whichever one was set."""
+    from fmu_controller import make_controller
+
+    with pytest.raises(ParameterError) as err:
+        make_controller("vvec", PlateParams(), zeta_add=0.001)
+    assert err.value.names == ("zeta_add", "kappa")
+    assert err.value.concerns("kappa") and not err.value.concerns("K_d")
+    assert str(err.value).startswith("parameter 'zeta_add' = 0.001 is below")
+    with pytest.raises(ParameterError) as err:
+        PlateParams(zeta=(0.01, -1.0))
+    assert err.value.concerns("zeta[2]")  # an element of a per-mode parameter
 
 
 def test_touching_patches_are_allowed() -> None:
