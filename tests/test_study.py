@@ -22,12 +22,12 @@ import pandas as pd
 import pytest
 
 from cosim.cli import main as cli
+from cosim.locate import OPEN_LOOP
 from cosim.master import CoSimulation
 from cosim.results import run_metrics
 from cosim.scenarios import SCENARIOS
 from cosim.study import (
     METRICS,
-    OPEN_LOOP,
     SweepSpec,
     Variation,
     battery_scenarios,
@@ -591,9 +591,9 @@ def test_runs_waiting_in_a_workers_queue_are_not_timed_as_hung(
     run takes about 0.5 s, and a worker's queue about 2.5 s, past the watchdog's limit."""
     from pythonfmu.builder import FmuBuilder
 
-    import cosim.study
+    import cosim.study.cluster
 
-    monkeypatch.setattr(cosim.study, "HUNG_GRACE", -1.0)  # the limit: 1.5 s of execution
+    monkeypatch.setattr(cosim.study.cluster, "HUNG_GRACE", -1.0)  # the limit: 1.5 s of execution
     script = tmp_path / "slow_stepper.py"
     script.write_text(SLOW_STEPPER)
     slow = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
@@ -609,9 +609,9 @@ def test_a_hung_open_loop_fails_the_runs_that_need_it_and_the_sweep_completes(
         fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The watchdog stops an open loop (here a long one, with the limit set to 0.5 s): the
     closed loops that take it as their reference are failed rows, not a lost sweep."""
-    import cosim.study
+    import cosim.study.cluster
 
-    monkeypatch.setattr(cosim.study, "HUNG_GRACE", -59.5)
+    monkeypatch.setattr(cosim.study.cluster, "HUNG_GRACE", -59.5)
     result = run_sweep(SweepSpec(controllers=["dvf", "ppf"], stop_time=60.0, step=1e-4,
                                  fmu_dir=fmu_dir, run_timeout=60.0),
                        tmp_path / "out", workers=2, progress=False)
@@ -650,7 +650,7 @@ def test_a_hung_controller_is_a_failed_row_and_its_worker_is_restarted(
     timeout its worker is restarted and the run is a failed row; the sweep completes."""
     from pythonfmu.builder import FmuBuilder
 
-    from cosim.study import HUNG_GRACE
+    from cosim.study.cluster import HUNG_GRACE
 
     script = tmp_path / "hanging.py"
     script.write_text(HANGING)

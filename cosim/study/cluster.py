@@ -1,0 +1,321 @@
+"""Running a study on dask.distributed: the client (``connect``, ``probe_scheduler``), the
+runs sent and their rows collected as they finish (``run_sweep``), the watchdog for calls that
+never return, and the scorecard (``score``)."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import queue
+import re
+import socket
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ..system import (
+    ConfigurationError,
+)
+from .execute import base_row, execute_run, fmu_payload, running_for
+from .report import scorecard, summarize, write_report
+from .spec import BATTERY_SAMPLES, BATTERY_SEED, MAX_RUNS, RunSpec, SweepSpec, plan, score_spec
+from .table import (
+    HUNG,
+    STATUS_FAILED,
+    STATUS_OK,
+    RowWriter,
+    columns_for,
+    load_runs,
+    one_line,
+    read_rows,
+    stopped_by_time_limit,
+    typed_row,
+)
+
+
+# ---- running a study ----
+@contextlib.contextmanager
+def connect(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
+    """A dask Client: on ``scheduler`` (tcp://HOST:PORT) or on a LocalCluster of ``workers``
+    single-threaded worker processes (default: the number of cores)."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        probe_scheduler(scheduler)
+        try:
+            client = Client(scheduler, timeout=30)
+        except (OSError, TimeoutError) as exc:
+            raise ConfigurationError(f"--scheduler {scheduler}: could not connect ({exc})") \
+                from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers if workers is not None else (os.cpu_count() or 1)
+    if n < 1:
+        raise ConfigurationError(f"--workers must be >= 1 (got {n})")
+    # Single-threaded BLAS in the workers (the nanny sets these before numpy is imported).
+    env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                      dashboard_address=":0", env=env) as cluster, Client(cluster) as client:
+        yield client
+
+
+SCHEDULER_HANDSHAKE_WAIT = 5.0  # s
+
+
+def probe_scheduler(address: str, wait: float = SCHEDULER_HANDSHAKE_WAIT) -> None:
+    """ConfigurationError unless a dask scheduler answers at a tcp://HOST:PORT address. A
+    scheduler sends its handshake as soon as a connection opens; another server (an HTTP one)
+    sends nothing, and dask's client would wait for it without end. Other protocols (tls://,
+    ucx://) are left to dask."""
+    match = re.fullmatch(r"(?:tcp://)?(\[[^\]/\s]+\]|[^:/\s\[\]]+):(\d{1,5})", address)
+    if "://" in address and not address.startswith("tcp://"):
+        return
+    if match is None or not 0 < int(match.group(2)) < 65536:
+        raise ConfigurationError(f"--scheduler {address!r}: not an address of the form "
+                                 "tcp://HOST:PORT")
+    host, port = match.group(1).strip("[]"), int(match.group(2))
+    try:
+        conn = socket.create_connection((host, port), timeout=wait)
+    except TimeoutError:
+        raise ConfigurationError(f"--scheduler {address}: no connection within {wait:g} s "
+                                 "(a host that does not answer, or a firewall)") from None
+    except OSError as exc:
+        raise ConfigurationError(f"--scheduler {address}: no dask scheduler answers "
+                                 f"({exc.strerror or exc})") from None
+    try:
+        with conn:
+            conn.settimeout(wait)
+            first = conn.recv(1)
+    except TimeoutError:
+        raise ConfigurationError(f"--scheduler {address}: the server there sent no dask "
+                                 f"handshake within {wait:g} s (another kind of server?)") \
+            from None
+    except OSError as exc:
+        raise ConfigurationError(f"--scheduler {address}: no dask scheduler answers "
+                                 f"({exc.strerror or exc})") from None
+    if not first:
+        raise ConfigurationError(f"--scheduler {address}: the server closed the connection "
+                                 "without a dask handshake")
+
+
+@dataclass
+class SweepResult:
+    """What ``run_sweep`` did; ``runs`` is the whole table (earlier runs included)."""
+
+    out: Path
+    runs: pd.DataFrame
+    total: int
+    skipped: int  # finished before this call (resumed)
+    computed: int
+    failed: int  # failed rows of this call
+    wall_s: float
+    varied: list[str]
+
+    def summary(self) -> pd.DataFrame:
+        return summarize(self.runs)
+
+
+def run_sweep(spec: SweepSpec, out: Path | str, client: Any = None, workers: int | None = None,
+              scheduler: str | None = None, progress: bool | None = None,
+              report: bool = True) -> SweepResult:
+    """Run every run of ``spec`` not yet in ``OUT/runs.csv``; rows are appended as runs finish.
+
+    ``client``: an existing dask Client; otherwise ``scheduler`` or a LocalCluster of
+    ``workers``. ``progress``: a tqdm bar (True), none (False), or only on a terminal (None).
+    With ``report``, writes the plots and ``report.html`` into ``out`` at the end."""
+    out = Path(out)
+    runs, blobs = plan(spec)
+    columns = columns_for(spec.varied_names)
+    path = out / "runs.csv"
+    header, old_rows = read_rows(path)
+    if header and header != columns:
+        raise ConfigurationError(f"{path} holds a study with other columns ({header}); use "
+                                 "another --out for a study with other varied parameters")
+    done = {r["key"]: r for r in old_rows}  # (the last row of a key wins)
+    # A run stopped by the wall-time limit has no result: a resumed study runs it again
+    # (with the --run-timeout it is given now).
+    done = {key: r for key, r in done.items() if not stopped_by_time_limit(r)}
+    todo = [r for r in runs if r.key not in done]
+    start = time.perf_counter()
+    computed = failed = 0
+    if todo:
+        with contextlib.ExitStack() as stack:
+            if client is None:
+                client = stack.enter_context(connect(workers, scheduler))
+            writer = RowWriter(path, columns)
+            stack.callback(writer.close)
+            computed, failed = _submit_and_collect(client, todo, blobs, done, writer,
+                                                   len(runs), progress)
+    table = load_runs(out) if path.exists() else pd.DataFrame(columns=columns)
+    order = {r.key: i for i, r in enumerate(runs)}  # the plan's order, not completion order
+    # Only this plan's runs: a row of an edited FMU (same label, other content, other key)
+    # stays in runs.csv as history but is no result of this study.
+    table = table[table["key"].isin(order)]
+    table = table.iloc[np.argsort([order[k] for k in table["key"]],
+                                  kind="stable")].reset_index(drop=True)
+    result = SweepResult(out, table, len(runs), len(runs) - len(todo), computed, failed,
+                         time.perf_counter() - start, spec.varied_names)
+    if report and len(table):
+        write_report(table, out, spec.varied_names, title="Controller sweep",
+                     definition=_definition(spec))
+    return result
+
+
+def _submit_and_collect(client: Any, todo: list[RunSpec], blobs: dict[str, bytes],
+                        done: dict[str, dict], writer: RowWriter, total: int,
+                        progress: bool | None) -> tuple[int, int]:
+    from tqdm.auto import tqdm  # a widget in notebooks, a text bar in terminals
+
+    payloads = {digest: client.submit(fmu_payload, data, key=f"fmu-{digest}", pure=False)
+                for digest, data in blobs.items()}
+    runs: dict[str, RunSpec] = {}  # future key -> run, while its row is not written
+    submitted: dict[str, Any] = {}
+    finished: queue.SimpleQueue[Any] = queue.SimpleQueue()
+    for run in todo:  # open loops come first in the plan: their futures feed the others
+        if run.reference_key is None:
+            reference = None
+        elif run.reference_key in submitted:
+            reference = submitted[run.reference_key]
+        else:
+            reference = typed_row(done[run.reference_key])
+        future = client.submit(execute_run, run, payloads[run.plate_digest],
+                               payloads[run.controller_digest] if run.controller_digest
+                               else None, reference, key=f"run-{run.key}", pure=False,
+                               priority=1 if run.reference_key is None else 0)
+        submitted[run.key] = future
+        runs[future.key] = run
+        # (a callback and a queue: one wait per finished run, whatever the number pending)
+        future.add_done_callback(finished.put)
+    computed = failed = 0
+    bar = None if progress is False else tqdm(
+        total=total, initial=total - len(todo), unit="run", desc="sweep", dynamic_ncols=True,
+        disable=None if progress is None else False)
+    timeout = next((r.timeout for r in todo if r.timeout is not None), None)
+    watchdog = _HungRuns(client, timeout) if timeout is not None else None
+    hung_references: set[str] = set()  # keys of open loops the watchdog stopped
+
+    def record(run: RunSpec, row: dict[str, Any]) -> None:
+        nonlocal computed, failed
+        writer.write(row)
+        computed += 1
+        failed += row["status"] != STATUS_OK
+        if bar is not None:
+            bar.set_postfix(failed=failed, refresh=False)
+            bar.update(1)
+
+    def failed_row(run: RunSpec, error: str) -> dict[str, Any]:
+        return {**base_row(run), "status": STATUS_FAILED, "wall_s": math.nan, "error": error}
+
+    try:
+        while runs:
+            with contextlib.suppress(queue.Empty):
+                future = finished.get(timeout=WATCH_INTERVAL)
+                run = runs.pop(future.key, None)  # None: a hung run, written already
+                if run is None:
+                    pass
+                elif future.cancelled():  # cancelled with the open loop it depends on
+                    record(run, failed_row(run, "not run: its open-loop reference run hung"
+                                           if run.reference_key in hung_references else
+                                           "cancelled"))
+                else:
+                    try:
+                        row = future.result()
+                    except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker after deaths
+                        row = failed_row(run, one_line(f"{type(exc).__name__}: {exc}"))
+                    record(run, row)
+            restart: dict[str, None] = {}  # (ordered, once each)
+            for worker, key in watchdog.hung() if watchdog is not None else ():
+                run = runs.pop(f"run-{key}", None)
+                if run is None:  # it finished meanwhile, or is another client's
+                    continue
+                if run.reference_key is None:
+                    hung_references.add(run.key)
+                submitted[key].cancel()  # not retried elsewhere; its dependents go with it
+                record(run, failed_row(run, watchdog.message))
+                restart[worker] = None
+            for worker in restart:
+                watchdog.restart(worker)
+    finally:
+        if bar is not None:
+            bar.close()
+    return computed, failed
+
+
+WATCH_INTERVAL = 1.0  # s between looks at the runs in progress
+HUNG_GRACE = 10.0  # s past a run's timeout before its worker is restarted
+
+
+class _HungRuns:
+    """Runs that have been executing ``HUNG_GRACE`` s past their timeout: a call into an FMU
+    that never returns, which the run's own timeout (checked between steps) cannot stop. Each
+    is cancelled (with the runs that depend on it) and its worker restarted (a nanny starts a
+    fresh process; a worker without a nanny is ended, and the cluster goes on without it).
+    The time is the worker's own (``running_for``): a run waiting in a queue is not timed."""
+
+    def __init__(self, client: Any, timeout: float) -> None:
+        self.client, self.limit = client, timeout + HUNG_GRACE
+        self.message = (f"{HUNG}no result {self.limit:g} s after the run started (a call into "
+                        "an FMU did not return); its worker was restarted")
+        self.next_look = time.monotonic() + WATCH_INTERVAL
+
+    def hung(self) -> list[tuple[str, str]]:
+        """(worker, run key) of the runs found hung (at most one look per WATCH_INTERVAL)."""
+        now = time.monotonic()
+        if now < self.next_look:
+            return []
+        self.next_look = now + WATCH_INTERVAL
+        try:
+            running = self.client.run(running_for, on_error="return")
+        except Exception:  # noqa: BLE001 - the cluster is changing; the next look will do
+            return []
+        return [(worker, key) for worker, ages in running.items()
+                if isinstance(ages, dict)  # (a worker that failed to answer: next time)
+                for key, age in ages.items() if age > self.limit]
+
+    def restart(self, worker: str) -> None:
+        try:
+            self.client.restart_workers([worker], raise_for_error=True)
+        except Exception:  # noqa: BLE001 - a worker without a nanny: end its process
+            with contextlib.suppress(Exception):  # (it may be gone already)
+                self.client.run(os._exit, 1, workers=[worker], wait=False)
+
+
+def _definition(spec: SweepSpec) -> dict[str, Any]:
+    return {"controllers": list(spec.controllers), "scenarios": list(spec.scenarios),
+            "fixed": list(spec.fixed), "vary": [str(v) for v in spec.vary],
+            "samples": spec.samples, "seed": spec.seed, "grid": spec.grid,
+            "stop_time": spec.stop_time if spec.stop_time is not None else "scenario's",
+            "step": spec.step, "ordering": spec.ordering, "sensor_noise_V": spec.sensor_noise,
+            "delay_steps": spec.delay}
+
+
+def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,
+          seed: int = BATTERY_SEED, baselines: Sequence[str] | None = None,
+          stop_time: float | None = None, step: float = 1e-4, sensor_noise: float = 0.0,
+          delay: int = 0, fmu_dir: Path | str | None = None, client: Any = None,
+          workers: int | None = None, scheduler: str | None = None,
+          progress: bool | None = None, scenarios: Sequence[str] | None = None,
+          run_timeout: float | None = None,
+          max_runs: int = MAX_RUNS) -> tuple[pd.DataFrame, SweepResult]:
+    """The battery (or ``scenarios``) for ``controller`` (a law name or an FMU path) and the
+    built-in baselines: writes ``OUT/runs.csv``, ``OUT/scorecard.csv`` and
+    ``OUT/report.html``."""
+    spec = score_spec(controller, samples, seed, baselines, stop_time, step, sensor_noise,
+                      delay, fmu_dir, scenarios, run_timeout, max_runs)
+    result = run_sweep(spec, out, client=client, workers=workers, scheduler=scheduler,
+                       progress=progress, report=False)
+    card = scorecard(result.runs)
+    out = Path(out)
+    card.to_csv(out / "scorecard.csv", index=False, float_format="%.6g")
+    write_report(result.runs, out, spec.varied_names, title=f"Scorecard: {controller}",
+                 definition=_definition(spec))
+    return card, result
