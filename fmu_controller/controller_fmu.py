@@ -35,10 +35,12 @@ NOMINAL_PLATE = ("a", "b", "h", "E", "rho", "nu", "patch_a", "patch_b", "patch_h
                  "d31", "eps33")
 
 
-def _plate_scalars() -> list[tuple[str, str, str]]:
+def _plate_scalars() -> list[tuple[str, str, str, float | None, float | None]]:
+    """(name, unit, description, min, max) of the nominal-plate parameters: the plate's own
+    declaration, so both FMUs declare the bounds their models enforce."""
     meta = {f.name: f.metadata for f in scalar_fields()}
-    return [(name, meta[name]["unit"], f"nominal {meta[name]['description']} (design model)")
-            for name in NOMINAL_PLATE]
+    return [(name, meta[name]["unit"], f"nominal {meta[name]['description']} (design model)",
+             meta[name]["min"], meta[name]["max"]) for name in NOMINAL_PLATE]
 
 
 def controller_variables(law: type[ModalController], modes: Sequence[tuple[int, int]],
@@ -65,9 +67,9 @@ def controller_variables(law: type[ModalController], modes: Sequence[tuple[int, 
         specs.append(VarSpec(f.name, kind, "parameter", "fixed",
                              int(start) if kind == "Integer" else float(start), text,
                              unit if kind == "Real" else None, **options))
-    for name, unit, text in _plate_scalars():
+    for name, unit, text, lo, hi in _plate_scalars():
         specs.append(VarSpec(name, "Real", "parameter", "fixed", float(getattr(plate, name)),
-                             text, unit))
+                             text, unit, lo, hi))
     for k in range(n_patches):
         specs.append(VarSpec(f"patch_x[{k + 1}]", "Real", "parameter", "fixed",
                              float(plate.patch_x[k]), f"x of the centre of patch {k + 1}", "m"))

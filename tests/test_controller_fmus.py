@@ -118,3 +118,17 @@ print("ok")
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                             timeout=300)
     assert result.returncode == 0 and result.stdout.strip() == "ok", result.stderr[-2000:]
+
+
+def test_the_nominal_plate_parameters_declare_the_plates_bounds(fmu_dir: Path,
+                                                                plate_fmu: Path) -> None:
+    """A host sees the ranges a controller enforces on its design model: the plate's own."""
+    plate = {v.name: v for v in read_model_description(str(plate_fmu)).modelVariables}
+    ctrl = {v.name: v for v in read_model_description(
+        str(fmu_dir / "ControllerDVF.fmu")).modelVariables}
+    shared = [n for n in ctrl if n in plate and ctrl[n].causality == "parameter"
+              and ctrl[n].type == "Real" and "[" not in n]
+    assert {"h", "E", "nu", "d31"} <= set(shared)
+    for name in shared:
+        assert (ctrl[name].min, ctrl[name].max) == (plate[name].min, plate[name].max), name
+    assert any(plate[n].min is not None for n in shared)
