@@ -28,7 +28,7 @@ from fmu_runtime import kernel
 if TYPE_CHECKING:
     from .laws import ModalController
 
-_LAWS_MODULE = __name__.rsplit(".", 1)[0] + ".laws"
+_LAWS_PACKAGE = __name__.rsplit(".", 1)[0] + ".laws"  # the built-in laws live in its modules
 _BUILT_IN = {"VvecController": "vvec", "FblController": "fbl", "BscController": "bsc",
              "DvfController": "dvf", "PpfController": "ppf", "DobController": "dob"}
 _FAT = ("vvec", "fbl", "bsc")
@@ -44,7 +44,8 @@ _SHARED = {"vvec": (*_FAT_SHARED, ("k_ds", "k_ds")), "fbl": _FAT_SHARED, "bsc": 
 def native_law(controller: ModalController) -> NativeLaw | None:
     """The kernel of a built-in law, or None (no kernel for this law, or none built)."""
     cls = type(controller)
-    name = _BUILT_IN.get(cls.__qualname__) if cls.__module__ == _LAWS_MODULE else None
+    built_in = cls.__module__.startswith(_LAWS_PACKAGE + ".")
+    name = _BUILT_IN.get(cls.__qualname__) if built_in else None
     lib = kernel.library()
     if name is None or lib is None:
         return None

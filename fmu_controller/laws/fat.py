@@ -1,17 +1,4 @@
-"""Vibration control laws in modal coordinates: FAT-VVEC, FAT-FBL, FAT-BSC, DVF and PPF.
-
-Every controller sees only the sensor voltages. Per communication step of length h at time t:
-
-1. the shared ``ModalEstimator`` turns v_sens(t) into (q^, q^');
-2. the law gives a desired modal force u_d (the FAT laws also their weight derivatives);
-3. u_d becomes voltages through the pseudo-inverse of the nominal actuator matrix,
-   v = B^+ u_d (paper, end of Section 4), clipped to +-v_max when v_max > 0 (and to the field
-   limit E_max patch_h when E_max > 0; the lower wins), and when slew_rate > 0 kept within
-   slew_rate h of the previous step's voltage (the first step is not limited);
-4. the adaptive weights are integrated over the step (explicit Euler; while an actuator
-   saturates or is slew-limited they are frozen, or with ``saturation_adaptation = augmented``
-   keep learning on the augmented error, below), and the estimator is propagated with the modal
-   force B v actually applied.
+"""The FAT laws (function approximation technique): FAT-VVEC, FAT-FBL and FAT-BSC.
 
 Regulation to q_d = 0: e = q^, s = e' + Lambda e, r = -Lambda e, r' = -Lambda e'.
 The plant (paper Eq. 11a) is M q'' + eta(q, q', t) = u with eta = C q' + K q + sigma(q) + d.
@@ -70,14 +57,8 @@ demand stays infeasible (most steps clipped) the weights still grow slowly, so s
 projection bound w_max to the size of the load (a few times the unclipped loop's weights).
 Without a limit acting du = 0, chi stays 0 and the law is freeze's exactly.
 
-Gains in physical terms (alternatives to the raw gains, which stay; 0 = use the raw gain):
+Gains in physical terms (alternatives to the raw gains; 0 = use the raw gain):
 
-* ``zeta_add`` (VVEC, DVF, DOB): the damping ratio added to every mode. It sets the velocity
-  gain per mode, so the laws' K_ds (G_v) becomes a per-mode vector: the law's linear part
-  c (q' + Lambda q) (Lambda = 0 for DVF and DOB) adds damping c and stiffness c Lambda, so
-  c_i = 2 z^2 m_i Lambda + sqrt((2 z^2 m_i Lambda)^2 + 4 z^2 m_i k_i), and K_ds_i = c_i - kappa/Phi
-  (the robust term is linear, kappa/Phi, inside its boundary layer). The adaptation's own
-  stiffness is not counted (small unless Q_eta is large).
 * ``adapt_time`` tau (FAT laws): the time constant of the adaptation's integral action against a
   quasi-static load. With the driver y = d_p q + d_v q' (VVEC: s, d_p = Lambda, d_v = 1) and the
   law's position gain k_fb, the quasi-static loop (k + k_fb) q + Q C (d_p + d_v s) q / s = f has
@@ -94,41 +75,31 @@ Gains in physical terms (alternatives to the raw gains, which stay; 0 = use the 
 * ``period`` (FAT laws): the disturbance period; > 0 selects the restarted window of that length
   (``fat_mapping = 1``, ``fat_window = period``), which makes the basis's resonators sit on the
   disturbance's harmonics (a repetitive controller).
-
-Linear models (``linear_law``, used by ``cosim.frf`` for frequency responses and margins): per
-step, u_k = C z_k + D e_k and z_{k+1} = A z_k + B e_k with e = [q^; q^']. Exact for DVF and PPF;
-for the FAT laws the linear equivalent at small amplitude: the robust term inside its boundary
-layer (kappa / Phi on s), M^ at its start value (the M^ update is quadratic in the state), and
-the eta^ update as the basis's resonator bank (``ChebyshevBasis.harmonics``): the explicit
-Euler update makes eta^_k = -Q_eta h sum_{j<k} K((k - j) h) y_j, y the law's driver.
-
-DOB (sixth baseline, fixed gains): u = -G_v q^' - dob_share d_f with d_f the estimator's
-unknown-force state m a^ through a first-order low-pass of ``dob_bandwidth`` (exact for a
-held input), updated after the command like the adaptive weights: the honest competitor of the
-FAT laws' integral action on slow loads. No linear model is provided (``linear_law`` is None).
-
-Baselines: DVF u = -G_v q^' (G_v = 300 N s/m: the same damping as K_ds); PPF per mode,
-xi'' + 2 zeta_f w_i xi' + w_i^2 xi = w_i^2 q^, u_i = g k_i xi (k_i the nominal modal stiffness,
-w_i its frequency), stable for 0 < g < 1 (default g = 0.5, zeta_f = 0.3), the filter integrated
-exactly over each step.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
-from typing import Any, ClassVar
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.linalg import block_diag, expm, solve_continuous_lyapunov
 
-from fmu_plate import PlateModel, PlateParams
 from fmu_runtime.errors import ParameterError
 
-from .basis import FOLD, RESTART, ChebyshevBasis
-from .estimator import ModalEstimator, checked_pinv
-from .native_laws import native_law
-from .registry import law_named, register_law
+from ..basis import FOLD, RESTART, ChebyshevBasis
+from ..registry import register_law
+from .base import (
+    CommonGains,
+    LinearLaw,
+    ModalController,
+    damping_gains,
+    gain,
+    require_damping_ratio,
+    require_non_negative,
+    require_positive,
+)
 
 DRIFT_NONE, DRIFT_PROJECTION, DRIFT_SIGMA = 0, 1, 2
 SATURATION_FREEZE, SATURATION_AUGMENTED = 0, 1
@@ -139,56 +110,8 @@ def sat(x: np.ndarray) -> np.ndarray:
     return np.minimum(np.maximum(x, -1.0), 1.0)
 
 
-def gain(default: Any, unit: str | None, description: str,
-         items: tuple[tuple[str, str], ...] = ()) -> Any:
-    """A gain field: its unit (None for integer options), description and, for an option, the
-    (name, description) of each value 0, 1, ... travel as metadata and become the controller
-    FMUs' parameter declarations."""
-    return field(default=default, metadata={"unit": unit, "description": description,
-                                            "items": items})
-
-
-def _positive(name: str, value: float, what: str = "") -> None:
-    if not (math.isfinite(value) and value > 0):
-        raise ParameterError(name, f"must be > 0{what} (got {value!r})")
-
-
-def _non_negative(name: str, value: float, what: str = "") -> None:
-    if not (math.isfinite(value) and value >= 0):
-        raise ParameterError(name, f"must be >= 0{what} (got {value!r})")
-
-
-def _damping_ratio(name: str, value: float) -> None:
-    if not (math.isfinite(value) and 0 <= value < 1):
-        raise ParameterError(name, f"must be in [0, 1) (0 means: use the raw gain; "
-                                   f"got {value!r})")
-
-
 Q_M_PER_Q_ETA = 0.01 / 75.0
 """Q_M / Q_eta when ``adapt_time`` sets the adaptation gains: the paper's ratio."""
-
-
-@dataclass(frozen=True)
-class CommonGains:
-    """Settings every controller has."""
-
-    v_max: float = gain(0.0, "V", "actuator saturation |v_act| <= v_max; 0 = no limit (the "
-                        "paper's setting)")
-    E_max: float = gain(0.0, "V/m", "field limit of the piezo patches: |v_act| <= E_max patch_h "
-                        "(with v_max the lower limit wins); 0 = none")
-    slew_rate: float = gain(0.0, "V/s", "amplifier slew rate: |v_k - v_k-1| <= slew_rate h; "
-                            "0 = unlimited")
-    est_bandwidth: float = gain(2 * math.pi * 1000.0, "rad/s",
-                                "bandwidth of the modal observer (error poles)")
-    est_damping: float = gain(0.7, "1", "damping ratio of the observer's error poles")
-
-    def validate(self) -> None:
-        _non_negative("v_max", self.v_max, " V (0 means no saturation)")
-        _non_negative("E_max", self.E_max, " V/m (0 means no field limit)")
-        _non_negative("slew_rate", self.slew_rate, " V/s (0 means unlimited)")
-        _positive("est_bandwidth", self.est_bandwidth, " rad/s")
-        if not 0 < self.est_damping <= 1:
-            raise ParameterError("est_damping", f"must be in (0, 1] (got {self.est_damping!r})")
 
 
 @dataclass(frozen=True)
@@ -227,15 +150,15 @@ class FatGains(CommonGains):
 
     def validate(self) -> None:
         super().validate()
-        _non_negative("adapt_time", self.adapt_time, " s (0 means: use Q_eta)")
-        _non_negative("period", self.period, " s (0 means: use fat_window, fat_mapping)")
-        _non_negative("Q_M", self.Q_M, " (positive semi-definite Q_M I)")
-        _non_negative("Q_eta", self.Q_eta, " (positive semi-definite Q_eta I)")
-        _non_negative("kappa", self.kappa, " N")
-        _positive("Phi", self.Phi, " m/s (boundary layer)")
-        _positive("w_max", self.w_max, " N")
-        _positive("m_max", self.m_max, " kg")
-        _non_negative("sigma_leak", self.sigma_leak, " 1/s (a leakage rate)")
+        require_non_negative("adapt_time", self.adapt_time, " s (0 means: use Q_eta)")
+        require_non_negative("period", self.period, " s (0 means: use fat_window, fat_mapping)")
+        require_non_negative("Q_M", self.Q_M, " (positive semi-definite Q_M I)")
+        require_non_negative("Q_eta", self.Q_eta, " (positive semi-definite Q_eta I)")
+        require_non_negative("kappa", self.kappa, " N")
+        require_positive("Phi", self.Phi, " m/s (boundary layer)")
+        require_positive("w_max", self.w_max, " N")
+        require_positive("m_max", self.m_max, " kg")
+        require_non_negative("sigma_leak", self.sigma_leak, " 1/s (a leakage rate)")
         if self.drift not in (DRIFT_NONE, DRIFT_PROJECTION, DRIFT_SIGMA):
             raise ParameterError("drift", f"must be 0 (none), 1 (projection) or 2 (sigma "
                                           f"modification) (got {self.drift!r})")
@@ -254,9 +177,9 @@ class VvecGains(FatGains):
 
     def validate(self) -> None:
         super().validate()
-        _positive("Lambda", self.Lambda, " 1/s (positive definite Lambda I)")
-        _positive("K_ds", self.K_ds, " N s/m (positive definite K_ds I)")
-        _damping_ratio("zeta_add", self.zeta_add)
+        require_positive("Lambda", self.Lambda, " 1/s (positive definite Lambda I)")
+        require_positive("K_ds", self.K_ds, " N s/m (positive definite K_ds I)")
+        require_damping_ratio("zeta_add", self.zeta_add)
 
 
 @dataclass(frozen=True)
@@ -282,9 +205,9 @@ class FblGains(NominalMassGains):
 
     def validate(self) -> None:
         super().validate()
-        _non_negative("K_p", self.K_p, " 1/s^2 (0 selects the VVEC-equivalent default)")
-        _non_negative("K_d", self.K_d, " 1/s (0 selects the VVEC-equivalent default)")
-        _positive("Theta", self.Theta, " (positive definite Theta I)")
+        require_non_negative("K_p", self.K_p, " 1/s^2 (0 selects the VVEC-equivalent default)")
+        require_non_negative("K_d", self.K_d, " 1/s (0 selects the VVEC-equivalent default)")
+        require_positive("Theta", self.Theta, " (positive definite Theta I)")
 
 
 @dataclass(frozen=True)
@@ -295,77 +218,8 @@ class BscGains(NominalMassGains):
 
     def validate(self) -> None:
         super().validate()
-        _positive("c1", self.c1, " 1/s")
-        _non_negative("c2", self.c2, " 1/s (0 selects the VVEC-equivalent default)")
-
-
-@dataclass(frozen=True)
-class VelocityFeedbackGains(CommonGains):
-    """The velocity feedback u = -G_v q^' of DVF and DOB."""
-
-    G_v: float = gain(300.0, "N.s/m", "velocity feedback gain (G_v I)")
-    zeta_add: float = gain(0.0, "1", "added damping ratio of every mode; > 0 sets G_v per "
-                                     "mode; 0 = use G_v")
-
-    def validate(self) -> None:
-        super().validate()
-        _positive("G_v", self.G_v, " N s/m (positive definite G_v I)")
-        _damping_ratio("zeta_add", self.zeta_add)
-
-
-@dataclass(frozen=True)
-class DvfGains(VelocityFeedbackGains):
-    """DVF's gains: the velocity feedback alone."""
-
-
-@dataclass(frozen=True)
-class DobGains(VelocityFeedbackGains):
-    dob_bandwidth: float = gain(2 * math.pi * 20.0, "rad/s",
-                                "bandwidth of the low-pass on the estimated disturbance force")
-    dob_share: float = gain(1.0, "1", "share of the filtered disturbance estimate cancelled, "
-                                      "in [0, 1]")
-
-    def validate(self) -> None:
-        super().validate()
-        _positive("dob_bandwidth", self.dob_bandwidth, " rad/s")
-        if not (math.isfinite(self.dob_share) and 0 <= self.dob_share <= 1):
-            raise ParameterError("dob_share", f"must be in [0, 1] (got {self.dob_share!r})")
-
-
-@dataclass(frozen=True)
-class PpfGains(CommonGains):
-    g: float = gain(0.5, "1", "PPF gain, stable for 0 < g < 1")
-    zeta_f: float = gain(0.3, "1", "damping ratio of the PPF filters")
-
-    def validate(self) -> None:
-        super().validate()
-        if not 0 < self.g < 1:
-            raise ParameterError("g", f"must be in (0, 1) for a stable PPF loop "
-                                      f"(got {self.g!r})")
-        if not 0 < self.zeta_f < 1:
-            raise ParameterError("zeta_f", f"must be in (0, 1) (got {self.zeta_f!r})")
-
-
-@dataclass(frozen=True)
-class LinearLaw:
-    """A law as a discrete linear system per communication step: u_k = C z_k + D e_k,
-    z_{k+1} = A z_k + B e_k, with e = [q^; q^'] (2N) and u the desired modal force (N).
-
-    ``exact`` is False for the linear equivalent of an adaptive law (see the module
-    docstring)."""
-
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
-    exact: bool = True
-
-    @staticmethod
-    def static(gain_matrix: np.ndarray) -> LinearLaw:
-        """A memoryless law u = D e."""
-        n2 = gain_matrix.shape[1]
-        return LinearLaw(np.zeros((0, 0)), np.zeros((0, n2)),
-                         np.zeros((gain_matrix.shape[0], 0)), gain_matrix)
+        require_positive("c1", self.c1, " 1/s")
+        require_non_negative("c2", self.c2, " 1/s (0 selects the VVEC-equivalent default)")
 
 
 def resonator_bank(driver: np.ndarray, feedback: np.ndarray, q_eta: np.ndarray,
@@ -401,24 +255,6 @@ def resonator_bank(driver: np.ndarray, feedback: np.ndarray, q_eta: np.ndarray,
     return LinearLaw(a_all, b_all, c_all, feedback, exact=bool(np.all(q_eta == 0.0)))
 
 
-def damping_gains(zeta_add: float, mass: np.ndarray, stiffness: np.ndarray,
-                  slope: float = 0.0, robust: float = 0.0) -> np.ndarray:
-    """Per-mode velocity gains c_i - robust that add the damping ratio zeta_add to each mode.
-
-    The law's linear part c (q' + slope q) adds damping c and stiffness c slope, so
-    zeta_add = c / (2 sqrt(m (k + c slope))): c = 2 z^2 m slope + sqrt((2 z^2 m slope)^2 +
-    4 z^2 m k). ``robust`` is the robust term's kappa / Phi, part of c inside its boundary
-    layer."""
-    z2m = 2 * zeta_add**2 * mass
-    total = z2m * slope + np.sqrt((z2m * slope) ** 2 + 2 * z2m * stiffness)
-    gains = total - robust
-    if np.any(gains <= 0):
-        raise ParameterError("zeta_add", f"= {zeta_add:g} is below what the robust term "
-                             f"kappa/Phi = {robust:g} N s/m already adds; lower 'kappa' or "
-                             "raise 'zeta_add'", also=("kappa",))
-    return gains
-
-
 def kernel_weight(basis: ChebyshevBasis, time_constant: float) -> float:
     """The basis's resonator bank seen by a pole at -1/time_constant: sum c_m /
     (1 + (omega_m tau)^2) (the integrator counts fully, fast harmonics average out)."""
@@ -443,133 +279,6 @@ def adaptation_gains(parts: tuple[np.ndarray, np.ndarray], stiffness: np.ndarray
                              f"exceed {float(np.max(d_v / d_p)):.3g} s (the sliding surface's "
                              "own time constant)")
     return k_total / (kernel_weight(basis, time_constant) * lever)
-
-
-def gain_names(gains_type: type) -> list[str]:
-    """The gain (field) names of a gains dataclass, in declaration order."""
-    return [f.name for f in fields(gains_type)]
-
-
-@dataclass
-class StepRecord:
-    """What a controller did in its last step (for logging and metrics)."""
-
-    q_hat: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    qd_hat: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    u: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    v: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    saturated: bool = False
-
-
-class ModalController:
-    """Estimator, force-to-voltage map and saturation around a modal control law."""
-
-    # Registry metadata (see ``registry.register_law``): the short name used by the CLI and
-    # ``make_controller``, the FMU's model identifier, and a one-line title.
-    name: ClassVar[str] = ""
-    model_identifier: ClassVar[str] = ""
-    title: ClassVar[str] = ""
-    gains_type: ClassVar[type[CommonGains]] = CommonGains
-
-    def __init__(self, plate: PlateParams | None = None, gains: CommonGains | None = None) -> None:
-        self.plate = plate if plate is not None else PlateParams()
-        self.gains = gains if gains is not None else self.gains_type()
-        if not isinstance(self.gains, self.gains_type):
-            raise TypeError(f"{self.name} needs {self.gains_type.__name__}")
-        self.gains.validate()
-        nominal = PlateModel(self.plate.with_(nonlinear=False))
-        self.nominal = nominal
-        self.n_modes, self.n_patches = nominal.n_modes, nominal.n_patches
-        self.m_nom = nominal.mass.copy()
-        self.estimator = ModalEstimator(nominal.sensor, nominal.modes, nominal.omega,
-                                        nominal.zeta, nominal.mass, self.gains.est_bandwidth,
-                                        self.gains.est_damping)
-        self.actuator = nominal.actuator
-        self.force_to_voltage = checked_pinv(nominal.actuator, "drive", nominal.modes)  # (P, N)
-        limits = [v for v in (self.gains.v_max, self.gains.E_max * self.plate.patch_h) if v > 0]
-        self.v_limit = min(limits) if limits else 0.0  # V; 0 = none
-        self.last = StepRecord()
-        self.setup()
-        self.derive_gains()
-        self.reset()
-        # The native kernel of a built-in law (None: this numpy step runs; set it to None to
-        # run the numpy reference).
-        self.kernel = native_law(self)
-
-    # ---- to be provided by the laws ------------------------------------------------------------
-    def setup(self) -> None:
-        """Precompute from the nominal plate and the gains."""
-
-    def derive_gains(self) -> None:
-        """Gains that follow from the law's linear parts (after ``setup``)."""
-
-    def reset_law(self) -> None:
-        """Initial internal state of the law."""
-
-    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Desired modal force (N) from the estimated state at t."""
-        raise NotImplementedError
-
-    def adapt(self, t: float, h: float) -> None:
-        """Advance the law's internal state over [t, t + h] (after ``command``)."""
-
-    def linear_law(self, h: float) -> LinearLaw | None:
-        """The law as a discrete linear system at step h (None: no linear model)."""
-        return None
-
-    def law_state(self) -> dict[str, Any]:
-        return {}
-
-    def load_law_state(self, state: dict[str, Any]) -> None:
-        pass
-
-    # ---- the common step ------------------------------------------------------------------------
-    def reset(self) -> None:
-        self.estimator.reset()
-        self.last = StepRecord()
-        self.force_shortfall: np.ndarray | None = None
-        self.reset_law()
-
-    def step(self, t: float, h: float, v_sens: np.ndarray) -> np.ndarray:
-        """Actuator voltages (V) to hold over [t, t + h] from the sensor voltages at t."""
-        if self.kernel is not None:
-            return self.kernel.step(t, h, v_sens)
-        q, qd = self.estimator.correct(v_sens, h)
-        u_desired = self.command(t, q, qd)
-        v_desired = self.force_to_voltage @ u_desired
-        v = v_desired
-        saturated = False
-        v_max = self.v_limit
-        if v_max > 0:
-            saturated = bool(np.abs(v).max() > v_max)
-            v = np.minimum(np.maximum(v, -v_max), v_max)
-        slew = self.gains.slew_rate
-        if slew > 0 and self.last.v.size:
-            previous = self.last.v
-            limited = np.minimum(np.maximum(v, previous - slew * h), previous + slew * h)
-            saturated = saturated or bool(np.any(limited != v))
-            v = limited
-        u_applied = self.actuator @ v
-        self.saturated = saturated
-        # The modal force the limits took away, B (v - v_desired): 0 unless a limit acted.
-        self.force_shortfall = self.actuator @ (v - v_desired) if saturated else None
-        self.adapt(t, h)
-        self.estimator.predict(u_applied)
-        last = self.last
-        last.q_hat, last.qd_hat, last.u, last.v, last.saturated = q, qd, u_applied, v, saturated
-        return v
-
-    def state(self) -> dict[str, Any]:
-        """Everything the next step depends on: the estimator, the law, and the last voltages
-        (the slew limit starts from them)."""
-        return {"estimator": self.estimator.state(), "law": self.law_state(),
-                "last_v": self.last.v.tolist()}
-
-    def load_state(self, state: dict[str, Any]) -> None:
-        self.estimator.load_state(state["estimator"])
-        self.load_law_state(state["law"])
-        if "last_v" in state:  # (states saved before the slew limit existed have none)
-            self.last.v = np.array(state["last_v"], dtype=float)
 
 
 class FatController(ModalController):
@@ -862,149 +571,6 @@ class BscController(FatController):
         nu = np.hstack([-eye, -self.c1 * eye]) - self.c2 * z2
         feedback = np.diag(self.m_nom) @ nu - (g.kappa / g.Phi) * z2
         return z2, feedback
-
-
-class VelocityFeedbackController(ModalController):
-    """DVF's and DOB's velocity feedback -g_v q^': g_v (N s/m) is G_v on every mode, or, with
-    zeta_add > 0, the per-mode gains that add that damping ratio to each nominal mode."""
-
-    def setup(self) -> None:
-        g = self.gains
-        assert isinstance(g, VelocityFeedbackGains)
-        self.g_v = (damping_gains(g.zeta_add, self.m_nom, self.nominal.stiffness)
-                    if g.zeta_add > 0 else np.full(self.n_modes, g.G_v))
-
-    def velocity_feedback(self, qd: np.ndarray) -> np.ndarray:
-        """The modal force -g_v q^' (N)."""
-        return -self.g_v * qd
-
-
-@register_law
-class DvfController(VelocityFeedbackController):
-    """Direct velocity feedback."""
-
-    name = "dvf"
-    model_identifier = "ControllerDVF"
-    title = "direct velocity feedback (DVF), baseline"
-    gains_type = DvfGains
-
-    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return self.velocity_feedback(qd)
-
-    def linear_law(self, h: float) -> LinearLaw:
-        n = self.n_modes
-        return LinearLaw.static(np.hstack([np.zeros((n, n)), -np.diag(self.g_v)]))
-
-
-@register_law
-class DobController(VelocityFeedbackController):
-    """Fixed-gain disturbance observer: DVF plus the cancellation of the estimator's low-passed
-    unknown-force state.
-
-    It shares DVF's velocity gains and feedback, not DvfController itself: DVF's static
-    ``linear_law`` is not DOB's."""
-
-    name = "dob"
-    model_identifier = "ControllerDOB"
-    title = "disturbance-observer control (DOB): DVF plus cancellation of the estimated load"
-    gains_type = DobGains
-
-    def reset_law(self) -> None:
-        self.d_filtered = np.zeros(self.n_modes)
-        self._d = np.zeros(self.n_modes)
-
-    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        g = self.gains
-        assert isinstance(g, DobGains)
-        # The estimator's force state a = d / m (m/s^2) of the corrected estimate at t.
-        self._d = self.m_nom * self.estimator.current[:, 2]
-        return self.velocity_feedback(qd) - g.dob_share * self.d_filtered
-
-    def adapt(self, t: float, h: float) -> None:
-        g = self.gains
-        assert isinstance(g, DobGains)
-        # First-order low-pass, exact for a held input.
-        self.d_filtered += (1.0 - math.exp(-g.dob_bandwidth * h)) * (self._d - self.d_filtered)
-
-    def law_state(self) -> dict[str, Any]:
-        return {"d_filtered": self.d_filtered.tolist(), "d": self._d.tolist()}
-
-    def load_law_state(self, state: dict[str, Any]) -> None:
-        self.d_filtered = np.array(state["d_filtered"], dtype=float)
-        self._d = np.array(state["d"], dtype=float)
-
-
-@register_law
-class PpfController(ModalController):
-    """Positive position feedback, one second-order filter per mode."""
-
-    name = "ppf"
-    model_identifier = "ControllerPPF"
-    title = "positive position feedback (PPF), one filter per mode, baseline"
-    gains_type = PpfGains
-
-    def setup(self) -> None:
-        self._dt = -1.0
-
-    def reset_law(self) -> None:
-        self.xi = np.zeros((self.n_modes, 2))
-        self._q = np.zeros(self.n_modes)
-
-    def _discretize(self, h: float) -> None:
-        g = self.gains
-        assert isinstance(g, PpfGains)
-        self._dt = h
-        self._phi = np.empty((self.n_modes, 2, 2))
-        self._gamma = np.empty((self.n_modes, 2))
-        for i, w in enumerate(self.nominal.omega):
-            aug = np.zeros((3, 3))
-            aug[:2, :2] = [[0.0, 1.0], [-w * w, -2 * g.zeta_f * w]]
-            aug[1, 2] = w * w
-            e = expm(aug * h)
-            self._phi[i], self._gamma[i] = e[:2, :2], e[:2, 2]
-
-    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        g = self.gains
-        assert isinstance(g, PpfGains)
-        self._q = q
-        return g.g * self.nominal.stiffness * self.xi[:, 0]
-
-    def adapt(self, t: float, h: float) -> None:
-        if h != self._dt:
-            self._discretize(h)
-        self.xi = np.einsum("nij,nj->ni", self._phi, self.xi) + self._gamma * self._q[:, None]
-
-    def linear_law(self, h: float) -> LinearLaw:
-        g = self.gains
-        assert isinstance(g, PpfGains)
-        if h != self._dt:
-            self._discretize(h)
-        n = self.n_modes
-        a = block_diag(*self._phi)
-        b = np.zeros((2 * n, 2 * n))
-        c = np.zeros((n, 2 * n))
-        for i in range(n):
-            b[2 * i: 2 * i + 2, i] = self._gamma[i]  # driven by q^_i
-            c[i, 2 * i] = g.g * self.nominal.stiffness[i]
-        return LinearLaw(a, b, c, np.zeros((n, 2 * n)))
-
-    def law_state(self) -> dict[str, Any]:
-        return {"xi": self.xi.tolist(), "q": self._q.tolist()}
-
-    def load_law_state(self, state: dict[str, Any]) -> None:
-        self.xi = np.array(state["xi"], dtype=float)
-        self._q = np.array(state["q"], dtype=float)
-
-
-def make_controller(name: str, plate: PlateParams | None = None,
-                    **gains: Any) -> ModalController:
-    """A registered controller by name ('vvec', 'fbl', ...) with gains by keyword."""
-    cls = law_named(name)
-    unknown = set(gains) - set(gain_names(cls.gains_type))
-    if unknown:
-        raise ValueError(f"{name} has no gain(s) {sorted(unknown)}; its gains are "
-                         f"{gain_names(cls.gains_type)}")
-    return cls(plate, cls.gains_type(**gains))
 
 
 def adaptation_time(controller: ModalController, mode: int = 0) -> float:

@@ -1,0 +1,66 @@
+"""The built-in control laws, one module per family, on one contract.
+
+* ``base``: the contract, ``ModalController`` (estimator, voltages, limits, state) and the
+  gains every law shares (``CommonGains``, ``gain``); ``make_controller`` by name;
+* ``fat``: the FAT laws, FAT-VVEC, FAT-FBL and FAT-BSC (paper Eqs. 12-45, signs corrected);
+* ``velocity``: DVF and DOB, fixed-gain velocity feedback (DOB with a disturbance observer);
+* ``ppf``: positive position feedback per mode.
+
+Importing the package registers the laws (``registry.CONTROLLERS``) in this order: vvec, fbl,
+bsc, dvf, dob, ppf. A law of one's own is a ``ModalController`` subclass with a frozen gains
+dataclass, decorated with ``registry.register_law`` (README, "Adding a control law").
+"""
+
+# The order of these imports is the order the laws are registered in.
+# isort: off
+from .base import (
+    CommonGains,
+    LinearLaw,
+    ModalController,
+    StepRecord,
+    damping_gains,
+    gain,
+    gain_names,
+    make_controller,
+)
+from .fat import (
+    DRIFT_NONE,
+    DRIFT_PROJECTION,
+    DRIFT_SIGMA,
+    Q_M_PER_Q_ETA,
+    SATURATION_AUGMENTED,
+    SATURATION_FREEZE,
+    BscController,
+    BscGains,
+    FatController,
+    FatGains,
+    FblController,
+    FblGains,
+    NominalMassGains,
+    VvecController,
+    VvecGains,
+    adaptation_gains,
+    adaptation_time,
+    kernel_weight,
+    resonator_bank,
+    sat,
+)
+from .velocity import (
+    DobController,
+    DobGains,
+    DvfController,
+    DvfGains,
+    VelocityFeedbackController,
+    VelocityFeedbackGains,
+)
+from .ppf import PpfController, PpfGains
+# isort: on
+
+__all__ = ["DRIFT_NONE", "DRIFT_PROJECTION", "DRIFT_SIGMA", "Q_M_PER_Q_ETA",
+           "SATURATION_AUGMENTED", "SATURATION_FREEZE", "BscController", "BscGains",
+           "CommonGains", "DobController", "DobGains", "DvfController", "DvfGains",
+           "FatController", "FatGains", "FblController", "FblGains", "LinearLaw",
+           "ModalController", "NominalMassGains", "PpfController", "PpfGains", "StepRecord",
+           "VelocityFeedbackController", "VelocityFeedbackGains", "VvecController",
+           "VvecGains", "adaptation_gains", "adaptation_time", "damping_gains", "gain",
+           "gain_names", "kernel_weight", "make_controller", "resonator_bank", "sat"]

@@ -1,0 +1,270 @@
+"""The contract of a control law in modal coordinates: ``ModalController`` and its gains.
+
+Every controller sees only the sensor voltages. Per communication step of length h at time t:
+
+1. the shared ``ModalEstimator`` turns v_sens(t) into (q^, q^');
+2. the law gives a desired modal force u_d (the FAT laws also their weight derivatives);
+3. u_d becomes voltages through the pseudo-inverse of the nominal actuator matrix,
+   v = B^+ u_d (paper, end of Section 4), clipped to +-v_max when v_max > 0 (and to the field
+   limit E_max patch_h when E_max > 0; the lower wins), and when slew_rate > 0 kept within
+   slew_rate h of the previous step's voltage (the first step is not limited);
+4. the adaptive weights are integrated over the step (explicit Euler; while an actuator
+   saturates or is slew-limited they are frozen, or with ``saturation_adaptation = augmented``
+   keep learning on the augmented error, below), and the estimator is propagated with the modal
+   force B v actually applied.
+
+Linear models (``linear_law``, used by ``cosim.frf`` for frequency responses and margins): per
+step, u_k = C z_k + D e_k and z_{k+1} = A z_k + B e_k with e = [q^; q^']. Exact for DVF and PPF;
+for the FAT laws the linear equivalent at small amplitude: the robust term inside its boundary
+layer (kappa / Phi on s), M^ at its start value (the M^ update is quadratic in the state), and
+the eta^ update as the basis's resonator bank (``ChebyshevBasis.harmonics``): the explicit
+Euler update makes eta^_k = -Q_eta h sum_{j<k} K((k - j) h) y_j, y the law's driver.
+
+* ``zeta_add`` (VVEC, DVF, DOB): the damping ratio added to every mode. It sets the velocity
+  gain per mode, so the laws' K_ds (G_v) becomes a per-mode vector: the law's linear part
+  c (q' + Lambda q) (Lambda = 0 for DVF and DOB) adds damping c and stiffness c Lambda, so
+  c_i = 2 z^2 m_i Lambda + sqrt((2 z^2 m_i Lambda)^2 + 4 z^2 m_i k_i), and K_ds_i = c_i - kappa/Phi
+  (the robust term is linear, kappa/Phi, inside its boundary layer). The adaptation's own
+  stiffness is not counted (small unless Q_eta is large).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar
+
+import numpy as np
+
+from fmu_plate import PlateModel, PlateParams
+from fmu_runtime.errors import ParameterError
+
+from ..estimator import ModalEstimator, checked_pinv
+from ..native_laws import native_law
+from ..registry import law_named
+
+
+def gain(default: Any, unit: str | None, description: str,
+         items: tuple[tuple[str, str], ...] = ()) -> Any:
+    """A gain field: its unit (None for integer options), description and, for an option, the
+    (name, description) of each value 0, 1, ... travel as metadata and become the controller
+    FMUs' parameter declarations."""
+    return field(default=default, metadata={"unit": unit, "description": description,
+                                            "items": items})
+
+
+def require_positive(name: str, value: float, what: str = "") -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise ParameterError(name, f"must be > 0{what} (got {value!r})")
+
+
+def require_non_negative(name: str, value: float, what: str = "") -> None:
+    if not (math.isfinite(value) and value >= 0):
+        raise ParameterError(name, f"must be >= 0{what} (got {value!r})")
+
+
+def require_damping_ratio(name: str, value: float) -> None:
+    if not (math.isfinite(value) and 0 <= value < 1):
+        raise ParameterError(name, f"must be in [0, 1) (0 means: use the raw gain; "
+                                   f"got {value!r})")
+
+
+@dataclass(frozen=True)
+class CommonGains:
+    """Settings every controller has."""
+
+    v_max: float = gain(0.0, "V", "actuator saturation |v_act| <= v_max; 0 = no limit (the "
+                        "paper's setting)")
+    E_max: float = gain(0.0, "V/m", "field limit of the piezo patches: |v_act| <= E_max patch_h "
+                        "(with v_max the lower limit wins); 0 = none")
+    slew_rate: float = gain(0.0, "V/s", "amplifier slew rate: |v_k - v_k-1| <= slew_rate h; "
+                            "0 = unlimited")
+    est_bandwidth: float = gain(2 * math.pi * 1000.0, "rad/s",
+                                "bandwidth of the modal observer (error poles)")
+    est_damping: float = gain(0.7, "1", "damping ratio of the observer's error poles")
+
+    def validate(self) -> None:
+        require_non_negative("v_max", self.v_max, " V (0 means no saturation)")
+        require_non_negative("E_max", self.E_max, " V/m (0 means no field limit)")
+        require_non_negative("slew_rate", self.slew_rate, " V/s (0 means unlimited)")
+        require_positive("est_bandwidth", self.est_bandwidth, " rad/s")
+        if not 0 < self.est_damping <= 1:
+            raise ParameterError("est_damping", f"must be in (0, 1] (got {self.est_damping!r})")
+
+
+@dataclass(frozen=True)
+class LinearLaw:
+    """A law as a discrete linear system per communication step: u_k = C z_k + D e_k,
+    z_{k+1} = A z_k + B e_k, with e = [q^; q^'] (2N) and u the desired modal force (N).
+
+    ``exact`` is False for the linear equivalent of an adaptive law (see the module
+    docstring)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    exact: bool = True
+
+    @staticmethod
+    def static(gain_matrix: np.ndarray) -> LinearLaw:
+        """A memoryless law u = D e."""
+        n2 = gain_matrix.shape[1]
+        return LinearLaw(np.zeros((0, 0)), np.zeros((0, n2)),
+                         np.zeros((gain_matrix.shape[0], 0)), gain_matrix)
+
+
+def damping_gains(zeta_add: float, mass: np.ndarray, stiffness: np.ndarray,
+                  slope: float = 0.0, robust: float = 0.0) -> np.ndarray:
+    """Per-mode velocity gains c_i - robust that add the damping ratio zeta_add to each mode.
+
+    The law's linear part c (q' + slope q) adds damping c and stiffness c slope, so
+    zeta_add = c / (2 sqrt(m (k + c slope))): c = 2 z^2 m slope + sqrt((2 z^2 m slope)^2 +
+    4 z^2 m k). ``robust`` is the robust term's kappa / Phi, part of c inside its boundary
+    layer."""
+    z2m = 2 * zeta_add**2 * mass
+    total = z2m * slope + np.sqrt((z2m * slope) ** 2 + 2 * z2m * stiffness)
+    gains = total - robust
+    if np.any(gains <= 0):
+        raise ParameterError("zeta_add", f"= {zeta_add:g} is below what the robust term "
+                             f"kappa/Phi = {robust:g} N s/m already adds; lower 'kappa' or "
+                             "raise 'zeta_add'", also=("kappa",))
+    return gains
+
+
+def gain_names(gains_type: type) -> list[str]:
+    """The gain (field) names of a gains dataclass, in declaration order."""
+    return [f.name for f in fields(gains_type)]
+
+
+@dataclass
+class StepRecord:
+    """What a controller did in its last step (for logging and metrics)."""
+
+    q_hat: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    qd_hat: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    u: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    v: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    saturated: bool = False
+
+
+class ModalController:
+    """Estimator, force-to-voltage map and saturation around a modal control law."""
+
+    # Registry metadata (see ``registry.register_law``): the short name used by the CLI and
+    # ``make_controller``, the FMU's model identifier, and a one-line title.
+    name: ClassVar[str] = ""
+    model_identifier: ClassVar[str] = ""
+    title: ClassVar[str] = ""
+    gains_type: ClassVar[type[CommonGains]] = CommonGains
+
+    def __init__(self, plate: PlateParams | None = None, gains: CommonGains | None = None) -> None:
+        self.plate = plate if plate is not None else PlateParams()
+        self.gains = gains if gains is not None else self.gains_type()
+        if not isinstance(self.gains, self.gains_type):
+            raise TypeError(f"{self.name} needs {self.gains_type.__name__}")
+        self.gains.validate()
+        nominal = PlateModel(self.plate.with_(nonlinear=False))
+        self.nominal = nominal
+        self.n_modes, self.n_patches = nominal.n_modes, nominal.n_patches
+        self.m_nom = nominal.mass.copy()
+        self.estimator = ModalEstimator(nominal.sensor, nominal.modes, nominal.omega,
+                                        nominal.zeta, nominal.mass, self.gains.est_bandwidth,
+                                        self.gains.est_damping)
+        self.actuator = nominal.actuator
+        self.force_to_voltage = checked_pinv(nominal.actuator, "drive", nominal.modes)  # (P, N)
+        limits = [v for v in (self.gains.v_max, self.gains.E_max * self.plate.patch_h) if v > 0]
+        self.v_limit = min(limits) if limits else 0.0  # V; 0 = none
+        self.last = StepRecord()
+        self.setup()
+        self.derive_gains()
+        self.reset()
+        # The native kernel of a built-in law (None: this numpy step runs; set it to None to
+        # run the numpy reference).
+        self.kernel = native_law(self)
+
+    # ---- to be provided by the laws ------------------------------------------------------------
+    def setup(self) -> None:
+        """Precompute from the nominal plate and the gains."""
+
+    def derive_gains(self) -> None:
+        """Gains that follow from the law's linear parts (after ``setup``)."""
+
+    def reset_law(self) -> None:
+        """Initial internal state of the law."""
+
+    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Desired modal force (N) from the estimated state at t."""
+        raise NotImplementedError
+
+    def adapt(self, t: float, h: float) -> None:
+        """Advance the law's internal state over [t, t + h] (after ``command``)."""
+
+    def linear_law(self, h: float) -> LinearLaw | None:
+        """The law as a discrete linear system at step h (None: no linear model)."""
+        return None
+
+    def law_state(self) -> dict[str, Any]:
+        return {}
+
+    def load_law_state(self, state: dict[str, Any]) -> None:
+        pass
+
+    # ---- the common step ------------------------------------------------------------------------
+    def reset(self) -> None:
+        self.estimator.reset()
+        self.last = StepRecord()
+        self.force_shortfall: np.ndarray | None = None
+        self.reset_law()
+
+    def step(self, t: float, h: float, v_sens: np.ndarray) -> np.ndarray:
+        """Actuator voltages (V) to hold over [t, t + h] from the sensor voltages at t."""
+        if self.kernel is not None:
+            return self.kernel.step(t, h, v_sens)
+        q, qd = self.estimator.correct(v_sens, h)
+        u_desired = self.command(t, q, qd)
+        v_desired = self.force_to_voltage @ u_desired
+        v = v_desired
+        saturated = False
+        v_max = self.v_limit
+        if v_max > 0:
+            saturated = bool(np.abs(v).max() > v_max)
+            v = np.minimum(np.maximum(v, -v_max), v_max)
+        slew = self.gains.slew_rate
+        if slew > 0 and self.last.v.size:
+            previous = self.last.v
+            limited = np.minimum(np.maximum(v, previous - slew * h), previous + slew * h)
+            saturated = saturated or bool(np.any(limited != v))
+            v = limited
+        u_applied = self.actuator @ v
+        self.saturated = saturated
+        # The modal force the limits took away, B (v - v_desired): 0 unless a limit acted.
+        self.force_shortfall = self.actuator @ (v - v_desired) if saturated else None
+        self.adapt(t, h)
+        self.estimator.predict(u_applied)
+        last = self.last
+        last.q_hat, last.qd_hat, last.u, last.v, last.saturated = q, qd, u_applied, v, saturated
+        return v
+
+    def state(self) -> dict[str, Any]:
+        """Everything the next step depends on: the estimator, the law, and the last voltages
+        (the slew limit starts from them)."""
+        return {"estimator": self.estimator.state(), "law": self.law_state(),
+                "last_v": self.last.v.tolist()}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.estimator.load_state(state["estimator"])
+        self.load_law_state(state["law"])
+        if "last_v" in state:  # (states saved before the slew limit existed have none)
+            self.last.v = np.array(state["last_v"], dtype=float)
+
+
+def make_controller(name: str, plate: PlateParams | None = None,
+                    **gains: Any) -> ModalController:
+    """A registered controller by name ('vvec', 'fbl', ...) with gains by keyword."""
+    cls = law_named(name)
+    unknown = set(gains) - set(gain_names(cls.gains_type))
+    if unknown:
+        raise ValueError(f"{name} has no gain(s) {sorted(unknown)}; its gains are "
+                         f"{gain_names(cls.gains_type)}")
+    return cls(plate, cls.gains_type(**gains))

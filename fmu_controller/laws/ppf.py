@@ -1,0 +1,95 @@
+"""Positive position feedback (PPF), per mode.
+
+xi'' + 2 zeta_f w_i xi' + w_i^2 xi = w_i^2 q^, u_i = g k_i xi (k_i the nominal modal stiffness,
+w_i its frequency), stable for 0 < g < 1 (default g = 0.5, zeta_f = 0.3), the filter integrated
+exactly over each step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.linalg import block_diag, expm
+
+from fmu_runtime.errors import ParameterError
+
+from ..registry import register_law
+from .base import CommonGains, LinearLaw, ModalController, gain
+
+
+@dataclass(frozen=True)
+class PpfGains(CommonGains):
+    g: float = gain(0.5, "1", "PPF gain, stable for 0 < g < 1")
+    zeta_f: float = gain(0.3, "1", "damping ratio of the PPF filters")
+
+    def validate(self) -> None:
+        super().validate()
+        if not 0 < self.g < 1:
+            raise ParameterError("g", f"must be in (0, 1) for a stable PPF loop "
+                                      f"(got {self.g!r})")
+        if not 0 < self.zeta_f < 1:
+            raise ParameterError("zeta_f", f"must be in (0, 1) (got {self.zeta_f!r})")
+
+
+@register_law
+class PpfController(ModalController):
+    """Positive position feedback, one second-order filter per mode."""
+
+    name = "ppf"
+    model_identifier = "ControllerPPF"
+    title = "positive position feedback (PPF), one filter per mode, baseline"
+    gains_type = PpfGains
+
+    def setup(self) -> None:
+        self._dt = -1.0
+
+    def reset_law(self) -> None:
+        self.xi = np.zeros((self.n_modes, 2))
+        self._q = np.zeros(self.n_modes)
+
+    def _discretize(self, h: float) -> None:
+        g = self.gains
+        assert isinstance(g, PpfGains)
+        self._dt = h
+        self._phi = np.empty((self.n_modes, 2, 2))
+        self._gamma = np.empty((self.n_modes, 2))
+        for i, w in enumerate(self.nominal.omega):
+            aug = np.zeros((3, 3))
+            aug[:2, :2] = [[0.0, 1.0], [-w * w, -2 * g.zeta_f * w]]
+            aug[1, 2] = w * w
+            e = expm(aug * h)
+            self._phi[i], self._gamma[i] = e[:2, :2], e[:2, 2]
+
+    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        g = self.gains
+        assert isinstance(g, PpfGains)
+        self._q = q
+        return g.g * self.nominal.stiffness * self.xi[:, 0]
+
+    def adapt(self, t: float, h: float) -> None:
+        if h != self._dt:
+            self._discretize(h)
+        self.xi = np.einsum("nij,nj->ni", self._phi, self.xi) + self._gamma * self._q[:, None]
+
+    def linear_law(self, h: float) -> LinearLaw:
+        g = self.gains
+        assert isinstance(g, PpfGains)
+        if h != self._dt:
+            self._discretize(h)
+        n = self.n_modes
+        a = block_diag(*self._phi)
+        b = np.zeros((2 * n, 2 * n))
+        c = np.zeros((n, 2 * n))
+        for i in range(n):
+            b[2 * i: 2 * i + 2, i] = self._gamma[i]  # driven by q^_i
+            c[i, 2 * i] = g.g * self.nominal.stiffness[i]
+        return LinearLaw(a, b, c, np.zeros((n, 2 * n)))
+
+    def law_state(self) -> dict[str, Any]:
+        return {"xi": self.xi.tolist(), "q": self._q.tolist()}
+
+    def load_law_state(self, state: dict[str, Any]) -> None:
+        self.xi = np.array(state["xi"], dtype=float)
+        self._q = np.array(state["q"], dtype=float)

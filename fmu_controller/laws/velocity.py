@@ -1,0 +1,134 @@
+"""Velocity feedback: DVF (direct velocity feedback) and DOB (DVF plus a disturbance
+observer's force).
+
+DOB (sixth baseline, fixed gains): u = -G_v q^' - dob_share d_f with d_f the estimator's
+unknown-force state m a^ through a first-order low-pass of ``dob_bandwidth`` (exact for a
+held input), updated after the command like the adaptive weights: the honest competitor of the
+FAT laws' integral action on slow loads. No linear model is provided (``linear_law`` is None).
+
+DVF: u = -G_v q^' (G_v = 300 N s/m: the same damping as the FAT laws' K_ds).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fmu_runtime.errors import ParameterError
+
+from ..registry import register_law
+from .base import (
+    CommonGains,
+    LinearLaw,
+    ModalController,
+    damping_gains,
+    gain,
+    require_damping_ratio,
+    require_positive,
+)
+
+
+@dataclass(frozen=True)
+class VelocityFeedbackGains(CommonGains):
+    """The velocity feedback u = -G_v q^' of DVF and DOB."""
+
+    G_v: float = gain(300.0, "N.s/m", "velocity feedback gain (G_v I)")
+    zeta_add: float = gain(0.0, "1", "added damping ratio of every mode; > 0 sets G_v per "
+                                     "mode; 0 = use G_v")
+
+    def validate(self) -> None:
+        super().validate()
+        require_positive("G_v", self.G_v, " N s/m (positive definite G_v I)")
+        require_damping_ratio("zeta_add", self.zeta_add)
+
+
+@dataclass(frozen=True)
+class DvfGains(VelocityFeedbackGains):
+    """DVF's gains: the velocity feedback alone."""
+
+
+@dataclass(frozen=True)
+class DobGains(VelocityFeedbackGains):
+    dob_bandwidth: float = gain(2 * math.pi * 20.0, "rad/s",
+                                "bandwidth of the low-pass on the estimated disturbance force")
+    dob_share: float = gain(1.0, "1", "share of the filtered disturbance estimate cancelled, "
+                                      "in [0, 1]")
+
+    def validate(self) -> None:
+        super().validate()
+        require_positive("dob_bandwidth", self.dob_bandwidth, " rad/s")
+        if not (math.isfinite(self.dob_share) and 0 <= self.dob_share <= 1):
+            raise ParameterError("dob_share", f"must be in [0, 1] (got {self.dob_share!r})")
+
+
+class VelocityFeedbackController(ModalController):
+    """DVF's and DOB's velocity feedback -g_v q^': g_v (N s/m) is G_v on every mode, or, with
+    zeta_add > 0, the per-mode gains that add that damping ratio to each nominal mode."""
+
+    def setup(self) -> None:
+        g = self.gains
+        assert isinstance(g, VelocityFeedbackGains)
+        self.g_v = (damping_gains(g.zeta_add, self.m_nom, self.nominal.stiffness)
+                    if g.zeta_add > 0 else np.full(self.n_modes, g.G_v))
+
+    def velocity_feedback(self, qd: np.ndarray) -> np.ndarray:
+        """The modal force -g_v q^' (N)."""
+        return -self.g_v * qd
+
+
+@register_law
+class DvfController(VelocityFeedbackController):
+    """Direct velocity feedback."""
+
+    name = "dvf"
+    model_identifier = "ControllerDVF"
+    title = "direct velocity feedback (DVF), baseline"
+    gains_type = DvfGains
+
+    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        return self.velocity_feedback(qd)
+
+    def linear_law(self, h: float) -> LinearLaw:
+        n = self.n_modes
+        return LinearLaw.static(np.hstack([np.zeros((n, n)), -np.diag(self.g_v)]))
+
+
+@register_law
+class DobController(VelocityFeedbackController):
+    """Fixed-gain disturbance observer: DVF plus the cancellation of the estimator's low-passed
+    unknown-force state.
+
+    It shares DVF's velocity gains and feedback, not DvfController itself: DVF's static
+    ``linear_law`` is not DOB's."""
+
+    name = "dob"
+    model_identifier = "ControllerDOB"
+    title = "disturbance-observer control (DOB): DVF plus cancellation of the estimated load"
+    gains_type = DobGains
+
+    def reset_law(self) -> None:
+        self.d_filtered = np.zeros(self.n_modes)
+        self._d = np.zeros(self.n_modes)
+
+    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        g = self.gains
+        assert isinstance(g, DobGains)
+        # The estimator's force state a = d / m (m/s^2) of the corrected estimate at t.
+        self._d = self.m_nom * self.estimator.current[:, 2]
+        return self.velocity_feedback(qd) - g.dob_share * self.d_filtered
+
+    def adapt(self, t: float, h: float) -> None:
+        g = self.gains
+        assert isinstance(g, DobGains)
+        # First-order low-pass, exact for a held input.
+        self.d_filtered += (1.0 - math.exp(-g.dob_bandwidth * h)) * (self._d - self.d_filtered)
+
+    def law_state(self) -> dict[str, Any]:
+        return {"d_filtered": self.d_filtered.tolist(), "d": self._d.tolist()}
+
+    def load_law_state(self, state: dict[str, Any]) -> None:
+        self.d_filtered = np.array(state["d_filtered"], dtype=float)
+        self._d = np.array(state["d"], dtype=float)
