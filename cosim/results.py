@@ -123,8 +123,9 @@ def divergence(results: Results) -> dict[str, Any] | None:
         envelope = np.abs(v).max(axis=1)
         tenth = max(1, len(envelope) // 10)
         late = envelope[-tenth:].max()
-        # Grown since the first demand, not since t = 0: a load may start late in a run.
-        demanding = np.flatnonzero(envelope > 1e-9 * late)
+        # Grown since the first demand (above a microvolt), not since t = 0: a load may start
+        # late in a run.
+        demanding = np.flatnonzero(envelope > 1e-6)
         first = int(demanding[0]) if demanding.size else 0
         early = envelope[first:first + tenth].max()
         if late > DIVERGED_FIELD * patch_h and late > DIVERGED_GROWTH * early:

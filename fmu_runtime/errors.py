@@ -18,12 +18,16 @@ class ParameterError(ValueError):
     def __init__(self, names: str | Sequence[str], reason: str,
                  also: Sequence[str] = (), text: str | None = None) -> None:
         named = (names,) if isinstance(names, str) else tuple(names)
+        self._arguments = (named, reason, tuple(also), text)
         self.names = (*named, *also)
         self.reason = reason
         if text is None:
             text = (f"parameter '{named[0]}' {reason}" if len(named) == 1 else
                     f"parameters {', '.join(repr(n) for n in named)}: {reason}")
         super().__init__(text)  # (``text``: a message that does not open with the names)
+
+    def __reduce__(self) -> tuple[type, tuple]:  # pickled whole, e.g. back from a dask worker
+        return type(self), self._arguments
 
     def concerns(self, name: str) -> bool:
         """Whether the variable ``name`` (``zeta[2]`` included) is one this error names."""

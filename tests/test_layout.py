@@ -91,7 +91,7 @@ def _runtime_imports(path: Path, package: str) -> set[str]:
     type_only = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
                  and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")
                  for n in ast.walk(node)}
-    here = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+    here = _module(path)
     parent = here if path.name == "__init__.py" else here.rsplit(".", 1)[0]
     out = set()
     for node in ast.walk(tree):
@@ -154,5 +154,5 @@ def test_no_test_imports_another_test_module_or_conftest() -> None:
     own = {p.stem for p in tests.glob("test_*.py")} | {"conftest"}
     for path in sorted(tests.rglob("*.py")):
         for module, _ in imports(path):
-            assert module.split(".")[0] not in own, \
+            assert module.removeprefix("tests.").split(".")[0] not in own, \
                 f"{path.relative_to(ROOT)} imports {module}: shared code goes in tests/helpers"

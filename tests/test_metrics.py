@@ -49,3 +49,7 @@ def test_a_run_beyond_ten_plate_thicknesses_is_diverged_at_the_crossing() -> Non
     late_load = {**columns, "ctrl.v_act[1]": np.where(t >= 4.0, 5e4 * (1 - np.exp(-50 * (t - 4))),
                                                       0.0)}
     assert divergence(Results(t, late_load, {}, {"patch_h": 0.25e-3})) is None
+    # A blow-up late in a run, to 1e10 times the demand before it, still is divergence.
+    blow_up = {**columns, "ctrl.v_act[1]": 100.0 * np.sin(t) + np.where(
+        t > 4.8, 1e12 * np.exp(50 * (t - 5.0)), 0.0)}
+    assert divergence(Results(t, blow_up, {}, {"patch_h": 0.25e-3})) is not None

@@ -102,6 +102,23 @@ def test_the_errors_of_the_laws_name_every_parameter_their_rule_involves() -> No
     assert err.value.concerns("zeta[2]")  # an element of a per-mode parameter
 
 
+def test_a_parameter_error_survives_pickling() -> None:
+    """As it does when it comes back from a dask worker or another process."""
+    import pickle
+
+    with pytest.raises(ParameterError) as err:
+        make_controller_with_a_bad_gain()
+    copy = pickle.loads(pickle.dumps(err.value))
+    assert type(copy) is type(err.value) and str(copy) == str(err.value)
+    assert copy.names == err.value.names == ("zeta_add", "kappa")
+
+
+def make_controller_with_a_bad_gain() -> None:
+    from fmu_controller import make_controller
+
+    make_controller("vvec", PlateParams(), zeta_add=0.001)
+
+
 def test_touching_patches_are_allowed() -> None:
     p = PlateParams(patch_x=(0.1, 0.125))
     assert p.n_patches == 2

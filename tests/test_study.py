@@ -604,6 +604,60 @@ def test_runs_waiting_in_a_workers_queue_are_not_timed_as_hung(
     assert result.runs["status"].tolist() == ["ok"] * 16, result.runs["error"].tolist()
 
 
+def test_resuming_runs_again_a_hung_open_loop_and_the_closed_loops_measured_against_it(
+        fmu_dir: Path, tmp_path: Path, cluster: str) -> None:
+    spec = SweepSpec(controllers=["dvf", "ppf"], scenarios=["impulse", "sine"], stop_time=0.02,
+                     step=1e-3, fmu_dir=fmu_dir)
+    first = run_sweep(spec, tmp_path / "out", scheduler=cluster, progress=False)
+    assert first.computed == 6
+    table = tmp_path / "out" / "runs.csv"
+    lines = table.read_text().splitlines()
+    header = lines[0].split(",")
+    status, error = header.index("status"), header.index("error")
+    for k, line in enumerate(lines[1:], 1):  # the watchdog stopped the impulse's open loop
+        cells = line.split(",")
+        if cells[header.index("controller")] == OPEN_LOOP and "impulse" in cells:
+            cells[status], cells[error] = "failed", "hung: no result 11 s after the run started"
+            lines[k] = ",".join(cells)
+        elif "impulse" in cells:
+            cells[status], cells[error] = "failed", "not run: its open-loop reference run hung"
+            lines[k] = ",".join(cells)
+    table.write_text("\n".join(lines) + "\n")
+    again = run_sweep(spec, tmp_path / "out", scheduler=cluster, progress=False)
+    assert (again.skipped, again.computed) == (3, 3)  # the sine's runs stand
+    assert again.runs["status"].tolist() == ["ok"] * 6
+
+
+HOLDING_THE_GIL = THIRD_PARTY_DAMPER.replace("class ThirdPartyRateDamper", "class GilHolder") \
+    .replace("    def do_step(self, t, h):\n", "    def do_step(self, t, h):\n"
+             "        import ctypes\n        if t >= 0.005:\n"
+             "            ctypes.PyDLL(None).sleep(3600)  # libc's sleep, the GIL held\n")
+
+
+@pytest.mark.slow  # builds an FMU, starts a LocalCluster whose worker is restarted
+def test_a_worker_hung_with_the_gil_held_is_found_without_its_answer(
+        fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A call that holds the GIL stops the worker's event loop as well: the watchdog learns
+    its run from the scheduler's record of run starts, not from the worker."""
+    from pythonfmu.builder import FmuBuilder
+
+    import cosim.study.cluster
+
+    monkeypatch.setattr(cosim.study.cluster, "HUNG_GRACE", 1.0)
+    script = tmp_path / "gil_holder.py"
+    script.write_text(HOLDING_THE_GIL)
+    holder = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    start = time.perf_counter()
+    result = run_sweep(SweepSpec(controllers=[str(holder), "dvf"], stop_time=0.05, step=1e-3,
+                                 fmu_dir=fmu_dir, run_timeout=1.0),
+                       tmp_path / "out", workers=2, progress=False)
+    assert time.perf_counter() - start < 90
+    rows = result.runs.set_index("controller")
+    assert rows.loc["GilHolder", "status"] == "failed"
+    assert rows.loc["GilHolder", "error"].startswith("hung: no result 2 s after the run")
+    assert rows.loc["dvf", "status"] == "ok" and rows.loc[OPEN_LOOP, "status"] == "ok"
+
+
 @pytest.mark.slow  # starts a LocalCluster whose worker is restarted
 def test_a_hung_open_loop_fails_the_runs_that_need_it_and_the_sweep_completes(
         fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -23,6 +23,7 @@ The package: ``spec`` (what a study is, its plan of runs), ``execute`` (one run,
 ``report`` (summaries, plots, ``report.html``). The names below are its interface.
 """
 
+from ..locate import OPEN_LOOP
 from .cluster import SweepResult, connect, probe_scheduler, run_sweep, score
 from .execute import execute_run, running_for, study_metrics
 from .report import scorecard, summarize, summary_text, write_report
@@ -51,7 +52,8 @@ from .table import (
 )
 
 __all__ = ["BATTERY_SAMPLES", "BATTERY_SCENARIOS", "BATTERY_SEED", "BATTERY_VARIATIONS",
-           "MAX_RUNS", "METRICS", "STATUS_DIVERGED", "STATUS_FAILED", "STATUS_OK", "RowWriter",
+           "MAX_RUNS", "METRICS", "OPEN_LOOP", "STATUS_DIVERGED", "STATUS_FAILED", "STATUS_OK",
+           "RowWriter",
            "RunSpec", "SweepResult", "SweepSpec", "Variation", "battery_scenarios",
            "columns_for", "connect", "execute_run", "load_runs", "plan", "probe_scheduler",
            "run_sweep", "running_for", "score", "score_spec", "scorecard", "study_metrics",

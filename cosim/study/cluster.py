@@ -4,6 +4,7 @@ never return, and the scorecard (``score``)."""
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import math
 import os
@@ -22,19 +23,20 @@ import pandas as pd
 from ..system import (
     ConfigurationError,
 )
-from .execute import base_row, execute_run, fmu_payload, running_for
+from .execute import RUN_STARTED, base_row, execute_run, fmu_payload, running_for
 from .report import scorecard, summarize, write_report
 from .spec import BATTERY_SAMPLES, BATTERY_SEED, MAX_RUNS, RunSpec, SweepSpec, plan, score_spec
 from .table import (
     HUNG,
+    NOT_RUN,
     STATUS_FAILED,
     STATUS_OK,
     RowWriter,
     columns_for,
     load_runs,
+    no_result,
     one_line,
     read_rows,
-    stopped_by_time_limit,
     typed_row,
 )
 
@@ -141,10 +143,12 @@ def run_sweep(spec: SweepSpec, out: Path | str, client: Any = None, workers: int
         raise ConfigurationError(f"{path} holds a study with other columns ({header}); use "
                                  "another --out for a study with other varied parameters")
     done = {r["key"]: r for r in old_rows}  # (the last row of a key wins)
-    # A run stopped by the wall-time limit has no result: a resumed study runs it again
-    # (with the --run-timeout it is given now).
-    done = {key: r for key, r in done.items() if not stopped_by_time_limit(r)}
-    todo = [r for r in runs if r.key not in done]
+    # A run stopped by the wall-time limit has no result: a resumed study runs it again (with
+    # the --run-timeout it is given now), and with an open loop the closed loops measured
+    # against it.
+    done = {key: r for key, r in done.items() if not no_result(r)}
+    again = {r.key for r in runs if r.key not in done}
+    todo = [r for r in runs if r.key in again or r.reference_key in again]
     start = time.perf_counter()
     computed = failed = 0
     if todo:
@@ -223,7 +227,7 @@ def _submit_and_collect(client: Any, todo: list[RunSpec], blobs: dict[str, bytes
                 if run is None:
                     pass
                 elif future.cancelled():  # cancelled with the open loop it depends on
-                    record(run, failed_row(run, "not run: its open-loop reference run hung"
+                    record(run, failed_row(run, f"{NOT_RUN}its open-loop reference run hung"
                                            if run.reference_key in hung_references else
                                            "cancelled"))
                 else:
@@ -234,17 +238,23 @@ def _submit_and_collect(client: Any, todo: list[RunSpec], blobs: dict[str, bytes
                     record(run, row)
             restart: dict[str, None] = {}  # (ordered, once each)
             for worker, key in watchdog.hung() if watchdog is not None else ():
-                run = runs.pop(f"run-{key}", None)
-                if run is None:  # it finished meanwhile, or is another client's
-                    continue
-                if run.reference_key is None:
-                    hung_references.add(run.key)
-                submitted[key].cancel()  # not retried elsewhere; its dependents go with it
-                record(run, failed_row(run, watchdog.message))
-                restart[worker] = None
+                if key is not None and key not in submitted:
+                    continue  # a run of another client of the cluster
+                future = submitted[key] if key is not None else None
+                if future is not None and (future.done() or future.key not in runs):
+                    continue  # it finished meanwhile
+                if future is not None:
+                    run = runs.pop(future.key)
+                    if run.reference_key is None:
+                        hung_references.add(run.key)
+                    future.cancel()  # not retried elsewhere; its dependents go with it
+                    record(run, failed_row(run, watchdog.message))
+                restart[worker] = None  # (a hung worker's unknown run is rescheduled)
             for worker in restart:
                 watchdog.restart(worker)
     finally:
+        if watchdog is not None:
+            watchdog.close()
         if bar is not None:
             bar.close()
     return computed, failed
@@ -259,34 +269,72 @@ class _HungRuns:
     that never returns, which the run's own timeout (checked between steps) cannot stop. Each
     is cancelled (with the runs that depend on it) and its worker restarted (a nanny starts a
     fresh process; a worker without a nanny is ended, and the cluster goes on without it).
-    The time is the worker's own (``running_for``): a run waiting in a queue is not timed."""
+
+    Each worker holding runs of this study is asked, on a thread of its own, for the runs it
+    executes and for how long (``running_for``): a run waiting in a queue is not timed. A
+    worker that has not answered within the limit is hung as a whole (a call that holds the
+    GIL stops its event loop too): its run is the last one it announced to the scheduler as
+    started (``RUN_STARTED`` events), which needs nothing of the worker."""
 
     def __init__(self, client: Any, timeout: float) -> None:
         self.client, self.limit = client, timeout + HUNG_GRACE
         self.message = (f"{HUNG}no result {self.limit:g} s after the run started (a call into "
                         "an FMU did not return); its worker was restarted")
         self.next_look = time.monotonic() + WATCH_INTERVAL
+        self._threads = concurrent.futures.ThreadPoolExecutor(32, "study-watchdog")
+        self._asked: dict[str, tuple[float, concurrent.futures.Future[Any]]] = {}
 
-    def hung(self) -> list[tuple[str, str]]:
-        """(worker, run key) of the runs found hung (at most one look per WATCH_INTERVAL)."""
+    def hung(self) -> list[tuple[str, str | None]]:
+        """(worker, run key) of the runs found hung (key None: a worker that hangs with a run
+        not known); at most one look per WATCH_INTERVAL."""
         now = time.monotonic()
         if now < self.next_look:
             return []
         self.next_look = now + WATCH_INTERVAL
         try:
-            running = self.client.run(running_for, on_error="return")
+            busy = [worker for worker, keys in self.client.processing().items() if keys]
         except Exception:  # noqa: BLE001 - the cluster is changing; the next look will do
             return []
-        return [(worker, key) for worker, ages in running.items()
-                if isinstance(ages, dict)  # (a worker that failed to answer: next time)
-                for key, age in ages.items() if age > self.limit]
+        out: list[tuple[str, str | None]] = []
+        for worker in busy:
+            asked = self._asked.get(worker)
+            if asked is None:
+                self._asked[worker] = (now, self._threads.submit(self._ask, worker))
+            elif asked[1].done():
+                ages = asked[1].result()
+                out += [(worker, key) for key, age in (ages or {}).items() if age > self.limit]
+                self._asked[worker] = (now, self._threads.submit(self._ask, worker))
+            elif now - asked[0] > self.limit:  # no answer: the worker itself hangs
+                del self._asked[worker]
+                out.append((worker, self._last_started(worker)))
+        return out
+
+    def _ask(self, worker: str) -> dict[str, float] | None:
+        try:
+            ages = self.client.run(running_for, workers=[worker], on_error="return")
+        except Exception:  # noqa: BLE001 - gone meanwhile
+            return None
+        answer = ages.get(worker)
+        return answer if isinstance(answer, dict) else None
+
+    def _last_started(self, worker: str) -> str | None:
+        try:
+            events = self.client.get_events(RUN_STARTED)
+        except Exception:  # noqa: BLE001
+            return None
+        mine = [msg["key"] for _, msg in events if msg.get("worker") == worker]
+        return mine[-1] if mine else None
 
     def restart(self, worker: str) -> None:
+        self._asked.pop(worker, None)
         try:
             self.client.restart_workers([worker], raise_for_error=True)
         except Exception:  # noqa: BLE001 - a worker without a nanny: end its process
             with contextlib.suppress(Exception):  # (it may be gone already)
                 self.client.run(os._exit, 1, workers=[worker], wait=False)
+
+    def close(self) -> None:
+        self._threads.shutdown(wait=False, cancel_futures=True)
 
 
 def _definition(spec: SweepSpec) -> dict[str, Any]:

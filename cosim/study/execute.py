@@ -103,9 +103,25 @@ def running_for() -> dict[str, float]:
     return {key: now - started for key, started in list(_running.items())}
 
 
+RUN_STARTED = "smartplate-run-started"  # the topic of the scheduler's events of run starts
+
+
+def _announce(key: str) -> None:
+    """Tell the scheduler this worker starts the run (the watchdog's record of which run a
+    worker that stopped answering executes); nothing outside a dask worker."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+    except (ImportError, ValueError):
+        return
+    worker.log_event(RUN_STARTED, {"key": key, "worker": worker.address})
+
+
 def execute_run(run: RunSpec, plate_fmu: bytes, controller_fmu: bytes | None,
                 reference: dict[str, Any] | None) -> dict[str, Any]:
     """Run one co-simulation and return its row; any failure becomes a ``failed`` row."""
+    _announce(run.key)
     _running[run.key] = time.monotonic()
     try:
         return _execute_run(run, plate_fmu, controller_fmu, reference)

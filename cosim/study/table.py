@@ -1,6 +1,6 @@
 """The study's table on disk (``OUT/runs.csv``): its columns and statuses, rows appended and
 flushed one by one (``RowWriter``), read back (``load_runs``), and which rows are no result
-(``stopped_by_time_limit``)."""
+(``no_result``)."""
 
 from __future__ import annotations
 
@@ -30,13 +30,15 @@ STATUS_DIVERGED = "diverged"  # left the physically meaningful range (results.di
 
 TIMED_OUT = "timed out: "  # how the master's wall-time limit starts its error
 HUNG = "hung: "  # how the watchdog's row starts its error
+NOT_RUN = "not run: "  # a closed loop whose open-loop reference the watchdog stopped
 
 
-def stopped_by_time_limit(row: dict[str, Any]) -> bool:
-    """A failed row of a run that --run-timeout or the watchdog stopped (not a result)."""
+def no_result(row: dict[str, Any]) -> bool:
+    """A failed row that is no result of its run: stopped by --run-timeout or the watchdog, or
+    not run because its open loop was; a resumed study runs it again."""
     error = str(row.get("error", ""))
     return row.get("status") == STATUS_FAILED and (
-        error.startswith(HUNG) or f"CoSimulationError: {TIMED_OUT}" in error)
+        error.startswith((HUNG, NOT_RUN)) or f"CoSimulationError: {TIMED_OUT}" in error)
 
 
 def one_line(text: str) -> str:
