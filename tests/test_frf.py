@@ -168,13 +168,9 @@ def test_cli_refuses_bad_channels_and_frequencies(fmu_dir: Path, tmp_path: Path,
 def test_a_third_party_controller_fmu_is_measured(plate_fmu: Path, tmp_path: Path) -> None:
     """A user's FMU (a rate feedback v_k = c (y_k - y_{k-1}), c = 1e3 gain / h, no linear
     model known to the project): measured, and equal to the hand-written model of that law."""
-    from pythonfmu.builder import FmuBuilder
+    from helpers.outside_fmus import THIRD_PARTY, build_outside_fmu
 
-    from helpers.outside_fmus import THIRD_PARTY
-
-    script = tmp_path / "third_party_rate_feedback.py"
-    script.write_text(THIRD_PARTY)
-    fmu = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    fmu = build_outside_fmu(THIRD_PARTY, tmp_path)
     settings = ["ctrl.gain=3e-3"]  # not the FMU's default (2e-3)
     plate, controller = frf.pure_models(plate_fmu, fmu, settings)
     assert controller is None

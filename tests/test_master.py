@@ -16,7 +16,7 @@ from cosim.master import ConfigurationError, CoSimulation, CoSimulationError
 from cosim.reference import run_reference
 from fmu_controller.registry import model_identifiers
 
-from helpers.outside_fmus import THIRD_PARTY
+from helpers.outside_fmus import THIRD_PARTY, build_outside_fmu
 
 STEP = 1e-4
 
@@ -93,11 +93,7 @@ def test_mismatched_fmus_are_refused_precisely(fmu_dir: Path, tmp_path: Path) ->
 
 @pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
 def test_a_third_party_controller_fmu_can_be_swapped_in(fmu_dir: Path, tmp_path: Path) -> None:
-    from pythonfmu.builder import FmuBuilder
-
-    script = tmp_path / "third_party_rate_feedback.py"
-    script.write_text(THIRD_PARTY)
-    fmu = FmuBuilder.build_FMU(script, dest=tmp_path)
+    fmu = build_outside_fmu(THIRD_PARTY, tmp_path)
     code = cli(["run", "--controller", str(fmu), "--fmus", str(fmu_dir), "--out",
                 str(tmp_path / "out"), "--scenario", "impulse", "--stop-time", "0.3", "--quiet"])
     assert code == 0
@@ -163,11 +159,7 @@ def test_an_unstable_outside_controller_is_reported_as_diverged_not_as_decibels(
     """The outside rate feedback with the wrong sign pumps energy in: the run is reported as
     diverged (time, growing mode, how far), exit 1, no attenuation and no v_max advice, and its
     results are written all the same."""
-    from pythonfmu.builder import FmuBuilder
-
-    script = tmp_path / "third_party_rate_feedback.py"
-    script.write_text(THIRD_PARTY)
-    fmu = FmuBuilder.build_FMU(script, dest=tmp_path)
+    fmu = build_outside_fmu(THIRD_PARTY, tmp_path)
     out = tmp_path / "out"
     code = cli(["run", "--controller", str(fmu), "--fmus", str(fmu_dir), "--out", str(out),
                 "--scenario", "impulse", "--stop-time", "0.5", "--quiet",
@@ -192,18 +184,13 @@ def test_an_unstable_outside_controller_is_reported_as_diverged_not_as_decibels(
 def outside_variant(folder: Path, name: str, old: str, new: str) -> Path:
     """The outside rate feedback as class ``name`` with ``old`` replaced by ``new``, built with
     pythonfmu's own tool chain."""
-    from pythonfmu.builder import FmuBuilder
-
-    script = folder / f"{name.lower()}.py"
-    script.write_text(THIRD_PARTY.replace("class ThirdPartyRateFeedback", f"class {name}")
-                      .replace(old, new))
-    return Path(FmuBuilder.build_FMU(script, dest=folder))
+    return build_outside_fmu(THIRD_PARTY.replace("class ThirdPartyRateFeedback", f"class {name}")
+                             .replace(old, new), folder)
 
 
 @pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
 def test_a_controller_that_outputs_nan_is_blamed_not_the_plate(fmu_dir: Path,
                                                               tmp_path: Path) -> None:
-
     fmu = outside_variant(tmp_path, "NanAfter", "        return True\n",
                           "        if t >= 0.002:\n"
                           "            self.v_act[1] = float('nan')\n"
@@ -220,7 +207,6 @@ def test_a_controller_that_outputs_nan_is_blamed_not_the_plate(fmu_dir: Path,
 @pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
 def test_an_outside_fmu_failing_to_initialize_is_named_and_says_how_to_see_why(
         fmu_dir: Path, tmp_path: Path) -> None:
-
     fmu = outside_variant(tmp_path, "BrokenInit", "    def do_step(self, t, h):",
                           "    def exit_initialization_mode(self):\n"
                           "        raise RuntimeError('calibration table missing')\n\n"

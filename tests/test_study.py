@@ -41,6 +41,8 @@ from cosim.study import (
 from cosim.system import ConfigurationError
 from fmu_plate import PlateParams
 
+from helpers.outside_fmus import build_outside_fmu
+
 BIN = Path(sys.executable).parent
 WORKER_ENV = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
               "MKL_NUM_THREADS": "1"}
@@ -446,11 +448,7 @@ class ThirdPartyRateDamper(Fmi2Slave):
 @pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
 def test_score_a_controller_fmu_from_another_tool(fmu_dir: Path, tmp_path: Path,
                                                   cluster: str) -> None:
-    from pythonfmu.builder import FmuBuilder
-
-    script = tmp_path / "third_party_rate_damper.py"
-    script.write_text(THIRD_PARTY_DAMPER)
-    fmu = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    fmu = build_outside_fmu(THIRD_PARTY_DAMPER, tmp_path)
     out = tmp_path / "score"
     assert cli(["score", "--controller", str(fmu), "--fmus", str(fmu_dir), "--out", str(out),
                 "--samples", "2", "--stop-time", "0.03", "--scheduler", cluster,
@@ -561,11 +559,7 @@ SLOW_STEPPER = THIRD_PARTY_DAMPER.replace("class ThirdPartyRateDamper", "class S
 @pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
 def test_a_run_past_its_timeout_is_a_failed_row_and_the_sweep_goes_on(
         fmu_dir: Path, tmp_path: Path, cluster: str) -> None:
-    from pythonfmu.builder import FmuBuilder
-
-    script = tmp_path / "slow_stepper.py"
-    script.write_text(SLOW_STEPPER)
-    slow = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    slow = build_outside_fmu(SLOW_STEPPER, tmp_path)
     start = time.perf_counter()
     result = run_sweep(SweepSpec(controllers=["dvf", str(slow)], stop_time=1.0, step=1e-3,
                                  fmu_dir=fmu_dir, run_timeout=1.0),
@@ -589,14 +583,10 @@ def test_runs_waiting_in_a_workers_queue_are_not_timed_as_hung(
         fmu_dir: Path, tmp_path: Path, cluster: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """Every run is sent to a worker at once; only the one it executes is timed. Here each
     run takes about 0.5 s, and a worker's queue about 2.5 s, past the watchdog's limit."""
-    from pythonfmu.builder import FmuBuilder
-
     import cosim.study.cluster
 
     monkeypatch.setattr(cosim.study.cluster, "HUNG_GRACE", -1.0)  # the limit: 1.5 s of execution
-    script = tmp_path / "slow_stepper.py"
-    script.write_text(SLOW_STEPPER)
-    slow = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    slow = build_outside_fmu(SLOW_STEPPER, tmp_path)
     result = run_sweep(SweepSpec(controllers=[str(slow)], stop_time=0.01, step=1e-3,
                                  vary=["plate.zeta[1]=0.004:0.006"], samples=8,
                                  fmu_dir=fmu_dir, run_timeout=2.5),
@@ -639,14 +629,10 @@ def test_a_worker_hung_with_the_gil_held_is_found_without_its_answer(
         fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A call that holds the GIL stops the worker's event loop as well: the watchdog learns
     its run from the scheduler's record of run starts, not from the worker."""
-    from pythonfmu.builder import FmuBuilder
-
     import cosim.study.cluster
 
     monkeypatch.setattr(cosim.study.cluster, "HUNG_GRACE", 1.0)
-    script = tmp_path / "gil_holder.py"
-    script.write_text(HOLDING_THE_GIL)
-    holder = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    holder = build_outside_fmu(HOLDING_THE_GIL, tmp_path)
     start = time.perf_counter()
     result = run_sweep(SweepSpec(controllers=[str(holder), "dvf"], stop_time=0.05, step=1e-3,
                                  fmu_dir=fmu_dir, run_timeout=1.0),
@@ -702,13 +688,9 @@ def test_a_hung_controller_is_a_failed_row_and_its_worker_is_restarted(
         fmu_dir: Path, tmp_path: Path) -> None:
     """A do_step that never returns cannot be stopped between steps: HUNG_GRACE after the run
     timeout its worker is restarted and the run is a failed row; the sweep completes."""
-    from pythonfmu.builder import FmuBuilder
-
     from cosim.study.cluster import HUNG_GRACE
 
-    script = tmp_path / "hanging.py"
-    script.write_text(HANGING)
-    hanging = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    hanging = build_outside_fmu(HANGING, tmp_path)
     start = time.perf_counter()
     result = run_sweep(SweepSpec(controllers=[str(hanging), "dvf"], stop_time=0.05, step=1e-3,
                                  fmu_dir=fmu_dir, run_timeout=1.0),

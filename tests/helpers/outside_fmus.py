@@ -2,6 +2,21 @@
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
+
+def build_outside_fmu(source: str, folder: Path) -> Path:
+    """The FMU of a pythonfmu script, built with pythonfmu's own tool chain into ``folder``
+    (the script is named after its slave class)."""
+    from pythonfmu.builder import FmuBuilder
+
+    match = re.search(r"^class (\w+)\(Fmi2Slave\)", source, re.MULTILINE)
+    assert match, "no Fmi2Slave class in the script"
+    script = folder / f"{match.group(1).lower()}.py"
+    script.write_text(source)
+    return Path(FmuBuilder.build_FMU(script, dest=folder))
+
 THIRD_PARTY = '''
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
