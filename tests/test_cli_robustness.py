@@ -168,21 +168,29 @@ def test_ctrl_c_while_the_command_starts_is_one_line_without_a_traceback() -> No
         assert proc.returncode == 130 and err == "interrupted\n", err
 
 
+def run_interrupted_in(function: str, fmu_dir: Path, out: Path,
+                       monkeypatch: pytest.MonkeyPatch,
+                       capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    """``cosim run`` (dvf) with a Ctrl-C raised where the command calls ``function``: its exit
+    status and what it wrote on stderr."""
+    import cosim.cli
+
+    def interrupted(*_args: object, **_kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cosim.cli, function, interrupted)
+    code = cosim.cli.main(["run", "--controller", "dvf", "--fmus", str(fmu_dir), "--out",
+                           str(out), "--stop-time", "0.05", "--quiet"])
+    return code, capsys.readouterr().err
+
+
 def test_a_signal_before_a_run_started_keeps_the_finished_runs(
         fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
     """Interrupted in the pre-run advice of the second run (or while its FMUs load), the
     command saves the open loop that had finished and says so."""
-    import cosim.cli
-
-    def interrupted(*_args: object, **_kwargs: object) -> list[str]:
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(cosim.cli, "run_warnings", interrupted)
     out = tmp_path / "out"
-    code = cosim.cli.main(["run", "--controller", "dvf", "--fmus", str(fmu_dir), "--out",
-                           str(out), "--stop-time", "0.05", "--quiet"])
-    err = capsys.readouterr().err
+    code, err = run_interrupted_in("run_warnings", fmu_dir, out, monkeypatch, capsys)
     assert code == 130
     assert "before every run had finished; the finished runs (open-loop) are in" in err
     assert (out / "open-loop.csv").exists() and not (out / "dvf.csv").exists()
@@ -191,16 +199,8 @@ def test_a_signal_before_a_run_started_keeps_the_finished_runs(
 def test_a_signal_while_the_metrics_are_computed_keeps_every_run(
         fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
-    import cosim.cli
-
-    def interrupted(*_args: object, **_kwargs: object) -> dict:
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(cosim.cli, "run_metrics", interrupted)
     out = tmp_path / "out"
-    code = cosim.cli.main(["run", "--controller", "dvf", "--fmus", str(fmu_dir), "--out",
-                           str(out), "--stop-time", "0.05", "--quiet"])
-    err = capsys.readouterr().err
+    code, err = run_interrupted_in("run_metrics", fmu_dir, out, monkeypatch, capsys)
     assert code == 130 and "Traceback" not in err
     assert "while computing or writing the metrics and figures; the finished runs " \
            "(open-loop, dvf) are in" in err, err
