@@ -33,12 +33,12 @@ _BUILT_IN = {"VvecController": "vvec", "FblController": "fbl", "BscController": 
              "DvfController": "dvf", "PpfController": "ppf", "DobController": "dob"}
 _FAT = ("vvec", "fbl", "bsc")
 # (attribute of the law, kernel field) of the laws' state and resolved per-mode gains
-_FAT_SHARED = (("w_eta", "w_eta"), ("w_m", "w_m"), ("_driver", "driver"),
-               ("_regressor", "regressor"), ("_phi", "phi"), ("q_eta", "q_eta"),
+_FAT_SHARED = (("w_eta", "w_eta"), ("w_m", "w_m"), ("driver", "driver"),
+               ("regressor", "regressor"), ("phi", "phi"), ("q_eta", "q_eta"),
                ("chi", "chi"))
 _SHARED = {"vvec": (*_FAT_SHARED, ("k_ds", "k_ds")), "fbl": _FAT_SHARED, "bsc": _FAT_SHARED,
-           "dvf": (("g_v", "g_v"),), "ppf": (("xi", "xi"), ("_q", "ppf_q")),
-           "dob": (("g_v", "g_v"), ("d_filtered", "d_filtered"), ("_d", "dob_d"))}
+           "dvf": (("g_v", "g_v"),), "ppf": (("xi", "xi"), ("filter_input", "ppf_q")),
+           "dob": (("g_v", "g_v"), ("d_filtered", "d_filtered"), ("disturbance", "dob_d"))}
 
 
 def native_law(controller: ModalController) -> NativeLaw | None:
@@ -98,9 +98,9 @@ class NativeLaw:
             s.Q_M, s.kappa, s.Phi = c.q_m, g.kappa, g.Phi
             s.drift, s.w_max, s.m_max, s.sigma_leak = g.drift, g.w_max, g.m_max, g.sigma_leak
             bound.set_array("m_floor", kernel.doubles(c.m_floor))
-            s.has_floor = int(c._has_floor)
+            s.has_floor = int(c.has_floor)
             s.saturation_adaptation = g.saturation_adaptation
-            bound.set_array("driver_matrix", kernel.doubles(c._driver_matrix))
+            bound.set_array("driver_matrix", kernel.doubles(c.driver_matrix))
             bound.set_array("mass", kernel.doubles(c.m_nom))
             if name == "vvec":
                 s.Lambda = g.Lambda
@@ -131,13 +131,13 @@ class NativeLaw:
             bound.set_array("est_gamma", kernel.doubles(gamma))
             self._est_dt = h
         if self.name == "ppf" and h != self._law_dt:
-            if h != c._dt:
-                c._discretize(h)
-            bound.set_array("ppf_phi", kernel.doubles(c._phi))
-            bound.set_array("ppf_gamma", kernel.doubles(c._gamma))
+            if h != c.filter_step:
+                c.discretize(h)
+            bound.set_array("ppf_phi", kernel.doubles(c.filter_phi))
+            bound.set_array("ppf_gamma", kernel.doubles(c.filter_gamma))
             self._law_dt = h
         if self.name in _FAT and c.gains.saturation_adaptation and h != self._law_dt:
-            transition, gamma = c._shortfall_filter(h)  # the numpy law's own matrices
+            transition, gamma = c.shortfall_filter(h)  # the numpy law's own matrices
             bound.set_array("chi_phi", kernel.doubles(transition))
             bound.set_array("chi_gamma", kernel.doubles(gamma))
             self._law_dt = h
@@ -164,10 +164,10 @@ class NativeLaw:
             self._published_v = previous
         if self.name in _FAT:
             bound.struct.adaptation_sign = c.adaptation_sign  # an instance may override it
-            self.chi_active[0] = c._chi_active
-            if c._w_m_start is not self._w_m_start:
-                self._w_m_start = c._w_m_start
-                bound.set_array("w_m_start", kernel.doubles(c._w_m_start))
+            self.chi_active[0] = c.chi_active
+            if c.w_m_start is not self._w_m_start:
+                self._w_m_start = c.w_m_start
+                bound.set_array("w_m_start", kernel.doubles(c.w_m_start))
 
     def step(self, t: float, h: float, v_sens: np.ndarray) -> np.ndarray:
         """``ModalController.step`` in the kernel: the voltages to hold over [t, t + h]."""
@@ -193,7 +193,7 @@ class NativeLaw:
         saturated = bool(self.saturated[0])
         c.saturated = saturated
         if self.name in _FAT:
-            c._chi_active = bool(self.chi_active[0])
+            c.chi_active = bool(self.chi_active[0])
         v = self.v.copy()
         last = c.last
         last.q_hat, last.qd_hat = estimator.current[:, 0], estimator.current[:, 1]

@@ -156,3 +156,46 @@ def test_no_test_imports_another_test_module_or_conftest() -> None:
         for module, _ in imports(path):
             assert module.removeprefix("tests.").split(".")[0] not in own, \
                 f"{path.relative_to(ROOT)} imports {module}: shared code goes in tests/helpers"
+
+
+# Private names of the standard library the project uses on purpose (os._exit ends a process
+# without running cleanup; argparse's subparsers type has no public name).
+STDLIB_PRIVATE = {"_exit", "_SubParsersAction"}
+
+
+def _private_names_defined(tree: ast.AST) -> set[str]:
+    """Private names a module defines itself: functions, classes, variables, and attributes
+    of its own objects (``self._x = ...``)."""
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            names.add(node.name)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            names.add(node.id)
+        elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store) \
+                and isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"):
+            names.add(node.attr)
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            names.add(node.target.id)
+    return {n for n in names if n.startswith("_")}
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_no_module_reads_a_private_attribute_of_another(package: str) -> None:
+    """``obj._name`` (or getattr/setattr with such a name) only where the module itself
+    defines ``_name``: what one module needs of another is public, named and documented."""
+    for path in sources(package):
+        tree = ast.parse(path.read_text())
+        own = _private_names_defined(tree) | STDLIB_PRIVATE
+        for node in ast.walk(tree):
+            name = None
+            if isinstance(node, ast.Attribute) and not (
+                    isinstance(node.value, ast.Name) and node.value.id in ("self", "cls")):
+                name = node.attr
+            elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) \
+                    and node.func.id in ("getattr", "setattr", "hasattr") \
+                    and len(node.args) > 1 and isinstance(node.args[1], ast.Constant):
+                name = node.args[1].value
+            if isinstance(name, str) and name.startswith("_") and not name.startswith("__"):
+                assert name in own, \
+                    f"{path.relative_to(ROOT)}:{node.lineno} reads {name} of another module"

@@ -545,7 +545,7 @@ def test_augmented_adaptation_runs_in_the_kernel(name: str, limit: str) -> None:
         reference.load_state(state)
         records = assert_kernel_matches(native, reference, inputs)
         assert records["saturated"].sum() > 10
-        assert np.any(native.chi != 0.0) and native._chi_active
+        assert np.any(native.chi != 0.0) and native.chi_active
         frozen = type(free)(free.plate, dataclasses.replace(gains, saturation_adaptation=0))
         frozen.load_state(state)
         drive(frozen, inputs)
@@ -571,13 +571,13 @@ def test_augmented_adaptation_from_rest_activates_the_filter_in_the_kernel() -> 
         v_sens = (0.01 if k < 20 else 2.0) * rng.normal(size=2)
         assert close_series(native.step(k * 1e-4, 1e-4, v_sens),
                             reference.step(k * 1e-4, 1e-4, v_sens))
-        assert native._chi_active == reference._chi_active
-    assert native._chi_active and close_series(native.chi, reference.chi)
+        assert native.chi_active == reference.chi_active
+    assert native.chi_active and close_series(native.chi, reference.chi)
     native.reset()
-    assert not native._chi_active and not native.chi.any()
+    assert not native.chi_active and not native.chi.any()
     for k in range(20):  # nothing to clip: the kernel's filter must stay off after the reset
         assert not native.step(k * 1e-4, 1e-4, np.zeros(2)).any()
-    assert not native._chi_active and not native.chi.any()
+    assert not native.chi_active and not native.chi.any()
 
 
 def _flat_states(a: Any, b: Any, key: str = "") -> list[tuple[str, Any, Any]]:

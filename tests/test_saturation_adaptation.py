@@ -104,8 +104,8 @@ def test_the_augmented_driver_is_the_driver_of_the_unclipped_loop() -> None:
             chi = controller.chi.copy()  # the filter state the step's update sees
             v = controller.step(k * STEP, STEP, plate.sensor_voltages(x))
             clipped += controller.last.saturated
-            s.append(controller._driver.copy())
-            augmented.append(controller._driver - d @ chi.ravel())
+            s.append(controller.driver.copy())
+            augmented.append(controller.driver - d @ chi.ravel())
             x = plate.step(x, k * STEP, STEP, v, force(k * STEP))
         return np.array(s), np.array(augmented), clipped
 

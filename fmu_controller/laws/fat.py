@@ -317,7 +317,7 @@ class FatController(ModalController):
     def derive_gains(self) -> None:
         g = self.gains
         assert isinstance(g, FatGains)
-        self._driver_matrix = self.linear_parts()[0]  # driver = D [e; e']
+        self.driver_matrix = self.linear_parts()[0]  # driver = D [e; e']
         self._filter_step = -1.0
         if g.adapt_time > 0:
             if g.adapt_time < 5 * self.basis.period:
@@ -342,20 +342,20 @@ class FatController(ModalController):
         w_m = np.zeros((nb, n, n))
         w_m[0] = np.diag(self.initial_mass_ratio * self.m_nom)  # T_0 = 1
         self.w_m = w_m.reshape(nb, n * n)
-        self._w_m_start = self.w_m.copy()
-        self._driver = np.zeros(n)  # s, y or z2: what the weights adapt on
-        self._regressor = np.zeros(n)  # r', v or nu: what multiplies M^
-        self._phi = self.basis(0.0)
+        self.w_m_start = self.w_m.copy()
+        self.driver = np.zeros(n)  # s, y or z2: what the weights adapt on
+        self.regressor = np.zeros(n)  # r', v or nu: what multiplies M^
+        self.phi = self.basis(0.0)
         self._diag = np.arange(n) * (n + 1)  # flat indices of M^'s diagonal
-        self._has_floor = bool(np.any(self.m_floor > 0))
+        self.has_floor = bool(np.any(self.m_floor > 0))
         # The augmented error's filter state [chi_q; chi_q'] (2 x N), zero until a limit acts.
         self.chi = np.zeros((2, n))
-        self._chi_active = False
+        self.chi_active = False
 
     def estimates(self, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(M^, eta^) at basis values phi; the diagonal of M^ kept >= the floor."""
         m_flat = phi @ self.w_m
-        if self._has_floor:
+        if self.has_floor:
             m_flat[self._diag] = np.maximum(m_flat[self._diag], self.m_floor)
         n = self.n_modes
         return m_flat.reshape(n, n), phi @ self.w_eta
@@ -374,7 +374,7 @@ class FatController(ModalController):
         a[:, 1, 0], a[:, 1, 1] = -stiffness / m, -damping / m
         return a
 
-    def _shortfall_filter(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+    def shortfall_filter(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         """(Phi (N, 2, 2), Gamma (N, 2)): chi_{k+1} = Phi chi_k + Gamma du_k / m, exact for a
         shortfall held over the step."""
         if h != self._filter_step:
@@ -396,15 +396,15 @@ class FatController(ModalController):
         augmented = g.saturation_adaptation == SATURATION_AUGMENTED
         if self.saturated and not augmented:
             return  # anti-windup: no learning from a force that was not applied
-        phi, s, r = self._phi, self._driver, self._regressor
+        phi, s, r = self.phi, self.driver, self.regressor
         if augmented:
             shortfall = self.force_shortfall
-            if self._chi_active:
+            if self.chi_active:
                 # The error the commanded (unclipped) force would have left: s - D chi.
-                s = s - self._driver_matrix @ self.chi.ravel()
-            if shortfall is not None or self._chi_active:
-                self._chi_active = True
-                transition, gamma = self._shortfall_filter(h)
+                s = s - self.driver_matrix @ self.chi.ravel()
+            if shortfall is not None or self.chi_active:
+                self.chi_active = True
+                transition, gamma = self.shortfall_filter(h)
                 chi = np.einsum("nij,jn->in", transition, self.chi)
                 if shortfall is not None:
                     chi += gamma.T * (shortfall / self.m_nom)
@@ -416,13 +416,13 @@ class FatController(ModalController):
             # sigma_leak, exact over the step; math.exp, as the kernel's libm exp.
             kept = math.exp(-g.sigma_leak * h)
             self.w_eta *= kept
-            self.w_m -= (1.0 - kept) * (self.w_m - self._w_m_start)
+            self.w_m -= (1.0 - kept) * (self.w_m - self.w_m_start)
         self.w_eta += np.multiply.outer(step_eta, self.q_eta * s)
         self.w_m += np.multiply.outer(step_m, np.multiply.outer(s, r).ravel())
         if g.drift == DRIFT_PROJECTION:
             _project_columns(self.w_eta, g.w_max)
             _project_columns(self.w_m, g.m_max)
-        if self._has_floor:
+        if self.has_floor:
             # Projection onto {w : w . phi >= m_floor} for each diagonal entry of M^.
             deficit = self.m_floor - phi @ self.w_m[:, self._diag]
             if np.any(deficit > 0):
@@ -431,18 +431,18 @@ class FatController(ModalController):
 
     def law_state(self) -> dict[str, Any]:
         return {"w_eta": self.w_eta.tolist(), "w_m": self.w_m.tolist(),
-                "driver": self._driver.tolist(), "regressor": self._regressor.tolist(),
-                "phi": self._phi.tolist(), "chi": self.chi.tolist(),
-                "chi_active": self._chi_active}
+                "driver": self.driver.tolist(), "regressor": self.regressor.tolist(),
+                "phi": self.phi.tolist(), "chi": self.chi.tolist(),
+                "chi_active": self.chi_active}
 
     def load_law_state(self, state: dict[str, Any]) -> None:
         self.w_eta = np.array(state["w_eta"], dtype=float)
         self.w_m = np.array(state["w_m"], dtype=float)
-        self._driver = np.array(state["driver"], dtype=float)
-        self._regressor = np.array(state["regressor"], dtype=float)
-        self._phi = np.array(state["phi"], dtype=float)
+        self.driver = np.array(state["driver"], dtype=float)
+        self.regressor = np.array(state["regressor"], dtype=float)
+        self.phi = np.array(state["phi"], dtype=float)
         self.chi = np.array(state["chi"], dtype=float).reshape(2, self.n_modes)
-        self._chi_active = bool(state["chi_active"])
+        self.chi_active = bool(state["chi_active"])
 
     def weight_norm(self) -> float:
         return float(np.sqrt(np.sum(self.w_eta**2) + np.sum(self.w_m**2)))
@@ -484,7 +484,7 @@ class VvecController(FatController):
         r_dot = -g.Lambda * qd
         phi = self.basis(t)
         m_hat, eta_hat = self.estimates(phi)
-        self._phi, self._driver, self._regressor = phi, s, r_dot
+        self.phi, self.driver, self.regressor = phi, s, r_dot
         return m_hat @ r_dot + eta_hat - self.k_ds * s - g.kappa * sat(s / g.Phi)
 
     def linear_parts(self) -> tuple[np.ndarray, np.ndarray]:
@@ -527,7 +527,7 @@ class FblController(FatController):
         y = self.PB.T @ np.concatenate([q, qd])  # B^T P x
         phi = self.basis(t)
         m_hat, eta_hat = self.estimates(phi)
-        self._phi, self._driver, self._regressor = phi, y, v
+        self.phi, self.driver, self.regressor = phi, y, v
         return m_hat @ v + eta_hat
 
     def linear_parts(self) -> tuple[np.ndarray, np.ndarray]:
@@ -560,7 +560,7 @@ class BscController(FatController):
         nu = -self.c1 * qd - z1 - self.c2 * z2  # alpha' - z1 - c2 z2
         phi = self.basis(t)
         m_hat, eta_hat = self.estimates(phi)
-        self._phi, self._driver, self._regressor = phi, z2, nu
+        self.phi, self.driver, self.regressor = phi, z2, nu
         return m_hat @ nu + eta_hat - g.kappa * sat(z2 / g.Phi)
 
     def linear_parts(self) -> tuple[np.ndarray, np.ndarray]:

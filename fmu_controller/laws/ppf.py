@@ -43,53 +43,54 @@ class PpfController(ModalController):
     gains_type = PpfGains
 
     def setup(self) -> None:
-        self._dt = -1.0
+        self.filter_step = -1.0
 
     def reset_law(self) -> None:
         self.xi = np.zeros((self.n_modes, 2))
-        self._q = np.zeros(self.n_modes)
+        self.filter_input = np.zeros(self.n_modes)
 
-    def _discretize(self, h: float) -> None:
+    def discretize(self, h: float) -> None:
         g = self.gains
         assert isinstance(g, PpfGains)
-        self._dt = h
-        self._phi = np.empty((self.n_modes, 2, 2))
-        self._gamma = np.empty((self.n_modes, 2))
+        self.filter_step = h
+        self.filter_phi = np.empty((self.n_modes, 2, 2))
+        self.filter_gamma = np.empty((self.n_modes, 2))
         for i, w in enumerate(self.nominal.omega):
             aug = np.zeros((3, 3))
             aug[:2, :2] = [[0.0, 1.0], [-w * w, -2 * g.zeta_f * w]]
             aug[1, 2] = w * w
             e = expm(aug * h)
-            self._phi[i], self._gamma[i] = e[:2, :2], e[:2, 2]
+            self.filter_phi[i], self.filter_gamma[i] = e[:2, :2], e[:2, 2]
 
     def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         g = self.gains
         assert isinstance(g, PpfGains)
-        self._q = q
+        self.filter_input = q
         return g.g * self.nominal.stiffness * self.xi[:, 0]
 
     def adapt(self, t: float, h: float) -> None:
-        if h != self._dt:
-            self._discretize(h)
-        self.xi = np.einsum("nij,nj->ni", self._phi, self.xi) + self._gamma * self._q[:, None]
+        if h != self.filter_step:
+            self.discretize(h)
+        self.xi = (np.einsum("nij,nj->ni", self.filter_phi, self.xi)
+                   + self.filter_gamma * self.filter_input[:, None])
 
     def linear_law(self, h: float) -> LinearLaw:
         g = self.gains
         assert isinstance(g, PpfGains)
-        if h != self._dt:
-            self._discretize(h)
+        if h != self.filter_step:
+            self.discretize(h)
         n = self.n_modes
-        a = block_diag(*self._phi)
+        a = block_diag(*self.filter_phi)
         b = np.zeros((2 * n, 2 * n))
         c = np.zeros((n, 2 * n))
         for i in range(n):
-            b[2 * i: 2 * i + 2, i] = self._gamma[i]  # driven by q^_i
+            b[2 * i: 2 * i + 2, i] = self.filter_gamma[i]  # driven by q^_i
             c[i, 2 * i] = g.g * self.nominal.stiffness[i]
         return LinearLaw(a, b, c, np.zeros((n, 2 * n)))
 
     def law_state(self) -> dict[str, Any]:
-        return {"xi": self.xi.tolist(), "q": self._q.tolist()}
+        return {"xi": self.xi.tolist(), "q": self.filter_input.tolist()}
 
     def load_law_state(self, state: dict[str, Any]) -> None:
         self.xi = np.array(state["xi"], dtype=float)
-        self._q = np.array(state["q"], dtype=float)
+        self.filter_input = np.array(state["q"], dtype=float)

@@ -111,24 +111,25 @@ class DobController(VelocityFeedbackController):
 
     def reset_law(self) -> None:
         self.d_filtered = np.zeros(self.n_modes)
-        self._d = np.zeros(self.n_modes)
+        self.disturbance = np.zeros(self.n_modes)
 
     def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         g = self.gains
         assert isinstance(g, DobGains)
         # The estimator's force state a = d / m (m/s^2) of the corrected estimate at t.
-        self._d = self.m_nom * self.estimator.current[:, 2]
+        self.disturbance = self.m_nom * self.estimator.current[:, 2]
         return self.velocity_feedback(qd) - g.dob_share * self.d_filtered
 
     def adapt(self, t: float, h: float) -> None:
         g = self.gains
         assert isinstance(g, DobGains)
         # First-order low-pass, exact for a held input.
-        self.d_filtered += (1.0 - math.exp(-g.dob_bandwidth * h)) * (self._d - self.d_filtered)
+        self.d_filtered += ((1.0 - math.exp(-g.dob_bandwidth * h))
+                            * (self.disturbance - self.d_filtered))
 
     def law_state(self) -> dict[str, Any]:
-        return {"d_filtered": self.d_filtered.tolist(), "d": self._d.tolist()}
+        return {"d_filtered": self.d_filtered.tolist(), "d": self.disturbance.tolist()}
 
     def load_law_state(self, state: dict[str, Any]) -> None:
         self.d_filtered = np.array(state["d_filtered"], dtype=float)
-        self._d = np.array(state["d"], dtype=float)
+        self.disturbance = np.array(state["d"], dtype=float)
