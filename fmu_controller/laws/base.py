@@ -149,7 +149,25 @@ class StepRecord:
 
 
 class ModalController:
-    """Estimator, force-to-voltage map and saturation around a modal control law."""
+    """Estimator, force-to-voltage map and saturation around a modal control law.
+
+    The contract of a law (a subclass), as scipy's ``OdeSolver`` states its own:
+
+    * class attributes ``name``, ``model_identifier``, ``title`` and ``gains_type`` (a frozen
+      dataclass of ``gain`` fields whose ``validate`` raises ``ParameterError``), and the
+      ``registry.register_law`` decorator;
+    * hooks, all optional but ``command``: ``setup`` (precompute from ``self.nominal``, the
+      nominal plate, and ``self.gains``), ``derive_gains`` (gains that follow from the law's
+      linear parts), ``reset_law`` (its initial internal state), ``command(t, q^, q^')`` (the
+      desired modal force, N), ``adapt(t, h)`` (advance its internal state over the step, after
+      the command and with the force actually applied in ``self.last.u``), ``linear_law(h)``
+      (its ``LinearLaw`` per step, for frequency responses and margins; None if it has none);
+    * state: what ``reset_law`` creates belongs to the law, and ``law_state`` /
+      ``load_law_state`` save and restore all of it (JSON-able), so a restored FMU continues
+      bit-identically; the estimator, the voltages, the limits and ``self.last`` are this
+      class's. A built-in law's kernel (``native_laws``) shares the state arrays the law names
+      in public attributes; a new law needs no kernel (its numpy ``step`` runs).
+    """
 
     # Registry metadata (see ``registry.register_law``): the short name used by the CLI and
     # ``make_controller``, the FMU's model identifier, and a one-line title.
