@@ -160,7 +160,8 @@ class ModalController:
       nominal plate, and ``self.gains``), ``derive_gains`` (gains that follow from the law's
       linear parts), ``reset_law`` (its initial internal state), ``command(t, q^, q^')`` (the
       desired modal force, N), ``adapt(t, h)`` (advance its internal state over the step, after
-      the command and with the force actually applied in ``self.last.u``), ``linear_law(h)``
+      the command; ``self.saturated`` and ``self.force_shortfall``, the modal force the limits
+      took away, tell whether and how much the voltages were cut), ``linear_law(h)``
       (its ``LinearLaw`` per step, for frequency responses and margins; None if it has none);
     * state: what ``reset_law`` creates belongs to the law, and ``law_state`` /
       ``load_law_state`` save and restore all of it (JSON-able), so a restored FMU continues
