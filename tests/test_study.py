@@ -647,12 +647,14 @@ def test_a_worker_hung_with_the_gil_held_is_found_without_its_answer(
 @pytest.mark.slow  # starts a LocalCluster whose worker is restarted
 def test_a_hung_open_loop_fails_the_runs_that_need_it_and_the_sweep_completes(
         fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The watchdog stops an open loop (here a long one, with the limit set to 0.5 s): the
-    closed loops that take it as their reference are failed rows, not a lost sweep."""
+    """The watchdog stops an open loop (here one of about 10 s of wall time, with the limit
+    set to 0.5 s): the closed loops that take it as their reference are failed rows, not a
+    lost sweep."""
     import cosim.study.cluster
 
     monkeypatch.setattr(cosim.study.cluster, "HUNG_GRACE", -59.5)
     result = run_sweep(SweepSpec(controllers=["dvf", "ppf"], stop_time=60.0, step=1e-4,
+                                 fixed=["plate.max_phase_step=0.001"],  # fine RK4 substeps
                                  fmu_dir=fmu_dir, run_timeout=60.0),
                        tmp_path / "out", workers=2, progress=False)
     rows = result.runs.set_index("controller")

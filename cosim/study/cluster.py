@@ -262,6 +262,9 @@ def _submit_and_collect(client: Any, todo: list[RunSpec], blobs: dict[str, bytes
 
 WATCH_INTERVAL = 1.0  # s between looks at the runs in progress
 HUNG_GRACE = 10.0  # s past a run's timeout before its worker is restarted
+# A worker answers a look within milliseconds; one silent this long (and past the run limit)
+# hangs as a whole.
+SILENCE_LIMIT = 5.0  # s
 
 
 class _HungRuns:
@@ -280,6 +283,7 @@ class _HungRuns:
         self.client, self.limit = client, timeout + HUNG_GRACE
         self.message = (f"{HUNG}no result {self.limit:g} s after the run started (a call into "
                         "an FMU did not return); its worker was restarted")
+        self.silence = max(self.limit, SILENCE_LIMIT)
         self.next_look = time.monotonic() + WATCH_INTERVAL
         self._threads = concurrent.futures.ThreadPoolExecutor(32, "study-watchdog")
         self._asked: dict[str, tuple[float, concurrent.futures.Future[Any]]] = {}
@@ -304,7 +308,7 @@ class _HungRuns:
                 ages = asked[1].result()
                 out += [(worker, key) for key, age in (ages or {}).items() if age > self.limit]
                 self._asked[worker] = (now, self._threads.submit(self._ask, worker))
-            elif now - asked[0] > self.limit:  # no answer: the worker itself hangs
+            elif now - asked[0] > self.silence:  # no answer: the worker itself hangs
                 del self._asked[worker]
                 out.append((worker, self._last_started(worker)))
         return out
