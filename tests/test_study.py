@@ -582,16 +582,16 @@ def test_a_run_past_its_timeout_is_a_failed_row_and_the_sweep_goes_on(
 def test_runs_waiting_in_a_workers_queue_are_not_timed_as_hung(
         fmu_dir: Path, tmp_path: Path, cluster: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """Every run is sent to a worker at once; only the one it executes is timed. Here each
-    run takes about 0.5 s, and a worker's queue about 2.5 s, past the watchdog's limit."""
+    run takes about 0.5 s, and a worker's queue about 4 s, past the watchdog's limit."""
     import cosim.study.cluster
 
-    monkeypatch.setattr(cosim.study.cluster, "HUNG_GRACE", -1.0)  # the limit: 1.5 s of execution
+    monkeypatch.setattr(cosim.study.cluster, "HUNG_GRACE", -0.5)  # the limit: 2.5 s of execution
     slow = build_outside_fmu(SLOW_STEPPER, tmp_path)
     result = run_sweep(SweepSpec(controllers=[str(slow)], stop_time=0.01, step=1e-3,
-                                 vary=["plate.zeta[1]=0.004:0.006"], samples=8,
-                                 fmu_dir=fmu_dir, run_timeout=2.5),
+                                 vary=["plate.zeta[1]=0.004:0.006"], samples=16,
+                                 fmu_dir=fmu_dir, run_timeout=3.0),
                        tmp_path / "out", scheduler=cluster, progress=False)
-    assert result.runs["status"].tolist() == ["ok"] * 16, result.runs["error"].tolist()
+    assert result.runs["status"].tolist() == ["ok"] * 32, result.runs["error"].tolist()
 
 
 def test_resuming_runs_again_a_hung_open_loop_and_the_closed_loops_measured_against_it(
