@@ -275,9 +275,10 @@ class _HungRuns:
 
     Each worker holding runs of this study is asked, on a thread of its own, for the runs it
     executes and for how long (``running_for``): a run waiting in a queue is not timed. A
-    worker that has not answered within the limit is hung as a whole (a call that holds the
-    GIL stops its event loop too): its run is the last one it announced to the scheduler as
-    started (``RUN_STARTED`` events), which needs nothing of the worker."""
+    worker that has not answered for longer than the limit (and ``SILENCE_LIMIT``) is hung as
+    a whole (a call that holds the GIL stops its event loop too): its run is the last one it
+    announced to the scheduler as started (``RUN_STARTED`` events), which needs nothing of the
+    worker."""
 
     def __init__(self, client: Any, timeout: float) -> None:
         self.client, self.limit = client, timeout + HUNG_GRACE
