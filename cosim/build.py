@@ -69,7 +69,7 @@ def plate_recipe(structure: Structure) -> FmuRecipe:
         exclude=_NOT_IN_FMUS,
         structure_file=STRUCTURE_FILE,
         structure=structure.as_json,
-        variables=lambda: plate_variables(n, p, list(structure.modes), params),
+        variables=lambda: plate_variables(list(structure.modes), p, params),
         summary=(f"Von Karman smart plate, {n} modes {list(structure.modes)}, {p} collocated "
                  "piezo patch pairs (Al-Shuka et al., FME Transactions 2022)"),
         extra_docs=("<p>Inputs v_act[k] (V) and f_ext (N) are held over each step (zero-order "

@@ -53,7 +53,7 @@ def run_reference(law: str | None, parameters: Sequence[str] = (), stop_time: fl
     structure = structure_for(list(modes), n_patches)  # the layout the build gives the FMUs
     modes = list(structure.modes)
     defaults = structure.params()
-    specs = {PLATE: plate_variables(len(modes), n_patches, modes, defaults)}
+    specs = {PLATE: plate_variables(modes, n_patches, defaults)}
     if law is not None:
         specs[CTRL] = controller_variables(law_named(law), modes, n_patches, defaults)
     tables = _value_tables(specs, assignments)

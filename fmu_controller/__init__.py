@@ -8,8 +8,8 @@ controller FMUs from that registry.
 """
 
 from .closed_loop import ClosedLoopResult, run_closed_loop
-from .laws import ModalController, gain, make_controller
+from .laws import CommonGains, ModalController, make_controller, parameter
 from .registry import CONTROLLERS, register_law
 
-__all__ = ["CONTROLLERS", "ClosedLoopResult", "ModalController", "gain", "make_controller",
-           "register_law", "run_closed_loop"]
+__all__ = ["CONTROLLERS", "ClosedLoopResult", "CommonGains", "ModalController", "make_controller",
+           "parameter", "register_law", "run_closed_loop"]

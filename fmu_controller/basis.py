@@ -29,14 +29,16 @@ import numpy as np
 from fmu_runtime.errors import ParameterError
 
 FOLD, RESTART = 0, 1
+MAX_BASIS = 100
+"""The most basis functions a law may use (beyond it the weights outnumber any useful harmonic)."""
 
 
 class ChebyshevBasis:
     """phi(t) = [T_0(tau), ..., T_{n-1}(tau)] with tau(t) in [-1, 1] for every t."""
 
     def __init__(self, n: int = 15, window: float = 2.0, mapping: int = FOLD) -> None:
-        if not (isinstance(n, int) and 1 <= n <= 100):
-            raise ParameterError("fat_n", f"must be an integer in [1, 100] (got {n!r})")
+        if not (isinstance(n, int) and 1 <= n <= MAX_BASIS):
+            raise ParameterError("fat_n", f"must be an integer in [1, {MAX_BASIS}] (got {n!r})")
         if not (math.isfinite(window) and window > 0):
             raise ParameterError("fat_window", f"must be > 0 s (got {window!r})")
         if mapping not in (FOLD, RESTART):

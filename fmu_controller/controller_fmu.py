@@ -14,38 +14,33 @@ both from one value).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import numpy as np
 
-from fmu_plate.params import PlateParams, scalar_fields
+from fmu_plate.params import PlateParams
 from fmu_runtime.native_io import NS_CONTROLLER, NativeIO, PlanStruct
-from fmu_runtime.slave import GlueSlave, VarSpec, mode_constants
+from fmu_runtime.parameters import declared, values_to_fields
+from fmu_runtime.slave import GlueSlave
+from fmu_runtime.variables import VarSpec, mode_constants
 
 from .laws import ModalController
 
 STRUCTURE_FILE = "controller_structure.json"
 
 # The nominal-plate parameters a controller needs (modal filter, actuator map, observer model),
-# under the plate FMU's names; units and descriptions come from PlateParams.
+# declared as the plate declares them (names, units, bounds), so a master can set both FMUs from
+# one value; fixed in a controller (they are its design model).
 NOMINAL_PLATE = ("a", "b", "h", "E", "rho", "nu", "patch_a", "patch_b", "patch_h", "E_p", "nu_p",
-                 "d31", "eps33")
-
-
-def _plate_scalars() -> list[tuple[str, str, str, float | None, float | None]]:
-    """(name, unit, description, min, max) of the nominal-plate parameters: the plate's own
-    declaration, so both FMUs declare the bounds their models enforce."""
-    meta = {f.name: f.metadata for f in scalar_fields()}
-    return [(name, meta[name]["unit"], f"nominal {meta[name]['description']} (design model)",
-             meta[name]["min"], meta[name]["max"]) for name in NOMINAL_PLATE]
+                 "d31", "eps33", "patch_x", "patch_y", "zeta")
 
 
 def controller_variables(law: type[ModalController], modes: Sequence[tuple[int, int]],
                          n_patches: int, plate: PlateParams) -> list[VarSpec]:
-    """The variables of the controller FMU for the law class ``law``."""
+    """The variables of the controller FMU for the law class ``law``: the signals, then the
+    law's declared gains and the declared nominal-plate parameters."""
     n = len(modes)
     specs = [VarSpec(f"v_sens[{k + 1}]", "Real", "input", "continuous", 0.0,
                      f"sensor voltage of patch {k + 1}", "V") for k in range(n_patches)]
@@ -56,48 +51,26 @@ def controller_variables(law: type[ModalController], modes: Sequence[tuple[int, 
                       f"estimated modal amplitude of mode {modes[i]}", "m") for i in range(n)]
     specs += [VarSpec(f"qd_hat[{i + 1}]", "Real", "output", "continuous", 0.0,
                       f"estimated modal velocity of mode {modes[i]}", "m/s") for i in range(n)]
-    for f in dataclasses.fields(law.gains_type):
-        unit, text = f.metadata["unit"], f.metadata["description"]
-        items = tuple(f.metadata.get("items", ()))
-        kind = "Integer" if f.type in ("int", int) else "Real"
-        start = f.default
-        options = {"min": 0, "max": len(items) - 1, "items": items,
-                   "enumeration": "".join(w.capitalize() for w in f.name.split("_"))} \
-            if items else {}
-        specs.append(VarSpec(f.name, kind, "parameter", "fixed",
-                             int(start) if kind == "Integer" else float(start), text,
-                             unit if kind == "Real" else None, **options))
-    for name, unit, text, lo, hi in _plate_scalars():
-        specs.append(VarSpec(name, "Real", "parameter", "fixed", float(getattr(plate, name)),
-                             text, unit, lo, hi))
-    for k in range(n_patches):
-        specs.append(VarSpec(f"patch_x[{k + 1}]", "Real", "parameter", "fixed",
-                             float(plate.patch_x[k]), f"x of the centre of patch {k + 1}", "m"))
-    for k in range(n_patches):
-        specs.append(VarSpec(f"patch_y[{k + 1}]", "Real", "parameter", "fixed",
-                             float(plate.patch_y[k]), f"y of the centre of patch {k + 1}", "m"))
-    for i in range(n):
-        specs.append(VarSpec(f"zeta[{i + 1}]", "Real", "parameter", "fixed", 0.005,
-                             f"nominal damping ratio of mode {modes[i]} (observer model)", "1",
-                             0.0, 1.0))
+    gains = law.gains_type()
+    for p in declared(gains):
+        specs += p.variables(getattr(gains, p.name), modes, n_patches)
+    for p in declared(PlateParams):
+        if p.name in NOMINAL_PLATE:
+            specs += p.variables(getattr(plate, p.name), modes, n_patches, prefix="nominal ",
+                                 suffix=" (design model)", tunable=False)
     return specs + mode_constants(modes)
 
 
 def nominal_plate(values: dict[str, Any], modes: Sequence[tuple[int, int]],
                   n_patches: int) -> PlateParams:
     """The controller's nominal (linear) plate from its value table."""
-    return PlateParams(
-        modes=tuple(modes), nonlinear=False,
-        patch_x=tuple(values[f"patch_x[{k + 1}]"] for k in range(n_patches)),
-        patch_y=tuple(values[f"patch_y[{k + 1}]"] for k in range(n_patches)),
-        zeta=tuple(values[f"zeta[{i + 1}]"] for i in range(len(modes))),
-        **{name: values[name] for name in NOMINAL_PLATE})
+    return PlateParams(modes=tuple(modes), nonlinear=False,
+                       **values_to_fields(PlateParams, values, modes, n_patches, NOMINAL_PLATE))
 
 
 def law_gains(law: type[ModalController], values: dict[str, Any]) -> Any:
     """The validated gains of ``law`` from a value table."""
-    gains_type = law.gains_type
-    gains = gains_type(**{f.name: values[f.name] for f in dataclasses.fields(gains_type)})
+    gains = law.gains_type(**values_to_fields(law.gains_type, values, (), 0))
     gains.validate()
     return gains
 
@@ -125,7 +98,7 @@ class ControllerSlave(GlueSlave):
         plate = PlateParams(modes=structure.modes, patch_x=structure.patch_x,
                             patch_y=structure.patch_y)
         self.controller: ModalController | None = None
-        self.gain_fields = [f.name for f in dataclasses.fields(self.law_class.gains_type)]
+        self.gain_fields = {p.name for p in declared(self.law_class.gains_type)}
         return controller_variables(self.law_class, self.modes, self.n_patches, plate)
 
     def validate_values(self, name: str, values: dict[str, Any]) -> None:

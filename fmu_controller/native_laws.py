@@ -1,24 +1,28 @@
-"""The built-in laws' per-step work in the native kernel (``sk_controller_step``).
+"""A law's per-step work in the native kernel (``sk_controller_step``), bound by the law itself.
 
-``native_law(controller)`` gives a ``NativeLaw`` for exactly the built-in law classes (VVEC,
-FBL, BSC, DVF, PPF, DOB) and None for any other law, subclasses included, which then runs its
-numpy ``step``: the numpy laws are the reference the kernel is tested against, and a new law
-needs no kernel. Everything but the step stays in Python: the discretizations (recomputed here
-when the step size changes), the gains, the state save and restore. The kernel takes the gains
-the law resolved (per-mode ``k_ds``, ``g_v`` and ``q_eta``, and the scalar ``q_m``, after
-``zeta_add`` and ``adapt_time``, the basis after ``period``, ``v_limit`` after ``E_max``, the
-slew rate, the augmented error's shortfall filter discretized for the step size), so every gain
-setting runs natively. The law's state arrays (the FAT laws' weights and the augmented error's
-filter state ``chi`` among them) and per-mode gains are shared with the kernel: before a step
-every such attribute the Python code may have replaced (reset, ``load_state``) is copied into
-the kernel's buffer and rebound to it; the slew limit's previous voltages are the law's
-``last.v`` (which the FMU state saves), copied in when replaced.
+A law that the kernel can run says how in ``to_kernel()``: a ``KernelBinding`` that names the
+kernel's law (``fmu_runtime.kernel.LAW_IDS``) and lists what the kernel reads and writes, by
+the law's own public attribute names. This module knows no law: it fills the kernel structure
+with the parts every law shares (the estimator, the force-to-voltage map, the voltage limits)
+and with what the binding lists, and keeps both sides in step. The numpy law stays the
+reference the kernel is tested against (``tests/test_native_kernel.py``), and a law without a
+binding runs its numpy ``step``.
+
+``native_law(controller)`` honours a binding only where it describes the law that runs: the
+class that defines ``to_kernel`` must be the one defining ``command`` and ``adapt``, or a
+subclass of it, so a subclass that changes the law without a binding of its own runs its numpy
+step. Everything but the step stays in Python: the discretizations (``KernelBinding.for_step``,
+recomputed when the step size changes), the gains, the state save and restore. State arrays
+the kernel advances (``shared``) are copied into the kernel's buffer and the law's attribute
+rebound to that buffer before a step whenever the Python side replaced them (a reset, a
+restored state); the slew limit's previous voltages are the law's ``last.v``.
 """
 
 from __future__ import annotations
 
-import math
 import weakref
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -28,48 +32,87 @@ from fmu_runtime import kernel
 if TYPE_CHECKING:
     from .laws import ModalController
 
-_LAWS_PACKAGE = __name__.rsplit(".", 1)[0] + ".laws"  # the built-in laws live in its modules
-_BUILT_IN = {"VvecController": "vvec", "FblController": "fbl", "BscController": "bsc",
-             "DvfController": "dvf", "PpfController": "ppf", "DobController": "dob"}
-_FAT = ("vvec", "fbl", "bsc")
-# (attribute of the law, kernel field) of the laws' state and resolved per-mode gains
-_FAT_SHARED = (("w_eta", "w_eta"), ("w_m", "w_m"), ("driver", "driver"),
-               ("regressor", "regressor"), ("phi", "phi"), ("q_eta", "q_eta"),
-               ("chi", "chi"))
-_SHARED = {"vvec": (*_FAT_SHARED, ("k_ds", "k_ds")), "fbl": _FAT_SHARED, "bsc": _FAT_SHARED,
-           "dvf": (("g_v", "g_v"),), "ppf": (("xi", "xi"), ("filter_input", "ppf_q")),
-           "dob": (("g_v", "g_v"), ("d_filtered", "d_filtered"), ("disturbance", "dob_d"))}
+# Every array field of the kernel's controller structure a law may bind; unbound ones point at
+# a one-element dummy, which the kernel never reads for another law.
+_LAW_ARRAYS = ("w_eta", "w_m", "w_m_start", "driver", "regressor", "phi", "m_floor", "q_eta",
+               "k_ds", "g_v", "PB", "stiffness", "xi", "ppf_q", "ppf_phi", "ppf_gamma", "mass",
+               "d_filtered", "dob_d", "driver_matrix", "chi_phi", "chi_gamma", "chi", "lin_A",
+               "lin_B", "lin_C", "lin_D", "lin_z", "lin_e", "lin_next")
+
+
+@dataclass
+class KernelBinding:
+    """What a law hands the kernel (``ModalController.to_kernel``); attribute names are the
+    law's, field names the kernel structure's (``step_kernel.h``).
+
+    * ``law``: the kernel's law, a key of ``fmu_runtime.kernel.LAW_IDS``;
+    * ``scalars``: structure fields set once (gains);
+    * ``arrays``: constant arrays, copied once;
+    * ``shared``: (attribute, field) state the kernel advances in place;
+    * ``inputs``: (attribute, field) arrays the kernel only reads that the law may replace
+      between steps (copied in when replaced);
+    * ``flags``: (attribute, field) Booleans both sides read and write (an int32 field);
+    * ``live``: (attribute, field) scalars read again before every step (an instance may
+      override a class default);
+    * ``for_step``: fields that depend on the step size h, recomputed when h changes.
+    """
+
+    law: str
+    scalars: dict[str, float | int] = field(default_factory=dict)
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    shared: tuple[tuple[str, str], ...] = ()
+    inputs: tuple[tuple[str, str], ...] = ()
+    flags: tuple[tuple[str, str], ...] = ()
+    live: tuple[tuple[str, str], ...] = ()
+    for_step: Callable[[float], dict[str, Any]] | None = None
+
+
+def _definer(cls: type, name: str) -> type | None:
+    return next((k for k in cls.__mro__ if name in vars(k)), None)
+
+
+def binding_of(controller: ModalController) -> KernelBinding | None:
+    """The law's binding if it describes the law that runs (module docstring), else None."""
+    cls = type(controller)
+    owner = _definer(cls, "to_kernel")
+    if owner is None:
+        return None
+    for hook in ("command", "adapt"):
+        definer = _definer(cls, hook)
+        if definer is not None and not issubclass(owner, definer):
+            return None
+    return controller.to_kernel()
 
 
 def native_law(controller: ModalController) -> NativeLaw | None:
-    """The kernel of a built-in law, or None (no kernel for this law, or none built)."""
-    cls = type(controller)
-    built_in = cls.__module__.startswith(_LAWS_PACKAGE + ".")
-    name = _BUILT_IN.get(cls.__qualname__) if built_in else None
+    """The kernel of a law with a binding, or None (no binding, or no kernel built)."""
     lib = kernel.library()
-    if name is None or lib is None:
+    binding = binding_of(controller) if lib is not None else None
+    if binding is None:
         return None
-    return NativeLaw(controller, name, lib)
+    return NativeLaw(controller, binding, lib)
 
 
 class NativeLaw:
     """One controller's kernel structure and buffers; ``step`` replaces the numpy step."""
 
-    def __init__(self, controller: ModalController, name: str, lib: Any) -> None:
+    def __init__(self, controller: ModalController, binding: KernelBinding, lib: Any) -> None:
         # The controller holds this object: a weak link back, so neither waits for the GC.
         self.controller = weakref.proxy(controller)
-        self.name = name
+        self.binding = binding
         self._step = lib.sk_controller_step
-        c: Any = controller
+        c = controller
         n, p = c.n_modes, c.n_patches
         bound = self.bound = kernel.Bound(kernel.ControllerStruct())
         s = bound.struct
-        s.law, s.n, s.n_patches = kernel.LAW_IDS[name], n, p
+        if binding.law not in kernel.LAW_IDS:
+            raise ValueError(f"{type(c).__qualname__}.to_kernel names the kernel law "
+                             f"{binding.law!r}; the kernel has {sorted(kernel.LAW_IDS)}")
+        s.law, s.n, s.n_patches = kernel.LAW_IDS[binding.law], n, p
         bound.set_array("est_filter", kernel.doubles(c.estimator.filter))
         bound.set_array("force_to_voltage", kernel.doubles(c.force_to_voltage))
         bound.set_array("actuator", kernel.doubles(c.actuator))
-        g: Any = c.gains
-        s.v_limit, s.slew_rate = c.v_limit, g.slew_rate
+        s.v_limit, s.slew_rate = c.v_limit, c.gains.slew_rate
         self.v_previous = bound.set_array("v_previous", np.zeros(p))
         self.has_previous = bound.set_array("has_previous", np.zeros(1, dtype=np.int32))
         self._published_v: np.ndarray | None = None  # the last.v the kernel wrote
@@ -81,93 +124,68 @@ class NativeLaw:
         self.u_applied = bound.set_array("u_applied", np.zeros(n))
         self.saturated = bound.set_array("saturated", np.zeros(1, dtype=np.int32))
         bound.set_array("work", np.zeros(7 * n + n * n + p))
-        empty = np.zeros(1)
-        for field in ("w_eta", "w_m", "w_m_start", "driver", "regressor", "phi", "m_floor",
-                      "q_eta", "k_ds", "g_v", "PB", "stiffness", "xi", "ppf_q", "ppf_phi",
-                      "ppf_gamma", "mass", "d_filtered", "dob_d", "driver_matrix", "chi_phi",
-                      "chi_gamma", "chi"):
-            bound.set_array(field, empty)
-        self.chi_active = bound.set_array("chi_active", np.zeros(1, dtype=np.int32))
-        self.shared_fields = _SHARED[name]
-        for attribute, field in self.shared_fields:
-            bound.set_array(field, kernel.doubles(getattr(c, attribute)))
-        if name in _FAT:
-            basis: Any = c.basis  # the restarted window when ``period`` is set
-            s.n_basis, s.mapping, s.window = basis.n, basis.mapping, basis.window
-            s.adaptation_sign = c.adaptation_sign
-            s.Q_M, s.kappa, s.Phi = c.q_m, g.kappa, g.Phi
-            s.drift, s.w_max, s.m_max, s.sigma_leak = g.drift, g.w_max, g.m_max, g.sigma_leak
-            bound.set_array("m_floor", kernel.doubles(c.m_floor))
-            s.has_floor = int(c.has_floor)
-            s.saturation_adaptation = g.saturation_adaptation
-            bound.set_array("driver_matrix", kernel.doubles(c.driver_matrix))
-            bound.set_array("mass", kernel.doubles(c.m_nom))
-            if name == "vvec":
-                s.Lambda = g.Lambda
-            elif name == "fbl":
-                s.K_p, s.K_d = c.K_p, c.K_d
-                bound.set_array("PB", kernel.doubles(c.PB))
-            else:
-                s.c1, s.c2 = c.c1, c.c2
-        elif name == "ppf":
-            s.ppf_g = g.g
-            bound.set_array("stiffness", kernel.doubles(c.nominal.stiffness))
-        elif name == "dob":
-            bound.set_array("mass", kernel.doubles(c.m_nom))
-            s.dob_share = g.dob_share
+        for name in _LAW_ARRAYS:
+            bound.set_array(name, np.zeros(1))
+        bound.set_array("chi_active", np.zeros(1, dtype=np.int32))
+        for name, value in binding.scalars.items():
+            self._set_scalar(name, value)
+        for name, array in binding.arrays.items():
+            bound.set_array(name, kernel.doubles(array))
+        for attribute, name in (*binding.shared, *binding.inputs):
+            bound.set_array(name, kernel.doubles(getattr(c, attribute)))
+        self._flags = {name: bound.set_array(name, np.zeros(1, dtype=np.int32))
+                       for _, name in binding.flags}
+        self._inputs_seen: dict[str, int] = {}
         self._est_dt = -1.0
-        self._law_dt = -1.0
-        self._w_m_start: np.ndarray | None = None
+
+    def _set_scalar(self, name: str, value: float | int) -> None:
+        if name not in kernel.CONTROLLER_FIELDS:
+            raise ValueError(f"the kernel's controller structure has no field {name!r}")
+        setattr(self.bound.struct, name, value)
 
     def _prepare(self, h: float) -> None:
         """Discretizations for h, and state the Python side replaced, into the kernel."""
         c: Any = self.controller
-        bound = self.bound
+        bound, binding = self.bound, self.binding
         estimator = c.estimator
         if h != self._est_dt:
             phi, gamma, gain = estimator.discrete_model(h)
             bound.set_array("est_gain", kernel.doubles(gain))
             bound.set_array("est_phi", kernel.doubles(phi))
             bound.set_array("est_gamma", kernel.doubles(gamma))
+            if binding.for_step is not None:
+                for name, value in binding.for_step(h).items():
+                    if isinstance(value, np.ndarray):
+                        bound.set_array(name, kernel.doubles(value))
+                    else:
+                        self._set_scalar(name, value)
             self._est_dt = h
-        if self.name == "ppf" and h != self._law_dt:
-            if h != c.filter_step:
-                c.discretize(h)
-            bound.set_array("ppf_phi", kernel.doubles(c.filter_phi))
-            bound.set_array("ppf_gamma", kernel.doubles(c.filter_gamma))
-            self._law_dt = h
-        if self.name in _FAT and c.gains.saturation_adaptation and h != self._law_dt:
-            transition, gamma = c.shortfall_filter(h)  # the numpy law's own matrices
-            bound.set_array("chi_phi", kernel.doubles(transition))
-            bound.set_array("chi_gamma", kernel.doubles(gamma))
-            self._law_dt = h
-        if self.name == "dob" and h != self._law_dt:
-            # the numpy law's own expression, so both filters use the same coefficient
-            bound.struct.dob_alpha = 1.0 - math.exp(-c.gains.dob_bandwidth * h)
-            self._law_dt = h
         if estimator.predicted is not self.predicted:
             self.predicted[:] = estimator.predicted
             estimator.predicted = self.predicted
         self.started[0] = estimator.started
         arrays = bound.arrays
-        for attribute, field in self.shared_fields:
+        for attribute, name in binding.shared:
             value = getattr(c, attribute)
-            buffer = arrays[field]
+            buffer = arrays[name]
             if value is not buffer:
                 buffer[...] = value
                 setattr(c, attribute, buffer)
+        for attribute, name in binding.inputs:
+            value = getattr(c, attribute)
+            if self._inputs_seen.get(name) != id(value):
+                self._inputs_seen[name] = id(value)
+                bound.set_array(name, kernel.doubles(value))
+        for attribute, name in binding.flags:
+            self._flags[name][0] = bool(getattr(c, attribute))
+        for attribute, name in binding.live:
+            self._set_scalar(name, getattr(c, attribute))
         previous = c.last.v
         if previous is not self._published_v:  # a reset or a restored state
             self.has_previous[0] = previous.size > 0
             if previous.size:
                 self.v_previous[:] = previous
             self._published_v = previous
-        if self.name in _FAT:
-            bound.struct.adaptation_sign = c.adaptation_sign  # an instance may override it
-            self.chi_active[0] = c.chi_active
-            if c.w_m_start is not self._w_m_start:
-                self._w_m_start = c.w_m_start
-                bound.set_array("w_m_start", kernel.doubles(c.w_m_start))
 
     def step(self, t: float, h: float, v_sens: np.ndarray) -> np.ndarray:
         """``ModalController.step`` in the kernel: the voltages to hold over [t, t + h]."""
@@ -192,8 +210,8 @@ class NativeLaw:
         estimator.current = self.current.copy()
         saturated = bool(self.saturated[0])
         c.saturated = saturated
-        if self.name in _FAT:
-            c.chi_active = bool(self.chi_active[0])
+        for attribute, name in self.binding.flags:
+            setattr(c, attribute, bool(self._flags[name][0]))
         v = self.v.copy()
         last = c.last
         last.q_hat, last.qd_hat = estimator.current[:, 0], estimator.current[:, 1]

@@ -6,8 +6,9 @@ say what the rest of the project needs:
 * ``name``: the short name of the CLI (``--controller NAME``) and of ``make_controller``;
 * ``model_identifier``: the FMU's model identifier (``build_fmus.py`` builds one per law);
 * ``title``: one line for the FMU's description and the documentation;
-* ``gains_type``: a frozen dataclass of gains whose fields carry ``unit`` and ``description``
-  metadata (``laws.gain``); they become the FMU's parameters, with those units.
+* ``gains_type``: a frozen dataclass of gains, each declared with
+  ``fmu_runtime.parameters.parameter`` (unit, description, bounds); they become the FMU's
+  parameters, with those units and bounds.
 
 Registering a law is all it takes to get an FMU, a CLI name and a place in ``cosim compare``.
 """
@@ -16,6 +17,8 @@ from __future__ import annotations
 
 import dataclasses
 from typing import TYPE_CHECKING, TypeVar
+
+from fmu_runtime.parameters import declared
 
 if TYPE_CHECKING:
     from .laws import ModalController
@@ -35,10 +38,11 @@ def register_law(cls: LawClass) -> LawClass:
         problems.append(f"model_identifier {cls.model_identifier!r} must be an identifier")
     if not cls.title:
         problems.append("title is empty")
+    declared_names = {p.name for p in declared(cls.gains_type)}
     for f in dataclasses.fields(cls.gains_type):
-        if "description" not in f.metadata:
-            problems.append(f"gain {f.name!r} has no unit/description metadata "
-                            "(declare it with laws.gain)")
+        if f.name not in declared_names:
+            problems.append(f"gain {f.name!r} is not declared (declare it with "
+                            "fmu_runtime.parameters.parameter)")
     for other in CONTROLLERS.values():
         if other is cls or other.__qualname__ == cls.__qualname__ \
                 and other.__module__ == cls.__module__:

@@ -4,9 +4,10 @@ Names are those of the FMUs' parameters; all values are SI. The defaults are
 the plate of Al-Shuka et al. (2022): a 0.40 m x 0.35 m x 3 mm steel plate, two 25 x 25 x 0.25 mm
 PZT-5A-like patch pairs at (a/4, b/2) and (3a/4, b/2), and a 10 N pulse for 1 s at the centre.
 
-Every scalar field carries its unit, a description and the bounds an FMU declares in its model
-description (``dataclasses.fields(PlateParams)[k].metadata``), so the FMU glue and the
-controllers' nominal-plate parameters are derived from this one table.
+Every parameter is declared once, with ``fmu_runtime.parameters.parameter``: its unit,
+description, bounds, whether it is tunable and whether it is one value per mode or patch. The
+plate FMU's variables, the controllers' nominal-plate parameters, the validation and the
+``cosim parameters`` listing are derived from these declarations.
 
 Positions left at ``None`` are derived from the plate size (patches at a/4 and 3a/4 on the
 mid-line, load and probe at the centre), so a user who changes ``a`` or ``b`` keeps a sensible
@@ -15,14 +16,13 @@ layout.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, fields, replace
-from typing import Any
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from fmu_runtime.errors import InconsistentParameters, ParameterError
+from fmu_runtime.parameters import PER_MODE, PER_PATCH, check_declared, parameter
 
 EPS0 = 8.8541878128e-12
 """Vacuum permittivity (F/m)."""
@@ -36,11 +36,17 @@ def _as_tuple(value: float | Sequence[float]) -> tuple[float, ...]:
     return tuple(float(v) for v in value)  # type: ignore[union-attr]
 
 
-def _param(default: Any, unit: str | None, description: str, lo: float | None = None,
-           hi: float | None = None) -> Any:
-    """A field with its unit, description and declared bounds as metadata."""
-    return field(default=default, metadata={"unit": unit, "description": description,
-                                            "min": lo, "max": hi})
+# Initial amplitudes up to this many plate thicknesses: von Karman theory covers moderately
+# large deflections of a few thicknesses; ten is already far outside the paper's range.
+Q0_OVER_H = 10.0
+# Initial modal velocities up to this (m/s), three times the speed of sound in air.
+QD0_MAX = 1e3
+
+
+INPLANE_ITEMS = (
+    ("movable", "edges stay straight with zero mean normal stress"),
+    ("immovable", "zero mean in-plane edge displacement (uniform membrane stresses)"),
+)
 
 
 @dataclass(frozen=True)
@@ -48,74 +54,88 @@ class PlateParams:
     """Every parameter of the plate model (SI units).
 
     ``modes`` is an explicit list of (m, n) half-wave numbers; when it is ``None`` the
-    ``n_modes`` lowest modes of the simply supported plate are used. ``zeta``, ``q0`` and ``qd0``
-    are either one value for every mode or one value per mode.
+    ``n_modes`` lowest modes of the simply supported plate are used (both structural: an FMU's
+    mode set is fixed when it is built). ``zeta``, ``q0`` and ``qd0`` are either one value for
+    every mode or one value per mode; ``patch_x`` and ``patch_y`` one value per patch.
     """
 
-    # plate
     # Bounds (declared in the FMUs as min/max, checked by ``validate``) are physical, not
     # numerical comfort: beyond them the model describes no real plate, and the numbers it
     # would produce (SVD failures, overflow, endless substeps) mislead more than they help.
     # Lengths: 0.1 mm (a MEMS membrane) to 100 m (beyond any plate built as one piece).
-    a: float = _param(0.40, "m", "plate length in x", 1e-4, 100.0)
-    b: float = _param(0.35, "m", "plate width in y", 1e-4, 100.0)
+    a: float = parameter(0.40, "m", "plate length in x", ge=1e-4, le=100.0)
+    b: float = parameter(0.35, "m", "plate width in y", ge=1e-4, le=100.0)
     # Thickness: 1 um (a thin film) to 10 m (a/10 of the largest plate; see the thin-plate rule).
-    h: float = _param(3e-3, "m", "plate thickness", 1e-6, 10.0)
+    h: float = parameter(3e-3, "m", "plate thickness", ge=1e-6, le=10.0)
     # Moduli: 1 MPa (soft rubber) to 10 TPa (beyond diamond's 1.2 TPa).
-    E: float = _param(210e9, "Pa", "Young's modulus of the plate", 1e6, 1e13)
+    E: float = parameter(210e9, "Pa", "Young's modulus of the plate", ge=1e6, le=1e13)
     # Density: 1 kg/m3 (aerogels) to 1e5 kg/m3 (beyond osmium's 22.6e3).
-    rho: float = _param(7800.0, "kg/m3", "density of the plate", 1.0, 1e5)
-    nu: float = _param(0.3, "1", "Poisson's ratio of the plate, in (0, 0.5)", 0.0, 0.5)
-    # modes and damping
+    rho: float = parameter(7800.0, "kg/m3", "density of the plate", ge=1.0, le=1e5)
+    nu: float = parameter(0.3, "1", "Poisson's ratio of the plate", gt=0.0, lt=0.5)
+    # modes (structural) and damping
     n_modes: int = 2
     modes: tuple[Mode, ...] | None = None
-    zeta: float | tuple[float, ...] = 0.005
-    nonlinear: bool = True
-    inplane: int = 1  # 0 movable, 1 immovable in-plane edges
+    zeta: float | tuple[float, ...] = parameter(0.005, "1", "modal damping ratio of {mode}",
+                                                ge=0.0, lt=1.0, tunable=True, per=PER_MODE)
+    nonlinear: bool = parameter(True, None, "include the von Karman cubic coupling")
+    inplane: int = parameter(1, None, "in-plane edge condition: 0 movable, 1 immovable",
+                             items=INPLANE_ITEMS, enumeration="InplaneEdges")
     # piezo patch pairs (actuator on the top face, sensor below it on the bottom face)
-    patch_x: tuple[float, ...] | None = None
-    patch_y: tuple[float, ...] | None = None
+    patch_x: tuple[float, ...] | None = parameter(None, "m", "x of the centre of {patch}",
+                                                  ge=0.0, per=PER_PATCH)
+    patch_y: tuple[float, ...] | None = parameter(None, "m", "y of the centre of {patch}",
+                                                  ge=0.0, per=PER_PATCH)
     # Patch sizes: as the plate's lengths (each patch must also lie on the plate).
-    patch_a: float = _param(25e-3, "m", "patch length in x (actuator and sensor)", 1e-4, 100.0)
-    patch_b: float = _param(25e-3, "m", "patch width in y (actuator and sensor)", 1e-4, 100.0)
-    patch_h: float = _param(0.25e-3, "m", "patch thickness", 1e-6, 10.0)
-    E_p: float = _param(63e9, "Pa", "Young's modulus of the piezo layers", 1e6, 1e13)
-    nu_p: float = _param(0.3, "1", "Poisson's ratio of the piezo layers, in (0, 0.5)", 0.0,
-                         0.5)
+    patch_a: float = parameter(25e-3, "m", "patch length in x (actuator and sensor)",
+                               ge=1e-4, le=100.0)
+    patch_b: float = parameter(25e-3, "m", "patch width in y (actuator and sensor)",
+                               ge=1e-4, le=100.0)
+    patch_h: float = parameter(0.25e-3, "m", "patch thickness", ge=1e-6, le=10.0)
+    E_p: float = parameter(63e9, "Pa", "Young's modulus of the piezo layers", ge=1e6, le=1e13)
+    nu_p: float = parameter(0.3, "1", "Poisson's ratio of the piezo layers", gt=0.0, lt=0.5)
     # |d31| up to 1e-8 m/V: five times the strongest known piezoelectrics (PMN-PT crystals).
-    d31: float = _param(-171e-12, "m/V", "piezoelectric strain constant d31 (negative for PZT)",
-                        -1e-8, 1e-8)
+    d31: float = parameter(-171e-12, "m/V", "piezoelectric strain constant d31 (negative for "
+                           "PZT)", ge=-1e-8, le=1e-8)
     # Relative permittivity 1 (vacuum) to 1e5 (beyond relaxor ferroelectrics' ~3e4).
-    eps33: float = _param(1700 * EPS0, "F/m", "permittivity of the piezo layers", EPS0,
-                          1e5 * EPS0)
+    eps33: float = parameter(1700 * EPS0, "F/m", "permittivity of the piezo layers", ge=EPS0,
+                             le=1e5 * EPS0)
     # built-in rectangular force pulse at (load_x, load_y); f_ext acts at the same point
     # |F| up to 1 GN (the weight of 100 000 t); a force that drives the plate beyond its
     # validity ends in a discarded step, not in a hang.
-    pulse_F: float = _param(10.0, "N", "amplitude of the built-in force pulse at (load_x, load_y)",
-                            -1e9, 1e9)
+    pulse_F: float = parameter(10.0, "N", "amplitude of the built-in force pulse at (load_x, "
+                               "load_y)", ge=-1e9, le=1e9, tunable=True)
     # Times up to 1e9 s (32 years), beyond any simulation of a vibrating plate.
-    pulse_t0: float = _param(0.0, "s", "start time of the built-in pulse", 0.0, 1e9)
-    pulse_T: float = _param(1.0, "s", "duration of the built-in pulse", 0.0, 1e9)
-    load_x: float | None = _param(None, "m", "x of the point force (pulse and f_ext)", 0.0)
-    load_y: float | None = _param(None, "m", "y of the point force (pulse and f_ext)", 0.0)
+    pulse_t0: float = parameter(0.0, "s", "start time of the built-in pulse", ge=0.0, le=1e9,
+                                tunable=True)
+    pulse_T: float = parameter(1.0, "s", "duration of the built-in pulse", ge=0.0, le=1e9,
+                               tunable=True)
+    load_x: float | None = parameter(None, "m", "x of the point force (pulse and f_ext)",
+                                     ge=0.0, tunable=True)
+    load_y: float | None = parameter(None, "m", "y of the point force (pulse and f_ext)",
+                                     ge=0.0, tunable=True)
     # initial state
-    q0: float | tuple[float, ...] = 0.0
-    qd0: float | tuple[float, ...] = 0.0
+    q0: float | tuple[float, ...] = parameter(0.0, "m", "initial modal amplitude of {mode}",
+                                              per=PER_MODE)
+    qd0: float | tuple[float, ...] = parameter(0.0, "m/s", "initial modal velocity of {mode}",
+                                               ge=-QD0_MAX, le=QD0_MAX, per=PER_MODE)
     # deflection probe
-    probe_x: float | None = _param(None, "m", "x of the deflection probe w_probe", 0.0)
-    probe_y: float | None = _param(None, "m", "y of the deflection probe w_probe", 0.0)
+    probe_x: float | None = parameter(None, "m", "x of the deflection probe w_probe", ge=0.0,
+                                      tunable=True)
+    probe_y: float | None = parameter(None, "m", "y of the deflection probe w_probe", ge=0.0,
+                                      tunable=True)
     # integrator: largest phase advance omega_max * dt per internal RK4 substep (rad). Below
     # 1e-3 rad RK4's error (~phase^5) is at the rounding level, so smaller values only cost
     # time; above 1 rad RK4 loses accuracy (it is unstable beyond 2.8 rad).
-    max_phase_step: float = _param(
-        0.16, "rad", "largest phase advance per internal RK4 substep (accuracy)", 1e-3, 1.0)
+    max_phase_step: float = parameter(
+        0.16, "rad", "largest phase advance per internal RK4 substep (accuracy)", ge=1e-3,
+        le=1.0)
 
     def __post_init__(self) -> None:
         def put(name: str, value: object) -> None:
             object.__setattr__(self, name, value)
 
         # Geometry has to be valid before positions can be derived from it.
-        _check_positive(self, ("a", "b"))
+        check_declared(self, ("a", "b"))
         if self.patch_x is None:
             put("patch_x", (self.a / 4, 3 * self.a / 4))
         if self.patch_y is None:
@@ -151,32 +171,9 @@ class PlateParams:
         return len(self.patch_x)  # type: ignore[arg-type]
 
 
-def scalar_fields() -> list[Any]:
-    """The scalar Real parameters (the fields with a unit), in declaration order."""
-    return [f for f in fields(PlateParams) if f.metadata.get("unit") is not None]
-
-
 def _fail(name: str, allowed: str, value: object, several: bool = False) -> None:
     error = InconsistentParameters if several else ParameterError
     raise error(name, f"must be {allowed} (got {value!r})")
-
-
-def _check_finite(p: PlateParams) -> None:
-    for f in fields(p):
-        value = getattr(p, f.name)
-        if f.name in ("modes", "nonlinear") or value is None:
-            continue
-        values = value if isinstance(value, tuple) else (value,)
-        for v in values:
-            if isinstance(v, (int, float)) and not math.isfinite(v):
-                _fail(f.name, "a finite number", value)
-
-
-def _check_positive(p: PlateParams, names: Sequence[str]) -> None:
-    for name in names:
-        value = getattr(p, name)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            _fail(name, "> 0", value)
 
 
 def _check_inside(p: PlateParams, xname: str, yname: str) -> None:
@@ -193,34 +190,10 @@ def _check_per_mode(p: PlateParams, name: str, n: int) -> None:
         _fail(name, f"one value or {n} values (one per mode)", value)
 
 
-def _check_ranges(p: PlateParams) -> None:
-    """The physical bounds of the scalar parameters (the fields' min/max)."""
-    for f in scalar_fields():
-        lo, hi, value = f.metadata["min"], f.metadata["max"], getattr(p, f.name)
-        if value is None or lo is None or hi is None:  # positions: checked on the plate
-            continue
-        if not lo <= value <= hi:
-            _fail(f.name, f"in [{lo:g}, {hi:g}] {f.metadata['unit']}", value)
-
-
-# Initial amplitudes up to this many plate thicknesses: von Karman theory covers moderately
-# large deflections of a few thicknesses; ten is already far outside the paper's range.
-Q0_OVER_H = 10.0
-# Initial modal velocities up to this (m/s), three times the speed of sound in air.
-QD0_MAX = 1e3
-
-
 def validate(p: PlateParams) -> None:
     """Raise ``ParameterError`` naming the parameter and its allowed range if ``p`` is
     impossible (``InconsistentParameters`` for a rule between several)."""
-    _check_finite(p)
-    _check_positive(p, ("a", "b", "h", "E", "rho", "patch_a", "patch_b", "patch_h", "E_p",
-                        "eps33", "max_phase_step"))
-    if not 0.0 < p.nu < 0.5:  # open interval: checked before the (closed) declared bounds
-        _fail("nu", "in (0, 0.5)", p.nu)
-    if not 0.0 < p.nu_p < 0.5:
-        _fail("nu_p", "in (0, 0.5)", p.nu_p)
-    _check_ranges(p)
+    check_declared(p)
     if p.h >= min(p.a, p.b) / 10:
         _fail("h", f"< min(a, b)/10 = {min(p.a, p.b) / 10:g} m for thin-plate theory", p.h,
               several=True)
@@ -235,23 +208,12 @@ def validate(p: PlateParams) -> None:
                 _fail("modes", "pairs of half-wave numbers m >= 1, n >= 1", p.modes)
         if len(set(p.modes)) != len(p.modes):
             _fail("modes", "a list without repeated modes", p.modes)
-    if p.inplane not in (0, 1):
-        _fail("inplane", "0 (movable edges) or 1 (immovable edges)", p.inplane)
-    if not isinstance(p.nonlinear, (bool, np.bool_)):
-        _fail("nonlinear", "a Boolean", p.nonlinear)
-    zetas = p.zeta if isinstance(p.zeta, tuple) else (p.zeta,)
-    for z in zetas:
-        if not 0.0 <= z < 1.0:
-            _fail("zeta", "in [0, 1) (modal damping ratio)", p.zeta)
     for name in ("zeta", "q0", "qd0"):
         _check_per_mode(p, name, p.n_modes)
     for q in (p.q0 if isinstance(p.q0, tuple) else (p.q0,)):
         if abs(q) > Q0_OVER_H * p.h:
             _fail("q0", f"within +-{Q0_OVER_H:g} plate thicknesses, |q0| <= "
                   f"{Q0_OVER_H * p.h:g} m (von Karman theory)", p.q0, several=True)
-    for v in (p.qd0 if isinstance(p.qd0, tuple) else (p.qd0,)):
-        if abs(v) > QD0_MAX:
-            _fail("qd0", f"within +-{QD0_MAX:g} m/s", p.qd0)
     _check_inside(p, "load_x", "load_y")
     _check_inside(p, "probe_x", "probe_y")
     _check_patches(p)

@@ -1,10 +1,9 @@
 """The Plate FMU script (model identifier ``Plate``): FMI 2.0 Co-Simulation glue of the plate.
 
 Only declares variables, validates parameters and calls ``fmu_plate.PlateModel``; the FMI
-plumbing is ``fmu_runtime.slave``, the parameter names, units and bounds come from
-``PlateParams``. The number of
-modes and patches is structural: ``build_fmus.py`` stores it in ``plate_structure.json`` in the
-FMU's resources, and the variable list follows it.
+plumbing is ``fmu_runtime.slave``, the parameters (names, units, bounds, tunable or not) are
+``PlateParams``' declarations. The number of modes and patches is structural: ``build_fmus.py``
+stores it in ``plate_structure.json`` in the FMU's resources, and the variable list follows it.
 """
 
 from __future__ import annotations
@@ -16,29 +15,20 @@ from typing import Any
 import numpy as np
 
 from fmu_plate.model import BLOW_UP_W_OVER_H, PlateModel, PlateStepError
-from fmu_plate.params import PlateParams, scalar_fields
+from fmu_plate.params import PlateParams
 from fmu_runtime.native_io import NS_PLATE, NativeIO, PlanStruct
-from fmu_runtime.slave import GlueSlave, VarSpec, guard_module_dict, indexed, mode_constants
+from fmu_runtime.parameters import declared, values_to_fields
+from fmu_runtime.slave import GlueSlave, guard_module_dict
+from fmu_runtime.variables import VarSpec, indexed, mode_constants
 
 guard_module_dict(globals())
 
 STRUCTURE_FILE = "plate_structure.json"
 
-# (name, unit, description, min, max) of the scalar Real parameters; fixed unless in TUNABLE.
-SCALARS: list[tuple[str, str, str, float | None, float | None]] = [
-    (f.name, f.metadata["unit"], f.metadata["description"], f.metadata["min"], f.metadata["max"])
-    for f in scalar_fields()
-]
-INPLANE_ITEMS = (
-    ("movable", "edges stay straight with zero mean normal stress"),
-    ("immovable", "zero mean in-plane edge displacement (uniform membrane stresses)"),
-)
-TUNABLE = {"pulse_F", "pulse_t0", "pulse_T", "load_x", "load_y", "probe_x", "probe_y", "zeta"}
-
-
-def plate_variables(n_modes: int, n_patches: int, modes: Sequence[tuple[int, int]],
+def plate_variables(modes: Sequence[tuple[int, int]], n_patches: int,
                     defaults: PlateParams) -> list[VarSpec]:
-    """The Plate FMU's variables for N modes and P patches, starts from ``defaults``."""
+    """The Plate FMU's variables for the mode set and P patches, starts from ``defaults``: the
+    inputs and outputs, then every declared parameter of ``PlateParams``."""
     specs: list[VarSpec] = []
     for k, name in enumerate(indexed("v_act", n_patches)):
         specs.append(VarSpec(name, "Real", "input", "continuous", 0.0,
@@ -56,51 +46,16 @@ def plate_variables(n_modes: int, n_patches: int, modes: Sequence[tuple[int, int
                              f"modal velocity of mode ({m},{n})", "m/s"))
     specs.append(VarSpec("w_probe", "Real", "output", "continuous", 0.0,
                          "deflection at (probe_x, probe_y)", "m"))
-    for name, unit, text, lo, hi in SCALARS:
-        specs.append(VarSpec(name, "Real", "parameter",
-                             "tunable" if name in TUNABLE else "fixed",
-                             float(getattr(defaults, name)), text, unit, lo, hi))
-    specs.append(VarSpec("nonlinear", "Boolean", "parameter", "fixed", bool(defaults.nonlinear),
-                         "include the von Karman cubic coupling"))
-    specs.append(VarSpec("inplane", "Integer", "parameter", "fixed", int(defaults.inplane),
-                         "in-plane edge condition: 0 movable, 1 immovable", None, 0, 1,
-                         "InplaneEdges", INPLANE_ITEMS))
-    for k in range(n_patches):
-        specs.append(VarSpec(f"patch_x[{k + 1}]", "Real", "parameter", "fixed",
-                             float(defaults.patch_x[k]), f"x of the centre of patch {k + 1}",
-                             "m", 0.0))
-    for k in range(n_patches):
-        specs.append(VarSpec(f"patch_y[{k + 1}]", "Real", "parameter", "fixed",
-                             float(defaults.patch_y[k]), f"y of the centre of patch {k + 1}",
-                             "m", 0.0))
-    for i, (m, n) in enumerate(modes):
-        specs.append(VarSpec(f"zeta[{i + 1}]", "Real", "parameter", "tunable", 0.005,
-                             f"modal damping ratio of mode ({m},{n})", "1", 0.0, 1.0))
-    for i, (m, n) in enumerate(modes):
-        specs.append(VarSpec(f"q0[{i + 1}]", "Real", "parameter", "fixed", 0.0,
-                             f"initial modal amplitude of mode ({m},{n})", "m"))
-    for i, (m, n) in enumerate(modes):
-        specs.append(VarSpec(f"qd0[{i + 1}]", "Real", "parameter", "fixed", 0.0,
-                             f"initial modal velocity of mode ({m},{n})", "m/s"))
+    for p in declared(PlateParams):
+        specs += p.variables(getattr(defaults, p.name), modes, n_patches)
     return specs + mode_constants(modes)
 
 
 def params_from_values(values: dict[str, Any], modes: Sequence[tuple[int, int]],
                        n_patches: int) -> PlateParams:
-    """PlateParams from the FMU's value table (raises ValueError naming a bad parameter)."""
-    n = len(modes)
-    kwargs: dict[str, Any] = {name: values[name] for name, *_ in SCALARS}
-    kwargs.update(
-        modes=tuple(modes),
-        nonlinear=bool(values["nonlinear"]),
-        inplane=int(values["inplane"]),
-        patch_x=tuple(values[f"patch_x[{k + 1}]"] for k in range(n_patches)),
-        patch_y=tuple(values[f"patch_y[{k + 1}]"] for k in range(n_patches)),
-        zeta=tuple(values[f"zeta[{i + 1}]"] for i in range(n)),
-        q0=tuple(values[f"q0[{i + 1}]"] for i in range(n)),
-        qd0=tuple(values[f"qd0[{i + 1}]"] for i in range(n)),
-    )
-    return PlateParams(**kwargs)
+    """PlateParams from the FMU's value table (raises ParameterError naming a bad parameter)."""
+    return PlateParams(modes=tuple(modes),
+                       **values_to_fields(PlateParams, values, modes, n_patches))
 
 
 class Plate(GlueSlave):
@@ -117,7 +72,7 @@ class Plate(GlueSlave):
                                patch_y=structure.patch_y)
         self.model: PlateModel | None = None
         self.x = np.zeros(2 * len(self.modes))
-        return plate_variables(len(self.modes), self.n_patches, self.modes, defaults)
+        return plate_variables(self.modes, self.n_patches, defaults)
 
     def validate_values(self, name: str, values: dict[str, Any]) -> None:
         params_from_values(values, self.modes, self.n_patches)

@@ -29,7 +29,8 @@ ENV_LIBRARY = "SMARTPLATE_KERNEL_LIBRARY"
 
 STATUS_OK, STATUS_TOO_MANY_SUBSTEPS = 0, 3  # sk_plate_step's results (step_kernel.h)
 PAIR_SLOTS = 4  # SK_PAIR_SLOTS: stress terms per pair of modes, at most (step_kernel.h)
-LAW_IDS = {"vvec": 1, "fbl": 2, "bsc": 3, "dvf": 4, "ppf": 5, "dob": 6}
+LAW_IDS = {"vvec": 1, "fbl": 2, "bsc": 3, "dvf": 4, "ppf": 5, "dob": 6, "linear": 7}
+"""The kernel's laws (SK_LAW_* in step_kernel.h); a law names its own in ``to_kernel``."""
 
 _double_p = ctypes.POINTER(ctypes.c_double)
 _int_p = ctypes.POINTER(ctypes.c_int)
@@ -80,9 +81,15 @@ class ControllerStruct(ctypes.Structure):
         ("ppf_q", _double_p), ("ppf_phi", _double_p), ("ppf_gamma", _double_p),
         ("dob_share", ctypes.c_double), ("dob_alpha", ctypes.c_double), ("mass", _double_p),
         ("d_filtered", _double_p), ("dob_d", _double_p),
+        ("n_states", ctypes.c_int), ("lin_A", _double_p), ("lin_B", _double_p),
+        ("lin_C", _double_p), ("lin_D", _double_p), ("lin_z", _double_p), ("lin_e", _double_p),
+        ("lin_next", _double_p),
         ("work", _double_p),
     ]
 
+
+CONTROLLER_FIELDS = frozenset(name for name, _ in ControllerStruct._fields_)
+"""The field names of the kernel's controller structure."""
 
 _log = logging.getLogger(__name__)
 _loaded: list[ctypes.CDLL | None] = []

@@ -45,7 +45,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from .relocation import RUNTIME_PACKAGES, RUNTIME_RECORD, record_text
-from .slave import VarSpec
+from .variables import VarSpec
 
 RUNTIME_DIR = Path(__file__).resolve().parent
 NATIVE_SOURCE = RUNTIME_DIR / "native" / "fmu_front.c"

@@ -158,7 +158,7 @@ def test_export_refuses_unknown_parameters(fmu_dir: Path, tmp_path: Path) -> Non
 
 
 @pytest.mark.parametrize(("setting", "message"), [
-    ("plate.E=-1", "parameter 'E' must be > 0"),
+    ("plate.E=-1", "parameter 'E' must be in [1e+06, 1e+13] Pa"),
     ("plate.max_phase_step=1e-300", "parameter 'max_phase_step' must be in [0.001, 1] rad"),
     ("plate.a=0.3", "patch_x[2]"),  # a rule between parameters: checked at initialization
 ])

@@ -20,7 +20,8 @@ ALLOWED = {
 FMU_SCRIPTS = {"fmu_plate/plate_fmu.py", "fmu_controller/controller_fmu.py"}
 # Of fmu_runtime, model code may load the native per-step kernels (C code, no FMI) and raise
 # its ParameterError.
-NOT_FMI = {"fmu_runtime.kernel", "fmu_runtime.errors"}
+NOT_FMI = {"fmu_runtime.kernel", "fmu_runtime.errors", "fmu_runtime.parameters",
+           "fmu_runtime.variables"}
 
 
 def imports(path: Path) -> list[tuple[str, list[str]]]:

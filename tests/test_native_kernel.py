@@ -17,7 +17,13 @@ import pytest
 
 from cosim.fmi import FmuInstance
 from fmu_controller import CONTROLLERS, make_controller, run_closed_loop
-from fmu_controller.laws import DvfController
+from fmu_controller.laws import (
+    CommonGains,
+    DvfController,
+    LinearLaw,
+    LinearModalController,
+    parameter,
+)
 from fmu_plate import PlateModel, PlateParams
 from fmu_plate.model import StepTooCostly
 from fmu_runtime import kernel
@@ -624,6 +630,60 @@ def test_a_law_without_a_kernel_runs_its_numpy_step() -> None:
     softer.step(0.0, 1e-4, v_sens)
     v_dvf, v_softer = dvf.step(1e-4, 1e-4, v_sens), softer.step(1e-4, 1e-4, v_sens)
     assert np.any(v_dvf != 0) and np.allclose(v_softer, 0.5 * v_dvf, rtol=1e-12)
+
+
+@dataclasses.dataclass(frozen=True)
+class LowPassGains(CommonGains):
+    gain: float = parameter(200.0, "N.s/m", "velocity feedback gain", gt=0.0)
+    tau: float = parameter(2e-3, "s", "time constant of the velocity's low-pass", gt=0.0)
+
+
+class LowPassVelocityFeedback(LinearModalController):
+    """u = -gain z, z the velocity estimate through a first-order low-pass: a law with one
+    state per mode, given by its linear model alone (exact for a held input)."""
+
+    gains_type = LowPassGains
+
+    def setup(self) -> None:
+        self.n_states = self.n_modes
+
+    def linear_law(self, h: float) -> LinearLaw:
+        g, n = self.gains, self.n_modes
+        kept = np.exp(-h / g.tau)
+        eye = np.eye(n)
+        return LinearLaw(kept * eye, np.hstack([0 * eye, (1 - kept) * eye]), -g.gain * eye,
+                         np.zeros((n, 2 * n)))
+
+
+def test_a_linear_law_with_states_runs_in_the_kernel() -> None:
+    """Any law given by its linear model runs natively: states, step-size changes (each
+    re-discretizes), saturation, and a restored state, against its numpy step."""
+    rng = np.random.default_rng(17)
+    for n in (1, 2, 4):
+        plate = PlateParams(n_modes=n, patch_x=tuple(0.05 + 0.08 * k for k in range(n)),
+                            patch_y=tuple(0.1 + 0.04 * k for k in range(n)))
+        gains = LowPassGains(gain=float(rng.uniform(50, 500)), tau=float(rng.uniform(1e-4, 1e-2)),
+                             v_max=float(rng.choice([0.0, 2.0])))
+        native, reference = (LowPassVelocityFeedback(plate, gains) for _ in range(2))
+        reference.kernel = None
+        inputs = random_inputs(rng, n)
+        assert_kernel_matches(native, reference, inputs)
+        assert np.any(native.state_z != 0)
+        saved = native.state()
+        first = drive(native, inputs[:20])["v"]
+        native.load_state(saved)
+        assert np.array_equal(drive(native, inputs[:20])["v"], first)
+
+
+def test_a_binding_that_names_no_kernel_law_is_refused() -> None:
+    class Unknown(LowPassVelocityFeedback):
+        def to_kernel(self) -> Any:
+            binding = super().to_kernel()
+            binding.law = "lqg"
+            return binding
+
+    with pytest.raises(ValueError, match="kernel law 'lqg'; the kernel has"):
+        Unknown(PlateParams())
 
 
 def test_an_instance_adaptation_sign_reaches_the_kernel() -> None:

@@ -192,9 +192,9 @@ def test_invalid_parameter_rejected_at_set_time(plate_fmu: Path) -> None:
         err = error_of(inst.set, nu=0.7)
         assert err.status == 3 and "'nu'" in str(err) and "(0, 0.5)" in str(err)
         err = error_of(inst.set, h=-1.0)
-        assert err.status == 3 and "'h'" in str(err) and "> 0" in str(err)
+        assert err.status == 3 and "'h'" in str(err) and "[1e-06, 10] m" in str(err)
         err = error_of(inst.set_values, {"zeta[1]": -0.1})
-        assert "'zeta'" in str(err) and "[0, 1)" in str(err)
+        assert "'zeta[1]'" in str(err) and "[0, 1)" in str(err)  # the variable set
         inst.initialize()  # the rejected values were not applied
         assert inst.get("nu", "h") == [0.3, 3e-3]
 

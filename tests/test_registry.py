@@ -17,43 +17,38 @@ from cosim.build import build_all
 from cosim.master import CoSimulation
 from cosim.reference import run_reference
 from fmu_controller import CONTROLLERS, ModalController, make_controller, register_law
-from fmu_controller.laws import CommonGains, gain
+from fmu_controller.laws import CommonGains, parameter
+from fmu_runtime.errors import ParameterError
 
 # A user's law in a module of its own, as the README's "Adding a controller" describes it.
 LAW_MODULE = '''
-"""Proportional modal position feedback: u = -k_p q^ (a throwaway law for the registry test)."""
+"""Modal position and velocity feedback u = -k_p q^ - k_d q^' (a throwaway law for the registry
+test): two gains, and the native kernel runs it through its linear model."""
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from fmu_controller import ModalController, gain, register_law
-from fmu_controller.laws import CommonGains
+from fmu_controller import CommonGains, parameter, register_law
+from fmu_controller.laws import LinearLaw, LinearModalController
 
 
 @dataclass(frozen=True)
 class ProportionalGains(CommonGains):
-    k_p: float = gain(1000.0, "N/m", "modal position feedback gain (k_p I)")
-
-    def validate(self) -> None:
-        super().validate()
-        if not k_p_ok(self.k_p):
-            raise ValueError(f"parameter 'k_p' must be >= 0 N/m (got {self.k_p!r})")
-
-
-def k_p_ok(value: float) -> bool:
-    return bool(np.isfinite(value) and value >= 0)
+    k_p: float = parameter(1000.0, "N/m", "modal position feedback gain (k_p I)", ge=0.0)
+    k_d: float = parameter(0.0, "N.s/m", "modal velocity feedback gain (k_d I)", ge=0.0)
 
 
 @register_law
-class ProportionalLaw(ModalController):
+class ProportionalLaw(LinearModalController):
     name = "prop"
     model_identifier = "ControllerProp"
-    title = "proportional modal position feedback (registry test)"
+    title = "modal position and velocity feedback (registry test)"
     gains_type = ProportionalGains
 
-    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return -self.gains.k_p * q
+    def linear_law(self, h: float) -> LinearLaw:
+        eye = np.eye(self.n_modes)
+        return LinearLaw.static(np.hstack([-self.gains.k_p * eye, -self.gains.k_d * eye]))
 '''
 
 
@@ -81,6 +76,7 @@ def test_a_new_law_gets_an_fmu_that_the_master_runs(proportional_law: type[Modal
     md = read_model_description(str(out / "ControllerProp.fmu"))
     k_p = next(v for v in md.modelVariables if v.name == "k_p")
     assert (k_p.causality, k_p.unit, float(k_p.start)) == ("parameter", "N/m", 1000.0)
+    assert k_p.min == "0.0" and k_p.max is None  # the declared bound reaches the FMU
     assert "registry test" in md.description
     with zipfile.ZipFile(out / "ControllerProp.fmu") as archive:  # the law travels with it
         names = archive.namelist()
@@ -98,6 +94,32 @@ def test_a_new_law_gets_an_fmu_that_the_master_runs(proportional_law: type[Modal
     default = CoSimulation(out / "Plate.fmu", out / "ControllerProp.fmu", settings[1:],
                            leave_unconnected=["f_ext"]).run(0.02, 1e-4)
     assert not np.allclose(default["plate.q[1]"], run["plate.q[1]"])
+
+
+def test_the_new_law_runs_natively_through_its_linear_model(
+        proportional_law: type[ModalController]) -> None:
+    """The law states its linear model and nothing else; the native kernel runs it (the
+    generic linear law) with the numpy step's results."""
+    from fmu_runtime import kernel
+
+    if not kernel.available():
+        pytest.skip("native kernel not built")
+    native = make_controller("prop", k_p=3e4, k_d=40.0, v_max=5.0)
+    reference = make_controller("prop", k_p=3e4, k_d=40.0, v_max=5.0)
+    reference.kernel = None
+    assert native.kernel is not None
+    rng = np.random.default_rng(4)
+    for k in range(300):
+        v_sens = 0.5 * np.sin(2 * np.pi * 90 * k * 1e-4 + np.arange(2)) + 0.05 * rng.normal(size=2)
+        ours, theirs = native.step(k * 1e-4, 1e-4, v_sens), reference.step(k * 1e-4, 1e-4, v_sens)
+        assert np.max(np.abs(ours - theirs)) <= 1e-12 * max(np.max(np.abs(theirs)), 1e-300)
+    assert native.last.saturated or np.max(np.abs(native.last.v)) > 0
+
+
+def test_gains_are_checked_against_their_declaration(proportional_law: type[ModalController]
+                                                     ) -> None:
+    with pytest.raises(ParameterError, match="parameter 'k_d' must be >= 0 N.s/m"):
+        make_controller("prop", k_d=-1.0)
 
 
 def test_position_feedback_stiffens_the_first_mode(proportional_law: type[ModalController]
@@ -130,12 +152,12 @@ def test_registration_checks_the_metadata() -> None:
         title = "a law whose gain has no metadata"
         gains_type = Bare
 
-    with pytest.raises(ValueError, match="gain 'k' has no unit/description"):
+    with pytest.raises(ValueError, match="gain .k. is not declared"):
         register_law(NoMetadata)
 
     @dataclasses.dataclass(frozen=True)
     class Described(CommonGains):
-        k: float = gain(1.0, "N/m", "a gain")
+        k: float = parameter(1.0, "N/m", "a gain")
 
     class Taken(ModalController):
         name = "dvf"

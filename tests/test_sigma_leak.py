@@ -71,9 +71,9 @@ def test_weights_without_adaptation_decay_with_time_constant_one_over_sigma_leak
 
 def test_sigma_leak_is_a_rate_in_the_gain_metadata() -> None:
     from fmu_controller.laws import FatGains
+    from fmu_runtime.parameters import declaration
 
-    field = FatGains.__dataclass_fields__["sigma_leak"]
-    assert field.metadata["unit"] == "1/s"
+    assert declaration(FatGains, "sigma_leak").unit == "1/s"
     with pytest.raises(ValueError, match="'sigma_leak'.*1/s"):
         make_controller("vvec", PlateParams(), sigma_leak=-1.0)
     assert math.isfinite(FatGains().sigma_leak)

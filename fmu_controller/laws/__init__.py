@@ -1,7 +1,8 @@
 """The built-in control laws, one module per family, on one contract.
 
 * ``base``: the contract, ``ModalController`` (estimator, voltages, limits, state) and the
-  gains every law shares (``CommonGains``, ``gain``); ``make_controller`` by name;
+  gains every law shares (``CommonGains``; a gain is declared with ``parameter``);
+  ``make_controller`` by name;
 * ``fat``: the FAT laws, FAT-VVEC, FAT-FBL and FAT-BSC (paper Eqs. 12-45, signs corrected);
 * ``velocity``: DVF and DOB, fixed-gain velocity feedback (DOB with a disturbance observer);
 * ``ppf``: positive position feedback per mode.
@@ -16,10 +17,10 @@ dataclass, decorated with ``registry.register_law`` (README, "Adding a control l
 from .base import (
     CommonGains,
     LinearLaw,
+    LinearModalController,
     ModalController,
     StepRecord,
     damping_gains,
-    gain,
     gain_names,
     make_controller,
 )
@@ -55,12 +56,14 @@ from .velocity import (
 )
 from .ppf import PpfController, PpfGains
 # isort: on
+from fmu_runtime.parameters import parameter  # how a law declares its gains
 
 __all__ = ["DRIFT_NONE", "DRIFT_PROJECTION", "DRIFT_SIGMA", "Q_M_PER_Q_ETA",
            "SATURATION_AUGMENTED", "SATURATION_FREEZE", "BscController", "BscGains",
            "CommonGains", "DobController", "DobGains", "DvfController", "DvfGains",
            "FatController", "FatGains", "FblController", "FblGains", "LinearLaw",
+           "LinearModalController",
            "ModalController", "NominalMassGains", "PpfController", "PpfGains", "StepRecord",
            "VelocityFeedbackController", "VelocityFeedbackGains", "VvecController",
-           "VvecGains", "adaptation_gains", "adaptation_time", "damping_gains", "gain",
-           "gain_names", "kernel_weight", "make_controller", "resonator_bank", "sat"]
+           "VvecGains", "adaptation_gains", "adaptation_time", "damping_gains", "gain_names",
+           "kernel_weight", "make_controller", "parameter", "resonator_bank", "sat"]

@@ -31,65 +31,43 @@ Euler update makes eta^_k = -Q_eta h sum_{j<k} K((k - j) h) y_j, y the law's dri
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
 from fmu_plate import PlateModel, PlateParams
 from fmu_runtime.errors import ParameterError
+from fmu_runtime.parameters import check_declared, declared, parameter
 
 from ..estimator import ModalEstimator, checked_pinv
-from ..native_laws import native_law
+from ..native_laws import KernelBinding, native_law
 from ..registry import law_named
-
-
-def gain(default: Any, unit: str | None, description: str,
-         items: tuple[tuple[str, str], ...] = ()) -> Any:
-    """A gain field: its unit (None for integer options), description and, for an option, the
-    (name, description) of each value 0, 1, ... travel as metadata and become the controller
-    FMUs' parameter declarations."""
-    return field(default=default, metadata={"unit": unit, "description": description,
-                                            "items": items})
-
-
-def require_positive(name: str, value: float, what: str = "") -> None:
-    if not (math.isfinite(value) and value > 0):
-        raise ParameterError(name, f"must be > 0{what} (got {value!r})")
-
-
-def require_non_negative(name: str, value: float, what: str = "") -> None:
-    if not (math.isfinite(value) and value >= 0):
-        raise ParameterError(name, f"must be >= 0{what} (got {value!r})")
-
-
-def require_damping_ratio(name: str, value: float) -> None:
-    if not (math.isfinite(value) and 0 <= value < 1):
-        raise ParameterError(name, f"must be in [0, 1) (0 means: use the raw gain; "
-                                   f"got {value!r})")
 
 
 @dataclass(frozen=True)
 class CommonGains:
     """Settings every controller has."""
 
-    v_max: float = gain(0.0, "V", "actuator saturation |v_act| <= v_max; 0 = no limit (the "
-                        "paper's setting)")
-    E_max: float = gain(0.0, "V/m", "field limit of the piezo patches: |v_act| <= E_max patch_h "
-                        "(with v_max the lower limit wins); 0 = none")
-    slew_rate: float = gain(0.0, "V/s", "amplifier slew rate: |v_k - v_k-1| <= slew_rate h; "
-                            "0 = unlimited")
-    est_bandwidth: float = gain(2 * math.pi * 1000.0, "rad/s",
-                                "bandwidth of the modal observer (error poles)")
-    est_damping: float = gain(0.7, "1", "damping ratio of the observer's error poles")
+    v_max: float = parameter(0.0, "V", "actuator saturation |v_act| <= v_max; 0 = no limit "
+                             "(the paper's setting)", ge=0.0, zero_means="no saturation")
+    E_max: float = parameter(0.0, "V/m", "field limit of the piezo patches: |v_act| <= E_max "
+                             "patch_h (with v_max the lower limit wins); 0 = none", ge=0.0,
+                             zero_means="no field limit")
+    slew_rate: float = parameter(0.0, "V/s", "amplifier slew rate: |v_k - v_k-1| <= slew_rate "
+                                 "h; 0 = unlimited", ge=0.0, zero_means="unlimited")
+    est_bandwidth: float = parameter(2 * math.pi * 1000.0, "rad/s",
+                                     "bandwidth of the modal observer (error poles)", gt=0.0)
+    est_damping: float = parameter(0.7, "1", "damping ratio of the observer's error poles",
+                                   gt=0.0, le=1.0)
 
     def validate(self) -> None:
-        require_non_negative("v_max", self.v_max, " V (0 means no saturation)")
-        require_non_negative("E_max", self.E_max, " V/m (0 means no field limit)")
-        require_non_negative("slew_rate", self.slew_rate, " V/s (0 means unlimited)")
-        require_positive("est_bandwidth", self.est_bandwidth, " rad/s")
-        if not 0 < self.est_damping <= 1:
-            raise ParameterError("est_damping", f"must be in (0, 1] (got {self.est_damping!r})")
+        """Raise ``ParameterError`` for a gain outside its declaration or a broken rule."""
+        check_declared(self)
+        self.check_rules()
+
+    def check_rules(self) -> None:
+        """Rules between gains that their bounds cannot state (a law's gains may add some)."""
 
 
 @dataclass(frozen=True)
@@ -133,8 +111,8 @@ def damping_gains(zeta_add: float, mass: np.ndarray, stiffness: np.ndarray,
 
 
 def gain_names(gains_type: type) -> list[str]:
-    """The gain (field) names of a gains dataclass, in declaration order."""
-    return [f.name for f in fields(gains_type)]
+    """The gain names of a gains dataclass, in declaration order."""
+    return [p.name for p in declared(gains_type)]
 
 
 @dataclass
@@ -154,11 +132,13 @@ class ModalController:
     The contract of a law (a subclass), as scipy's ``OdeSolver`` states its own:
 
     * class attributes ``name``, ``model_identifier``, ``title`` and ``gains_type`` (a frozen
-      dataclass of ``gain`` fields whose ``validate`` raises ``ParameterError``), and the
-      ``registry.register_law`` decorator;
+      dataclass of ``CommonGains`` whose gains are declared with
+      ``fmu_runtime.parameters.parameter``: unit, description, bounds; ``check_rules`` for rules
+      between gains), and the ``registry.register_law`` decorator;
     * hooks, all optional but ``command``: ``setup`` (precompute from ``self.nominal``, the
       nominal plate, and ``self.gains``), ``derive_gains`` (gains that follow from the law's
-      linear parts), ``reset_law`` (its initial internal state), ``command(t, q^, q^')`` (the
+      linear parts), ``reset_law`` (its initial internal state), ``prepare(h)`` (before each
+      step's command: discretizations for the step size h), ``command(t, q^, q^')`` (the
       desired modal force, N), ``adapt(t, h)`` (advance its internal state over the step, after
       the command; ``self.saturated`` and ``self.force_shortfall``, the modal force the limits
       took away, tell whether and how much the voltages were cut), ``linear_law(h)``
@@ -166,8 +146,13 @@ class ModalController:
     * state: what ``reset_law`` creates belongs to the law, and ``law_state`` /
       ``load_law_state`` save and restore all of it (JSON-able), so a restored FMU continues
       bit-identically; the estimator, the voltages, the limits and ``self.last`` are this
-      class's. A built-in law's kernel (``native_laws``) shares the state arrays the law names
-      in public attributes; a new law needs no kernel (its numpy ``step`` runs).
+      class's;
+    * native step, optional: ``to_kernel()`` returns the ``KernelBinding`` with which the native
+      kernel runs the law's ``prepare``, ``command`` and ``adapt`` (``native_laws``: which
+      kernel law, and which of the law's public attributes it reads and advances). It is used
+      only by the class that defines it or its subclasses that keep its ``command`` and
+      ``adapt``; without it the numpy ``step`` runs. ``LinearModalController`` is a law given by
+      its ``linear_law`` alone, which the kernel runs as it is.
     """
 
     # Registry metadata (see ``registry.register_law``): the short name used by the CLI and
@@ -198,8 +183,8 @@ class ModalController:
         self.setup()
         self.derive_gains()
         self.reset()
-        # The native kernel of a built-in law (None: this numpy step runs; set it to None to
-        # run the numpy reference).
+        # The native kernel of a law with a binding (None: this numpy step runs; set it to None
+        # to run the numpy reference).
         self.kernel = native_law(self)
 
     # ---- to be provided by the laws ------------------------------------------------------------
@@ -219,8 +204,15 @@ class ModalController:
     def adapt(self, t: float, h: float) -> None:
         """Advance the law's internal state over [t, t + h] (after ``command``)."""
 
+    def prepare(self, h: float) -> None:
+        """Before the step's command: what depends on the step size h (discretizations)."""
+
     def linear_law(self, h: float) -> LinearLaw | None:
         """The law as a discrete linear system at step h (None: no linear model)."""
+        return None
+
+    def to_kernel(self) -> KernelBinding | None:
+        """How the native kernel runs this law (None: the numpy step runs)."""
         return None
 
     def law_state(self) -> dict[str, Any]:
@@ -241,6 +233,7 @@ class ModalController:
         if self.kernel is not None:
             return self.kernel.step(t, h, v_sens)
         q, qd = self.estimator.correct(v_sens, h)
+        self.prepare(h)
         u_desired = self.command(t, q, qd)
         v_desired = self.force_to_voltage @ u_desired
         v = v_desired
@@ -276,6 +269,68 @@ class ModalController:
         self.load_law_state(state["law"])
         if "last_v" in state:  # (states saved before the slew limit existed have none)
             self.last.v = np.array(state["last_v"], dtype=float)
+
+
+class LinearModalController(ModalController):
+    """A law given by its discrete linear model alone: implement ``linear_law(h)`` (exact, the
+    same state count ``n_states`` for every h; set ``n_states`` in ``setup`` when the law has
+    states), and the step, the state and the native kernel follow: per step, with
+    e = [q^; q^'], u = C z + D e, then z <- A z + B e.
+
+    The step ignores saturation (a linear law has nothing to wind up, unless it integrates: then
+    give it leakage or use the FAT laws' limits)."""
+
+    n_states: int = 0
+
+    def reset_law(self) -> None:
+        self.state_z = np.zeros(self.n_states)
+        self.error = np.zeros(2 * self.n_modes)
+        self.model_step = -1.0
+
+    def prepare(self, h: float) -> None:
+        if h != self.model_step:
+            model = self.linear_law(h)
+            n, nz = self.n_modes, self.n_states
+            shapes = {"A": (nz, nz), "B": (nz, 2 * n), "C": (n, nz), "D": (n, 2 * n)}
+            for part, shape in shapes.items():
+                if getattr(model, part).shape != shape:
+                    raise ValueError(f"{type(self).__qualname__}.linear_law({h:g}).{part} has "
+                                     f"shape {getattr(model, part).shape}, not {shape} "
+                                     f"({n} modes, n_states = {nz})")
+            self.model = model
+            self.model_step = h
+
+    def linear_law(self, h: float) -> LinearLaw:
+        raise NotImplementedError
+
+    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        self.error = np.concatenate([q, qd])
+        return self.model.C @ self.state_z + self.model.D @ self.error
+
+    def adapt(self, t: float, h: float) -> None:
+        if self.n_states:
+            self.state_z = self.model.A @ self.state_z + self.model.B @ self.error
+
+    def to_kernel(self) -> KernelBinding:
+        def for_step(h: float) -> dict[str, Any]:
+            self.prepare(h)
+            m = self.model
+            return {"lin_A": m.A, "lin_B": m.B, "lin_C": m.C, "lin_D": m.D}
+
+        return KernelBinding("linear", scalars={"n_states": self.n_states},
+                             arrays={"lin_e": np.zeros(2 * self.n_modes),
+                                     "lin_next": np.zeros(max(self.n_states, 1))},
+                             shared=(("state_z", "lin_z"),), for_step=for_step)
+
+    def law_state(self) -> dict[str, Any]:
+        return {"z": self.state_z.tolist()}  # (the error lives within one step only)
+
+    def load_law_state(self, state: dict[str, Any]) -> None:
+        z = np.array(state["z"], dtype=float)
+        if z.shape != (self.n_states,):
+            raise ValueError(f"the law's saved state must have {self.n_states} entries "
+                             f"(got shape {z.shape})")
+        self.state_z = z
 
 
 def make_controller(name: str, plate: PlateParams | None = None,

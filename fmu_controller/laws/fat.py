@@ -87,19 +87,12 @@ import numpy as np
 from scipy.linalg import block_diag, expm, solve_continuous_lyapunov
 
 from fmu_runtime.errors import ParameterError
+from fmu_runtime.parameters import parameter
 
-from ..basis import FOLD, RESTART, ChebyshevBasis
+from ..basis import FOLD, MAX_BASIS, RESTART, ChebyshevBasis
+from ..native_laws import KernelBinding
 from ..registry import register_law
-from .base import (
-    CommonGains,
-    LinearLaw,
-    ModalController,
-    damping_gains,
-    gain,
-    require_damping_ratio,
-    require_non_negative,
-    require_positive,
-)
+from .base import CommonGains, LinearLaw, ModalController, damping_gains
 
 DRIFT_NONE, DRIFT_PROJECTION, DRIFT_SIGMA = 0, 1, 2
 SATURATION_FREEZE, SATURATION_AUGMENTED = 0, 1
@@ -118,108 +111,77 @@ Q_M_PER_Q_ETA = 0.01 / 75.0
 class FatGains(CommonGains):
     """Settings of the function-approximation adaptation (VVEC, FBL, BSC)."""
 
-    Q_M: float = gain(0.01, "kg.s2/m2", "adaptation gain of the inertia weights (Q_M I)")
-    Q_eta: float = gain(75.0, "N/m", "adaptation gain of the eta weights (Q_eta I)")
-    kappa: float = gain(0.5, "N", "robust term amplitude, kappa sat(s/Phi)")
-    Phi: float = gain(0.01, "m/s", "boundary layer of the robust term")
-    fat_n: int = gain(15, None, "number of Chebyshev basis functions")
-    fat_window: float = gain(2.0, "s", "time window mapped onto [-1, 1] for the Chebyshev basis")
-    fat_mapping: int = gain(FOLD, None, "time mapping: 0 fold tau = cos(pi t/T), 1 restart "
-                                        "every window",
-                            (("fold", "tau = cos(pi t / fat_window), smooth for every t"),
-                             ("restart", "tau restarts every fat_window (a repetitive basis)")))
-    drift: int = gain(DRIFT_PROJECTION, None, "weight drift protection: 0 none, 1 projection, "
-                                               "2 sigma modification",
-                      (("none", "no drift protection"),
-                       ("projection", "weights kept in balls of radius w_max, m_max"),
-                       ("sigma", "sigma modification: leakage sigma_leak toward the start")))
-    saturation_adaptation: int = gain(
+    Q_M: float = parameter(0.01, "kg.s2/m2", "adaptation gain of the inertia weights (Q_M I, "
+                           "positive semi-definite)", ge=0.0)
+    Q_eta: float = parameter(75.0, "N/m", "adaptation gain of the eta weights (Q_eta I, "
+                             "positive semi-definite)", ge=0.0)
+    kappa: float = parameter(0.5, "N", "robust term amplitude, kappa sat(s/Phi)", ge=0.0)
+    Phi: float = parameter(0.01, "m/s", "boundary layer of the robust term", gt=0.0)
+    fat_n: int = parameter(15, None, "number of Chebyshev basis functions", ge=1,
+                           le=MAX_BASIS)
+    fat_window: float = parameter(2.0, "s", "time window mapped onto [-1, 1] for the Chebyshev "
+                                  "basis", gt=0.0)
+    fat_mapping: int = parameter(
+        FOLD, None, "time mapping: 0 fold tau = cos(pi t/T), 1 restart every window",
+        items=(("fold", "tau = cos(pi t / fat_window), smooth for every t"),
+               ("restart", "tau restarts every fat_window (a repetitive basis)")))
+    drift: int = parameter(
+        DRIFT_PROJECTION, None, "weight drift protection: 0 none, 1 projection, 2 sigma "
+                                "modification",
+        items=(("none", "no drift protection"),
+               ("projection", "weights kept in balls of radius w_max, m_max"),
+               ("sigma", "sigma modification: leakage sigma_leak toward the start")))
+    saturation_adaptation: int = parameter(
         SATURATION_FREEZE, None, "adaptation while the actuator clips: 0 freeze, 1 augmented "
                                  "error (Karason-Annaswamy)",
-        (("freeze", "no learning on a clipped or slew-limited step (anti-windup)"),
-         ("augmented", "keep learning on the error minus the filtered force shortfall")))
-    w_max: float = gain(1e3, "N", "projection bound of each eta weight vector")
-    m_max: float = gain(1e2, "kg", "projection bound of each inertia weight vector")
-    sigma_leak: float = gain(0.75, "1/s", "sigma-modification leakage rate toward the start "
-                                       "weights, both weight sets (drift = 2)")
-    adapt_time: float = gain(0.0, "s", "adaptation time constant against a quasi-static load; "
-                                       "> 0 sets Q_eta per mode and Q_M = Q_eta 0.01/75; 0 = "
-                                       "use Q_eta, Q_M")
-    period: float = gain(0.0, "s", "disturbance period; > 0 selects the restarted window "
-                                   "(fat_mapping = 1) of this length; 0 = use fat_window")
-
-    def validate(self) -> None:
-        super().validate()
-        require_non_negative("adapt_time", self.adapt_time, " s (0 means: use Q_eta)")
-        require_non_negative("period", self.period, " s (0 means: use fat_window, fat_mapping)")
-        require_non_negative("Q_M", self.Q_M, " (positive semi-definite Q_M I)")
-        require_non_negative("Q_eta", self.Q_eta, " (positive semi-definite Q_eta I)")
-        require_non_negative("kappa", self.kappa, " N")
-        require_positive("Phi", self.Phi, " m/s (boundary layer)")
-        require_positive("w_max", self.w_max, " N")
-        require_positive("m_max", self.m_max, " kg")
-        require_non_negative("sigma_leak", self.sigma_leak, " 1/s (a leakage rate)")
-        if self.drift not in (DRIFT_NONE, DRIFT_PROJECTION, DRIFT_SIGMA):
-            raise ParameterError("drift", f"must be 0 (none), 1 (projection) or 2 (sigma "
-                                          f"modification) (got {self.drift!r})")
-        if self.saturation_adaptation not in (SATURATION_FREEZE, SATURATION_AUGMENTED):
-            raise ParameterError("saturation_adaptation", f"must be 0 (freeze) or 1 "
-                                 f"(augmented) (got {self.saturation_adaptation!r})")
-        ChebyshevBasis(self.fat_n, self.fat_window, self.fat_mapping)
+        items=(("freeze", "no learning on a clipped or slew-limited step (anti-windup)"),
+               ("augmented", "keep learning on the error minus the filtered force shortfall")))
+    w_max: float = parameter(1e3, "N", "projection bound of each eta weight vector", gt=0.0)
+    m_max: float = parameter(1e2, "kg", "projection bound of each inertia weight vector",
+                             gt=0.0)
+    sigma_leak: float = parameter(0.75, "1/s", "sigma-modification leakage rate toward the "
+                                  "start weights, both weight sets (drift = 2)", ge=0.0)
+    adapt_time: float = parameter(0.0, "s", "adaptation time constant against a quasi-static "
+                                  "load; > 0 sets Q_eta per mode and Q_M = Q_eta 0.01/75; 0 = "
+                                  "use Q_eta, Q_M", ge=0.0, zero_means="use Q_eta and Q_M")
+    period: float = parameter(0.0, "s", "disturbance period; > 0 selects the restarted window "
+                              "(fat_mapping = 1) of this length; 0 = use fat_window", ge=0.0,
+                              zero_means="use fat_window and fat_mapping")
 
 
 @dataclass(frozen=True)
 class VvecGains(FatGains):
-    Lambda: float = gain(20.0, "1/s", "sliding-surface slope, s = e' + Lambda e (Lambda I)")
-    K_ds: float = gain(300.0, "N.s/m", "feedback gain on s (K_ds I)")
-    zeta_add: float = gain(0.0, "1", "added damping ratio of every mode; > 0 sets K_ds per "
-                                     "mode; 0 = use K_ds")
-
-    def validate(self) -> None:
-        super().validate()
-        require_positive("Lambda", self.Lambda, " 1/s (positive definite Lambda I)")
-        require_positive("K_ds", self.K_ds, " N s/m (positive definite K_ds I)")
-        require_damping_ratio("zeta_add", self.zeta_add)
+    Lambda: float = parameter(20.0, "1/s", "sliding-surface slope, s = e' + Lambda e (Lambda I)",
+                              gt=0.0)
+    K_ds: float = parameter(300.0, "N.s/m", "feedback gain on s (K_ds I)", gt=0.0)
+    zeta_add: float = parameter(0.0, "1", "added damping ratio of every mode; > 0 sets K_ds per "
+                                "mode; 0 = use K_ds", ge=0.0, lt=1.0, zero_means="use K_ds")
 
 
 @dataclass(frozen=True)
 class NominalMassGains(FatGains):
     """Laws whose inertia estimate starts at the nominal mass and is kept above a floor."""
 
-    m_min_ratio: float = gain(0.1, "1", "floor of the inertia estimate as a fraction of the "
-                                         "nominal mass")
-
-    def validate(self) -> None:
-        super().validate()
-        if not 0 < self.m_min_ratio <= 1:
-            raise ParameterError("m_min_ratio", f"must be in (0, 1] (got {self.m_min_ratio!r})")
+    m_min_ratio: float = parameter(0.1, "1", "floor of the inertia estimate as a fraction of "
+                                   "the nominal mass", gt=0.0, le=1.0)
 
 
 @dataclass(frozen=True)
 class FblGains(NominalMassGains):
-    K_p: float = gain(0.0, "1/s2", "position gain of v = -K_d e' - K_p e; 0 = VVEC-equivalent "
-                                   "default K_ds Lambda / M_nom")
-    K_d: float = gain(0.0, "1/s", "velocity gain of v = -K_d e' - K_p e; 0 = VVEC-equivalent "
-                                  "default K_ds / M_nom")
-    Theta: float = gain(1.0, "1", "right-hand side of A^T P + P A = -Theta I")
-
-    def validate(self) -> None:
-        super().validate()
-        require_non_negative("K_p", self.K_p, " 1/s^2 (0 selects the VVEC-equivalent default)")
-        require_non_negative("K_d", self.K_d, " 1/s (0 selects the VVEC-equivalent default)")
-        require_positive("Theta", self.Theta, " (positive definite Theta I)")
+    K_p: float = parameter(0.0, "1/s2", "position gain of v = -K_d e' - K_p e; 0 = "
+                           "VVEC-equivalent default K_ds Lambda / M_nom", ge=0.0,
+                           zero_means="the VVEC-equivalent default")
+    K_d: float = parameter(0.0, "1/s", "velocity gain of v = -K_d e' - K_p e; 0 = "
+                           "VVEC-equivalent default K_ds / M_nom", ge=0.0,
+                           zero_means="the VVEC-equivalent default")
+    Theta: float = parameter(1.0, "1", "right-hand side of A^T P + P A = -Theta I", gt=0.0)
 
 
 @dataclass(frozen=True)
 class BscGains(NominalMassGains):
-    c1: float = gain(20.0, "1/s", "backstepping gain of z1")
-    c2: float = gain(0.0, "1/s", "backstepping gain of z2; 0 = VVEC-equivalent default "
-                                 "K_ds / M_nom - c1")
-
-    def validate(self) -> None:
-        super().validate()
-        require_positive("c1", self.c1, " 1/s")
-        require_non_negative("c2", self.c2, " 1/s (0 selects the VVEC-equivalent default)")
+    c1: float = parameter(20.0, "1/s", "backstepping gain of z1", gt=0.0)
+    c2: float = parameter(0.0, "1/s", "backstepping gain of z2; 0 = VVEC-equivalent default "
+                          "K_ds / M_nom - c1", ge=0.0, zero_means="the VVEC-equivalent default")
 
 
 def resonator_bank(driver: np.ndarray, feedback: np.ndarray, q_eta: np.ndarray,
@@ -448,6 +410,36 @@ class FatController(ModalController):
         return float(np.sqrt(np.sum(self.w_eta**2) + np.sum(self.w_m**2)))
 
 
+    def fat_binding(self, law: str, **scalars: float) -> KernelBinding:
+        """The kernel binding the three FAT laws share; ``scalars``: the law's own gains."""
+        g = self.gains
+        assert isinstance(g, FatGains)
+        basis = self.basis  # the restarted window when ``period`` is set
+
+        def for_step(h: float) -> dict[str, Any]:
+            if not g.saturation_adaptation:
+                return {}
+            transition, gamma = self.shortfall_filter(h)  # the numpy law's own matrices
+            return {"chi_phi": transition, "chi_gamma": gamma}
+
+        return KernelBinding(
+            law,
+            scalars={"n_basis": basis.n, "mapping": basis.mapping, "window": basis.window,
+                     "Q_M": self.q_m, "kappa": g.kappa, "Phi": g.Phi, "drift": g.drift,
+                     "w_max": g.w_max, "m_max": g.m_max, "sigma_leak": g.sigma_leak,
+                     "has_floor": int(self.has_floor),
+                     "saturation_adaptation": g.saturation_adaptation, **scalars},
+            arrays={"m_floor": self.m_floor, "driver_matrix": self.driver_matrix,
+                    "mass": self.m_nom},
+            shared=(("w_eta", "w_eta"), ("w_m", "w_m"), ("driver", "driver"),
+                    ("regressor", "regressor"), ("phi", "phi"), ("q_eta", "q_eta"),
+                    ("chi", "chi")),
+            inputs=(("w_m_start", "w_m_start"),),
+            flags=(("chi_active", "chi_active"),),
+            live=(("adaptation_sign", "adaptation_sign"),),
+            for_step=for_step)
+
+
 def _project_columns(w: np.ndarray, bound: float) -> None:
     """Scale every column of w back into the ball of radius ``bound``."""
     flat = w.ravel()
@@ -486,6 +478,13 @@ class VvecController(FatController):
         m_hat, eta_hat = self.estimates(phi)
         self.phi, self.driver, self.regressor = phi, s, r_dot
         return m_hat @ r_dot + eta_hat - self.k_ds * s - g.kappa * sat(s / g.Phi)
+
+    def to_kernel(self) -> KernelBinding:
+        g = self.gains
+        assert isinstance(g, VvecGains)
+        binding = self.fat_binding("vvec", Lambda=g.Lambda)
+        binding.shared += (("k_ds", "k_ds"),)
+        return binding
 
     def linear_parts(self) -> tuple[np.ndarray, np.ndarray]:
         g = self.gains
@@ -530,6 +529,11 @@ class FblController(FatController):
         self.phi, self.driver, self.regressor = phi, y, v
         return m_hat @ v + eta_hat
 
+    def to_kernel(self) -> KernelBinding:
+        binding = self.fat_binding("fbl", K_p=self.K_p, K_d=self.K_d)
+        binding.arrays["PB"] = self.PB
+        return binding
+
     def linear_parts(self) -> tuple[np.ndarray, np.ndarray]:
         eye = np.eye(self.n_modes)
         feedback = np.diag(self.m_nom) @ np.hstack([-self.K_p * eye, -self.K_d * eye])
@@ -562,6 +566,9 @@ class BscController(FatController):
         m_hat, eta_hat = self.estimates(phi)
         self.phi, self.driver, self.regressor = phi, z2, nu
         return m_hat @ nu + eta_hat - g.kappa * sat(z2 / g.Phi)
+
+    def to_kernel(self) -> KernelBinding:
+        return self.fat_binding("bsc", c1=self.c1, c2=self.c2)
 
     def linear_parts(self) -> tuple[np.ndarray, np.ndarray]:
         g = self.gains

@@ -13,24 +13,17 @@ from typing import Any
 import numpy as np
 from scipy.linalg import block_diag, expm
 
-from fmu_runtime.errors import ParameterError
+from fmu_runtime.parameters import parameter
 
+from ..native_laws import KernelBinding
 from ..registry import register_law
-from .base import CommonGains, LinearLaw, ModalController, gain
+from .base import CommonGains, LinearLaw, ModalController
 
 
 @dataclass(frozen=True)
 class PpfGains(CommonGains):
-    g: float = gain(0.5, "1", "PPF gain, stable for 0 < g < 1")
-    zeta_f: float = gain(0.3, "1", "damping ratio of the PPF filters")
-
-    def validate(self) -> None:
-        super().validate()
-        if not 0 < self.g < 1:
-            raise ParameterError("g", f"must be in (0, 1) for a stable PPF loop "
-                                      f"(got {self.g!r})")
-        if not 0 < self.zeta_f < 1:
-            raise ParameterError("zeta_f", f"must be in (0, 1) (got {self.zeta_f!r})")
+    g: float = parameter(0.5, "1", "PPF gain, stable for 0 < g < 1", gt=0.0, lt=1.0)
+    zeta_f: float = parameter(0.3, "1", "damping ratio of the PPF filters", gt=0.0, lt=1.0)
 
 
 @register_law
@@ -87,6 +80,20 @@ class PpfController(ModalController):
             b[2 * i: 2 * i + 2, i] = self.filter_gamma[i]  # driven by q^_i
             c[i, 2 * i] = g.g * self.nominal.stiffness[i]
         return LinearLaw(a, b, c, np.zeros((n, 2 * n)))
+
+    def to_kernel(self) -> KernelBinding:
+        g = self.gains
+        assert isinstance(g, PpfGains)
+
+        def for_step(h: float) -> dict[str, Any]:
+            if h != self.filter_step:
+                self.discretize(h)
+            return {"ppf_phi": self.filter_phi, "ppf_gamma": self.filter_gamma}
+
+        return KernelBinding("ppf", scalars={"ppf_g": g.g},
+                             arrays={"stiffness": self.nominal.stiffness},
+                             shared=(("xi", "xi"), ("filter_input", "ppf_q")),
+                             for_step=for_step)
 
     def law_state(self) -> dict[str, Any]:
         return {"xi": self.xi.tolist(), "q": self.filter_input.tolist()}

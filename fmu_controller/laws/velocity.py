@@ -17,32 +17,21 @@ from typing import Any
 
 import numpy as np
 
-from fmu_runtime.errors import ParameterError
+from fmu_runtime.parameters import parameter
 
+from ..native_laws import KernelBinding
 from ..registry import register_law
-from .base import (
-    CommonGains,
-    LinearLaw,
-    ModalController,
-    damping_gains,
-    gain,
-    require_damping_ratio,
-    require_positive,
-)
+from .base import CommonGains, LinearLaw, ModalController, damping_gains
 
 
 @dataclass(frozen=True)
 class VelocityFeedbackGains(CommonGains):
     """The velocity feedback u = -G_v q^' of DVF and DOB."""
 
-    G_v: float = gain(300.0, "N.s/m", "velocity feedback gain (G_v I)")
-    zeta_add: float = gain(0.0, "1", "added damping ratio of every mode; > 0 sets G_v per "
-                                     "mode; 0 = use G_v")
-
-    def validate(self) -> None:
-        super().validate()
-        require_positive("G_v", self.G_v, " N s/m (positive definite G_v I)")
-        require_damping_ratio("zeta_add", self.zeta_add)
+    G_v: float = parameter(300.0, "N.s/m", "velocity feedback gain (G_v I, positive definite)",
+                           gt=0.0)
+    zeta_add: float = parameter(0.0, "1", "added damping ratio of every mode; > 0 sets G_v per "
+                                "mode; 0 = use G_v", ge=0.0, lt=1.0, zero_means="use G_v")
 
 
 @dataclass(frozen=True)
@@ -52,16 +41,10 @@ class DvfGains(VelocityFeedbackGains):
 
 @dataclass(frozen=True)
 class DobGains(VelocityFeedbackGains):
-    dob_bandwidth: float = gain(2 * math.pi * 20.0, "rad/s",
-                                "bandwidth of the low-pass on the estimated disturbance force")
-    dob_share: float = gain(1.0, "1", "share of the filtered disturbance estimate cancelled, "
-                                      "in [0, 1]")
-
-    def validate(self) -> None:
-        super().validate()
-        require_positive("dob_bandwidth", self.dob_bandwidth, " rad/s")
-        if not (math.isfinite(self.dob_share) and 0 <= self.dob_share <= 1):
-            raise ParameterError("dob_share", f"must be in [0, 1] (got {self.dob_share!r})")
+    dob_bandwidth: float = parameter(2 * math.pi * 20.0, "rad/s", "bandwidth of the low-pass "
+                                     "on the estimated disturbance force", gt=0.0)
+    dob_share: float = parameter(1.0, "1", "share of the filtered disturbance estimate "
+                                 "cancelled", ge=0.0, le=1.0)
 
 
 class VelocityFeedbackController(ModalController):
@@ -95,6 +78,9 @@ class DvfController(VelocityFeedbackController):
         n = self.n_modes
         return LinearLaw.static(np.hstack([np.zeros((n, n)), -np.diag(self.g_v)]))
 
+    def to_kernel(self) -> KernelBinding:
+        return KernelBinding("dvf", shared=(("g_v", "g_v"),))
+
 
 @register_law
 class DobController(VelocityFeedbackController):
@@ -126,6 +112,20 @@ class DobController(VelocityFeedbackController):
         # First-order low-pass, exact for a held input.
         self.d_filtered += ((1.0 - math.exp(-g.dob_bandwidth * h))
                             * (self.disturbance - self.d_filtered))
+
+    def to_kernel(self) -> KernelBinding:
+        g = self.gains
+        assert isinstance(g, DobGains)
+
+        def for_step(h: float) -> dict[str, Any]:
+            # the numpy law's own expression, so both filters use the same coefficient
+            return {"dob_alpha": 1.0 - math.exp(-g.dob_bandwidth * h)}
+
+        return KernelBinding("dob", scalars={"dob_share": g.dob_share},
+                             arrays={"mass": self.m_nom},
+                             shared=(("g_v", "g_v"), ("d_filtered", "d_filtered"),
+                                     ("disturbance", "dob_d")),
+                             for_step=for_step)
 
     def law_state(self) -> dict[str, Any]:
         return {"d_filtered": self.d_filtered.tolist(), "d": self.disturbance.tolist()}

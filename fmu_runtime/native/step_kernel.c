@@ -331,6 +331,20 @@ static void law_command(const sk_controller *c, double t, const double *q, const
         }
         return;
     }
+    if (c->law == SK_LAW_LINEAR) {
+        int nz = c->n_states;
+        for (int i = 0; i < n; i++) {
+            c->lin_e[i] = q[i];
+            c->lin_e[n + i] = qd[i];
+        }
+        for (int i = 0; i < n; i++) {
+            double from_state = 0.0, from_error = 0.0;
+            for (int j = 0; j < nz; j++) from_state += c->lin_C[i * nz + j] * c->lin_z[j];
+            for (int k = 0; k < 2 * n; k++) from_error += c->lin_D[i * 2 * n + k] * c->lin_e[k];
+            u[i] = from_state + from_error;
+        }
+        return;
+    }
     if (c->law == SK_LAW_PPF) {
         for (int i = 0; i < n; i++) {
             c->ppf_q[i] = q[i];
@@ -460,6 +474,15 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
     } else if (c->law == SK_LAW_DOB) { /* the low-pass runs whether clipped or not, as numpy */
         for (int i = 0; i < n; i++)
             c->d_filtered[i] = c->d_filtered[i] + c->dob_alpha * (c->dob_d[i] - c->d_filtered[i]);
+    } else if (c->law == SK_LAW_LINEAR) {
+        int nz = c->n_states;
+        for (int j = 0; j < nz; j++) {
+            double from_state = 0.0, from_error = 0.0;
+            for (int r = 0; r < nz; r++) from_state += c->lin_A[j * nz + r] * c->lin_z[r];
+            for (int k = 0; k < 2 * n; k++) from_error += c->lin_B[j * 2 * n + k] * c->lin_e[k];
+            c->lin_next[j] = from_state + from_error;
+        }
+        if (nz > 0) memcpy(c->lin_z, c->lin_next, (size_t)nz * sizeof(double));
     }
     /* estimator prediction with the applied force */
     for (int i = 0; i < n; i++) {

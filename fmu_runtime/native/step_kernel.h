@@ -58,6 +58,9 @@ int sk_plate_step(sk_plate *p, double *y, double t, double dt, const double *v_a
 #define SK_LAW_DVF 4
 #define SK_LAW_PPF 5
 #define SK_LAW_DOB 6
+/* Any law given by its discrete linear model per step (fmu_controller.laws.LinearModalController):
+ * u = C z + D e, z <- A z + B e with e = [q^; q^'] */
+#define SK_LAW_LINEAR 7
 
 #define SK_DRIFT_NONE 0
 #define SK_DRIFT_PROJECTION 1
@@ -138,6 +141,16 @@ typedef struct {
     const double *mass;     /* n: nominal modal masses (DOB, and the FAT laws' chi filter) */
     double *d_filtered;     /* n */
     double *dob_d;          /* n: d of the last command */
+    /* LINEAR: n_states z, A (n_states^2), B (n_states x 2n), C (n x n_states), D (n x 2n), all
+     * row-major; lin_e (2n) holds e of the last command, lin_next (n_states) is scratch */
+    int n_states;
+    const double *lin_A;
+    const double *lin_B;
+    const double *lin_C;
+    const double *lin_D;
+    double *lin_z;
+    double *lin_e;
+    double *lin_next;
     double *work;           /* scratch: 7 n + n^2 + n_patches doubles */
 } sk_controller;
 
