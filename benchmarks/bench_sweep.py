@@ -25,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from cosim.cli import ensure_fmus  # noqa: E402
+from cosim.locate import ensure_fmus  # noqa: E402
 from cosim.study import SweepSpec, connect, execute_run, plan, run_sweep  # noqa: E402
 
 

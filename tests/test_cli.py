@@ -71,3 +71,26 @@ def test_demo_writes_the_papers_figures(tmp_path: Path, fmu_dir: Path,
     assert metrics["vvec"]["attenuation_dB"] < -12
     assert metrics["vvec"]["settling_time_s"] < metrics["open-loop"]["settling_time_s"] / 4
     assert math.isfinite(metrics["vvec"]["peak_voltage_V"])
+
+
+def test_cli_parameters_lists_what_set_can_change(capsys: pytest.CaptureFixture[str]) -> None:
+    """``cosim parameters`` lists every declared parameter with its range; a controller's
+    nominal plate is fixed there, whatever the plate FMU allows."""
+    from fmu_controller import CONTROLLERS
+    from fmu_plate import PlateParams
+    from fmu_runtime.parameters import declared
+
+    assert cli(["parameters"]) == 0
+    listing = capsys.readouterr().out
+    for p in declared(PlateParams):
+        assert f"\n  {p.name}" in listing and p.allowed() in listing, p.name
+    assert "zeta[mode]: modal damping ratio of each mode; in [0, 1), tunable" in listing
+    for name, law in CONTROLLERS.items():
+        assert cli(["parameters", "--controller", name]) == 0
+        listing = capsys.readouterr().out
+        assert law.model_identifier in listing.splitlines()[0]
+        for p in declared(law.gains_type):
+            assert f"\n  {p.name}" in listing and p.allowed() in listing, (name, p.name)
+        assert "tunable" not in listing  # a controller's parameters are all fixed
+    assert cli(["parameters", "--controller", "lqr"]) == 2
+    assert "unknown controller 'lqr'" in capsys.readouterr().err

@@ -174,11 +174,12 @@ def run_interrupted_in(function: str, fmu_dir: Path, out: Path,
     """``cosim run`` (dvf) with a Ctrl-C raised where the command calls ``function``: its exit
     status and what it wrote on stderr."""
     import cosim.cli
+    import cosim.cli.run_commands
 
     def interrupted(*_args: object, **_kwargs: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cosim.cli, function, interrupted)
+    monkeypatch.setattr(cosim.cli.run_commands, function, interrupted)
     code = cosim.cli.main(["run", "--controller", "dvf", "--fmus", str(fmu_dir), "--out",
                            str(out), "--stop-time", "0.05", "--quiet"])
     return code, capsys.readouterr().err
@@ -244,13 +245,13 @@ def test_concurrent_writers_of_one_result_file_never_share_a_partial_file(
 def test_a_lost_connection_is_not_reported_as_a_failed_write(
         fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
-    import cosim.study
+    import cosim.cli.study_commands
     from cosim.cli import main as cli
 
     def lost(*_args: object, **_kwargs: object) -> None:
         raise OSError("Timed out trying to connect to tcp://127.0.0.1:8786 after 30 s")
 
-    monkeypatch.setattr(cosim.study, "run_sweep", lost)
+    monkeypatch.setattr(cosim.cli.study_commands, "run_sweep", lost)
     assert cli(["sweep", "--controllers", "dvf", "--fmus", str(fmu_dir), "--out",
                 str(tmp_path), "--quiet"]) == 1
     err = capsys.readouterr().err

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.cli import law_settings
+from cosim.cli.run_commands import law_settings
 from cosim.metrics import attenuation_db, rms, window_mask
 from cosim.scenarios import SCENARIOS
 from fmu_controller import make_controller, run_closed_loop

@@ -67,22 +67,21 @@ def test_no_module_imports_a_private_name_of_another() -> None:
                 assert not private, f"{path.relative_to(ROOT)} imports {private} from {module}"
 
 
-# The command line: argparse and printing over the library, imported by nothing in it.
-CLI_MODULES = {"cosim/cli.py", "cosim/study_cli.py", "cosim/frf_command.py", "cosim/__main__.py",
-               "cosim/console.py"}
+# The command line: argparse and printing over the library (cosim/cli/, and the entry points),
+# imported by nothing in it.
+ENTRY_POINTS = {"cosim.__main__", "cosim.console"}
+
+
+def _is_command_line(module: str) -> bool:
+    return module in ENTRY_POINTS or module == "cosim.cli" or module.startswith("cosim.cli.")
 
 
 def test_the_library_does_not_import_the_command_line() -> None:
     for path in sources("cosim"):
-        relative = str(path.relative_to(ROOT))
-        if relative in CLI_MODULES:
+        if _is_command_line(_module(path)):
             continue
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom):
-                module = ("cosim." if node.level else "") + (node.module or "")
-                assert module not in {f"cosim.{Path(m).stem}" for m in CLI_MODULES}, \
-                    f"{relative} imports {module}"
+        cli = sorted(m for m in _runtime_imports(path, "cosim") if _is_command_line(m))
+        assert not cli, f"{path.relative_to(ROOT)} imports {cli}"
 
 
 def _runtime_imports(path: Path, package: str) -> set[str]:

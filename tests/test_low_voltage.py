@@ -18,7 +18,7 @@ import pytest
 from fmpy.ssp.ssd import read_ssv
 
 from cosim.cli import main as cli
-from cosim.cli import unshared_warnings
+from cosim.cli.run_commands import unshared_warnings
 from cosim.master import CoSimulation
 from cosim.metrics import attenuation_db, rms, window_mask
 from cosim.scenarios import LOW_VOLTAGE_PATCH, SCENARIOS, Scenario
@@ -256,10 +256,10 @@ def test_cosim_score_takes_the_scenarios(fmu_dir: Path, tmp_path: Path,
 def test_cosim_export_reports_a_shared_change_the_controller_lacks(
         fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
-    import cosim.cli
+    import cosim.cli.fmu_commands
 
     load = Scenario("shared-load", "", 1.0, 0.0, shared_changes={"pulse_F": 5.0})
-    monkeypatch.setitem(cosim.cli.SCENARIOS, load.name, load)
+    monkeypatch.setitem(cosim.cli.fmu_commands.SCENARIOS, load.name, load)
     assert cli(["export", "--controller", "dvf", "--scenario", load.name, "--fmus", str(fmu_dir),
                 "--out", str(tmp_path), "--quiet"]) == 0
     err = capsys.readouterr().err

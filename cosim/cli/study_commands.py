@@ -4,12 +4,22 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
-from .scenarios import SCENARIOS
-from .study import MAX_RUNS
-from .system import GAUSS_SEIDEL, JACOBI, ConfigurationError
+from ..scenarios import SCENARIOS
+from ..study import (
+    BATTERY_SAMPLES,
+    BATTERY_SEED,
+    BATTERY_VARIATIONS,
+    MAX_RUNS,
+    SweepSpec,
+    battery_scenarios,
+    run_sweep,
+    score,
+    summary_text,
+)
+from ..system import GAUSS_SEIDEL, JACOBI, ConfigurationError
+from .common import common_options
 
 
 def _cluster_options(p: argparse.ArgumentParser) -> None:
@@ -32,11 +42,8 @@ def _cluster_options(p: argparse.ArgumentParser) -> None:
                         f"{MAX_RUNS:,})")
 
 
-def add_study_commands(sub: argparse._SubParsersAction,
-                       common: Callable[[argparse.ArgumentParser, str], None]) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     """Add ``sweep`` and ``score`` to the cosim command line."""
-    from .study import BATTERY_SAMPLES, BATTERY_SEED, BATTERY_VARIATIONS, battery_scenarios
-
     sweep = sub.add_parser(
         "sweep", help="controllers x scenarios x parameter samples on dask.distributed",
         description="Runs the cartesian product of controllers, scenarios and parameter samples "
@@ -72,10 +79,10 @@ def add_study_commands(sub: argparse._SubParsersAction,
                        help="communication step in s (default 1e-4)")
     sweep.add_argument("--ordering", default=GAUSS_SEIDEL, choices=[GAUSS_SEIDEL, JACOBI])
     _cluster_options(sweep)
-    common(sweep, "out/sweep")
+    common_options(sweep, "out/sweep")
     sweep.set_defaults(func=cmd_sweep)
 
-    score = sub.add_parser(
+    score_parser = sub.add_parser(
         "score", help="scorecard of a controller against the built-in baselines",
         description="Runs a fixed battery, the disturbance library ("
         + ", ".join(battery_scenarios()) + ") x a seeded Monte Carlo of plant uncertainty ("
@@ -83,24 +90,24 @@ def add_study_commands(sub: argparse._SubParsersAction,
         "for the given controller, every built-in law and the open loop. Writes "
         "DIR/scorecard.csv (one row per controller and scenario: median, 5th and 95th "
         "percentile of each metric, failures), DIR/runs.csv and DIR/report.html.")
-    score.add_argument("--controller", required=True, metavar="NAME|PATH",
-                       help="a built-in law or any FMU with inputs v_sens[k] and outputs "
-                            "v_act[k]")
-    score.add_argument("--samples", type=int, default=BATTERY_SAMPLES, metavar="N",
-                       help=f"Monte Carlo samples of the plant (default {BATTERY_SAMPLES})")
-    score.add_argument("--seed", type=int, default=BATTERY_SEED,
-                       help=f"seed of the Monte Carlo (default {BATTERY_SEED})")
-    score.add_argument("--stop-time", type=float, default=None,
-                       help="shorten every scenario to this time in s, for a quick check "
-                            "(default: each scenario's own)")
-    score.add_argument("--step", type=float, default=1e-4,
-                       help="communication step in s (default 1e-4)")
-    score.add_argument("--scenarios", default=None,
-                       help="comma-separated scenarios instead of the battery's, e.g. "
-                            "low-voltage (the battery's plant variations stay)")
-    _cluster_options(score)
-    common(score, "out/score")
-    score.set_defaults(func=cmd_score)
+    score_parser.add_argument("--controller", required=True, metavar="NAME|PATH",
+                              help="a built-in law or any FMU with inputs v_sens[k] and outputs "
+                                   "v_act[k]")
+    score_parser.add_argument("--samples", type=int, default=BATTERY_SAMPLES, metavar="N",
+                              help=f"Monte Carlo samples of the plant (default {BATTERY_SAMPLES})")
+    score_parser.add_argument("--seed", type=int, default=BATTERY_SEED,
+                              help=f"seed of the Monte Carlo (default {BATTERY_SEED})")
+    score_parser.add_argument("--stop-time", type=float, default=None,
+                              help="shorten every scenario to this time in s, for a quick check "
+                                   "(default: each scenario's own)")
+    score_parser.add_argument("--step", type=float, default=1e-4,
+                              help="communication step in s (default 1e-4)")
+    score_parser.add_argument("--scenarios", default=None,
+                              help="comma-separated scenarios instead of the battery's, e.g. "
+                                   "low-voltage (the battery's plant variations stay)")
+    _cluster_options(score_parser)
+    common_options(score_parser, "out/score")
+    score_parser.set_defaults(func=cmd_score)
 
 
 def _progress(args: argparse.Namespace) -> bool | None:
@@ -108,8 +115,6 @@ def _progress(args: argparse.Namespace) -> bool | None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .study import SweepSpec, run_sweep, summary_text
-
     try:
         samples = args.samples if args.samples is not None else \
             (1 if not args.vary else 3 if args.grid else 16)
@@ -132,8 +137,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_score(args: argparse.Namespace) -> int:
-    from .study import score, summary_text
-
     try:
         card, result = score(args.controller, Path(args.out), samples=args.samples,
                              run_timeout=args.run_timeout, max_runs=args.max_runs,

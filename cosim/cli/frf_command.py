@@ -10,10 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import frf
-from .locate import ensure_fmus, run_labels
-from .master import ConfigurationError, CoSimulationError
-from .system import GAUSS_SEIDEL, JACOBI
+from fmu_plate import PlateModel
+
+from .. import frf
+from ..locate import ensure_fmus, run_labels
+from ..master import ConfigurationError, CoSimulationError
+from ..system import GAUSS_SEIDEL, JACOBI
+from .common import common_options
 
 
 def parse_frequencies(text: str) -> list[float]:
@@ -28,7 +31,8 @@ def parse_frequencies(text: str) -> list[float]:
     return values
 
 
-def add_parser(sub: argparse._SubParsersAction, common) -> None:  # noqa: ANN001
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Add ``frf``."""
     p = sub.add_parser(
         "frf", help="frequency responses, margins and closed-loop damping",
         description="Frequency responses of the plate (each actuator to each sensor, f_ext to "
@@ -58,7 +62,7 @@ def add_parser(sub: argparse._SubParsersAction, common) -> None:  # noqa: ANN001
                         "seven time constants of the slowest mode, at most 4 s)")
     p.add_argument("--no-measure", action="store_true",
                    help="analytic only (measured columns are nan)")
-    common(p, "out/frf")
+    common_options(p, "out/frf")
     p.set_defaults(func=run)
 
 
@@ -137,8 +141,6 @@ def _title(args: argparse.Namespace) -> str:
 
 
 def _dense_grid(plate, step: float, extra) -> np.ndarray:  # noqa: ANN001
-    from fmu_plate import PlateModel
-
     model = PlateModel(plate.with_(nonlinear=False))
     top = min(0.5 / step * 0.99, max(2000.0, 1.5 * max(extra)))
     base = [np.geomspace(10.0, top, 600)]
@@ -152,8 +154,6 @@ def _dense_grid(plate, step: float, extra) -> np.ndarray:  # noqa: ANN001
 def _overview(args, plate, loop, plate_fmu, ctrl_fmu, plan, out, say) -> Path:  # noqa: ANN001
     """Every actuator to every sensor and f_ext to w_probe (plate), or f_ext to w_probe and the
     sensors (closed loop), measured at a few frequencies around the modes."""
-    from fmu_plate import PlateModel
-
     model = PlateModel(plate.with_(nonlinear=False))
     p = model.n_patches
     f_modes = model.omega / (2 * math.pi)

@@ -1,0 +1,107 @@
+"""What every command family of ``cosim`` shares: the parser's error style, option types, the
+common and simulation options, and the record of the signals that stop a run."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import sys
+import tempfile
+from pathlib import Path
+
+from ..locate import DEFAULT_FMUS
+from ..master import ConfigurationError
+from ..scenarios import SCENARIOS
+from ..system import GAUSS_SEIDEL, JACOBI
+
+# Signals received (SIGINT, SIGTERM): a run they stop is reported as interrupted.
+signals: list[int] = []
+FORCE_QUIT_SIGNALS = 3  # the third signal ends the process at once, cleanup or not
+
+
+def interrupt(signum: int, _frame: object) -> None:
+    """The first signal interrupts the work; a second one only is noted, so the cleanup it
+    starts (saving finished runs, freeing FMUs, removing their extraction folders) completes;
+    a third ends the process at once."""
+    signals.append(signum)
+    if len(signals) >= FORCE_QUIT_SIGNALS:
+        os._exit(130)
+    if len(signals) == 1:
+        raise KeyboardInterrupt
+
+
+class Parser(argparse.ArgumentParser):
+    """Usage errors as one line on stderr, exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        sys.exit(2)
+
+
+def finite_float(text: str) -> float:
+    """A finite number for an option (argparse type)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value
+
+
+def writable_folder(out: Path) -> None:
+    """Raise ConfigurationError unless ``out`` can be created and written, before a run."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".cosim-write-check-") as probe:
+            probe.write(b"x")
+            probe.flush()
+    except OSError as exc:
+        raise ConfigurationError(f"--out {out}: cannot write results there "
+                                 f"({exc.strerror or exc})") from exc
+
+
+def signal_name() -> str:
+    """The name of the first signal received (SIGINT when none was)."""
+    return signal.Signals(signals[0]).name if signals else "SIGINT"
+
+
+def common_options(p: argparse.ArgumentParser, out: str) -> None:
+    """--fmus, --out, --quiet."""
+    p.add_argument("--fmus", default=str(DEFAULT_FMUS),
+                   help="folder of the FMUs, built there if missing (default: fmus/)")
+    p.add_argument("--out", default=out, help=f"output folder (default: {out})")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
+
+
+def simulation_options(p: argparse.ArgumentParser) -> None:
+    """The options of a run: scenario, parameters, time, ordering, limits, logging."""
+    p.add_argument("--scenario", default="paper", choices=sorted(SCENARIOS),
+                   help="load case: " + "; ".join(f"{s.name}: {s.description}"
+                                                  for s in SCENARIOS.values()))
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="parameter on every FMU that has NAME; plate.NAME=VALUE or "
+                        "ctrl.NAME=VALUE for one, LAW.NAME=VALUE for one controller's run "
+                        "(repeatable), e.g. --set K_ds=150 --set plate.nonlinear=false "
+                        "--set vvec.Q_eta=3e4. On a periodic scenario (sine, periodic) "
+                        "the FAT laws get period=<the scenario's period> unless period, "
+                        "fat_window or fat_mapping is set. 'cosim parameters [--controller NAME]' "
+                        "lists every parameter with its unit and range")
+    p.add_argument("--stop-time", type=finite_float, default=None,
+                   help="simulated time in s (default: the scenario's)")
+    p.add_argument("--step", type=finite_float, default=1e-4,
+                   help="communication step in s (default 1e-4)")
+    p.add_argument("--ordering", default=GAUSS_SEIDEL, choices=[GAUSS_SEIDEL, JACOBI],
+                   help="Gauss-Seidel: controller then plate, zero delay (default); Jacobi: "
+                        "both from the previous outputs, one step of delay")
+    p.add_argument("--leave", action="append", default=[], metavar="INPUT",
+                   help="leave an unconnected input at its start value (plate f_ext is "
+                        "always left or driven by the scenario)")
+    p.add_argument("--timeout", type=finite_float, default=None, metavar="S",
+                   help="seconds of wall time per run; a run still going then stops with "
+                        "its results so far (checked between steps; default: no limit)")
+    p.add_argument("--fmu-log", action="store_true",
+                   help="turn the FMUs' logging on: a pythonfmu FMU from elsewhere forwards "
+                        "its messages (a failure's traceback included) only then")
