@@ -259,6 +259,23 @@ def _fmt(value: float) -> str:
 def complete_model_description(xml_text: bytes, recipe: FmuRecipe, guid: str) -> bytes:
     """Add what pythonfmu leaves out (see the module docstring)."""
     root = ET.fromstring(xml_text)
+    _describe_model(root, recipe, guid)
+    variables = root.find("ModelVariables")
+    assert variables is not None
+    used_units, enumerations, outputs = _complete_variables(variables, recipe)
+    _insert_type_definitions(root, used_units, enumerations)
+    old_experiment = root.find("DefaultExperiment")
+    if old_experiment is not None:
+        root.remove(old_experiment)
+    experiment = ET.Element("DefaultExperiment", recipe.default_experiment)
+    root.insert(list(root).index(variables), experiment)
+    _write_model_structure(root, outputs)
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def _describe_model(root: ET.Element, recipe: FmuRecipe, guid: str) -> None:
+    """The model's identity and the Co-Simulation capabilities the native front provides."""
     root.set("guid", "{" + guid + "}")
     root.set("description", recipe.summary)
     root.set("generationTool", f"{PROJECT} {_version(PROJECT)} (pythonfmu "
@@ -277,9 +294,13 @@ def complete_model_description(xml_text: bytes, recipe: FmuRecipe, guid: str) ->
         "canNotUseMemoryManagementFunctions": "true",
         "providesDirectionalDerivative": "false",
     })
+
+
+def _complete_variables(variables: ET.Element, recipe: FmuRecipe
+                        ) -> tuple[set[str], dict[str, tuple[tuple[str, str], ...]], list[int]]:
+    """Units, quantities, enumerations, exact starts and bounds of every variable from its
+    ``VarSpec``; (the units used, the enumerations, the outputs' indices)."""
     specs = {s.name: s for s in recipe.variables()}
-    variables = root.find("ModelVariables")
-    assert variables is not None
     used_units: set[str] = set()
     enumerations: dict[str, tuple[tuple[str, str], ...]] = {}
     outputs: list[int] = []
@@ -305,17 +326,21 @@ def complete_model_description(xml_text: bytes, recipe: FmuRecipe, guid: str) ->
             # pythonfmu shortens starts ("0.3" for 0.30000000000000004): write the glue's exact
             # value, so a host that reads the start gets what the FMU holds.
             type_node.set("start", _fmt(float(spec.start)))
-        if spec.min is not None:
-            type_node.set("min", _fmt(spec.min) if spec.kind == "Real" else str(int(spec.min)))
-        if spec.max is not None:
-            type_node.set("max", _fmt(spec.max) if spec.kind == "Real" else str(int(spec.max)))
+        for bound, value in (("min", spec.min), ("max", spec.max)):
+            if value is not None:
+                type_node.set(bound, _fmt(value) if spec.kind == "Real" else str(int(value)))
         if spec.causality == "output":
             outputs.append(index)
     unknown = used_units - UNITS.keys()
     if unknown:
         raise BuildError(f"units without a definition: {sorted(unknown)}")
+    return used_units, enumerations, outputs
 
-    # Schema order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
+
+def _insert_type_definitions(root: ET.Element, used_units: set[str],
+                             enumerations: dict[str, tuple[tuple[str, str], ...]]) -> None:
+    """UnitDefinitions and TypeDefinitions (quantities, enumerations) after CoSimulation, in
+    the schema's order."""
     unit_defs = ET.Element("UnitDefinitions")
     type_defs = ET.Element("TypeDefinitions")
     for name in sorted(used_units):
@@ -336,17 +361,16 @@ def complete_model_description(xml_text: bytes, recipe: FmuRecipe, guid: str) ->
         for value, (item, text) in enumerate(items):
             ET.SubElement(enum, "Item", {"name": item, "value": str(value),
                                          "description": text})
+    cs = root.find("CoSimulation")
+    assert cs is not None
     position = list(root).index(cs) + 1
     root.insert(position, unit_defs)
     if len(type_defs):
         root.insert(position + 1, type_defs)
 
-    old_experiment = root.find("DefaultExperiment")
-    if old_experiment is not None:
-        root.remove(old_experiment)
-    experiment = ET.Element("DefaultExperiment", recipe.default_experiment)
-    root.insert(list(root).index(variables), experiment)
 
+def _write_model_structure(root: ET.Element, outputs: list[int]) -> None:
+    """ModelStructure: the outputs, without direct feedthrough, and the initial unknowns."""
     structure = root.find("ModelStructure")
     if structure is not None:
         root.remove(structure)
@@ -360,8 +384,6 @@ def complete_model_description(xml_text: bytes, recipe: FmuRecipe, guid: str) ->
         for index in outputs:
             # Depend on the parameters (initial state, geometry): dependencies left unspecified.
             ET.SubElement(initial, "Unknown", {"index": str(index)})
-    ET.indent(root, space="  ")
-    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
 WIN64_FRONT_DOC = """<li>Windows (x86_64): <code>binaries/win64/{ident}.dll</code> is the same
