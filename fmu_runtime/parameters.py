@@ -67,6 +67,8 @@ class Parameter:
         """The allowed values in words, completing "must be ..."."""
         if self.items:
             return " or ".join(f"{k} ({name})" for k, (name, _) in enumerate(self.items))
+        if self.kind == "Boolean":
+            return "true or false"
         unit = f" {self.unit}" if self.unit not in (None, "1") else ""
         low, high = self.low, self.high
         if low is not None and high is not None:
@@ -86,7 +88,7 @@ class Parameter:
         """Raise ``ParameterError`` if ``value`` (one element) is outside the declaration."""
         if self.kind == "Boolean":
             if not isinstance(value, (bool, np.bool_)):
-                self.refuse(value, "a Boolean", name)
+                self.refuse(value, "a Boolean (true or false)", name)
             return
         number = isinstance(value, (int, float)) and not isinstance(value, bool)
         if self.kind == "Integer" and not (number and float(value).is_integer()):
