@@ -8,14 +8,21 @@ from __future__ import annotations
 
 import argparse
 import inspect
+import io
 import os
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from fmu_controller.controller_fmu import STRUCTURE_FILE as CONTROLLER_STRUCTURE_FILE
+from fmu_controller.controller_fmu import controller_variables
+from fmu_controller.estimator import checked_pinv
 from fmu_controller.laws import ModalController
 from fmu_controller.registry import CONTROLLERS, law_named
+from fmu_plate.model import PlateModel
+from fmu_plate.plate_fmu import STRUCTURE_FILE as PLATE_STRUCTURE_FILE
+from fmu_plate.plate_fmu import plate_variables
 from fmu_runtime.packaging import BuildError, FmuRecipe, build_fmu, compile_front
 from fmu_runtime.relocation import RelocationError, check_imports, runtime_of
 
@@ -31,8 +38,6 @@ RUNTIME_PACKAGES = [ROOT / "fmu_runtime", ROOT / "fmu_plate"]
 
 def geometry_icon(structure: Structure, title: str) -> bytes:
     """model.png: the plate of this structure to scale, its patches, load point and probe."""
-    import io
-
     from matplotlib.figure import Figure  # (no pyplot: no backend to choose)
     from matplotlib.patches import Rectangle
 
@@ -57,8 +62,6 @@ def geometry_icon(structure: Structure, title: str) -> bytes:
 
 def plate_recipe(structure: Structure) -> FmuRecipe:
     """The Plate FMU for this structure."""
-    from fmu_plate.plate_fmu import STRUCTURE_FILE, plate_variables
-
     n, p = len(structure.modes), len(structure.patch_x)
     params = structure.params()
     return FmuRecipe(
@@ -67,7 +70,7 @@ def plate_recipe(structure: Structure) -> FmuRecipe:
         script_source=(ROOT / "fmu_plate" / "plate_fmu.py").read_text(),
         packages=RUNTIME_PACKAGES,
         exclude=_NOT_IN_FMUS,
-        structure_file=STRUCTURE_FILE,
+        structure_file=PLATE_STRUCTURE_FILE,
         structure=structure.as_json,
         variables=lambda: plate_variables(list(structure.modes), p, params),
         summary=(f"Von Karman smart plate, {n} modes {list(structure.modes)}, {p} collocated "
@@ -102,8 +105,6 @@ class {law.model_identifier}(ControllerSlave):
 
 def controller_recipe(law: type[ModalController] | str, structure: Structure) -> FmuRecipe:
     """The controller FMU of a registered law (class or short name) for this structure."""
-    from fmu_controller.controller_fmu import STRUCTURE_FILE, controller_variables
-
     law_cls = law_named(law) if isinstance(law, str) else law
     params = structure.params()
     n, p = len(structure.modes), len(structure.patch_x)
@@ -120,7 +121,7 @@ def controller_recipe(law: type[ModalController] | str, structure: Structure) ->
         script_source=controller_script(law_cls),
         packages=packages,
         exclude=_NOT_IN_FMUS,
-        structure_file=STRUCTURE_FILE,
+        structure_file=CONTROLLER_STRUCTURE_FILE,
         structure=structure.as_json,
         variables=lambda: controller_variables(law_cls, list(structure.modes), p, params),
         summary=(f"Smart-plate vibration controller: {law_cls.title}; {n} modes "
@@ -174,9 +175,6 @@ def build_all(out_dir: Path, modes: Sequence[tuple[int, int]] | int = 2, n_patch
 
 def observability_warning(structure: Structure) -> str | None:
     """Why the controllers cannot start with the default patch layout, if they cannot."""
-    from fmu_controller.estimator import checked_pinv
-    from fmu_plate.model import PlateModel
-
     model = PlateModel(structure.params().with_(nonlinear=False))
     try:
         checked_pinv(model.sensor, "observe", model.modes)

@@ -145,8 +145,6 @@ def c_host_warnings(fmu: str | Path) -> list[str]:
     """Why a C host (libcosim, ecos, a C master) may not load this FMU, or nothing: a plain
     pythonfmu binary does not link libpython, so outside a Python host it needs libpython
     preloaded (the project's FMUs carry a native front that loads it)."""
-    import zipfile
-
     try:
         with zipfile.ZipFile(fmu) as archive:
             names = set(archive.namelist())

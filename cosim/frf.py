@@ -41,11 +41,24 @@ import numpy as np
 from scipy.linalg import expm
 
 from fmu_controller.closed_loop import GAUSS_SEIDEL, JACOBI
+from fmu_controller.controller_fmu import controller_from_values
 from fmu_controller.laws import ModalController
+from fmu_controller.registry import CONTROLLERS
 from fmu_plate import PlateModel, PlateParams
+from fmu_plate.plate_fmu import params_from_values
 
+from .fmi import model_description
+from .master import CoSimulation
 from .plotting import pyplot
-from .system import ConfigurationError, index_names
+from .system import (
+    Assignment,
+    ConfigurationError,
+    convert,
+    declared_modes,
+    index_names,
+    resolve_assignments,
+    variable_kinds,
+)
 
 DEFAULT_AMPLITUDE = {"f_ext": 0.01, "v_act": 1.0}
 """Stepped-sine amplitudes (N, V): small enough that the cubic terms are negligible."""
@@ -442,8 +455,6 @@ def measure(plate_fmu: str | Path, controller_fmu: str | Path | None, input_name
             ordering: str = GAUSS_SEIDEL, amplitude: float | None = None,
             progress: Callable[[str], None] | None = None) -> dict[str, np.ndarray]:
     """Stepped sine through the master: complex output/input ratio per output and frequency."""
-    from .master import CoSimulation
-
     if amplitude is None:
         amplitude = DEFAULT_AMPLITUDE.get(base_name(input_name), 1.0)
     if not (math.isfinite(amplitude) and amplitude > 0):
@@ -506,8 +517,6 @@ def default_settle(loop: LinearLoop | None, plate: PlateParams, cap: float = 4.0
 # ---- parameters of the FMUs, for the analytic side -----------------------------------------
 def _start_values(md: Any) -> dict[str, object]:
     """{name: start value} of the variables of an fmpy model description, typed."""
-    from .system import convert
-
     table: dict[str, object] = {}
     for v in md.modelVariables:
         if v.start is not None and v.type in ("Real", "Integer", "Enumeration", "Boolean"):
@@ -522,13 +531,6 @@ def pure_models(plate_fmu: str | Path, controller_fmu: str | Path | None,
     their model descriptions (a controller not built from a registered law gives None);
     ``quiet_plate``: the built-in pulse off first, as in a frequency response;
     ``skip_foreign``: ignore a name no FMU has (else ConfigurationError, as the master)."""
-    from fmu_controller.controller_fmu import controller_from_values
-    from fmu_controller.registry import CONTROLLERS
-    from fmu_plate.plate_fmu import params_from_values
-
-    from .fmi import model_description
-    from .system import Assignment, declared_modes, resolve_assignments, variable_kinds
-
     paths = {"plate": plate_fmu} | ({"ctrl": controller_fmu} if controller_fmu else {})
     descriptions = {key: model_description(p) for key, p in paths.items()}
     tables = {key: _start_values(md) for key, md in descriptions.items()}

@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from fmu_controller.laws import FatGains, gain_names, make_controller
+from fmu_controller.registry import CONTROLLERS, law_named
 from fmu_plate import PlateModel, PlateParams
 
 
@@ -46,9 +48,6 @@ class Scenario:
     law_changes: dict[str, dict[str, Any]] = field(default_factory=dict)  # law name -> gains
 
     def __post_init__(self) -> None:
-        from fmu_controller.laws import gain_names
-        from fmu_controller.registry import CONTROLLERS
-
         plate_fields = set(PlateParams.__dataclass_fields__)
         gains = {name: set(gain_names(law.gains_type)) for name, law in CONTROLLERS.items()}
         every_gain = set().union(*gains.values())
@@ -78,9 +77,6 @@ class Scenario:
 
     def law_gains(self, law: str) -> dict[str, Any]:
         """The gains this scenario gives the built-in law ``law`` (shared, then its own)."""
-        from fmu_controller.laws import gain_names
-        from fmu_controller.registry import law_named
-
         names = set(gain_names(law_named(law).gains_type))
         return ({k: v for k, v in self.shared_changes.items() if k in names}
                 | self.law_changes.get(law.lower(), {}))
@@ -88,8 +84,6 @@ class Scenario:
     def controller(self, law: str, **gains: Any) -> Any:  # noqa: ANN401 - a ModalController
         """The pure controller ``law`` as this scenario configures it (the FAT laws' window of
         a periodic scenario included, as in ``assignments``); ``gains`` override."""
-        from fmu_controller.laws import make_controller
-
         configured = self.law_gains(law)
         if self._sets_window(law, [*configured, *gains]):
             configured["period"] = self.period
@@ -143,9 +137,6 @@ WINDOW_SETTINGS = ("period", "fat_window", "fat_mapping")
 
 
 def _is_fat(law: str) -> bool:
-    from fmu_controller.laws import FatGains
-    from fmu_controller.registry import CONTROLLERS
-
     cls = CONTROLLERS.get(law.lower())
     return cls is not None and issubclass(cls.gains_type, FatGains)
 

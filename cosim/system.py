@@ -21,8 +21,13 @@ from pathlib import Path
 from typing import Any
 
 from fmu_controller.closed_loop import GAUSS_SEIDEL, JACOBI
+from fmu_controller.registry import CONTROLLERS
+from fmu_plate.modes import lowest_modes
+from fmu_plate.params import PlateParams
 from fmu_plate.simulate import communication_steps
 from fmu_runtime.slave import BuildStructure
+
+from .fmi import model_description
 
 PLATE, CTRL = "plate", "ctrl"
 ORDERINGS = (GAUSS_SEIDEL, JACOBI)
@@ -43,18 +48,13 @@ class Structure(BuildStructure):
     """The structural choices fixed at build time (modes and patch layout), as the FMUs read
     them, with the default plate they give."""
 
-    def params(self):  # noqa: ANN201 - PlateParams, imported lazily
+    def params(self) -> PlateParams:
         """The default plate of this structure."""
-        from fmu_plate.params import PlateParams
-
         return PlateParams(modes=self.modes, patch_x=self.patch_x, patch_y=self.patch_y)
 
 
 def structure_for(modes: Sequence[tuple[int, int]] | int = 2, n_patches: int = 2) -> Structure:
     """N lowest modes (or an explicit list) and P patches spread evenly along y = b/2."""
-    from fmu_plate.modes import lowest_modes
-    from fmu_plate.params import PlateParams
-
     defaults = PlateParams()
     if isinstance(modes, int):
         if modes < 1:
@@ -114,10 +114,6 @@ def declared_modes(variables: Mapping[str, Any]) -> list[tuple[int, int]]:
 def registered_law(controller_fmu: str | Path) -> str | None:
     """The short name of the built-in law a controller FMU was built from, by its model
     identifier (None for any other FMU, or a file that is no readable FMU)."""
-    from fmu_controller.registry import CONTROLLERS
-
-    from .fmi import model_description
-
     try:
         identifier = model_description(controller_fmu).coSimulation.modelIdentifier
     except Exception:  # noqa: BLE001 - not a readable FMU: the master says why when it loads it

@@ -26,6 +26,7 @@ the old one atomically: a failed build leaves no half-written FMU behind.
 
 from __future__ import annotations
 
+import ast
 import functools
 import hashlib
 import html
@@ -480,8 +481,6 @@ def build_tag(recipe: FmuRecipe, guid: str | None = None) -> str:
 def _rewrite_imports(source: str, vendored: set[str],
                      target: Callable[[str], str]) -> str:
     """``source`` with every import of a vendored module taken from ``target(module)``."""
-    import ast
-
     tree = ast.parse(source)
     lines = source.splitlines(keepends=True)
     starts = [0]

@@ -13,10 +13,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
+from ..master import CoSimulation
 from ..metrics import attenuation_db, settling_time, window_mask
 from ..results import Results, divergence_text, run_metrics
 from ..scenarios import SCENARIOS, Scenario
+from ..sensing import SensorPath
 from ..system import (
     PLATE,
     ConfigurationError,
@@ -131,11 +134,6 @@ def execute_run(run: RunSpec, plate_fmu: bytes, controller_fmu: bytes | None,
 
 def _execute_run(run: RunSpec, plate_fmu: bytes, controller_fmu: bytes | None,
                  reference: dict[str, Any] | None) -> dict[str, Any]:
-    from threadpoolctl import threadpool_limits
-
-    from ..master import CoSimulation
-    from ..sensing import SensorPath
-
     start = time.perf_counter()
     row = base_row(run)
     try:

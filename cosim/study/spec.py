@@ -15,8 +15,12 @@ from typing import Any
 
 import numpy as np
 
+from fmu_controller.registry import model_identifiers
+
+from ..fmi import model_description
 from ..locate import DEFAULT_FMUS, OPEN_LOOP, checked_names, ensure_fmus, run_labels
 from ..scenarios import SCENARIOS
+from ..sensing import SensorPath
 from ..system import (
     CTRL,
     GAUSS_SEIDEL,
@@ -172,7 +176,6 @@ class SweepSpec:
             raise ConfigurationError(f"--stop-time must be > 0 s (got {self.stop_time})")
         for text in self.fixed:
             Assignment.parse(text)
-        from ..sensing import SensorPath
 
         try:
             SensorPath(self.sensor_noise, self.delay)
@@ -246,7 +249,6 @@ class _Fmu:
 def _read_fmu(label: str, path: Path | None) -> _Fmu:
     if path is None:
         return _Fmu(label, None)
-    from ..fmi import model_description
 
     data = path.read_bytes()
     md = model_description(path)
@@ -368,8 +370,6 @@ def score_spec(controller: str, samples: int = BATTERY_SAMPLES, seed: int = BATT
                max_runs: int = MAX_RUNS) -> SweepSpec:
     """The study a scorecard runs: ``controller`` and the baselines (default: every built-in
     law) on ``scenarios`` (default: the battery) x the battery's plant variations."""
-    from fmu_controller.registry import model_identifiers
-
     names = [controller, *(baselines if baselines is not None else model_identifiers())]
     return SweepSpec(controllers=list(dict.fromkeys(names)),
                      scenarios=list(scenarios) if scenarios is not None else battery_scenarios(),
