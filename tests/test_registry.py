@@ -40,7 +40,7 @@ class ProportionalGains(CommonGains):
 
 
 @register_law
-class ProportionalLaw(LinearModalController):
+class ProportionalLaw(LinearModalController[ProportionalGains]):
     name = "prop"
     model_identifier = "ControllerProp"
     title = "modal position and velocity feedback (registry test)"

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Generic, TypeVar
 
 import numpy as np
 
@@ -126,7 +126,11 @@ class StepRecord:
     saturated: bool = False
 
 
-class ModalController:
+GainsT = TypeVar("GainsT", bound=CommonGains)
+"""The gains type of a law (``ModalController[VvecGains]``: ``self.gains`` is typed so)."""
+
+
+class ModalController(Generic[GainsT]):
     """Estimator, force-to-voltage map and saturation around a modal control law.
 
     The contract of a law (a subclass), as scipy's ``OdeSolver`` states its own:
@@ -134,7 +138,8 @@ class ModalController:
     * class attributes ``name``, ``model_identifier``, ``title`` and ``gains_type`` (a frozen
       dataclass of ``CommonGains`` whose gains are declared with
       ``fmu_runtime.parameters.parameter``: unit, description, bounds; ``check_rules`` for rules
-      between gains), and the ``registry.register_law`` decorator;
+      between gains; ``class MyLaw(ModalController[MyGains])`` types ``self.gains``), and the
+      ``registry.register_law`` decorator;
     * hooks, all optional but ``command``: ``setup`` (precompute from ``self.nominal``, the
       nominal plate, and ``self.gains``), ``derive_gains`` (gains that follow from the law's
       linear parts), ``reset_law`` (its initial internal state), ``prepare(h)`` (before each
@@ -162,9 +167,9 @@ class ModalController:
     title: ClassVar[str] = ""
     gains_type: ClassVar[type[CommonGains]] = CommonGains
 
-    def __init__(self, plate: PlateParams | None = None, gains: CommonGains | None = None) -> None:
+    def __init__(self, plate: PlateParams | None = None, gains: GainsT | None = None) -> None:
         self.plate = plate if plate is not None else PlateParams()
-        self.gains = gains if gains is not None else self.gains_type()
+        self.gains: GainsT = gains if gains is not None else self.gains_type()  # type: ignore[assignment]
         if not isinstance(self.gains, self.gains_type):
             raise TypeError(f"{self.name} needs {self.gains_type.__name__}")
         self.gains.validate()
@@ -271,7 +276,7 @@ class ModalController:
             self.last.v = np.array(state["last_v"], dtype=float)
 
 
-class LinearModalController(ModalController):
+class LinearModalController(ModalController[GainsT]):
     """A law given by its discrete linear model alone: implement ``linear_law(h)`` (exact, the
     same state count ``n_states`` for every h; set ``n_states`` in ``setup`` when the law has
     states), and the step, the state and the native kernel follow: per step, with

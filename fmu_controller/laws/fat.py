@@ -81,7 +81,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from scipy.linalg import block_diag, expm, solve_continuous_lyapunov
@@ -243,7 +243,10 @@ def adaptation_gains(parts: tuple[np.ndarray, np.ndarray], stiffness: np.ndarray
     return k_total / (kernel_weight(basis, time_constant) * lever)
 
 
-class FatController(ModalController):
+FatGainsT = TypeVar("FatGainsT", bound=FatGains)
+
+
+class FatController(ModalController[FatGainsT]):
     """Adaptive weights W^_eta (n x N) and W^_M (n x N x N) on a Chebyshev basis of time."""
 
     gains_type = FatGains
@@ -253,7 +256,6 @@ class FatController(ModalController):
 
     def setup(self) -> None:
         g = self.gains
-        assert isinstance(g, FatGains)
         if g.period > 0:
             self.basis = ChebyshevBasis(g.fat_n, g.period, RESTART)
         else:
@@ -278,7 +280,6 @@ class FatController(ModalController):
 
     def derive_gains(self) -> None:
         g = self.gains
-        assert isinstance(g, FatGains)
         self.driver_matrix = self.linear_parts()[0]  # driver = D [e; e']
         self._filter_step = -1.0
         if g.adapt_time > 0:
@@ -354,7 +355,6 @@ class FatController(ModalController):
 
     def adapt(self, t: float, h: float) -> None:
         g = self.gains
-        assert isinstance(g, FatGains)
         augmented = g.saturation_adaptation == SATURATION_AUGMENTED
         if self.saturated and not augmented:
             return  # anti-windup: no learning from a force that was not applied
@@ -413,7 +413,6 @@ class FatController(ModalController):
     def fat_binding(self, law: str, **scalars: float) -> KernelBinding:
         """The kernel binding the three FAT laws share; ``scalars``: the law's own gains."""
         g = self.gains
-        assert isinstance(g, FatGains)
         basis = self.basis  # the restarted window when ``period`` is set
 
         def for_step(h: float) -> dict[str, Any]:
@@ -452,7 +451,7 @@ def _project_columns(w: np.ndarray, bound: float) -> None:
 
 
 @register_law
-class VvecController(FatController):
+class VvecController(FatController[VvecGains]):
     """FAT-based virtual velocity error control (the paper's recommended controller)."""
 
     name = "vvec"
@@ -463,7 +462,6 @@ class VvecController(FatController):
     def setup(self) -> None:
         super().setup()
         g = self.gains
-        assert isinstance(g, VvecGains)
         self.k_ds = np.full(self.n_modes, g.K_ds)
         if g.zeta_add > 0:
             self.k_ds = damping_gains(g.zeta_add, self.m_nom, self.nominal.stiffness, g.Lambda,
@@ -471,7 +469,6 @@ class VvecController(FatController):
 
     def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         g = self.gains
-        assert isinstance(g, VvecGains)
         s = qd + g.Lambda * q
         r_dot = -g.Lambda * qd
         phi = self.basis(t)
@@ -481,14 +478,12 @@ class VvecController(FatController):
 
     def to_kernel(self) -> KernelBinding:
         g = self.gains
-        assert isinstance(g, VvecGains)
         binding = self.fat_binding("vvec", Lambda=g.Lambda)
         binding.shared += (("k_ds", "k_ds"),)
         return binding
 
     def linear_parts(self) -> tuple[np.ndarray, np.ndarray]:
         g = self.gains
-        assert isinstance(g, VvecGains)
         eye = np.eye(self.n_modes)
         surface = np.hstack([g.Lambda * eye, eye])  # s = q' + Lambda q
         m0 = self.initial_mass_ratio * np.diag(self.m_nom)
@@ -498,7 +493,7 @@ class VvecController(FatController):
 
 
 @register_law
-class FblController(FatController):
+class FblController(FatController[FblGains]):
     """FAT-based feedback linearization with a Lyapunov-matrix driven update."""
 
     name = "fbl"
@@ -509,7 +504,6 @@ class FblController(FatController):
     def setup(self) -> None:
         super().setup()
         g = self.gains
-        assert isinstance(g, FblGains)
         self.K_d = g.K_d if g.K_d > 0 else self.equivalent_damping
         self.K_p = g.K_p if g.K_p > 0 else self.equivalent_stiffness
         n = self.n_modes
@@ -541,7 +535,7 @@ class FblController(FatController):
 
 
 @register_law
-class BscController(FatController):
+class BscController(FatController[BscGains]):
     """FAT-based adaptive backstepping; M^ multiplies, never inverted."""
 
     name = "bsc"
@@ -552,13 +546,11 @@ class BscController(FatController):
     def setup(self) -> None:
         super().setup()
         g = self.gains
-        assert isinstance(g, BscGains)
         self.c1 = g.c1
         self.c2 = g.c2 if g.c2 > 0 else max(self.equivalent_damping - g.c1, 1.0)
 
     def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         g = self.gains
-        assert isinstance(g, BscGains)
         z1 = q
         z2 = qd + self.c1 * z1  # q' - alpha, alpha = -c1 z1
         nu = -self.c1 * qd - z1 - self.c2 * z2  # alpha' - z1 - c2 z2
@@ -572,7 +564,6 @@ class BscController(FatController):
 
     def linear_parts(self) -> tuple[np.ndarray, np.ndarray]:
         g = self.gains
-        assert isinstance(g, BscGains)
         eye = np.eye(self.n_modes)
         z2 = np.hstack([self.c1 * eye, eye])
         nu = np.hstack([-eye, -self.c1 * eye]) - self.c2 * z2

@@ -27,7 +27,7 @@ class PpfGains(CommonGains):
 
 
 @register_law
-class PpfController(ModalController):
+class PpfController(ModalController[PpfGains]):
     """Positive position feedback, one second-order filter per mode."""
 
     name = "ppf"
@@ -44,7 +44,6 @@ class PpfController(ModalController):
 
     def discretize(self, h: float) -> None:
         g = self.gains
-        assert isinstance(g, PpfGains)
         self.filter_step = h
         self.filter_phi = np.empty((self.n_modes, 2, 2))
         self.filter_gamma = np.empty((self.n_modes, 2))
@@ -57,7 +56,6 @@ class PpfController(ModalController):
 
     def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         g = self.gains
-        assert isinstance(g, PpfGains)
         self.filter_input = q
         return g.g * self.nominal.stiffness * self.xi[:, 0]
 
@@ -69,7 +67,6 @@ class PpfController(ModalController):
 
     def linear_law(self, h: float) -> LinearLaw:
         g = self.gains
-        assert isinstance(g, PpfGains)
         if h != self.filter_step:
             self.discretize(h)
         n = self.n_modes
@@ -83,7 +80,6 @@ class PpfController(ModalController):
 
     def to_kernel(self) -> KernelBinding:
         g = self.gains
-        assert isinstance(g, PpfGains)
 
         def for_step(h: float) -> dict[str, Any]:
             if h != self.filter_step:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -47,13 +47,15 @@ class DobGains(VelocityFeedbackGains):
                                  "cancelled", ge=0.0, le=1.0)
 
 
-class VelocityFeedbackController(ModalController):
+VelocityGainsT = TypeVar("VelocityGainsT", bound=VelocityFeedbackGains)
+
+
+class VelocityFeedbackController(ModalController[VelocityGainsT]):
     """DVF's and DOB's velocity feedback -g_v q^': g_v (N s/m) is G_v on every mode, or, with
     zeta_add > 0, the per-mode gains that add that damping ratio to each nominal mode."""
 
     def setup(self) -> None:
         g = self.gains
-        assert isinstance(g, VelocityFeedbackGains)
         self.g_v = (damping_gains(g.zeta_add, self.m_nom, self.nominal.stiffness)
                     if g.zeta_add > 0 else np.full(self.n_modes, g.G_v))
 
@@ -63,7 +65,7 @@ class VelocityFeedbackController(ModalController):
 
 
 @register_law
-class DvfController(VelocityFeedbackController):
+class DvfController(VelocityFeedbackController[DvfGains]):
     """Direct velocity feedback."""
 
     name = "dvf"
@@ -83,7 +85,7 @@ class DvfController(VelocityFeedbackController):
 
 
 @register_law
-class DobController(VelocityFeedbackController):
+class DobController(VelocityFeedbackController[DobGains]):
     """Fixed-gain disturbance observer: DVF plus the cancellation of the estimator's low-passed
     unknown-force state.
 
@@ -101,21 +103,18 @@ class DobController(VelocityFeedbackController):
 
     def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         g = self.gains
-        assert isinstance(g, DobGains)
         # The estimator's force state a = d / m (m/s^2) of the corrected estimate at t.
         self.disturbance = self.m_nom * self.estimator.current[:, 2]
         return self.velocity_feedback(qd) - g.dob_share * self.d_filtered
 
     def adapt(self, t: float, h: float) -> None:
         g = self.gains
-        assert isinstance(g, DobGains)
         # First-order low-pass, exact for a held input.
         self.d_filtered += ((1.0 - math.exp(-g.dob_bandwidth * h))
                             * (self.disturbance - self.d_filtered))
 
     def to_kernel(self) -> KernelBinding:
         g = self.gains
-        assert isinstance(g, DobGains)
 
         def for_step(h: float) -> dict[str, Any]:
             # the numpy law's own expression, so both filters use the same coefficient
