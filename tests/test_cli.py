@@ -94,3 +94,11 @@ def test_cli_parameters_lists_what_set_can_change(capsys: pytest.CaptureFixture[
         assert "tunable" not in listing  # a controller's parameters are all fixed
     assert cli(["parameters", "--controller", "lqr"]) == 2
     assert "unknown controller 'lqr'" in capsys.readouterr().err
+
+
+def test_cli_sweep_defaults_to_every_registered_law() -> None:
+    from cosim.cli import parser
+    from fmu_controller import CONTROLLERS
+
+    args = parser().parse_args(["sweep"])
+    assert args.controllers.split(",") == list(CONTROLLERS)  # dob included, and any new law

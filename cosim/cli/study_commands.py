@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from fmu_controller.registry import CONTROLLERS
+
 from ..scenarios import SCENARIOS
 from ..study import (
     BATTERY_SAMPLES,
@@ -52,7 +54,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "OUT/runs.parquet is written at the end if pyarrow is installed); rerunning the same "
         "command with the same --out resumes. Writes box plots per metric, metrics against "
         "each varied parameter and OUT/report.html.")
-    sweep.add_argument("--controllers", default="vvec,fbl,bsc,dvf,ppf",
+    sweep.add_argument("--controllers", default=",".join(CONTROLLERS),
                        help="comma-separated law names or FMU paths (default: every built-in "
                             "law)")
     sweep.add_argument("--scenarios", default="paper",
