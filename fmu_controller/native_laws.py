@@ -32,14 +32,6 @@ from fmu_runtime import kernel
 if TYPE_CHECKING:
     from .laws import ModalController
 
-# Every array field of the kernel's controller structure a law may bind; unbound ones point at
-# a one-element dummy, which the kernel never reads for another law.
-_LAW_ARRAYS = ("w_eta", "w_m", "w_m_start", "driver", "regressor", "phi", "m_floor", "q_eta",
-               "k_ds", "g_v", "PB", "stiffness", "xi", "ppf_q", "ppf_phi", "ppf_gamma", "mass",
-               "d_filtered", "dob_d", "driver_matrix", "chi_phi", "chi_gamma", "chi", "lin_A",
-               "lin_B", "lin_C", "lin_D", "lin_z", "lin_e", "lin_next")
-
-
 @dataclass
 class KernelBinding:
     """What a law hands the kernel (``ModalController.to_kernel``); attribute names are the
@@ -124,9 +116,11 @@ class NativeLaw:
         self.u_applied = bound.set_array("u_applied", np.zeros(n))
         self.saturated = bound.set_array("saturated", np.zeros(1, dtype=np.int32))
         bound.set_array("work", np.zeros(7 * n + n * n + p))
-        for name in _LAW_ARRAYS:
-            bound.set_array(name, np.zeros(1))
-        bound.set_array("chi_active", np.zeros(1, dtype=np.int32))
+        # Every other array field points at a one-element dummy until set (here, or at the first
+        # step): the kernel never reads another law's fields, and none is ever NULL.
+        for name, dtype in kernel.CONTROLLER_ARRAYS.items():
+            if name not in bound.arrays:
+                bound.set_array(name, np.zeros(1, dtype=dtype))
         for name, value in binding.scalars.items():
             self._set_scalar(name, value)
         for name, array in binding.arrays.items():

@@ -90,6 +90,9 @@ class ControllerStruct(ctypes.Structure):
 
 CONTROLLER_FIELDS = frozenset(name for name, _ in ControllerStruct._fields_)
 """The field names of the kernel's controller structure."""
+CONTROLLER_ARRAYS = {name: np.int32 if kind is _int_p else np.float64
+                     for name, kind in ControllerStruct._fields_ if kind in (_int_p, _double_p)}
+"""The array (pointer) fields of the controller structure and their element types."""
 
 _log = logging.getLogger(__name__)
 _loaded: list[ctypes.CDLL | None] = []
