@@ -5,8 +5,10 @@
 * **field limit**: the peak voltage the linear closed loop needs for the scenario's load exceeds
   the patches' field limit, E_max patch_h (E_max as set on the controller, else
   ``TYPICAL_FIELD_LIMIT``);
-* **unstable gains**: the linearized sampled-data closed loop (``cosim.frf.LinearLoop``) has a
-  pole outside the unit circle that grows within the run.
+* **unstable loop**: the linearized sampled-data closed loop (``cosim.frf.LinearLoop``) against
+  the run's plate (the truth, which may have more modes than the controller's design model)
+  has a pole outside the unit circle that grows within the run; the warning names the plate
+  mode most involved and whether the controller's model has it (spillover).
 """
 
 from __future__ import annotations
@@ -72,10 +74,14 @@ def pre_run_warnings(plate: PlateParams, controller: ModalController, stop_time:
         out.append(f"adaptation inert: its time constant is {tau:.3g} s for a {stop_time:g} s "
                    "run (set adapt_time, or Q_eta)")
     loop = LinearLoop(plate, controller, step, ordering)
-    growth = loop.growth_time()
-    if growth < stop_time:
-        out.append(f"gain outside the stable range: the linearized closed loop is unstable, a "
-                   f"mode grows with time constant {growth:.3g} s")
+    growing = loop.fastest_growing()
+    if growing is not None and growing.time_constant < stop_time:
+        mode = f"mode ({growing.mode[0]},{growing.mode[1]})"
+        if growing.mode not in controller.nominal.modes:
+            mode += ", which the controller's design model does not have (spillover)"
+        out.append(f"unstable against this plate: the linearized closed loop has a pole at "
+                   f"{growing.frequency_hz:.4g} Hz, mostly {mode}, growing with time constant "
+                   f"{growing.time_constant:.3g} s; lower the gains")
         return out  # a peak voltage of an unstable loop means nothing
     e_max = controller.gains.E_max if controller.gains.E_max > 0 else TYPICAL_FIELD_LIMIT
     limit = e_max * controller.plate.patch_h

@@ -221,6 +221,16 @@ class ModeDamping:
 
 
 @dataclass
+class GrowingPole:
+    """An unstable closed-loop pole: its growth time constant (s), frequency (Hz) and the plate
+    mode most involved in it."""
+
+    time_constant: float
+    frequency_hz: float
+    mode: tuple[int, int]
+
+
+@dataclass
 class Margin:
     """Loop-at-a-time margins at one actuator (inf: no crossing on the grid)."""
 
@@ -341,6 +351,21 @@ class LinearLoop:
         """Time constant (s) of the fastest-growing pole; inf when the loop is stable."""
         radius = float(np.abs(self.poles()).max())
         return self.step / math.log(radius) if radius > 1.0 else math.inf
+
+    def fastest_growing(self) -> GrowingPole | None:
+        """The fastest-growing pole of an unstable loop and the plate mode that takes the most
+        part in it (by left/right eigenvector participation); None when the loop is stable."""
+        values, right = np.linalg.eig(self.A)
+        j = int(np.argmax(np.abs(values)))
+        radius = float(abs(values[j]))
+        if radius <= 1.0:
+            return None
+        left = np.linalg.inv(right)[j]
+        n = self.plant.n_modes
+        share = np.abs(right[:n, j] * left[:n]) + np.abs(right[n:2 * n, j] * left[n:2 * n])
+        s = np.log(values[j]) / self.step
+        return GrowingPole(self.step / math.log(radius), float(abs(s.imag) / (2 * math.pi)),
+                           tuple(self.plant.model.modes[int(np.argmax(share))]))
 
     def mode_damping(self) -> list[ModeDamping]:
         """Open- and closed-loop frequency and damping ratio of each plate mode."""
@@ -553,8 +578,10 @@ def pure_models(plate_fmu: str | Path, controller_fmu: str | Path | None,
     law = next((cls for cls in CONTROLLERS.values() if cls.model_identifier == identifier), None)
     if law is None:
         return plate, None
+    # The controller's own design modes: the plate (the truth) may have others.
+    ctrl_modes = declared_modes({v.name: v for v in descriptions["ctrl"].modelVariables})
     try:
-        return plate, controller_from_values(law, tables["ctrl"], modes, n_patches)
+        return plate, controller_from_values(law, tables["ctrl"], ctrl_modes, n_patches)
     except KeyError as exc:
         raise ConfigurationError(f"{Path(controller_fmu).name} has no parameter {exc} of the "
                                  f"current {law.name} law: it was built from another version; "

@@ -1,7 +1,9 @@
 """Where a run's FMUs come from: the project's built FMUs (built when missing), a controller
 named by its law or by its file, and the labels runs are known by.
 
-One rule for every command (run, compare, frf, export, sweep, score): a registered law's name is
+A run's plate may have other modes than the controllers' design model (``truth_plate``: the
+N lowest modes, built on first use). One rule for every command (run, compare, frf, export,
+sweep, score): a registered law's name is
 its label, an FMU file's label is its file stem; a label that is reserved or that another
 controller of the same command already has (case-insensitively, as file names are on some
 systems) is refused with a message naming both.
@@ -16,7 +18,9 @@ from pathlib import Path
 from fmu_controller.registry import model_identifiers
 
 from .build import ROOT, build_all
+from .fmi import model_description
 from .master import ConfigurationError
+from .system import index_names
 
 DEFAULT_FMUS = ROOT / "fmus"
 OPEN_LOOP = "open-loop"
@@ -32,6 +36,34 @@ def ensure_fmus(fmu_dir: Path, quiet: bool, log: Callable[[str], None] | None = 
     if not quiet:
         print(f"building the FMUs into {fmu_dir} ...", file=sys.stderr)
     build_all(fmu_dir, log=(lambda _m: None) if quiet else (log or print))
+
+
+PLATE_FMU = "Plate.fmu"
+TRUTH_FOLDER = "truth-plates"
+MAX_TRUTH_MODES = 64  # the plate's cost grows as N^4 (its cubic terms): beyond, hours per run
+
+
+def truth_plate(fmu_dir: Path, n_modes: int | None, quiet: bool) -> Path:
+    """The plate FMU a run uses: ``fmu_dir/Plate.fmu`` (``n_modes`` None), or one with the
+    ``n_modes`` lowest modes and the patches of ``fmu_dir``'s FMUs (the truth a controller
+    designed on fewer modes is judged against), built into ``fmu_dir/truth-plates/`` the
+    first time it is asked for."""
+    default = fmu_dir / PLATE_FMU
+    if n_modes is None:
+        return default
+    if not (isinstance(n_modes, int) and 1 <= n_modes <= MAX_TRUTH_MODES):
+        raise ConfigurationError(f"--plate-modes {n_modes!r}: must be an integer in "
+                                 f"[1, {MAX_TRUTH_MODES}]")
+    n_patches = len(index_names([v.name for v in model_description(default).modelVariables],
+                                "v_act"))
+    folder = fmu_dir / TRUTH_FOLDER / f"{n_modes}-modes-{n_patches}-patches"
+    path = folder / PLATE_FMU
+    if not path.exists():
+        if not quiet:
+            print(f"building the plate with {n_modes} modes into {folder} ...", file=sys.stderr)
+        build_all(folder, modes=n_modes, n_patches=n_patches, laws=[],
+                  log=(lambda _m: None) if quiet else print)
+    return path
 
 
 def controller_path(name: str, fmu_dir: Path) -> Path:

@@ -94,7 +94,6 @@ class CoSimulation:
         """Raise ConfigurationError listing everything that does not fit."""
         problems: list[str] = []
         plate = self.instances[PLATE]
-        pv = plate.variables
 
         def names(inst: FmuInstance, causality: str) -> list[str]:
             return [n for n, v in inst.variables.items() if v.causality == causality]
@@ -126,20 +125,8 @@ class CoSimulation:
                 problems.append(f"{label} has {len(c_act)} v_act outputs but "
                                 f"{self.plate_path.name} has {len(p_act)} v_act inputs "
                                 "(patches): build both with the same --patches")
-            n_plate = len(index_names(plate_out, "q"))
-            for base in ("q_hat", "zeta"):
-                n_ctrl = len(index_names(list(ctrl.variables), base))
-                if n_ctrl and n_ctrl != n_plate:
-                    problems.append(f"{label} is built for {n_ctrl} modes ({base}[i]) but "
-                                    f"{self.plate_path.name} has {n_plate} (q[i]): build both "
-                                    "with the same --modes")
-                    break
-            plate_modes, ctrl_modes = declared_modes(pv), declared_modes(ctrl.variables)
-            if plate_modes and ctrl_modes and plate_modes != ctrl_modes \
-                    and len(plate_modes) == len(ctrl_modes):
-                problems.append(f"{label} is built for the modes {ctrl_modes} but "
-                                f"{self.plate_path.name} for {plate_modes}: build both with the "
-                                "same --modes or --mode-list")
+            # The plate is the truth and the controller's nominal plate its design model: any
+            # mode sets meet in the patch voltages (spillover is what such a run shows).
             for name in c_in:
                 if name not in connected_ctrl and name not in self.leave:
                     problems.append(f"input {CTRL}.{name} is not connected; connect it or "
@@ -379,6 +366,8 @@ class CoSimulation:
         meta = {"plate_fmu": str(self.plate_path),
                 "modes": declared_modes(recorders[PLATE].inst.variables),
                 "controller_fmu": str(self.controller_path) if self.controller_path else None,
+                "controller_modes": (declared_modes(recorders[CTRL].inst.variables)
+                                     if CTRL in recorders else None),
                 "parameters": [str(a) for a in self.assignments],
                 "step": h, "ordering": ordering, "wall_time_s": wall,
                 "real_time_factor": simulated / wall if wall > 0 else math.inf}

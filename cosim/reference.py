@@ -46,23 +46,31 @@ def _value_tables(specs: dict[str, list], assignments: Sequence[Assignment]) -> 
 
 def run_reference(law: str | None, parameters: Sequence[str] = (), stop_time: float = 2.0,
                   step: float = 1e-4, ordering: str = GAUSS_SEIDEL,
-                  modes: Sequence[tuple[int, int]] = ((1, 1), (2, 1)), n_patches: int = 2,
-                  f_ext: Callable[[float], float] | None = None) -> Results:
-    """The co-simulation of Plate and Controller<law> (or the open loop), without FMI."""
+                  modes: Sequence[tuple[int, int]] | int = ((1, 1), (2, 1)), n_patches: int = 2,
+                  f_ext: Callable[[float], float] | None = None,
+                  controller_modes: Sequence[tuple[int, int]] | int | None = None) -> Results:
+    """The co-simulation of Plate and Controller<law> (or the open loop), without FMI.
+
+    ``modes``: the plate's (the truth: a list, or the N lowest); ``controller_modes``: the
+    controller's design model (default: the plate's), as FMUs built with these mode sets."""
     assignments = [Assignment.parse(p) for p in parameters]
-    structure = structure_for(list(modes), n_patches)  # the layout the build gives the FMUs
+    structure = structure_for(modes, n_patches)  # the layout the build gives the FMUs
     modes = list(structure.modes)
     defaults = structure.params()
     specs = {PLATE: plate_variables(modes, n_patches, defaults)}
+    design = structure_for(controller_modes, n_patches) if controller_modes is not None \
+        else structure
+    ctrl_modes = list(design.modes)
     if law is not None:
-        specs[CTRL] = controller_variables(law_named(law), modes, n_patches, defaults)
+        specs[CTRL] = controller_variables(law_named(law), ctrl_modes, n_patches,
+                                           design.params())
     tables = _value_tables(specs, assignments)
     plate_specs, ctrl_specs = specs[PLATE], specs.get(CTRL, [])
     plate_values = tables[PLATE]
     plate = PlateModel(params_from_values(plate_values, modes, n_patches))
     controller = None
     if law is not None:
-        controller = controller_from_values(law_named(law), tables[CTRL], modes, n_patches)
+        controller = controller_from_values(law_named(law), tables[CTRL], ctrl_modes, n_patches)
     check_ordering(ordering)
     step_count(stop_time, step)
     p, n = plate.n_patches, plate.n_modes
@@ -93,5 +101,6 @@ def run_reference(law: str | None, parameters: Sequence[str] = (), stop_time: fl
     meta = {"reference": "monolithic", "law": law, "parameters": list(parameters),
             "step": step, "ordering": ordering, "wall_time_s": wall,
             "real_time_factor": stop_time / wall if wall > 0 else float("inf"),
-            "plate_h": plate.params.h, "patch_h": plate.params.patch_h}
+            "plate_h": plate.params.h, "patch_h": plate.params.patch_h,
+            "modes": modes, "controller_modes": ctrl_modes if law is not None else None}
     return Results(loop.t, columns, all_units, meta)

@@ -4,6 +4,10 @@ Gauss-Seidel ordering, the same as the co-simulation master's default: at each c
 point t the controller reads v_sens(t) and returns the voltages held over [t, t + h]; then the
 plate integrates over [t, t + h] with them (zero-delay sampled-data control). Jacobi ordering
 gives the plate the voltages the controller computed one step earlier.
+
+The plate is the truth and the controller's nominal plate its design model: they meet only in
+the patch voltages, so the plate may have more (or other) modes than the controller was
+designed for (spillover); only the patch count must agree.
 """
 
 from __future__ import annotations
@@ -31,8 +35,8 @@ class ClosedLoopResult:
     v_sens: np.ndarray  # (K+1, P)
     v_act: np.ndarray  # (K+1, P): voltage held over [t_k, t_k+1] (last row repeats)
     command: np.ndarray  # (K+1, P): controller output at t_k (= v_act for Gauss-Seidel)
-    q_hat: np.ndarray  # (K+1, N) controller's estimate at t_k
-    qd_hat: np.ndarray  # (K+1, N)
+    q_hat: np.ndarray  # (K+1, N_c) controller's estimate at t_k, of its own N_c design modes
+    qd_hat: np.ndarray  # (K+1, N_c)
     saturated: np.ndarray  # (K+1,) bool
 
 
@@ -47,12 +51,16 @@ def run_closed_loop(plate: PlateModel, controller: ModalController | None, stop_
     n, p = plate.n_modes, plate.n_patches
     if controller is None:
         return _open_loop(plate, stop_time, step, f_ext, open_loop_voltage)
+    if controller.n_patches != p:
+        raise ValueError(f"the controller is designed for {controller.n_patches} patches, the "
+                         f"plate has {p}: they must have the same patches")
     n_steps = communication_steps(stop_time, step)
     x = plate.initial_state()
     t = np.arange(n_steps + 1) * step
     q, qd = np.zeros((n_steps + 1, n)), np.zeros((n_steps + 1, n))
     v_sens, v_act = np.zeros((n_steps + 1, p)), np.zeros((n_steps + 1, p))
-    q_hat, qd_hat = np.zeros((n_steps + 1, n)), np.zeros((n_steps + 1, n))
+    n_c = controller.n_modes
+    q_hat, qd_hat = np.zeros((n_steps + 1, n_c)), np.zeros((n_steps + 1, n_c))
     commands = np.zeros((n_steps + 1, p))
     saturated = np.zeros(n_steps + 1, dtype=bool)
     held = np.zeros(p)

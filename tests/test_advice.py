@@ -59,7 +59,7 @@ def test_peak_voltage_estimate_matches_the_nonlinear_closed_loop() -> None:
                                         ("vvec", {"adapt_time": 0.3, "fat_window": 0.01})])
 def test_unstable_gains_are_flagged_and_do_diverge(law: str, gains: dict) -> None:
     found = warnings_for(law, **gains)
-    assert len(found) >= 1 and found[-1].startswith("gain outside the stable range")
+    assert len(found) >= 1 and found[-1].startswith("unstable against this plate")
     # The linear plate (the cubic terms would shrink the integrator's substeps as it grows):
     # the voltage grows past 1e5 V within 2 s. The FAT case grows in mode (2,1), which the
     # centre load does not excite: a 1 nm start seeds it, so the outcome does not hang on

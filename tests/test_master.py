@@ -86,7 +86,7 @@ def test_mismatched_fmus_are_refused_precisely(fmu_dir: Path, tmp_path: Path) ->
     text = str(err.value)
     assert "3 v_sens inputs but Plate.fmu has 2 v_sens outputs" in text
     assert "3 v_act outputs but Plate.fmu has 2 v_act inputs" in text
-    assert "built for 3 modes" in text
+    assert "modes" not in text  # other modes are a truer plate, not a mismatch
     with pytest.raises(ConfigurationError, match="plate.f_ext is not connected.*--leave f_ext"):
         CoSimulation(fmu_dir / "Plate.fmu", fmu_dir / "ControllerDVF.fmu").run(0.01, STEP)
 
@@ -138,14 +138,6 @@ def test_progress_bar_unless_quiet(fmu_dir: Path, capsys: pytest.CaptureFixture[
     # Automatic (the CLI's default): no bar when stderr is not a terminal, as in a log file.
     cosim(fmu_dir, None).run(0.01, STEP, progress=None)
     assert capsys.readouterr().err == ""
-
-
-def test_a_different_mode_set_is_refused(fmu_dir: Path, tmp_path: Path) -> None:
-    build_all(tmp_path, modes=[(1, 1), (3, 1)], log=lambda _m: None)
-    with pytest.raises(ConfigurationError, match=r"built for the modes \[\(1, 1\), \(2, 1\)\] "
-                                                 r"but Plate.fmu for \[\(1, 1\), \(3, 1\)\]"):
-        CoSimulation(tmp_path / "Plate.fmu", fmu_dir / "ControllerVVEC.fmu",
-                     leave_unconnected=["f_ext"]).run(0.01, STEP)
 
 
 def test_the_reference_refuses_what_the_master_refuses() -> None:

@@ -68,6 +68,14 @@ def signal_name() -> str:
     return signal.Signals(signals[0]).name if signals else "SIGINT"
 
 
+def plate_modes_option(p: argparse.ArgumentParser) -> None:
+    """--plate-modes: the truth plate's mode count, independent of the controllers'."""
+    p.add_argument("--plate-modes", type=int, default=None, metavar="N",
+                   help="run against a plate with the N lowest modes (the truth), whatever "
+                        "modes the controllers were designed on (their nominal model); built "
+                        "into FMUS/truth-plates/ the first time (default: FMUS/Plate.fmu)")
+
+
 def common_options(p: argparse.ArgumentParser, out: str) -> None:
     """--fmus, --out, --quiet."""
     p.add_argument("--fmus", default=str(DEFAULT_FMUS),
@@ -89,6 +97,7 @@ def simulation_options(p: argparse.ArgumentParser) -> None:
                         "the FAT laws get period=<the scenario's period> unless period, "
                         "fat_window or fat_mapping is set. 'cosim parameters [--controller NAME]' "
                         "lists every parameter with its unit and range")
+    plate_modes_option(p)
     p.add_argument("--stop-time", type=finite_float, default=None,
                    help="simulated time in s (default: the scenario's)")
     p.add_argument("--step", type=finite_float, default=1e-4,

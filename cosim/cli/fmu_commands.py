@@ -17,7 +17,7 @@ from fmu_runtime.relocation import RelocationError, retarget
 from ..build import BuildError, add_build_arguments, build_all, modes_arg
 from ..export import ORDERING_NOTE, SSV_RESOURCE, c_host_warnings, export_ssp_and_osp
 from ..fmi import validate
-from ..locate import DEFAULT_FMUS, ensure_fmus, run_labels
+from ..locate import DEFAULT_FMUS, ensure_fmus, run_labels, truth_plate
 from ..master import ConfigurationError
 from ..scenarios import SCENARIOS
 from ..system import registered_law
@@ -62,7 +62,8 @@ def cmd_export(args: argparse.Namespace) -> int:
             print(f"warning: {label}: {line}", file=sys.stderr)
         out = Path(args.out)
         ssp, osp = export_ssp_and_osp(out / f"SmartPlate_{label}.ssp", out / f"osp_{label}",
-                                      fmu_dir / "Plate.fmu", ctrl, settings, args.step,
+                                      truth_plate(fmu_dir, args.plate_modes, args.quiet), ctrl,
+                                      settings, args.step,
                                       stop_time, worker_threads=args.worker_threads)
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -13,10 +13,10 @@ import numpy as np
 from fmu_plate import PlateModel
 
 from .. import frf
-from ..locate import ensure_fmus, run_labels
+from ..locate import ensure_fmus, run_labels, truth_plate
 from ..master import ConfigurationError, CoSimulationError
 from ..system import GAUSS_SEIDEL, JACOBI
-from .common import common_options
+from .common import common_options, plate_modes_option
 
 
 def parse_frequencies(text: str) -> list[float]:
@@ -62,6 +62,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                         "seven time constants of the slowest mode, at most 4 s)")
     p.add_argument("--no-measure", action="store_true",
                    help="analytic only (measured columns are nan)")
+    plate_modes_option(p)
     common_options(p, "out/frf")
     p.set_defaults(func=run)
 
@@ -80,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     fmu_dir = Path(args.fmus)
     ensure_fmus(fmu_dir, args.quiet)
-    plate_fmu = fmu_dir / "Plate.fmu"
+    plate_fmu = truth_plate(fmu_dir, args.plate_modes, args.quiet)
     ctrl_fmu = run_labels([args.controller], fmu_dir)[0][1] if args.controller else None
     if not (math.isfinite(args.step) and args.step > 0):
         raise ConfigurationError(f"--step must be > 0 s (got {args.step!r})")
@@ -205,7 +206,9 @@ def _print_table(freqs, analytic, measured, unit: str) -> None:  # noqa: ANN001
 def _report(loop, controller, args, out: Path) -> None:  # noqa: ANN001
     """Print and save the margins and the damping of each mode."""
     info: dict = {"controller": args.controller, "step": args.step, "ordering": args.ordering,
-                  "parameters": list(args.set)}
+                  "parameters": list(args.set), "plate_modes": [list(m) for m in
+                                                                loop.plant.model.modes]
+                  if loop is not None else None}
     if loop is None:
         print(f"no linear model for {args.controller}: measured closed-loop responses only; "
               "gain and phase margins and closed-loop damping need the loop's model (a "
@@ -226,10 +229,19 @@ def _report(loop, controller, args, out: Path) -> None:  # noqa: ANN001
                   f"{r.frequency_closed_hz:>15.2f}{r.damping_closed:>13.4f}")
         info["modes"] = [r.__dict__ for r in rows]
         if controller is not None:
-            if not loop.stable:
-                info["growth_time_s"] = loop.growth_time()
-                print(f"the closed loop's model is UNSTABLE: a pole outside the unit circle, "
-                      f"growth time constant {loop.growth_time():.3g} s")
+            growing = loop.fastest_growing()
+            if growing is not None:
+                info["growth_time_s"] = growing.time_constant
+                info["growing_pole"] = {"frequency_hz": growing.frequency_hz,
+                                        "mode": list(growing.mode),
+                                        "in_design_model": growing.mode in
+                                        controller.nominal.modes}
+                spill = "" if growing.mode in controller.nominal.modes else \
+                    ", which the controller's design model does not have (spillover)"
+                print(f"the closed loop's model is UNSTABLE: a pole outside the unit circle at "
+                      f"{growing.frequency_hz:.4g} Hz, mostly mode ({growing.mode[0]},"
+                      f"{growing.mode[1]}){spill}, growth time constant "
+                      f"{growing.time_constant:.3g} s")
             margins = loop.margins()
             print(f"{'actuator':<10}{'gain margin [dB]':>18}{'at [Hz]':>10}"
                   f"{'phase margin [deg]':>20}{'at [Hz]':>10}")

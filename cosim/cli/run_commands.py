@@ -13,7 +13,7 @@ from fmu_controller.registry import model_identifiers
 from ..advice import pre_run_warnings
 from ..fmi import model_description
 from ..frf import pure_models
-from ..locate import OPEN_LOOP, ensure_fmus, names_list, run_labels
+from ..locate import OPEN_LOOP, ensure_fmus, names_list, run_labels, truth_plate
 from ..master import ConfigurationError, CoSimulation, CoSimulationError
 from ..results import divergence, divergence_text, metrics_table, run_metrics, write_csv, write_run
 from ..scenarios import SCENARIOS, Scenario
@@ -110,7 +110,7 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
     scenario = SCENARIOS[args.scenario]
     stop_time = args.stop_time if args.stop_time is not None else scenario.stop_time
     out = Path(args.out)
-    plate = fmu_dir / "Plate.fmu"
+    plate = truth_plate(fmu_dir, getattr(args, "plate_modes", None), args.quiet)
     runs, metrics = {}, {}
 
     def finished(label: str, results) -> None:  # noqa: ANN001 - Results

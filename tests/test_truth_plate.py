@@ -1,0 +1,121 @@
+"""Controllers judged against a truer plate than their design model: more modes (spillover)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.advice import pre_run_warnings
+from cosim.cli import main as cli
+from cosim.frf import LinearLoop
+from cosim.locate import truth_plate
+from cosim.master import ConfigurationError, CoSimulation
+from cosim.reference import run_reference
+from fmu_controller import make_controller, run_closed_loop
+from fmu_plate import PlateModel, PlateParams
+
+STEP = 1e-4
+DESIGN = PlateParams()  # the controllers' 2-mode design model
+
+
+@pytest.mark.slow  # builds three plate FMUs
+@pytest.mark.parametrize("n_modes", [6, 12, 24])
+def test_a_two_mode_controller_runs_alike_against_truer_plates(fmu_dir: Path,
+                                                               n_modes: int) -> None:
+    """Through the FMUs, the monolithic reference and the pure loop, the 2-mode DVF against a
+    plate of 6, 12 and 24 modes gives the same run to 1e-9 (the nonlinear plate, the paper's
+    pulse). G_v = 1 N s/m: against 24 modes every larger gain is unstable (mode (3,5)), and a
+    diverging run amplifies rounding; at this gain its pole grows with 0.27 s, slow for 30 ms."""
+    plate_fmu = truth_plate(fmu_dir, n_modes, quiet=True)
+    settings = ["ctrl.G_v=1"]
+    stop = 0.03
+    run = CoSimulation(plate_fmu, fmu_dir / "ControllerDVF.fmu", settings,
+                       leave_unconnected=["f_ext"]).run(stop, STEP)
+    assert run.metadata["modes"] == list(PlateModel(PlateParams(n_modes=n_modes)).modes)
+    assert run.metadata["controller_modes"] == [(1, 1), (2, 1)]
+    reference = run_reference("dvf", settings, stop, STEP, modes=n_modes, controller_modes=2)
+    loop = run_closed_loop(PlateModel(PlateParams(n_modes=n_modes)),
+                           make_controller("dvf", DESIGN, G_v=1.0), stop, STEP)
+    assert loop.q.shape[1] == n_modes and loop.q_hat.shape[1] == 2
+    # Relative to the largest signal of the same kind (an unexcited mode sits at rounding level).
+    scale: dict[str, float] = {}
+    for name, values in reference.columns.items():
+        kind = name.split("[")[0]
+        scale[kind] = max(scale.get(kind, 1e-300), float(np.abs(values).max()))
+    for name, values in reference.columns.items():
+        assert np.abs(run[name] - values).max() <= 1e-9 * scale[name.split("[")[0]], name
+    for i in range(n_modes):
+        assert np.abs(reference[f"plate.q[{i + 1}]"] - loop.q[:, i]).max() \
+            <= 1e-9 * scale["plate.q"], i
+
+
+@pytest.mark.parametrize(("g_v", "unstable"), [(300.0, True), (30.0, False)])
+def test_spillover_the_frequency_analysis_finds_also_grows_in_time(g_v: float,
+                                                                  unstable: bool) -> None:
+    """DVF designed on 2 modes, against the 6 lowest: at G_v = 300 the linear loop has a
+    growing pole mostly in mode (1,3), which the design model lacks, and the time run grows at
+    that pole's rate (within 2 %); at G_v = 30 it is stable and the run decays."""
+    truth = PlateParams(n_modes=6, nonlinear=False, pulse_F=0.0, q0=1e-7)
+    loop = LinearLoop(truth, make_controller("dvf", DESIGN, G_v=g_v), STEP)
+    growing = loop.fastest_growing()
+    assert (growing is not None) == unstable == (not loop.stable)
+    model = PlateModel(truth)
+    run = run_closed_loop(model, make_controller("dvf", DESIGN, G_v=g_v), 0.006, STEP)
+    size = np.hypot(run.q, run.qd / model.omega).max(axis=1)
+    envelope = np.array([size[k:k + 6].max() for k in range(len(size) - 6)])
+    late = run.t[:len(envelope)] > 0.003
+    rate = np.polyfit(run.t[:len(envelope)][late], np.log(envelope[late]), 1)[0]
+    if unstable:
+        assert growing.mode == (1, 3) and growing.mode not in PlateModel(DESIGN).modes
+        assert rate == pytest.approx(1.0 / growing.time_constant, rel=0.02)
+    else:
+        assert rate < 0 and size[-1] < size[0]
+
+
+def test_the_advice_names_the_mode_the_design_model_lacks() -> None:
+    truth = PlateParams(n_modes=6)
+    warnings = pre_run_warnings(truth, make_controller("dvf", DESIGN), 1.0, STEP)
+    assert len(warnings) == 1 and warnings[0].startswith("unstable against this plate")
+    assert "mostly mode (1,3), which the controller's design model does not have" in warnings[0]
+    calm = pre_run_warnings(truth, make_controller("dvf", DESIGN, G_v=30.0), 1.0, STEP)
+    assert not any(w.startswith("unstable") for w in calm)
+
+
+def test_a_patch_count_mismatch_is_the_one_refusal() -> None:
+    three = PlateModel(PlateParams(patch_x=(0.08, 0.2, 0.32), patch_y=(0.175,) * 3))
+    with pytest.raises(ValueError, match="designed for 2 patches, the plate has 3"):
+        run_closed_loop(three, make_controller("dvf", DESIGN), 0.01, STEP)
+
+
+@pytest.mark.slow  # builds a plate FMU
+def test_cli_runs_and_analyses_against_a_plate_with_more_modes(
+        fmu_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    assert cli(["run", "--controller", "dvf", "--plate-modes", "6", "--set", "G_v=30",
+                "--stop-time", "0.05", "--fmus", str(fmu_dir), "--out", str(out),
+                "--quiet"]) == 0
+    record = json.loads((out / "metrics.json").read_text())
+    assert record["runs"]["dvf"]["modes"][-1] == [1, 3]  # the truth's sixth mode
+    capsys.readouterr()
+    # The default gain is unstable against it: said before the run, and the run is reported
+    # as diverged (status, time, growing mode), never as an attenuation.
+    code = cli(["run", "--controller", "dvf", "--plate-modes", "6", "--stop-time", "0.05",
+                "--fmus", str(fmu_dir), "--out", str(tmp_path / "unstable"), "--quiet"])
+    err = capsys.readouterr().err
+    assert "unstable against this plate" in err and "mode (1,3)" in err
+    assert code == 1 and "diverged" in err
+    frf_out = tmp_path / "frf"
+    assert cli(["frf", "--controller", "dvf", "--plate-modes", "6", "--no-measure",
+                "--fmus", str(fmu_dir), "--out", str(frf_out), "--quiet"]) == 0
+    analysis = json.loads((frf_out / "analysis.json").read_text())
+    assert analysis["stable"] is False and len(analysis["plate_modes"]) == 6
+    assert analysis["growing_pole"]["mode"] == [1, 3]
+    assert analysis["growing_pole"]["in_design_model"] is False
+    assert "mostly mode (1,3), which the controller's design model does not have" in \
+        capsys.readouterr().out
+    for bad in (0, 65, 2.5):
+        with pytest.raises(ConfigurationError, match="--plate-modes"):
+            truth_plate(fmu_dir, bad, quiet=True)  # type: ignore[arg-type]
