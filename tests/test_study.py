@@ -702,3 +702,35 @@ def test_a_hung_controller_is_a_failed_row_and_its_worker_is_restarted(
     assert rows.loc["Hanging", "status"] == "failed"
     assert rows.loc["Hanging", "error"].startswith("hung: no result 11 s after the run started")
     assert rows.loc["dvf", "status"] == "ok" and rows.loc[OPEN_LOOP, "status"] == "ok"
+
+
+@pytest.mark.slow  # builds a 6-mode plate FMU
+def test_a_sweep_judges_controllers_against_several_truth_plates(
+        fmu_dir: Path, tmp_path: Path, cluster: str,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """--plate-modes 2,6: every case against the FMUs' 2-mode plate and a 6-mode truth; each
+    closed loop is measured against the open loop of its own plate, the rows and the summary
+    say which plate, and DVF's default gain, unstable against 6 modes, is a diverged row."""
+    spec = SweepSpec(controllers=["dvf"], scenarios=["impulse"], plate_modes=[2, 6],
+                     stop_time=0.05, fmu_dir=fmu_dir)
+    runs, _blobs = plan(spec)
+    assert [r.plate_modes for r in runs] == [2, 2, 6, 6]
+    by_key = {r.key: r for r in runs}
+    for run in runs:
+        if run.reference_key is not None:
+            reference = by_key[run.reference_key]
+            assert reference.plate_modes == run.plate_modes
+            assert reference.plate_digest == run.plate_digest
+    out = tmp_path / "truths"
+    assert cli(["sweep", "--controllers", "dvf", "--scenarios", "impulse", "--plate-modes",
+                "2,6", "--stop-time", "0.05", "--fmus", str(fmu_dir), "--out", str(out),
+                "--scheduler", cluster, "--quiet"]) == 0
+    assert "plate modes" in capsys.readouterr().out
+    table = load_runs(out)
+    rows = table.set_index(["controller", "plate_modes"])
+    assert rows.loc[("dvf", 2), "status"] == "ok" and rows.loc[("dvf", 2), "attenuation_db"] < 0
+    assert rows.loc[("dvf", 6), "status"] == "diverged"
+    summary = summarize(table)
+    assert list(summary["plate_modes"]) == [2, 2, 6, 6]
+    with pytest.raises(ConfigurationError, match="--plate-modes"):
+        SweepSpec(controllers=["dvf"], plate_modes=[6, 6], fmu_dir=fmu_dir)

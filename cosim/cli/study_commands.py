@@ -65,6 +65,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                             "+-10 %% of the nominal value, plate.zeta[1]=0.002:0.02 uniform in "
                             "an absolute range; plate.NAME varies the plate only (model "
                             "uncertainty: the controller keeps its nominal model)")
+    sweep.add_argument("--plate-modes", default=None, metavar="N1,N2,...",
+                       help="run every case against plates with the N lowest modes each (the "
+                            "truths, e.g. 2,6,12,24), whatever modes the controllers were "
+                            "designed on; built into FMUS/truth-plates/ the first time "
+                            "(default: FMUS/Plate.fmu)")
     sweep.add_argument("--samples", type=int, default=None, metavar="N",
                        help="random samples (default 16 with --vary, else 1); with --grid, "
                             "levels per parameter (default 3)")
@@ -126,7 +131,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                          grid=args.grid, stop_time=args.stop_time, step=args.step,
                          ordering=args.ordering, sensor_noise=args.sensor_noise,
                          delay=args.delay, fmu_dir=Path(args.fmus),
-                         run_timeout=args.run_timeout, max_runs=args.max_runs)
+                         run_timeout=args.run_timeout, max_runs=args.max_runs,
+                         plate_modes=_mode_counts(args.plate_modes))
         result = run_sweep(spec, Path(args.out), workers=args.workers,
                            scheduler=args.scheduler, progress=_progress(args))
     except ConfigurationError as exc:
@@ -136,6 +142,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print(f"{result.computed} runs computed, {result.skipped} already done, "
           f"{result.failed} failed; results and report.html in {result.out}")
     return 0
+
+
+def _mode_counts(text: str | None) -> list[int] | None:
+    """'2,6,12' -> [2, 6, 12] (--plate-modes of a sweep)."""
+    if text is None:
+        return None
+    try:
+        return [int(part) for part in text.split(",")]
+    except ValueError:
+        raise ConfigurationError(f"--plate-modes {text!r}: a comma-separated list of mode "
+                                 "counts, e.g. 2,6,12") from None
 
 
 def cmd_score(args: argparse.Namespace) -> int:

@@ -136,7 +136,7 @@ def run_sweep(spec: SweepSpec, out: Path | str, client: Any = None, workers: int
     With ``report``, writes the plots and ``report.html`` into ``out`` at the end."""
     out = Path(out)
     runs, blobs = plan(spec)
-    columns = columns_for(spec.varied_names)
+    columns = columns_for(spec.varied_names, truth_axis=spec.plate_modes is not None)
     path = out / "runs.csv"
     header, old_rows = read_rows(path)
     if header and header != columns:
@@ -348,7 +348,9 @@ def _definition(spec: SweepSpec) -> dict[str, Any]:
             "samples": spec.samples, "seed": spec.seed, "grid": spec.grid,
             "stop_time": spec.stop_time if spec.stop_time is not None else "scenario's",
             "step": spec.step, "ordering": spec.ordering, "sensor_noise_V": spec.sensor_noise,
-            "delay_steps": spec.delay}
+            "delay_steps": spec.delay,
+            "plate_modes": list(spec.plate_modes) if spec.plate_modes is not None
+            else "the FMUs' Plate.fmu"}
 
 
 def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,

@@ -91,7 +91,7 @@ class Diverged(RuntimeError):
 
 def base_row(run: RunSpec) -> dict[str, Any]:
     return {"key": run.key, "controller": run.controller, "scenario": run.scenario,
-            "sample": run.sample, **run.values}
+            "plate_modes": run.plate_modes, "sample": run.sample, **run.values}
 
 
 # The runs this worker process is executing (key -> time.monotonic() at its start): the

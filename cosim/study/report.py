@@ -21,14 +21,16 @@ from .table import METRICS, STATUS_OK
 
 # ---- tables ----
 def summarize(runs: pd.DataFrame, metrics: Sequence[str] = METRICS) -> pd.DataFrame:
-    """Per controller and scenario: runs, failures, median and 5th/95th percentile of each
-    metric over the runs that succeeded."""
+    """Per controller and scenario (and truth plate, in a study with several:
+    ``plate_modes``): runs, failures, median and 5th/95th percentile of each metric over the
+    runs that succeeded."""
     rows = []  # ordered as the runs first appear (run_sweep orders them as planned)
-    for (scenario, controller), group in runs.groupby(["scenario", "controller"], sort=False):
+    keys = ["scenario", *(["plate_modes"] if "plate_modes" in runs else []), "controller"]
+    for values, group in runs.groupby(keys, sort=False):
         ok = group[group["status"] == STATUS_OK]
-        row: dict[str, Any] = {"controller": controller, "scenario": scenario,
-                               "runs": len(group), "failed": int((group["status"]
-                                                                  != STATUS_OK).sum())}
+        row: dict[str, Any] = dict(zip(keys, values, strict=True))
+        row = {"controller": row.pop("controller"), **row, "runs": len(group),
+               "failed": int((group["status"] != STATUS_OK).sum())}
         for metric in metrics:
             values = ok[metric].to_numpy(dtype=float)
             values = values[~np.isnan(values)]
@@ -38,11 +40,13 @@ def summarize(runs: pd.DataFrame, metrics: Sequence[str] = METRICS) -> pd.DataFr
     table = pd.DataFrame(rows)
     if table.empty:
         return table
-    scenario_rank = {name: i for i, name in enumerate(dict.fromkeys(runs["scenario"]))}
+    case = list(zip(*(table[k] for k in keys[:-1]), strict=True))
+    case_rank = {c: i for i, c in enumerate(dict.fromkeys(
+        zip(*(runs[k] for k in keys[:-1]), strict=True)))}
     controller_rank = {name: i for i, name in enumerate(dict.fromkeys(runs["controller"]))}
     controller_rank[OPEN_LOOP] = -1
-    rank = [(scenario_rank[s], controller_rank[c])
-            for s, c in zip(table["scenario"], table["controller"], strict=True)]
+    rank = [(case_rank[k], controller_rank[c])
+            for k, c in zip(case, table["controller"], strict=True)]
     return table.iloc[sorted(range(len(rank)), key=rank.__getitem__)].reset_index(drop=True)
 
 
@@ -64,7 +68,9 @@ def summary_text(summary: pd.DataFrame) -> str:
     if summary.empty:
         return "no runs"
     view = pd.DataFrame({
-        "scenario": summary["scenario"], "controller": summary["controller"],
+        "scenario": summary["scenario"],
+        **({"plate modes": summary["plate_modes"]} if "plate_modes" in summary else {}),
+        "controller": summary["controller"],
         "runs": summary["runs"], "failed": summary["failed"],
         "atten. dB (median)": summary["attenuation_db_median"].round(1),
         "atten. dB (5-95 %)": [f"{a:.1f} .. {b:.1f}" for a, b in
@@ -182,7 +188,11 @@ def write_report(runs: pd.DataFrame, out: Path | str, varied: Sequence[str],
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _write_parquet(runs, out)
-    images = _plot_distributions(runs, out) + _plot_against_parameters(runs, out, varied)
+    cases = runs
+    if "plate_modes" in runs:  # the plots' panels: each scenario against each truth plate
+        cases = runs.assign(scenario=[f"{s}, {int(m)} modes" for s, m in
+                                      zip(runs["scenario"], runs["plate_modes"], strict=True)])
+    images = _plot_distributions(cases, out) + _plot_against_parameters(cases, out, varied)
     summary = summarize(runs)
     failures = runs[runs["status"] != STATUS_OK][["controller", "scenario", "sample", "error"]]
     parts = [f"<h1>{html.escape(title)}</h1>",

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import itertools
 import json
 import math
 from collections.abc import Sequence
@@ -18,7 +19,15 @@ import numpy as np
 from fmu_controller.registry import model_identifiers
 
 from ..fmi import model_description
-from ..locate import DEFAULT_FMUS, OPEN_LOOP, checked_names, ensure_fmus, run_labels
+from ..locate import (
+    DEFAULT_FMUS,
+    MAX_TRUTH_MODES,
+    OPEN_LOOP,
+    checked_names,
+    ensure_fmus,
+    run_labels,
+    truth_plate,
+)
 from ..scenarios import SCENARIOS
 from ..sensing import SensorPath
 from ..system import (
@@ -28,6 +37,7 @@ from ..system import (
     Assignment,
     ConfigurationError,
     check_ordering,
+    declared_modes,
     registered_law,
     resolve_assignments,
     variable_kinds,
@@ -149,6 +159,9 @@ class SweepSpec:
     fmu_dir: Path | str | None = None  # None: the project's fmus/ (built if missing)
     run_timeout: float | None = None  # s of wall time per run (None: no limit)
     max_runs: int = MAX_RUNS  # a plan larger than this is refused before it is built
+    # The truth plates: every run once per mode count (the N lowest modes), whatever the
+    # controllers' design model; None: FMU_DIR/Plate.fmu only.
+    plate_modes: Sequence[int] | None = None
 
     def __post_init__(self) -> None:
         self.vary = [v if isinstance(v, Variation) else Variation.parse(v) for v in self.vary]
@@ -161,6 +174,14 @@ class SweepSpec:
             raise ConfigurationError(f"--scenarios: unknown {unknown}; choose "
                                      f"from {sorted(SCENARIOS)}")
         self.controllers = checked_names("--controllers", _entries(self.controllers))
+        if self.plate_modes is not None:
+            counts = list(self.plate_modes)
+            if not counts or len(set(counts)) != len(counts) or not all(
+                    isinstance(m, int) and not isinstance(m, bool) and 1 <= m <= MAX_TRUTH_MODES
+                    for m in counts):
+                raise ConfigurationError(f"--plate-modes {self.plate_modes!r}: distinct "
+                                         f"integers in [1, {MAX_TRUTH_MODES}]")
+            self.plate_modes = counts
         check_ordering(self.ordering)
         if self.run_timeout is not None and not (math.isfinite(self.run_timeout)
                                                  and self.run_timeout > 0):
@@ -192,7 +213,8 @@ class SweepSpec:
                                      f"{self.samples!r})")
         n_vary = len(self.vary)
         per_scenario = (self.samples ** n_vary if n_vary else 1) if self.grid else self.samples
-        return len(self.scenarios) * per_scenario * (1 + len(self.controllers))
+        truths = len(self.plate_modes) if self.plate_modes is not None else 1
+        return truths * len(self.scenarios) * per_scenario * (1 + len(self.controllers))
 
     def check_delay(self) -> None:
         """The measurement delay is shorter than every run of the study."""
@@ -231,8 +253,9 @@ class RunSpec:
     noise_seed: int
     plate_digest: str
     controller_digest: str | None
-    reference_key: str | None  # the open-loop run of the same scenario and sample
+    reference_key: str | None  # the open-loop run of the same plate, scenario and sample
     timeout: float | None = None  # s of wall time (not part of the key: it defines no result)
+    plate_modes: int = 0  # the modes of the run's plate (the truth)
 
 
 @dataclass
@@ -244,6 +267,7 @@ class _Fmu:
     starts: dict[str, tuple[str, float | None]] = field(default_factory=dict)
     law: str | None = None  # the built-in law it was built from (a scenario's law_changes)
     kinds: dict[str, tuple[str, str, dict[str, int]]] = field(default_factory=dict)
+    n_modes: int = 0  # the modes it declares (mode_m[i], mode_n[i])
 
 
 def _read_fmu(label: str, path: Path | None) -> _Fmu:
@@ -261,7 +285,8 @@ def _read_fmu(label: str, path: Path | None) -> _Fmu:
                 start = None
             starts[v.name] = (v.type, start)
     return _Fmu(label, path, hashlib.sha256(data).hexdigest(), data, starts,
-                registered_law(path), variable_kinds(md.modelVariables))
+                registered_law(path), variable_kinds(md.modelVariables),
+                len(declared_modes({v.name: v for v in md.modelVariables})))
 
 
 def _nominal(variation: Variation, fmus: dict[str, _Fmu],
@@ -309,14 +334,15 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
     """Every run of the study (open loops first) and the FMUs' bytes by content hash."""
     fmu_dir = Path(spec.fmu_dir) if spec.fmu_dir is not None else DEFAULT_FMUS
     ensure_fmus(fmu_dir, quiet=True)
-    plate = _read_fmu(PLATE, fmu_dir / "Plate.fmu")
+    plates = [_read_fmu(PLATE, truth_plate(fmu_dir, modes, quiet=True))
+              for modes in (spec.plate_modes if spec.plate_modes is not None else [None])]
     controllers = [_read_fmu(label, path) for label, path in _controller_files(spec, fmu_dir)]
-    blobs = {f.digest: f.data for f in [plate, *controllers] if f.digest and f.data}
+    blobs = {f.digest: f.data for f in [*plates, *controllers] if f.digest and f.data}
     variations = spec.variations
     units = unit_samples(len(variations), spec.samples, spec.seed, spec.grid)
     fixed = [Assignment.parse(a) for a in spec.fixed]
     runs: list[RunSpec] = []
-    for scenario_name in spec.scenarios:
+    for plate, scenario_name in itertools.product(plates, spec.scenarios):
         scenario = SCENARIOS[scenario_name]
         stop_time = spec.stop_time if spec.stop_time is not None else scenario.stop_time
         scenario_def = dataclasses.asdict(scenario)
@@ -351,7 +377,7 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
                               assignments, stop_time, spec.step, spec.ordering,
                               spec.sensor_noise if closed else 0.0,
                               spec.delay if closed else 0, noise_seed, str(plate.digest),
-                              ctrl.digest, reference_key, spec.run_timeout)
+                              ctrl.digest, reference_key, spec.run_timeout, plate.n_modes)
                 if not closed:
                     reference_key = run.key
                 runs.append(run)

@@ -46,10 +46,11 @@ def one_line(text: str) -> str:
 
 
 # ---- the table on disk ----
-def columns_for(varied: Sequence[str]) -> list[str]:
-    """The columns of runs.csv for these varied parameters."""
-    return ["key", "controller", "scenario", "sample", *varied, "status", "error", *METRICS,
-            *REFERENCE_COLUMNS, "wall_s"]
+def columns_for(varied: Sequence[str], truth_axis: bool = False) -> list[str]:
+    """The columns of runs.csv for these varied parameters; ``truth_axis``: the study runs
+    against several truth plates (``plate_modes``, the modes of each run's plate)."""
+    return ["key", "controller", "scenario", *(["plate_modes"] if truth_axis else []), "sample",
+            *varied, "status", "error", *METRICS, *REFERENCE_COLUMNS, "wall_s"]
 
 
 def read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
