@@ -456,6 +456,29 @@ def _margins(channel: str, freqs: np.ndarray, loop: np.ndarray) -> Margin:
 
 
 # ---- the measurement -----------------------------------------------------------------------
+def largest_stable_gain(plate: PlateParams, controller: Callable[[float], ModalController],
+                        low: float, high: float, step: float, ordering: str = GAUSS_SEIDEL,
+                        rtol: float = 1e-3) -> float | None:
+    """The largest gain in [low, high] for which the linear closed loop of ``controller(gain)``
+    and ``plate`` (the truth, any mode set) is stable, by bisection in log scale to ``rtol``;
+    ``high`` when stable there, None when not even ``low`` is. It assumes one stability
+    boundary in the range (as for a loop gain): a margin against spillover, not a proof."""
+    if not 0 < low < high:
+        raise ValueError(f"need 0 < low < high (got {low!r}, {high!r})")
+
+    def stable(gain: float) -> bool:
+        return LinearLoop(plate, controller(gain), step, ordering).stable
+
+    if not stable(low):
+        return None
+    if stable(high):
+        return high
+    while high / low > 1 + rtol:
+        middle = math.sqrt(low * high)
+        low, high = (middle, high) if stable(middle) else (low, middle)
+    return low
+
+
 def fit_ratio(t: np.ndarray, y: np.ndarray, frequency_hz: float, amplitude: float) -> complex:
     """Complex ratio Y/U of a sampled response y(t) to the input amplitude sin(omega t)."""
     w = 2 * math.pi * frequency_hz

@@ -119,3 +119,21 @@ def test_cli_runs_and_analyses_against_a_plate_with_more_modes(
     for bad in (0, 65, 2.5):
         with pytest.raises(ConfigurationError, match="--plate-modes"):
             truth_plate(fmu_dir, bad, quiet=True)  # type: ignore[arg-type]
+
+
+def test_the_largest_stable_gain_is_the_stability_boundary() -> None:
+    """Against 6 modes DVF's G_v is stable below the bound and unstable just above it (the
+    README's spillover table: about 101 N s/m)."""
+    from cosim.frf import largest_stable_gain
+
+    truth = PlateParams(n_modes=6)
+
+    def dvf(g_v: float):  # noqa: ANN202 - a ModalController
+        return make_controller("dvf", DESIGN, G_v=g_v)
+
+    limit = largest_stable_gain(truth, dvf, 0.01, 1e5, STEP)
+    assert limit is not None and 90 < limit < 110
+    assert LinearLoop(truth, dvf(0.99 * limit), STEP).stable
+    assert not LinearLoop(truth, dvf(1.01 * limit), STEP).stable
+    assert largest_stable_gain(PlateParams(), dvf, 0.01, 10.0, STEP) == 10.0  # design model
+    assert largest_stable_gain(truth, dvf, 200.0, 1e3, STEP) is None

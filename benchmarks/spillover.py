@@ -1,0 +1,97 @@
+"""Spillover: how far each built-in law's gain can go against truth plates with more modes
+than its 2-mode design model (the README's table, section "Spillover").
+
+    .venv/bin/python benchmarks/spillover.py [--modes 2,3,4,6,12,24]
+
+For each law with a linear model, the largest stable value of its main gain (the others at
+their defaults) from the sampled-data linear loop (``cosim.frf.largest_stable_gain``), and
+whether the default gains are stable, with the growing pole's plate mode when they are not.
+The analysis is checked against time runs in ``tests/test_truth_plate.py``.
+
+``--rolloff``: the same loop with a Butterworth low-pass on every sensor voltage ahead of the
+controller (its discrete state space composed with the controller's linear model), for DVF,
+to see whether a sensor roll-off alone restores stability against the truth plates.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from scipy import signal
+
+from cosim.frf import DiscreteController, LinearLoop, controller_model, largest_stable_gain
+from fmu_controller import make_controller
+from fmu_plate import PlateParams
+
+STEP = 1e-4
+# law, its loop gain (None: the law has none that scales the loop alone), the range searched
+LAWS = (("dvf", "G_v", 0.01, 1e5), ("ppf", "g", 1e-4, 0.999), ("vvec", "K_ds", 0.01, 1e5),
+        ("fbl", None, 0, 0), ("bsc", None, 0, 0))
+
+
+def with_sensor_lowpass(model: DiscreteController, corner_hz: float, order: int,
+                        n_patches: int) -> DiscreteController:
+    """``model`` behind a Butterworth low-pass (bilinear, prewarped) on each sensor voltage."""
+    sos = signal.butter(order, corner_hz, fs=1 / STEP, output="sos")
+    a, b, c, d = signal.zpk2ss(*signal.sos2zpk(sos))
+    eye = np.eye(n_patches)
+    fa, fb, fc, fd = (np.kron(eye, m) for m in (a, b, c, d))
+    nf, nc = fa.shape[0], model.A.shape[0]
+    big = np.zeros((nf + nc, nf + nc))
+    big[:nf, :nf], big[nf:, :nf], big[nf:, nf:] = fa, model.B @ fc, model.A
+    return DiscreteController(big, np.vstack([fb, model.B @ fd]),
+                              np.hstack([model.D @ fc, model.C]), model.D @ fd, model.exact)
+
+
+def rolloff_table(counts: list[int]) -> None:
+    design = PlateParams()
+    print("| DVF G_v | corner, order | " + " | ".join(f"{n} modes" for n in counts) + " |")
+    print("|---|---|" + "---|" * len(counts))
+    for g_v in (30.0, 100.0, 300.0):
+        model = controller_model(make_controller("dvf", design, G_v=g_v), STEP)
+        assert model is not None
+        for corner, order in ((None, 0), (150.0, 2), (400.0, 2), (1000.0, 2), (400.0, 4)):
+            used = model if corner is None else with_sensor_lowpass(model, corner, order,
+                                                                   design.n_patches)
+            cells = ["stable" if LinearLoop(PlateParams(n_modes=n), used, STEP).stable
+                     else "unstable" for n in counts]
+            shown = "none" if corner is None else f"{corner:g} Hz, {order}"
+            print(f"| {g_v:g} | {shown} | " + " | ".join(cells) + " |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--modes", default="2,3,4,6,12,24",
+                        help="truth plates: the N lowest modes each (default 2,3,4,6,12,24)")
+    parser.add_argument("--rolloff", action="store_true",
+                        help="DVF behind a sensor low-pass instead of the table of the laws")
+    args = parser.parse_args()
+    counts = [int(m) for m in args.modes.split(",")]
+    if args.rolloff:
+        rolloff_table(counts)
+        return
+    design = PlateParams()  # the controllers' nominal model: the 2 lowest modes
+    print("| law | gain | " + " | ".join(f"{n} modes" for n in counts) + " |")
+    print("|---|---|" + "---|" * len(counts))
+    for law, gain, low, high in LAWS:
+        cells = []
+        for n in counts:
+            truth = PlateParams(n_modes=n)
+            growing = LinearLoop(truth, make_controller(law, design), STEP).fastest_growing()
+            verdict = "stable" if growing is None else \
+                f"unstable ({growing.mode[0]},{growing.mode[1]})"
+            if gain is not None:
+                limit = largest_stable_gain(truth, lambda g, law=law, gain=gain: make_controller(
+                    law, design, **{gain: g}), low, high, STEP)
+                bound = "none" if limit is None else "any" if limit == high else \
+                    f"< {limit:.3g}"
+                verdict = f"{bound}; default {verdict}"
+            cells.append(verdict)
+        shown = "defaults" if gain is None else \
+            f"{gain} (default {getattr(make_controller(law, design).gains, gain):g})"
+        print(f"| {law} | {shown} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
