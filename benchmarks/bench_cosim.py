@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/bench_cosim.py [--stop-time 0.5] [--repeat 3] [--markdown]
                                                [--libcosim-only]
     .venv/bin/python benchmarks/bench_cosim.py --plate-alone [--plate-modes 20]   # that table only
+    .venv/bin/python benchmarks/bench_cosim.py --truth [--truth-modes 24]   # a truth plate only
 
 The floor is the same fmpy master driving do-nothing **native C** FMUs with exactly the
 variables of Plate.fmu and ControllerVVEC.fmu (generated from their model descriptions,
@@ -14,6 +15,9 @@ of ``--repeat`` interleaved runs of the paper's scenario (1e-4 s step, Gauss-Sei
   the monolithic reference (the same pure code stepped in-process, no FMI) and the Python
   do-nothing FMU pair (pythonfmu's own overhead);
 * the 20-mode plate alone (2 patches) against the native do-nothing FMU with its variables;
+* ``--truth``: the 24-mode truth plate with the 2-mode DVF (G_v = 0.5 N s/m, stable against it,
+  see the README's "Spillover") and the plate alone, against the native do-nothing FMU with
+  the 24-mode plate's variables (the plate-alone floor) and the do-nothing pair;
 * libcosim (libcosimpy) on the exported systems against the fmpy master with the Jacobi
   ordering (what libcosim's fixed-step algorithm does) on the same FMUs, and against its own
   floor: libcosim driving the do-nothing FMUs, exported the same way. Two exports: the OSP
@@ -90,6 +94,10 @@ def main() -> None:
                         help="modes of the plate-alone run")
     parser.add_argument("--plate-alone", action="store_true",
                         help="run only the plate-alone table (the plate and its floor)")
+    parser.add_argument("--truth", action="store_true",
+                        help="run only the truth-plate table: a 2-mode controller against it")
+    parser.add_argument("--truth-modes", type=int, default=24,
+                        help="modes of the truth plate of --truth (default 24)")
     parser.add_argument("--markdown", action="store_true", help="print Markdown tables")
     parser.add_argument("--libcosim-only", action="store_true",
                         help="only libcosim against the fmpy master and its own floor")
@@ -102,6 +110,14 @@ def main() -> None:
               f"of {args.repeat} interleaved runs\n")
         table(f"plate alone, {args.plate_modes} modes, 2 patches", alone, steps,
               args.stop_time, args.markdown)
+        return
+    if args.truth:
+        with tempfile.TemporaryDirectory() as tmp:
+            truth = fastest(truth_runs(Path(tmp), args), args.repeat)
+        print(f"{args.stop_time:g} s simulated, step {args.step:g} s ({steps} steps), minimum "
+              f"of {args.repeat} interleaved runs\n")
+        table(f"{args.truth_modes}-mode truth plate, 2-mode controller, 2 patches", truth,
+              steps, args.stop_time, args.markdown)
         return
     laws = model_identifiers()
     with tempfile.TemporaryDirectory() as tmp:
@@ -254,6 +270,25 @@ def plate_alone_runs(out: Path, args: argparse.Namespace) -> dict[str, Callable[
     return {f"native floor ({args.plate_modes}-mode plate variables)": cosim_run(
                 null_big, None, args),
             f"plate alone, {args.plate_modes} modes": cosim_run(big_plate, None, args)}
+
+
+def truth_runs(out: Path, args: argparse.Namespace) -> dict[str, Callable[[], None]]:
+    """The ``--truth-modes`` plate alone and with the 2-mode DVF, and their native floors."""
+    n = args.truth_modes
+    design, truth = out / "fmus_design", out / "fmus_truth"
+    build_all(design, laws=["dvf"], log=lambda _m: None)
+    build_all(truth, modes=n, n_patches=2, laws=[], log=lambda _m: None)
+    plate, ctrl = truth / "Plate.fmu", design / "ControllerDVF.fmu"
+    (out / "null_truth").mkdir()
+    null_plate = native_null_fmu(plate, out / "null_truth")
+    null_ctrl = native_null_fmu(ctrl, out / "null_truth")
+    return {f"native floor ({n}-mode plate variables, plate alone)": cosim_run(
+                null_plate, None, args),
+            f"native floor ({n}-mode plate and controller variables)": cosim_run(
+                null_plate, null_ctrl, args),
+            f"plate alone, {n} modes": cosim_run(plate, None, args),
+            f"{n}-mode plate + 2-mode DVF (G_v = 0.5)": cosim_run(
+                plate, ctrl, args, parameters=("ctrl.G_v=0.5",))}
 
 
 def libcosim_simulate(system: Path, stop_time: float) -> tuple[float, float]:
