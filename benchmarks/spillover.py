@@ -27,7 +27,7 @@ from fmu_plate import PlateParams
 STEP = 1e-4
 # law, its loop gain (None: the law has none that scales the loop alone), the range searched
 LAWS = (("dvf", "G_v", 0.01, 1e5), ("ppf", "g", 1e-4, 0.999), ("vvec", "K_ds", 0.01, 1e5),
-        ("fbl", None, 0, 0), ("bsc", None, 0, 0))
+        ("fbl", None, 0, 0), ("bsc", None, 0, 0), ("cppf", "g", 1e-4, 0.999))
 
 
 def with_sensor_lowpass(model: DiscreteController, corner_hz: float, order: int,

@@ -42,7 +42,7 @@ from scipy.linalg import expm
 
 from fmu_controller.closed_loop import GAUSS_SEIDEL, JACOBI
 from fmu_controller.controller_fmu import controller_from_values
-from fmu_controller.laws import ModalController
+from fmu_controller.laws import ModalController, SensorLinearController
 from fmu_controller.registry import CONTROLLERS
 from fmu_plate import PlateModel, PlateParams
 from fmu_plate.plate_fmu import params_from_values
@@ -176,7 +176,11 @@ class DiscreteController:
 
 
 def controller_model(controller: ModalController, step: float) -> DiscreteController | None:
-    """Estimator + law of a pure controller as one discrete linear system (None: no model)."""
+    """Estimator + law of a pure controller as one discrete linear system (None: no model);
+    a law in sensor space is its own model (the estimator does not reach its voltages)."""
+    if isinstance(controller, SensorLinearController):
+        sensor = controller.sensor_law(step)
+        return DiscreteController(sensor.A, sensor.B, sensor.C, sensor.D, sensor.exact)
     law = controller.linear_law(step)
     if law is None:
         return None

@@ -9,13 +9,13 @@ reference the kernel is tested against (``tests/test_native_kernel.py``), and a 
 binding runs its numpy ``step``.
 
 ``native_law(controller)`` honours a binding only where it describes the law that runs: the
-class that defines ``to_kernel`` must be the one defining ``command`` and ``adapt``, or a
-subclass of it, so a subclass that changes the law without a binding of its own runs its numpy
-step. Everything but the step stays in Python: the discretizations (``KernelBinding.for_step``,
-recomputed when the step size changes), the gains, the state save and restore. State arrays
-the kernel advances (``shared``) are copied into the kernel's buffer and the law's attribute
-rebound to that buffer before a step whenever the Python side replaced them (a reset, a
-restored state); the slew limit's previous voltages are the law's ``last.v``.
+class that defines ``to_kernel`` must be the one defining ``command``, ``adapt`` and
+``voltages``, or a subclass of it, so a subclass that changes the law without a binding of its
+own runs its numpy step. Everything but the step stays in Python: the discretizations
+(``KernelBinding.for_step``, recomputed when the step size changes), the gains, the state save
+and restore. State arrays the kernel advances (``shared``) are copied into the kernel's buffer
+and the law's attribute rebound to that buffer before a step whenever the Python side replaced
+them (a reset, a restored state); the slew limit's previous voltages are the law's ``last.v``.
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def binding_of(controller: ModalController) -> KernelBinding | None:
     owner = _definer(cls, "to_kernel")
     if owner is None:
         return None
-    for hook in ("command", "adapt"):
+    for hook in ("command", "adapt", "voltages"):
         definer = _definer(cls, hook)
         if definer is not None and not issubclass(owner, definer):
             return None

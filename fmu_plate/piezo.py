@@ -39,6 +39,8 @@ voltage.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .modes import wavenumbers
@@ -76,3 +78,26 @@ def sensor_matrix(p: PlateParams, modes: tuple[tuple[int, int], ...]) -> np.ndar
 def patch_capacitance(p: PlateParams) -> float:
     """C_p = eps33 A_p / h_p (F) of one patch."""
     return p.eps33 * p.patch_a * p.patch_b / p.patch_h
+
+
+STATIC_TERMS = 1600
+"""Modes in ``static_sensor_gain``'s sum. It converges slowly (a patch's moment acts on the
+plate as line moments along its edges): for the default plate 1600 modes give 0.0173 V/V,
+3200 give 0.0180 and 6400 give 0.0187, against 0.0007 for the 2 lowest modes."""
+
+
+def static_sensor_gain(p: PlateParams, n_terms: int = STATIC_TERMS) -> np.ndarray:
+    """G_0[k, l]: the open-circuit voltage of sensor k per volt held on actuator l, at rest
+    (V/V), summed over about ``n_terms`` modes of the simply supported plate: those inside the
+    ellipse (m/a)^2 + (n/b)^2 <= R^2 of that many lattice points. Negative semi-definite:
+    S = -B^T / C_p makes G_0 = -B^T K^-1 B / C_p."""
+    radius = math.sqrt(4.0 * n_terms / (math.pi * p.a * p.b))
+    m, n = np.meshgrid(np.arange(1, int(radius * p.a) + 1), np.arange(1, int(radius * p.b) + 1),
+                       indexing="ij")
+    inside = (m / p.a) ** 2 + (n / p.b) ** 2 <= radius**2
+    modes = tuple(zip(m[inside].tolist(), n[inside].tolist(), strict=True))
+    alpha, beta = wavenumbers(modes, p.a, p.b)
+    rho_h = p.rho * p.h
+    stiffness = rho_h * p.a * p.b / 4.0 * (p.D / rho_h) * (alpha**2 + beta**2) ** 2
+    actuator = actuator_matrix(p, modes)
+    return -(actuator.T / patch_capacitance(p)) @ (actuator / stiffness[:, None])

@@ -81,9 +81,9 @@ class ControllerStruct(ctypes.Structure):
         ("ppf_q", _double_p), ("ppf_phi", _double_p), ("ppf_gamma", _double_p),
         ("dob_share", ctypes.c_double), ("dob_alpha", ctypes.c_double), ("mass", _double_p),
         ("d_filtered", _double_p), ("dob_d", _double_p),
-        ("n_states", ctypes.c_int), ("lin_A", _double_p), ("lin_B", _double_p),
-        ("lin_C", _double_p), ("lin_D", _double_p), ("lin_z", _double_p), ("lin_e", _double_p),
-        ("lin_next", _double_p),
+        ("n_states", ctypes.c_int), ("lin_sensor", ctypes.c_int), ("lin_A", _double_p),
+        ("lin_B", _double_p), ("lin_C", _double_p), ("lin_D", _double_p), ("lin_z", _double_p),
+        ("lin_e", _double_p), ("lin_next", _double_p),
         ("work", _double_p),
     ]
 

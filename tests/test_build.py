@@ -106,9 +106,10 @@ def test_build_warns_when_the_default_layout_cannot_observe_the_modes(tmp_path: 
     messages: list[str] = []
     build_all(tmp_path, modes=3, n_patches=3, log=messages.append)
     assert any("cannot observe the modes" in m and "(1, 2)" in m for m in messages)
+    from fmu_controller.registry import model_identifiers
+
     assert sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".fmu") == sorted(
-        ["Plate.fmu", "ControllerVVEC.fmu", "ControllerFBL.fmu", "ControllerBSC.fmu",
-         "ControllerDVF.fmu", "ControllerPPF.fmu", "ControllerDOB.fmu"])
+        ["Plate.fmu", *(f"{identifier}.fmu" for identifier in model_identifiers().values())])
     assert not [p for p in tmp_path.iterdir() if p.is_dir()], "no staging left behind"
 
 

@@ -284,14 +284,18 @@ def test_a_restored_state_continues_the_slew_limit_from_the_saved_voltages(nativ
     params = PlateParams()
     for name in CONTROLLERS:
         plate = PlateModel(params)
-        controller = make_controller(name, params, slew_rate=5e4)
+        # a slew rate that binds for this law: a third of its fastest change unlimited
+        free = make_controller(name, params)
+        x = run_steps(free, plate, 200)
+        slew = float(np.abs(np.diff(continue_run(free, plate, x), axis=0)).max()) / STEP / 3
+        controller = make_controller(name, params, slew_rate=slew)
         if not native:
             controller.kernel = None
         x = run_steps(controller, plate, 200)
         saved_state = controller.state()
         reference = continue_run(controller, plate, x)
-        fresh = make_controller(name, params, slew_rate=5e4)
-        without = make_controller(name, params, slew_rate=5e4)
+        fresh = make_controller(name, params, slew_rate=slew)
+        without = make_controller(name, params, slew_rate=slew)
         if not native:
             fresh.kernel = without.kernel = None
         fresh.load_state(saved_state)

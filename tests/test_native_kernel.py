@@ -354,12 +354,15 @@ def assert_kernel_matches(native: Any, reference: Any, inputs: Inputs) -> dict[s
     return ours
 
 
-@pytest.mark.parametrize("name", ["vvec", "fbl", "bsc", "dvf", "ppf", "dob"])
+@pytest.mark.parametrize("name", ["vvec", "fbl", "bsc", "dvf", "ppf", "dob", "cppf"])
 def test_law_steps_match_the_numpy_reference(name: str) -> None:
     rng = np.random.default_rng(sum(map(ord, name)))
     saturated_runs = 0
+    # CPPF's voltages are small (its gain is a fraction of the whole plate's static limit)
+    settings = {"v_max": lambda: float(rng.choice([0.0, rng.uniform(0.01, 0.5)]))} \
+        if name == "cppf" else None
     for _ in range(8):
-        native, reference = random_controller_pair(rng, name)
+        native, reference = random_controller_pair(rng, name, settings)
         records = assert_kernel_matches(native, reference, random_inputs(rng, native.n_patches))
         saturated_runs += bool(records["saturated"].any())
     assert saturated_runs > 0  # saturation and anti-windup were exercised

@@ -100,13 +100,28 @@ def test_cli_runs_and_analyses_against_a_plate_with_more_modes(
     record = json.loads((out / "metrics.json").read_text())
     assert record["runs"]["dvf"]["modes"][-1] == [1, 3]  # the truth's sixth mode
     capsys.readouterr()
-    # The default gain is unstable against it: said before the run, and the run is reported
-    # as diverged (status, time, growing mode), never as an attenuation.
-    code = cli(["run", "--controller", "dvf", "--plate-modes", "6", "--stop-time", "0.05",
-                "--fmus", str(fmu_dir), "--out", str(tmp_path / "unstable"), "--quiet"])
+    # DVF's default gain is unstable against it: said before the run, the run is reported as
+    # diverged (time, growing mode), never as an attenuation, and the comparison goes on to
+    # CPPF, which stays stable.
+    unstable = tmp_path / "unstable"
+    code = cli(["compare", "--controllers", "dvf,cppf", "--plate-modes", "6", "--stop-time",
+                "0.05", "--fmus", str(fmu_dir), "--out", str(unstable), "--quiet"])
+    captured = capsys.readouterr()
+    assert "unstable against this plate" in captured.err and "mode (1,3)" in captured.err
+    assert code == 1 and "dvf diverged at t = " in captured.err
+    metrics = json.loads((unstable / "metrics.json").read_text())["metrics"]
+    assert metrics["dvf"]["diverged"]["time_s"] < 0.05  # with its time and largest mode
+    assert metrics["cppf"]["attenuation_dB"] < 0 and "diverged" not in metrics["cppf"]
+    assert (unstable / "dvf.csv").exists() and (unstable / "cppf.csv").exists()
+    # Against 24 modes DVF's run blows up the plate (its step fails): still that law's result,
+    # and the others run.
+    blown = tmp_path / "blown"
+    code = cli(["compare", "--controllers", "dvf,cppf", "--plate-modes", "24", "--stop-time",
+                "0.05", "--fmus", str(fmu_dir), "--out", str(blown), "--quiet"])
     err = capsys.readouterr().err
-    assert "unstable against this plate" in err and "mode (1,3)" in err
-    assert code == 1 and "diverged" in err
+    assert code == 1 and "error: dvf: the run diverged" in err and "the other runs go on" in err
+    metrics = json.loads((blown / "metrics.json").read_text())["metrics"]
+    assert "diverged" in metrics["dvf"] and metrics["cppf"]["attenuation_dB"] < 0
     frf_out = tmp_path / "frf"
     assert cli(["frf", "--controller", "dvf", "--plate-modes", "6", "--no-measure",
                 "--fmus", str(fmu_dir), "--out", str(frf_out), "--quiet"]) == 0
@@ -137,3 +152,27 @@ def test_the_largest_stable_gain_is_the_stability_boundary() -> None:
     assert not LinearLoop(truth, dvf(1.01 * limit), STEP).stable
     assert largest_stable_gain(PlateParams(), dvf, 0.01, 10.0, STEP) == 10.0  # design model
     assert largest_stable_gain(truth, dvf, 200.0, 1e3, STEP) is None
+
+
+def test_collocated_ppf_is_stable_against_every_truth_plate() -> None:
+    """CPPF (each patch filters its own sensor, gain a fraction of the whole plate's static
+    limit) is stable against the 2 to 48 lowest modes and adds damping to both design modes;
+    against 24 modes, mode (1,1)'s free decay in time has the analysis's rate within 2 %, four
+    times the open loop's."""
+    for n in (2, 6, 12, 24, 48):
+        loop = LinearLoop(PlateParams(n_modes=n), make_controller("cppf", DESIGN), STEP)
+        assert loop.stable, n
+        first, second = loop.mode_damping()[:2]
+        assert first.damping_closed > 0.018 and second.damping_closed > 0.024, n
+    truth = PlateParams(n_modes=24, nonlinear=False, pulse_F=0.0, q0=(1e-5,) + (0.0,) * 23)
+    predicted = LinearLoop(truth, make_controller("cppf", DESIGN), STEP).mode_damping()[0]
+    model = PlateModel(truth)
+    rates = {}
+    for label, controller in (("cppf", make_controller("cppf", DESIGN)), ("open", None)):
+        q = run_closed_loop(model, controller, 0.4, STEP).q[:, 0]
+        peaks = np.flatnonzero((q[1:-1] > q[:-2]) & (q[1:-1] >= q[2:])) + 1
+        late = peaks[peaks * STEP > 0.05]
+        rates[label] = np.polyfit(late * STEP, np.log(q[late]), 1)[0]
+    expected = -predicted.damping_closed * 2 * np.pi * predicted.frequency_closed_hz
+    assert rates["cppf"] == pytest.approx(expected, rel=0.02)
+    assert rates["cppf"] < 4 * rates["open"] < 0

@@ -129,9 +129,20 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
                                      logging_on, timeout))
         for label, path in labelled:
             settings = law_settings(args.set, label, labels)
-            finished(label, simulate(plate, path, scenario, settings, stop_time, args.step,
-                                     args.ordering, args.leave, args.quiet, label, logging_on,
-                                     timeout))
+            try:
+                finished(label, simulate(plate, path, scenario, settings, stop_time, args.step,
+                                         args.ordering, args.leave, args.quiet, label,
+                                         logging_on, timeout))
+            except CoSimulationError as exc:
+                # A loop that diverged (the plate's blow-up guard stopped it: a gain beyond
+                # the stable range, spillover on a truth plate) is that law's result; the
+                # other laws still run. Any other failure ends the command below.
+                if signals or len(labelled) == 1 or divergence(exc.results) is None:
+                    raise
+                finished(label, exc.results)
+                print(f"error: {label}: {divergence_text('the run', divergence(exc.results))}; "
+                      f"then {exc}; its results up to the failure are in {out / label}.csv; "
+                      "the other runs go on", file=sys.stderr)
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -5,11 +5,11 @@
   ``make_controller`` by name;
 * ``fat``: the FAT laws, FAT-VVEC, FAT-FBL and FAT-BSC (paper Eqs. 12-45, signs corrected);
 * ``velocity``: DVF and DOB, fixed-gain velocity feedback (DOB with a disturbance observer);
-* ``ppf``: positive position feedback per mode.
+* ``ppf``: positive position feedback, per mode (PPF) and collocated per patch (CPPF).
 
 Importing the package registers the laws (``registry.CONTROLLERS``) in this order: vvec, fbl,
-bsc, dvf, dob, ppf. A law of one's own is a ``ModalController`` subclass with a frozen gains
-dataclass, decorated with ``registry.register_law`` (README, "Adding a control law").
+bsc, dvf, dob, ppf, cppf. A law of one's own is a ``ModalController`` subclass with a frozen
+gains dataclass, decorated with ``registry.register_law`` (README, "Adding a control law").
 """
 
 # The order of these imports is the order the laws are registered in.
@@ -19,6 +19,7 @@ from .base import (
     LinearLaw,
     LinearModalController,
     ModalController,
+    SensorLinearController,
     StepRecord,
     damping_gains,
     gain_names,
@@ -54,16 +55,16 @@ from .velocity import (
     VelocityFeedbackController,
     VelocityFeedbackGains,
 )
-from .ppf import PpfController, PpfGains
+from .ppf import CppfController, CppfGains, PpfController, PpfGains
 # isort: on
 from fmu_runtime.parameters import parameter  # how a law declares its gains
 
-__all__ = ["DRIFT_NONE", "DRIFT_PROJECTION", "DRIFT_SIGMA", "Q_M_PER_Q_ETA",
-           "SATURATION_AUGMENTED", "SATURATION_FREEZE", "BscController", "BscGains",
-           "CommonGains", "DobController", "DobGains", "DvfController", "DvfGains",
-           "FatController", "FatGains", "FblController", "FblGains", "LinearLaw",
-           "LinearModalController",
-           "ModalController", "NominalMassGains", "PpfController", "PpfGains", "StepRecord",
-           "VelocityFeedbackController", "VelocityFeedbackGains", "VvecController",
-           "VvecGains", "adaptation_gains", "adaptation_time", "damping_gains", "gain_names",
-           "kernel_weight", "make_controller", "parameter", "resonator_bank", "sat"]
+__all__ = ["BscController", "BscGains", "CommonGains", "CppfController", "CppfGains", "DRIFT_NONE",
+           "DRIFT_PROJECTION", "DRIFT_SIGMA", "DobController", "DobGains", "DvfController",
+           "DvfGains", "FatController", "FatGains", "FblController", "FblGains", "LinearLaw",
+           "LinearModalController", "ModalController", "NominalMassGains", "PpfController",
+           "PpfGains", "Q_M_PER_Q_ETA", "SATURATION_AUGMENTED", "SATURATION_FREEZE",
+           "SensorLinearController", "StepRecord", "VelocityFeedbackController",
+           "VelocityFeedbackGains", "VvecController", "VvecGains", "adaptation_gains",
+           "adaptation_time", "damping_gains", "gain_names", "kernel_weight", "make_controller",
+           "parameter", "resonator_bank", "sat"]

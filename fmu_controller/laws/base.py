@@ -209,6 +209,12 @@ class ModalController(Generic[GainsT]):
     def adapt(self, t: float, h: float) -> None:
         """Advance the law's internal state over [t, t + h] (after ``command``)."""
 
+    def voltages(self, t: float, q: np.ndarray, qd: np.ndarray,
+                 v_sens: np.ndarray) -> np.ndarray:
+        """The voltages the law asks for before the limits: the modal force of ``command``
+        through the actuators' pseudo-inverse (a law in sensor space overrides this)."""
+        return self.force_to_voltage @ self.command(t, q, qd)
+
     def prepare(self, h: float) -> None:
         """Before the step's command: what depends on the step size h (discretizations)."""
 
@@ -239,8 +245,7 @@ class ModalController(Generic[GainsT]):
             return self.kernel.step(t, h, v_sens)
         q, qd = self.estimator.correct(v_sens, h)
         self.prepare(h)
-        u_desired = self.command(t, q, qd)
-        v_desired = self.force_to_voltage @ u_desired
+        v_desired = self.voltages(t, q, qd, v_sens)
         v = v_desired
         saturated = False
         v_max = self.v_limit
@@ -329,6 +334,75 @@ class LinearModalController(ModalController[GainsT]):
 
     def law_state(self) -> dict[str, Any]:
         return {"z": self.state_z.tolist()}  # (the error lives within one step only)
+
+    def load_law_state(self, state: dict[str, Any]) -> None:
+        z = np.array(state["z"], dtype=float)
+        if z.shape != (self.n_states,):
+            raise ValueError(f"the law's saved state must have {self.n_states} entries "
+                             f"(got shape {z.shape})")
+        self.state_z = z
+
+
+class SensorLinearController(ModalController[GainsT]):
+    """A law in sensor space, given by its discrete linear model alone: implement
+    ``sensor_law(h)`` (a ``LinearLaw`` whose input is v_sens, P values, and whose output is
+    the voltages v, P values; the same ``n_states`` for every h), and the step, the state and
+    the native kernel follow: per step v = C z + D v_sens, then z <- A z + B v_sens.
+
+    It is collocated control: each patch's voltage from the sensors, no modal estimate on the
+    way (the estimator still runs, for the q_hat outputs and the advice, and sees the applied
+    voltages). A decentralized law of this form (each patch from its own sensor) is not
+    reached by the spillover a modal estimate suffers from."""
+
+    n_states: int = 0
+
+    def reset_law(self) -> None:
+        self.state_z = np.zeros(self.n_states)
+        self.sensed = np.zeros(self.n_patches)
+        self.model_step = -1.0
+
+    def prepare(self, h: float) -> None:
+        if h != self.model_step:
+            model = self.sensor_law(h)
+            p, nz = self.n_patches, self.n_states
+            shapes = {"A": (nz, nz), "B": (nz, p), "C": (p, nz), "D": (p, p)}
+            for part, shape in shapes.items():
+                if getattr(model, part).shape != shape:
+                    raise ValueError(f"{type(self).__qualname__}.sensor_law({h:g}).{part} has "
+                                     f"shape {getattr(model, part).shape}, not {shape} "
+                                     f"({p} patches, n_states = {nz})")
+            self.model = model
+            self.model_step = h
+
+    def sensor_law(self, h: float) -> LinearLaw:
+        raise NotImplementedError
+
+    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        raise NotImplementedError(f"{type(self).__qualname__} acts in sensor space: see "
+                                  "``voltages``")
+
+    def voltages(self, t: float, q: np.ndarray, qd: np.ndarray,
+                 v_sens: np.ndarray) -> np.ndarray:
+        self.sensed = np.array(v_sens, dtype=float)
+        return self.model.C @ self.state_z + self.model.D @ self.sensed
+
+    def adapt(self, t: float, h: float) -> None:
+        if self.n_states:
+            self.state_z = self.model.A @ self.state_z + self.model.B @ self.sensed
+
+    def to_kernel(self) -> KernelBinding:
+        def for_step(h: float) -> dict[str, Any]:
+            self.prepare(h)
+            m = self.model
+            return {"lin_A": m.A, "lin_B": m.B, "lin_C": m.C, "lin_D": m.D}
+
+        return KernelBinding("linear", scalars={"n_states": self.n_states, "lin_sensor": 1},
+                             arrays={"lin_e": np.zeros(self.n_patches),
+                                     "lin_next": np.zeros(max(self.n_states, 1))},
+                             shared=(("state_z", "lin_z"),), for_step=for_step)
+
+    def law_state(self) -> dict[str, Any]:
+        return {"z": self.state_z.tolist()}  # (the sensed voltages live within one step)
 
     def load_law_state(self, state: dict[str, Any]) -> None:
         z = np.array(state["z"], dtype=float)

@@ -1,4 +1,5 @@
-"""Positive position feedback (PPF), per mode.
+"""Positive position feedback (PPF): per mode on the modal estimate (``ppf``), and collocated,
+on each patch's own sensor (``cppf``, robust to modes the design model lacks).
 
 xi'' + 2 zeta_f w_i xi' + w_i^2 xi = w_i^2 q^, u_i = g k_i xi (k_i the nominal modal stiffness,
 w_i its frequency), stable for 0 < g < 1 (default g = 0.5, zeta_f = 0.3), the filter integrated
@@ -13,11 +14,12 @@ from typing import Any
 import numpy as np
 from scipy.linalg import block_diag, expm
 
+from fmu_plate.piezo import static_sensor_gain
 from fmu_runtime.parameters import parameter
 
 from ..native_laws import KernelBinding
 from ..registry import register_law
-from .base import CommonGains, LinearLaw, ModalController
+from .base import CommonGains, LinearLaw, ModalController, SensorLinearController
 
 
 @dataclass(frozen=True)
@@ -97,3 +99,63 @@ class PpfController(ModalController[PpfGains]):
     def load_law_state(self, state: dict[str, Any]) -> None:
         self.xi = np.array(state["xi"], dtype=float)
         self.filter_input = np.array(state["q"], dtype=float)
+
+
+@dataclass(frozen=True)
+class CppfGains(CommonGains):
+    g: float = parameter(0.5, "1", "loop gain as a fraction of the design model's static "
+                         "stability limit, stable for 0 < g < 1", gt=0.0, lt=1.0)
+    zeta_f: float = parameter(0.1, "1", "damping ratio of the filters", gt=0.0, lt=1.0)
+    filter_ratio: float = parameter(1.0, "1", "each filter's frequency over its design mode's",
+                                    gt=0.0, le=10.0)
+
+
+@register_law
+class CppfController(SensorLinearController[CppfGains]):
+    """Collocated positive position feedback: on each patch, a bank of second-order filters of
+    its own sensor voltage, one per design mode, fed back to its own actuator.
+
+    v_k = -kappa sum_i xi_ki,  xi_ki'' + 2 zeta_f w_fi xi_ki' + w_fi^2 xi_ki = w_fi^2 v_sens,k,
+    w_fi = filter_ratio w_i. With the collocated pairs' reciprocity (S = -B^T / C_p, see
+    ``fmu_plate.piezo``) the static loop is v = kappa N (-G_0) v with G_0 the plate's static
+    sensor gain (negative semi-definite), so the loop is statically stable for
+    kappa N lambda_max(-G_0) < 1: kappa = g / (N lambda_max(-G_0)), N the design modes, G_0
+    summed over 1600 modes of the nominal plate (``piezo.static_sensor_gain``; the 2 design
+    modes alone hold 1/26 of it, and a g set on them is unstable against 6 modes). Each filter
+    rolls off at 40 dB per decade above its frequency, so the modes the design model lacks
+    meet a falling gain (Fanson and Caughey, AIAA J. 28(4), 1990). The filters are integrated
+    exactly over each step (the sensor voltage held), as the modal PPF's."""
+
+    name = "cppf"
+    model_identifier = "ControllerCPPF"
+    title = "collocated positive position feedback (CPPF): each patch filters its own sensor"
+    gains_type = CppfGains
+
+    def setup(self) -> None:
+        g, nominal = self.gains, self.nominal
+        # the static loop of the whole plate, not only of the design modes: every mode's
+        # static flexibility adds to it (26 times the 2 lowest modes' share, default plate)
+        static = static_sensor_gain(self.plate)
+        largest = float(np.max(np.linalg.eigvalsh(-0.5 * (static + static.T))))
+        self.kappa = g.g / (self.n_modes * largest)  # V/V
+        self.filter_omega = g.filter_ratio * nominal.omega
+        self.n_states = 2 * self.n_modes * self.n_patches
+
+    def sensor_law(self, h: float) -> LinearLaw:
+        g = self.gains
+        # one filter (2 states) per design mode: its ZOH, exact for a held input
+        blocks, inputs = [], []
+        for w in self.filter_omega:
+            aug = np.zeros((3, 3))
+            aug[:2, :2] = [[0.0, 1.0], [-w * w, -2 * g.zeta_f * w]]
+            aug[1, 2] = w * w
+            e = expm(aug * h)
+            blocks.append(e[:2, :2])
+            inputs.append(e[:2, 2])
+        a_patch = block_diag(*blocks)  # (2N, 2N): one patch's bank
+        b_patch = np.concatenate(inputs)[:, None]  # (2N, 1)
+        c_patch = np.zeros((1, 2 * self.n_modes))
+        c_patch[0, 0::2] = -self.kappa  # v_k = -kappa sum_i xi_ki
+        eye = np.eye(self.n_patches)
+        return LinearLaw(np.kron(eye, a_patch), np.kron(eye, b_patch), np.kron(eye, c_patch),
+                         np.zeros((self.n_patches, self.n_patches)))

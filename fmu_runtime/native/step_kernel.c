@@ -413,13 +413,31 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
         q[i] = cur[3 * i];
         qd[i] = cur[3 * i + 1];
     }
-    law_command(c, t, q, qd, c->u_desired);
+    int sensor_law = c->law == SK_LAW_LINEAR && c->lin_sensor;
+    if (sensor_law) { /* the voltages straight from the sensor voltages */
+        int nz = c->n_states;
+        memcpy(c->lin_e, v_sens, (size_t)np * sizeof(double));
+        for (int k = 0; k < np; k++) {
+            double from_state = 0.0, from_error = 0.0;
+            for (int j = 0; j < nz; j++) from_state += c->lin_C[k * nz + j] * c->lin_z[j];
+            for (int l = 0; l < np; l++) from_error += c->lin_D[k * np + l] * c->lin_e[l];
+            v_desired[k] = from_state + from_error;
+        }
+        for (int i = 0; i < n; i++) c->u_desired[i] = 0.0;
+    } else {
+        law_command(c, t, q, qd, c->u_desired);
+    }
     /* force to voltage, saturation, slew limit, applied force */
     int saturated = 0;
     double largest = 0.0;
     for (int k = 0; k < np; k++) {
-        double sum = 0.0;
-        for (int i = 0; i < n; i++) sum += c->force_to_voltage[k * n + i] * c->u_desired[i];
+        double sum;
+        if (sensor_law) {
+            sum = v_desired[k];
+        } else {
+            sum = 0.0;
+            for (int i = 0; i < n; i++) sum += c->force_to_voltage[k * n + i] * c->u_desired[i];
+        }
         c->v[k] = sum;
         v_desired[k] = sum;
         double magnitude = fabs(sum);
@@ -475,11 +493,11 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
         for (int i = 0; i < n; i++)
             c->d_filtered[i] = c->d_filtered[i] + c->dob_alpha * (c->dob_d[i] - c->d_filtered[i]);
     } else if (c->law == SK_LAW_LINEAR) {
-        int nz = c->n_states;
+        int nz = c->n_states, m = c->lin_sensor ? np : 2 * n;
         for (int j = 0; j < nz; j++) {
             double from_state = 0.0, from_error = 0.0;
             for (int r = 0; r < nz; r++) from_state += c->lin_A[j * nz + r] * c->lin_z[r];
-            for (int k = 0; k < 2 * n; k++) from_error += c->lin_B[j * 2 * n + k] * c->lin_e[k];
+            for (int k = 0; k < m; k++) from_error += c->lin_B[j * m + k] * c->lin_e[k];
             c->lin_next[j] = from_state + from_error;
         }
         if (nz > 0) memcpy(c->lin_z, c->lin_next, (size_t)nz * sizeof(double));

@@ -58,8 +58,9 @@ int sk_plate_step(sk_plate *p, double *y, double t, double dt, const double *v_a
 #define SK_LAW_DVF 4
 #define SK_LAW_PPF 5
 #define SK_LAW_DOB 6
-/* Any law given by its discrete linear model per step (fmu_controller.laws.LinearModalController):
- * u = C z + D e, z <- A z + B e with e = [q^; q^'] */
+/* Any law given by its discrete linear model per step: u = C z + D e, z <- A z + B e with
+ * e = [q^; q^'] (fmu_controller.laws.LinearModalController), or with lin_sensor = 1 the
+ * voltages v = C z + D e from e = v_sens (fmu_controller.laws.SensorLinearController) */
 #define SK_LAW_LINEAR 7
 
 #define SK_DRIFT_NONE 0
@@ -141,9 +142,12 @@ typedef struct {
     const double *mass;     /* n: nominal modal masses (DOB, and the FAT laws' chi filter) */
     double *d_filtered;     /* n */
     double *dob_d;          /* n: d of the last command */
-    /* LINEAR: n_states z, A (n_states^2), B (n_states x 2n), C (n x n_states), D (n x 2n), all
-     * row-major; lin_e (2n) holds e of the last command, lin_next (n_states) is scratch */
+    /* LINEAR: n_states z, A (n_states^2), B (n_states x m), C (r x n_states), D (r x m), all
+     * row-major, with m = 2n inputs e and r = n modal forces, or with lin_sensor m = r = P
+     * (sensor voltages in, voltages out); lin_e (m) holds e of the last command, lin_next
+     * (n_states) is scratch */
     int n_states;
+    int lin_sensor;
     const double *lin_A;
     const double *lin_B;
     const double *lin_C;
