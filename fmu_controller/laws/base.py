@@ -281,59 +281,64 @@ class ModalController(Generic[GainsT]):
             self.last.v = np.array(state["last_v"], dtype=float)
 
 
-class LinearModalController(ModalController[GainsT]):
-    """A law given by its discrete linear model alone: implement ``linear_law(h)`` (exact, the
-    same state count ``n_states`` for every h; set ``n_states`` in ``setup`` when the law has
-    states), and the step, the state and the native kernel follow: per step, with
-    e = [q^; q^'], u = C z + D e, then z <- A z + B e.
-
-    The step ignores saturation (a linear law has nothing to wind up, unless it integrates: then
-    give it leakage or use the FAT laws' limits)."""
+class StateSpaceController(ModalController[GainsT]):
+    """What the two laws given by a discrete linear model alone share: its states z
+    (``n_states``, set in ``setup`` when there are any), the model for the step size
+    (``state_space(h)``, checked against the sizes), z <- A z + B e after the command, the
+    state save and restore, and the kernel's generic linear law. Subclass one of the two below,
+    not this."""
 
     n_states: int = 0
+    sensor_space = False  # False: e = [q^; q^'] -> modal force; True: e = v_sens -> voltages
 
     def reset_law(self) -> None:
         self.state_z = np.zeros(self.n_states)
-        self.error = np.zeros(2 * self.n_modes)
+        self.error = np.zeros(self.n_patches if self.sensor_space else 2 * self.n_modes)
         self.model_step = -1.0
+
+    def state_space(self, h: float) -> LinearLaw:
+        raise NotImplementedError
 
     def prepare(self, h: float) -> None:
         if h != self.model_step:
-            model = self.linear_law(h)
-            n, nz = self.n_modes, self.n_states
-            shapes = {"A": (nz, nz), "B": (nz, 2 * n), "C": (n, nz), "D": (n, 2 * n)}
+            model = self.state_space(h)
+            n_in, n_out = (self.n_patches, self.n_patches) if self.sensor_space else \
+                (2 * self.n_modes, self.n_modes)
+            nz = self.n_states
+            shapes = {"A": (nz, nz), "B": (nz, n_in), "C": (n_out, nz), "D": (n_out, n_in)}
             for part, shape in shapes.items():
                 if getattr(model, part).shape != shape:
-                    raise ValueError(f"{type(self).__qualname__}.linear_law({h:g}).{part} has "
-                                     f"shape {getattr(model, part).shape}, not {shape} "
-                                     f"({n} modes, n_states = {nz})")
+                    raise ValueError(f"{type(self).__qualname__}'s linear model at h = {h:g}: "
+                                     f"{part} has shape {getattr(model, part).shape}, not "
+                                     f"{shape} ({self.n_modes} modes, {self.n_patches} "
+                                     f"patches, n_states = {nz})")
             self.model = model
             self.model_step = h
 
-    def linear_law(self, h: float) -> LinearLaw:
-        raise NotImplementedError
-
-    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        self.error = np.concatenate([q, qd])
-        return self.model.C @ self.state_z + self.model.D @ self.error
+    def output(self, error: np.ndarray) -> np.ndarray:
+        """C z + D e for this step's input ``e`` (kept for ``adapt``)."""
+        self.error = error
+        return self.model.C @ self.state_z + self.model.D @ error
 
     def adapt(self, t: float, h: float) -> None:
         if self.n_states:
             self.state_z = self.model.A @ self.state_z + self.model.B @ self.error
 
-    def to_kernel(self) -> KernelBinding:
+    def state_space_binding(self) -> KernelBinding:
+        """The kernel's generic linear law for this model (``to_kernel`` of the two below)."""
         def for_step(h: float) -> dict[str, Any]:
             self.prepare(h)
             m = self.model
             return {"lin_A": m.A, "lin_B": m.B, "lin_C": m.C, "lin_D": m.D}
 
-        return KernelBinding("linear", scalars={"n_states": self.n_states},
-                             arrays={"lin_e": np.zeros(2 * self.n_modes),
+        return KernelBinding("linear", scalars={"n_states": self.n_states,
+                                                "lin_sensor": int(self.sensor_space)},
+                             arrays={"lin_e": np.zeros(self.error.size),
                                      "lin_next": np.zeros(max(self.n_states, 1))},
                              shared=(("state_z", "lin_z"),), for_step=for_step)
 
     def law_state(self) -> dict[str, Any]:
-        return {"z": self.state_z.tolist()}  # (the error lives within one step only)
+        return {"z": self.state_z.tolist()}  # (the input lives within one step only)
 
     def load_law_state(self, state: dict[str, Any]) -> None:
         z = np.array(state["z"], dtype=float)
@@ -343,7 +348,29 @@ class LinearModalController(ModalController[GainsT]):
         self.state_z = z
 
 
-class SensorLinearController(ModalController[GainsT]):
+class LinearModalController(StateSpaceController[GainsT]):
+    """A law given by its discrete linear model alone: implement ``linear_law(h)`` (exact, the
+    same state count ``n_states`` for every h; set ``n_states`` in ``setup`` when the law has
+    states), and the step, the state and the native kernel follow: per step, with
+    e = [q^; q^'], u = C z + D e, then z <- A z + B e.
+
+    The step ignores saturation (a linear law has nothing to wind up, unless it integrates: then
+    give it leakage or use the FAT laws' limits)."""
+
+    def linear_law(self, h: float) -> LinearLaw:
+        raise NotImplementedError
+
+    def state_space(self, h: float) -> LinearLaw:
+        return self.linear_law(h)
+
+    def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        return self.output(np.concatenate([q, qd]))
+
+    def to_kernel(self) -> KernelBinding:
+        return self.state_space_binding()
+
+
+class SensorLinearController(StateSpaceController[GainsT]):
     """A law in sensor space, given by its discrete linear model alone: implement
     ``sensor_law(h)`` (a ``LinearLaw`` whose input is v_sens, P values, and whose output is
     the voltages v, P values; the same ``n_states`` for every h), and the step, the state and
@@ -354,28 +381,13 @@ class SensorLinearController(ModalController[GainsT]):
     voltages). A decentralized law of this form (each patch from its own sensor) is not
     reached by the spillover a modal estimate suffers from."""
 
-    n_states: int = 0
-
-    def reset_law(self) -> None:
-        self.state_z = np.zeros(self.n_states)
-        self.sensed = np.zeros(self.n_patches)
-        self.model_step = -1.0
-
-    def prepare(self, h: float) -> None:
-        if h != self.model_step:
-            model = self.sensor_law(h)
-            p, nz = self.n_patches, self.n_states
-            shapes = {"A": (nz, nz), "B": (nz, p), "C": (p, nz), "D": (p, p)}
-            for part, shape in shapes.items():
-                if getattr(model, part).shape != shape:
-                    raise ValueError(f"{type(self).__qualname__}.sensor_law({h:g}).{part} has "
-                                     f"shape {getattr(model, part).shape}, not {shape} "
-                                     f"({p} patches, n_states = {nz})")
-            self.model = model
-            self.model_step = h
+    sensor_space = True
 
     def sensor_law(self, h: float) -> LinearLaw:
         raise NotImplementedError
+
+    def state_space(self, h: float) -> LinearLaw:
+        return self.sensor_law(h)
 
     def command(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         raise NotImplementedError(f"{type(self).__qualname__} acts in sensor space: see "
@@ -383,33 +395,10 @@ class SensorLinearController(ModalController[GainsT]):
 
     def voltages(self, t: float, q: np.ndarray, qd: np.ndarray,
                  v_sens: np.ndarray) -> np.ndarray:
-        self.sensed = np.array(v_sens, dtype=float)
-        return self.model.C @ self.state_z + self.model.D @ self.sensed
-
-    def adapt(self, t: float, h: float) -> None:
-        if self.n_states:
-            self.state_z = self.model.A @ self.state_z + self.model.B @ self.sensed
+        return self.output(np.array(v_sens, dtype=float))
 
     def to_kernel(self) -> KernelBinding:
-        def for_step(h: float) -> dict[str, Any]:
-            self.prepare(h)
-            m = self.model
-            return {"lin_A": m.A, "lin_B": m.B, "lin_C": m.C, "lin_D": m.D}
-
-        return KernelBinding("linear", scalars={"n_states": self.n_states, "lin_sensor": 1},
-                             arrays={"lin_e": np.zeros(self.n_patches),
-                                     "lin_next": np.zeros(max(self.n_states, 1))},
-                             shared=(("state_z", "lin_z"),), for_step=for_step)
-
-    def law_state(self) -> dict[str, Any]:
-        return {"z": self.state_z.tolist()}  # (the sensed voltages live within one step)
-
-    def load_law_state(self, state: dict[str, Any]) -> None:
-        z = np.array(state["z"], dtype=float)
-        if z.shape != (self.n_states,):
-            raise ValueError(f"the law's saved state must have {self.n_states} entries "
-                             f"(got shape {z.shape})")
-        self.state_z = z
+        return self.state_space_binding()
 
 
 def make_controller(name: str, plate: PlateParams | None = None,
