@@ -102,3 +102,29 @@ def test_cli_sweep_defaults_to_every_registered_law() -> None:
 
     args = parser().parse_args(["sweep"])
     assert args.controllers.split(",") == list(CONTROLLERS)  # dob included, and any new law
+
+
+def test_cli_run_with_sensor_noise_and_delay(fmu_dir: Path, tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """--sensor-noise and --delay reach the controller's inputs (seeded: the same seed, the
+    same run), the open loop has none, and export refuses them."""
+    def run(out: Path, *extra: str) -> dict:
+        assert cli(["run", "--controller", "dvf", "--fmus", str(fmu_dir), "--out", str(out),
+                    "--stop-time", "0.05", "--quiet", *extra]) == 0
+        return json.loads((out / "metrics.json").read_text())
+
+    clean = run(tmp_path / "clean")
+    noisy = run(tmp_path / "noisy", "--sensor-noise", "1e-2", "--delay", "2")
+    again = run(tmp_path / "again", "--sensor-noise", "1e-2", "--delay", "2")
+    assert noisy["runs"]["dvf"]["sensor_noise_V"] == 0.01
+    assert noisy["runs"]["dvf"]["sensor_delay_steps"] == 2
+    assert "sensor_noise_V" not in noisy["runs"]["open-loop"]
+    assert noisy["metrics"]["dvf"]["rms_voltage_V"] != clean["metrics"]["dvf"]["rms_voltage_V"]
+    assert noisy["metrics"]["dvf"] == again["metrics"]["dvf"]
+    capsys.readouterr()
+    assert cli(["export", "--controller", "dvf", "--fmus", str(fmu_dir), "--out",
+                str(tmp_path / "export"), "--sensor-noise", "1e-3", "--quiet"]) == 2
+    assert "cannot express the sensor path" in capsys.readouterr().err
+    assert cli(["run", "--controller", "dvf", "--fmus", str(fmu_dir), "--out",
+                str(tmp_path / "bad"), "--sensor-noise", "-1", "--quiet"]) == 2
+    assert "sensor noise must be a finite RMS voltage >= 0 V" in capsys.readouterr().err

@@ -108,6 +108,14 @@ def simulation_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--leave", action="append", default=[], metavar="INPUT",
                    help="leave an unconnected input at its start value (plate f_ext is "
                         "always left or driven by the scenario)")
+    p.add_argument("--sensor-noise", type=finite_float, default=0.0, metavar="V_RMS",
+                   help="Gaussian white noise on every sensor voltage the controller reads, in "
+                        "V RMS, seeded (--noise-seed; default 0: none)")
+    p.add_argument("--noise-seed", type=int, default=0, metavar="N",
+                   help="seed of the sensor noise (default 0)")
+    p.add_argument("--delay", type=int, default=0, metavar="STEPS",
+                   help="measurement delay between plate and controller, in communication "
+                        "steps (default 0)")
     p.add_argument("--timeout", type=finite_float, default=None, metavar="S",
                    help="seconds of wall time per run; a run still going then stops with "
                         "its results so far (checked between steps; default: no limit)")

@@ -51,6 +51,10 @@ def cmd_export(args: argparse.Namespace) -> int:
     ensure_fmus(fmu_dir, args.quiet)
     scenario = SCENARIOS[args.scenario]
     stop_time = args.stop_time if args.stop_time is not None else scenario.stop_time
+    if args.sensor_noise or args.delay:
+        print("error: a system structure file cannot express the sensor path (--sensor-noise, "
+              "--delay); export without them", file=sys.stderr)
+        return 2
     if scenario.f_ext() is not None:
         print(f"error: scenario {scenario.name!r} drives f_ext with a time function, which a "
               "system structure file cannot express; choose another scenario", file=sys.stderr)

@@ -17,6 +17,7 @@ from ..locate import OPEN_LOOP, ensure_fmus, names_list, run_labels, truth_plate
 from ..master import ConfigurationError, CoSimulation, CoSimulationError
 from ..results import divergence, divergence_text, metrics_table, run_metrics, write_csv, write_run
 from ..scenarios import SCENARIOS, Scenario
+from ..sensing import SensorPath
 from ..system import GAUSS_SEIDEL, registered_law
 from .common import (
     common_options,
@@ -30,7 +31,8 @@ from .common import (
 def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings: Sequence[str],
              stop_time: float, step: float, ordering: str, leave: Sequence[str],
              quiet: bool, label: str, logging_on: bool = False,
-             timeout: float | None = None):  # noqa: ANN201 - Results
+             timeout: float | None = None,
+             sensor: SensorPath | None = None):  # noqa: ANN201 - Results
     """One run of the scenario: the plate, optionally a controller; ``settings`` after the
     scenario's own assignments (a built-in law's included), so the user's win."""
     if not quiet:
@@ -45,7 +47,8 @@ def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings:
             print(f"warning: {label}: {line}", file=sys.stderr)
     sim = CoSimulation(plate, controller, assignments,
                        f_ext=scenario.f_ext(), leave_unconnected=["f_ext", *leave],
-                       skip_foreign_parameters=controller is None, logging_on=logging_on)
+                       skip_foreign_parameters=controller is None, logging_on=logging_on,
+                       sensor=sensor if controller is not None else None)
     return sim.run(stop_time, step, ordering, progress=False if quiet else None,
                    timeout=timeout)
 
@@ -124,6 +127,11 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
         shared = [s for s in args.set if not _law_prefix(s, labels)]
         writable_folder(out)
         logging_on, timeout = getattr(args, "fmu_log", False), getattr(args, "timeout", None)
+        try:
+            sensor = SensorPath(getattr(args, "sensor_noise", 0.0), getattr(args, "delay", 0),
+                                getattr(args, "noise_seed", 0))
+        except ValueError as exc:
+            raise ConfigurationError(f"--sensor-noise / --delay: {exc}") from None
         finished(OPEN_LOOP, simulate(plate, None, scenario, shared, stop_time, args.step,
                                      args.ordering, args.leave, args.quiet, "open loop",
                                      logging_on, timeout))
@@ -132,7 +140,7 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
             try:
                 finished(label, simulate(plate, path, scenario, settings, stop_time, args.step,
                                          args.ordering, args.leave, args.quiet, label,
-                                         logging_on, timeout))
+                                         logging_on, timeout, sensor))
             except CoSimulationError as exc:
                 # A loop that diverged (the plate's blow-up guard stopped it: a gain beyond
                 # the stable range, spillover on a truth plate) is that law's result; the
