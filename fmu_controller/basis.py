@@ -37,14 +37,15 @@ class ChebyshevBasis:
     """phi(t) = [T_0(tau), ..., T_{n-1}(tau)] with tau(t) in [-1, 1] for every t."""
 
     def __init__(self, n: int = 15, window: float = 2.0, mapping: int = FOLD) -> None:
-        if not (isinstance(n, int) and 1 <= n <= MAX_BASIS):
+        if not (isinstance(n, int | np.integer) and not isinstance(n, bool)
+                and 1 <= n <= MAX_BASIS):
             raise ParameterError("fat_n", f"must be an integer in [1, {MAX_BASIS}] (got {n!r})")
         if not (math.isfinite(window) and window > 0):
             raise ParameterError("fat_window", f"must be > 0 s (got {window!r})")
         if mapping not in (FOLD, RESTART):
             raise ParameterError("fat_mapping", f"must be 0 (fold) or 1 (restart) "
                                                 f"(got {mapping!r})")
-        self.n, self.window, self.mapping = n, window, mapping
+        self.n, self.window, self.mapping = int(n), window, mapping
         self._k = np.arange(n, dtype=float)
 
     def argument(self, t: float) -> float:

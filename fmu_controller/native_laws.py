@@ -129,7 +129,8 @@ class NativeLaw:
             bound.set_array(name, kernel.doubles(getattr(c, attribute)))
         self._flags = {name: bound.set_array(name, np.zeros(1, dtype=np.int32))
                        for _, name in binding.flags}
-        self._inputs_seen: dict[str, int] = {}
+        # the arrays last copied in, held so that a replaced one is told apart by identity
+        self._inputs_seen: dict[str, np.ndarray] = {}
         self._est_dt = -1.0
 
     def _set_scalar(self, name: str, value: float | int) -> None:
@@ -167,8 +168,8 @@ class NativeLaw:
                 setattr(c, attribute, buffer)
         for attribute, name in binding.inputs:
             value = getattr(c, attribute)
-            if self._inputs_seen.get(name) != id(value):
-                self._inputs_seen[name] = id(value)
+            if self._inputs_seen.get(name) is not value:
+                self._inputs_seen[name] = value
                 bound.set_array(name, kernel.doubles(value))
         for attribute, name in binding.flags:
             self._flags[name][0] = bool(getattr(c, attribute))

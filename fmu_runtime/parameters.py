@@ -90,7 +90,8 @@ class Parameter:
             if not isinstance(value, (bool, np.bool_)):
                 self.refuse(value, "a Boolean (true or false)", name)
             return
-        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        number = isinstance(value, (int, float, np.integer, np.floating)) \
+            and not isinstance(value, bool)
         if self.kind == "Integer" and not (number and float(value).is_integer()):
             self.refuse(value, self.allowed(), name)
         if not (number and math.isfinite(value)):
