@@ -47,7 +47,7 @@ def truth_plate(fmu_dir: Path, n_modes: int | None, quiet: bool) -> Path:
     """The plate FMU a run uses: ``fmu_dir/Plate.fmu`` (``n_modes`` None), or one with the
     ``n_modes`` lowest modes and the patches of ``fmu_dir``'s FMUs (the truth a controller
     designed on fewer modes is judged against), built into ``fmu_dir/truth-plates/`` the
-    first time it is asked for."""
+    first time it is asked for, and again after ``fmu_dir``'s FMUs were rebuilt."""
     default = fmu_dir / PLATE_FMU
     if n_modes is None:
         return default
@@ -58,7 +58,8 @@ def truth_plate(fmu_dir: Path, n_modes: int | None, quiet: bool) -> Path:
                                 "v_act"))
     folder = fmu_dir / TRUTH_FOLDER / f"{n_modes}-modes-{n_patches}-patches"
     path = folder / PLATE_FMU
-    if not path.exists():
+    # Built again with the folder's FMUs: a truth plate older than Plate.fmu is another build.
+    if not path.exists() or path.stat().st_mtime < default.stat().st_mtime:
         if not quiet:
             print(f"building the plate with {n_modes} modes into {folder} ...", file=sys.stderr)
         build_all(folder, modes=n_modes, n_patches=n_patches, laws=[],

@@ -176,3 +176,17 @@ def test_collocated_ppf_is_stable_against_every_truth_plate() -> None:
     expected = -predicted.damping_closed * 2 * np.pi * predicted.frequency_closed_hz
     assert rates["cppf"] == pytest.approx(expected, rel=0.02)
     assert rates["cppf"] < 4 * rates["open"] < 0
+
+
+@pytest.mark.slow  # builds plate FMUs
+def test_a_truth_plate_is_built_once_and_again_after_a_rebuild(tmp_path: Path) -> None:
+    from cosim.build import build_all
+
+    fmus = tmp_path / "fmus"
+    build_all(fmus, laws=["dvf"], log=lambda _m: None)
+    first = truth_plate(fmus, 3, quiet=True)
+    built = first.stat().st_mtime_ns
+    assert truth_plate(fmus, 3, quiet=True).stat().st_mtime_ns == built  # cached
+    assert truth_plate(fmus, None, quiet=True) == fmus / "Plate.fmu"
+    build_all(fmus, laws=["dvf"], log=lambda _m: None)  # the folder's FMUs rebuilt
+    assert truth_plate(fmus, 3, quiet=True).stat().st_mtime_ns > built
