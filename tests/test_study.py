@@ -734,3 +734,18 @@ def test_a_sweep_judges_controllers_against_several_truth_plates(
     assert list(summary["plate_modes"]) == [2, 2, 6, 6]
     with pytest.raises(ConfigurationError, match="--plate-modes"):
         SweepSpec(controllers=["dvf"], plate_modes=[6, 6], fmu_dir=fmu_dir)
+
+
+@pytest.mark.slow  # builds a 6-mode plate FMU
+def test_a_scorecard_against_a_truth_plate_says_which_laws_stay_stable(
+        fmu_dir: Path, tmp_path: Path, cluster: str) -> None:
+    out = tmp_path / "robust"
+    assert cli(["score", "--controller", "cppf", "--plate-modes", "6", "--scenarios", "impulse",
+                "--samples", "1", "--stop-time", "0.05", "--fmus", str(fmu_dir), "--out",
+                str(out), "--scheduler", cluster, "--quiet"]) == 0
+    card = pd.read_csv(out / "scorecard.csv").set_index("controller")
+    assert (card["plate_modes"] == 6).all()
+    assert card.loc["cppf", "failed"] == 0 and card.loc["cppf", "attenuation_db_median"] < 0
+    assert card.loc["dvf", "failed"] == 1  # diverged against the modes it does not model
+    runs = load_runs(out).set_index("controller")
+    assert runs.loc["dvf", "status"] == "diverged"

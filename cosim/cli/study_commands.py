@@ -109,6 +109,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                                    "(default: each scenario's own)")
     score_parser.add_argument("--step", type=float, default=1e-4,
                               help="communication step in s (default 1e-4)")
+    score_parser.add_argument("--plate-modes", default=None, metavar="N1,N2,...",
+                              help="score against truth plates of the N lowest modes each "
+                                   "(e.g. 12,24; default: FMUS/Plate.fmu): whether each law "
+                                   "stays stable against modes its design model lacks")
     score_parser.add_argument("--scenarios", default=None,
                               help="comma-separated scenarios instead of the battery's, e.g. "
                                    "low-voltage (the battery's plant variations stay)")
@@ -164,7 +168,8 @@ def cmd_score(args: argparse.Namespace) -> int:
                              fmu_dir=Path(args.fmus), workers=args.workers,
                              scheduler=args.scheduler, progress=_progress(args),
                              scenarios=None if args.scenarios is None else
-                             args.scenarios.split(","))
+                             args.scenarios.split(","),
+                             plate_modes=_mode_counts(args.plate_modes))
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

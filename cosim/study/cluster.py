@@ -359,13 +359,13 @@ def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,
           delay: int = 0, fmu_dir: Path | str | None = None, client: Any = None,
           workers: int | None = None, scheduler: str | None = None,
           progress: bool | None = None, scenarios: Sequence[str] | None = None,
-          run_timeout: float | None = None,
-          max_runs: int = MAX_RUNS) -> tuple[pd.DataFrame, SweepResult]:
+          run_timeout: float | None = None, max_runs: int = MAX_RUNS,
+          plate_modes: Sequence[int] | None = None) -> tuple[pd.DataFrame, SweepResult]:
     """The battery (or ``scenarios``) for ``controller`` (a law name or an FMU path) and the
-    built-in baselines: writes ``OUT/runs.csv``, ``OUT/scorecard.csv`` and
-    ``OUT/report.html``."""
+    built-in baselines, against the FMUs' plate or against truth plates of ``plate_modes``
+    modes each: writes ``OUT/runs.csv``, ``OUT/scorecard.csv`` and ``OUT/report.html``."""
     spec = score_spec(controller, samples, seed, baselines, stop_time, step, sensor_noise,
-                      delay, fmu_dir, scenarios, run_timeout, max_runs)
+                      delay, fmu_dir, scenarios, run_timeout, max_runs, plate_modes)
     result = run_sweep(spec, out, client=client, workers=workers, scheduler=scheduler,
                        progress=progress, report=False)
     card = scorecard(result.runs)

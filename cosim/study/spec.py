@@ -393,12 +393,14 @@ def score_spec(controller: str, samples: int = BATTERY_SAMPLES, seed: int = BATT
                step: float = 1e-4, sensor_noise: float = 0.0, delay: int = 0,
                fmu_dir: Path | str | None = None,
                scenarios: Sequence[str] | None = None, run_timeout: float | None = None,
-               max_runs: int = MAX_RUNS) -> SweepSpec:
+               max_runs: int = MAX_RUNS, plate_modes: Sequence[int] | None = None) -> SweepSpec:
     """The study a scorecard runs: ``controller`` and the baselines (default: every built-in
-    law) on ``scenarios`` (default: the battery) x the battery's plant variations."""
+    law) on ``scenarios`` (default: the battery) x the battery's plant variations, against
+    the truth plates of ``plate_modes`` (default: the FMUs' plate)."""
     names = [controller, *(baselines if baselines is not None else model_identifiers())]
     return SweepSpec(controllers=list(dict.fromkeys(names)),
                      scenarios=list(scenarios) if scenarios is not None else battery_scenarios(),
                      vary=list(BATTERY_VARIATIONS), samples=samples, seed=seed,
                      stop_time=stop_time, step=step, sensor_noise=sensor_noise, delay=delay,
-                     fmu_dir=fmu_dir, run_timeout=run_timeout, max_runs=max_runs)
+                     fmu_dir=fmu_dir, run_timeout=run_timeout, max_runs=max_runs,
+                     plate_modes=plate_modes)
