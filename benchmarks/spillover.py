@@ -8,6 +8,10 @@ their defaults) from the sampled-data linear loop (``cosim.frf.largest_stable_ga
 whether the default gains are stable, with the growing pole's plate mode when they are not.
 The analysis is checked against time runs in ``tests/test_truth_plate.py``.
 
+``--figure PATH``: the largest stable loop gain of DVF, PPF and VVEC (as a multiple of its
+default) and the closed-loop damping ratio of CPPF's two design modes against 2 to 48 modes
+(the README's figure, ``docs/spillover.png``).
+
 ``--rolloff``: the same loop with a Butterworth low-pass on every sensor voltage ahead of the
 controller (its discrete state space composed with the controller's linear model), for DVF,
 to see whether a sensor roll-off alone restores stability against the truth plates.
@@ -60,16 +64,62 @@ def rolloff_table(counts: list[int]) -> None:
             print(f"| {g_v:g} | {shown} | " + " | ".join(cells) + " |")
 
 
+def figure(path: str) -> None:
+    from cosim.plotting import pyplot
+
+    plt = pyplot()
+    design = PlateParams()
+    counts = list(range(2, 13)) + [16, 20, 24, 32, 48]
+    fig, (left, right) = plt.subplots(1, 2, figsize=(9.0, 3.4))
+    for law, gain, low, high in LAWS:
+        if gain is None or law == "cppf":
+            continue
+        default = getattr(make_controller(law, design).gains, gain)
+        ratios = []
+        for n in counts:
+            limit = largest_stable_gain(PlateParams(n_modes=n), lambda g, law=law, gain=gain:
+                                        make_controller(law, design, **{gain: g}), low, high,
+                                        STEP)
+            ratios.append(np.nan if limit is None else limit / default)
+        left.semilogy(counts, ratios, "o-", ms=3, label=f"{law} ({gain} = {default:g})")
+    left.axhline(1.0, color="k", lw=0.8, ls="--")
+    left.set_xlabel("truth plate: the N lowest modes")
+    left.set_ylabel("largest stable gain / default")
+    left.set_title("laws on the 2-mode modal estimate", fontsize=10)
+    left.legend(fontsize=8)
+    damping = np.array([[row.damping_closed for row in LinearLoop(
+        PlateParams(n_modes=n), make_controller("cppf", design), STEP).mode_damping()[:2]]
+        for n in counts])
+    right.plot(counts, damping[:, 0], "o-", ms=3, label="mode (1,1)")
+    right.plot(counts, damping[:, 1], "o-", ms=3, label="mode (2,1)")
+    right.axhline(design.zeta, color="k", lw=0.8, ls="--", label="open loop")
+    right.set_ylim(0, None)
+    right.set_xlabel("truth plate: the N lowest modes")
+    right.set_ylabel("closed-loop damping ratio")
+    right.set_title("CPPF (collocated), g = 0.5: stable throughout", fontsize=10)
+    right.legend(fontsize=8)
+    for ax in (left, right):
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100, metadata={"Software": None})
+    print(f"wrote {path}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--modes", default="2,3,4,6,12,24",
                         help="truth plates: the N lowest modes each (default 2,3,4,6,12,24)")
+    parser.add_argument("--figure", default=None, metavar="PATH",
+                        help="write the spillover figure (PNG) instead of the table")
     parser.add_argument("--rolloff", action="store_true",
                         help="DVF behind a sensor low-pass instead of the table of the laws")
     args = parser.parse_args()
     counts = [int(m) for m in args.modes.split(",")]
     if args.rolloff:
         rolloff_table(counts)
+        return
+    if args.figure:
+        figure(args.figure)
         return
     design = PlateParams()  # the controllers' nominal model: the 2 lowest modes
     print("| law | gain | " + " | ".join(f"{n} modes" for n in counts) + " |")

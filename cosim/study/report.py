@@ -194,7 +194,9 @@ def write_report(runs: pd.DataFrame, out: Path | str, varied: Sequence[str],
                                       zip(runs["scenario"], runs["plate_modes"], strict=True)])
     images = _plot_distributions(cases, out) + _plot_against_parameters(cases, out, varied)
     summary = summarize(runs)
-    failures = runs[runs["status"] != STATUS_OK][["controller", "scenario", "sample", "error"]]
+    failures = runs[runs["status"] != STATUS_OK][
+        ["controller", "scenario", *(["plate_modes"] if "plate_modes" in runs else []),
+         "sample", "error"]]
     parts = [f"<h1>{html.escape(title)}</h1>",
              f"<p>{len(runs)} runs, {int((runs['status'] != STATUS_OK).sum())} failed. Metrics: "
              "attenuation of the RMS modal amplitude against the open loop of the same "
