@@ -9,7 +9,12 @@ import pytest
 from scipy.integrate import dblquad, quad
 
 from fmu_plate import PlateModel, PlateParams
-from fmu_plate.piezo import moment_per_volt, patch_capacitance, patch_curvature_integrals
+from fmu_plate.piezo import (
+    moment_per_volt,
+    patch_capacitance,
+    patch_curvature_integrals,
+    static_sensor_gain,
+)
 
 
 def test_curvature_integrals_by_quadrature_and_by_the_boundary() -> None:
@@ -83,3 +88,18 @@ def test_sensor_voltage_magnitude(paper_plate: PlateModel) -> None:
     mu = patch_curvature_integrals(p, paper_plate.modes)[0, 0]
     expected = e31 * z * (-mu * q) / patch_capacitance(p)
     assert paper_plate.sensor_voltages(np.array([q, 0, 0, 0]))[0] == pytest.approx(expected)
+
+
+def test_the_static_sensor_gain_is_the_whole_plates() -> None:
+    """The static patch-to-patch gain summed over 1600 modes: negative definite (reciprocal
+    collocated pairs), rising with the modes summed, and 25 times what the 2 lowest modes
+    give, the share CPPF's gain must not be set on."""
+    params = PlateParams()
+    model = PlateModel(params)
+    two = model.sensor @ (model.actuator / model.stiffness[:, None])  # the 2 lowest modes
+    whole = static_sensor_gain(params)
+    assert np.allclose(whole, whole.T, rtol=1e-12)
+    assert np.all(np.linalg.eigvalsh(whole) < 0)
+    largest = float(np.linalg.eigvalsh(-whole).max())
+    assert largest / float(np.linalg.eigvalsh(-two).max()) == pytest.approx(24.5, rel=0.01)
+    assert float(np.linalg.eigvalsh(-static_sensor_gain(params, 400)).max()) < largest

@@ -121,7 +121,7 @@ class CppfController(SensorLinearController[CppfGains]):
     sensor gain (negative semi-definite), so the loop is statically stable for
     kappa N lambda_max(-G_0) < 1: kappa = g / (N lambda_max(-G_0)), N the design modes, G_0
     summed over 1600 modes of the nominal plate (``piezo.static_sensor_gain``; the 2 design
-    modes alone hold 1/26 of it, and a g set on them is unstable against 6 modes). Each filter
+    modes alone hold 1/25 of it, and a g set on them is unstable against 6 modes). Each filter
     rolls off at 40 dB per decade above its frequency, so the modes the design model lacks
     meet a falling gain (Fanson and Caughey, AIAA J. 28(4), 1990). The filters are integrated
     exactly over each step (the sensor voltage held), as the modal PPF's."""
@@ -134,7 +134,7 @@ class CppfController(SensorLinearController[CppfGains]):
     def setup(self) -> None:
         g, nominal = self.gains, self.nominal
         # the static loop of the whole plate, not only of the design modes: every mode's
-        # static flexibility adds to it (26 times the 2 lowest modes' share, default plate)
+        # static flexibility adds to it (25 times the 2 lowest modes' share, default plate)
         static = static_sensor_gain(self.plate)
         largest = float(np.max(np.linalg.eigvalsh(-0.5 * (static + static.T))))
         self.kappa = g.g / (self.n_modes * largest)  # V/V
