@@ -84,6 +84,16 @@ def common_options(p: argparse.ArgumentParser, out: str) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
 
 
+def sensor_path_options(p: argparse.ArgumentParser, seeding: str) -> None:
+    """--sensor-noise and --delay: the sensor path between plate and controller."""
+    p.add_argument("--sensor-noise", type=finite_float, default=0.0, metavar="V_RMS",
+                   help="Gaussian white noise on every sensor voltage the controller reads, in "
+                        f"V RMS, {seeding} (default 0: none)")
+    p.add_argument("--delay", type=int, default=0, metavar="STEPS",
+                   help="measurement delay between plate and controller, in communication "
+                        "steps, shorter than the runs (default 0)")
+
+
 def simulation_options(p: argparse.ArgumentParser) -> None:
     """The options of a run: scenario, parameters, time, ordering, limits, logging."""
     p.add_argument("--scenario", default="paper", choices=sorted(SCENARIOS),
@@ -108,14 +118,9 @@ def simulation_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--leave", action="append", default=[], metavar="INPUT",
                    help="leave an unconnected input at its start value (plate f_ext is "
                         "always left or driven by the scenario)")
-    p.add_argument("--sensor-noise", type=finite_float, default=0.0, metavar="V_RMS",
-                   help="Gaussian white noise on every sensor voltage the controller reads, in "
-                        "V RMS, seeded (--noise-seed; default 0: none)")
+    sensor_path_options(p, "seeded (--noise-seed)")
     p.add_argument("--noise-seed", type=int, default=0, metavar="N",
                    help="seed of the sensor noise (default 0)")
-    p.add_argument("--delay", type=int, default=0, metavar="STEPS",
-                   help="measurement delay between plate and controller, in communication "
-                        "steps (default 0)")
     p.add_argument("--timeout", type=finite_float, default=None, metavar="S",
                    help="seconds of wall time per run; a run still going then stops with "
                         "its results so far (checked between steps; default: no limit)")

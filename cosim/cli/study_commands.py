@@ -21,7 +21,7 @@ from ..study import (
     summary_text,
 )
 from ..system import GAUSS_SEIDEL, JACOBI, ConfigurationError
-from .common import common_options
+from .common import common_options, sensor_path_options
 
 
 def _cluster_options(p: argparse.ArgumentParser) -> None:
@@ -30,12 +30,7 @@ def _cluster_options(p: argparse.ArgumentParser) -> None:
                         "(default: the number of cores)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="use this running dask scheduler and its workers instead")
-    p.add_argument("--sensor-noise", type=float, default=0.0, metavar="V_RMS",
-                   help="Gaussian white noise on every sensor signal the controller reads, in "
-                        "V RMS, seeded per sample (default 0)")
-    p.add_argument("--delay", type=int, default=0, metavar="STEPS",
-                   help="measurement delay between plate and controller, in communication "
-                        "steps, shorter than the runs (default 0)")
+    sensor_path_options(p, "seeded per sample")
     p.add_argument("--run-timeout", type=float, default=None, metavar="S",
                    help="seconds of wall time per run; a run still going then is a failed "
                         "row (checked between steps; default: no limit)")
