@@ -351,11 +351,6 @@ class LinearLoop:
     def stable(self) -> bool:
         return bool(np.all(np.abs(self.poles()) < 1.0))
 
-    def growth_time(self) -> float:
-        """Time constant (s) of the fastest-growing pole; inf when the loop is stable."""
-        radius = float(np.abs(self.poles()).max())
-        return self.step / math.log(radius) if radius > 1.0 else math.inf
-
     def fastest_growing(self) -> GrowingPole | None:
         """The fastest-growing pole of an unstable loop and the plate mode that takes the most
         part in it (by left/right eigenvector participation); None when the loop is stable."""
