@@ -183,10 +183,10 @@ def test_a_truth_plate_is_built_once_and_again_after_a_rebuild(tmp_path: Path) -
     from cosim.build import build_all
 
     fmus = tmp_path / "fmus"
-    build_all(fmus, laws=["dvf"], log=lambda _m: None)
+    build_all(fmus, laws=[], log=lambda _m: None)
     first = truth_plate(fmus, 3, quiet=True)
     built = first.stat().st_mtime_ns
     assert truth_plate(fmus, 3, quiet=True).stat().st_mtime_ns == built  # cached
     assert truth_plate(fmus, None, quiet=True) == fmus / "Plate.fmu"
-    build_all(fmus, laws=["dvf"], log=lambda _m: None)  # the folder's FMUs rebuilt
+    build_all(fmus, laws=[], log=lambda _m: None)  # the folder's FMUs rebuilt
     assert truth_plate(fmus, 3, quiet=True).stat().st_mtime_ns > built
