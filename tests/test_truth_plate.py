@@ -93,13 +93,6 @@ def test_a_patch_count_mismatch_is_the_one_refusal() -> None:
 @pytest.mark.slow  # builds a plate FMU
 def test_cli_runs_and_analyses_against_a_plate_with_more_modes(
         fmu_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    out = tmp_path / "run"
-    assert cli(["run", "--controller", "dvf", "--plate-modes", "6", "--set", "G_v=30",
-                "--stop-time", "0.05", "--fmus", str(fmu_dir), "--out", str(out),
-                "--quiet"]) == 0
-    record = json.loads((out / "metrics.json").read_text())
-    assert record["runs"]["dvf"]["modes"][-1] == [1, 3]  # the truth's sixth mode
-    capsys.readouterr()
     # DVF's default gain is unstable against it: said before the run, the run is reported as
     # diverged (time, growing mode), never as an attenuation, and the comparison goes on to
     # CPPF, which stays stable.
@@ -109,7 +102,9 @@ def test_cli_runs_and_analyses_against_a_plate_with_more_modes(
     captured = capsys.readouterr()
     assert "unstable against this plate" in captured.err and "mode (1,3)" in captured.err
     assert code == 1 and "dvf diverged at t = " in captured.err
-    metrics = json.loads((unstable / "metrics.json").read_text())["metrics"]
+    record = json.loads((unstable / "metrics.json").read_text())
+    assert record["runs"]["cppf"]["modes"][-1] == [1, 3]  # the truth's sixth mode
+    metrics = record["metrics"]
     assert metrics["dvf"]["diverged"]["time_s"] < 0.05  # with its time and largest mode
     assert metrics["cppf"]["attenuation_dB"] < 0 and "diverged" not in metrics["cppf"]
     assert (unstable / "dvf.csv").exists() and (unstable / "cppf.csv").exists()
