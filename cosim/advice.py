@@ -32,13 +32,14 @@ def peak_voltage(plate: PlateParams, controller: ModalController, stop_time: flo
                  ordering: str = GAUSS_SEIDEL,
                  f_ext: Callable[[float], float] | None = None,
                  loop: LinearLoop | None = None) -> float:
-    """The peak |v_act| (V) of the linear closed loop under the plate's pulse, f_ext and its
+    """The peak abs(v_act) (V) of the linear closed loop under the plate's pulse, f_ext and its
     initial state (an estimate: no saturation, no cubic stiffening); ``loop``: that closed
     loop, if already built.
 
     A stable loop's voltage after its forcing ends decays with the slowest pole, and under a
     persistent f_ext it is periodic once the transient has gone: the peak lies within
-    ``horizon`` of the start, which is simulated instead of the whole run."""
+    ``horizon`` of the start, which is simulated instead of the whole run.
+    """
     loop = loop or LinearLoop(plate, controller, step, ordering)
     model = loop.plant.model
     steps = max(1, round(min(stop_time, horizon(loop, plate, f_ext is not None)) / step))
@@ -55,7 +56,8 @@ STEADY_PERIODS_WINDOW = 1.0  # s of steady periodic response looked at (periods 
 def horizon(loop: LinearLoop, plate: PlateParams, persistent_load: bool) -> float:
     """How long (s) the peak voltage of a stable linear loop takes to show: the pulse's end (or,
     under a persistent load, a window of its steady periods) plus the settling of the slowest
-    pole; inf for a loop that is not stable."""
+    pole; inf for a loop that is not stable.
+    """
     radius = float(np.abs(loop.poles()).max())
     if radius >= 1.0:
         return math.inf

@@ -141,7 +141,8 @@ def build_all(out_dir: Path, modes: Sequence[tuple[int, int]] | int = 2, n_patch
     """Build the plate and a controller FMU per law (default: every registered law).
 
     ``python``: the interpreter C hosts are to run the FMUs with (default: this one), checked
-    as ``cosim retarget`` checks it, each FMU's imports included, before anything is replaced."""
+    as ``cosim retarget`` checks it, each FMU's imports included, before anything is replaced.
+    """
     try:
         structure = structure_for(modes, n_patches)
         runtime = runtime_of(python) if python is not None else None

@@ -2,7 +2,8 @@
 
 It imports the command line only once Ctrl-C is handled: the imports (numpy, scipy, fmpy,
 matplotlib) take a moment, and an interruption then ends the command with one line and exit
-status 130 instead of a traceback. Nothing here imports more than the standard library."""
+status 130 instead of a traceback. Nothing here imports more than the standard library.
+"""
 
 from __future__ import annotations
 

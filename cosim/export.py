@@ -57,7 +57,8 @@ class ExportedSystem:
     """The two FMUs, their connections and resolved parameter values, checked in the FMUs.
 
     Building one instantiates each FMU once (``CoSimulation.check_setup``); pass it to
-    ``export_ssp`` and ``export_osp`` as ``system`` to write both files from one check."""
+    ``export_ssp`` and ``export_osp`` as ``system`` to write both files from one check.
+    """
 
     def __init__(self, plate_fmu: str | Path, controller_fmu: str | Path,
                  parameters: Sequence[str] = (), step: float = 1e-4,
@@ -114,7 +115,8 @@ def export_ssp(path: str | Path, plate_fmu: str | Path, controller_fmu: str | Pa
     thread fewer than the cores). With worker threads libcosim hands every step of every FMU to
     a thread and waits for it: several context switches per step, which cost more than the
     step of these FMUs itself (a few microseconds) and vary with where the scheduler puts the
-    threads; in the calling thread (0) libcosim steps them faster and steadily."""
+    threads; in the calling thread (0) libcosim steps them faster and steadily.
+    """
     _check_worker_threads(worker_threads)
     system = ExportedSystem(plate_fmu, controller_fmu, parameters, step, stop_time)
     return _write_ssp(path, system, step, stop_time, name, worker_threads)
@@ -134,7 +136,8 @@ def export_ssp_and_osp(ssp_path: str | Path, osp_dir: str | Path, plate_fmu: str
                        step: float = 1e-4, stop_time: float = 2.0, name: str = "SmartPlate",
                        worker_threads: int | None = 0) -> tuple[Path, Path]:
     """``export_ssp`` and ``export_osp`` of one system, its values checked in the FMUs once;
-    returns (the .ssp package, the OspSystemStructure.xml)."""
+    returns (the .ssp package, the OspSystemStructure.xml).
+    """
     _check_worker_threads(worker_threads)
     system = ExportedSystem(plate_fmu, controller_fmu, parameters, step, stop_time)
     return (_write_ssp(ssp_path, system, step, stop_time, name, worker_threads),
@@ -144,7 +147,8 @@ def export_ssp_and_osp(ssp_path: str | Path, osp_dir: str | Path, plate_fmu: str
 def c_host_warnings(fmu: str | Path) -> list[str]:
     """Why a C host (libcosim, ecos, a C master) may not load this FMU, or nothing: a plain
     pythonfmu binary does not link libpython, so outside a Python host it needs libpython
-    preloaded (the project's FMUs carry a native front that loads it)."""
+    preloaded (the project's FMUs carry a native front that loads it).
+    """
     try:
         with zipfile.ZipFile(fmu) as archive:
             names = set(archive.namelist())
@@ -227,7 +231,8 @@ def options_as_integers(fmu: Path) -> bytes:
     OSP file that sets one is refused), while every FMI tool accesses an Enumeration as an
     Integer anyway; the copies in an export therefore declare the options (``inplane``,
     ``drift``, ...) as Integers with the same value references, bounds and start values. The
-    GUID and everything else are unchanged."""
+    GUID and everything else are unchanged.
+    """
     buffer = io.BytesIO()
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as dst:
         for info in src.infolist():
@@ -248,7 +253,8 @@ def _parameter_values_file(system: ExportedSystem, name: str) -> bytes:
 
     The SSD binds the same values inline, which libcosim applies; fmpy.ssp ignores an SSD's
     ParameterBindings and takes values only as ``simulate_ssp(..., parameter_set=...)``, which
-    this file gives it: ``read_ssv(ssp, resource="resources/parameters.ssv")``."""
+    this file gives it: ``read_ssv(ssp, resource="resources/parameters.ssv")``.
+    """
     root = ET.Element(f"{{{SSV}}}ParameterSet", {"version": "1.0", "name": f"{name}_parameters"})
     params = ET.SubElement(root, f"{{{SSV}}}Parameters")
     for key, values in system.values.items():

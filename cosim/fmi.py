@@ -71,7 +71,8 @@ def _cleanup() -> None:
 
 def model_description(path: str | Path) -> Any:
     """fmpy's model description of an FMI 2.0 Co-Simulation FMU, read once per version of the
-    file (its path, size and modification time: a rebuilt FMU is read again), not extracted."""
+    file (its path, size and modification time: a rebuilt FMU is read again), not extracted.
+    """
     return _description(_version(path))
 
 
@@ -106,7 +107,8 @@ def _version(path: str | Path) -> tuple[Path, int, int]:
 
 def load(path: str | Path) -> tuple[Any, str]:
     """(model description, unzip directory) of an FMU, extracted once per version of the file
-    (a rebuilt FMU is extracted again)."""
+    (a rebuilt FMU is extracted again).
+    """
     global _tmp_root
     key = _version(path)
     if key not in _extracted:
@@ -198,7 +200,8 @@ class FmuInstance:
     # a call, and turn a bad status into an FmuError with the messages logged since the mark.
     def c_function(self, name: str) -> Any:
         """The FMU's C function ``name`` (fmpy has set its argument types: no conversion per
-        call); its first argument is ``component``."""
+        call); its first argument is ``component``.
+        """
         return getattr(self.slave.dll, name)
 
     @property
@@ -312,7 +315,8 @@ class FmuInstance:
         fmi2Fatal no function of the FMU may be called any more (FMI 2.0, section 2.1.3), not
         even fmi2FreeInstance: the instance is left allocated (freeing it is where pythonfmu
         0.7 reads memory it has released after a Python exception, which corrupts the host's
-        heap)."""
+        heap).
+        """
         if not self.alive:
             return
         self.alive = False

@@ -20,8 +20,8 @@ only, with a controller it drives them); outputs ``v_sens[k]`` (V), ``q[i]`` (m)
 
 Margins are loop-at-a-time at the actuators: the loop is broken at actuator k with the other
 actuators' loops closed, L_k = -(return ratio), negative-feedback convention; the gain margin is
-1 / |L_k| where the phase of L_k crosses -180 degrees (the smallest in magnitude, in dB), the
-phase margin |arg(-L_k)| where |L_k| = 1 (the smallest phase change, lag or lead, that puts
+1 / abs(L_k) where the phase of L_k crosses -180 degrees (the smallest in magnitude, in dB), the
+phase margin abs(arg(-L_k)) where abs(L_k) = 1 (the smallest phase change, lag or lead, that puts
 L_k on -1), both on a dense grid from 1e-4 Hz to the Nyquist frequency with the crossings
 interpolated, and 0 Hz, where L is real, counted as a crossing when L(0) < 0 (position
 feedback that softens the plate statically, as PPF does, goes unstable there). Closed-loop
@@ -177,7 +177,8 @@ class DiscreteController:
 
 def controller_model(controller: ModalController, step: float) -> DiscreteController | None:
     """Estimator + law of a pure controller as one discrete linear system (None: no model);
-    a law in sensor space is its own model (the estimator does not reach its voltages)."""
+    a law in sensor space is its own model (the estimator does not reach its voltages).
+    """
     if isinstance(controller, SensorLinearController):
         sensor = controller.sensor_law(step)
         return DiscreteController(sensor.A, sensor.B, sensor.C, sensor.D, sensor.exact)
@@ -227,7 +228,8 @@ class ModeDamping:
 @dataclass
 class GrowingPole:
     """An unstable closed-loop pole: its growth time constant (s), frequency (Hz) and the plate
-    mode most involved in it."""
+    mode most involved in it.
+    """
 
     time_constant: float
     frequency_hz: float
@@ -253,7 +255,8 @@ class LinearLoop:
                  ordering: str = GAUSS_SEIDEL,
                  actuator_gain: Sequence[float] | None = None) -> None:
         """``actuator_gain``: factors on what each actuator of the plate delivers (a plant
-        error the controller does not know; default 1)."""
+        error the controller does not know; default 1).
+        """
         if ordering not in (GAUSS_SEIDEL, JACOBI):
             raise ConfigurationError(f"ordering must be {GAUSS_SEIDEL!r} or {JACOBI!r}")
         self.plant = LinearPlate(plate, step)
@@ -322,7 +325,8 @@ class LinearLoop:
 
     def simulate(self, force: np.ndarray, plate_state: np.ndarray | None = None) -> np.ndarray:
         """Actuator voltages (K, P) the linear loop applies for the point force force[k] held
-        over each step, from the plate state [q, q'] (default rest)."""
+        over each step, from the plate state [q, q'] (default rest).
+        """
         c, pl = self.controller, self.plant
         if c is None:
             raise ConfigurationError("a voltage needs a controller")
@@ -353,7 +357,8 @@ class LinearLoop:
 
     def fastest_growing(self) -> GrowingPole | None:
         """The fastest-growing pole of an unstable loop and the plate mode that takes the most
-        part in it (by left/right eigenvector participation); None when the loop is stable."""
+        part in it (by left/right eigenvector participation); None when the loop is stable.
+        """
         values, right = np.linalg.eig(self.A)
         j = int(np.argmax(np.abs(values)))
         radius = float(abs(values[j]))
@@ -461,7 +466,8 @@ def largest_stable_gain(plate: PlateParams, controller: Callable[[float], ModalC
     """The largest gain in [low, high] for which the linear closed loop of ``controller(gain)``
     and ``plate`` (the truth, any mode set) is stable, by bisection in log scale to ``rtol``;
     ``high`` when stable there, None when not even ``low`` is. It assumes one stability
-    boundary in the range (as for a loop gain): a margin against spillover, not a proof."""
+    boundary in the range (as for a loop gain): a margin against spillover, not a proof.
+    """
     if not 0 < low < high:
         raise ValueError(f"need 0 < low < high (got {low!r}, {high!r})")
 
@@ -549,7 +555,8 @@ def _plate_outputs(results: object) -> list[str]:
 
 def default_settle(loop: LinearLoop | None, plate: PlateParams, cap: float = 4.0) -> float:
     """Seven time constants of the slowest decaying pole of the loop's model (of the plate's
-    modes without one), at most ``cap`` s (transients then decay to about 1e-3)."""
+    modes without one), at most ``cap`` s (transients then decay to about 1e-3).
+    """
     if loop is not None:
         radius = np.abs(loop.poles())
         decaying = radius[(radius < 1.0) & (radius > 0.0)]
@@ -577,7 +584,8 @@ def pure_models(plate_fmu: str | Path, controller_fmu: str | Path | None,
     """The pure plate parameters and controller the FMUs hold after the assignments, read from
     their model descriptions (a controller not built from a registered law gives None);
     ``quiet_plate``: the built-in pulse off first, as in a frequency response;
-    ``skip_foreign``: ignore a name no FMU has (else ConfigurationError, as the master)."""
+    ``skip_foreign``: ignore a name no FMU has (else ConfigurationError, as the master).
+    """
     paths = {"plate": plate_fmu} | ({"ctrl": controller_fmu} if controller_fmu else {})
     descriptions = {key: model_description(p) for key, p in paths.items()}
     tables = {key: _start_values(md) for key, md in descriptions.items()}
@@ -650,7 +658,8 @@ AROUND_A_MODE = (0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.25)  # of its frequency
 def overview_frequencies(f_modes: Sequence[float], step: float, modelled: bool) -> list[float]:
     """Where ``cosim frf`` measures the overview (Hz, below Nyquist): a few points and the
     modes when a linear model draws the curves, else a denser grid and seven points around
-    each mode, so that the measured points alone show the peaks."""
+    each mode, so that the measured points alone show the peaks.
+    """
     low, high = 0.3 * min(f_modes), 3 * max(f_modes)
     if modelled:
         grid = [np.geomspace(low, high, 6), np.asarray(f_modes)]
@@ -661,7 +670,8 @@ def overview_frequencies(f_modes: Sequence[float], step: float, modelled: bool) 
 
 def phase_line(f: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Frequencies and phases (deg, in (-180, 180]) to draw as a line: a NaN where the phase
-    wraps, so the line breaks there instead of crossing the plot."""
+    wraps, so the line breaks there instead of crossing the plot.
+    """
     f, phase = np.asarray(f, dtype=float), phase_deg(np.asarray(h))
     wraps = np.flatnonzero(np.abs(np.diff(phase)) > 180.0) + 1
     return np.insert(f, wraps, np.nan), np.insert(phase, wraps, np.nan)

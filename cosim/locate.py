@@ -47,7 +47,8 @@ def truth_plate(fmu_dir: Path, n_modes: int | None, quiet: bool) -> Path:
     """The plate FMU a run uses: ``fmu_dir/Plate.fmu`` (``n_modes`` None), or one with the
     ``n_modes`` lowest modes and the patches of ``fmu_dir``'s FMUs (the truth a controller
     designed on fewer modes is judged against), built into ``fmu_dir/truth-plates/`` the
-    first time it is asked for, and again after ``fmu_dir``'s FMUs were rebuilt."""
+    first time it is asked for, and again after ``fmu_dir``'s FMUs were rebuilt.
+    """
     default = fmu_dir / PLATE_FMU
     if n_modes is None:
         return default
@@ -111,7 +112,8 @@ def names_list(option: str, text: str) -> list[str]:
 
 def checked_names(option: str, names: Sequence[str], given: object = None) -> list[str]:
     """``names`` (an option's entries: no empty one, none twice), as a list. Entries are kept
-    whole, so a path with a comma in it stays one entry when given as a list."""
+    whole, so a path with a comma in it stays one entry when given as a list.
+    """
     shown = names if given is None else given
     names = [str(n).strip() for n in names]
     if not any(names) or not all(names):

@@ -174,7 +174,8 @@ class CoSimulation:
         ``progress``: a progress bar on stderr (True), none (False), or one only when stderr is
         a terminal (None). ``timeout``: seconds of wall time for the steps, after which the
         run stops as a failure with its results so far (checked between steps: a single FMU
-        call that never returns is not interrupted)."""
+        call that never returns is not interrupted).
+        """
         n_steps = step_count(stop_time, step, start_time)
         check_ordering(ordering)
         if timeout is not None and not (math.isfinite(timeout) and timeout > 0):
@@ -191,7 +192,8 @@ class CoSimulation:
     def check_setup(self, stop_time: float, step: float, start_time: float = 0.0) -> None:
         """Everything ``run`` checks before its first step (the times, the FMUs' fit, every
         parameter in the FMUs themselves, their initialization), without running: what an
-        export must refuse. Raises ConfigurationError."""
+        export must refuse. Raises ConfigurationError.
+        """
         step_count(stop_time, step, start_time)
         try:
             self._prepare(start_time, stop_time)
@@ -381,7 +383,8 @@ class _TimedOut(Exception):
 
 def _plate_thicknesses(plate: FmuInstance) -> dict[str, float]:
     """The plate's ``h`` and ``patch_h`` as the run used them (``plate_h``, ``patch_h``), for
-    the divergence check; none of a plate FMU that lacks them or cannot say."""
+    the divergence check; none of a plate FMU that lacks them or cannot say.
+    """
     out = {}
     for name, key in (("h", "plate_h"), ("patch_h", "patch_h")):
         try:

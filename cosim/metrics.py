@@ -20,10 +20,11 @@ def rms(values: np.ndarray) -> float:
 
 def settling_time(t: np.ndarray, y: np.ndarray, threshold: float, start: float = 0.0,
                   hold: float = 0.05) -> float:
-    """Time from ``start`` until |y| stays below ``threshold`` for good (inf if it never does).
+    """Time from ``start`` until abs(y) stays below ``threshold`` for good (inf if it never does).
 
     "For good" means for the rest of the run and at least ``hold`` (a fraction of the window):
-    an oscillation that merely passes near zero at the last samples has not settled."""
+    an oscillation that merely passes near zero at the last samples has not settled.
+    """
     mask = t >= start - 1e-12
     tt, yy = t[mask], np.abs(np.asarray(y)[mask])
     if yy.ndim > 1:

@@ -52,7 +52,8 @@ def run_reference(law: str | None, parameters: Sequence[str] = (), stop_time: fl
     """The co-simulation of Plate and Controller<law> (or the open loop), without FMI.
 
     ``modes``: the plate's (the truth: a list, or the N lowest); ``controller_modes``: the
-    controller's design model (default: the plate's), as FMUs built with these mode sets."""
+    controller's design model (default: the plate's), as FMUs built with these mode sets.
+    """
     assignments = [Assignment.parse(p) for p in parameters]
     structure = structure_for(modes, n_patches)  # the layout the build gives the FMUs
     modes = list(structure.modes)

@@ -1,7 +1,8 @@
 """Results of a run, result files, metrics tables and engineering plots.
 
 ``Results`` is what the master and the reference return: every output at the communication
-points, with units and provenance."""
+points, with units and provenance.
+"""
 
 from __future__ import annotations
 
@@ -66,7 +67,8 @@ def atomic_path(path: Path) -> Iterator[Path]:
     interrupted write (a full disk, a signal) never leaves a partial file under the real name,
     and an older complete file stays until the new one is complete. The name is unique, so
     concurrent writers of one file never write into each other's partial file (the last
-    complete one wins)."""
+    complete one wins).
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
     os.close(handle)
@@ -81,7 +83,8 @@ def atomic_path(path: Path) -> Iterator[Path]:
 def write_csv(results: Results, path: Path) -> Path:
     """CSV: one column per variable, header 'name [unit]', full double precision.
 
-    fmpy.util.read_csv and pandas.read_csv read it as is."""
+    fmpy.util.read_csv and pandas.read_csv read it as is.
+    """
     names = ["time", *results.columns]
     header = ",".join(f"{n} [{results.units.get(n, '')}]" if results.units.get(n) else n
                       for n in names)
@@ -113,7 +116,8 @@ def divergence(results: Results) -> dict[str, Any] | None:
     patches), or None: the time, the
     growing mode (the one largest against the plate's thickness then) and the peaks. Needs the
     plate's ``h`` and ``patch_h`` in the metadata (the master records them when the plate FMU
-    has them)."""
+    has them).
+    """
     h, patch_h = results.metadata.get("plate_h"), results.metadata.get("patch_h")
     q, v = results.matrix(PLATE, "q"), results.matrix(CTRL, "v_act")
     beyond = np.zeros(len(results.time), dtype=bool)
@@ -155,7 +159,8 @@ def divergence_text(label: str, diverged: dict[str, Any]) -> str:
 
 def run_metrics(results: Results, open_loop: Results | None, scenario: Scenario) -> dict:
     """Vibration metrics in the scenario's window; attenuation against the open loop. A run
-    that diverged (``divergence``) gets ``diverged`` and no attenuation or settling time."""
+    that diverged (``divergence``) gets ``diverged`` and no attenuation or settling time.
+    """
     diverged = divergence(results)
     if diverged is not None:
         q, v = results.matrix(PLATE, "q"), results.matrix(CTRL, "v_act")
@@ -187,7 +192,8 @@ def run_metrics(results: Results, open_loop: Results | None, scenario: Scenario)
 
 def metrics_table(rows: dict[str, dict], limited: Collection[str] | None = None) -> str:
     """A fixed-width table of run metrics, one row per run; ``limited``: the runs whose
-    controller has a ``v_max`` parameter (None: all), the only ones the kV note advises."""
+    controller has a ``v_max`` parameter (None: all), the only ones the kV note advises.
+    """
     lines = [f"{'run':<10}{'RMS q [m]':>12}{'atten. [dB]':>13}{'settling [s]':>14}"
              f"{'peak V':>11}{'RMS V':>10}"]
     for name, m in rows.items():
@@ -211,7 +217,8 @@ def metrics_table(rows: dict[str, dict], limited: Collection[str] | None = None)
 def write_run(out_dir: Path, runs: dict[str, Results], metrics: dict[str, dict],
               scenario: Scenario, extra: dict | None = None, write_csvs: bool = True) -> None:
     """CSV per run (unless written already, as each run finished), metrics.json with
-    provenance, and the figures."""
+    provenance, and the figures.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     for name, results in runs.items() if write_csvs else ():
         write_csv(results, out_dir / f"{name}.csv")

@@ -83,7 +83,8 @@ class Scenario:
 
     def controller(self, law: str, **gains: Any) -> Any:  # noqa: ANN401 - a ModalController
         """The pure controller ``law`` as this scenario configures it (the FAT laws' window of
-        a periodic scenario included, as in ``assignments``); ``gains`` override."""
+        a periodic scenario included, as in ``assignments``); ``gains`` override.
+        """
         configured = self.law_gains(law)
         if self._sets_window(law, [*configured, *gains]):
             configured["period"] = self.period
@@ -92,7 +93,8 @@ class Scenario:
     def _sets_window(self, law: str | None, names: Collection[str]) -> bool:
         """Whether a run of ``law`` gets this scenario's period as its window: a FAT law on a
         periodic scenario, unless ``names`` (bare parameter names) or the scenario's own
-        shared or law changes already choose the window."""
+        shared or law changes already choose the window.
+        """
         if self.period <= 0 or law is None or not _is_fat(law):
             return False
         chosen = set(names) | set(self.shared_changes) | set(self.law_changes.get(law.lower(), {}))
@@ -100,7 +102,8 @@ class Scenario:
 
     def unshared(self, controller_parameters: Collection[str]) -> list[str]:
         """The shared plate parameters a controller with these parameter names would not get
-        (its nominal model would then differ from the plate it runs on)."""
+        (its nominal model would then differ from the plate it runs on).
+        """
         names = [text.split("=", 1)[0] for text in _assignments("", self._plate_shared())]
         return [name for name in names if name not in controller_parameters]
 
@@ -109,7 +112,8 @@ class Scenario:
         ``NAME=VALUE`` (shared) and, for the built-in law ``law``, ``ctrl.NAME=VALUE``; for a
         FAT law on a periodic scenario also ``ctrl.period=<the period>`` (the restarted window)
         unless the scenario or the user's ``settings`` (``NAME=VALUE`` assignments, or the bare
-        names of varied parameters) choose the window."""
+        names of varied parameters) choose the window.
+        """
         law_changes = self.law_changes.get(law.lower(), {}) if law else {}
         out = (_assignments("plate.", self.plate_changes) + _assignments("", self.shared_changes)
                + _assignments("ctrl.", law_changes))
@@ -155,7 +159,8 @@ class HeldNoise:
     """Seeded Gaussian white noise of a given RMS, held constant over each ``hold`` interval.
 
     Sample n is a pure function of (seed, n), drawn in blocks, so the force does not depend on
-    the communication step or on how long a run lasts."""
+    the communication step or on how long a run lasts.
+    """
 
     BLOCK = 4096
 

@@ -49,7 +49,8 @@ class SensorChannel:
     """One run's measurement chain: call it once per communication point, in order.
 
     The value measured at step k is the true value of step k - delay (the first true value
-    before that: the sensors show the initial state) plus noise."""
+    before that: the sensors show the initial state) plus noise.
+    """
 
     def __init__(self, path: SensorPath, n_channels: int) -> None:
         self.path = path

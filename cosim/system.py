@@ -46,7 +46,8 @@ class ConfigurationError(ValueError):
 @dataclass(frozen=True)
 class Structure(BuildStructure):
     """The structural choices fixed at build time (modes and patch layout), as the FMUs read
-    them, with the default plate they give."""
+    them, with the default plate they give.
+    """
 
     def params(self) -> PlateParams:
         """The default plate of this structure."""
@@ -89,7 +90,8 @@ def connections(plate: Mapping[str, str],
     """(source FMU, source variable, target FMU, target variable) of every connection.
 
     ``plate`` and ``ctrl`` map variable names to causalities. The caller checks that the counts
-    match (``CoSimulation.check`` says what does not fit)."""
+    match (``CoSimulation.check`` says what does not fit).
+    """
     def of(variables: Mapping[str, str], causality: str, base: str) -> list[str]:
         return index_names([n for n, c in variables.items() if c == causality], base)
 
@@ -113,7 +115,8 @@ def declared_modes(variables: Mapping[str, Any]) -> list[tuple[int, int]]:
 
 def registered_law(controller_fmu: str | Path) -> str | None:
     """The short name of the built-in law a controller FMU was built from, by its model
-    identifier (None for any other FMU, or a file that is no readable FMU)."""
+    identifier (None for any other FMU, or a file that is no readable FMU).
+    """
     try:
         identifier = model_description(controller_fmu).coSimulation.modelIdentifier
     except Exception:  # noqa: BLE001 - not a readable FMU: the master says why when it loads it
@@ -178,7 +181,8 @@ class Assignment:
 def convert(value: str | float | bool, kind: str, name: str,
             items: Mapping[str, int] | None = None) -> Any:
     """A value for an FMI variable of type ``kind`` (Real, Integer, Boolean, Enumeration);
-    an option (an Enumeration, or an Integer with named ``items``) takes an item name too."""
+    an option (an Enumeration, or an Integer with named ``items``) takes an item name too.
+    """
     text = str(value).strip()
     if items and text in items:
         return items[text]
@@ -218,7 +222,8 @@ def resolve_assignments(assignments: Sequence[Assignment],
     ``variables`` maps each FMU key ('plate', 'ctrl') to {name: (type, causality, items)}
     (items: option names -> values, as ``variable_kinds`` gives them). NAME goes
     to every FMU with a parameter or input of that name, plate.NAME / ctrl.NAME to one; an
-    unknown name or an FMU not in the run is an error unless ``skip_foreign``."""
+    unknown name or an FMU not in the run is an error unless ``skip_foreign``.
+    """
     out = []
     for a in assignments:
         if a.target and a.target not in variables:

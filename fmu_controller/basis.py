@@ -60,7 +60,8 @@ class ChebyshevBasis:
 
     def harmonics(self, step: float) -> tuple[np.ndarray, np.ndarray]:
         """(omega_m in rad/s, c_m) of the time-invariant kernel K(d) = sum c_m cos(omega_m d)
-        of the basis sampled every ``step`` s, harmonics below the Nyquist frequency."""
+        of the basis sampled every ``step`` s, harmonics below the Nyquist frequency.
+        """
         if self.mapping == FOLD:
             omega = self._k * math.pi / self.window
             weights = np.where(self._k == 0, 1.0, 0.5)

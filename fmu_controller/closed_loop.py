@@ -45,7 +45,8 @@ def run_closed_loop(plate: PlateModel, controller: ModalController | None, stop_
                     ordering: str = GAUSS_SEIDEL,
                     open_loop_voltage: np.ndarray | None = None) -> ClosedLoopResult:
     """Closed loop from the plate's initial state; ``controller=None`` is the open loop, with
-    ``open_loop_voltage`` (default 0 V) on the actuators."""
+    ``open_loop_voltage`` (default 0 V) on the actuators.
+    """
     if ordering not in (GAUSS_SEIDEL, JACOBI):
         raise ValueError(f"ordering must be {GAUSS_SEIDEL!r} or {JACOBI!r} (got {ordering!r})")
     n, p = plate.n_modes, plate.n_patches

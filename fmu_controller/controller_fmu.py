@@ -40,7 +40,8 @@ NOMINAL_PLATE = ("a", "b", "h", "E", "rho", "nu", "patch_a", "patch_b", "patch_h
 def controller_variables(law: type[ModalController], modes: Sequence[tuple[int, int]],
                          n_patches: int, plate: PlateParams) -> list[VarSpec]:
     """The variables of the controller FMU for the law class ``law``: the signals, then the
-    law's declared gains and the declared nominal-plate parameters."""
+    law's declared gains and the declared nominal-plate parameters.
+    """
     n = len(modes)
     specs = [VarSpec(f"v_sens[{k + 1}]", "Real", "input", "continuous", 0.0,
                      f"sensor voltage of patch {k + 1}", "V") for k in range(n_patches)]

@@ -109,7 +109,8 @@ class ModalEstimator:
 
     def discrete_model(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per mode (Phi (N, 3, 3), Gamma (N, 3), L (N, 3)) of the estimator at step ``dt``:
-        corrected c = p + L (q_m - p_0), predicted p+ = Phi c + Gamma u (u the modal force)."""
+        corrected c = p + L (q_m - p_0), predicted p+ = Phi c + Gamma u (u the modal force).
+        """
         if dt != self._dt:
             self._discretize(dt)
         return self._phi.copy(), self._gamma.copy(), self._gain.copy()

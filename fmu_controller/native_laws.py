@@ -216,7 +216,8 @@ class NativeLaw:
 
     def prepared_step(self) -> float:
         """The step size the kernel is discretized for, with the Python state synced into it
-        (-1 before the first step)."""
+        (-1 before the first step).
+        """
         if self._est_dt > 0:
             self._prepare(self._est_dt)
         return self._est_dt

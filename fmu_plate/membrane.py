@@ -5,8 +5,8 @@ For w = sum_i q_i sin(alpha_i x) sin(beta_i y) the compatibility equation
     lap^2 F = E (w_xy^2 - w_xx w_yy)
 
 has a right-hand side that is a *finite* double cosine series: every product of two sines or two
-cosines is a sum of two cosines with half-wave numbers |m_i - m_j| and m_i + m_j (in x) and
-|n_i - n_j|, n_i + n_j (in y). So the Airy stress function is solved term by term, exactly:
+cosines is a sum of two cosines with half-wave numbers abs(m_i - m_j) and m_i + m_j (in x) and
+abs(n_i - n_j), n_i + n_j (in y). So the Airy stress function is solved term by term, exactly:
 
     F = sum_{p,r} F_pr cos(p pi x/a) cos(r pi y/b),  F_pr = E R_pr(q) / k_pr^4,
     k_pr^2 = (p pi/a)^2 + (r pi/b)^2,  R_pr(q) = q^T A_pr q,
@@ -139,7 +139,7 @@ class Membrane:
         return 4.0 * ((gq @ q) @ gq)
 
     def stiffening_bound(self) -> float:
-        """c with |d sigma/dq| <= 12 c |q|^2 (spectral norms), c = sum_s |G_s|^2."""
+        """c with ``||d sigma/dq|| <= 12 c ||q||^2`` (spectral norms), ``c = sum_s ||G_s||^2``."""
         return float(sum(np.linalg.norm(g, 2) ** 2 for g in self._g))
 
     def cubic_tensor(self) -> np.ndarray:

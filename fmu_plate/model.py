@@ -50,7 +50,8 @@ BLOW_UP_W_OVER_H = 100.0
 
 class PlateStepError(FloatingPointError):
     """The plate refused a step; ``time`` is the step's start (s). The state passed in is
-    unchanged, so a caller can keep it."""
+    unchanged, so a caller can keep it.
+    """
 
     def __init__(self, message: str, time: float | None = None) -> None:
         self.time = time
@@ -347,7 +348,8 @@ class PlateModel:
 
         The amplitude the step can reach is bounded by the linear oscillators' amplitudes,
         sum_i q_i^2 + (q'_i / omega_i)^2 (the cubic stiffening only lowers it), so a step that
-        starts near a zero crossing is sized for the peak it will reach."""
+        starts near a zero crossing is sized for the peak it will reach.
+        """
         amplitude2 = float(y @ (y * self._amplitude_weights))
         if not math.isfinite(amplitude2):
             raise StateNotFinite(NOT_FINITE)

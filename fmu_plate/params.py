@@ -192,7 +192,8 @@ def _check_per_mode(p: PlateParams, name: str, n: int) -> None:
 
 def validate(p: PlateParams) -> None:
     """Raise ``ParameterError`` naming the parameter and its allowed range if ``p`` is
-    impossible (``InconsistentParameters`` for a rule between several)."""
+    impossible (``InconsistentParameters`` for a rule between several).
+    """
     check_declared(p)
     if p.h >= min(p.a, p.b) / 10:
         _fail("h", f"< min(a, b)/10 = {min(p.a, p.b) / 10:g} m for thin-plate theory", p.h,

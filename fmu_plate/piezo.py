@@ -90,7 +90,8 @@ def static_sensor_gain(p: PlateParams, n_terms: int = STATIC_TERMS) -> np.ndarra
     """G_0[k, l]: the open-circuit voltage of sensor k per volt held on actuator l, at rest
     (V/V), summed over about ``n_terms`` modes of the simply supported plate: those inside the
     ellipse (m/a)^2 + (n/b)^2 <= R^2 of that many lattice points. Negative semi-definite:
-    S = -B^T / C_p makes G_0 = -B^T K^-1 B / C_p."""
+    S = -B^T / C_p makes G_0 = -B^T K^-1 B / C_p.
+    """
     radius = math.sqrt(4.0 * n_terms / (math.pi * p.a * p.b))
     m, n = np.meshgrid(np.arange(1, int(radius * p.a) + 1), np.arange(1, int(radius * p.b) + 1),
                        indexing="ij")

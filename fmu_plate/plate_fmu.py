@@ -28,7 +28,8 @@ STRUCTURE_FILE = "plate_structure.json"
 def plate_variables(modes: Sequence[tuple[int, int]], n_patches: int,
                     defaults: PlateParams) -> list[VarSpec]:
     """The Plate FMU's variables for the mode set and P patches, starts from ``defaults``: the
-    inputs and outputs, then every declared parameter of ``PlateParams``."""
+    inputs and outputs, then every declared parameter of ``PlateParams``.
+    """
     specs: list[VarSpec] = []
     for k, name in enumerate(indexed("v_act", n_patches)):
         specs.append(VarSpec(name, "Real", "input", "continuous", 0.0,

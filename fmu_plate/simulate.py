@@ -24,7 +24,8 @@ class Trajectory:
 
 def communication_steps(stop_time: float, step: float, start_time: float = 0.0) -> int:
     """The number of fixed steps from start to stop; raises ValueError unless the span is a
-    positive whole multiple of a positive, finite step."""
+    positive whole multiple of a positive, finite step.
+    """
     if not (math.isfinite(step) and step > 0):
         raise ValueError(f"the step must be > 0 s and finite (got {step!r})")
     span = stop_time - start_time

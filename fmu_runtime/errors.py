@@ -2,7 +2,8 @@
 
 Model code (``fmu_plate``, ``fmu_controller``) raises ``ParameterError`` naming the parameter(s)
 at fault; the slave refuses a value at set time when the rule it broke names that parameter,
-by the names the error carries, never by searching its message. No FMI here."""
+by the names the error carries, never by searching its message. No FMI here.
+"""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ class ParameterError(ValueError):
     """``names``: the parameter(s) at fault (declared names, without an index); ``reason``:
     what is wrong, completing "parameter 'NAME' ..." (e.g. "must be > 0 (got -1)"); ``also``:
     further parameters the rule involves, which the reason names itself; ``text``: the whole
-    message, where it does not read "parameter 'NAME' ..."."""
+    message, where it does not read "parameter 'NAME' ...".
+    """
 
     def __init__(self, names: str | Sequence[str], reason: str,
                  also: Sequence[str] = (), text: str | None = None) -> None:
@@ -38,4 +40,5 @@ class InconsistentParameters(ParameterError):
     """A rule that involves several parameters (a patch on the plate, no overlap, ...) failed.
 
     An FMU checks these only once all parameters are set (at the end of initialization), so a
-    user can change them one at a time."""
+    user can change them one at a time.
+    """

@@ -148,7 +148,8 @@ HEADER = Path(__file__).resolve().parent / "native" / "step_kernel.h"
 
 def header_digest(path: Path = HEADER) -> str:
     """The first 16 hex digits of the SHA-256 of the kernel's header (what setup.py compiles in);
-    '' where the header is not shipped."""
+    '' where the header is not shipped.
+    """
     try:
         return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
     except OSError:
@@ -157,7 +158,8 @@ def header_digest(path: Path = HEADER) -> str:
 
 def _layout_mismatch(lib: ctypes.CDLL) -> str:
     """'' when the library was built from the header declared here, else what differs: the
-    header's digest where both sides know it, and the structures' sizes always."""
+    header's digest where both sides know it, and the structures' sizes always.
+    """
     try:
         size, digest = lib.sk_struct_size, lib.sk_header_digest
     except AttributeError as missing:

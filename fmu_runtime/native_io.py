@@ -4,9 +4,9 @@ A slave whose model has a kernel builds a ``NativeIO`` when its model is built: 
 structure the front steps with, a value buffer for the FMU's inputs and outputs, its time and
 flags. ``attach`` hands the plan to the front (only possible during a call the front forwards,
 and only with this project's front); from then on fmi2DoStep and the inputs' and outputs'
-fmi2SetReal/fmi2GetReal never enter Python. Every call that still does first ``pull``s the
-buffer back into the slave's value table (when the front changed it) and afterwards ``push``es
-the table into the buffer, so both halves always agree.
+fmi2SetReal/fmi2GetReal never enter Python. Every call that still does first pulls the
+buffer back into the slave's value table (``pull``, when the front changed it) and afterwards
+pushes the table into the buffer (``push``), so both halves always agree.
 """
 
 from __future__ import annotations

@@ -300,7 +300,8 @@ def _describe_model(root: ET.Element, recipe: FmuRecipe, guid: str) -> None:
 def _complete_variables(variables: ET.Element, recipe: FmuRecipe
                         ) -> tuple[set[str], dict[str, tuple[tuple[str, str], ...]], list[int]]:
     """Units, quantities, enumerations, exact starts and bounds of every variable from its
-    ``VarSpec``; (the units used, the enumerations, the outputs' indices)."""
+    ``VarSpec``; (the units used, the enumerations, the outputs' indices).
+    """
     specs = {s.name: s for s in recipe.variables()}
     used_units: set[str] = set()
     enumerations: dict[str, tuple[tuple[str, str], ...]] = {}
@@ -341,7 +342,8 @@ def _complete_variables(variables: ET.Element, recipe: FmuRecipe
 def _insert_type_definitions(root: ET.Element, used_units: set[str],
                              enumerations: dict[str, tuple[tuple[str, str], ...]]) -> None:
     """UnitDefinitions and TypeDefinitions (quantities, enumerations) after CoSimulation, in
-    the schema's order."""
+    the schema's order.
+    """
     unit_defs = ET.Element("UnitDefinitions")
     type_defs = ET.Element("TypeDefinitions")
     for name in sorted(used_units):
@@ -516,7 +518,8 @@ def _rewrite_imports(source: str, vendored: set[str],
 def relative_imports(source: str, vendored: set[str], depth: int) -> str:
     """A vendored module's imports of the other vendored modules, made relative.
 
-    ``depth`` is the number of path parts below the top-level package (1 for top/mod.py)."""
+    ``depth`` is the number of path parts below the top-level package (1 for top/mod.py).
+    """
     dots = "." * depth
     return _rewrite_imports(source, vendored, lambda module: f"{dots}{module}")
 
@@ -525,7 +528,8 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None,
               runtime: dict[str, str] | None = None) -> Path:
     """Build, post-process and validate one FMU; returns its path in ``out_dir``.
 
-    ``runtime``: the Python runtime record for C hosts (default: this interpreter's)."""
+    ``runtime``: the Python runtime record for C hosts (default: this interpreter's).
+    """
     from fmpy.validation import validate_fmu
     from pythonfmu.builder import FmuBuilder
 

@@ -128,7 +128,8 @@ class Parameter:
                   tunable: bool | None = None) -> list[VarSpec]:
         """The FMU parameter variables of this parameter with start value(s) ``value``;
         ``prefix``/``suffix`` frame the description (a controller's "nominal ... (design
-        model)"), ``tunable`` overrides the declaration (a design parameter is fixed)."""
+        model)"), ``tunable`` overrides the declaration (a design parameter is fixed).
+        """
         names = self.element_names(modes, n_patches)
         starts = (list(value) if isinstance(value, (tuple, list)) else [value] * len(names))
         if len(starts) != len(names):
@@ -163,7 +164,8 @@ def parameter(default: Any, unit: str | None, description: str, *, ge: float | N
               items: tuple[tuple[str, str], ...] = (), zero_means: str = "",
               enumeration: str = "", kind: str | None = None) -> Any:
     """A dataclass field declared as a parameter (see the module docstring). The type is
-    Boolean for a bool default, Integer for an int default or an option, else Real."""
+    Boolean for a bool default, Integer for an int default or an option, else Real.
+    """
     if kind is None:
         kind = ("Boolean" if isinstance(default, bool) else
                 "Integer" if isinstance(default, int) or items else "Real")
@@ -191,7 +193,8 @@ def declaration(cls: Any, name: str) -> Parameter:
 
 def check_declared(obj: Any, names: Sequence[str] | None = None) -> None:
     """Check the declared parameters of ``obj`` (those in ``names``, or all) against their
-    declarations; a field left at None (a position derived later) is skipped."""
+    declarations; a field left at None (a position derived later) is skipped.
+    """
     for p in declared(obj):
         if names is not None and p.name not in names:
             continue
@@ -208,7 +211,8 @@ def check_declared(obj: Any, names: Sequence[str] | None = None) -> None:
 def values_to_fields(cls: Any, values: Mapping[str, Any], modes: Sequence[tuple[int, int]],
                      n_patches: int, names: Sequence[str] | None = None) -> dict[str, Any]:
     """The declared fields of ``cls`` (those in ``names``, or all) from an FMU's value table:
-    a tuple per mode or patch, a bool or int as declared."""
+    a tuple per mode or patch, a bool or int as declared.
+    """
     out: dict[str, Any] = {}
     convert = {"Real": float, "Integer": int, "Boolean": bool}
     for p in declared(cls):

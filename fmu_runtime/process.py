@@ -22,7 +22,8 @@ def prepare_fmu_process(resources: str | None, model_identifier: str) -> None:
     """numpy's BLAS single-threaded; the step kernel from the FMU's own binary.
 
     Multi-threaded masters (libcosim) step several FMUs in parallel threads; a multi-threaded
-    BLAS inside each would oversubscribe the cores (and the per-step products are tiny)."""
+    BLAS inside each would oversubscribe the cores (and the per-step products are tiny).
+    """
     if resources is not None:
         kernel.prefer_library(front_binary(resources, model_identifier))
     if not _prepared:

@@ -250,7 +250,8 @@ class GlueSlave(Fmi2Slave):
 
     def to_xml(self, model_options: dict[str, str] | None = None) -> Any:
         """The model description (build time): pythonfmu reads the start values through
-        get_xxx, which the state machine allows from initialization mode on."""
+        get_xxx, which the state machine allows from initialization mode on.
+        """
         state, self.phase = self.phase, INITIALIZATION
         try:
             return super().to_xml(model_options or {})
@@ -269,7 +270,8 @@ class GlueSlave(Fmi2Slave):
 
         Rules that involve several parameters (a patch inside the plate, ...) raise one of
         ``deferred_errors`` and are checked when initialization ends, so parameters can be
-        changed one at a time; a rule failing for another parameter is not this one's fault."""
+        changed one at a time; a rule failing for another parameter is not this one's fault.
+        """
         trial = dict(self.values)
         trial[name] = value
         # Against the current values, and against the start values: a rule already failing

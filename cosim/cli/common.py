@@ -1,5 +1,6 @@
 """What every command family of ``cosim`` shares: the parser's error style, option types, the
-common and simulation options, and the record of the signals that stop a run."""
+common and simulation options, and the record of the signals that stop a run.
+"""
 
 from __future__ import annotations
 
@@ -24,7 +25,8 @@ FORCE_QUIT_SIGNALS = 3  # the third signal ends the process at once, cleanup or 
 def interrupt(signum: int, _frame: object) -> None:
     """The first signal interrupts the work; a second one only is noted, so the cleanup it
     starts (saving finished runs, freeing FMUs, removing their extraction folders) completes;
-    a third ends the process at once."""
+    a third ends the process at once.
+    """
     signals.append(signum)
     if len(signals) >= FORCE_QUIT_SIGNALS:
         os._exit(130)

@@ -1,5 +1,6 @@
 """``cosim build``, ``validate``, ``retarget``, ``export`` and ``parameters``: the FMUs
-themselves, their system structures, and what can be set on them."""
+themselves, their system structures, and what can be set on them.
+"""
 
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ from .run_commands import unshared_warnings
 
 
 def cmd_build(args: argparse.Namespace) -> int:
-    """cosim build: every FMU, as build_fmus.py."""
+    """Cosim build: every FMU, as build_fmus.py."""
     try:
         build_all(Path(args.out), modes_arg(args), args.patches, python=args.python)
     except BuildError as exc:
@@ -46,7 +47,7 @@ def _worker_threads(text: str) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    """cosim export: SSP 1.0 package and OSP system structure of plate and controller."""
+    """Cosim export: SSP 1.0 package and OSP system structure of plate and controller."""
     fmu_dir = Path(args.fmus)
     ensure_fmus(fmu_dir, args.quiet)
     scenario = SCENARIOS[args.scenario]
@@ -79,7 +80,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_retarget(args: argparse.Namespace) -> int:
-    """cosim retarget: record another Python as the FMUs' runtime for C hosts."""
+    """Cosim retarget: record another Python as the FMUs' runtime for C hosts."""
     status = 0
     for fmu in args.fmu:
         try:
@@ -94,7 +95,7 @@ def cmd_retarget(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    """cosim validate: fmpy validation of every FMU in the folder."""
+    """Cosim validate: fmpy validation of every FMU in the folder."""
     fmus = sorted(Path(args.fmus).glob("*.fmu"))
     if not fmus:
         print(f"error: no FMUs in {args.fmus} (run 'cosim build')", file=sys.stderr)
@@ -110,7 +111,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def cmd_parameters(args: argparse.Namespace) -> int:
-    """cosim parameters: the declared parameters of the plate or of a law's FMU."""
+    """Cosim parameters: the declared parameters of the plate or of a law's FMU."""
     if args.controller is None:
         print("Plate.fmu parameters (plate.NAME=VALUE):")
         lines = [p.summary() for p in declared(PlateParams)]

@@ -154,7 +154,8 @@ def _dense_grid(plate, step: float, extra) -> np.ndarray:  # noqa: ANN001
 
 def _overview(args, plate, loop, plate_fmu, ctrl_fmu, plan, out, say) -> Path:  # noqa: ANN001
     """Every actuator to every sensor and f_ext to w_probe (plate), or f_ext to w_probe and the
-    sensors (closed loop), measured at a few frequencies around the modes."""
+    sensors (closed loop), measured at a few frequencies around the modes.
+    """
     model = PlateModel(plate.with_(nonlinear=False))
     p = model.n_patches
     f_modes = model.omega / (2 * math.pi)

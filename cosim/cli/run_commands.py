@@ -34,7 +34,8 @@ def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings:
              timeout: float | None = None,
              sensor: SensorPath | None = None):  # noqa: ANN201 - Results
     """One run of the scenario: the plate, optionally a controller; ``settings`` after the
-    scenario's own assignments (a built-in law's included), so the user's win."""
+    scenario's own assignments (a built-in law's included), so the user's win.
+    """
     if not quiet:
         print(f"running {label} ({scenario.name}, {stop_time:g} s, step {step:g} s, "
               f"{ordering})", file=sys.stderr)
@@ -76,7 +77,8 @@ def unshared_warnings(controller: Path, scenario: Scenario) -> list[str]:
 def run_warnings(plate: Path, controller: Path, scenario: Scenario, assignments: Sequence[str],
                  stop_time: float, step: float, ordering: str) -> list[str]:
     """``cosim.advice`` warnings for a built-in law's FMU ([] for other FMUs or settings the
-    master will refuse with its own message); ``assignments`` include the scenario's."""
+    master will refuse with its own message); ``assignments`` include the scenario's.
+    """
     try:
         params, pure = pure_models(plate, controller, assignments, quiet_plate=False)
         if pure is None:
@@ -95,7 +97,8 @@ def _law_prefix(setting: str, labels: Sequence[str]) -> str | None:
 
 def law_settings(settings: Sequence[str], label: str, labels: Sequence[str]) -> list[str]:
     """The settings of one controller's run: the shared ones and its own ``LABEL.NAME=VALUE``
-    (as ``ctrl.NAME=VALUE``)."""
+    (as ``ctrl.NAME=VALUE``).
+    """
     out = []
     for s in settings:
         prefix = _law_prefix(s, labels)

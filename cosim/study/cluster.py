@@ -1,6 +1,7 @@
 """Running a study on dask.distributed: the client (``connect``, ``probe_scheduler``), the
 runs sent and their rows collected as they finish (``run_sweep``), the watchdog for calls that
-never return, and the scorecard (``score``)."""
+never return, and the scorecard (``score``).
+"""
 
 from __future__ import annotations
 
@@ -45,7 +46,8 @@ from .table import (
 @contextlib.contextmanager
 def connect(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
     """A dask Client: on ``scheduler`` (tcp://HOST:PORT) or on a LocalCluster of ``workers``
-    single-threaded worker processes (default: the number of cores)."""
+    single-threaded worker processes (default: the number of cores).
+    """
     from distributed import Client, LocalCluster
 
     if scheduler:
@@ -77,7 +79,8 @@ def probe_scheduler(address: str, wait: float = SCHEDULER_HANDSHAKE_WAIT) -> Non
     """ConfigurationError unless a dask scheduler answers at a tcp://HOST:PORT address. A
     scheduler sends its handshake as soon as a connection opens; another server (an HTTP one)
     sends nothing, and dask's client would wait for it without end. Other protocols (tls://,
-    ucx://) are left to dask."""
+    ucx://) are left to dask.
+    """
     match = re.fullmatch(r"(?:tcp://)?(\[[^\]/\s]+\]|[^:/\s\[\]]+):(\d{1,5})", address)
     if "://" in address and not address.startswith("tcp://"):
         return
@@ -133,7 +136,8 @@ def run_sweep(spec: SweepSpec, out: Path | str, client: Any = None, workers: int
 
     ``client``: an existing dask Client; otherwise ``scheduler`` or a LocalCluster of
     ``workers``. ``progress``: a tqdm bar (True), none (False), or only on a terminal (None).
-    With ``report``, writes the plots and ``report.html`` into ``out`` at the end."""
+    With ``report``, writes the plots and ``report.html`` into ``out`` at the end.
+    """
     out = Path(out)
     runs, blobs = plan(spec)
     columns = columns_for(spec.varied_names, truth_axis=spec.plate_modes is not None)
@@ -278,7 +282,8 @@ class _HungRuns:
     worker that has not answered for longer than the limit (and ``SILENCE_LIMIT``) is hung as
     a whole (a call that holds the GIL stops its event loop too): its run is the last one it
     announced to the scheduler as started (``RUN_STARTED`` events), which needs nothing of the
-    worker."""
+    worker.
+    """
 
     def __init__(self, client: Any, timeout: float) -> None:
         self.client, self.limit = client, timeout + HUNG_GRACE
@@ -291,7 +296,8 @@ class _HungRuns:
 
     def hung(self) -> list[tuple[str, str | None]]:
         """(worker, run key) of the runs found hung (key None: a worker that hangs with a run
-        not known); at most one look per WATCH_INTERVAL."""
+        not known); at most one look per WATCH_INTERVAL.
+        """
         now = time.monotonic()
         if now < self.next_look:
             return []
@@ -363,7 +369,8 @@ def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,
           plate_modes: Sequence[int] | None = None) -> tuple[pd.DataFrame, SweepResult]:
     """The battery (or ``scenarios``) for ``controller`` (a law name or an FMU path) and the
     built-in baselines, against the FMUs' plate or against truth plates of ``plate_modes``
-    modes each: writes ``OUT/runs.csv``, ``OUT/scorecard.csv`` and ``OUT/report.html``."""
+    modes each: writes ``OUT/runs.csv``, ``OUT/scorecard.csv`` and ``OUT/report.html``.
+    """
     spec = score_spec(controller, samples, seed, baselines, stop_time, step, sensor_noise,
                       delay, fmu_dir, scenarios, run_timeout, max_runs, plate_modes)
     result = run_sweep(spec, out, client=client, workers=workers, scheduler=scheduler,

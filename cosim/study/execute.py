@@ -1,6 +1,7 @@
 """One run of a study, on a worker: the FMUs from their bytes, the co-simulation, the row
 (``execute_run``), and the runs this worker process is executing (``running_for``, which the
-watchdog asks for)."""
+watchdog asks for).
+"""
 
 from __future__ import annotations
 
@@ -62,7 +63,8 @@ def fmu_payload(data: bytes) -> bytes:
 def study_metrics(results: Results, reference: dict[str, Any] | None,
                   scenario: Scenario) -> dict[str, float]:
     """The row metrics of a run; ``reference`` is the open-loop row of the same scenario and
-    sample (None for the open loop itself). Same definitions as ``results.run_metrics``."""
+    sample (None for the open loop itself). Same definitions as ``results.run_metrics``.
+    """
     base = run_metrics(results, None, scenario)
     if base.get("diverged"):
         raise Diverged(base["diverged"])
@@ -111,7 +113,8 @@ RUN_STARTED = "smartplate-run-started"  # the topic of the scheduler's events of
 
 def _announce(key: str) -> None:
     """Tell the scheduler this worker starts the run (the watchdog's record of which run a
-    worker that stopped answering executes); nothing outside a dask worker."""
+    worker that stopped answering executes); nothing outside a dask worker.
+    """
     try:
         from distributed import get_worker
 

@@ -1,5 +1,6 @@
 """What a study's rows say: summaries (median and 5th/95th percentiles), the plots, the
-self-contained ``report.html`` and the scorecard table."""
+self-contained ``report.html`` and the scorecard table.
+"""
 
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ from .table import METRICS, STATUS_OK
 def summarize(runs: pd.DataFrame, metrics: Sequence[str] = METRICS) -> pd.DataFrame:
     """Per controller and scenario (and truth plate, in a study with several:
     ``plate_modes``): runs, failures, median and 5th/95th percentile of each metric over the
-    runs that succeeded."""
+    runs that succeeded.
+    """
     rows = []  # ordered as the runs first appear (run_sweep orders them as planned)
     keys = ["scenario", *(["plate_modes"] if "plate_modes" in runs else []), "controller"]
     for values, group in runs.groupby(keys, sort=False):
@@ -184,7 +186,8 @@ def write_report(runs: pd.DataFrame, out: Path | str, varied: Sequence[str],
                  title: str = "Controller study", definition: dict[str, Any] | None = None,
                  extra_tables: dict[str, pd.DataFrame] | None = None) -> Path:
     """Box plots per metric, metrics against each varied parameter, and ``report.html``: one
-    self-contained page (images inlined) with the plots, the summary and the failures."""
+    self-contained page (images inlined) with the plots, the summary and the failures.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _write_parquet(runs, out)

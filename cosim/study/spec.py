@@ -1,6 +1,7 @@
 """What a study is: its specification (``SweepSpec``: controllers, scenarios, fixed and varied
 parameters, samples), the plan of runs it expands to (``plan``: one ``RunSpec`` each, keyed by
-a hash of everything that defines it) and the scorecard's battery (``score_spec``)."""
+a hash of everything that defines it) and the scorecard's battery (``score_spec``).
+"""
 
 from __future__ import annotations
 
@@ -66,7 +67,8 @@ def battery_scenarios() -> list[str]:
 @dataclass(frozen=True)
 class Variation:
     """``NAME=SPREAD``: ``plate.E=10%`` (uniform within +-10 % of the nominal value) or
-    ``plate.zeta[1]=0.002:0.02`` (uniform in an absolute range)."""
+    ``plate.zeta[1]=0.002:0.02`` (uniform in an absolute range).
+    """
 
     name: str
     relative: float | None = None
@@ -122,7 +124,8 @@ def unit_samples(n_params: int, samples: int, seed: int, grid: bool = False) -> 
     ``samples`` evenly spaced levels per parameter (S = samples ** n_params) with ``grid``.
 
     Drawn on the client from numpy's PCG64 of ``seed``: the same seed gives the same samples
-    on any cluster."""
+    on any cluster.
+    """
     if samples < 1:
         raise ConfigurationError(f"--samples must be >= 1 (got {samples})")
     if n_params == 0:
@@ -136,7 +139,8 @@ def unit_samples(n_params: int, samples: int, seed: int, grid: bool = False) -> 
 
 def _entries(value: str | Sequence[str]) -> list[str]:
     """An option's entries: a comma-separated text (the command line) or a list, whose
-    entries are kept whole (a path may hold a comma)."""
+    entries are kept whole (a path may hold a comma).
+    """
     return value.split(",") if isinstance(value, str) else list(value)
 
 
@@ -293,7 +297,8 @@ def _nominal(variation: Variation, fmus: dict[str, _Fmu],
              assignments: Sequence[Assignment]) -> float | None:
     """The value the varied parameter has without the variation, in every FMU the variation
     reaches, by the master's assignment rule (None: no FMU of the run has it, as ctrl.NAME in
-    an open-loop run)."""
+    an open-loop run).
+    """
     target = Assignment.parse(f"{variation.name}=0")
     present = {key: fmu for key, fmu in fmus.items() if fmu.path is not None}
     kinds = {key: fmu.kinds for key, fmu in present.items()}
@@ -396,7 +401,8 @@ def score_spec(controller: str, samples: int = BATTERY_SAMPLES, seed: int = BATT
                max_runs: int = MAX_RUNS, plate_modes: Sequence[int] | None = None) -> SweepSpec:
     """The study a scorecard runs: ``controller`` and the baselines (default: every built-in
     law) on ``scenarios`` (default: the battery) x the battery's plant variations, against
-    the truth plates of ``plate_modes`` (default: the FMUs' plate)."""
+    the truth plates of ``plate_modes`` (default: the FMUs' plate).
+    """
     names = [controller, *(baselines if baselines is not None else model_identifiers())]
     return SweepSpec(controllers=list(dict.fromkeys(names)),
                      scenarios=list(scenarios) if scenarios is not None else battery_scenarios(),

@@ -1,6 +1,7 @@
 """The study's table on disk (``OUT/runs.csv``): its columns and statuses, rows appended and
 flushed one by one (``RowWriter``), read back (``load_runs``), and which rows are no result
-(``no_result``)."""
+(``no_result``).
+"""
 
 from __future__ import annotations
 
@@ -35,7 +36,8 @@ NOT_RUN = "not run: "  # a closed loop whose open-loop reference the watchdog st
 
 def no_result(row: dict[str, Any]) -> bool:
     """A failed row that is no result of its run: stopped by --run-timeout or the watchdog, or
-    not run because its open loop was; a resumed study runs it again."""
+    not run because its open loop was; a resumed study runs it again.
+    """
     error = str(row.get("error", ""))
     return row.get("status") == STATUS_FAILED and (
         error.startswith((HUNG, NOT_RUN)) or f"CoSimulationError: {TIMED_OUT}" in error)
@@ -48,7 +50,8 @@ def one_line(text: str) -> str:
 # ---- the table on disk ----
 def columns_for(varied: Sequence[str], truth_axis: bool = False) -> list[str]:
     """The columns of runs.csv for these varied parameters; ``truth_axis``: the study runs
-    against several truth plates (``plate_modes``, the modes of each run's plate)."""
+    against several truth plates (``plate_modes``, the modes of each run's plate).
+    """
     return ["key", "controller", "scenario", *(["plate_modes"] if truth_axis else []), "sample",
             *varied, "status", "error", *METRICS, *REFERENCE_COLUMNS, "wall_s"]
 

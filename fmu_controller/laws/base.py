@@ -76,7 +76,8 @@ class LinearLaw:
     z_{k+1} = A z_k + B e_k, with e = [q^; q^'] (2N) and u the desired modal force (N).
 
     ``exact`` is False for the linear equivalent of an adaptive law (see the module
-    docstring)."""
+    docstring).
+    """
 
     A: np.ndarray
     B: np.ndarray
@@ -99,7 +100,8 @@ def damping_gains(zeta_add: float, mass: np.ndarray, stiffness: np.ndarray,
     The law's linear part c (q' + slope q) adds damping c and stiffness c slope, so
     zeta_add = c / (2 sqrt(m (k + c slope))): c = 2 z^2 m slope + sqrt((2 z^2 m slope)^2 +
     4 z^2 m k). ``robust`` is the robust term's kappa / Phi, part of c inside its boundary
-    layer."""
+    layer.
+    """
     z2m = 2 * zeta_add**2 * mass
     total = z2m * slope + np.sqrt((z2m * slope) ** 2 + 2 * z2m * stiffness)
     gains = total - robust
@@ -212,7 +214,8 @@ class ModalController(Generic[GainsT]):
     def voltages(self, t: float, q: np.ndarray, qd: np.ndarray,
                  v_sens: np.ndarray) -> np.ndarray:
         """The voltages the law asks for before the limits: the modal force of ``command``
-        through the actuators' pseudo-inverse (a law in sensor space overrides this)."""
+        through the actuators' pseudo-inverse (a law in sensor space overrides this).
+        """
         return self.force_to_voltage @ self.command(t, q, qd)
 
     def prepare(self, h: float) -> None:
@@ -270,7 +273,8 @@ class ModalController(Generic[GainsT]):
 
     def state(self) -> dict[str, Any]:
         """Everything the next step depends on: the estimator, the law, and the last voltages
-        (the slew limit starts from them)."""
+        (the slew limit starts from them).
+        """
         return {"estimator": self.estimator.state(), "law": self.law_state(),
                 "last_v": self.last.v.tolist()}
 
@@ -286,7 +290,8 @@ class StateSpaceController(ModalController[GainsT]):
     (``n_states``, set in ``setup`` when there are any), the model for the step size
     (``state_space(h)``, checked against the sizes), z <- A z + B e after the command, the
     state save and restore, and the kernel's generic linear law. Subclass one of the two below,
-    not this."""
+    not this.
+    """
 
     n_states: int = 0
     sensor_space = False  # False: e = [q^; q^'] -> modal force; True: e = v_sens -> voltages
@@ -355,7 +360,8 @@ class LinearModalController(StateSpaceController[GainsT]):
     e = [q^; q^'], u = C z + D e, then z <- A z + B e.
 
     The step ignores saturation (a linear law has nothing to wind up, unless it integrates: then
-    give it leakage or use the FAT laws' limits)."""
+    give it leakage or use the FAT laws' limits).
+    """
 
     def linear_law(self, h: float) -> LinearLaw:
         raise NotImplementedError
@@ -379,7 +385,8 @@ class SensorLinearController(StateSpaceController[GainsT]):
     It is collocated control: each patch's voltage from the sensors, no modal estimate on the
     way (the estimator still runs, for the q_hat outputs and the advice, and sees the applied
     voltages). A decentralized law of this form (each patch from its own sensor) is not
-    reached by the spillover a modal estimate suffers from."""
+    reached by the spillover a modal estimate suffers from.
+    """
 
     sensor_space = True
 

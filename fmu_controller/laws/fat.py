@@ -3,9 +3,11 @@
 Regulation to q_d = 0: e = q^, s = e' + Lambda e, r = -Lambda e, r' = -Lambda e'.
 The plant (paper Eq. 11a) is M q'' + eta(q, q', t) = u with eta = C q' + K q + sigma(q) + d.
 
-FAT-VVEC (paper Eqs. 26-30, signs corrected):
+FAT-VVEC (paper Eqs. 26-30, signs corrected)::
+
     u = M^ r' + eta^ - K_ds s - kappa sat(s / Phi),
     W^_eta' = -Q_eta phi s^T,   w^_M,ij' = -Q_M phi s_i r'_j.
+
 With V = s^T M s / 2 + sum w~^T Q^-1 w~ / 2 the paper's printed '+' makes V' grow by
 2 s^T W~^T phi; '-' cancels it, leaving V' = -s^T K_ds s - kappa s^T sat(s/Phi) + (approximation
 error terms).
@@ -16,10 +18,12 @@ by y = B^T P x: W^_eta' = -Q_eta phi y^T, w^_M,ij' = -Q_M phi y_i v_j. M^ starts
 modal mass (M^(0) = 0 would remove all feedback) and is projected to stay >= m_min_ratio M_nom.
 
 FAT-BSC (Eqs. 37-45, corrected: f = -M^-1 eta, g = M^-1): z1 = e, alpha = -c1 z1,
-z2 = q' - alpha, nu = alpha' - z1 - c2 z2 with alpha' = -c1 e';
+z2 = q' - alpha, nu = alpha' - z1 - c2 z2 with alpha' = -c1 e'::
+
     u = M^ nu + eta^ - kappa sat(z2 / Phi)   (M^ is never inverted),
-    W^_eta' = -Q_eta phi z2^T, w^_M,ij' = -Q_M phi z2_i nu_j, from
-V = z1^T M z1 / 2 + z2^T M z2 / 2 + sum w~^T Q^-1 w~ / 2. M^ starts nominal, projected as FBL.
+    W^_eta' = -Q_eta phi z2^T, w^_M,ij' = -Q_M phi z2_i nu_j,
+
+from V = z1^T M z1 / 2 + z2^T M z2 / 2 + sum w~^T Q^-1 w~ / 2. M^ starts nominal, projected as FBL.
 
 Defaults. The paper's gains where it gives them: Lambda = 20, Q_M = 0.01, Q_eta = 75,
 K_ds = 300 (all times I). FBL (K_p, K_d) and BSC (c1, c2) default to the values whose
@@ -28,7 +32,7 @@ c1 = Lambda, M_nom (c1 + c2) = K_ds; so the comparison is between adaptation sch
 Robust term: kappa = 0.5 N with boundary layer Phi = 0.01 m/s (sat instead of sgn).
 
 Drift protection of the weights (``drift``): 1 = projection (default): each W^_eta column is
-kept in the ball |w| <= w_max (N), each M^ weight vector in |w| <= m_max (kg); 2 = sigma
+kept in the ball norm(w) <= w_max (N), each M^ weight vector in norm(w) <= m_max (kg); 2 = sigma
 modification, W' = (adaptation term) - sigma_leak (W - W(0)) (eta^ leaks to 0, M^ to its
 start), sigma_leak a rate (1/s), the same for both weight sets whatever Q_eta and Q_M are: a
 weight left without a driver decays with the time constant 1/sigma_leak. The leak is applied
@@ -42,8 +46,10 @@ input constraints", IEEE TAC 39(11), 1994): with the shortfall du = B (v - v_des
 force the limits took away, enters the error dynamics like the weight errors do (VVEC:
 M s' = -K_ds s + (weight-error terms) + du), so learning on the driver y = D [e; e'] (VVEC: s)
 of a clipped step integrates a force that was never applied (windup). Filter du through the
-loop it passes: chi = [chi_e; chi_e'] per mode with
+loop it passes: chi = [chi_e; chi_e'] per mode with::
+
     m chi_e'' + c chi_e' + k chi_e = F_fb chi + du
+
 (the law's linear loop around the nominal plate, F_fb = ``linear_parts`` feedback: for VVEC
 F_fb chi = -(K_ds + kappa/Phi)(chi_e' + Lambda chi_e)), integrated exactly for du held over the
 step, and adapt on y_aug = y - D chi (VVEC: s_aug = s - chi_s, chi_s = chi_e' + Lambda chi_e):
@@ -188,7 +194,8 @@ def resonator_bank(driver: np.ndarray, feedback: np.ndarray, q_eta: np.ndarray,
                    basis: ChebyshevBasis, h: float) -> LinearLaw:
     """u = feedback e + eta^ with the LTI part of eta^_k = -Q_eta h sum_{j<k} K(t_k - t_j)
     y_j, y = driver e (N x 2N, mode i adapts on y_i): per mode and harmonic a state
-    r_{k+1} = a (r_k + y_k), a = exp(j omega_m h), in real form (two states, one for m = 0)."""
+    r_{k+1} = a (r_k + y_k), a = exp(j omega_m h), in real form (two states, one for m = 0).
+    """
     n = driver.shape[0]
     omega, weights = basis.harmonics(h)
     keep = weights > 1e-9 * weights.max()  # a weightless resonator is not part of the law
@@ -219,7 +226,8 @@ def resonator_bank(driver: np.ndarray, feedback: np.ndarray, q_eta: np.ndarray,
 
 def kernel_weight(basis: ChebyshevBasis, time_constant: float) -> float:
     """The basis's resonator bank seen by a pole at -1/time_constant: sum c_m /
-    (1 + (omega_m tau)^2) (the integrator counts fully, fast harmonics average out)."""
+    (1 + (omega_m tau)^2) (the integrator counts fully, fast harmonics average out).
+    """
     omega, weights = basis.harmonics(basis.window / 4096)
     return float(np.sum(weights / (1.0 + (omega * time_constant) ** 2)))
 
@@ -230,7 +238,8 @@ def adaptation_gains(parts: tuple[np.ndarray, np.ndarray], stiffness: np.ndarray
 
     With the driver y = d_p q + d_v q' and the law's position gain k_fb, the quasi-static loop
     (k + k_fb) q + Q C (d_p + d_v s) q / s = f has its pole at s = -1/tau for
-    Q = (k + k_fb) / (C (d_p tau - d_v)), C = ``kernel_weight`` at tau."""
+    Q = (k + k_fb) / (C (d_p tau - d_v)), C = ``kernel_weight`` at tau.
+    """
     driver, feedback = parts
     n = len(stiffness)
     d_p, d_v = np.diag(driver[:, :n]), np.diag(driver[:, n:])
@@ -275,7 +284,8 @@ class FatController(ModalController[FatGainsT]):
 
     def linear_parts(self) -> tuple[np.ndarray, np.ndarray]:
         """(driver, feedback), both N x 2N on e = [q^; q^']: the weights adapt on y = driver e,
-        and the law without its adaptation is u = feedback e (robust term linearized)."""
+        and the law without its adaptation is u = feedback e (robust term linearized).
+        """
         raise NotImplementedError
 
     def derive_gains(self) -> None:
@@ -326,7 +336,8 @@ class FatController(ModalController[FatGainsT]):
     def shortfall_dynamics(self) -> np.ndarray:
         """(N, 2, 2): per mode, the state matrix on [e; e'] of the law's linear loop around the
         nominal plate, m e'' + c e' + k e = feedback [e; e'] + du (the path of a force
-        shortfall du / m to the adaptation's driver)."""
+        shortfall du / m to the adaptation's driver).
+        """
         n = self.n_modes
         feedback = self.linear_parts()[1]
         m, nominal = self.m_nom, self.nominal
@@ -339,7 +350,8 @@ class FatController(ModalController[FatGainsT]):
 
     def shortfall_filter(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         """(Phi (N, 2, 2), Gamma (N, 2)): chi_{k+1} = Phi chi_k + Gamma du_k / m, exact for a
-        shortfall held over the step."""
+        shortfall held over the step.
+        """
         if h != self._filter_step:
             a = self.shortfall_dynamics()
             n = self.n_modes
@@ -573,7 +585,8 @@ class BscController(FatController[BscGains]):
 
 def adaptation_time(controller: ModalController, mode: int = 0) -> float:
     """The time constant (s) of a FAT law's integral action against a quasi-static load on one
-    mode (the inverse of ``adapt_time``'s mapping); inf for laws without adaptation."""
+    mode (the inverse of ``adapt_time``'s mapping); inf for laws without adaptation.
+    """
     if not isinstance(controller, FatController) or controller.q_eta[mode] <= 0:
         return math.inf
     from scipy.optimize import brentq

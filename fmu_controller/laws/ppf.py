@@ -124,7 +124,8 @@ class CppfController(SensorLinearController[CppfGains]):
     modes alone hold 1/25 of it, and a g set on them is unstable against 6 modes). Each filter
     rolls off at 40 dB per decade above its frequency, so the modes the design model lacks
     meet a falling gain (Fanson and Caughey, AIAA J. 28(4), 1990). The filters are integrated
-    exactly over each step (the sensor voltage held), as the modal PPF's."""
+    exactly over each step (the sensor voltage held), as the modal PPF's.
+    """
 
     name = "cppf"
     model_identifier = "ControllerCPPF"

@@ -52,7 +52,8 @@ VelocityGainsT = TypeVar("VelocityGainsT", bound=VelocityFeedbackGains)
 
 class VelocityFeedbackController(ModalController[VelocityGainsT]):
     """DVF's and DOB's velocity feedback -g_v q^': g_v (N s/m) is G_v on every mode, or, with
-    zeta_add > 0, the per-mode gains that add that damping ratio to each nominal mode."""
+    zeta_add > 0, the per-mode gains that add that damping ratio to each nominal mode.
+    """
 
     def setup(self) -> None:
         g = self.gains
@@ -90,7 +91,8 @@ class DobController(VelocityFeedbackController[DobGains]):
     unknown-force state.
 
     It shares DVF's velocity gains and feedback, not DvfController itself: DVF's static
-    ``linear_law`` is not DOB's."""
+    ``linear_law`` is not DOB's.
+    """
 
     name = "dob"
     model_identifier = "ControllerDOB"
