@@ -29,6 +29,10 @@ from fmu_runtime.relocation import RelocationError, check_imports, runtime_of
 from .system import ConfigurationError, Structure, structure_for
 
 ROOT = Path(__file__).resolve().parent.parent
+# Where the FMUs are built and looked for unless a command is given a folder: SMARTPLATE_FMUS,
+# or the checkout's fmus/ (an installed, non-editable copy has no checkout: set the variable).
+FMUS_VARIABLE = "SMARTPLATE_FMUS"
+DEFAULT_FMUS = Path(os.environ.get(FMUS_VARIABLE) or ROOT / "fmus")
 
 # The FMU scripts are top-level modules of their own; the packages' __main__ only serves the
 # command line.
@@ -205,8 +209,8 @@ def add_build_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--python", type=Path, default=None, metavar="PATH",
                         help="the Python interpreter C hosts run the FMUs with (default: this "
                              "one); checked first, as by cosim retarget")
-    parser.add_argument("--out", type=Path, default=ROOT / "fmus",
-                        help="output folder (default fmus/ in the project)")
+    parser.add_argument("--out", type=Path, default=DEFAULT_FMUS,
+                        help="output folder (default: $SMARTPLATE_FMUS, or the project's fmus/)")
 
 
 def modes_arg(args: argparse.Namespace) -> Sequence[tuple[int, int]] | int:

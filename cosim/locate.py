@@ -17,12 +17,11 @@ from pathlib import Path
 
 from fmu_controller.registry import model_identifiers
 
-from .build import ROOT, build_all
+from .build import build_all
 from .fmi import model_description
 from .master import ConfigurationError
 from .system import index_names
 
-DEFAULT_FMUS = ROOT / "fmus"
 OPEN_LOOP = "open-loop"
 # Labels name result files (LABEL.csv) and per-law settings (LABEL.NAME=VALUE); these are taken.
 RESERVED_LABELS = (OPEN_LOOP, "plate", "ctrl")

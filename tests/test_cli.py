@@ -128,3 +128,23 @@ def test_cli_run_with_sensor_noise_and_delay(fmu_dir: Path, tmp_path: Path,
     assert cli(["run", "--controller", "dvf", "--fmus", str(fmu_dir), "--out",
                 str(tmp_path / "bad"), "--sensor-noise", "-1", "--quiet"]) == 2
     assert "sensor noise must be a finite RMS voltage >= 0 V" in capsys.readouterr().err
+
+
+def test_smartplate_fmus_names_the_fmu_folder_of_every_command(tmp_path: Path) -> None:
+    """SMARTPLATE_FMUS replaces the checkout's fmus/ as the default of --fmus (every command)
+    and of cosim build's --out; --fmus still wins."""
+    import os
+
+    folder = tmp_path / "my fmus"
+    script = ("from cosim.cli import parser\n"
+              "p = parser()\n"
+              "print(p.parse_args(['run', '--controller', 'dvf']).fmus)\n"
+              "print(p.parse_args(['sweep']).fmus)\n"
+              "print(p.parse_args(['validate']).fmus)\n"
+              "print(p.parse_args(['build']).out)\n"
+              "print(p.parse_args(['frf', '--fmus', 'elsewhere']).fmus)\n")
+    env = {**os.environ, "SMARTPLATE_FMUS": str(folder)}
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines() == [str(folder)] * 4 + ["elsewhere"]

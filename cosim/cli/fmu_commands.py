@@ -15,10 +15,10 @@ from fmu_plate import PlateParams
 from fmu_runtime.parameters import declared
 from fmu_runtime.relocation import RelocationError, retarget
 
-from ..build import BuildError, add_build_arguments, build_all, modes_arg
+from ..build import DEFAULT_FMUS, BuildError, add_build_arguments, build_all, modes_arg
 from ..export import ORDERING_NOTE, SSV_RESOURCE, c_host_warnings, export_ssp_and_osp
 from ..fmi import validate
-from ..locate import DEFAULT_FMUS, ensure_fmus, run_labels, truth_plate
+from ..locate import ensure_fmus, run_labels, truth_plate
 from ..master import ConfigurationError
 from ..scenarios import SCENARIOS
 from ..system import registered_law
@@ -27,7 +27,7 @@ from .run_commands import unshared_warnings
 
 
 def cmd_build(args: argparse.Namespace) -> int:
-    """Cosim build: every FMU, as build_fmus.py."""
+    """cosim build: every FMU, as build_fmus.py."""
     try:
         build_all(Path(args.out), modes_arg(args), args.patches, python=args.python)
     except BuildError as exc:
@@ -47,7 +47,7 @@ def _worker_threads(text: str) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    """Cosim export: SSP 1.0 package and OSP system structure of plate and controller."""
+    """cosim export: SSP 1.0 package and OSP system structure of plate and controller."""
     fmu_dir = Path(args.fmus)
     ensure_fmus(fmu_dir, args.quiet)
     scenario = SCENARIOS[args.scenario]
@@ -80,7 +80,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_retarget(args: argparse.Namespace) -> int:
-    """Cosim retarget: record another Python as the FMUs' runtime for C hosts."""
+    """cosim retarget: record another Python as the FMUs' runtime for C hosts."""
     status = 0
     for fmu in args.fmu:
         try:
@@ -95,7 +95,7 @@ def cmd_retarget(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    """Cosim validate: fmpy validation of every FMU in the folder."""
+    """cosim validate: fmpy validation of every FMU in the folder."""
     fmus = sorted(Path(args.fmus).glob("*.fmu"))
     if not fmus:
         print(f"error: no FMUs in {args.fmus} (run 'cosim build')", file=sys.stderr)
@@ -111,7 +111,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def cmd_parameters(args: argparse.Namespace) -> int:
-    """Cosim parameters: the declared parameters of the plate or of a law's FMU."""
+    """cosim parameters: the declared parameters of the plate or of a law's FMU."""
     if args.controller is None:
         print("Plate.fmu parameters (plate.NAME=VALUE):")
         lines = [p.summary() for p in declared(PlateParams)]
@@ -171,7 +171,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "validate", help="fmpy validation of every FMU",
         description="Runs fmpy's validation on every FMU in the folder; exits non-zero on any "
         "problem.")
-    validate_parser.add_argument("--fmus", default=str(DEFAULT_FMUS), help="folder of the FMUs")
+    validate_parser.add_argument("--fmus", default=str(DEFAULT_FMUS),
+                                 help="folder of the FMUs (default: $SMARTPLATE_FMUS, or the "
+                                 "project's fmus/)")
     validate_parser.set_defaults(func=cmd_validate)
 
     parameters_parser = sub.add_parser(

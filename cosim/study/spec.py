@@ -19,9 +19,9 @@ import numpy as np
 
 from fmu_controller.registry import model_identifiers
 
+from ..build import DEFAULT_FMUS
 from ..fmi import model_description
 from ..locate import (
-    DEFAULT_FMUS,
     MAX_TRUTH_MODES,
     OPEN_LOOP,
     checked_names,
