@@ -16,8 +16,8 @@ of ``--repeat`` interleaved runs of the paper's scenario (1e-4 s step, Gauss-Sei
   do-nothing FMU pair (pythonfmu's own overhead);
 * the 20-mode plate alone (2 patches) against the native do-nothing FMU with its variables;
 * ``--truth``: the 24-mode truth plate with the 2-mode DVF (G_v = 0.5 N s/m, stable against it,
-  see the README's "Spillover") and the plate alone, against the native do-nothing FMU with
-  the 24-mode plate's variables (the plate-alone floor) and the do-nothing pair;
+  see "Spillover" in docs/guide/analysis.md) and the plate alone, against the native
+  do-nothing FMU with the 24-mode plate's variables (the plate-alone floor) and the do-nothing pair;
 * libcosim (libcosimpy) on the exported systems against the fmpy master with the Jacobi
   ordering (what libcosim's fixed-step algorithm does) on the same FMUs, and against its own
   floor: libcosim driving the do-nothing FMUs, exported the same way. Two exports: the OSP

@@ -1,5 +1,5 @@
 """Spillover: how far each built-in law's gain can go against truth plates with more modes
-than its 2-mode design model (the README's table, section "Spillover").
+than its 2-mode design model (the table of the user guide, docs/guide/analysis.md, "Spillover").
 
     .venv/bin/python benchmarks/spillover.py [--modes 2,3,4,6,12,24]
 
@@ -10,7 +10,7 @@ The analysis is checked against time runs in ``tests/test_truth_plate.py``.
 
 ``--figure PATH``: the largest stable loop gain of DVF, PPF and VVEC (as a multiple of its
 default) and the closed-loop damping ratio of CPPF's two design modes against 2 to 48 modes
-(the README's figure, ``docs/spillover.png``).
+(the figure in ``docs/figures/spillover.png``).
 
 ``--rolloff``: the same loop with a Butterworth low-pass on every sensor voltage ahead of the
 controller (its discrete state space composed with the controller's linear model), for DVF,

@@ -81,7 +81,7 @@ def plate_recipe(structure: Structure) -> FmuRecipe:
                  "piezo patch pairs (Al-Shuka et al., FME Transactions 2022)"),
         extra_docs=("<p>Inputs v_act[k] (V) and f_ext (N) are held over each step (zero-order "
                     "hold); outputs v_sens[k] (V), q[i] (m), qd[i] (m/s), w_probe (m). See the "
-                    "project README, section 'The plate FMU'.</p>"),
+                    "project's documentation, docs/reference/plate-fmu.md.</p>"),
         icon=geometry_icon(structure, "Plate"),
     )
 
@@ -132,7 +132,7 @@ def controller_recipe(law: type[ModalController] | str, structure: Structure) ->
                  f"{list(structure.modes)}, {p} patch pairs; sees sensor voltages only"),
         extra_docs=("<p>Input v_sens[k] (V); outputs v_act[k] (V), the voltages to hold over "
                     "the step just taken (computed from v_sens at its start), q_hat[i], "
-                    "qd_hat[i]. See the project README, section 'Controllers'."
+                    "qd_hat[i]. See the project's documentation, docs/guide/controllers.md."
                     "</p>"),
         icon=geometry_icon(structure, law_cls.model_identifier),
     )

@@ -57,8 +57,9 @@ def c_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 # Tiers, as markers derived from what a test uses (so they cannot drift): `pytest -m pure` runs
 # the physics and control laws without FMI, `-m fmu` the built FMUs in-process and in hosts,
-# `-m cli` the command line, `-m cluster` the dask studies. Each test is in exactly one tier.
-TIERS = ("pure", "fmu", "cli", "cluster")
+# `-m cli` the command line, `-m cluster` the dask studies, `-m docs` the documentation site.
+# Each test is in exactly one tier.
+TIERS = ("pure", "fmu", "cli", "cluster", "docs")
 _FMU_FIXTURES = {"fmu_dir", "plate_fmu", "c_host"}
 _CLI_MODULES = {"test_cli", "test_cli_robustness"}
 
@@ -66,6 +67,8 @@ _CLI_MODULES = {"test_cli", "test_cli_robustness"}
 def tier_of(item: pytest.Item) -> str:
     names = set(getattr(item, "fixturenames", ()))
     module = item.module.__name__.rsplit(".", 1)[-1] if item.module else ""
+    if module == "test_docs":
+        return "docs"
     if "cluster" in names or module == "test_study":
         return "cluster"
     if module in _CLI_MODULES or "_cli" in item.name or "cli_" in item.name:

@@ -20,7 +20,7 @@ from fmu_controller import CONTROLLERS, ModalController, make_controller, regist
 from fmu_controller.laws import CommonGains, parameter
 from fmu_runtime.errors import ParameterError
 
-# A user's law in a module of its own, as the README's "Adding a controller" describes it.
+# A user's law in a module of its own, as docs/guide/adding-a-law.md describes it.
 LAW_MODULE = '''
 """Modal position and velocity feedback u = -k_p q^ - k_d q^' (a throwaway law for the registry
 test): two gains, and the native kernel runs it through its linear model."""

@@ -133,7 +133,7 @@ def test_cli_runs_and_analyses_against_a_plate_with_more_modes(
 
 def test_the_largest_stable_gain_is_the_stability_boundary() -> None:
     """Against 6 modes DVF's G_v is stable below the bound and unstable just above it (the
-    README's spillover table: about 101 N s/m)."""
+    spillover table in docs/guide/analysis.md: about 101 N s/m)."""
     from cosim.frf import largest_stable_gain
 
     truth = PlateParams(n_modes=6)

@@ -9,7 +9,7 @@
 
 Importing the package registers the laws (``registry.CONTROLLERS``) in this order: vvec, fbl,
 bsc, dvf, dob, ppf, cppf. A law of one's own is a ``ModalController`` subclass with a frozen
-gains dataclass, decorated with ``registry.register_law`` (README, "Adding a control law").
+gains dataclass, decorated with ``registry.register_law`` (docs/guide/adding-a-law.md).
 """
 
 # The order of these imports is the order the laws are registered in.
