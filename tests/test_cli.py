@@ -52,14 +52,11 @@ def test_cli_compare_scenario_and_failures(fmu_dir: Path, tmp_path: Path,
     assert "failed at t = 0" in capsys.readouterr().err
 
 
-def test_cli_validate_and_help(fmu_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_validate(fmu_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """(Every command's --help is the documentation's command-line reference, tested in
+    test_docs.)"""
     assert cli(["validate", "--fmus", str(fmu_dir)]) == 0
     assert capsys.readouterr().out.count(": ok") == 1 + len(model_identifiers())
-    for command in ("demo", "run", "compare", "export", "build", "validate"):
-        result = subprocess.run([sys.executable, "-m", "cosim", command, "--help"],
-                                capture_output=True, text=True, timeout=60)
-        assert result.returncode == 0 and "usage: cosim" in result.stdout, command
-        assert "--" in result.stdout
 
 
 def test_demo_writes_the_papers_figures(tmp_path: Path, fmu_dir: Path,

@@ -108,20 +108,20 @@ def test_run_labels_are_unique_by_one_rule_checked_before_anything_runs(
 
 def long_run_in_progress(fmu_dir: Path,
                          tmp_path: Path) -> tuple[subprocess.Popen[str], Path, Path]:
-    """`cosim run --controller dvf` of 50 s in a subprocess, a second into its controlled run
+    """`cosim run --controller dvf` of 30 s in a subprocess, a second into its controlled run
     (open loop done), with its own TMPDIR; returns the process, --out and that TMPDIR."""
     out, tmp = tmp_path / "out", tmp_path / "tmp"
     tmp.mkdir()
     env = {**os.environ, "TMPDIR": str(tmp)}
     proc = subprocess.Popen([sys.executable, "-m", "cosim", "run", "--controller", "dvf",
-                             "--fmus", str(fmu_dir), "--out", str(out), "--stop-time", "50"],
+                             "--fmus", str(fmu_dir), "--out", str(out), "--stop-time", "30"],
                             cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True)
     assert proc.stderr is not None
     line = proc.stderr.readline()
     # The controlled run starts after its pre-run warnings (computed from the linear loop).
     while line and "warning: dvf:" not in line:
         line = proc.stderr.readline()
-    time.sleep(1.0)  # well into the run (50 s simulated take far longer than this)
+    time.sleep(1.0)  # well into the run (30 s simulated take at least 2.7 s of stepping)
     return proc, out, tmp
 
 
@@ -135,10 +135,10 @@ def test_sigterm_saves_partial_results_and_says_it_was_interrupted(fmu_dir: Path
     assert "interrupted by SIGTERM at t = " in rest and "failed_run.csv" in rest
     assert "failed" not in rest.replace("failed_run.csv", ""), "no FMU is blamed"
     data = np.loadtxt(out / "failed_run.csv", delimiter=",", skiprows=1)
-    assert 1 < len(data) < 500_001 and data[-1, 0] < 50.0
+    assert 1 < len(data) < 300_001 and data[-1, 0] < 30.0
     assert list(tmp.iterdir()) == [], "temporary folders are removed"
     assert "the finished runs (open-loop) are in" in rest
-    assert np.loadtxt(out / "open-loop.csv", delimiter=",", skiprows=1).shape[0] == 500_001
+    assert np.loadtxt(out / "open-loop.csv", delimiter=",", skiprows=1).shape[0] == 300_001
 
 
 @pytest.mark.slow  # a real run, stopped by two signals in a row

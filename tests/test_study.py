@@ -34,6 +34,7 @@ from cosim.study import (
     load_runs,
     plan,
     run_sweep,
+    score_spec,
     study_metrics,
     summarize,
     unit_samples,
@@ -180,6 +181,7 @@ def test_a_line_cut_by_a_crash_is_dropped_and_appending_goes_on(tmp_path: Path) 
 def test_the_disturbance_library() -> None:
     assert {"static-load", "slow-load", "sine", "noise", "impulse", "amplitude-0.5",
             "amplitude-1"} <= set(battery_scenarios())
+    assert score_spec("dvf").scenarios == battery_scenarios()  # what a scorecard runs
     noise = SCENARIOS["noise"].f_ext()
     samples = np.array([noise(k * 1e-3) for k in range(20000)])
     assert np.sqrt(np.mean(samples**2)) == pytest.approx(1.0, rel=0.03)
@@ -450,12 +452,13 @@ def test_score_a_controller_fmu_from_another_tool(fmu_dir: Path, tmp_path: Path,
                                                   cluster: str) -> None:
     fmu = build_outside_fmu(THIRD_PARTY_DAMPER, tmp_path)
     out = tmp_path / "score"
+    scenarios = ["impulse", "sine"]  # two of the battery's (its whole list: above)
+    assert set(scenarios) <= set(battery_scenarios())
     assert cli(["score", "--controller", str(fmu), "--fmus", str(fmu_dir), "--out", str(out),
-                "--samples", "2", "--stop-time", "0.03", "--scheduler", cluster,
-                "--quiet"]) == 0
+                "--samples", "2", "--stop-time", "0.03", "--scenarios", ",".join(scenarios),
+                "--scheduler", cluster, "--quiet"]) == 0
     card = pd.read_csv(out / "scorecard.csv")
     label = fmu.stem
-    scenarios = battery_scenarios()
     from fmu_controller.registry import model_identifiers
 
     expected = {(c, s) for c in [OPEN_LOOP, label, *model_identifiers()]  # every built-in law
@@ -687,20 +690,22 @@ HANGING = THIRD_PARTY_DAMPER.replace("class ThirdPartyRateDamper", "class Hangin
 
 @pytest.mark.slow  # builds an FMU, starts a LocalCluster and waits out a hung call
 def test_a_hung_controller_is_a_failed_row_and_its_worker_is_restarted(
-        fmu_dir: Path, tmp_path: Path) -> None:
+        fmu_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A do_step that never returns cannot be stopped between steps: HUNG_GRACE after the run
-    timeout its worker is restarted and the run is a failed row; the sweep completes."""
-    from cosim.study.cluster import HUNG_GRACE
+    timeout its worker is restarted and the run is a failed row; the sweep completes. (The
+    grace shortened from 10 s to 2 s: the same path, 8 s sooner.)"""
+    import cosim.study.cluster
 
+    monkeypatch.setattr(cosim.study.cluster, "HUNG_GRACE", 2.0)
     hanging = build_outside_fmu(HANGING, tmp_path)
     start = time.perf_counter()
     result = run_sweep(SweepSpec(controllers=[str(hanging), "dvf"], stop_time=0.05, step=1e-3,
                                  fmu_dir=fmu_dir, run_timeout=1.0),
                        tmp_path / "out", workers=2, progress=False)
-    assert time.perf_counter() - start < 1.0 + HUNG_GRACE + 60
+    assert time.perf_counter() - start < 1.0 + 2.0 + 60
     rows = result.runs.set_index("controller")
     assert rows.loc["Hanging", "status"] == "failed"
-    assert rows.loc["Hanging", "error"].startswith("hung: no result 11 s after the run started")
+    assert rows.loc["Hanging", "error"].startswith("hung: no result 3 s after the run started")
     assert rows.loc["dvf", "status"] == "ok" and rows.loc[OPEN_LOOP, "status"] == "ok"
 
 
