@@ -85,29 +85,26 @@ def test_fmu_carries_only_what_it_needs(plate_fmu: Path) -> None:
     assert "threadpoolctl" in doc  # every package the FMU imports at run time
 
 
-def test_command_line_prints_what_it_built(tmp_path: Path) -> None:
-    result = subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--out",
-                             str(tmp_path), "--modes", "3"],
-                            capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stderr
-    assert f"built {tmp_path / 'Plate.fmu'}" in result.stdout
-    assert "3 modes" in result.stdout
-
-
 def test_command_line_fails_loudly(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["--out", str(tmp_path), "--patches", "0"]) == 1
     assert "build failed" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
 
 
-def test_build_warns_when_the_default_layout_cannot_observe_the_modes(tmp_path: Path) -> None:
-    from cosim.build import build_all
-
-    messages: list[str] = []
-    build_all(tmp_path, modes=3, n_patches=3, log=messages.append)
-    assert any("cannot observe the modes" in m and "(1, 2)" in m for m in messages)
+def test_the_command_line_builds_every_fmu_and_warns_of_an_unobservable_layout(
+        tmp_path: Path) -> None:
+    """build_fmus.py prints what it built; with 3 modes the third, (1, 2), has its nodal line
+    through the default patches on y = b/2, which the build says before anyone runs it."""
     from fmu_controller.registry import model_identifiers
 
+    result = subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--out",
+                             str(tmp_path), "--modes", "3", "--patches", "3"],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    output = result.stdout + result.stderr
+    assert f"built {tmp_path / 'Plate.fmu'}" in output and "3 modes" in output
+    assert any("cannot observe the modes" in line and "(1, 2)" in line
+               for line in output.splitlines())
     assert sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".fmu") == sorted(
         ["Plate.fmu", *(f"{identifier}.fmu" for identifier in model_identifiers().values())])
     assert not [p for p in tmp_path.iterdir() if p.is_dir()], "no staging left behind"

@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import threading
@@ -25,6 +26,7 @@ DOCS = ROOT / "docs"
 TUTORIALS = sorted(p for p in (DOCS / "tutorials").glob("*.md") if p.name != "index.md")
 VENV_BIN = Path(sys.executable).parent
 HELP_COLUMNS = "100"  # the width the CLI reference is generated at
+BLOCK_TIMEOUT = 240  # s for one block of a tutorial
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
@@ -82,10 +84,17 @@ def run_tutorial(page: Path, fmu_dir: Path, folder: Path) -> None:
             assert block.language == "text", f"{where}: a {block.language!r} block neither " \
                 "runs nor is saved; use bash, python, a captioned code-block or text"
             continue
-        done = subprocess.run(command, cwd=folder, env=env, capture_output=True, text=True,
-                              timeout=240, start_new_session=True)
-        assert done.returncode == 0, \
-            f"{where} failed ({done.returncode}):\n{block.code}\n{done.stdout}\n{done.stderr}"
+        proc = subprocess.Popen(command, cwd=folder, env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, start_new_session=True)
+        try:
+            out, err = proc.communicate(timeout=BLOCK_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)  # the block's background processes too
+            out, err = proc.communicate()
+            raise AssertionError(f"{where} still running after {BLOCK_TIMEOUT} s:\n{block.code}"
+                                 f"\n{out}\n{err}") from None
+        assert proc.returncode == 0, \
+            f"{where} failed ({proc.returncode}):\n{block.code}\n{out}\n{err}"
         ran += 1
     assert ran >= 3, f"{page.name}: only {ran} blocks run"
 

@@ -94,7 +94,8 @@ def test_plain_c_host_gets_fmi2error_for_a_bad_parameter(plate_fmu: Path, c_host
 
 
 def test_fmpy_command_line_recipes(plate_fmu: Path, fmu_dir: Path, tmp_path: Path) -> None:
-    """The README's 'fmpy info' / 'fmpy validate' / 'fmpy simulate' recipes."""
+    """The 'fmpy info' / 'fmpy validate' / 'fmpy simulate' recipes of the guide (every build
+    already validates each FMU with fmpy's validator, so the command line checks one)."""
     import sys
 
     from fmpy.util import read_csv
@@ -105,10 +106,9 @@ def test_fmpy_command_line_recipes(plate_fmu: Path, fmu_dir: Path, tmp_path: Pat
     info = subprocess.run([*fmpy, "info", str(plate_fmu)], capture_output=True, text=True,
                           timeout=120)
     assert info.returncode == 0 and "Co-Simulation" in info.stdout and "v_sens[1]" in info.stdout
-    for fmu in sorted(fmu_dir.glob("*.fmu")):
-        check = subprocess.run([*fmpy, "validate", str(fmu)], capture_output=True, text=True,
-                               timeout=120)
-        assert check.returncode == 0 and "No problems found" in check.stdout, fmu.name
+    check = subprocess.run([*fmpy, "validate", str(fmu_dir / "ControllerVVEC.fmu")],
+                           capture_output=True, text=True, timeout=120)
+    assert check.returncode == 0 and "No problems found" in check.stdout
     out = tmp_path / "plate.csv"
     sim = subprocess.run([*fmpy, "simulate", str(plate_fmu), "--stop-time", "0.05",
                           "--output-interval", "1e-3", "--start-values", "pulse_F", "20",

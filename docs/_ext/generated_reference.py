@@ -72,7 +72,8 @@ class CliReference(Directive):
         env = self.state.document.settings.env
         for source in Path(cosim.cli.__file__).parent.glob("*.py"):
             env.note_dependency(str(source))  # rebuilt when the parser changes
-        return [section(command, nodes.literal_block(text, text, classes=["cli-help"]))
+        return [section(command, nodes.literal_block(text, text, language="text",
+                                                     classes=["cli-help"]))
                 for command, text in command_helps()]
 
 
