@@ -20,7 +20,6 @@ extensions = [
     "myst_parser",
     "sphinx.ext.autodoc",
     "sphinx.ext.napoleon",
-    "sphinx.ext.mathjax",
     "generated_reference",
 ]
 source_suffix = {".md": "markdown"}
@@ -29,16 +28,13 @@ root_doc = "index"
 
 # Headings up to level 3 get anchors, so [text](page.md#heading) links are checked.
 myst_heading_anchors = 3
-myst_enable_extensions = ["dollarmath"]
 
 napoleon_numpy_docstring = True
 napoleon_google_docstring = False
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
 autodoc_default_options = {"members": True, "show-inheritance": True}
-# Dataclass fields and re-exports are documented where they are defined.
 python_use_unqualified_type_names = True
-nitpicky = False
 
 html_theme = "furo"
 html_title = "Smart plate co-simulation"
