@@ -33,6 +33,7 @@ ROOT = Path(__file__).resolve().parent.parent
 # or the checkout's fmus/ (an installed, non-editable copy has no checkout: set the variable).
 FMUS_VARIABLE = "SMARTPLATE_FMUS"
 DEFAULT_FMUS = Path(os.environ.get(FMUS_VARIABLE) or ROOT / "fmus")
+DEFAULT_FMUS_TEXT = f"${FMUS_VARIABLE}, or the project's fmus/"  # for the commands' --help
 
 # The FMU scripts are top-level modules of their own; the packages' __main__ only serves the
 # command line.
@@ -210,7 +211,7 @@ def add_build_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the Python interpreter C hosts run the FMUs with (default: this "
                              "one); checked first, as by cosim retarget")
     parser.add_argument("--out", type=Path, default=DEFAULT_FMUS,
-                        help="output folder (default: $SMARTPLATE_FMUS, or the project's fmus/)")
+                        help=f"output folder (default: {DEFAULT_FMUS_TEXT})")
 
 
 def modes_arg(args: argparse.Namespace) -> Sequence[tuple[int, int]] | int:

@@ -12,7 +12,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from ..build import DEFAULT_FMUS
+from ..build import DEFAULT_FMUS, DEFAULT_FMUS_TEXT
 from ..master import ConfigurationError
 from ..scenarios import SCENARIOS
 from ..system import GAUSS_SEIDEL, JACOBI
@@ -82,7 +82,7 @@ def common_options(p: argparse.ArgumentParser, out: str) -> None:
     """--fmus, --out, --quiet."""
     p.add_argument("--fmus", default=str(DEFAULT_FMUS),
                    help="folder of the FMUs, built there if missing (default: "
-                        "$SMARTPLATE_FMUS, or the project's fmus/)")
+                        f"{DEFAULT_FMUS_TEXT})")
     p.add_argument("--out", default=out, help=f"output folder (default: {out})")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
 

@@ -15,7 +15,14 @@ from fmu_plate import PlateParams
 from fmu_runtime.parameters import declared
 from fmu_runtime.relocation import RelocationError, retarget
 
-from ..build import DEFAULT_FMUS, BuildError, add_build_arguments, build_all, modes_arg
+from ..build import (
+    DEFAULT_FMUS,
+    DEFAULT_FMUS_TEXT,
+    BuildError,
+    add_build_arguments,
+    build_all,
+    modes_arg,
+)
 from ..export import ORDERING_NOTE, SSV_RESOURCE, c_host_warnings, export_ssp_and_osp
 from ..fmi import validate
 from ..locate import ensure_fmus, run_labels, truth_plate
@@ -172,8 +179,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         description="Runs fmpy's validation on every FMU in the folder; exits non-zero on any "
         "problem.")
     validate_parser.add_argument("--fmus", default=str(DEFAULT_FMUS),
-                                 help="folder of the FMUs (default: $SMARTPLATE_FMUS, or the "
-                                 "project's fmus/)")
+                                 help=f"folder of the FMUs (default: {DEFAULT_FMUS_TEXT})")
     validate_parser.set_defaults(func=cmd_validate)
 
     parameters_parser = sub.add_parser(
