@@ -34,7 +34,7 @@ STRUCTURE_FILE = "controller_structure.json"
 # declared as the plate declares them (names, units, bounds), so a master can set both FMUs from
 # one value; fixed in a controller (they are its design model).
 NOMINAL_PLATE = ("a", "b", "h", "E", "rho", "nu", "patch_a", "patch_b", "patch_h", "E_p", "nu_p",
-                 "d31", "eps33", "patch_x", "patch_y", "zeta")
+                 "rho_p", "d31", "eps33", "patch_x", "patch_y", "patch_model", "zeta")
 
 
 def controller_variables(law: type[ModalController], modes: Sequence[tuple[int, int]],

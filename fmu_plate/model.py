@@ -6,6 +6,11 @@ K_i = M_i omega_i^2 (Navier), damping C_i = 2 zeta_i omega_i M_i; sigma(q) is th
 cubic force (``membrane.py``), B and S the piezo matrices (``piezo.py``), phi_i = psi_i(load_x,
 load_y) projects the point force f(t) = f_ext + built-in pulse.
 
+With laminate patches (``patch_model = 1``) M and K gain the patches' full mass and stiffness
+matrices (``piezo.patch_matrices``); the model then runs in the plate's own modes,
+q_sine = basis q (``laminate_modes``), where M and K are diagonal again and B, S, phi and the probe
+are projected (basis^T), and the cubic force is basis^T sigma(basis q).
+
 ``step`` integrates one communication step with the inputs held (zero-order hold) by classical
 RK4 with internal substeps no longer than ``max_phase_step / omega_eff``, omega_eff an upper bound
 of the highest tangent frequency at the current amplitude, so the accuracy does not depend on the
@@ -30,14 +35,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import scipy.linalg
+import scipy.optimize
 
 from fmu_runtime import kernel as native_kernel
 from fmu_runtime.errors import ParameterError
 
 from .membrane import Membrane
 from .modes import lowest_modes, natural_frequency, shapes_at
-from .params import Q0_OVER_H, PlateParams
-from .piezo import actuator_matrix, sensor_matrix
+from .params import PATCH_LAMINATE, Q0_OVER_H, PlateParams
+from .piezo import actuator_matrix, patch_matrices, sensor_matrix
 
 # The most RK4 substeps one step may take (a step spans at most three stretches, split at the
 # pulse's edges): beyond it the step is refused instead of running for minutes or forever.
@@ -89,6 +96,26 @@ class AmplitudeBlowUp(PlateStepError):
 NOT_FINITE = "the plate state is not finite (numerical blow-up)"
 
 
+def laminate_modes(p: PlateParams, modes: tuple[tuple[int, int], ...], omega: np.ndarray,
+                   mass: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The linear modes of the plate with laminate patches, in the basis of the sine ``modes``
+    (whose frequencies ``omega`` and equal modal masses ``mass`` are the bare plate's): the
+    frequencies (rad/s) and the basis, column i the amplitudes of the sine modes in mode i.
+
+    The generalised eigenproblem (K + dK) x = omega^2 (M + dM) x (Rayleigh-Ritz on the sine
+    modes) with the columns scaled to the bare plate's modal mass, basis^T (M + dM) basis =
+    diag(mass), so the modal equations keep their form. Mode i is the one mostly made of sine
+    mode i (an assignment on the absolute components, so the labels stay those of ``modes``
+    even where the patches reorder two frequencies) and its sine-mode i component is positive.
+    """
+    dm, dk = patch_matrices(p, modes)
+    eigenvalues, vectors = scipy.linalg.eigh(np.diag(mass * omega**2) + dk, np.diag(mass) + dm)
+    _rows, order = scipy.optimize.linear_sum_assignment(-np.abs(vectors))
+    basis = vectors[:, order] * np.sqrt(mass)[None, :]
+    basis *= np.sign(np.diag(basis))[None, :]
+    return np.sqrt(eigenvalues[order]), basis
+
+
 def _per_mode(value: float | tuple[float, ...], n: int) -> np.ndarray:
     if isinstance(value, tuple):
         return np.array(value, dtype=float)
@@ -108,13 +135,18 @@ class PlateModel:
         self.omega = np.array([natural_frequency(m, k, p.a, p.b, p.D, rho_h)
                                for m, k in self.modes])
         self.mass = np.full(n, rho_h * p.a * p.b / 4.0)
+        # basis: the plate's modes as columns of sine-mode amplitudes, q_sine = basis @ q
+        # (None: the sine modes themselves, as with ideal patches)
+        self.basis: np.ndarray | None = None
+        if p.patch_model == PATCH_LAMINATE:
+            self.omega, self.basis = laminate_modes(p, self.modes, self.omega, self.mass)
         self.stiffness = self.mass * self.omega**2
         # The membrane coupling is structural: built once, only for the nonlinear model.
         self.nonlinear = bool(p.nonlinear)
         self.membrane = (Membrane(self.modes, p.a, p.b, p.h, p.E, p.nu, p.inplane)
                          if self.nonlinear else None)
-        self.actuator = actuator_matrix(p, self.modes)  # (N, P), N per V
-        self.sensor = sensor_matrix(p, self.modes)  # (P, N), V per m
+        self.actuator = self._to_modes(actuator_matrix(p, self.modes))  # (N, P), N per V
+        self.sensor = self._to_modes(sensor_matrix(p, self.modes).T).T  # (P, N), V per m
         # Substeps are sized from the highest frequency of the tangent system, bounded by
         # omega_eff^2 = omega_max^2 + kappa |q|^2 (the cubic force stiffens the plate: at W/h = 1
         # the tangent frequency is about three times the linear one).
@@ -123,6 +155,8 @@ class PlateModel:
         self._kappa = 0.0
         if self.membrane is not None:
             self._kappa = 12.0 * self.membrane.stiffening_bound() / float(self.mass.min())
+            if self.basis is not None:  # |q_sine| <= |basis| |q|, twice in the tangent
+                self._kappa *= float(np.linalg.norm(self.basis, 2)) ** 4
             self._g_accel = self.membrane.g_stacked * math.sqrt(4.0 / float(self.mass[0]))
         # One weighted square after each step: |q|^2 / limit^2 plus a vanishing weight on q' so
         # that a NaN or an infinite velocity fails the test as well.
@@ -138,8 +172,8 @@ class PlateModel:
         self.params = p
         self.zeta = _per_mode(p.zeta, self.n_modes)
         self.damping = 2.0 * self.zeta * self.omega * self.mass
-        self.load_shape = shapes_at(self.modes, p.a, p.b, p.load_x, p.load_y)
-        self.probe_shape = shapes_at(self.modes, p.a, p.b, p.probe_x, p.probe_y)
+        self.load_shape = self._to_modes(shapes_at(self.modes, p.a, p.b, p.load_x, p.load_y))
+        self.probe_shape = self._to_modes(shapes_at(self.modes, p.a, p.b, p.probe_x, p.probe_y))
         inv_m = 1.0 / self.mass
         n = self.n_modes
         self._linear = np.zeros((2 * n, 2 * n))
@@ -156,6 +190,10 @@ class PlateModel:
                                          np.concatenate([self.probe_shape, np.zeros(n)])])
         if self._native_lib is not None:
             self._retune_native()
+
+    def _to_modes(self, sine: np.ndarray) -> np.ndarray:
+        """basis^T @ ``sine``: a quantity per sine mode (rows) as one per mode of the plate."""
+        return sine if self.basis is None else self.basis.T @ sine
 
     # ---- native kernel ------------------------------------------------------------------
     @property
@@ -202,7 +240,9 @@ class PlateModel:
         bound.set_array("stiffness_over_mass", native_kernel.doubles(self.stiffness / self.mass))
         bound.set_array("amplitude_weights", native_kernel.doubles(self._amplitude_weights))
         s.omega_max, s.kappa = self.omega_max, self._kappa
-        bound.set_array("work", np.zeros(13 * n + n_terms + 1))
+        if self.basis is not None:
+            bound.set_array("basis", native_kernel.doubles(self.basis))
+        bound.set_array("work", np.zeros(14 * n + n_terms + 1))
         self._native_y = np.zeros(2 * n)
         self._native_v = np.zeros(p)
         self._native_y_address = self._native_y.ctypes.data
@@ -238,7 +278,10 @@ class PlateModel:
         """Cubic von Karman force sigma(q) (N); zero when ``nonlinear`` is off."""
         if self.membrane is None:
             return np.zeros(self.n_modes)
-        return self.membrane.force(np.asarray(q, dtype=float))
+        q = np.asarray(q, dtype=float)
+        if self.basis is None:
+            return self.membrane.force(q)
+        return self.basis.T @ self.membrane.force(self.basis @ q)
 
     def pulse(self, t: float) -> float:
         """Built-in rectangular pulse: pulse_F on [pulse_t0, pulse_t0 + pulse_T), else 0 (N)."""
@@ -368,13 +411,14 @@ class PlateModel:
         lin = self._linear  # [[0, I], [-K/M, -C/M]]
         if self.membrane is not None:
             # sigma(q)/m = ((G'q) q) G'q with G' = G sqrt(4/m): all modal masses are equal.
-            g, shape = self._g_accel, self.membrane.term_shape
+            g, shape, basis = self._g_accel, self.membrane.term_shape, self.basis
 
             def f(yy: np.ndarray) -> np.ndarray:
-                qq = yy[:n]
+                qq = yy[:n] if basis is None else basis @ yy[:n]  # sine-mode amplitudes
                 gq = (g @ qq).reshape(shape)
                 d = lin @ yy + b
-                d[n:] -= (gq @ qq) @ gq
+                sigma = (gq @ qq) @ gq
+                d[n:] -= sigma if basis is None else basis.T @ sigma
                 return d
         else:
             def f(yy: np.ndarray) -> np.ndarray:
@@ -396,7 +440,7 @@ class PlateModel:
     def deflection(self, q: np.ndarray, x: float, y: float) -> float:
         """w(x, y) = sum_i q_i psi_i(x, y) (m)."""
         p = self.params
-        return float(shapes_at(self.modes, p.a, p.b, x, y) @ q)
+        return float(self._to_modes(shapes_at(self.modes, p.a, p.b, x, y)) @ q)
 
     def probe(self, x: np.ndarray) -> float:
         """Deflection at (probe_x, probe_y) (m)."""
@@ -406,7 +450,9 @@ class PlateModel:
         """Kinetic, bending and membrane energy (J); membrane is zero in the linear model."""
         n = self.n_modes
         q, v = x[:n], x[n:]
-        membrane = self.membrane.energy(q) if self.membrane is not None else 0.0
+        membrane = 0.0
+        if self.membrane is not None:
+            membrane = self.membrane.energy(q if self.basis is None else self.basis @ q)
         return {"kinetic": 0.5 * float(self.mass @ v**2),
                 "bending": 0.5 * float(self.stiffness @ q**2),
                 "membrane": membrane}

@@ -48,6 +48,12 @@ INPLANE_ITEMS = (
     ("immovable", "zero mean in-plane edge displacement (uniform membrane stresses)"),
 )
 
+PATCH_IDEAL, PATCH_LAMINATE = 0, 1
+PATCH_MODEL_ITEMS = (
+    ("ideal", "massless patches without stiffness, blocked-force coupling (the paper's model)"),
+    ("laminate", "the patches' mass and bending stiffness in M and K (Kirchhoff laminate)"),
+)
+
 
 @dataclass(frozen=True)
 class PlateParams:
@@ -92,6 +98,9 @@ class PlateParams:
                                ge=1e-4, le=100.0)
     patch_h: float = parameter(0.25e-3, "m", "patch thickness", ge=1e-6, le=10.0)
     E_p: float = parameter(63e9, "Pa", "Young's modulus of the piezo layers", ge=1e6, le=1e13)
+    # PZT-5A: 7750 kg/m3; bounds as the plate's density.
+    rho_p: float = parameter(7750.0, "kg/m3", "density of the piezo layers (laminate patches)",
+                             ge=1.0, le=1e5)
     nu_p: float = parameter(0.3, "1", "Poisson's ratio of the piezo layers", gt=0.0, lt=0.5)
     # |d31| up to 1e-8 m/V: five times the strongest known piezoelectrics (PMN-PT crystals).
     d31: float = parameter(-171e-12, "m/V", "piezoelectric strain constant d31 (negative for "
@@ -99,6 +108,9 @@ class PlateParams:
     # Relative permittivity 1 (vacuum) to 1e5 (beyond relaxor ferroelectrics' ~3e4).
     eps33: float = parameter(1700 * EPS0, "F/m", "permittivity of the piezo layers", ge=EPS0,
                              le=1e5 * EPS0)
+    patch_model: int = parameter(PATCH_IDEAL, None, "patch model: 0 ideal (massless, blocked "
+                                 "force), 1 laminate (patch mass and stiffness in M and K)",
+                                 items=PATCH_MODEL_ITEMS, enumeration="PatchModel")
     # built-in rectangular force pulse at (load_x, load_y); f_ext acts at the same point
     # |F| up to 1 GN (the weight of 100 000 t); a force that drives the plate beyond its
     # validity ends in a discarded step, not in a hang.

@@ -42,7 +42,7 @@ class PlateStruct(ctypes.Structure):
         ("pair_term", _int_p), ("pair_val", _double_p),
         ("stiffness_over_mass", _double_p), ("damping_over_mass", _double_p),
         ("load_accel", _double_p), ("actuator_accel", _double_p),
-        ("amplitude_weights", _double_p),
+        ("amplitude_weights", _double_p), ("basis", _double_p),
         ("omega_max", ctypes.c_double), ("kappa", ctypes.c_double),
         ("max_phase_step", ctypes.c_double),
         ("pulse_F", ctypes.c_double), ("pulse_t0", ctypes.c_double),

@@ -44,11 +44,14 @@ def assert_close(native: np.ndarray, reference: np.ndarray, n: int) -> None:
                                                                                  reference)
 
 
-def random_plate(rng: np.random.Generator, n: int, inplane: int, nonlinear: bool) -> PlateModel:
+def random_plate(rng: np.random.Generator, n: int, inplane: int, nonlinear: bool,
+                 patch_model: int = 0) -> PlateModel:
     """A plate with randomized tunable and structural parameters."""
     n_patches = int(rng.integers(1, 4))
+    size = float(rng.uniform(0.02, 0.07)) if patch_model else 25e-3
     params = PlateParams(
-        n_modes=n, inplane=inplane, nonlinear=nonlinear,
+        n_modes=n, inplane=inplane, nonlinear=nonlinear, patch_model=patch_model,
+        patch_a=size, patch_b=size,
         a=float(rng.uniform(0.3, 0.5)), b=float(rng.uniform(0.25, 0.4)),
         h=float(rng.uniform(2e-3, 4e-3)),
         zeta=tuple(float(z) for z in rng.uniform(0.001, 0.05, n)),
@@ -86,6 +89,20 @@ def test_plate_step_matches_the_numpy_reference(inplane: int, nonlinear: bool) -
             reference = model.step_reference(x, t, dt, v_act, f_ext)
             assert_close(native, reference, n)
             assert not np.array_equal(native, x)
+
+
+@pytest.mark.parametrize("inplane", [0, 1])
+def test_the_plate_with_laminate_patches_steps_as_the_numpy_reference(inplane: int) -> None:
+    rng = np.random.default_rng(77 + inplane)
+    for n in (1, 2, 5, 9, 14, 20):
+        model = random_plate(rng, n, inplane, nonlinear=True, patch_model=1)
+        assert model.native and model.basis is not None
+        for _ in range(3):
+            x = random_state(rng, model)
+            v_act = rng.uniform(-100, 100, model.n_patches)
+            t, dt = float(rng.uniform(0, 3e-3)), float(rng.choice([1e-5, 1e-4, 1e-3]))
+            assert_close(model.step(x, t, dt, v_act, 0.3),
+                         model.step_reference(x, t, dt, v_act, 0.3), n)
 
 
 @pytest.mark.parametrize("inplane", [0, 1])

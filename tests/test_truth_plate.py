@@ -185,3 +185,28 @@ def test_a_truth_plate_is_built_once_and_again_after_a_rebuild(tmp_path: Path) -
     assert truth_plate(fmus, None, quiet=True) == fmus / "Plate.fmu"
     build_all(fmus, laws=[], log=lambda _m: None)  # the folder's FMUs rebuilt
     assert truth_plate(fmus, 3, quiet=True).stat().st_mtime_ns > built
+
+
+def test_a_controller_whose_model_neglects_the_patches_runs_against_a_plate_that_has_them(
+        fmu_dir: Path) -> None:
+    """The truth plate with laminate patches (100 mm, 4-7 % of the modal masses) and FAT-VVEC
+    designed on ideal patches: the FMUs, the monolithic reference and the pure loop give the
+    same run to 1e-9, and it is not the run against ideal patches.
+    """
+    patches = ["plate.patch_a=0.1", "plate.patch_b=0.1", "ctrl.patch_a=0.1", "ctrl.patch_b=0.1"]
+    settings = [*patches, "plate.patch_model=1"]
+    stop = 0.05
+    run = CoSimulation(fmu_dir / "Plate.fmu", fmu_dir / "ControllerVVEC.fmu", settings,
+                       leave_unconnected=["f_ext"]).run(stop, STEP)
+    reference = run_reference("vvec", settings, stop, STEP)
+    truth = PlateParams(patch_a=0.1, patch_b=0.1, patch_model=1)
+    loop = run_closed_loop(PlateModel(truth),
+                           make_controller("vvec", truth.with_(patch_model=0)), stop, STEP)
+    for name in ("plate.q[1]", "plate.q[2]", "plate.w_probe", "ctrl.v_act[1]"):
+        scale = float(np.abs(reference[name]).max())
+        assert np.abs(run[name] - reference[name]).max() <= 1e-9 * scale, name
+    assert np.abs(reference["plate.q[1]"] - loop.q[:, 0]).max() \
+        <= 1e-9 * float(np.abs(loop.q[:, 0]).max())
+    ideal = run_reference("vvec", patches, stop, STEP)
+    difference = np.abs(ideal["plate.w_probe"] - reference["plate.w_probe"]).max()
+    assert difference > 0.01 * float(np.abs(ideal["plate.w_probe"]).max())

@@ -39,7 +39,7 @@ static inline double pair_sum(const int *term, const double *val, const double *
            + (val[2] * c[term[2]] + val[3] * c[term[3]]);
 }
 
-/* d = f(y) with the input term b (accelerations, n) held; scratch: S + 1 + n doubles. */
+/* d = f(y) with the input term b (accelerations, n) held; scratch: S + 1 + 2 n doubles. */
 static void plate_rhs(const sk_plate *p, const double *y, const double *b, double *d,
                       double *scratch)
 {
@@ -51,6 +51,16 @@ static void plate_rhs(const sk_plate *p, const double *y, const double *b, doubl
         accel[i] = -p->stiffness_over_mass[i] * q[i] - p->damping_over_mass[i] * qd[i] + b[i];
     }
     if (p->n_terms == 0) return;
+    const double *basis = p->basis;
+    if (basis != NULL) {  /* the cubic force acts on the sine modes' amplitudes basis q */
+        double *q_sine = scratch + p->n_terms + 1 + n;
+        for (int i = 0; i < n; i++) {
+            double sum = 0.0;
+            for (int j = 0; j < n; j++) sum += basis[i * n + j] * q[j];
+            q_sine[i] = sum;
+        }
+        q = q_sine;
+    }
     /* sigma/m = sum_s c_s G'_s q = H q with c_s = q^T G'_s q and H = sum_s c_s G'_s, both
      * over the upper triangles: pair (i, j) adds G'_s[i, j] w_ij to c_s, w_ij = (2 - delta_ij)
      * q_i q_j, and c_s G'_s[i, j] to H_ij; a fixed number of slots per pair, so no inner loop
@@ -87,7 +97,15 @@ static void plate_rhs(const sk_plate *p, const double *y, const double *b, doubl
         }
         sigma[i] += sum;
     }
-    for (int i = 0; i < n; i++) accel[i] -= sigma[i];
+    if (basis == NULL) {
+        for (int i = 0; i < n; i++) accel[i] -= sigma[i];
+        return;
+    }
+    for (int j = 0; j < n; j++) {  /* basis^T sigma */
+        double sum = 0.0;
+        for (int i = 0; i < n; i++) sum += basis[i * n + j] * sigma[i];
+        accel[j] -= sum;
+    }
 }
 
 static int plate_rk4(sk_plate *p, double *y, const double *b, double span)

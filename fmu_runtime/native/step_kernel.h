@@ -37,12 +37,15 @@ typedef struct {
     const double *load_accel;           /* phi_i / M_i, n */
     const double *actuator_accel;       /* B_ik / M_i, n x P row-major */
     const double *amplitude_weights;    /* 2n: 1 for q, 1/omega^2 for q' */
+    /* NULL, or the plate's modes in the sine modes (laminate patches, fmu_plate.model): n x n
+     * row-major, the cubic force is then basis^T sigma(basis q) */
+    const double *basis;
     double omega_max;
     double kappa;
     double max_phase_step;
     double pulse_F, pulse_t0, pulse_T;
     double max_substeps;   /* the most RK4 substeps one stretch may take */
-    double *work;          /* scratch: 13 n + S + 1 doubles */
+    double *work;          /* scratch: 14 n + S + 1 doubles */
     /* after SK_TOO_MANY_SUBSTEPS: the stretch (s) and the substeps it needed */
     double failed_span, failed_needed;
 } sk_plate;
