@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from .actuation import AMPLIFIER, Amplifier, AmplifierChannel
 from .fmi import FmuError, FmuInstance
 from .results import Results
 from .sensing import SensorPath
@@ -64,6 +65,7 @@ class CoSimulation:
                  leave_unconnected: Sequence[str] = (), logging_on: bool = False,
                  skip_foreign_parameters: bool = False,
                  sensor: SensorPath | None = None,
+                 amplifier: Amplifier | None = None,
                  input_signals: Mapping[str, Callable[[float], float]] | None = None) -> None:
         self.plate_path = Path(plate_fmu)
         self.controller_path = Path(controller_fmu) if controller_fmu else None
@@ -78,6 +80,9 @@ class CoSimulation:
         # Measurement delay and sensor noise between plate v_sens and controller v_sens.
         self.sensor = sensor if sensor is not None and sensor.active else None
         self._measured: tuple[list[str], np.ndarray] | None = None
+        # The drive between controller v_act and plate v_act (bandwidth, current, field).
+        self.amplifier = amplifier if amplifier is not None and amplifier.active else None
+        self._driven: tuple[list[str], np.ndarray, np.ndarray | None] | None = None
         self._plate_meta: dict[str, float] = {}  # h and patch_h, read as a run starts
         # Further plate inputs driven by time functions, e.g. v_act[k] of an open loop for a
         # frequency response; an input the controller drives cannot be one of them.
@@ -253,6 +258,14 @@ class CoSimulation:
                 measure = self.sensor.channel(len(to_ctrl))
                 measured = np.zeros((n_steps + 1, len(to_ctrl)))
                 self._measured = ([dst for _, dst in to_ctrl], measured)
+            drive = None
+            if self.amplifier is not None:
+                drive = self._drive(plate, len(to_plate))
+                driven_v = np.zeros((n_steps + 1, len(to_plate)))
+                # an amplifier with neither limit is an ideal source: no current to report
+                currents = (np.zeros((n_steps + 1, len(to_plate)))
+                            if drive.tau > 0 or math.isfinite(drive.slew) else None)
+                self._driven = ([dst for _, dst in to_plate], driven_v, currents)
         start = time.perf_counter()
         deadline = start + timeout if timeout is not None else math.inf
         bar = None if progress is False else tqdm(
@@ -279,11 +292,13 @@ class CoSimulation:
                     if ordering == GAUSS_SEIDEL:
                         rc.step(t, h)
                         rc.sample(k + 1)
-                        plate_in.set(rc.reals[act_idx])
+                        plate_in.set(rc.reals[act_idx] if drive is None
+                                     else self._amplified(drive, rc.reals[act_idx], h, k))
                         current = plate
                         rp.step(t, h)
                     else:
-                        plate_in.set(rc.reals[act_idx])
+                        plate_in.set(rc.reals[act_idx] if drive is None
+                                     else self._amplified(drive, rc.reals[act_idx], h, k))
                         rc.step(t, h)
                         current = plate
                         rp.step(t, h)
@@ -303,6 +318,7 @@ class CoSimulation:
             current = self.instances.get(exc.instance, current)
             results = self._results(times, recorders, k + 1, start, ordering, h)
             self._add_measured(results, k + 1)
+            self._add_driven(results, k + 1)
             results.completed = False
             results.error = (f"{current.name} ({current.path.name}) failed at t = {times[k]:.6g} "
                              f"s in {exc.function}: "
@@ -323,6 +339,7 @@ class CoSimulation:
             rows = exc.args[0] + 1
             results = self._results(times, recorders, rows, start, ordering, h)
             self._add_measured(results, rows)
+            self._add_driven(results, rows)
             results.completed = False
             results.error = (f"timed out: {timeout:g} s of wall time reached at t = "
                              f"{times[rows - 1]:.6g} s of {times[-1]:.6g} s")
@@ -330,6 +347,7 @@ class CoSimulation:
         except KeyboardInterrupt as exc:
             results = self._results(times, recorders, k + 1, start, ordering, h)
             self._add_measured(results, k + 1)
+            self._add_driven(results, k + 1)
             results.completed = False
             results.error = f"interrupted at t = {times[k]:.6g} s"
             raise CoSimulationError(results.error, results) from exc
@@ -338,7 +356,49 @@ class CoSimulation:
                 bar.close()
         results = self._results(times, recorders, n_steps + 1, start, ordering, h)
         self._add_measured(results, n_steps + 1)
+        self._add_driven(results, n_steps + 1)
         return results
+
+    def _drive(self, plate: FmuInstance, n_channels: int) -> AmplifierChannel:
+        """The amplifier's drive into the patches the plate FMU declares."""
+        assert self.amplifier is not None
+        values = {}
+        for name in ("patch_a", "patch_b", "patch_h", "eps33"):
+            try:
+                values[name] = plate.get_reals([plate.vr(name)])[0]
+            except (KeyError, FmuError):
+                raise ConfigurationError(
+                    f"the amplifier model needs the plate's patch capacitance, but "
+                    f"{self.plate_path.name} has no parameter {name}") from None
+        capacitance = values["eps33"] * values["patch_a"] * values["patch_b"] / values["patch_h"]
+        return self.amplifier.channel(n_channels, capacitance, values["patch_h"])
+
+    def _amplified(self, drive: AmplifierChannel, command: np.ndarray, h: float,
+                   k: int) -> np.ndarray:
+        """What the patches get over step k: the amplifier's mean output (recorded)."""
+        assert self._driven is not None
+        _names, driven_v, currents = self._driven
+        v = drive(command, h)
+        driven_v[k] = v
+        if currents is not None:
+            currents[k] = drive.current
+        return v
+
+    def _add_driven(self, results: Results, rows: int) -> None:
+        """``amp.v_act[k]`` (V, what the patch got over the step from that row) and
+        ``amp.i[k]`` (A, the largest current in it) when an amplifier is modelled.
+        """
+        if self.amplifier is None or self._driven is None:
+            return
+        names, driven_v, currents = self._driven
+        for j, name in enumerate(names):
+            results.columns[f"{AMPLIFIER}.{name}"] = driven_v[:rows, j].copy()
+            results.units[f"{AMPLIFIER}.{name}"] = "V"
+            if currents is not None:
+                index = name[name.index("["):] if "[" in name else ""
+                results.columns[f"{AMPLIFIER}.i{index}"] = currents[:rows, j].copy()
+                results.units[f"{AMPLIFIER}.i{index}"] = "A"
+        results.metadata |= self.amplifier.describe()
 
     def _add_measured(self, results: Results, rows: int) -> None:
         """The controller's inputs as ``ctrl.v_sens[k]`` columns when a sensor path is active."""

@@ -12,6 +12,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from ..actuation import Amplifier
 from ..build import DEFAULT_FMUS, DEFAULT_FMUS_TEXT
 from ..master import ConfigurationError
 from ..scenarios import SCENARIOS
@@ -97,6 +98,40 @@ def sensor_path_options(p: argparse.ArgumentParser, seeding: str) -> None:
                         "steps, shorter than the runs (default 0)")
 
 
+def amplifier_options(p: argparse.ArgumentParser) -> None:
+    """--amp-bandwidth, --amp-current and --amp-field: the drive between controller and plate."""
+    p.add_argument("--amp-bandwidth", type=finite_float, default=math.inf, metavar="HZ",
+                   help="the voltage amplifier's -3 dB corner (first order) between the "
+                        "controller's v_act and the patches, in Hz (default: none)")
+    p.add_argument("--amp-current", type=finite_float, default=math.inf, metavar="A",
+                   help="the amplifier's current limit per channel in A: into the patch "
+                        "capacitance it limits the slew rate to I / C_p (default: none)")
+    p.add_argument("--amp-field", default=None, metavar="MIN:MAX",
+                   help="the piezo layers' field limits in V/m, against and along the poling, "
+                        "e.g. -0.35e6:2e6 (depolarisation below MIN); the drive stays within "
+                        "MIN h_p and MAX h_p (default: none)")
+
+
+def amplifier_from_args(args: argparse.Namespace) -> Amplifier | None:
+    """The amplifier the options describe (None: the ideal voltage source)."""
+    low, high = -math.inf, math.inf
+    field = getattr(args, "amp_field", None)
+    if field is not None:
+        try:
+            low_text, high_text = field.split(":")
+            low, high = float(low_text), float(high_text)
+        except ValueError:
+            raise ConfigurationError(f"--amp-field {field!r}: give MIN:MAX in V/m, e.g. "
+                                     "-0.35e6:2e6") from None
+    try:
+        amplifier = Amplifier(getattr(args, "amp_bandwidth", math.inf),
+                              getattr(args, "amp_current", math.inf), high, low)
+    except ValueError as exc:
+        raise ConfigurationError(f"--amp-bandwidth / --amp-current / --amp-field: {exc}") \
+            from None
+    return amplifier if amplifier.active else None
+
+
 def simulation_options(p: argparse.ArgumentParser) -> None:
     """The options of a run: scenario, parameters, time, ordering, limits, logging."""
     p.add_argument("--scenario", default="paper", choices=sorted(SCENARIOS),
@@ -122,6 +157,7 @@ def simulation_options(p: argparse.ArgumentParser) -> None:
                    help="leave an unconnected input at its start value (plate f_ext is "
                         "always left or driven by the scenario)")
     sensor_path_options(p, "seeded (--noise-seed)")
+    amplifier_options(p)
     p.add_argument("--noise-seed", type=int, default=0, metavar="N",
                    help="seed of the sensor noise (default 0)")
     p.add_argument("--timeout", type=finite_float, default=None, metavar="S",

@@ -29,7 +29,7 @@ from ..locate import ensure_fmus, run_labels, truth_plate
 from ..master import ConfigurationError
 from ..scenarios import SCENARIOS
 from ..system import registered_law
-from .common import common_options, simulation_options
+from .common import amplifier_from_args, common_options, simulation_options
 from .run_commands import unshared_warnings
 
 
@@ -62,6 +62,15 @@ def cmd_export(args: argparse.Namespace) -> int:
     if args.sensor_noise or args.delay:
         print("error: a system structure file cannot express the sensor path (--sensor-noise, "
               "--delay); export without them", file=sys.stderr)
+        return 2
+    try:
+        amplifier = amplifier_from_args(args)
+    except ConfigurationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if amplifier is not None:
+        print("error: a system structure file cannot express the amplifier (--amp-bandwidth, "
+              "--amp-current, --amp-field); export without it", file=sys.stderr)
         return 2
     if scenario.f_ext() is not None:
         print(f"error: scenario {scenario.name!r} drives f_ext with a time function, which a "

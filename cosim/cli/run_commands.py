@@ -10,6 +10,7 @@ from pathlib import Path
 
 from fmu_controller.registry import model_identifiers
 
+from ..actuation import Amplifier
 from ..advice import pre_run_warnings
 from ..fmi import model_description
 from ..frf import pure_models
@@ -20,6 +21,7 @@ from ..scenarios import SCENARIOS, Scenario
 from ..sensing import SensorPath
 from ..system import GAUSS_SEIDEL, registered_law
 from .common import (
+    amplifier_from_args,
     common_options,
     signal_name,
     signals,
@@ -32,7 +34,8 @@ def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings:
              stop_time: float, step: float, ordering: str, leave: Sequence[str],
              quiet: bool, label: str, logging_on: bool = False,
              timeout: float | None = None,
-             sensor: SensorPath | None = None):  # noqa: ANN201 - Results
+             sensor: SensorPath | None = None,
+             amplifier: Amplifier | None = None):  # noqa: ANN201 - Results
     """One run of the scenario: the plate, optionally a controller; ``settings`` after the
     scenario's own assignments (a built-in law's included), so the user's win.
     """
@@ -49,7 +52,8 @@ def simulate(plate: Path, controller: Path | None, scenario: Scenario, settings:
     sim = CoSimulation(plate, controller, assignments,
                        f_ext=scenario.f_ext(), leave_unconnected=["f_ext", *leave],
                        skip_foreign_parameters=controller is None, logging_on=logging_on,
-                       sensor=sensor if controller is not None else None)
+                       sensor=sensor if controller is not None else None,
+                       amplifier=amplifier if controller is not None else None)
     return sim.run(stop_time, step, ordering, progress=False if quiet else None,
                    timeout=timeout)
 
@@ -135,6 +139,7 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
                                 getattr(args, "noise_seed", 0))
         except ValueError as exc:
             raise ConfigurationError(f"--sensor-noise / --delay: {exc}") from None
+        amplifier = amplifier_from_args(args)
         finished(OPEN_LOOP, simulate(plate, None, scenario, shared, stop_time, args.step,
                                      args.ordering, args.leave, args.quiet, "open loop",
                                      logging_on, timeout))
@@ -143,7 +148,7 @@ def run_many(args: argparse.Namespace, controllers: Sequence[str]) -> int:
             try:
                 finished(label, simulate(plate, path, scenario, settings, stop_time, args.step,
                                          args.ordering, args.leave, args.quiet, label,
-                                         logging_on, timeout, sensor))
+                                         logging_on, timeout, sensor, amplifier))
             except CoSimulationError as exc:
                 # A loop that diverged (the plate's blow-up guard stopped it: a gain beyond
                 # the stable range, spillover on a truth plate) is that law's result; the
