@@ -35,6 +35,10 @@ from .system import CTRL, PLATE
 DIVERGED_W_OVER_H = 10.0
 DIVERGED_FIELD = 1e8  # V/m
 DIVERGED_GROWTH = 10.0
+# A loop that amplifies the vibration this much (dB against the open loop) while it asks for
+# more than DIVERGED_FIELD has run away: a static instability whose growth the cubic stiffening
+# holds below ten thicknesses, at once, so the field never grew over the run (``runaway``).
+RUNAWAY_DB = 20.0
 
 
 @dataclass
@@ -136,7 +140,29 @@ def divergence(results: Results) -> dict[str, Any] | None:
             beyond |= envelope > DIVERGED_FIELD * patch_h
     if not beyond.any():
         return None
-    k = int(np.argmax(beyond))
+    return _diverged_at(results, int(np.argmax(beyond)), q, v, h)
+
+
+def runaway(results: Results, attenuation: float) -> dict[str, Any] | None:
+    """Where a loop that amplifies the vibration by more than ``RUNAWAY_DB`` first asked for
+    more than ``DIVERGED_FIELD``, or None: an unstable loop held by the cubic stiffening, which
+    ``divergence`` does not see (the amplitude stays under ten thicknesses, and the voltage was
+    there at once). A steady demand beyond the field with the vibration attenuated is not one.
+    """
+    patch_h = results.metadata.get("patch_h")
+    v = results.matrix(CTRL, "v_act")
+    if not patch_h or not v.size or not attenuation > RUNAWAY_DB:
+        return None
+    beyond = np.abs(v).max(axis=1) > DIVERGED_FIELD * patch_h
+    if not beyond.any():
+        return None
+    return _diverged_at(results, int(np.argmax(beyond)), results.matrix(PLATE, "q"), v,
+                        results.metadata.get("plate_h"))
+
+
+def _diverged_at(results: Results, k: int, q: np.ndarray, v: np.ndarray,
+                 h: float | None) -> dict[str, Any]:
+    """The divergence record of a run that left the range at row k."""
     modes = results.metadata.get("modes") or []
     mode = int(np.argmax(np.abs(q[k]))) if q.size else None
     return {"time_s": float(results.time[k]),
@@ -182,6 +208,10 @@ def run_metrics(results: Results, open_loop: Results | None, scenario: Scenario)
         q0 = open_loop.matrix(PLATE, "q")
         mask0 = window_mask(open_loop.time, start)
         out["attenuation_dB"] = attenuation_db(out["rms_q_m"], rms(q0[mask0]))
+        ran_away = runaway(results, out["attenuation_dB"])
+        if ran_away is not None:
+            return {**out, "diverged": ran_away, "window_start_s": None, "rms_q_m": math.nan,
+                    "rms_voltage_V": math.nan, "attenuation_dB": None}
         if scenario.settles:
             threshold = 0.05 * float(np.abs(q0[mask0]).max())
             out["settling_time_s"] = settling_time(t, q, threshold, start)

@@ -53,3 +53,28 @@ def test_a_run_beyond_ten_plate_thicknesses_is_diverged_at_the_crossing() -> Non
     blow_up = {**columns, "ctrl.v_act[1]": 100.0 * np.sin(t) + np.where(
         t > 4.8, 1e12 * np.exp(50 * (t - 5.0)), 0.0)}
     assert divergence(Results(t, blow_up, {}, {"patch_h": 0.25e-3})) is not None
+
+
+def test_a_runaway_held_by_the_cubic_stiffening_is_diverged_not_an_amplification() -> None:
+    """A loop unstable at once (static divergence), its amplitude held under ten thicknesses by
+    the plate's stiffening and its voltage at megavolts from the start: diverged where it first
+    asked for 100 kV/mm, although neither the amplitude nor the voltage grew over the run."""
+    from cosim.results import Results, run_metrics
+    from cosim.scenarios import SCENARIOS
+
+    t = np.linspace(0.0, 1.0, 1001)
+    meta = {"plate_h": 3e-3, "patch_h": 0.25e-3, "modes": [[1, 1], [2, 1]]}
+    held = 2e-3 * (1 - np.exp(-200 * t))  # 2 mm: under 10 h
+    volts = 5e6 * (1 - np.exp(-200 * t))
+    open_loop = Results(t, {"plate.q[1]": 1e-5 * np.sin(600 * t), "plate.q[2]": 0 * t}, {}, meta)
+    ran_away = Results(t, {"plate.q[1]": held, "plate.q[2]": 0 * t, "ctrl.v_act[1]": volts},
+                       {}, meta)
+    metrics = run_metrics(ran_away, open_loop, SCENARIOS["impulse"])
+    assert metrics["attenuation_dB"] is None and metrics["diverged"]["mode"] == [1, 1]
+    assert metrics["diverged"]["time_s"] == pytest.approx(np.log(5e6 / (5e6 - 2.5e4)) / 200,
+                                                          abs=1e-3)
+    # The same megavolts with the vibration attenuated (a steady load's demand) are measured.
+    steady = Results(t, {"plate.q[1]": 1e-6 * np.sin(600 * t), "plate.q[2]": 0 * t,
+                         "ctrl.v_act[1]": volts}, {}, meta)
+    metrics = run_metrics(steady, open_loop, SCENARIOS["impulse"])
+    assert "diverged" not in metrics and metrics["attenuation_dB"] < 0

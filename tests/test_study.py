@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from cosim.actuation import Amplifier
 from cosim.cli import main as cli
 from cosim.locate import OPEN_LOOP
 from cosim.master import CoSimulation
@@ -28,12 +29,14 @@ from cosim.results import run_metrics
 from cosim.scenarios import SCENARIOS
 from cosim.study import (
     METRICS,
+    Condition,
     SweepSpec,
     Variation,
     battery_scenarios,
     load_runs,
     plan,
     run_sweep,
+    score,
     score_spec,
     study_metrics,
     summarize,
@@ -739,6 +742,46 @@ def test_a_sweep_judges_controllers_against_several_truth_plates(
     assert list(summary["plate_modes"]) == [2, 2, 6, 6]
     with pytest.raises(ConfigurationError, match="--plate-modes"):
         SweepSpec(controllers=["dvf"], plate_modes=[6, 6], fmu_dir=fmu_dir)
+
+
+@pytest.mark.slow  # builds a 6-mode plate FMU
+def test_the_robustness_battery_runs_every_law_once_per_departure_from_its_design_model(
+        fmu_dir: Path, tmp_path: Path, cluster: str) -> None:
+    """Rows of the battery: the design model, a truth plate of 6 modes, laminate patches, a
+    real amplifier and 10 mV of sensor noise; each row has its own open loop and says which law
+    diverged; a second call resumes without computing anything."""
+    battery = [Condition("design model"), Condition("6 modes", plate_modes=6),
+               Condition("laminate patches", plate_settings=("plate.patch_model=1",)),
+               Condition("amplifier", amplifier=Amplifier(bandwidth=300.0, field_max=2e6,
+                                                          field_min=-0.1e6)),
+               Condition("10 mV noise", sensor_noise=1e-2)]
+    out = tmp_path / "battery"
+    arguments = dict(baselines=["dvf"], samples=1, scenarios=["impulse"], stop_time=0.05,
+                     fmu_dir=fmu_dir, scheduler=cluster, progress=False, conditions=battery)
+    card, result = score("cppf", out, **arguments)
+    assert result.total == 5 * 3 and result.failed == 1
+    assert list(dict.fromkeys(card["condition"])) == [c.name for c in battery]
+    rows = card.set_index(["condition", "controller"])
+    assert (rows.xs(OPEN_LOOP, level="controller")["failed"] == 0).all()
+    assert rows.loc[("6 modes", "dvf"), "diverged"] == 1  # spillover
+    assert (rows.xs("cppf", level="controller")["diverged"] == 0).all()
+    runs = load_runs(out).set_index(["condition", "controller"])
+    assert runs.loc[("6 modes", "dvf"), "plate_modes"] == 6
+    design, laminate = runs.loc[("design model", OPEN_LOOP)], runs.loc[("laminate patches",
+                                                                        OPEN_LOOP)]
+    assert laminate["rms_q_m"] != pytest.approx(design["rms_q_m"], rel=1e-3)
+    # the drive and the noise act on the closed loops only
+    for condition in ("amplifier", "10 mV noise"):
+        assert runs.loc[(condition, OPEN_LOOP), "rms_q_m"] == design["rms_q_m"]
+    as_designed = runs.loc[("design model", "dvf")]
+    assert runs.loc[("amplifier", "dvf"), "attenuation_db"] > as_designed["attenuation_db"] + 0.5
+    assert runs.loc[("10 mV noise", "dvf"), "rms_v"] > 1.05 * as_designed["rms_v"]
+    again = score("cppf", out, **arguments)[1]
+    assert again.computed == 0 and again.skipped == again.total
+    with pytest.raises(ConfigurationError, match="neither --plate-modes nor --sensor-noise"):
+        SweepSpec(controllers=["dvf"], plate_modes=[6], conditions=battery, fmu_dir=fmu_dir)
+    assert cli(["score", "--controller", "dvf", "--robustness", "--sensor-noise", "0.001",
+                "--fmus", str(fmu_dir), "--out", str(tmp_path / "refused"), "--quiet"]) == 2
 
 
 @pytest.mark.slow  # builds a 6-mode plate FMU

@@ -14,6 +14,8 @@ from ..study import (
     BATTERY_SEED,
     BATTERY_VARIATIONS,
     MAX_RUNS,
+    ROBUSTNESS_BATTERY,
+    Condition,
     SweepSpec,
     battery_scenarios,
     run_sweep,
@@ -111,6 +113,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     score_parser.add_argument("--scenarios", default=None,
                               help="comma-separated scenarios instead of the battery's, e.g. "
                                    "low-voltage (the battery's plant variations stay)")
+    score_parser.add_argument("--robustness", action="store_true",
+                              help="run the battery once per row of the robustness battery: "
+                                   + "; ".join(_condition_help(c) for c in ROBUSTNESS_BATTERY)
+                                   + " (not with --plate-modes or --sensor-noise)")
     _cluster_options(score_parser)
     common_options(score_parser, "out/score")
     score_parser.set_defaults(func=cmd_score)
@@ -143,6 +149,23 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _condition_help(condition: Condition) -> str:
+    """One battery row in words, for --help."""
+    if condition.plate_modes:
+        what = f"a truth plate of {condition.plate_modes} modes"
+    elif condition.plate_settings:
+        what = ", ".join(condition.plate_settings)
+    elif condition.sensor_noise:
+        what = f"{condition.sensor_noise * 1e3:g} mV RMS sensor noise"
+    elif condition.amplifier is not None:
+        a = condition.amplifier
+        what = (f"an amplifier of {a.bandwidth:g} Hz, {a.current_limit * 1e3:g} mA, fields "
+                f"{a.field_min:g} to {a.field_max:g} V/m")
+    else:
+        what = "as designed"
+    return f"{condition.name} ({what})"
+
+
 def _mode_counts(text: str | None) -> list[int] | None:
     """'2,6,12' -> [2, 6, 12] (--plate-modes of a sweep)."""
     if text is None:
@@ -164,7 +187,8 @@ def cmd_score(args: argparse.Namespace) -> int:
                              scheduler=args.scheduler, progress=_progress(args),
                              scenarios=None if args.scenarios is None else
                              args.scenarios.split(","),
-                             plate_modes=_mode_counts(args.plate_modes))
+                             plate_modes=_mode_counts(args.plate_modes),
+                             conditions=ROBUSTNESS_BATTERY if args.robustness else None)
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -16,7 +16,9 @@ scheduler), and appends one row per run to ``OUT/runs.csv`` as runs finish:
 
 ``load_runs`` returns the table as a pandas DataFrame, ``summarize`` the median and 5th/95th
 percentiles per controller and scenario, ``write_report`` the plots and ``report.html``, and
-``score`` runs the fixed scorecard battery (``BATTERY_SCENARIOS`` x ``BATTERY_VARIATIONS``).
+``score`` runs the fixed scorecard battery (``BATTERY_SCENARIOS`` x ``BATTERY_VARIATIONS``),
+once per row of the robustness battery (``ROBUSTNESS_BATTERY``: truer plates, laminate patches,
+an amplifier, sensor noise) with ``conditions``.
 
 The package: ``spec`` (what a study is, its plan of runs), ``execute`` (one run, on a worker),
 ``table`` (``runs.csv``), ``cluster`` (running it on dask, the watchdog, the scorecard) and
@@ -33,6 +35,9 @@ from .spec import (
     BATTERY_SEED,
     BATTERY_VARIATIONS,
     MAX_RUNS,
+    REAL_AMPLIFIER,
+    ROBUSTNESS_BATTERY,
+    Condition,
     RunSpec,
     SweepSpec,
     Variation,
@@ -52,7 +57,8 @@ from .table import (
 )
 
 __all__ = ["BATTERY_SAMPLES", "BATTERY_SCENARIOS", "BATTERY_SEED", "BATTERY_VARIATIONS",
-           "MAX_RUNS", "METRICS", "OPEN_LOOP", "STATUS_DIVERGED", "STATUS_FAILED", "STATUS_OK",
+           "MAX_RUNS", "METRICS", "OPEN_LOOP", "REAL_AMPLIFIER", "ROBUSTNESS_BATTERY",
+           "Condition", "STATUS_DIVERGED", "STATUS_FAILED", "STATUS_OK",
            "RowWriter",
            "RunSpec", "SweepResult", "SweepSpec", "Variation", "battery_scenarios",
            "columns_for", "connect", "execute_run", "load_runs", "plan", "probe_scheduler",

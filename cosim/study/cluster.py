@@ -26,7 +26,16 @@ from ..system import (
 )
 from .execute import RUN_STARTED, base_row, execute_run, fmu_payload, running_for
 from .report import scorecard, summarize, write_report
-from .spec import BATTERY_SAMPLES, BATTERY_SEED, MAX_RUNS, RunSpec, SweepSpec, plan, score_spec
+from .spec import (
+    BATTERY_SAMPLES,
+    BATTERY_SEED,
+    MAX_RUNS,
+    Condition,
+    RunSpec,
+    SweepSpec,
+    plan,
+    score_spec,
+)
 from .table import (
     HUNG,
     NOT_RUN,
@@ -140,7 +149,9 @@ def run_sweep(spec: SweepSpec, out: Path | str, client: Any = None, workers: int
     """
     out = Path(out)
     runs, blobs = plan(spec)
-    columns = columns_for(spec.varied_names, truth_axis=spec.plate_modes is not None)
+    columns = columns_for(spec.varied_names,
+                          truth_axis=spec.plate_modes is not None or spec.conditions is not None,
+                          condition_axis=spec.conditions is not None)
     path = out / "runs.csv"
     header, old_rows = read_rows(path)
     if header and header != columns:
@@ -356,7 +367,17 @@ def _definition(spec: SweepSpec) -> dict[str, Any]:
             "step": spec.step, "ordering": spec.ordering, "sensor_noise_V": spec.sensor_noise,
             "delay_steps": spec.delay,
             "plate_modes": list(spec.plate_modes) if spec.plate_modes is not None
-            else "the FMUs' Plate.fmu"}
+            else "the FMUs' Plate.fmu",
+            **({"conditions": "; ".join(_condition_text(c) for c in spec.conditions)}
+               if spec.conditions is not None else {})}
+
+
+def _condition_text(condition: Condition) -> str:
+    parts = [f"{condition.plate_modes} modes" if condition.plate_modes else "",
+             ", ".join(condition.plate_settings),
+             f"{condition.sensor_noise:g} V RMS noise" if condition.sensor_noise else "",
+             str(condition.amplifier) if condition.amplifier is not None else ""]
+    return f"{condition.name}: " + (", ".join(p for p in parts if p) or "as designed")
 
 
 def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,
@@ -366,13 +387,17 @@ def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,
           workers: int | None = None, scheduler: str | None = None,
           progress: bool | None = None, scenarios: Sequence[str] | None = None,
           run_timeout: float | None = None, max_runs: int = MAX_RUNS,
-          plate_modes: Sequence[int] | None = None) -> tuple[pd.DataFrame, SweepResult]:
+          plate_modes: Sequence[int] | None = None,
+          conditions: Sequence[Condition] | None = None) -> tuple[pd.DataFrame, SweepResult]:
     """The battery (or ``scenarios``) for ``controller`` (a law name or an FMU path) and the
-    built-in baselines, against the FMUs' plate or against truth plates of ``plate_modes``
-    modes each: writes ``OUT/runs.csv``, ``OUT/scorecard.csv`` and ``OUT/report.html``.
+    built-in baselines, against the FMUs' plate, against truth plates of ``plate_modes``
+    modes each, or once per row of ``conditions`` (the robustness battery,
+    ``ROBUSTNESS_BATTERY``): writes ``OUT/runs.csv``, ``OUT/scorecard.csv`` and
+    ``OUT/report.html``.
     """
     spec = score_spec(controller, samples, seed, baselines, stop_time, step, sensor_noise,
-                      delay, fmu_dir, scenarios, run_timeout, max_runs, plate_modes)
+                      delay, fmu_dir, scenarios, run_timeout, max_runs, plate_modes,
+                      conditions)
     result = run_sweep(spec, out, client=client, workers=workers, scheduler=scheduler,
                        progress=progress, report=False)
     card = scorecard(result.runs)

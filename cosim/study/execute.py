@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ..master import CoSimulation
+from ..master import CoSimulation, CoSimulationError
 from ..metrics import attenuation_db, settling_time, window_mask
-from ..results import Results, divergence_text, run_metrics
+from ..results import Results, divergence, divergence_text, run_metrics, runaway
 from ..scenarios import SCENARIOS, Scenario
 from ..sensing import SensorPath
 from ..system import (
@@ -82,6 +82,9 @@ def study_metrics(results: Results, reference: dict[str, Any] | None,
         ref_rms = ref_peak = math.nan
     out["attenuation_db"] = attenuation_db(out["rms_q_m"], ref_rms) \
         if math.isfinite(ref_rms) else math.nan
+    ran_away = runaway(results, out["attenuation_db"])
+    if ran_away is not None:
+        raise Diverged(ran_away)
     out["settling_s"] = settling_time(results.time, q, 0.05 * ref_peak, start) \
         if scenario.settles and math.isfinite(ref_peak) else math.nan
     return out
@@ -93,7 +96,8 @@ class Diverged(RuntimeError):
 
 def base_row(run: RunSpec) -> dict[str, Any]:
     return {"key": run.key, "controller": run.controller, "scenario": run.scenario,
-            "plate_modes": run.plate_modes, "sample": run.sample, **run.values}
+            "plate_modes": run.plate_modes, "condition": run.condition, "sample": run.sample,
+            **run.values}
 
 
 # The runs this worker process is executing (key -> time.monotonic() at its start): the
@@ -148,13 +152,23 @@ def _execute_run(run: RunSpec, plate_fmu: bytes, controller_fmu: bytes | None,
             scenario = SCENARIOS[run.scenario]
             sim = CoSimulation(plate, ctrl, list(run.assignments), f_ext=scenario.f_ext(),
                                leave_unconnected=["f_ext"], skip_foreign_parameters=ctrl is None,
-                               sensor=SensorPath(run.sensor_noise, run.delay, run.noise_seed))
+                               sensor=SensorPath(run.sensor_noise, run.delay, run.noise_seed),
+                               amplifier=run.amplifier)
             results = sim.run(run.stop_time, run.step, run.ordering, progress=False,
                               timeout=run.timeout)
             row.update(study_metrics(results, reference, scenario))
         row.update(status=STATUS_OK, error="")
     except Diverged as exc:
         row.update(status=STATUS_DIVERGED, error=divergence_text(run.controller, exc.args[0]))
+    except CoSimulationError as exc:
+        # A loop the plate's guards stopped on its way out of range (a discarded step, as
+        # spillover on a truth plate ends) is that law's result, as in `cosim run`.
+        diverged = divergence(exc.results) if exc.results is not None else None
+        if diverged is not None:
+            row.update(status=STATUS_DIVERGED,
+                       error=one_line(f"{divergence_text(run.controller, diverged)}; then {exc}"))
+        else:
+            row.update(status=STATUS_FAILED, error=one_line(f"{type(exc).__name__}: {exc}"))
     except Exception as exc:  # noqa: BLE001 - a run that fails is a row, never a lost sweep
         row.update(status=STATUS_FAILED, error=one_line(f"{type(exc).__name__}: {exc}"))
     row["wall_s"] = time.perf_counter() - start

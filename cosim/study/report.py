@@ -17,7 +17,7 @@ import pandas as pd
 
 from ..locate import OPEN_LOOP
 from ..plotting import pyplot
-from .table import METRICS, STATUS_OK
+from .table import METRICS, STATUS_DIVERGED, STATUS_OK
 
 
 # ---- tables ----
@@ -27,12 +27,13 @@ def summarize(runs: pd.DataFrame, metrics: Sequence[str] = METRICS) -> pd.DataFr
     runs that succeeded.
     """
     rows = []  # ordered as the runs first appear (run_sweep orders them as planned)
-    keys = ["scenario", *(["plate_modes"] if "plate_modes" in runs else []), "controller"]
+    keys = ["scenario", *_case_keys(runs), "controller"]
     for values, group in runs.groupby(keys, sort=False):
         ok = group[group["status"] == STATUS_OK]
         row: dict[str, Any] = dict(zip(keys, values, strict=True))
         row = {"controller": row.pop("controller"), **row, "runs": len(group),
-               "failed": int((group["status"] != STATUS_OK).sum())}
+               "failed": int((group["status"] != STATUS_OK).sum()),
+               "diverged": int((group["status"] == STATUS_DIVERGED).sum())}
         for metric in metrics:
             values = ok[metric].to_numpy(dtype=float)
             values = values[~np.isnan(values)]
@@ -50,6 +51,14 @@ def summarize(runs: pd.DataFrame, metrics: Sequence[str] = METRICS) -> pd.DataFr
     rank = [(case_rank[k], controller_rank[c])
             for k, c in zip(case, table["controller"], strict=True)]
     return table.iloc[sorted(range(len(rank)), key=rank.__getitem__)].reset_index(drop=True)
+
+
+def _case_keys(runs: pd.DataFrame) -> list[str]:
+    """What besides the scenario sets a case apart: the robustness battery's row, or the truth
+    plate in a study against several.
+    """
+    return ["condition"] if "condition" in runs else \
+        ["plate_modes"] if "plate_modes" in runs else []
 
 
 def _percentile(values: np.ndarray, q: float) -> float:
@@ -71,9 +80,11 @@ def summary_text(summary: pd.DataFrame) -> str:
         return "no runs"
     view = pd.DataFrame({
         "scenario": summary["scenario"],
+        **({"condition": summary["condition"]} if "condition" in summary else {}),
         **({"plate modes": summary["plate_modes"]} if "plate_modes" in summary else {}),
         "controller": summary["controller"],
         "runs": summary["runs"], "failed": summary["failed"],
+        "diverged": summary["diverged"],
         "atten. dB (median)": summary["attenuation_db_median"].round(1),
         "atten. dB (5-95 %)": [f"{a:.1f} .. {b:.1f}" for a, b in
                                zip(summary["attenuation_db_p05"], summary["attenuation_db_p95"],
@@ -192,14 +203,16 @@ def write_report(runs: pd.DataFrame, out: Path | str, varied: Sequence[str],
     out.mkdir(parents=True, exist_ok=True)
     _write_parquet(runs, out)
     cases = runs
-    if "plate_modes" in runs:  # the plots' panels: each scenario against each truth plate
+    if "condition" in runs:  # the plots' panels: each scenario in each battery row
+        cases = runs.assign(scenario=[f"{s}, {c}" for s, c in
+                                      zip(runs["scenario"], runs["condition"], strict=True)])
+    elif "plate_modes" in runs:  # each scenario against each truth plate
         cases = runs.assign(scenario=[f"{s}, {int(m)} modes" for s, m in
                                       zip(runs["scenario"], runs["plate_modes"], strict=True)])
     images = _plot_distributions(cases, out) + _plot_against_parameters(cases, out, varied)
     summary = summarize(runs)
     failures = runs[runs["status"] != STATUS_OK][
-        ["controller", "scenario", *(["plate_modes"] if "plate_modes" in runs else []),
-         "sample", "error"]]
+        ["controller", "scenario", *_case_keys(runs), "sample", "error"]]
     parts = [f"<h1>{html.escape(title)}</h1>",
              f"<p>{len(runs)} runs, {int((runs['status'] != STATUS_OK).sum())} failed. Metrics: "
              "attenuation of the RMS modal amplitude against the open loop of the same "

@@ -19,6 +19,7 @@ import numpy as np
 
 from fmu_controller.registry import model_identifiers
 
+from ..actuation import Amplifier
 from ..build import DEFAULT_FMUS
 from ..fmi import model_description
 from ..locate import (
@@ -56,6 +57,38 @@ BATTERY_VARIATIONS = ("plate.E=10%", "plate.h=5%", "plate.zeta[1]=0.002:0.01",
                       "plate.patch_x[2]=5%")
 BATTERY_SAMPLES = 8
 BATTERY_SEED = 2022
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One row of the robustness battery: what the truth adds to the controllers' design
+    model. Every run of the study runs once per condition: against a truth plate of
+    ``plate_modes`` modes (None: the FMUs' plate), with ``plate_settings`` after the study's
+    own (``plate.NAME=VALUE``), ``sensor_noise`` (V RMS) on the controllers' inputs and the
+    ``amplifier`` between their commands and the patches.
+    """
+
+    name: str
+    plate_modes: int | None = None
+    plate_settings: tuple[str, ...] = ()
+    sensor_noise: float = 0.0
+    amplifier: Amplifier | None = None
+
+
+REAL_AMPLIFIER = Amplifier(bandwidth=2e3, current_limit=0.05, field_max=2e6, field_min=-0.35e6)
+"""A lab amplifier for PZT patches: 2 kHz, 50 mA per channel, and PZT's field limits (2 MV/m
+along the poling, depolarisation from -0.35 MV/m against it)."""
+ROBUSTNESS_BATTERY = (
+    Condition("design model"),
+    Condition("12 modes", plate_modes=12),
+    Condition("24 modes", plate_modes=24),
+    Condition("laminate patches", plate_settings=("plate.patch_model=1",)),
+    Condition("amplifier", amplifier=REAL_AMPLIFIER),
+    Condition("1 mV noise", sensor_noise=1e-3),
+    Condition("10 mV noise", sensor_noise=1e-2),
+)
+"""The rows of ``cosim score --robustness``: the design model, then one departure from it each
+(the plant uncertainty of ``BATTERY_VARIATIONS`` applies in every row)."""
 
 
 def battery_scenarios() -> list[str]:
@@ -166,6 +199,9 @@ class SweepSpec:
     # The truth plates: every run once per mode count (the N lowest modes), whatever the
     # controllers' design model; None: FMU_DIR/Plate.fmu only.
     plate_modes: Sequence[int] | None = None
+    # The robustness battery's rows (``Condition``): every run once per row; exclusive of
+    # plate_modes and sensor_noise, which a row sets itself.
+    conditions: Sequence[Condition] | None = None
 
     def __post_init__(self) -> None:
         self.vary = [v if isinstance(v, Variation) else Variation.parse(v) for v in self.vary]
@@ -186,6 +222,8 @@ class SweepSpec:
                 raise ConfigurationError(f"--plate-modes {self.plate_modes!r}: distinct "
                                          f"integers in [1, {MAX_TRUTH_MODES}]")
             self.plate_modes = counts
+        if self.conditions is not None:
+            self._check_conditions()
         check_ordering(self.ordering)
         if self.run_timeout is not None and not (math.isfinite(self.run_timeout)
                                                  and self.run_timeout > 0):
@@ -208,6 +246,32 @@ class SweepSpec:
             raise ConfigurationError(str(exc)) from None
         self.check_delay()
 
+    def _check_conditions(self) -> None:
+        conditions = list(self.conditions or ())
+        if not conditions:
+            raise ConfigurationError("a robustness battery needs at least one condition")
+        names = [c.name for c in conditions]
+        if len(set(names)) != len(names) or not all(names):
+            raise ConfigurationError(f"the battery's conditions need distinct, non-empty names "
+                                     f"(got {names})")
+        if self.plate_modes is not None or self.sensor_noise:
+            raise ConfigurationError("the robustness battery sets each row's truth plate and "
+                                     "sensor noise itself: give neither --plate-modes nor "
+                                     "--sensor-noise with it")
+        for c in conditions:
+            if c.plate_modes is not None and not 1 <= c.plate_modes <= MAX_TRUTH_MODES:
+                raise ConfigurationError(f"condition {c.name!r}: plate_modes must be in "
+                                         f"[1, {MAX_TRUTH_MODES}] (got {c.plate_modes})")
+            for text in c.plate_settings:
+                if not Assignment.parse(text).target == PLATE:
+                    raise ConfigurationError(f"condition {c.name!r}: {text!r} must set a "
+                                             "plate parameter (plate.NAME=VALUE)")
+            try:
+                SensorPath(c.sensor_noise, self.delay)
+            except ValueError as exc:
+                raise ConfigurationError(f"condition {c.name!r}: {exc}") from None
+        self.conditions = conditions
+
     @property
     def run_count(self) -> int:
         """How many runs the plan has (open loops included), computed before it is built."""
@@ -217,7 +281,8 @@ class SweepSpec:
                                      f"{self.samples!r})")
         n_vary = len(self.vary)
         per_scenario = (self.samples ** n_vary if n_vary else 1) if self.grid else self.samples
-        truths = len(self.plate_modes) if self.plate_modes is not None else 1
+        truths = (len(self.conditions) if self.conditions is not None
+                  else len(self.plate_modes) if self.plate_modes is not None else 1)
         return truths * len(self.scenarios) * per_scenario * (1 + len(self.controllers))
 
     def check_delay(self) -> None:
@@ -260,6 +325,8 @@ class RunSpec:
     reference_key: str | None  # the open-loop run of the same plate, scenario and sample
     timeout: float | None = None  # s of wall time (not part of the key: it defines no result)
     plate_modes: int = 0  # the modes of the run's plate (the truth)
+    condition: str = ""  # the robustness battery's row ("": a study without one)
+    amplifier: Amplifier | None = None  # the drive of a closed loop (None: ideal)
 
 
 @dataclass
@@ -339,15 +406,24 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
     """Every run of the study (open loops first) and the FMUs' bytes by content hash."""
     fmu_dir = Path(spec.fmu_dir) if spec.fmu_dir is not None else DEFAULT_FMUS
     ensure_fmus(fmu_dir, quiet=True)
-    plates = [_read_fmu(PLATE, truth_plate(fmu_dir, modes, quiet=True))
-              for modes in (spec.plate_modes if spec.plate_modes is not None else [None])]
+    conditions = (list(spec.conditions) if spec.conditions is not None
+                  else [Condition("", modes, (), spec.sensor_noise)
+                        for modes in (spec.plate_modes if spec.plate_modes is not None
+                                      else [None])])
+    plate_of: dict[int | None, _Fmu] = {}
+    for condition in conditions:
+        if condition.plate_modes not in plate_of:
+            plate_of[condition.plate_modes] = _read_fmu(
+                PLATE, truth_plate(fmu_dir, condition.plate_modes, quiet=True))
+    plates = list(plate_of.values())
     controllers = [_read_fmu(label, path) for label, path in _controller_files(spec, fmu_dir)]
     blobs = {f.digest: f.data for f in [*plates, *controllers] if f.digest and f.data}
     variations = spec.variations
     units = unit_samples(len(variations), spec.samples, spec.seed, spec.grid)
     fixed = [Assignment.parse(a) for a in spec.fixed]
     runs: list[RunSpec] = []
-    for plate, scenario_name in itertools.product(plates, spec.scenarios):
+    for condition, scenario_name in itertools.product(conditions, spec.scenarios):
+        plate = plate_of[condition.plate_modes]
         scenario = SCENARIOS[scenario_name]
         stop_time = spec.stop_time if spec.stop_time is not None else scenario.stop_time
         scenario_def = dataclasses.asdict(scenario)
@@ -359,7 +435,7 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
                 # a varied window, like a set one, keeps the periodic scenario's window off
                 chosen = [*spec.fixed, *(v.name for v in variations)]
                 base = [*(Assignment.parse(a) for a in scenario.assignments(ctrl.law, chosen)),
-                        *fixed]
+                        *fixed, *(Assignment.parse(a) for a in condition.plate_settings)]
                 values: dict[str, float] = {}
                 varied: list[str] = []
                 for variation, coordinate in zip(variations, u, strict=True):
@@ -372,17 +448,24 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
                     varied.append(f"{variation.name}={value!r}")
                 assignments = (*(str(a) for a in base), *varied)
                 closed = ctrl.path is not None
+                amplifier = condition.amplifier if closed else None
                 payload = {"plate": plate.digest, "controller": ctrl.digest,
                            "label": ctrl.label, "scenario": scenario_def, "sample": sample,
                            "assignments": assignments, "stop_time": stop_time,
                            "step": spec.step, "ordering": spec.ordering,
-                           "sensor": [spec.sensor_noise, spec.delay, noise_seed] if closed
+                           "sensor": [condition.sensor_noise, spec.delay, noise_seed] if closed
                            else None}
+                if spec.conditions is not None:  # (absent otherwise: earlier studies' keys)
+                    # a row's own open loop too, though several rows share its definition
+                    payload["condition"] = condition.name
+                if amplifier is not None:
+                    payload["amplifier"] = dataclasses.astuple(amplifier)
                 run = RunSpec(_key(payload), ctrl.label, scenario_name, sample, values,
                               assignments, stop_time, spec.step, spec.ordering,
-                              spec.sensor_noise if closed else 0.0,
+                              condition.sensor_noise if closed else 0.0,
                               spec.delay if closed else 0, noise_seed, str(plate.digest),
-                              ctrl.digest, reference_key, spec.run_timeout, plate.n_modes)
+                              ctrl.digest, reference_key, spec.run_timeout, plate.n_modes,
+                              condition.name, amplifier)
                 if not closed:
                     reference_key = run.key
                 runs.append(run)
@@ -398,10 +481,12 @@ def score_spec(controller: str, samples: int = BATTERY_SAMPLES, seed: int = BATT
                step: float = 1e-4, sensor_noise: float = 0.0, delay: int = 0,
                fmu_dir: Path | str | None = None,
                scenarios: Sequence[str] | None = None, run_timeout: float | None = None,
-               max_runs: int = MAX_RUNS, plate_modes: Sequence[int] | None = None) -> SweepSpec:
+               max_runs: int = MAX_RUNS, plate_modes: Sequence[int] | None = None,
+               conditions: Sequence[Condition] | None = None) -> SweepSpec:
     """The study a scorecard runs: ``controller`` and the baselines (default: every built-in
     law) on ``scenarios`` (default: the battery) x the battery's plant variations, against
-    the truth plates of ``plate_modes`` (default: the FMUs' plate).
+    the truth plates of ``plate_modes`` (default: the FMUs' plate), or once per row of
+    ``conditions`` (``ROBUSTNESS_BATTERY``).
     """
     names = [controller, *(baselines if baselines is not None else model_identifiers())]
     return SweepSpec(controllers=list(dict.fromkeys(names)),
@@ -409,4 +494,4 @@ def score_spec(controller: str, samples: int = BATTERY_SAMPLES, seed: int = BATT
                      vary=list(BATTERY_VARIATIONS), samples=samples, seed=seed,
                      stop_time=stop_time, step=step, sensor_noise=sensor_noise, delay=delay,
                      fmu_dir=fmu_dir, run_timeout=run_timeout, max_runs=max_runs,
-                     plate_modes=plate_modes)
+                     plate_modes=plate_modes, conditions=conditions)

@@ -48,11 +48,14 @@ def one_line(text: str) -> str:
 
 
 # ---- the table on disk ----
-def columns_for(varied: Sequence[str], truth_axis: bool = False) -> list[str]:
+def columns_for(varied: Sequence[str], truth_axis: bool = False,
+                condition_axis: bool = False) -> list[str]:
     """The columns of runs.csv for these varied parameters; ``truth_axis``: the study runs
-    against several truth plates (``plate_modes``, the modes of each run's plate).
+    against several truth plates (``plate_modes``, the modes of each run's plate);
+    ``condition_axis``: once per row of a robustness battery (``condition``, its name).
     """
-    return ["key", "controller", "scenario", *(["plate_modes"] if truth_axis else []), "sample",
+    return ["key", "controller", "scenario", *(["condition"] if condition_axis else []),
+            *(["plate_modes"] if truth_axis else []), "sample",
             *varied, "status", "error", *METRICS, *REFERENCE_COLUMNS, "wall_s"]
 
 
@@ -124,7 +127,7 @@ def load_runs(out: Path | str) -> pd.DataFrame:
     header, rows = read_rows(path)
     frame = pd.DataFrame(rows, columns=header)
     for name in header:
-        if name not in ("key", "controller", "scenario", "status", "error"):
+        if name not in ("key", "controller", "scenario", "condition", "status", "error"):
             frame[name] = pd.to_numeric(frame[name], errors="coerce")
     frame["sample"] = frame["sample"].astype(int)
     frame["error"] = frame["error"].fillna("")
