@@ -40,12 +40,13 @@ voltage.
 Laminate patches (``patch_model = 1``). The ideal patches above add neither mass nor stiffness.
 The laminate model adds both, for the two layers of every pair (actuator on top, sensor below):
 the laminate is symmetric, so its neutral surface stays at the plate's mid-plane and bending
-and stretching stay uncoupled. Each layer, a Kirchhoff plate between |z| = h/2 and h/2 + h_p,
-adds the bending stiffness and the mass per area
+and stretching stay uncoupled. Each layer, a Kirchhoff plate between the distances h/2 and
+h/2 + h_p from the mid-plane, adds the bending stiffness and the mass per area
 
     D_p = E_p ((h/2 + h_p)^3 - (h/2)^3) / (3 (1 - nu_p^2)),   m_p = rho_p h_p
 
-over its patch, so the modal matrices gain (exact integrals of the sine modes over the patch)
+over its patch, so the modal matrices gain (exact integrals of the sine modes over the
+patch)::
 
     dM_ij = 2 m_p int psi_i psi_j dA,
     dK_ij = 2 D_p int [psi_i,xx psi_j,xx + psi_i,yy psi_j,yy
