@@ -35,8 +35,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.linalg
-import scipy.optimize
 
 from fmu_runtime import kernel as native_kernel
 from fmu_runtime.errors import ParameterError
@@ -103,14 +101,25 @@ def laminate_modes(p: PlateParams, modes: tuple[tuple[int, int], ...], omega: np
     frequencies (rad/s) and the basis, column i the amplitudes of the sine modes in mode i.
 
     The generalised eigenproblem (K + dK) x = omega^2 (M + dM) x (Rayleigh-Ritz on the sine
-    modes) with the columns scaled to the bare plate's modal mass, basis^T (M + dM) basis =
-    diag(mass), so the modal equations keep their form. Mode i is the one mostly made of sine
-    mode i (an assignment on the absolute components, so the labels stay those of ``modes``
-    even where the patches reorder two frequencies) and its sine-mode i component is positive.
+    modes), solved through the Cholesky factor of M + dM, with the columns scaled to the bare
+    plate's modal mass, basis^T (M + dM) basis = diag(mass), so the modal equations keep their
+    form. Mode i is the one mostly made of sine mode i (the largest absolute components taken
+    first, so the labels stay those of ``modes`` even where the patches reorder two
+    frequencies), and its sine-mode i component is positive. numpy alone: the plate FMU loads
+    no scipy.
     """
     dm, dk = patch_matrices(p, modes)
-    eigenvalues, vectors = scipy.linalg.eigh(np.diag(mass * omega**2) + dk, np.diag(mass) + dm)
-    _rows, order = scipy.optimize.linear_sum_assignment(-np.abs(vectors))
+    factor = np.linalg.cholesky(np.diag(mass) + dm)  # M + dM = L L^T
+    inverse = np.linalg.inv(factor)
+    eigenvalues, unit = np.linalg.eigh(inverse @ (np.diag(mass * omega**2) + dk) @ inverse.T)
+    vectors = inverse.T @ unit  # vectors^T (M + dM) vectors = I
+    order = np.empty(len(modes), dtype=int)
+    weight = np.abs(vectors)
+    for _ in modes:  # the largest remaining component pairs a sine mode with a plate mode
+        sine, plate = np.unravel_index(np.argmax(weight), weight.shape)
+        order[sine] = plate
+        weight[sine, :] = -1.0
+        weight[:, plate] = -1.0
     basis = vectors[:, order] * np.sqrt(mass)[None, :]
     basis *= np.sign(np.diag(basis))[None, :]
     return np.sqrt(eigenvalues[order]), basis

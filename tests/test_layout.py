@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -199,3 +201,16 @@ def test_no_module_reads_a_private_attribute_of_another(package: str) -> None:
             if isinstance(name, str) and name.startswith("_") and not name.startswith("__"):
                 assert name in own, \
                     f"{path.relative_to(ROOT)}:{node.lineno} reads {name} of another module"
+
+
+def test_the_plate_fmu_loads_no_scipy() -> None:
+    """The plate runs on numpy alone: with scipy loaded in its embedded interpreter, the plain
+    C host that runs the plate and a controller crashed in Python's finalisation at exit."""
+    code = ("import sys, fmu_plate.plate_fmu, fmu_plate.model\n"
+            "from fmu_plate import PlateModel, PlateParams\n"
+            "PlateModel(PlateParams(n_modes=6, patch_model=1))\n"
+            "loaded = sorted(m for m in sys.modules if m.split('.')[0] == 'scipy')\n"
+            "assert not loaded, loaded\n")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr
