@@ -35,10 +35,11 @@ def doubled_pulse_plate(tmp_path_factory: pytest.TempPathFactory) -> Path:
     source = tmp / "src" / "fmu_plate"
     shutil.copytree(ROOT / "fmu_plate", source, ignore=shutil.ignore_patterns("__pycache__"))
     model = source / "model.py"
-    original = "self.load_shape = shapes_at(self.modes, p.a, p.b, p.load_x, p.load_y)"
+    original = ("self.load_shape = self._to_modes(shapes_at(self.modes, p.a, p.b, p.load_x, "
+                "p.load_y))")
     assert original in model.read_text()
     model.write_text(model.read_text().replace(original, original.replace(
-        "= shapes_at", "= 2.0 * shapes_at")))
+        "= self._to_modes(", "= 2.0 * self._to_modes(")))
     recipe = plate_recipe(structure_for())
     recipe = dataclasses.replace(recipe, packages=[ROOT / "fmu_runtime", source])
     return build_fmu(recipe, tmp / "fmus")
