@@ -83,6 +83,21 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         item.add_marker(tier_of(item))
 
 
+# The suite runs on pytest-xdist workers (pyproject's addopts): a table recorded in a worker
+# travels to the controller, which prints the summary.
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    workeroutput = getattr(session.config, "workeroutput", None)
+    if workeroutput is not None:
+        workeroutput["recorded_tables"] = [[title, list(lines)] for title, lines in
+                                           RECORDED_TABLES]
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node: object, error: object) -> None:
+    for title, lines in getattr(node, "workeroutput", {}).get("recorded_tables", []):
+        RECORDED_TABLES.append((title, lines))
+
+
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
     for title, lines in RECORDED_TABLES:
         terminalreporter.section(title)

@@ -21,6 +21,10 @@ from urllib.parse import unquote, urlsplit
 
 import pytest
 
+# One xdist worker runs this whole module (--dist loadgroup): its module fixture starts the
+# site build and every tutorial once, two at a time, for all of its tests.
+pytestmark = pytest.mark.xdist_group("docs")
+
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
 TUTORIALS = sorted(p for p in (DOCS / "tutorials").glob("*.md") if p.name != "index.md")
