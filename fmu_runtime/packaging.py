@@ -162,19 +162,38 @@ def fmi_headers() -> Path:
 
 
 def compile_front(out_dir: Path) -> Path:
-    """Compile the native front into ``out_dir`` with the system C compiler."""
+    """Compile the native front into ``out_dir`` with the system C compiler; once per process
+    for the same compiler, headers and sources (a failed compile is not remembered).
+    """
     compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if compiler is None:
         raise BuildError("no C compiler found (install gcc or set CC): it builds the FMUs' "
                          "native front")
+    headers = fmi_headers()
+    digest = hashlib.sha256()
+    for source in [NATIVE_SOURCE, *KERNEL_SOURCES, *sorted(headers.glob("fmi2*.h"))]:
+        digest.update(source.read_bytes())
+    data, mode = _front_library(compiler, str(headers), digest.hexdigest())
     target = out_dir / "fmu_front.so"
-    cmd = [compiler, *FRONT_FLAGS, f"-I{fmi_headers()}", str(NATIVE_SOURCE),
-           *(str(source) for source in KERNEL_SOURCES if source.suffix == ".c"),
-           "-o", str(target), *FRONT_LIBS]
-    result = subprocess.run(cmd, capture_output=True, text=True)
-    if result.returncode != 0:
-        raise BuildError(f"compiling the native front failed:\n{' '.join(cmd)}\n{result.stderr}")
+    target.write_bytes(data)
+    target.chmod(mode)
     return target
+
+
+@functools.cache
+def _front_library(compiler: str, headers: str, sources_digest: str) -> tuple[bytes, int]:
+    """The compiled front's bytes and file mode."""
+    del sources_digest  # (part of the cache key only)
+    with tempfile.TemporaryDirectory(prefix="front_") as tmp:
+        target = Path(tmp) / "fmu_front.so"
+        cmd = [compiler, *FRONT_FLAGS, f"-I{headers}", str(NATIVE_SOURCE),
+               *(str(source) for source in KERNEL_SOURCES if source.suffix == ".c"),
+               "-o", str(target), *FRONT_LIBS]
+        result = subprocess.run(cmd, capture_output=True, text=True)
+        if result.returncode != 0:
+            raise BuildError(f"compiling the native front failed:\n{' '.join(cmd)}\n"
+                             f"{result.stderr}")
+        return target.read_bytes(), target.stat().st_mode & 0o777
 
 
 def win64_compiler() -> str | None:
