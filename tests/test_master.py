@@ -79,7 +79,7 @@ def test_bad_parameters_fail_before_the_run(fmu_dir: Path, setting: str, message
 
 
 def test_mismatched_fmus_are_refused_precisely(fmu_dir: Path, tmp_path: Path) -> None:
-    build_all(tmp_path, modes=3, n_patches=3, log=lambda _m: None)
+    build_all(tmp_path, modes=3, n_patches=3, laws=["dvf"], log=lambda _m: None)
     with pytest.raises(ConfigurationError) as err:
         CoSimulation(fmu_dir / "Plate.fmu", tmp_path / "ControllerDVF.fmu",
                      leave_unconnected=["f_ext"]).run(0.01, STEP)
