@@ -9,12 +9,39 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Callable
+from typing import Any
+
+# Ctrl-C that landed where Python cannot raise it (a callback of the import machinery, which it
+# reports as "Exception ignored in ..." with a traceback, and then goes on importing).
+_swallowed: list[BaseException] = []
+
+
+def _unraisable(hook_args: Any) -> None:
+    """sys.unraisablehook while the command line is imported: keep an interrupt, report the
+    rest as Python does.
+    """
+    if isinstance(hook_args.exc_value, KeyboardInterrupt):
+        _swallowed.append(hook_args.exc_value)
+        return
+    sys.__unraisablehook__(hook_args)
+
+
+def _command_line() -> Callable[[], int]:
+    from .cli import main as command_line
+
+    return command_line
 
 
 def main() -> int:
     try:
-        from .cli import main as command_line
-
+        sys.unraisablehook = _unraisable
+        try:
+            command_line = _command_line()
+        finally:
+            sys.unraisablehook = sys.__unraisablehook__
+        if _swallowed:  # the user asked to stop while the imports ran
+            raise KeyboardInterrupt
         return command_line()  # handles signals itself once its parser is built
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

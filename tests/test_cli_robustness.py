@@ -154,6 +154,24 @@ def test_a_second_signal_does_not_cut_the_cleanup_short(fmu_dir: Path, tmp_path:
     assert list(tmp.iterdir()) == [], "temporary folders are removed"
 
 
+def test_ctrl_c_that_python_could_only_report_while_importing_still_interrupts() -> None:
+    """A SIGINT inside a callback of the import machinery reaches Python's unraisable hook
+    ("Exception ignored in ...", a traceback) and the import goes on: the command ends
+    interrupted, in one line, instead of printing that and running."""
+    code = ("import sys, types\n"
+            "import cosim.console as console\n"
+            "def command_line():\n"
+            "    sys.unraisablehook(types.SimpleNamespace(exc_type=KeyboardInterrupt,\n"
+            "        exc_value=KeyboardInterrupt(), exc_traceback=None,\n"
+            "        err_msg='Exception ignored in', object=None))\n"
+            "    return lambda: print('ran')\n"
+            "console._command_line = command_line\n"
+            "sys.exit(console.main())\n")
+    result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                            text=True, timeout=60)
+    assert (result.returncode, result.stderr, result.stdout) == (130, "interrupted\n", "")
+
+
 def test_ctrl_c_while_the_command_starts_is_one_line_without_a_traceback() -> None:
     proc = subprocess.Popen([sys.executable, "-m", "cosim", "validate", "--fmus", "/nowhere"],
                             cwd=ROOT, stderr=subprocess.PIPE, text=True)
