@@ -1,7 +1,8 @@
 """Every built-in law on the `low-voltage` configuration (100 mm patches, the paper's load case)
 through the FMUs, as designed and against what a real plate adds: laminate patches that the
-controllers' model neglects, a real amplifier (2 kHz bandwidth, 50 mA, field limits of PZT:
--0.35 MV/m against the poling, 2 MV/m along it, i.e. -87.5 V and +500 V on 0.25 mm), 1 mV
+controllers' model neglects, a real amplifier (``cosim.study.REAL_AMPLIFIER``: 2 kHz, 50 mA,
+PZT's field limits -0.35 MV/m against the poling and 2 MV/m along it, i.e. -87.5 V and +500 V
+on 0.25 mm), 1 mV
 RMS sensor noise, and all of them at once. Prints the attenuation table (Markdown).
 
     .venv/bin/python benchmarks/drive_chain.py [--fmus DIR]
@@ -18,9 +19,12 @@ from pathlib import Path
 
 from cosim.build import DEFAULT_FMUS
 from cosim.cli import main as cli
+from cosim.study import REAL_AMPLIFIER
 from fmu_controller.registry import model_identifiers
 
-AMPLIFIER = ["--amp-bandwidth", "2000", "--amp-current", "0.05", "--amp-field=-0.35e6:2e6"]
+AMPLIFIER = ["--amp-bandwidth", repr(REAL_AMPLIFIER.bandwidth),
+             "--amp-current", repr(REAL_AMPLIFIER.current_limit),
+             f"--amp-field={REAL_AMPLIFIER.field_min!r}:{REAL_AMPLIFIER.field_max!r}"]
 CONDITIONS = {
     "as designed": [],
     "laminate patches": ["--set", "plate.patch_model=1"],

@@ -15,7 +15,6 @@ from ..study import (
     BATTERY_VARIATIONS,
     MAX_RUNS,
     ROBUSTNESS_BATTERY,
-    Condition,
     SweepSpec,
     battery_scenarios,
     run_sweep,
@@ -115,7 +114,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                                    "low-voltage (the battery's plant variations stay)")
     score_parser.add_argument("--robustness", action="store_true",
                               help="run the battery once per row of the robustness battery: "
-                                   + "; ".join(_condition_help(c) for c in ROBUSTNESS_BATTERY)
+                                   + "; ".join(c.describe() for c in ROBUSTNESS_BATTERY)
                                    + " (not with --plate-modes or --sensor-noise)")
     _cluster_options(score_parser)
     common_options(score_parser, "out/score")
@@ -147,23 +146,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print(f"{result.computed} runs computed, {result.skipped} already done, "
           f"{result.failed} failed; results and report.html in {result.out}")
     return 0
-
-
-def _condition_help(condition: Condition) -> str:
-    """One battery row in words, for --help."""
-    if condition.plate_modes:
-        what = f"a truth plate of {condition.plate_modes} modes"
-    elif condition.plate_settings:
-        what = ", ".join(condition.plate_settings)
-    elif condition.sensor_noise:
-        what = f"{condition.sensor_noise * 1e3:g} mV RMS sensor noise"
-    elif condition.amplifier is not None:
-        a = condition.amplifier
-        what = (f"an amplifier of {a.bandwidth:g} Hz, {a.current_limit * 1e3:g} mA, fields "
-                f"{a.field_min:g} to {a.field_max:g} V/m")
-    else:
-        what = "as designed"
-    return f"{condition.name} ({what})"
 
 
 def _mode_counts(text: str | None) -> list[int] | None:

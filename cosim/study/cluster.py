@@ -368,16 +368,8 @@ def _definition(spec: SweepSpec) -> dict[str, Any]:
             "delay_steps": spec.delay,
             "plate_modes": list(spec.plate_modes) if spec.plate_modes is not None
             else "the FMUs' Plate.fmu",
-            **({"conditions": "; ".join(_condition_text(c) for c in spec.conditions)}
+            **({"conditions": "; ".join(c.describe() for c in spec.conditions)}
                if spec.conditions is not None else {})}
-
-
-def _condition_text(condition: Condition) -> str:
-    parts = [f"{condition.plate_modes} modes" if condition.plate_modes else "",
-             ", ".join(condition.plate_settings),
-             f"{condition.sensor_noise:g} V RMS noise" if condition.sensor_noise else "",
-             str(condition.amplifier) if condition.amplifier is not None else ""]
-    return f"{condition.name}: " + (", ".join(p for p in parts if p) or "as designed")
 
 
 def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,

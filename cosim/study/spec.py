@@ -74,6 +74,18 @@ class Condition:
     sensor_noise: float = 0.0
     amplifier: Amplifier | None = None
 
+    def describe(self) -> str:
+        """The row in words: 'NAME (what it departs from the design model by)'."""
+        parts = [f"a truth plate of {self.plate_modes} modes" if self.plate_modes else "",
+                 ", ".join(self.plate_settings),
+                 f"{self.sensor_noise * 1e3:g} mV RMS sensor noise" if self.sensor_noise
+                 else ""]
+        if self.amplifier is not None:
+            a = self.amplifier
+            parts.append(f"an amplifier of {a.bandwidth:g} Hz, {a.current_limit * 1e3:g} mA, "
+                         f"fields {a.field_min:g} to {a.field_max:g} V/m")
+        return f"{self.name} ({'; '.join(p for p in parts if p) or 'as designed'})"
+
 
 REAL_AMPLIFIER = Amplifier(bandwidth=2e3, current_limit=0.05, field_max=2e6, field_min=-0.35e6)
 """A lab amplifier for PZT patches: 2 kHz, 50 mA per channel, and PZT's field limits (2 MV/m
