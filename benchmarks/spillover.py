@@ -15,6 +15,10 @@ default) and the closed-loop damping ratio of CPPF's two design modes against 2 
 ``--rolloff``: the same loop with a Butterworth low-pass on every sensor voltage ahead of the
 controller (its discrete state space composed with the controller's linear model), for DVF,
 to see whether a sensor roll-off alone restores stability against the truth plates.
+
+``--protection``: the residual-mode observer (``observer_modes``, ``sensor_lowpass_hz``) of DVF,
+PPF and VVEC against truth plates of 2 to 48 modes and against the 24-mode plate with its
+Young's modulus 2 % off (the trade-off table of docs/guide/analysis.md).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from fmu_controller import make_controller
 from fmu_plate import PlateParams
 
 STEP = 1e-4
+DEFAULT_MODES = "2,3,4,6,12,24"
 # law, its loop gain (None: the law has none that scales the loop alone), the range searched
 LAWS = (("dvf", "G_v", 0.01, 1e5), ("ppf", "g", 1e-4, 0.999), ("vvec", "K_ds", 0.01, 1e5),
         ("fbl", None, 0, 0), ("bsc", None, 0, 0), ("cppf", "g", 1e-4, 0.999))
@@ -62,6 +67,28 @@ def rolloff_table(counts: list[int]) -> None:
                      else "unstable" for n in counts]
             shown = "none" if corner is None else f"{corner:g} Hz, {order}"
             print(f"| {g_v:g} | {shown} | " + " | ".join(cells) + " |")
+
+
+def protection_table(counts: list[int]) -> None:
+    design = PlateParams()
+    truths = [(f"{n} modes", PlateParams(n_modes=n)) for n in counts] + [
+        (f"24 modes, E {sign}2 %", PlateParams(n_modes=24, E=design.E * (1 + factor)))
+        for sign, factor in (("+", 0.02), ("-", -0.02))]
+    print("| law, gains | estimator | " + " | ".join(name for name, _ in truths) + " |")
+    print("|---|---|" + "---|" * len(truths))
+    cases = (("dvf", {}), ("dvf", {"G_v": 30.0}), ("ppf", {}), ("vvec", {}))
+    settings = ((), (("observer_modes", 6),), (("observer_modes", 24),),
+                (("observer_modes", 48),),
+                (("observer_modes", 24), ("sensor_lowpass_hz", 1000.0)))
+    for law, gains in cases:
+        for setting in settings:
+            options = dict(setting)
+            controller = make_controller(law, design, **gains, **options)
+            cells = ["stable" if LinearLoop(truth, controller, STEP).stable else "**unstable**"
+                     for _, truth in truths]
+            shown = ", ".join(f"{k} = {v:g}" for k, v in setting) or "per-mode (default)"
+            label = law + "".join(f", {k} = {v:g}" for k, v in gains.items())
+            print(f"| {label} | {shown} | " + " | ".join(cells) + " |")
 
 
 def figure(path: str) -> None:
@@ -107,16 +134,21 @@ def figure(path: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--modes", default="2,3,4,6,12,24",
+    parser.add_argument("--modes", default=DEFAULT_MODES,
                         help="truth plates: the N lowest modes each (default 2,3,4,6,12,24)")
     parser.add_argument("--figure", default=None, metavar="PATH",
                         help="write the spillover figure (PNG) instead of the table")
+    parser.add_argument("--protection", action="store_true",
+                        help="the residual-mode observer's table instead of the laws' table")
     parser.add_argument("--rolloff", action="store_true",
                         help="DVF behind a sensor low-pass instead of the table of the laws")
     args = parser.parse_args()
     counts = [int(m) for m in args.modes.split(",")]
     if args.rolloff:
         rolloff_table(counts)
+        return
+    if args.protection:
+        protection_table([2, 6, 12, 24, 48] if args.modes == DEFAULT_MODES else counts)
         return
     if args.figure:
         figure(args.figure)

@@ -185,33 +185,18 @@ def controller_model(controller: ModalController, step: float) -> DiscreteContro
     law = controller.linear_law(step)
     if law is None:
         return None
-    est = controller.estimator
-    phi, gamma, gain = est.discrete_model(step)
-    n = controller.n_modes
-    phi_b = np.zeros((3 * n, 3 * n))
-    gamma_b = np.zeros((3 * n, n))
-    gain_b = np.zeros((3 * n, n))
-    select = np.zeros((n, 3 * n))  # the position state of each mode
-    pick = np.zeros((2 * n, 3 * n))  # e = [q^; q^'] from the corrected states
-    for i in range(n):
-        blk = slice(3 * i, 3 * i + 3)
-        phi_b[blk, blk], gamma_b[blk, i], gain_b[blk, i] = phi[i], gamma[i], gain[i]
-        select[i, 3 * i] = 1.0
-        pick[i, 3 * i], pick[n + i, 3 * i + 1] = 1.0, 1.0
-    # corrected c = M p + N y; e = pick c; u = Cz z + Dz e; v = F u; p+ = Phi c + Gamma B v
-    m_c = np.eye(3 * n) - gain_b @ select
-    n_c = gain_b @ est.filter
-    to_volts, act = controller.force_to_voltage, controller.actuator
-    cc = np.hstack([to_volts @ law.D @ pick @ m_c, to_volts @ law.C])
-    dc = to_volts @ law.D @ pick @ n_c
-    feed = gamma_b @ act  # modal force of the applied voltage into the predictor
-    nz = law.A.shape[0]
-    a = np.zeros((3 * n + nz, 3 * n + nz))
-    a[:3 * n, :3 * n] = phi_b @ m_c
-    a[:3 * n] += feed @ cc
-    a[3 * n:, :3 * n] = law.B @ pick @ m_c
-    a[3 * n:, 3 * n:] = law.A
-    b = np.vstack([phi_b @ n_c + feed @ dc, law.B @ pick @ n_c])
+    obs = controller.estimator.observer_model(step, controller.actuator)
+    # corrected c = M p + N y; e = pick c; u = Cz z + Dz e; v = F u; p+ = Phi c + Gamma v
+    to_volts = controller.force_to_voltage
+    cc = np.hstack([to_volts @ law.D @ obs.pick @ obs.M, to_volts @ law.C])
+    dc = to_volts @ law.D @ obs.pick @ obs.N
+    ne, nz = obs.Phi.shape[0], law.A.shape[0]
+    a = np.zeros((ne + nz, ne + nz))
+    a[:ne, :ne] = obs.Phi @ obs.M
+    a[:ne] += obs.Gamma @ cc
+    a[ne:, :ne] = law.B @ obs.pick @ obs.M
+    a[ne:, ne:] = law.A
+    b = np.vstack([obs.Phi @ obs.N + obs.Gamma @ dc, law.B @ obs.pick @ obs.N])
     return DiscreteController(a, b, cc, dc, law.exact)
 
 

@@ -13,15 +13,31 @@
    measurement. The model makes q' lag-free at the modal frequencies (a filtered differentiator
    of the same bandwidth lags), and the force state removes the velocity bias a constant load
    would otherwise cause.
+
+Residual-mode protection (``ResidualModeObserver``): the modal filter of step 1 mistakes every
+mode the controller does not control for the ones it does (observation spillover, Balas 1978),
+and a sensor low-pass that the estimator does not model lags at the controlled modes. The
+residual-mode observer replaces both steps with one steady-state Kalman filter of the sensor
+voltages on a model that has the residual modes (``observer_modes``: the controlled modes and
+the next lowest ones) and the sensor low-pass (a digital Butterworth of ``sensor_lowpass_order``
+at ``sensor_lowpass_hz`` on every sensor sample, ahead of the estimate). It estimates the
+residual modes' share of the sensor voltages from the voltages applied and the measurement, so
+the controlled modes' estimate does not carry it. On a plate its model matches, the closed loop's
+poles are the observer's error poles and those of the plate with only the controlled modes fed
+back (the separation principle: the law never feeds a residual mode's estimate back), so a law
+stable on its design model stays stable however strongly it drives the residual modes.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
+from scipy import signal
+from scipy.linalg import expm, solve_discrete_are
 
+from fmu_plate import PlateModel
 from fmu_runtime.errors import ParameterError
 
 CONDITION_LIMIT = 1e4
@@ -45,6 +61,51 @@ def checked_pinv(matrix: np.ndarray, what: str, modes: tuple[tuple[int, int], ..
                   "example a patch pair on one of its nodal lines); move 'patch_x'/'patch_y'")
         raise ParameterError(("patch_x", "patch_y"), reason, text=f"patch layout {reason}")
     return np.linalg.pinv(matrix)
+
+
+@dataclass(frozen=True)
+class ObserverModel:
+    """An estimator as one linear system per step, with p its state before the correction:
+    corrected c = M p + N y (y = v_sens), estimate e = [q^; q^'] = pick c of the controlled
+    modes, next p+ = Phi c + Gamma v (v the voltages applied over the step).
+    """
+
+    M: np.ndarray
+    N: np.ndarray
+    pick: np.ndarray
+    Phi: np.ndarray
+    Gamma: np.ndarray
+
+
+@dataclass(frozen=True)
+class SampledModel:
+    """The design model at step h: x_{k+1} = A x + B v + G w, y = C x (x = [q; q'])."""
+
+    A: np.ndarray
+    B: np.ndarray
+    G: np.ndarray
+    C: np.ndarray
+
+
+def sampled_plate(nominal: PlateModel, h: float) -> SampledModel:
+    """A linear plate's modes sampled with the voltages and a modal force held over h (exact):
+    x = [q; q'], G driven by a force on each mode.
+    """
+    n, p = nominal.n_modes, nominal.n_patches
+    inv_m = 1.0 / nominal.mass
+    a = np.zeros((2 * n, 2 * n))
+    a[:n, n:] = np.eye(n)
+    a[n:, :n] = -np.diag(nominal.stiffness * inv_m)
+    a[n:, n:] = -np.diag(nominal.damping * inv_m)
+    inputs = np.zeros((2 * n, p + n))
+    inputs[n:, :p] = inv_m[:, None] * nominal.actuator  # voltages
+    inputs[n:, p:] = np.diag(inv_m)  # modal force noise
+    aug = np.zeros((3 * n + p, 3 * n + p))
+    aug[:2 * n, :2 * n], aug[:2 * n, 2 * n:] = a, inputs
+    e = expm(aug * h)
+    c = np.zeros((p, 2 * n))
+    c[:, :n] = nominal.sensor
+    return SampledModel(e[:2 * n, :2 * n], e[:2 * n, 2 * n:2 * n + p], e[:2 * n, 2 * n + p:], c)
 
 
 class ModalEstimator:
@@ -115,6 +176,25 @@ class ModalEstimator:
             self._discretize(dt)
         return self._phi.copy(), self._gamma.copy(), self._gain.copy()
 
+    def observer_model(self, dt: float, actuator: np.ndarray) -> ObserverModel:
+        """The estimator as one linear system at step ``dt`` (``ObserverModel``); ``actuator``
+        (N, P) is the nominal actuator matrix that turns the applied voltages into modal force.
+        """
+        phi, gamma, gain = self.discrete_model(dt)
+        n = self.n
+        phi_b = np.zeros((3 * n, 3 * n))
+        gamma_b = np.zeros((3 * n, n))
+        gain_b = np.zeros((3 * n, n))
+        select = np.zeros((n, 3 * n))  # the position state of each mode
+        pick = np.zeros((2 * n, 3 * n))  # [q^; q^'] from the corrected states
+        for i in range(n):
+            blk = slice(3 * i, 3 * i + 3)
+            phi_b[blk, blk], gamma_b[blk, i], gain_b[blk, i] = phi[i], gamma[i], gain[i]
+            select[i, 3 * i] = 1.0
+            pick[i, 3 * i], pick[n + i, 3 * i + 1] = 1.0, 1.0
+        return ObserverModel(np.eye(3 * n) - gain_b @ select, gain_b @ self.filter, pick, phi_b,
+                             gamma_b @ actuator)
+
     def correct(self, v_sens: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Estimate (q, q') at the current sample from the sensor voltages."""
         if dt != self._dt:
@@ -129,8 +209,10 @@ class ModalEstimator:
         self.current = self.predicted + self._gain * (q_m - self.predicted[:, 0])[:, None]
         return self.current[:, 0], self.current[:, 1]
 
-    def predict(self, modal_force: np.ndarray) -> None:
-        """Propagate to the next sample with the modal force applied over the step (N)."""
+    def predict(self, modal_force: np.ndarray, voltages: np.ndarray) -> None:
+        """Propagate to the next sample with the modal force applied over the step (N); the
+        voltages (P) that gave it are for the observers whose model has more modes.
+        """
         # Block-diagonal transition as one product: (N*3) states, modes decoupled.
         flat = self._phi_block @ self.current.ravel() + self._gamma_block @ modal_force
         self.predicted = flat.reshape(self.n, 3)
@@ -140,4 +222,179 @@ class ModalEstimator:
 
     def load_state(self, state: dict) -> None:
         self.predicted = np.array(state["predicted"], dtype=float).reshape(self.n, 3)
+        self.started = bool(state["started"])
+
+
+class ResidualModeObserver:
+    """A steady-state Kalman filter of the sensor voltages on the plate's ``model`` (the
+    controlled modes first, then residual ones) and the sensor low-pass; see the module
+    docstring. The same interface as ``ModalEstimator``: ``current`` holds [q, q', a] of the
+    controlled modes (a = d / m, the unknown-force state the laws and DOB use).
+
+    Its state p = [q (N_o); q' (N_o); a (n); filter states (P order)] before the correction.
+    The Kalman weights follow ``bandwidth`` (rad/s) as the modal estimator's poles do: with the
+    sensor noise density r of each sensor, a controlled mode's force state is a random walk of
+    density bandwidth^6 r / s_i^2 (alone, its estimate's poles would be the third-order
+    Butterworth of that bandwidth) and every residual mode is driven by a white acceleration of
+    density bandwidth^4 r / s_j^2, s the norm of the mode's column of the sensor matrix.
+    """
+
+    def __init__(self, model: PlateModel, controlled: int, bandwidth: float,
+                 lowpass_hz: float = 0.0, lowpass_order: int = 2) -> None:
+        if not bandwidth > 0:
+            raise ParameterError("est_bandwidth", f"must be > 0 rad/s (got {bandwidth!r})")
+        if not controlled <= model.n_modes:
+            raise ParameterError("observer_modes", f"must be 0 or at least the {controlled} "
+                                 f"controlled modes (got {model.n_modes})")
+        self.model, self.n = model, controlled
+        self.n_model = model.n_modes
+        self.bandwidth = bandwidth
+        self.lowpass_hz, self.lowpass_order = lowpass_hz, lowpass_order
+        self.n_patches = model.n_patches
+        self.filter = checked_pinv(model.sensor[:, :controlled], "observe",
+                                   model.modes[:controlled])  # (n, P): the first sample only
+        self.n_lowpass = lowpass_order * self.n_patches if lowpass_hz > 0 else 0
+        self.n_states = 2 * self.n_model + controlled + self.n_lowpass
+        self._dt = -1.0
+        self.reset()
+
+    def reset(self) -> None:
+        self.predicted_state = np.zeros(self.n_states)
+        self.corrected = np.zeros(self.n_states)
+        self.lowpass_state = np.zeros(self.n_lowpass)  # the low-pass run on the readings
+        self.current = np.zeros((self.n, 3))
+        self.started = False
+
+    def _lowpass(self, dt: float) -> tuple[np.ndarray, ...]:
+        """The sensor low-pass on every sensor, discrete at ``dt``: (A, B, C, D) of all P."""
+        nyquist = 0.5 / dt
+        if not self.lowpass_hz < nyquist:
+            raise ParameterError("sensor_lowpass_hz", f"= {self.lowpass_hz:g} Hz must be below "
+                                 f"the Nyquist frequency 1 / (2 h) = {nyquist:g} Hz of the step "
+                                 f"h = {dt:g} s; lower it or shorten the step")
+        # prewarped bilinear transform: the corner is exact at the sampled frequency
+        a, b, c, d = signal.zpk2ss(*signal.butter(self.lowpass_order, self.lowpass_hz,
+                                                  fs=1.0 / dt, output="zpk"))
+        eye = np.eye(self.n_patches)
+        return tuple(np.kron(eye, m) for m in (a, b, c, d))
+
+    def _discretize(self, dt: float) -> None:
+        model, n, no, p = self.model, self.n, self.n_model, self.n_patches
+        plate = sampled_plate(model, dt)
+        nx, nf = 2 * no, self.n_lowpass
+        ns = self.n_states
+        phi = np.zeros((ns, ns))
+        gamma = np.zeros((ns, p))
+        phi[:nx, :nx] = plate.A
+        # a = d / m of the controlled modes, held over the step: the force m a through G
+        phi[:nx, nx:nx + n] = plate.G[:, :n] * model.mass[:n]
+        phi[nx:nx + n, nx:nx + n] = np.eye(n)
+        gamma[:nx] = plate.B
+        if nf:
+            fa, fb, fc, fd = self._filter_matrices = self._lowpass(dt)
+            phi[nx + n:, :nx] = fb @ plate.C
+            phi[nx + n:, nx + n:] = fa
+            h = np.hstack([fd @ plate.C, np.zeros((p, n)), fc])
+        else:
+            h = np.hstack([plate.C, np.zeros((p, n))])
+            self._filter_matrices = (np.zeros((0, 0)), np.zeros((0, p)), np.zeros((p, 0)),
+                                     np.eye(p))
+        # Weights (module docstring), densities made per-step variances.
+        r_c = 1.0
+        column = np.linalg.norm(model.sensor, axis=0)
+        w = self.bandwidth
+        q = np.zeros((ns, ns))
+        q[nx:nx + n, nx:nx + n] = np.diag(w**6 * r_c / column[:n] ** 2 * dt)
+        g_res = plate.G[:, n:] * model.mass[n:]  # an acceleration held over the step
+        q[:nx, :nx] = g_res @ np.diag(w**4 * r_c / column[n:] ** 2 / dt) @ g_res.T
+        r = np.eye(p) * r_c / dt
+        # Scaled states (volts at each sensor, volts per step, ...) condition the Riccati
+        # equation: q by s_i, q' by s_i dt, a by s_i dt^2; the filter states are volts.
+        scale = np.concatenate([column, column * dt, column[:n] * dt * dt, np.ones(nf)])
+        phi_s = phi * scale[:, None] / scale[None, :]
+        h_s = h / scale[None, :]
+        q_s = q * scale[:, None] * scale[None, :]
+        try:
+            cov = solve_discrete_are(phi_s.T, h_s.T, q_s, r)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise ParameterError(("observer_modes", "sensor_lowpass_hz", "est_bandwidth"),
+                                 f"the residual-mode observer has no stabilising Kalman gain at "
+                                 f"step {dt:g} s ({exc})") from None
+        gain_s = cov @ h_s.T @ np.linalg.inv(h_s @ cov @ h_s.T + r)
+        gain = gain_s / scale[:, None]
+        self._phi, self._gamma, self._h, self._gain = phi, gamma, h, gain
+        self._dt = dt
+
+    def observer_model(self, dt: float, actuator: np.ndarray) -> ObserverModel:
+        """The observer and its sensor low-pass as one linear system at step ``dt``
+        (``ObserverModel``; it takes the applied voltages, so ``actuator`` is not needed). Its
+        state is [p; the low-pass's]; the corrected vector [c; the low-pass's state; y].
+        """
+        if dt != self._dt:
+            self._discretize(dt)
+        n, no, ns, nf, p = self.n, self.n_model, self.n_states, self.n_lowpass, self.n_patches
+        fa, fb, fc, fd = self._filter_matrices
+        gain, h = self._gain, self._h
+        m = np.zeros((ns + nf + p, ns + nf))
+        m[:ns, :ns] = np.eye(ns) - gain @ h
+        m[:ns, ns:] = gain @ fc
+        m[ns:ns + nf, ns:] = np.eye(nf)
+        big_n = np.vstack([gain @ fd, np.zeros((nf, p)), np.eye(p)])
+        pick = np.zeros((2 * n, ns + nf + p))
+        pick[:n, :n] = np.eye(n)
+        pick[n:, no:no + n] = np.eye(n)
+        phi = np.zeros((ns + nf, ns + nf + p))
+        phi[:ns, :ns] = self._phi
+        phi[ns:, ns:ns + nf] = fa
+        phi[ns:, ns + nf:] = fb
+        gamma = np.vstack([self._gamma, np.zeros((nf, p))])
+        return ObserverModel(m, big_n, pick, phi, gamma)
+
+    def _publish(self) -> None:
+        n, no = self.n, self.n_model
+        c = self.corrected
+        self.current = np.column_stack([c[:n], c[no:no + n], c[2 * no:2 * no + n]])
+
+    def correct(self, v_sens: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Estimate (q, q') of the controlled modes at the current sample."""
+        if dt != self._dt:
+            self._discretize(dt)
+        y = np.asarray(v_sens, dtype=float)
+        if not self.started:
+            # First sample: the controlled modes' positions from the modal filter, the rest at
+            # rest, and the low-pass settled on this reading (so it sees no step).
+            self.predicted_state = np.zeros(self.n_states)
+            self.predicted_state[:self.n] = self.filter @ y
+            if self.n_lowpass:
+                fa, fb, _, _ = self._filter_matrices
+                settled = np.linalg.solve(np.eye(self.n_lowpass) - fa, fb @ y)
+                self.predicted_state[-self.n_lowpass:] = settled
+                self.lowpass_state = settled
+            self.started = True
+        fa, fb, fc, fd = self._filter_matrices
+        z = self.reading = fc @ self.lowpass_state + fd @ y  # the low-passed reading
+        self.lowpass_state = fa @ self.lowpass_state + fb @ y
+        p = self.predicted_state
+        self.corrected = p + self._gain @ (z - self._h @ p)
+        self._publish()
+        return self.current[:, 0], self.current[:, 1]
+
+    def predict(self, modal_force: np.ndarray, voltages: np.ndarray) -> None:
+        """Propagate to the next sample with the voltages applied over the step (P)."""
+        self.predicted_state = self._phi @ self.corrected + self._gamma @ voltages
+
+    def state(self) -> dict[str, list]:
+        return {"predicted": self.predicted_state.tolist(), "started": self.started,
+                "lowpass": self.lowpass_state.tolist()}
+
+    def load_state(self, state: dict) -> None:
+        predicted = np.array(state["predicted"], dtype=float).ravel()
+        if predicted.shape != (self.n_states,):
+            raise ValueError(f"the residual-mode observer's saved state must have "
+                             f"{self.n_states} entries (got {predicted.size})")
+        lowpass = np.array(state.get("lowpass", []), dtype=float).ravel()
+        if lowpass.shape != (self.n_lowpass,):
+            raise ValueError(f"the sensor low-pass's saved state must have {self.n_lowpass} "
+                             f"entries (got {lowpass.size})")
+        self.predicted_state, self.lowpass_state = predicted, lowpass
         self.started = bool(state["started"])

@@ -29,6 +29,8 @@ import numpy as np
 
 from fmu_runtime import kernel
 
+from .estimator import ModalEstimator
+
 if TYPE_CHECKING:
     from .laws import ModalController
 
@@ -79,7 +81,9 @@ def binding_of(controller: ModalController) -> KernelBinding | None:
 def native_law(controller: ModalController) -> NativeLaw | None:
     """The kernel of a law with a binding, or None (no binding, or no kernel built)."""
     lib = kernel.library()
-    binding = binding_of(controller) if lib is not None else None
+    # the kernel has the per-mode estimator; the residual-mode observer runs in numpy
+    per_mode = isinstance(controller.estimator, ModalEstimator)
+    binding = binding_of(controller) if lib is not None and per_mode else None
     if binding is None:
         return None
     return NativeLaw(controller, binding, lib)

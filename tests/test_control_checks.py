@@ -51,7 +51,7 @@ def error_transition(estimator: ModalEstimator, mode: int, n_modes: int) -> np.n
         predicted[mode, j] = 1.0
         estimator.load_state({"predicted": predicted.tolist(), "started": True})
         estimator.correct(np.zeros(estimator.filter.shape[1]), STEP)
-        estimator.predict(np.zeros(n_modes))
+        estimator.predict(np.zeros(n_modes), np.zeros(estimator.filter.shape[1]))
         columns.append(np.array(estimator.state()["predicted"])[mode])
     return np.array(columns).T
 

@@ -145,7 +145,7 @@ def test_estimator_recovers_modal_state_from_sensor_voltages() -> None:
         if k >= 100:
             errors.append(np.concatenate([q_hat - x[:2], qd_hat - x[2:]]))
             truth.append(x)
-        estimator.predict(np.zeros(2))
+        estimator.predict(np.zeros(2), np.zeros(2))
         x = model.step(x, k * STEP, STEP)
     errors, truth = np.array(errors), np.array(truth)
     for i in range(2):

@@ -25,6 +25,7 @@ DERIVED = {
     "C": "A.s",  # coulomb
     "V": "W/A",  # volt
     "F": "C/V",  # farad
+    "Hz": "1/s",  # hertz
 }
 # Real variables whose dimension has no consistent SI expression (documented on the gain).
 UNITLESS_BY_DESIGN: set[str] = set()

@@ -37,10 +37,11 @@ from typing import Any, ClassVar, Generic, TypeVar
 import numpy as np
 
 from fmu_plate import PlateModel, PlateParams
+from fmu_plate.modes import lowest_modes
 from fmu_runtime.errors import ParameterError
 from fmu_runtime.parameters import check_declared, declared, parameter
 
-from ..estimator import ModalEstimator, checked_pinv
+from ..estimator import ModalEstimator, ResidualModeObserver, checked_pinv
 from ..native_laws import KernelBinding, native_law
 from ..registry import law_named
 
@@ -60,6 +61,15 @@ class CommonGains:
                                      "bandwidth of the modal observer (error poles)", gt=0.0)
     est_damping: float = parameter(0.7, "1", "damping ratio of the observer's error poles",
                                    gt=0.0, le=1.0)
+    observer_modes: int = parameter(0, "1", "modes the estimator models: the controlled ones "
+                                    "and the next lowest, residual ones, which it then tells "
+                                    "apart from them (spillover protection); 0 = the controlled "
+                                    "modes only", ge=0, le=96,
+                                    zero_means="the controlled modes only")
+    sensor_lowpass_hz: float = parameter(0.0, "Hz", "corner of a Butterworth low-pass on every "
+                                         "sensor sample ahead of the estimator, which models "
+                                         "it; 0 = none", ge=0.0, zero_means="no low-pass")
+    sensor_lowpass_order: int = parameter(2, "1", "order of the sensor low-pass", ge=1, le=8)
 
     def validate(self) -> None:
         """Raise ``ParameterError`` for a gain outside its declaration or a broken rule."""
@@ -110,6 +120,33 @@ def damping_gains(zeta_add: float, mass: np.ndarray, stiffness: np.ndarray,
                              f"kappa/Phi = {robust:g} N s/m already adds; lower 'kappa' or "
                              "raise 'zeta_add'", also=("kappa",))
     return gains
+
+
+def make_estimator(plate: PlateParams, nominal: PlateModel,
+                   gains: CommonGains) -> ModalEstimator | ResidualModeObserver:
+    """The estimator the gains ask for: the per-mode modal estimator, or with
+    ``observer_modes`` > 0 or a sensor low-pass the residual-mode observer
+    (``fmu_controller.estimator``).
+    """
+    n = nominal.n_modes
+    if gains.observer_modes == 0 and gains.sensor_lowpass_hz == 0:
+        return ModalEstimator(nominal.sensor, nominal.modes, nominal.omega, nominal.zeta,
+                              nominal.mass, gains.est_bandwidth, gains.est_damping)
+    if 0 < gains.observer_modes < n:
+        raise ParameterError("observer_modes", f"must be 0 or at least the {n} modes the "
+                             f"controller controls (got {gains.observer_modes})")
+    model = nominal
+    if gains.observer_modes > n:
+        # the controlled modes first, then the lowest others; a residual mode is given the
+        # least damping of the controlled ones (the design model knows no better)
+        residual = [m for m in lowest_modes(gains.observer_modes + n, plate.a, plate.b)
+                    if m not in nominal.modes][:gains.observer_modes - n]
+        zeta = plate.zeta if not isinstance(plate.zeta, tuple) else \
+            plate.zeta + (min(plate.zeta),) * len(residual)
+        model = PlateModel(plate.with_(modes=nominal.modes + tuple(residual), zeta=zeta,
+                                       q0=0.0, qd0=0.0, nonlinear=False))
+    return ResidualModeObserver(model, n, gains.est_bandwidth, gains.sensor_lowpass_hz,
+                                gains.sensor_lowpass_order)
 
 
 MAX_HARMONICS = 50
@@ -195,9 +232,7 @@ class ModalController(Generic[GainsT]):
         self.nominal = nominal
         self.n_modes, self.n_patches = nominal.n_modes, nominal.n_patches
         self.m_nom = nominal.mass.copy()
-        self.estimator = ModalEstimator(nominal.sensor, nominal.modes, nominal.omega,
-                                        nominal.zeta, nominal.mass, self.gains.est_bandwidth,
-                                        self.gains.est_damping)
+        self.estimator = make_estimator(self.plate, nominal, self.gains)
         self.actuator = nominal.actuator
         self.force_to_voltage = checked_pinv(nominal.actuator, "drive", nominal.modes)  # (P, N)
         limits = [v for v in (self.gains.v_max, self.gains.E_max * self.plate.patch_h) if v > 0]
@@ -282,7 +317,7 @@ class ModalController(Generic[GainsT]):
         # The modal force the limits took away, B (v - v_desired): 0 unless a limit acted.
         self.force_shortfall = self.actuator @ (v - v_desired) if saturated else None
         self.adapt(t, h)
-        self.estimator.predict(u_applied)
+        self.estimator.predict(u_applied, v)
         last = self.last
         last.q_hat, last.qd_hat, last.u, last.v, last.saturated = q, qd, u_applied, v, saturated
         return v

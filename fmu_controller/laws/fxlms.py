@@ -38,9 +38,9 @@ import numpy as np
 from fmu_runtime.errors import ParameterError
 from fmu_runtime.parameters import parameter
 
+from ..estimator import sampled_plate
 from ..registry import register_law
 from .base import MAX_HARMONICS, CommonGains, ModalController, harmonic_frequencies
-from .lqg import sampled_plate
 
 
 @dataclass(frozen=True)

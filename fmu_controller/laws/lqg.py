@@ -26,12 +26,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm, solve_discrete_are
+from scipy.linalg import solve_discrete_are
 
-from fmu_plate import PlateModel
 from fmu_runtime.errors import ParameterError
 from fmu_runtime.parameters import parameter
 
+from ..estimator import SampledModel, sampled_plate
 from ..registry import register_law
 from .base import CommonGains, LinearLaw, SensorLinearController
 
@@ -46,37 +46,6 @@ class LqgGains(CommonGains):
                                 "on every mode, held over each step", gt=0.0)
     kf_noise: float = parameter(1e-3, "V", "Kalman filter: RMS of the white noise on each "
                                 "sensor voltage", gt=0.0)
-
-
-@dataclass(frozen=True)
-class SampledModel:
-    """The design model at step h: x_{k+1} = A x + B v + G w, y = C x (x = [q; q'])."""
-
-    A: np.ndarray
-    B: np.ndarray
-    G: np.ndarray
-    C: np.ndarray
-
-
-def sampled_plate(nominal: PlateModel, h: float) -> SampledModel:
-    """A linear plate's modes sampled with the voltages and a modal force held over h (exact):
-    x = [q; q'], G driven by a force on each mode.
-    """
-    n, p = nominal.n_modes, nominal.n_patches
-    inv_m = 1.0 / nominal.mass
-    a = np.zeros((2 * n, 2 * n))
-    a[:n, n:] = np.eye(n)
-    a[n:, :n] = -np.diag(nominal.stiffness * inv_m)
-    a[n:, n:] = -np.diag(nominal.damping * inv_m)
-    inputs = np.zeros((2 * n, p + n))
-    inputs[n:, :p] = inv_m[:, None] * nominal.actuator  # voltages
-    inputs[n:, p:] = np.diag(inv_m)  # modal force noise
-    aug = np.zeros((3 * n + p, 3 * n + p))
-    aug[:2 * n, :2 * n], aug[:2 * n, 2 * n:] = a, inputs
-    e = expm(aug * h)
-    c = np.zeros((p, 2 * n))
-    c[:, :n] = nominal.sensor
-    return SampledModel(e[:2 * n, :2 * n], e[:2 * n, 2 * n:2 * n + p], e[:2 * n, 2 * n + p:], c)
 
 
 @register_law
