@@ -16,9 +16,11 @@ default) and the closed-loop damping ratio of CPPF's two design modes against 2 
 controller (its discrete state space composed with the controller's linear model), for DVF,
 to see whether a sensor roll-off alone restores stability against the truth plates.
 
-``--protection``: the residual-mode observer (``observer_modes``, ``sensor_lowpass_hz``) of DVF,
-PPF and VVEC against truth plates of 2 to 48 modes and against the 24-mode plate with its
-Young's modulus 2 % off (the trade-off table of docs/guide/analysis.md).
+``--protection``: DVF, PPF and VVEC with the residual-mode observer (``observer_modes = 24``)
+and with the roll-off (``ROLL_OFF``: ``sensor_lowpass_hz``, ``sensor_lowpass_order``,
+``est_bandwidth``) against truth plates of 2 to 48 modes, the 24-mode plate with its Young's
+modulus 5 % off and a 48-mode plate with less damping, and the damping the law adds to its two
+modes against 24 modes (the trade-off table of docs/guide/analysis.md).
 """
 
 from __future__ import annotations
@@ -69,26 +71,42 @@ def rolloff_table(counts: list[int]) -> None:
             print(f"| {g_v:g} | {shown} | " + " | ".join(cells) + " |")
 
 
+ROLL_OFF = (("sensor_lowpass_hz", 200.0), ("sensor_lowpass_order", 4),
+            ("est_bandwidth", 2 * np.pi * 200.0))
+"""The roll-off of the table: a 4th-order Butterworth at 200 Hz, the estimator at 200 Hz."""
+
+
 def protection_table(counts: list[int]) -> None:
     design = PlateParams()
     truths = [(f"{n} modes", PlateParams(n_modes=n)) for n in counts] + [
-        (f"24 modes, E {sign}2 %", PlateParams(n_modes=24, E=design.E * (1 + factor)))
-        for sign, factor in (("+", 0.02), ("-", -0.02))]
-    print("| law, gains | estimator | " + " | ".join(name for name, _ in truths) + " |")
-    print("|---|---|" + "---|" * len(truths))
-    cases = (("dvf", {}), ("dvf", {"G_v": 30.0}), ("ppf", {}), ("vvec", {}))
-    settings = ((), (("observer_modes", 6),), (("observer_modes", 24),),
-                (("observer_modes", 48),),
-                (("observer_modes", 24), ("sensor_lowpass_hz", 1000.0)))
-    for law, gains in cases:
+        (f"24 modes, E {factor:+.0%}", PlateParams(n_modes=24, E=design.E * (1 + factor)))
+        for factor in (0.05, -0.05)] + [
+        ("48 modes, zeta 0.002", PlateParams(n_modes=48, zeta=0.002))]
+    print("| law, gain | estimator | " + " | ".join(name for name, _ in truths)
+          + " | damping of (1,1), (2,1) against 24 modes |")
+    print("|---|---|" + "---|" * (len(truths) + 1))
+    observer = (("observer_modes", 24),)
+    cases = (("dvf", "G_v", 300.0, ((), observer, ROLL_OFF)),
+             ("dvf", "G_v", 80.0, ((), ROLL_OFF)),
+             ("ppf", "g", 0.5, ((), observer, ROLL_OFF)),
+             ("ppf", "g", 0.05, ((), ROLL_OFF)),
+             ("vvec", "K_ds", 300.0, ((), observer, ROLL_OFF)),
+             ("vvec", "K_ds", 30.0, ((), ROLL_OFF)))
+    for law, gain, value, settings in cases:
         for setting in settings:
-            options = dict(setting)
-            controller = make_controller(law, design, **gains, **options)
-            cells = ["stable" if LinearLoop(truth, controller, STEP).stable else "**unstable**"
-                     for _, truth in truths]
-            shown = ", ".join(f"{k} = {v:g}" for k, v in setting) or "per-mode (default)"
-            label = law + "".join(f", {k} = {v:g}" for k, v in gains.items())
-            print(f"| {label} | {shown} | " + " | ".join(cells) + " |")
+            controller = make_controller(law, design, **{gain: value}, **dict(setting))
+            stable = [LinearLoop(truth, controller, STEP).stable for _, truth in truths]
+            cells = ["stable" if ok else "**unstable**" for ok in stable]
+            if setting is observer:
+                shown, damping = "observer_modes = 24", "as on the design model"
+            else:
+                shown = "roll-off" if setting is ROLL_OFF else "per-mode (default)"
+                against_24 = LinearLoop(PlateParams(n_modes=24), controller, STEP)
+                damping = ", ".join(f"{row.damping_closed:.3f}"
+                                    for row in against_24.mode_damping()[:2]) \
+                    if against_24.stable else "-"
+            print(f"| {law}, {gain} = {value:g} | {shown} | " + " | ".join(cells)
+                  + f" | {damping} |")
 
 
 def figure(path: str) -> None:

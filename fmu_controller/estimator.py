@@ -14,18 +14,24 @@
    of the same bandwidth lags), and the force state removes the velocity bias a constant load
    would otherwise cause.
 
-Residual-mode protection (``ResidualModeObserver``): the modal filter of step 1 mistakes every
-mode the controller does not control for the ones it does (observation spillover, Balas 1978),
-and a sensor low-pass that the estimator does not model lags at the controlled modes. The
-residual-mode observer replaces both steps with one steady-state Kalman filter of the sensor
-voltages on a model that has the residual modes (``observer_modes``: the controlled modes and
-the next lowest ones) and the sensor low-pass (a digital Butterworth of ``sensor_lowpass_order``
-at ``sensor_lowpass_hz`` on every sensor sample, ahead of the estimate). It estimates the
-residual modes' share of the sensor voltages from the voltages applied and the measurement, so
-the controlled modes' estimate does not carry it. On a plate its model matches, the closed loop's
-poles are the observer's error poles and those of the plate with only the controlled modes fed
-back (the separation principle: the law never feeds a residual mode's estimate back), so a law
-stable on its design model stays stable however strongly it drives the residual modes.
+Spillover protection. The modal filter of step 1 mistakes every mode the controller does not
+control for the ones it does (observation spillover, Balas 1978), and a sensor low-pass that
+the estimator does not model lags at the controlled modes. Two estimators address it:
+
+* ``RollOffEstimator`` (``sensor_lowpass_hz`` > 0): the sensor samples pass a digital
+  Butterworth, and each mode's observer models the low-passed modal signal, placing its own
+  three poles as above and leaving the filter's poles where they are. The estimate is lag-free
+  at the controlled modes and its gain from the sensors falls off above the corner: a roll-off
+  that keeps a moderate-gain law stable against plates of many more modes.
+* ``ResidualModeObserver`` (``observer_modes`` > 0) replaces both steps with one steady-state
+  Kalman filter of the sensor voltages on a model that has the residual modes (the controlled
+  modes and the next lowest ones) and the sensor low-pass, if any. It estimates the residual
+  modes' share of the sensor voltages from the voltages applied and the measurement, so the
+  controlled modes' estimate does not carry it. On a plate its model matches, the closed
+  loop's poles are the observer's error poles and those of the plate with only the controlled
+  modes fed back (the separation principle: the law never feeds a residual mode's estimate
+  back), so a law stable on its design model stays stable however strongly it drives the
+  residual modes; on a plate whose residual modes differ from the model's, that cancellation fails.
 """
 
 from __future__ import annotations
@@ -106,6 +112,22 @@ def sampled_plate(nominal: PlateModel, h: float) -> SampledModel:
     c = np.zeros((p, 2 * n))
     c[:, :n] = nominal.sensor
     return SampledModel(e[:2 * n, :2 * n], e[:2 * n, 2 * n:2 * n + p], e[:2 * n, 2 * n + p:], c)
+
+
+def sensor_lowpass(corner_hz: float, order: int, dt: float,
+                   channels: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The sensor low-pass, a digital Butterworth (prewarped bilinear transform: the corner is
+    exact at the sampled frequency), on each of ``channels`` signals sampled at ``dt``: its
+    (A, B, C, D), block diagonal.
+    """
+    nyquist = 0.5 / dt
+    if not corner_hz < nyquist:
+        raise ParameterError("sensor_lowpass_hz", f"= {corner_hz:g} Hz must be below the "
+                             f"Nyquist frequency 1 / (2 h) = {nyquist:g} Hz of the step "
+                             f"h = {dt:g} s; lower it or shorten the step")
+    a, b, c, d = signal.zpk2ss(*signal.butter(order, corner_hz, fs=1.0 / dt, output="zpk"))
+    eye = np.eye(channels)
+    return np.kron(eye, a), np.kron(eye, b), np.kron(eye, c), np.kron(eye, d)
 
 
 class ModalEstimator:
@@ -266,17 +288,7 @@ class ResidualModeObserver:
         self.started = False
 
     def _lowpass(self, dt: float) -> tuple[np.ndarray, ...]:
-        """The sensor low-pass on every sensor, discrete at ``dt``: (A, B, C, D) of all P."""
-        nyquist = 0.5 / dt
-        if not self.lowpass_hz < nyquist:
-            raise ParameterError("sensor_lowpass_hz", f"= {self.lowpass_hz:g} Hz must be below "
-                                 f"the Nyquist frequency 1 / (2 h) = {nyquist:g} Hz of the step "
-                                 f"h = {dt:g} s; lower it or shorten the step")
-        # prewarped bilinear transform: the corner is exact at the sampled frequency
-        a, b, c, d = signal.zpk2ss(*signal.butter(self.lowpass_order, self.lowpass_hz,
-                                                  fs=1.0 / dt, output="zpk"))
-        eye = np.eye(self.n_patches)
-        return tuple(np.kron(eye, m) for m in (a, b, c, d))
+        return sensor_lowpass(self.lowpass_hz, self.lowpass_order, dt, self.n_patches)
 
     def _discretize(self, dt: float) -> None:
         model, n, no, p = self.model, self.n, self.n_model, self.n_patches
@@ -398,3 +410,154 @@ class ResidualModeObserver:
                              f"entries (got {lowpass.size})")
         self.predicted_state, self.lowpass_state = predicted, lowpass
         self.started = bool(state["started"])
+
+
+class RollOffEstimator:
+    """The modal estimator behind a sensor low-pass that its per-mode observers model (see
+    the module docstring): a roll-off of the controller at the residual modes whose lag at the
+    controlled modes the estimate does not have.
+
+    Each sensor sample passes the low-pass (``sensor_lowpass``), the modal filter makes the
+    low-passed modal signals z = S^+ LP(v_sens), and per mode a current observer of
+    [q, q', a, the low-pass's states driven by q] is corrected by z_i. Its error poles are the
+    modal estimator's three (``bandwidth``, ``damping``) and the low-pass's own: the observer
+    leaves the filter's dynamics alone instead of undoing them, so the estimate's gain from
+    the sensors falls off above the corner as the low-pass does.
+    """
+
+    def __init__(self, sensor: np.ndarray, modes: tuple[tuple[int, int], ...],
+                 omega: np.ndarray, zeta: np.ndarray, mass: np.ndarray, bandwidth: float,
+                 damping: float, lowpass_hz: float, lowpass_order: int) -> None:
+        if not bandwidth > 0:
+            raise ParameterError("est_bandwidth", f"must be > 0 rad/s (got {bandwidth!r})")
+        if not 0 < damping <= 1:
+            raise ParameterError("est_damping", f"must be in (0, 1] (got {damping!r})")
+        self.filter = checked_pinv(sensor, "observe", modes)  # (N, P)
+        self.omega, self.zeta, self.mass = omega, zeta, mass
+        self.bandwidth, self.damping = bandwidth, damping
+        self.lowpass_hz, self.lowpass_order = lowpass_hz, lowpass_order
+        self.n, self.n_patches = len(modes), sensor.shape[0]
+        self.block = 3 + lowpass_order  # states per mode
+        self.n_states = self.n * self.block
+        self.n_lowpass = lowpass_order * self.n_patches
+        self._dt = -1.0
+        self.reset()
+
+    def reset(self) -> None:
+        self.predicted_state = np.zeros(self.n_states)
+        self.corrected = np.zeros(self.n_states)
+        self.lowpass_state = np.zeros(self.n_lowpass)  # the low-pass run on the readings
+        self.current = np.zeros((self.n, 3))
+        self.started = False
+
+    def _discretize(self, dt: float) -> None:
+        n, k, order = self.n, self.block, self.lowpass_order
+        self._filter_matrices = sensor_lowpass(self.lowpass_hz, order, dt, self.n_patches)
+        fa, fb, fc, fd = sensor_lowpass(self.lowpass_hz, order, dt, 1)
+        w, zeta = self.bandwidth, self.damping
+        rot = math.sqrt(max(0.0, 1 - zeta**2))
+        poles = np.concatenate([np.exp(dt * w * np.array([complex(-zeta, rot),
+                                                          complex(-zeta, -rot), -1.0])),
+                                np.linalg.eigvals(fa)])
+        # Scaled states (q, q' dt, a dt^2, filter states as q) condition the pole placement.
+        scale = np.concatenate([[1.0, dt, dt * dt], np.ones(order)])
+        phi = np.zeros((n * k, n * k))
+        gamma = np.zeros((n * k, n))
+        gain = np.zeros((n * k, n))
+        h = np.zeros((n, n * k))
+        for i in range(n):
+            aug = np.zeros((4, 4))
+            aug[:3, :3] = [[0.0, 1.0, 0.0],
+                           [-self.omega[i] ** 2, -2 * self.zeta[i] * self.omega[i], 1.0],
+                           [0.0, 0.0, 0.0]]
+            aug[1, 3] = 1.0 / self.mass[i]
+            e = expm(aug * dt)
+            block = np.zeros((k, k))
+            block[:3, :3] = e[:3, :3]
+            block[3:, 0] = fb[:, 0]
+            block[3:, 3:] = fa
+            row = np.concatenate([[fd[0, 0], 0.0, 0.0], fc[0]])
+            # Error of the current estimator: e+ = A (I - L H) e = (A - K H) e with K = A L,
+            # placed as the dual problem; the low-pass's poles stay where they are.
+            a_s = block * scale[:, None] / scale[None, :]
+            placed = signal.place_poles(a_s.T, (row / scale)[:, None], poles)
+            k_gain = placed.gain_matrix[0] / scale
+            blk = slice(k * i, k * i + k)
+            phi[blk, blk], gamma[k * i:k * i + 3, i] = block, e[:3, 3]
+            gain[blk, i], h[i, blk] = np.linalg.solve(block, k_gain), row
+        self._phi, self._gamma, self._gain, self._h = phi, gamma, gain, h
+        self._dt = dt
+
+    def observer_model(self, dt: float, actuator: np.ndarray) -> ObserverModel:
+        """The estimator and its low-pass as one linear system at step ``dt``
+        (``ObserverModel``): state [p; the low-pass's], corrected vector [c; the low-pass's
+        state; y]; ``actuator`` (N, P) makes the modal force of the applied voltages.
+        """
+        if dt != self._dt:
+            self._discretize(dt)
+        n, k, ns, nf, p = self.n, self.block, self.n_states, self.n_lowpass, self.n_patches
+        fa, fb, fc, fd = self._filter_matrices
+        gain, h, modal = self._gain, self._h, self.filter
+        m = np.zeros((ns + nf + p, ns + nf))
+        m[:ns, :ns] = np.eye(ns) - gain @ h
+        m[:ns, ns:] = gain @ modal @ fc
+        m[ns:ns + nf, ns:] = np.eye(nf)
+        big_n = np.vstack([gain @ modal @ fd, np.zeros((nf, p)), np.eye(p)])
+        pick = np.zeros((2 * n, ns + nf + p))
+        for i in range(n):
+            pick[i, k * i], pick[n + i, k * i + 1] = 1.0, 1.0
+        phi = np.zeros((ns + nf, ns + nf + p))
+        phi[:ns, :ns] = self._phi
+        phi[ns:, ns:ns + nf] = fa
+        phi[ns:, ns + nf:] = fb
+        gamma = np.vstack([self._gamma @ actuator, np.zeros((nf, p))])
+        return ObserverModel(m, big_n, pick, phi, gamma)
+
+    def correct(self, v_sens: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Estimate (q, q') at the current sample from the sensor voltages."""
+        if dt != self._dt:
+            self._discretize(dt)
+        y = np.asarray(v_sens, dtype=float)
+        fa, fb, fc, fd = self._filter_matrices
+        k = self.block
+        if not self.started:
+            # First sample: positions from the modal filter, the low-pass settled on this
+            # reading (in the observer's model too), velocity and force unknown (zero).
+            self.lowpass_state = np.linalg.solve(np.eye(self.n_lowpass) - fa, fb @ y)
+            q_m = self.filter @ y
+            settled = np.linalg.solve(np.eye(self.lowpass_order) - self._phi[3:k, 3:k],
+                                      self._phi[3:k, 0])
+            self.predicted_state = np.zeros(self.n_states)
+            for i in range(self.n):
+                self.predicted_state[k * i] = q_m[i]
+                self.predicted_state[k * i + 3:k * i + k] = settled * q_m[i]
+            self.started = True
+        self.reading = fc @ self.lowpass_state + fd @ y  # the low-passed reading
+        self.lowpass_state = fa @ self.lowpass_state + fb @ y
+        p = self.predicted_state
+        self.corrected = p + self._gain @ (self.filter @ self.reading - self._h @ p)
+        c = self.corrected.reshape(self.n, k)
+        self.current = c[:, :3].copy()
+        return self.current[:, 0], self.current[:, 1]
+
+    def predict(self, modal_force: np.ndarray, voltages: np.ndarray) -> None:
+        """Propagate to the next sample with the modal force applied over the step (N)."""
+        self.predicted_state = self._phi @ self.corrected + self._gamma @ modal_force
+
+    def state(self) -> dict[str, list]:
+        return {"predicted": self.predicted_state.tolist(), "started": self.started,
+                "lowpass": self.lowpass_state.tolist()}
+
+    def load_state(self, state: dict) -> None:
+        predicted = np.array(state["predicted"], dtype=float).ravel()
+        lowpass = np.array(state.get("lowpass", []), dtype=float).ravel()
+        if predicted.shape != (self.n_states,) or lowpass.shape != (self.n_lowpass,):
+            raise ValueError(f"the roll-off estimator's saved state must have {self.n_states} "
+                             f"and {self.n_lowpass} entries (got {predicted.size} and "
+                             f"{lowpass.size})")
+        self.predicted_state, self.lowpass_state = predicted, lowpass
+        self.started = bool(state["started"])
+
+
+Estimator = ModalEstimator | RollOffEstimator | ResidualModeObserver
+"""The estimators a controller may have (``laws.base.make_estimator`` picks one)."""

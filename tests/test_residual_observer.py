@@ -1,15 +1,17 @@
-"""The residual-mode observer (``observer_modes``, ``sensor_lowpass_hz``): spillover protection
-by a Kalman filter whose model has the modes the controller does not control."""
+"""Spillover protection in the modal laws' estimator: the roll-off estimator (a sensor low-pass
+that the per-mode observers model, ``sensor_lowpass_hz``) and the residual-mode observer (a
+Kalman filter whose model has modes the controller does not control, ``observer_modes``)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from scipy import signal
+from scipy.optimize import linear_sum_assignment
 
 from cosim.frf import LinearLoop, LinearPlate
 from fmu_controller import make_controller, run_closed_loop
-from fmu_controller.estimator import ModalEstimator, ResidualModeObserver
+from fmu_controller.estimator import ModalEstimator, ResidualModeObserver, RollOffEstimator
 from fmu_plate import PlateModel, PlateParams
 from fmu_runtime.errors import ParameterError
 
@@ -17,22 +19,33 @@ STEP = 1e-4
 DESIGN = PlateParams()  # the controllers' 2-mode design model
 
 
-def sorted_poles(values: np.ndarray) -> np.ndarray:
-    return np.sort_complex(np.round(values, 9))
+def largest_mismatch(poles: np.ndarray, expected: np.ndarray) -> float:
+    """The largest distance between two pole sets paired one to one (the optimal pairing)."""
+    distance = np.abs(poles[:, None] - expected[None, :])
+    rows, columns = linear_sum_assignment(distance)
+    return float(distance[rows, columns].max())
 
 
-@pytest.mark.parametrize("options", [{"observer_modes": 24},
-                                     {"observer_modes": 12, "sensor_lowpass_hz": 800.0}])
-def test_on_the_plate_it_models_the_loop_has_the_separated_poles(options: dict) -> None:
-    """Against the plate the observer models, DVF's closed-loop poles are those of the plate
+ROLL_OFF = {"sensor_lowpass_hz": 200.0, "sensor_lowpass_order": 4,
+            "est_bandwidth": 2 * np.pi * 200.0}
+"""The roll-off of the user guide's table: DVF stable to G_v = 80 against every truth plate."""
+
+
+@pytest.mark.parametrize(("options", "kind"), [
+    ({"observer_modes": 24}, ResidualModeObserver),
+    ({"observer_modes": 12, "sensor_lowpass_hz": 800.0}, ResidualModeObserver),
+    (ROLL_OFF, RollOffEstimator)])
+def test_on_the_plate_it_models_the_loop_has_the_separated_poles(options: dict,
+                                                                 kind: type) -> None:
+    """Against the plate the estimator models, DVF's closed-loop poles are those of the plate
     with the controlled modes' velocities fed back exactly (computed here from the plate's
-    sampled model alone), plus the observer's error poles and the low-pass's own poles: the
-    separation principle, which is what makes the loop stable however strongly the law drives
-    the residual modes."""
-    n_model = options["observer_modes"]
+    sampled model alone), plus the estimator's error poles and the low-pass's own poles: the
+    separation principle. For the residual-mode observer that is what makes the loop stable
+    however strongly the law drives the residual modes."""
+    n_model = options.get("observer_modes", DESIGN.n_modes)
     truth = PlateParams(n_modes=n_model)
     controller = make_controller("dvf", DESIGN, **options)
-    assert isinstance(controller.estimator, ResidualModeObserver)
+    assert isinstance(controller.estimator, kind)
     loop = LinearLoop(truth, controller, STEP)
     plate = LinearPlate(truth, STEP)
     # v = -F G_v q'_c with the exact velocities of the two controlled modes
@@ -47,7 +60,10 @@ def test_on_the_plate_it_models_the_loop_has_the_separated_poles(options: dict) 
     expected = np.concatenate([np.linalg.eigvals(feedback), np.linalg.eigvals(error),
                                np.linalg.eigvals(lowpass)])
     assert loop.poles().size == expected.size
-    assert np.allclose(sorted_poles(loop.poles()), sorted_poles(expected), atol=1e-7)
+    # The roll-off estimator places the same poles for each mode and has the low-pass's on
+    # each patch: repeated poles, which the eigenvalue solver resolves only to about 1e-4.
+    tolerance = 1e-7 if kind is ResidualModeObserver else 1e-4
+    assert largest_mismatch(loop.poles(), expected) < tolerance
     assert loop.stable
 
 
@@ -69,11 +85,13 @@ def test_dvf_with_it_rings_down_against_24_modes_where_the_per_mode_estimator_di
     assert sizes[24][-1] < 1e-2 * sizes[24][0]
 
 
-def test_the_sensor_low_pass_is_the_butterworth_it_declares() -> None:
-    """The low-passed readings the observer corrects with are scipy's Butterworth of the
+@pytest.mark.parametrize("observer_modes", [0, 6])
+def test_the_sensor_low_pass_is_the_butterworth_it_declares(observer_modes: int) -> None:
+    """The low-passed readings the estimator corrects with are scipy's Butterworth of the
     declared order and corner (bilinear, prewarped) applied to the sensor samples, with the
     filter settled on the first reading."""
-    controller = make_controller("dvf", DESIGN, sensor_lowpass_hz=700.0, sensor_lowpass_order=3)
+    controller = make_controller("dvf", DESIGN, sensor_lowpass_hz=700.0, sensor_lowpass_order=3,
+                                 observer_modes=observer_modes)
     estimator = controller.estimator
     rng = np.random.default_rng(4)
     readings = rng.normal(size=(200, 2)) + 3.0
@@ -89,9 +107,10 @@ def test_the_sensor_low_pass_is_the_butterworth_it_declares() -> None:
         assert np.allclose(np.array(filtered)[:, k], reference, rtol=1e-10, atol=1e-10)
 
 
-def test_a_saved_state_continues_bit_identically() -> None:
-    """The observer's and the low-pass's states are saved and restored with the controller."""
-    options = {"observer_modes": 8, "sensor_lowpass_hz": 900.0}
+@pytest.mark.parametrize("options", [{"observer_modes": 8, "sensor_lowpass_hz": 900.0},
+                                     ROLL_OFF])
+def test_a_saved_state_continues_bit_identically(options: dict) -> None:
+    """The estimator's and the low-pass's states are saved and restored with the controller."""
     first = make_controller("vvec", DESIGN, **options)
     rng = np.random.default_rng(7)
     readings = rng.normal(scale=0.1, size=(60, 2))
@@ -106,8 +125,67 @@ def test_a_saved_state_continues_bit_identically() -> None:
 
 def test_the_default_keeps_the_per_mode_estimator_and_its_native_kernel() -> None:
     assert isinstance(make_controller("dvf", DESIGN).estimator, ModalEstimator)
-    protected = make_controller("dvf", DESIGN, observer_modes=6)
-    assert protected.kernel is None  # the residual-mode observer runs in numpy
+    for options in ({"observer_modes": 6}, ROLL_OFF):
+        assert make_controller("dvf", DESIGN, **options).kernel is None  # numpy only
+
+
+TRUTHS = [PlateParams(n_modes=n) for n in (2, 6, 12, 24, 48)] + [
+    PlateParams(n_modes=24, E=DESIGN.E * factor) for factor in (0.95, 1.05)] + [
+    PlateParams(n_modes=48, zeta=0.002)]
+
+
+@pytest.mark.parametrize(("law", "gains"), [("dvf", {"G_v": 80.0}), ("vvec", {"K_ds": 30.0})])
+def test_the_roll_off_keeps_dvf_and_vvec_stable_against_every_truth_plate(
+        law: str, gains: dict) -> None:
+    """With the roll-off, DVF at G_v = 80 and VVEC at K_ds = 30 are stable against 2 to 48
+    modes, against 24 modes with the stiffness 5 % off either way, and against 48 modes with
+    less damping than the design model's; without it, against none of 12 modes or more.
+    The damping they add to the two controlled modes against 24 modes is still 5 to 7 times
+    the plate's own 0.005."""
+    protected = make_controller(law, DESIGN, **gains, **ROLL_OFF)
+    bare = make_controller(law, DESIGN, **gains)
+    for truth in TRUTHS:
+        assert LinearLoop(truth, protected, STEP).stable, truth.n_modes
+        if truth.n_modes >= 12:
+            assert not LinearLoop(truth, bare, STEP).stable, truth.n_modes
+    damping = [row.damping_closed for row in
+               LinearLoop(PlateParams(n_modes=24), protected, STEP).mode_damping()[:2]]
+    assert min(damping) > 0.025
+
+
+def test_with_the_roll_off_the_paper_pulse_rings_down_against_the_24_mode_nonlinear_plate(
+        ) -> None:
+    """In time, on the nonlinear plate of 24 modes with the paper's pulse: DVF (G_v = 80)
+    behind the roll-off more than halves the RMS ring-down of mode (1,1) after the release."""
+    truth = PlateParams(n_modes=24)
+    open_loop = run_closed_loop(PlateModel(truth), None, 1.3, STEP)
+    run = run_closed_loop(PlateModel(truth),
+                          make_controller("dvf", DESIGN, G_v=80.0, **ROLL_OFF), 1.3, STEP)
+    after = open_loop.t > 1.0
+    rms = [np.sqrt(np.mean(r.q[after, 0] ** 2)) for r in (run, open_loop)]
+    assert rms[0] < 0.5 * rms[1]
+
+
+def test_the_roll_off_estimate_has_no_lag_at_the_controlled_modes() -> None:
+    """On the design model (nonlinear, the paper's pulse), the estimate of mode (1,1) behind
+    the 200 Hz low-pass follows the mode within 1 % (q) and 2 % (q') RMS over the ring-down,
+    where the low-passed reading itself is 10 % off (its lag at 107 Hz): the model removes the
+    lag. The price is the first 20 ms after the release: the load's step reaches the estimate
+    through the low-pass, so those are left out."""
+    run = run_closed_loop(PlateModel(DESIGN),
+                          make_controller("dvf", DESIGN, G_v=80.0, **ROLL_OFF), 1.4, STEP)
+    ring_down = run.t > 1.02
+    q, qd = run.q[ring_down, 0], run.qd[ring_down, 0]
+
+    def relative(error: np.ndarray, signal_: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(error**2) / np.mean(signal_**2)))
+
+    assert relative(run.q_hat[ring_down, 0] - q, q) < 0.01
+    assert relative(run.qd_hat[ring_down, 0] - qd, qd) < 0.02
+    sos = signal.butter(4, 200.0, fs=1 / STEP, output="sos")
+    modal = make_controller("dvf", DESIGN).estimator.filter
+    low_passed = signal.sosfilt(sos, run.v_sens @ modal.T, axis=0)[ring_down, 0]
+    assert relative(low_passed - q, q) > 0.1
 
 
 @pytest.mark.parametrize(("options", "named"), [
@@ -120,7 +198,10 @@ def test_bad_settings_are_refused_by_name(options: dict, named: str) -> None:
         make_controller("dvf", DESIGN, **options)
 
 
-def test_a_low_pass_above_the_nyquist_frequency_is_refused_at_the_step() -> None:
-    controller = make_controller("dvf", DESIGN, sensor_lowpass_hz=6000.0)
+@pytest.mark.parametrize("observer_modes", [0, 6])
+def test_a_low_pass_above_the_nyquist_frequency_is_refused_at_the_step(
+        observer_modes: int) -> None:
+    controller = make_controller("dvf", DESIGN, sensor_lowpass_hz=6000.0,
+                                 observer_modes=observer_modes)
     with pytest.raises(ParameterError, match="sensor_lowpass_hz.*Nyquist frequency"):
         controller.step(0.0, STEP, np.zeros(2))

@@ -41,7 +41,13 @@ from fmu_plate.modes import lowest_modes
 from fmu_runtime.errors import ParameterError
 from fmu_runtime.parameters import check_declared, declared, parameter
 
-from ..estimator import ModalEstimator, ResidualModeObserver, checked_pinv
+from ..estimator import (
+    Estimator,
+    ModalEstimator,
+    ResidualModeObserver,
+    RollOffEstimator,
+    checked_pinv,
+)
 from ..native_laws import KernelBinding, native_law
 from ..registry import law_named
 
@@ -123,15 +129,20 @@ def damping_gains(zeta_add: float, mass: np.ndarray, stiffness: np.ndarray,
 
 
 def make_estimator(plate: PlateParams, nominal: PlateModel,
-                   gains: CommonGains) -> ModalEstimator | ResidualModeObserver:
-    """The estimator the gains ask for: the per-mode modal estimator, or with
-    ``observer_modes`` > 0 or a sensor low-pass the residual-mode observer
-    (``fmu_controller.estimator``).
+                   gains: CommonGains) -> Estimator:
+    """The estimator the gains ask for (``fmu_controller.estimator``): the per-mode modal
+    estimator; behind a sensor low-pass (``sensor_lowpass_hz`` > 0) the roll-off estimator;
+    with ``observer_modes`` > 0 the residual-mode observer (with the low-pass, if any, in its
+    model).
     """
     n = nominal.n_modes
     if gains.observer_modes == 0 and gains.sensor_lowpass_hz == 0:
         return ModalEstimator(nominal.sensor, nominal.modes, nominal.omega, nominal.zeta,
                               nominal.mass, gains.est_bandwidth, gains.est_damping)
+    if gains.observer_modes == 0:
+        return RollOffEstimator(nominal.sensor, nominal.modes, nominal.omega, nominal.zeta,
+                                nominal.mass, gains.est_bandwidth, gains.est_damping,
+                                gains.sensor_lowpass_hz, gains.sensor_lowpass_order)
     if 0 < gains.observer_modes < n:
         raise ParameterError("observer_modes", f"must be 0 or at least the {n} modes the "
                              f"controller controls (got {gains.observer_modes})")
