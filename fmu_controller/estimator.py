@@ -40,7 +40,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 from scipy.linalg import expm, solve_discrete_are
 
 from fmu_plate import PlateModel
@@ -125,9 +124,60 @@ def sensor_lowpass(corner_hz: float, order: int, dt: float,
         raise ParameterError("sensor_lowpass_hz", f"= {corner_hz:g} Hz must be below the "
                              f"Nyquist frequency 1 / (2 h) = {nyquist:g} Hz of the step "
                              f"h = {dt:g} s; lower it or shorten the step")
-    a, b, c, d = signal.zpk2ss(*signal.butter(order, corner_hz, fs=1.0 / dt, output="zpk"))
+    a, b, c, d = butterworth(order, corner_hz, dt)
     eye = np.eye(channels)
     return np.kron(eye, a), np.kron(eye, b), np.kron(eye, c), np.kron(eye, d)
+
+
+def butterworth(order: int, corner_hz: float,
+                dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The digital Butterworth low-pass of ``order`` at ``corner_hz`` for the step ``dt`` as one
+    state space (A, B, C, D), its first- and second-order sections in series: the analog
+    prototype's poles, prewarped, through the bilinear transform, the zeros at z = -1, unit
+    gain at DC.
+
+    Written here because importing scipy.signal loads scipy's _uarray, whose teardown crashes
+    an embedded interpreter's finalization: a C host that unloads the FMU.
+    """
+    fs = 1.0 / dt
+    warped = 2 * fs * math.tan(math.pi * corner_hz / fs)
+    analog = [warped * complex(math.cos(angle), math.sin(angle))
+              for angle in (math.pi * (2 * k + order + 1) / (2 * order) for k in range(order))]
+    digital = [(2 * fs + s) / (2 * fs - s) for s in analog]
+    sections = []  # (A, B, C, D) of each section, b / a its numerator / denominator
+    for z in [z for z in digital if z.imag > 1e-12]:  # a conjugate pair: (z + 1)^2 / ...
+        a1, a2 = -2 * z.real, abs(z) ** 2
+        b0 = (1 + a1 + a2) / 4
+        sections.append((np.array([[-a1, -a2], [1.0, 0.0]]), np.array([[1.0], [0.0]]),
+                         np.array([[2 * b0 - a1 * b0, b0 - a2 * b0]]), np.array([[b0]])))
+    for z in [z for z in digital if abs(z.imag) <= 1e-12]:  # a real pole (odd order)
+        b0 = (1 - z.real) / 2
+        sections.append((np.array([[z.real]]), np.array([[1.0]]),
+                         np.array([[b0 + z.real * b0]]), np.array([[b0]])))
+    a, b, c, d = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.eye(1)
+    for sa, sb, sc, sd in sections:  # the section after the ones before: y = its (x, y_before)
+        n, m = a.shape[0], sa.shape[0]
+        series = np.zeros((n + m, n + m))
+        series[:n, :n], series[n:, :n], series[n:, n:] = a, sb @ c, sa
+        a, b = series, np.vstack([b, sb @ d])
+        c, d = np.hstack([sd @ c, sc]), sd @ d
+    return a, b, c, d
+
+
+def observer_gain(a: np.ndarray, c: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    """K with the eigenvalues of A - K c at ``poles``, for one output c (Ackermann's formula:
+    K = p(A) O^-1 e_n, p the polynomial of the poles, O the observability matrix).
+    """
+    n = a.shape[0]
+    rows = [c]
+    for _ in range(n - 1):
+        rows.append(rows[-1] @ a)
+    polynomial = np.eye(n, dtype=complex)
+    for z in poles:
+        polynomial = polynomial @ (a - z * np.eye(n))
+    unit = np.zeros(n)
+    unit[-1] = 1.0
+    return polynomial.real @ np.linalg.solve(np.array(rows), unit)
 
 
 class ModalEstimator:
@@ -480,8 +530,7 @@ class RollOffEstimator:
             # Error of the current estimator: e+ = A (I - L H) e = (A - K H) e with K = A L,
             # placed as the dual problem; the low-pass's poles stay where they are.
             a_s = block * scale[:, None] / scale[None, :]
-            placed = signal.place_poles(a_s.T, (row / scale)[:, None], poles)
-            k_gain = placed.gain_matrix[0] / scale
+            k_gain = observer_gain(a_s, row / scale, poles) / scale
             blk = slice(k * i, k * i + k)
             phi[blk, blk], gamma[k * i:k * i + 3, i] = block, e[:3, 3]
             gain[blk, i], h[i, blk] = np.linalg.solve(block, k_gain), row

@@ -227,6 +227,31 @@ def test_cli_export_asks_libcosim_for_the_worker_threads_given(
     assert "--worker-threads: must be an integer >= 0 (got '-1')" in capsys.readouterr().err
 
 
+def test_the_fmus_python_leaves_out_what_crashes_a_c_hosts_teardown() -> None:
+    """The FMUs' Python, every built-in law made and stepped at its defaults and with the
+    spillover protections, never imports scipy's _uarray (scipy.fft, scipy.signal and
+    scipy.optimize load it): at the embedded interpreter's finalization, when a C host unloads
+    the FMU, its teardown crashed the plain C host below in about one run of four."""
+    code = """
+import sys
+import numpy as np
+from fmu_controller import make_controller
+from fmu_controller.registry import CONTROLLERS
+import fmu_controller.controller_fmu, fmu_plate.plate_fmu
+settings = [{}, {"sensor_lowpass_hz": 300.0}, {"observer_modes": 6}]
+for name in CONTROLLERS:
+    for extra in settings:
+        law = make_controller(name, **extra)
+        for k in range(3):
+            law.step(k * 1e-4, 1e-4, np.full(2, 0.01 * k))
+print(sorted(m for m in sys.modules if m.startswith(("scipy.fft", "scipy.signal",
+                                                     "scipy.optimize", "scipy._lib._uarray"))))
+"""
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            check=True, timeout=300)
+    assert result.stdout.strip() == "[]", result.stdout
+
+
 def test_plain_c_master_runs_plate_and_controller(fmu_dir: Path, tmp_path: Path) -> None:
     """Both FMUs in one plain C process (no Python in the host, no PYTHON*/LD_* variables),
     Gauss-Seidel, against this project's master."""

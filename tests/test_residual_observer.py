@@ -11,7 +11,12 @@ from scipy.optimize import linear_sum_assignment
 
 from cosim.frf import LinearLoop, LinearPlate
 from fmu_controller import make_controller, run_closed_loop
-from fmu_controller.estimator import ModalEstimator, ResidualModeObserver, RollOffEstimator
+from fmu_controller.estimator import (
+    ModalEstimator,
+    ResidualModeObserver,
+    RollOffEstimator,
+    butterworth,
+)
 from fmu_plate import PlateModel, PlateParams
 from fmu_runtime.errors import ParameterError
 
@@ -205,3 +210,18 @@ def test_a_low_pass_above_the_nyquist_frequency_is_refused_at_the_step(
                                  observer_modes=observer_modes)
     with pytest.raises(ParameterError, match="sensor_lowpass_hz.*Nyquist frequency"):
         controller.step(0.0, STEP, np.zeros(2))
+
+
+@pytest.mark.parametrize("order", range(1, 9))
+def test_the_butterworth_is_scipys(order: int) -> None:
+    """The project's digital Butterworth (written out so the FMUs need not import
+    scipy.signal) has scipy's frequency response, for every allowed order and corners from
+    50 Hz to near the Nyquist frequency."""
+    w = np.linspace(1e-3, np.pi, 200)
+    for corner in (50.0, 200.0, 1000.0, 4000.0):
+        a, b, c, d = butterworth(order, corner, STEP)
+        ours = np.array([(c @ np.linalg.solve(np.exp(1j * x) * np.eye(order) - a, b) + d)[0, 0]
+                         for x in w])
+        _, theirs = signal.sosfreqz(signal.butter(order, corner, fs=1 / STEP, output="sos"),
+                                    worN=w)
+        assert np.abs(ours - theirs).max() < 1e-10, corner

@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 from scipy.linalg import block_diag, expm
-from scipy.optimize import minimize
 
 from fmu_plate.piezo import static_sensor_gain
 from fmu_runtime.parameters import parameter
@@ -73,6 +72,10 @@ def hinf_filter_tuning(g: float, zeta: float, ratio: float = 0.0,
         for k, value in zip(free, np.exp(x), strict=True):
             values[k] = float(value)
         return values[0], values[1]
+
+    # Imported here, only for this tuning: scipy.optimize loads scipy's _uarray, whose teardown
+    # can crash an embedded interpreter's finalization (a C host unloading the FMU).
+    from scipy.optimize import minimize
 
     best = minimize(lambda x: _compliance_peak(*pair(x), g, zeta), start, method="Nelder-Mead",
                     options={"xatol": 1e-6, "fatol": 1e-10, "maxiter": 2000})
