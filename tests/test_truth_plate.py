@@ -52,6 +52,28 @@ def test_a_two_mode_controller_runs_alike_against_truer_plates(fmu_dir: Path,
             <= 1e-9 * scale["plate.q"], i
 
 
+@pytest.mark.slow  # builds the 24-mode plate FMU (shared with the test above)
+@pytest.mark.parametrize("protection", [
+    {"G_v": 80.0, "sensor_lowpass_hz": 200.0, "sensor_lowpass_order": 4,
+     "est_bandwidth": 2 * np.pi * 200.0},
+    {"observer_modes": 24}])
+def test_a_protected_controller_fmu_runs_as_its_pure_law_against_24_modes(
+        fmu_dir: Path, protection: dict) -> None:
+    """The spillover protections (the roll-off, the residual-mode observer) set as FMU
+    parameters, Integer ones included, run the controller FMU's numpy step as the pure law runs
+    against the 24-mode plate: the plate's modes equal to 1e-9 over the paper's pulse."""
+    plate_fmu = truth_plate(fmu_dir, 24, quiet=True)
+    settings = [f"ctrl.{name}={value!r}" for name, value in protection.items()]
+    stop = 0.02
+    run = CoSimulation(plate_fmu, fmu_dir / "ControllerDVF.fmu", settings,
+                       leave_unconnected=["f_ext"]).run(stop, STEP)
+    loop = run_closed_loop(PlateModel(PlateParams(n_modes=24)),
+                           make_controller("dvf", DESIGN, **protection), stop, STEP)
+    scale = np.abs(loop.q).max()
+    for i in range(24):
+        assert np.abs(run[f"plate.q[{i + 1}]"] - loop.q[:, i]).max() <= 1e-9 * scale, i
+
+
 @pytest.mark.parametrize(("g_v", "unstable"), [(300.0, True), (30.0, False)])
 def test_spillover_the_frequency_analysis_finds_also_grows_in_time(g_v: float,
                                                                   unstable: bool) -> None:
