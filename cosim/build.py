@@ -9,9 +9,11 @@ from __future__ import annotations
 import argparse
 import inspect
 import io
+import json
 import os
 import sys
 import tempfile
+import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -23,8 +25,16 @@ from fmu_controller.registry import CONTROLLERS, law_named
 from fmu_plate.model import PlateModel
 from fmu_plate.plate_fmu import STRUCTURE_FILE as PLATE_STRUCTURE_FILE
 from fmu_plate.plate_fmu import plate_variables
-from fmu_runtime.packaging import BuildError, FmuRecipe, build_fmu, compile_front
+from fmu_runtime.packaging import (
+    BuildError,
+    FmuRecipe,
+    build_fmu,
+    built_guid,
+    compile_front,
+    content_guid,
+)
 from fmu_runtime.relocation import RelocationError, check_imports, runtime_of
+from fmu_runtime.slave import BuildStructure
 
 from .system import ConfigurationError, Structure, structure_for
 
@@ -83,7 +93,7 @@ def plate_recipe(structure: Structure) -> FmuRecipe:
         extra_docs=("<p>Inputs v_act[k] (V) and f_ext (N) are held over each step (zero-order "
                     "hold); outputs v_sens[k] (V), q[i] (m), qd[i] (m/s), w_probe (m). See the "
                     "project's documentation, docs/reference/plate-fmu.md.</p>"),
-        icon=geometry_icon(structure, "Plate"),
+        icon=lambda: geometry_icon(structure, "Plate"),
     )
 
 
@@ -135,8 +145,34 @@ def controller_recipe(law: type[ModalController] | str, structure: Structure) ->
                     "the step just taken (computed from v_sens at its start), q_hat[i], "
                     "qd_hat[i]. See the project's documentation, docs/guide/controllers.md."
                     "</p>"),
-        icon=geometry_icon(structure, law_cls.model_identifier),
+        icon=lambda: geometry_icon(structure, law_cls.model_identifier),
     )
+
+
+def built_structure(plate_fmu: Path) -> Structure | None:
+    """The structure (modes, patches) a Plate FMU of this project was built for, or None."""
+    try:
+        with zipfile.ZipFile(plate_fmu) as archive:
+            data = json.loads(archive.read(f"resources/{PLATE_STRUCTURE_FILE}"))
+        built = BuildStructure.from_json(data, str(plate_fmu))
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return None
+    return Structure(built.modes, built.patch_x, built.patch_y)
+
+
+def stale_fmus(out_dir: Path) -> list[Path]:
+    """The FMUs of ``out_dir`` (the plate and every registered law's) that these sources would
+    build differently: built from other code (an edited law, another version of the project)
+    for the structure of its Plate.fmu. Empty when that structure cannot be read or is not one
+    ``build_all`` makes (nothing to rebuild it as).
+    """
+    structure = built_structure(out_dir / "Plate.fmu")
+    if structure is None or structure != structure_for(structure.modes, structure.n_patches):
+        return []
+    recipes = [plate_recipe(structure)] + [controller_recipe(law, structure)
+                                           for law in CONTROLLERS.values()]
+    return [out_dir / f"{recipe.model_identifier}.fmu" for recipe in recipes
+            if built_guid(out_dir / f"{recipe.model_identifier}.fmu") != content_guid(recipe)]
 
 
 def build_all(out_dir: Path, modes: Sequence[tuple[int, int]] | int = 2, n_patches: int = 2,

@@ -1,5 +1,6 @@
-"""Where a run's FMUs come from: the project's built FMUs (built when missing), a controller
-named by its law or by its file, and the labels runs are known by.
+"""Where a run's FMUs come from: the project's built FMUs (built when missing, and again when
+built from other sources), a controller named by its law or by its file, and the labels runs
+are known by.
 
 A run's plate may have other modes than the controllers' design model (``truth_plate``: the
 N lowest modes, built on first use). One rule for every command (run, compare, frf, export,
@@ -17,7 +18,7 @@ from pathlib import Path
 
 from fmu_controller.registry import model_identifiers
 
-from .build import build_all
+from .build import build_all, built_structure, stale_fmus
 from .fmi import model_description
 from .master import ConfigurationError
 from .system import index_names
@@ -28,13 +29,27 @@ RESERVED_LABELS = (OPEN_LOOP, "plate", "ctrl")
 
 
 def ensure_fmus(fmu_dir: Path, quiet: bool, log: Callable[[str], None] | None = None) -> None:
-    """Build every FMU into fmu_dir if one is missing."""
+    """Build every FMU into fmu_dir if one is missing, or all of them again, for the same
+    structure, if one was built from other sources than these (``build.stale_fmus``: an edited
+    law would otherwise run as it was).
+    """
     needed = ["Plate", *model_identifiers().values()]
-    if all((fmu_dir / f"{name}.fmu").exists() for name in needed):
+    emit = (lambda _m: None) if quiet else (log or print)
+    if not all((fmu_dir / f"{name}.fmu").exists() for name in needed):
+        if not quiet:
+            print(f"building the FMUs into {fmu_dir} ...", file=sys.stderr)
+        build_all(fmu_dir, log=emit)
         return
-    if not quiet:
-        print(f"building the FMUs into {fmu_dir} ...", file=sys.stderr)
-    build_all(fmu_dir, log=(lambda _m: None) if quiet else (log or print))
+    stale = stale_fmus(fmu_dir)
+    if stale:
+        structure = built_structure(fmu_dir / "Plate.fmu")
+        assert structure is not None  # (stale_fmus found none otherwise)
+        if not quiet:
+            which = "all of them" if len(stale) == len(needed) else \
+                ", ".join(p.name for p in stale)
+            print(f"rebuilding the FMUs in {fmu_dir}: {which} built from other sources (edited "
+                  "code or another version of the project) ...", file=sys.stderr)
+        build_all(fmu_dir, modes=structure.modes, n_patches=structure.n_patches, log=emit)
 
 
 PLATE_FMU = "Plate.fmu"

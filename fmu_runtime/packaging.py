@@ -147,7 +147,9 @@ class FmuRecipe:
     summary: str
     extra_docs: str = ""
     exclude: Sequence[str] = ()  # package files the FMU does not need
-    icon: bytes | None = None  # model.png (FMI 2.0: a picture of the model, in the zip root)
+    # model.png (FMI 2.0: a picture of the model, in the zip root), or what draws it (drawn
+    # when the FMU is written, so a recipe made to compare content costs nothing)
+    icon: bytes | Callable[[], bytes] | None = None
     default_experiment: dict[str, str] = field(
         default_factory=lambda: {"startTime": "0", "stopTime": "2", "stepSize": "1e-4"})
 
@@ -482,6 +484,22 @@ def content_guid(recipe: FmuRecipe) -> str:
     return str(uuid.uuid5(uuid.NAMESPACE_URL, digest.hexdigest()))
 
 
+def built_guid(fmu: Path) -> str | None:
+    """The content GUID an FMU of this project was built with (its build record), or None for
+    a file that is no such FMU.
+    """
+    try:
+        with zipfile.ZipFile(fmu) as archive:
+            record = archive.read(f"resources/{BUILD_RECORD}").decode()
+    except (OSError, KeyError, zipfile.BadZipFile, UnicodeDecodeError):
+        return None
+    for line in record.splitlines():
+        key, _, value = line.partition("\t")
+        if key == "guid":
+            return value.strip("{}")
+    return None
+
+
 VENDOR_PREFIX = "vendored_"
 
 # The FMU script pythonfmu runs. Its binary compiles and runs the script at every instantiation
@@ -650,7 +668,7 @@ def _post_process(raw: Path, finished: Path, recipe: FmuRecipe, front: Path,
             dst.writestr(name, data)
         dst.writestr(RUNTIME_RECORD, record_text(runtime))
         if recipe.icon is not None:
-            dst.writestr("model.png", recipe.icon)
+            dst.writestr("model.png", recipe.icon() if callable(recipe.icon) else recipe.icon)
         for source in [NATIVE_SOURCE, *KERNEL_SOURCES]:
             dst.write(source, f"sources/{source.name}")
         dst.writestr("sources/BUILD.txt", build_note(ident))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -12,9 +13,10 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from cosim.build import BuildError, build_fmu, main, plate_recipe
+from cosim.build import BuildError, build_fmu, main, plate_recipe, stale_fmus
+from cosim.locate import ensure_fmus
 from cosim.system import ConfigurationError, structure_for
-from fmu_runtime.packaging import build_tag
+from fmu_runtime.packaging import BUILD_RECORD, build_tag, built_guid
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -65,6 +67,29 @@ def test_failed_build_leaves_nothing_half_written(tmp_path: Path) -> None:
         build_fmu(broken, tmp_path)
     assert good.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["Plate.fmu"]
+
+
+def test_fmus_built_from_other_sources_are_found_stale(fmu_dir: Path, tmp_path: Path) -> None:
+    """A run's FMU folder is rebuilt when one of its FMUs was built from other sources (an
+    edited law would otherwise run as it was): the FMUs these sources build are current, and
+    one with another content GUID in its build record is stale; a current folder is left as it
+    is."""
+    folder = tmp_path / "fmus"
+    shutil.copytree(fmu_dir, folder, ignore=shutil.ignore_patterns("truth-plates"))
+    assert stale_fmus(folder) == []
+    before = {p.name: p.stat().st_mtime_ns for p in folder.glob("*.fmu")}
+    ensure_fmus(folder, quiet=True)
+    assert {p.name: p.stat().st_mtime_ns for p in folder.glob("*.fmu")} == before
+    dvf = folder / "ControllerDVF.fmu"
+    edited = tmp_path / "edited.fmu"
+    with zipfile.ZipFile(dvf) as source, zipfile.ZipFile(edited, "w") as target:
+        for item in source.infolist():
+            data = source.read(item)
+            if item.filename == f"resources/{BUILD_RECORD}":
+                data = data.replace(built_guid(dvf).encode(), b"0" * 32)
+            target.writestr(item, data)
+    edited.replace(dvf)
+    assert stale_fmus(folder) == [dvf]
 
 
 def test_fmu_carries_only_what_it_needs(plate_fmu: Path) -> None:

@@ -82,7 +82,8 @@ def plate_modes_option(p: argparse.ArgumentParser) -> None:
 def common_options(p: argparse.ArgumentParser, out: str) -> None:
     """--fmus, --out, --quiet."""
     p.add_argument("--fmus", default=str(DEFAULT_FMUS),
-                   help="folder of the FMUs, built there if missing (default: "
+                   help="folder of the FMUs, built there if missing or built from other "
+                        "sources (default: "
                         f"{DEFAULT_FMUS_TEXT})")
     p.add_argument("--out", default=out, help=f"output folder (default: {out})")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
