@@ -42,7 +42,7 @@ from scipy.linalg import expm
 
 from fmu_controller.closed_loop import GAUSS_SEIDEL, JACOBI
 from fmu_controller.controller_fmu import controller_from_values
-from fmu_controller.laws import ModalController, SensorLinearController
+from fmu_controller.laws import LinearLaw, ModalController, SensorLinearController
 from fmu_controller.registry import CONTROLLERS
 from fmu_plate import PlateModel, PlateParams
 from fmu_plate.plate_fmu import params_from_values
@@ -186,18 +186,27 @@ def controller_model(controller: ModalController, step: float) -> DiscreteContro
     if law is None:
         return None
     obs = controller.estimator.observer_model(step, controller.actuator)
-    # corrected c = M p + N y; e = pick c; u = Cz z + Dz e; v = F u; p+ = Phi c + Gamma v
+    # a part in sensor space besides (FxLMS's feedforward): v += Cs zs + Ds y, zs+ = As zs + Bs y
+    extra = controller.sensor_linear_law(step)
+    p = controller.n_patches
+    if extra is None:
+        extra = LinearLaw(np.zeros((0, 0)), np.zeros((0, p)), np.zeros((p, 0)),
+                          np.zeros((p, p)))
+    # corrected c = M p + N y; e = pick c; u = Cz z + Dz e; v = F u + Cs zs + Ds y;
+    # p+ = Phi c + Gamma v; z+ = A z + B e
     to_volts = controller.force_to_voltage
-    cc = np.hstack([to_volts @ law.D @ obs.pick @ obs.M, to_volts @ law.C])
-    dc = to_volts @ law.D @ obs.pick @ obs.N
-    ne, nz = obs.Phi.shape[0], law.A.shape[0]
-    a = np.zeros((ne + nz, ne + nz))
+    cc = np.hstack([to_volts @ law.D @ obs.pick @ obs.M, to_volts @ law.C, extra.C])
+    dc = to_volts @ law.D @ obs.pick @ obs.N + extra.D
+    ne, nz, ns = obs.Phi.shape[0], law.A.shape[0], extra.A.shape[0]
+    a = np.zeros((ne + nz + ns, ne + nz + ns))
     a[:ne, :ne] = obs.Phi @ obs.M
     a[:ne] += obs.Gamma @ cc
-    a[ne:, :ne] = law.B @ obs.pick @ obs.M
-    a[ne:, ne:] = law.A
-    b = np.vstack([obs.Phi @ obs.N + obs.Gamma @ dc, law.B @ obs.pick @ obs.N])
-    return DiscreteController(a, b, cc, dc, law.exact)
+    a[ne:ne + nz, :ne] = law.B @ obs.pick @ obs.M
+    a[ne:ne + nz, ne:ne + nz] = law.A
+    a[ne + nz:, ne + nz:] = extra.A
+    b = np.vstack([obs.Phi @ obs.N + obs.Gamma @ dc, law.B @ obs.pick @ obs.N, extra.B])
+    exact = law.exact and extra.exact
+    return DiscreteController(a, b, cc, dc, exact)
 
 
 # ---- the loop ------------------------------------------------------------------------------

@@ -93,3 +93,31 @@ def test_a_restored_state_continues_bit_identically() -> None:
     assert np.array_equal(np.array(ahead), np.array(again))
     with pytest.raises(ValueError, match="saved weights must have shape"):
         make_controller("fxlms", period=0.02, n_harmonics=2).load_state(saved)
+
+
+@pytest.mark.parametrize("estimator", [{}, {"sensor_lowpass_hz": 300.0}])
+def test_its_linear_model_is_the_law(estimator: dict) -> None:
+    """The feedforward is a linear system (a resonator per harmonic in the weights' rotating
+    frame, Glover 1977): the controller's linear model (``cosim.frf.controller_model``, the
+    estimator and DVF under it included) gives the voltages the law's own step gives, to
+    rounding, for a two-tone sensor signal with noise."""
+    from cosim.frf import controller_model
+
+    options = {"period": 0.02, "n_harmonics": 3, "adapt_time": 0.1, **estimator}
+    law = make_controller("fxlms", **options)
+    model = controller_model(make_controller("fxlms", **options), STEP)
+    assert model is not None and model.exact
+    rng = np.random.default_rng(1)
+    t = np.arange(3000) * STEP
+    tones = np.column_stack([np.sin(2 * np.pi * t / 0.02) + 0.1 * rng.normal(size=t.size),
+                             np.cos(6 * np.pi * t / 0.02)])
+    readings = tones * (t / t[-1])[:, None]  # from rest, as the linear model starts
+    state = np.zeros(model.A.shape[0])
+    linear, stepped = [], []
+    for k in range(t.size):
+        linear.append(model.C @ state + model.D @ readings[k])
+        state = model.A @ state + model.B @ readings[k]
+        stepped.append(law.step(t[k], STEP, readings[k]))
+    stepped_v = np.array(stepped)
+    assert np.abs(np.array(linear) - stepped_v).max() <= 1e-12 * np.abs(stepped_v).max()
+    assert np.abs(law.weights).max() > 0  # the weights did move

@@ -210,7 +210,8 @@ class ModalController(Generic[GainsT]):
       desired modal force, N), ``adapt(t, h)`` (advance its internal state over the step, after
       the command; ``self.saturated`` and ``self.force_shortfall``, the modal force the limits
       took away, tell whether and how much the voltages were cut), ``linear_law(h)``
-      (its ``LinearLaw`` per step, for frequency responses and margins; None if it has none);
+      (its ``LinearLaw`` per step, for frequency responses and margins; None if it has none),
+      ``sensor_linear_law(h)`` (a part of it from the sensor voltages to the voltages, besides);
     * state: what ``reset_law`` creates belongs to the law, and ``law_state`` /
       ``load_law_state`` save and restore all of it (JSON-able), so a restored FMU continues
       bit-identically; the estimator, the voltages, the limits and ``self.last`` are this
@@ -285,6 +286,13 @@ class ModalController(Generic[GainsT]):
 
     def linear_law(self, h: float) -> LinearLaw | None:
         """The law as a discrete linear system at step h (None: no linear model)."""
+        return None
+
+    def sensor_linear_law(self, h: float) -> LinearLaw | None:
+        """A part of the law in sensor space besides ``linear_law``, as a discrete linear
+        system from v_sens (P) to voltages (P) added to the modal part's (FxLMS's feedforward);
+        None: none.
+        """
         return None
 
     def to_kernel(self) -> KernelBinding | None:

@@ -40,7 +40,7 @@ from fmu_runtime.parameters import parameter
 
 from ..estimator import sampled_plate
 from ..registry import register_law
-from .base import MAX_HARMONICS, CommonGains, ModalController, harmonic_frequencies
+from .base import MAX_HARMONICS, CommonGains, LinearLaw, ModalController, harmonic_frequencies
 
 
 @dataclass(frozen=True)
@@ -115,6 +115,36 @@ class FxlmsController(ModalController[FxlmsGains]):
         step = 2 * h / self.gains.adapt_time
         self.weights = self.weights - step * np.einsum("kij,kj->ki", self.update_gain,
                                                        demodulated)
+
+    def linear_law(self, h: float) -> LinearLaw:
+        """The velocity feedback under the feedforward, u = -G_v q^'."""
+        n = self.n_modes
+        return LinearLaw.static(np.hstack([np.zeros((n, n)), -self.gains.G_v * np.eye(n)]))
+
+    def sensor_linear_law(self, h: float) -> LinearLaw:
+        """The feedforward as the linear system it is (Glover 1977): in the rotating frame
+        X_k = W_k e^{j w_k t} the update is X_k <- z_k (X_k - mu G_k^+ e), z_k = e^{j w_k h},
+        mu = 2 h / adapt_time, and the voltages are sum_k Re X_k, so per harmonic a resonator
+        at w_k; states [Re X_k; Im X_k] (2 P each), no feedthrough (a step's voltages use the
+        weights before its update). Exact while no limit cuts the voltages, for a run from
+        t = 0 (the rotating frame's phase).
+        """
+        self.prepare(h)
+        p, count = self.n_patches, len(self.reference_omega)
+        mu = 2 * h / self.gains.adapt_time
+        a = np.zeros((2 * p * count, 2 * p * count))
+        b = np.zeros((2 * p * count, p))
+        c = np.zeros((p, 2 * p * count))
+        for k, w in enumerate(self.reference_omega):
+            cos, sin = np.cos(w * h), np.sin(w * h)
+            gain = self.update_gain[k]
+            re, im = slice(2 * p * k, 2 * p * k + p), slice(2 * p * k + p, 2 * p * (k + 1))
+            a[re, re], a[re, im], a[im, re], a[im, im] = (cos * np.eye(p), -sin * np.eye(p),
+                                                          sin * np.eye(p), cos * np.eye(p))
+            b[re] = -mu * (cos * gain.real - sin * gain.imag)
+            b[im] = -mu * (sin * gain.real + cos * gain.imag)
+            c[:, re] = np.eye(p)
+        return LinearLaw(a, b, c, np.zeros((p, p)))
 
     def law_state(self) -> dict[str, Any]:
         return {"re": self.weights.real.tolist(), "im": self.weights.imag.tolist()}
