@@ -1,9 +1,11 @@
 """The tuned, equal-effort contest on the periodic loads: every law's gains tuned by the same
-optimiser (``cosim tune``) on `sine` and `periodic` at the same 250 V peak budget, then run with
-the load's period off by 1 % and 2 % (the laws keep the scenario's period), and the tuned
-loop's linear stability (v_max left out) on the design model and against a truth plate of 12
-modes (spillover; "-" for a law without a linear model): a tuned gain the limit alone holds is
-unstable on both. The table of docs/guide/which-controller.md.
+optimiser (``cosim tune``) on `sine` and `periodic` at the same peak budget (250 V by default),
+then run, at the same limit, with the load's period off by 1 % and 2 % (the laws keep the
+scenario's period), with 1 and 10 mV RMS of seeded white noise on the sensor readings, and
+against a truth plate of 24 modes (the nonlinear plate the scenario loads, its design model's
+modes and 22 more: spillover in time), and the tuned loop's linear stability (v_max left out) on
+the design model and against 12 modes ("-" for a law without a linear model): a tuned gain the
+limit alone holds is unstable on both. The tables of docs/guide/which-controller.md.
 
     .venv/bin/python benchmarks/tuned_contest.py [--workers 2] [--budget 250]
 """
@@ -18,12 +20,22 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+import numpy as np  # noqa: E402
+
 from cosim.frf import LinearLoop  # noqa: E402
+from cosim.metrics import attenuation_db, rms, window_mask  # noqa: E402
 from cosim.scenarios import SCENARIOS  # noqa: E402
+from cosim.sensing import SensorPath  # noqa: E402
 from cosim.study import connect  # noqa: E402
 from cosim.tune import TuneSpec, evaluate, tune  # noqa: E402
+from fmu_controller import run_closed_loop  # noqa: E402
+from fmu_controller.laws import ModalController  # noqa: E402
+from fmu_plate import PlateModel  # noqa: E402
+from fmu_plate.model import AmplitudeBlowUp  # noqa: E402
 
-TRUTH_MODES = 12
+TRUTH_MODES = 12  # the linear stability column
+TRUTH_RUN_MODES = 24  # the time run against a truer plate
+NOISE_RMS = (1e-3, 1e-2)  # V
 
 # The gains each law is tuned in (ranges wide enough to hold the untuned defaults); the FAT
 # law's window is the scenario's period, as every periodic run sets it.
@@ -52,6 +64,40 @@ def linearly_stable(scenario: str, law: str, gains: dict[str, float],
         return "-"
 
 
+class NoisySensors:
+    """A controller that reads the sensors through seeded white noise (``SensorPath``)."""
+
+    def __init__(self, controller: ModalController, noise_rms: float, seed: int = 0) -> None:
+        self.controller = controller
+        self.channel = SensorPath(noise_rms=noise_rms, seed=seed).channel(controller.n_patches)
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.controller, name)
+
+    def step(self, t: float, h: float, v_sens: np.ndarray) -> np.ndarray:
+        return self.controller.step(t, h, self.channel(np.asarray(v_sens)))
+
+
+def attenuation(scenario: str, law: str, gains: dict[str, float], noise_rms: float = 0.0,
+                modes: int | None = None) -> str:
+    """The tuned law's attenuation (dB, against the open loop on the same plate) with sensor
+    noise or against a truth plate of ``modes``, or how the run ended."""
+    spec = SCENARIOS[scenario]
+    params = spec.plate_params()
+    params = params.with_(n_modes=modes) if modes else params
+    step = 1e-4
+    open_loop = run_closed_loop(PlateModel(params), None, spec.stop_time, step, spec.f_ext())
+    mask = window_mask(open_loop.t, spec.window_start)
+    controller = spec.controller(law, **gains)
+    used = NoisySensors(controller, noise_rms) if noise_rms else controller
+    try:
+        with np.errstate(over="raise", invalid="raise"):
+            run = run_closed_loop(PlateModel(params), used, spec.stop_time, step, spec.f_ext())
+    except (AmplitudeBlowUp, FloatingPointError):
+        return "diverged"
+    return f"{attenuation_db(rms(run.q[mask]), rms(open_loop.q[mask])):.1f}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2)
@@ -60,8 +106,9 @@ def main() -> None:
     with connect(args.workers) as client:
         for scenario in ("periodic", "sine"):
             print(f"\n`{scenario}`, tuned at {args.budget:g} V:")
-            print(f"| law | tuned gains | exact [dB] | +1 % [dB] | +2 % [dB] | linear: "
-                  f"design | {TRUTH_MODES} modes |\n|---|---|---:|---:|---:|---|---|")
+            print(f"| law | tuned gains | exact [dB] | +1 % [dB] | +2 % [dB] | 1 mV noise "
+                  f"[dB] | 10 mV noise [dB] | {TRUTH_RUN_MODES} modes [dB] | linear: design | "
+                  f"{TRUTH_MODES} modes |\n|---|---|---:|---:|---:|---:|---:|---:|---|---|")
             for label, law, gains in LAWS:
                 spec = TuneSpec(law, gains, scenario=scenario, budget_peak_v=args.budget,
                                 seed=1)
@@ -77,6 +124,9 @@ def main() -> None:
                     cells.append(f"{row['attenuation_db']:.1f}" if row["status"] == "ok"
                                  else row["status"].split(":")[0])
                 chosen = spec.controller_gains(tuned)
+                cells += [attenuation(scenario, law, chosen, noise_rms=noise)
+                          for noise in NOISE_RMS]
+                cells.append(attenuation(scenario, law, chosen, modes=TRUTH_RUN_MODES))
                 cells += [linearly_stable(scenario, law, chosen),
                           linearly_stable(scenario, law, chosen, TRUTH_MODES)]
                 print(f"| {label} | {shown} | " + " | ".join(cells) + " |", flush=True)
