@@ -180,16 +180,41 @@ def observer_gain(a: np.ndarray, c: np.ndarray, poles: np.ndarray) -> np.ndarray
     return polynomial.real @ np.linalg.solve(np.array(rows), unit)
 
 
+def mode_step(omega: float, zeta: float, mass: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """One mode's [q, q', a] over a step ``dt`` with the modal force held (exact ZOH): the
+    transition Phi (3, 3) and the force's column Gamma (3,).
+    """
+    aug = np.zeros((4, 4))
+    aug[:3, :3] = [[0.0, 1.0, 0.0], [-omega**2, -2 * zeta * omega, 1.0], [0.0, 0.0, 0.0]]
+    aug[1, 3] = 1.0 / mass
+    e = expm(aug * dt)
+    return e[:3, :3], e[:3, 3]
+
+
+def check_poles(bandwidth: float, damping: float) -> None:
+    """The per-mode estimator's pole settings, or a ``ParameterError`` that names them."""
+    if not bandwidth > 0:
+        raise ParameterError("est_bandwidth", f"must be > 0 rad/s (got {bandwidth!r})")
+    if not 0 < damping <= 1:
+        raise ParameterError("est_damping", f"must be in (0, 1] (got {damping!r})")
+
+
+def estimator_poles(bandwidth: float, damping: float, dt: float) -> np.ndarray:
+    """The per-mode estimator's three error poles: the ZOH images z = exp(s dt) of
+    s = bandwidth {-damping +- j sqrt(1 - damping^2), -1}.
+    """
+    rot = math.sqrt(max(0.0, 1 - damping**2))
+    return np.exp(dt * bandwidth * np.array([complex(-damping, rot), complex(-damping, -rot),
+                                             -1.0]))
+
+
 class ModalEstimator:
     """Modal filter + per-mode current observer; see the module docstring."""
 
     def __init__(self, sensor: np.ndarray, modes: tuple[tuple[int, int], ...], omega: np.ndarray,
                  zeta: np.ndarray, mass: np.ndarray, bandwidth: float = 2 * math.pi * 1000.0,
                  damping: float = 0.7) -> None:
-        if not bandwidth > 0:
-            raise ParameterError("est_bandwidth", f"must be > 0 rad/s (got {bandwidth!r})")
-        if not 0 < damping <= 1:
-            raise ParameterError("est_damping", f"must be in (0, 1] (got {damping!r})")
+        check_poles(bandwidth, damping)
         self.filter = checked_pinv(sensor, "observe", modes)  # (N, P)
         self.omega, self.zeta, self.mass = omega, zeta, mass
         self.bandwidth, self.damping = bandwidth, damping
@@ -209,30 +234,16 @@ class ModalEstimator:
         self._phi = np.empty((self.n, 3, 3))
         self._gamma = np.empty((self.n, 3))
         self._gain = np.empty((self.n, 3))
-        w, zeta = self.bandwidth, self.damping
-        poles = np.exp(dt * w * np.array([complex(-zeta, math.sqrt(max(0.0, 1 - zeta**2))),
-                                          complex(-zeta, -math.sqrt(max(0.0, 1 - zeta**2))),
-                                          -1.0]))
+        poles = estimator_poles(self.bandwidth, self.damping, dt)
         # Scaled states (q, q' dt, a dt^2) keep the observability matrix well conditioned.
         scale = np.diag([1.0, dt, dt * dt])
         c = np.array([1.0, 0.0, 0.0])
         for i in range(self.n):
-            aug = np.zeros((4, 4))
-            aug[:3, :3] = [[0.0, 1.0, 0.0],
-                           [-self.omega[i] ** 2, -2 * self.zeta[i] * self.omega[i], 1.0],
-                           [0.0, 0.0, 0.0]]
-            aug[1, 3] = 1.0 / self.mass[i]
-            e = expm(aug * dt)
-            phi, gamma = e[:3, :3], e[:3, 3]
+            phi, gamma = mode_step(self.omega[i], self.zeta[i], self.mass[i], dt)
             # Error of the current estimator: e+ = Phi (I - L C) e. With K = Phi L this is
             # Phi - K C, whose poles Ackermann's formula places.
             phi_s = scale @ phi @ np.linalg.inv(scale)
-            obs = np.vstack([c, c @ phi_s, c @ phi_s @ phi_s])
-            poly = np.eye(3, dtype=complex)
-            for z in poles:
-                poly = poly @ (phi_s - z * np.eye(3))
-            k_s = poly.real @ np.linalg.solve(obs, np.array([0.0, 0.0, 1.0]))
-            k = np.linalg.solve(scale, k_s)
+            k = np.linalg.solve(scale, observer_gain(phi_s, c, poles))
             self._phi[i], self._gamma[i], self._gain[i] = phi, gamma, np.linalg.solve(phi, k)
         self._phi_block = np.zeros((3 * self.n, 3 * self.n))
         self._gamma_block = np.zeros((3 * self.n, self.n))
@@ -297,7 +308,47 @@ class ModalEstimator:
         self.started = bool(state["started"])
 
 
-class ResidualModeObserver:
+class LowPassedEstimator:
+    """What the two estimators behind the sensor low-pass share: a flat state before the
+    correction (``n_states``), the low-pass run on the readings (``n_lowpass`` states), the
+    controlled modes' [q, q', a] as ``current``, and the saving of their state.
+    """
+
+    n: int
+    n_states: int
+    n_lowpass: int
+    _filter_matrices: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+    def reset(self) -> None:
+        self.predicted_state = np.zeros(self.n_states)
+        self.corrected = np.zeros(self.n_states)
+        self.lowpass_state = np.zeros(self.n_lowpass)  # the low-pass run on the readings
+        self.current = np.zeros((self.n, 3))
+        self.started = False
+
+    def low_pass(self, y: np.ndarray) -> np.ndarray:
+        """The low-passed reading of this sample (kept as ``reading``); advances the low-pass."""
+        fa, fb, fc, fd = self._filter_matrices
+        self.reading = fc @ self.lowpass_state + fd @ y
+        self.lowpass_state = fa @ self.lowpass_state + fb @ y
+        return self.reading
+
+    def state(self) -> dict[str, list]:
+        return {"predicted": self.predicted_state.tolist(), "started": self.started,
+                "lowpass": self.lowpass_state.tolist()}
+
+    def load_state(self, state: dict) -> None:
+        predicted = np.array(state["predicted"], dtype=float).ravel()
+        lowpass = np.array(state.get("lowpass", []), dtype=float).ravel()
+        if predicted.shape != (self.n_states,) or lowpass.shape != (self.n_lowpass,):
+            raise ValueError(f"the estimator's saved state must have {self.n_states} and "
+                             f"{self.n_lowpass} entries (got {predicted.size} and "
+                             f"{lowpass.size})")
+        self.predicted_state, self.lowpass_state = predicted, lowpass
+        self.started = bool(state["started"])
+
+
+class ResidualModeObserver(LowPassedEstimator):
     """A steady-state Kalman filter of the sensor voltages on the plate's ``model`` (the
     controlled modes first, then residual ones) and the sensor low-pass; see the module
     docstring. The same interface as ``ModalEstimator``: ``current`` holds [q, q', a] of the
@@ -329,13 +380,6 @@ class ResidualModeObserver:
         self.n_states = 2 * self.n_model + controlled + self.n_lowpass
         self._dt = -1.0
         self.reset()
-
-    def reset(self) -> None:
-        self.predicted_state = np.zeros(self.n_states)
-        self.corrected = np.zeros(self.n_states)
-        self.lowpass_state = np.zeros(self.n_lowpass)  # the low-pass run on the readings
-        self.current = np.zeros((self.n, 3))
-        self.started = False
 
     def _lowpass(self, dt: float) -> tuple[np.ndarray, ...]:
         return sensor_lowpass(self.lowpass_hz, self.lowpass_order, dt, self.n_patches)
@@ -433,9 +477,7 @@ class ResidualModeObserver:
                 self.predicted_state[-self.n_lowpass:] = settled
                 self.lowpass_state = settled
             self.started = True
-        fa, fb, fc, fd = self._filter_matrices
-        z = self.reading = fc @ self.lowpass_state + fd @ y  # the low-passed reading
-        self.lowpass_state = fa @ self.lowpass_state + fb @ y
+        z = self.low_pass(y)
         p = self.predicted_state
         self.corrected = p + self._gain @ (z - self._h @ p)
         self._publish()
@@ -445,24 +487,8 @@ class ResidualModeObserver:
         """Propagate to the next sample with the voltages applied over the step (P)."""
         self.predicted_state = self._phi @ self.corrected + self._gamma @ voltages
 
-    def state(self) -> dict[str, list]:
-        return {"predicted": self.predicted_state.tolist(), "started": self.started,
-                "lowpass": self.lowpass_state.tolist()}
 
-    def load_state(self, state: dict) -> None:
-        predicted = np.array(state["predicted"], dtype=float).ravel()
-        if predicted.shape != (self.n_states,):
-            raise ValueError(f"the residual-mode observer's saved state must have "
-                             f"{self.n_states} entries (got {predicted.size})")
-        lowpass = np.array(state.get("lowpass", []), dtype=float).ravel()
-        if lowpass.shape != (self.n_lowpass,):
-            raise ValueError(f"the sensor low-pass's saved state must have {self.n_lowpass} "
-                             f"entries (got {lowpass.size})")
-        self.predicted_state, self.lowpass_state = predicted, lowpass
-        self.started = bool(state["started"])
-
-
-class RollOffEstimator:
+class RollOffEstimator(LowPassedEstimator):
     """The modal estimator behind a sensor low-pass that its per-mode observers model (see
     the module docstring): a roll-off of the controller at the residual modes whose lag at the
     controlled modes the estimate does not have.
@@ -478,10 +504,7 @@ class RollOffEstimator:
     def __init__(self, sensor: np.ndarray, modes: tuple[tuple[int, int], ...],
                  omega: np.ndarray, zeta: np.ndarray, mass: np.ndarray, bandwidth: float,
                  damping: float, lowpass_hz: float, lowpass_order: int) -> None:
-        if not bandwidth > 0:
-            raise ParameterError("est_bandwidth", f"must be > 0 rad/s (got {bandwidth!r})")
-        if not 0 < damping <= 1:
-            raise ParameterError("est_damping", f"must be in (0, 1] (got {damping!r})")
+        check_poles(bandwidth, damping)
         self.filter = checked_pinv(sensor, "observe", modes)  # (N, P)
         self.omega, self.zeta, self.mass = omega, zeta, mass
         self.bandwidth, self.damping = bandwidth, damping
@@ -493,21 +516,11 @@ class RollOffEstimator:
         self._dt = -1.0
         self.reset()
 
-    def reset(self) -> None:
-        self.predicted_state = np.zeros(self.n_states)
-        self.corrected = np.zeros(self.n_states)
-        self.lowpass_state = np.zeros(self.n_lowpass)  # the low-pass run on the readings
-        self.current = np.zeros((self.n, 3))
-        self.started = False
-
     def _discretize(self, dt: float) -> None:
         n, k, order = self.n, self.block, self.lowpass_order
         self._filter_matrices = sensor_lowpass(self.lowpass_hz, order, dt, self.n_patches)
         fa, fb, fc, fd = sensor_lowpass(self.lowpass_hz, order, dt, 1)
-        w, zeta = self.bandwidth, self.damping
-        rot = math.sqrt(max(0.0, 1 - zeta**2))
-        poles = np.concatenate([np.exp(dt * w * np.array([complex(-zeta, rot),
-                                                          complex(-zeta, -rot), -1.0])),
+        poles = np.concatenate([estimator_poles(self.bandwidth, self.damping, dt),
                                 np.linalg.eigvals(fa)])
         # Scaled states (q, q' dt, a dt^2, filter states as q) condition the pole placement.
         scale = np.concatenate([[1.0, dt, dt * dt], np.ones(order)])
@@ -516,14 +529,9 @@ class RollOffEstimator:
         gain = np.zeros((n * k, n))
         h = np.zeros((n, n * k))
         for i in range(n):
-            aug = np.zeros((4, 4))
-            aug[:3, :3] = [[0.0, 1.0, 0.0],
-                           [-self.omega[i] ** 2, -2 * self.zeta[i] * self.omega[i], 1.0],
-                           [0.0, 0.0, 0.0]]
-            aug[1, 3] = 1.0 / self.mass[i]
-            e = expm(aug * dt)
+            mode_phi, mode_gamma = mode_step(self.omega[i], self.zeta[i], self.mass[i], dt)
             block = np.zeros((k, k))
-            block[:3, :3] = e[:3, :3]
+            block[:3, :3] = mode_phi
             block[3:, 0] = fb[:, 0]
             block[3:, 3:] = fa
             row = np.concatenate([[fd[0, 0], 0.0, 0.0], fc[0]])
@@ -532,7 +540,7 @@ class RollOffEstimator:
             a_s = block * scale[:, None] / scale[None, :]
             k_gain = observer_gain(a_s, row / scale, poles) / scale
             blk = slice(k * i, k * i + k)
-            phi[blk, blk], gamma[k * i:k * i + 3, i] = block, e[:3, 3]
+            phi[blk, blk], gamma[k * i:k * i + 3, i] = block, mode_gamma
             gain[blk, i], h[i, blk] = np.linalg.solve(block, k_gain), row
         self._phi, self._gamma, self._gain, self._h = phi, gamma, gain, h
         self._dt = dt
@@ -581,10 +589,9 @@ class RollOffEstimator:
                 self.predicted_state[k * i] = q_m[i]
                 self.predicted_state[k * i + 3:k * i + k] = settled * q_m[i]
             self.started = True
-        self.reading = fc @ self.lowpass_state + fd @ y  # the low-passed reading
-        self.lowpass_state = fa @ self.lowpass_state + fb @ y
+        z = self.low_pass(y)
         p = self.predicted_state
-        self.corrected = p + self._gain @ (self.filter @ self.reading - self._h @ p)
+        self.corrected = p + self._gain @ (self.filter @ z - self._h @ p)
         c = self.corrected.reshape(self.n, k)
         self.current = c[:, :3].copy()
         return self.current[:, 0], self.current[:, 1]
@@ -593,19 +600,6 @@ class RollOffEstimator:
         """Propagate to the next sample with the modal force applied over the step (N)."""
         self.predicted_state = self._phi @ self.corrected + self._gamma @ modal_force
 
-    def state(self) -> dict[str, list]:
-        return {"predicted": self.predicted_state.tolist(), "started": self.started,
-                "lowpass": self.lowpass_state.tolist()}
-
-    def load_state(self, state: dict) -> None:
-        predicted = np.array(state["predicted"], dtype=float).ravel()
-        lowpass = np.array(state.get("lowpass", []), dtype=float).ravel()
-        if predicted.shape != (self.n_states,) or lowpass.shape != (self.n_lowpass,):
-            raise ValueError(f"the roll-off estimator's saved state must have {self.n_states} "
-                             f"and {self.n_lowpass} entries (got {predicted.size} and "
-                             f"{lowpass.size})")
-        self.predicted_state, self.lowpass_state = predicted, lowpass
-        self.started = bool(state["started"])
 
 
 Estimator = ModalEstimator | RollOffEstimator | ResidualModeObserver
