@@ -16,7 +16,8 @@ of ``--repeat`` interleaved runs of the paper's scenario (1e-4 s step, Gauss-Sei
   do-nothing FMU pair (pythonfmu's own overhead);
 * the 20-mode plate alone (2 patches) against the native do-nothing FMU with its variables;
 * ``--truth``: the 24-mode truth plate with the 2-mode DVF (G_v = 0.5 N s/m, stable against it,
-  see "Spillover" in docs/guide/analysis.md) and the plate alone, against the native
+  see "Spillover" in docs/guide/analysis.md; and with its two spillover protections, which run
+  the controller's numpy step) and the plate alone, against the native
   do-nothing FMU with the 24-mode plate's variables (the plate-alone floor) and the do-nothing pair;
 * libcosim (libcosimpy) on the exported systems against the fmpy master with the Jacobi
   ordering (what libcosim's fixed-step algorithm does) on the same FMUs, and against its own
@@ -272,6 +273,11 @@ def plate_alone_runs(out: Path, args: argparse.Namespace) -> dict[str, Callable[
             f"plate alone, {args.plate_modes} modes": cosim_run(big_plate, None, args)}
 
 
+# the roll-off of docs/guide/analysis.md, "Residual-mode protection in the modal laws"
+ROLL_OFF = ("ctrl.G_v=80", "ctrl.sensor_lowpass_hz=200", "ctrl.sensor_lowpass_order=4",
+            "ctrl.est_bandwidth=1256.6")
+
+
 def truth_runs(out: Path, args: argparse.Namespace) -> dict[str, Callable[[], None]]:
     """The ``--truth-modes`` plate alone and with the 2-mode DVF, and their native floors."""
     n = args.truth_modes
@@ -288,7 +294,11 @@ def truth_runs(out: Path, args: argparse.Namespace) -> dict[str, Callable[[], No
                 null_plate, null_ctrl, args),
             f"plate alone, {n} modes": cosim_run(plate, None, args),
             f"{n}-mode plate + 2-mode DVF (G_v = 0.5)": cosim_run(
-                plate, ctrl, args, parameters=("ctrl.G_v=0.5",))}
+                plate, ctrl, args, parameters=("ctrl.G_v=0.5",)),
+            f"{n}-mode plate + 2-mode DVF behind the roll-off (G_v = 80; numpy step)": cosim_run(
+                plate, ctrl, args, parameters=ROLL_OFF),
+            f"{n}-mode plate + 2-mode DVF, observer_modes = {n} (numpy step)": cosim_run(
+                plate, ctrl, args, parameters=(f"ctrl.observer_modes={n}",))}
 
 
 def libcosim_simulate(system: Path, stop_time: float) -> tuple[float, float]:
