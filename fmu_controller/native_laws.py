@@ -81,7 +81,7 @@ def binding_of(controller: ModalController) -> KernelBinding | None:
 def native_law(controller: ModalController) -> NativeLaw | None:
     """The kernel of a law with a binding, or None (no binding, or no kernel built)."""
     lib = kernel.library()
-    # the kernel has the per-mode estimator; the residual-mode observer runs in numpy
+    # the kernel has the per-mode estimator; the low-passed estimators run in numpy
     per_mode = isinstance(controller.estimator, ModalEstimator)
     binding = binding_of(controller) if lib is not None and per_mode else None
     if binding is None:

@@ -126,8 +126,8 @@ class FxlmsController(ModalController[FxlmsGains]):
         X_k = W_k e^{j w_k t} the update is X_k <- z_k (X_k - mu G_k^+ e), z_k = e^{j w_k h},
         mu = 2 h / adapt_time, and the voltages are sum_k Re X_k, so per harmonic a resonator
         at w_k; states [Re X_k; Im X_k] (2 P each), no feedthrough (a step's voltages use the
-        weights before its update). Exact while no limit cuts the voltages, for a run from
-        t = 0 (the rotating frame's phase).
+        weights before its update). Exact from rest (zero weights) while no limit cuts the
+        voltages.
         """
         self.prepare(h)
         p, count = self.n_patches, len(self.reference_omega)
