@@ -10,7 +10,8 @@ variables of Plate.fmu and ControllerVVEC.fmu (generated from their model descri
 ``native_null.py``): what the master and the FMI calls alone cost. Timed, each as the minimum
 of ``--repeat`` interleaved runs of the paper's scenario (1e-4 s step, Gauss-Seidel):
 
-* every built-in controller with the 2-mode plate, VVEC once more with its gains in physical
+* every built-in controller with the 2-mode plate, FxLMS once more with references (without a
+  period it is DVF), VVEC once more with its gains in physical
   terms (``PHYSICAL_GAINS``: per-mode gains, field limit, slew rate, all in the native kernel),
   the monolithic reference (the same pure code stepped in-process, no FMI) and the Python
   do-nothing FMU pair (pythonfmu's own overhead);
@@ -55,6 +56,8 @@ from fmu_runtime.packaging import FmuRecipe, build_fmu, compile_front  # noqa: E
 # field limit (1 kV in 0.25 mm patches) and an amplifier slew rate.
 PHYSICAL_GAINS = ("ctrl.zeta_add=0.1", "ctrl.adapt_time=1", "ctrl.fat_window=0.05",
                   "ctrl.E_max=4e6", "ctrl.slew_rate=5e5")
+# FxLMS with references (without a period it is DVF): 5 harmonics of the first mode's period
+FXLMS_REFERENCES = ("ctrl.period=0.00617", "ctrl.n_harmonics=5", "ctrl.adapt_time=0.15")
 
 
 def python_null_recipes() -> list[FmuRecipe]:
@@ -145,6 +148,8 @@ def main() -> None:
                     plate, fmus / f"{identifier}.fmu")
             pair_runs["co-simulation, vvec, physical gains (zeta_add, adapt_time, E_max, "
                       "slew_rate)"] = cosim(plate, ctrl, parameters=PHYSICAL_GAINS)
+            pair_runs["co-simulation, fxlms, 5 references (period, n_harmonics)"] = cosim(
+                plate, fmus / f"{laws['fxlms']}.fmu", parameters=FXLMS_REFERENCES)
             pair_runs["monolithic reference, vvec (no FMI)"] = lambda: run_reference(
                 "vvec", stop_time=args.stop_time, step=args.step) and None
             pair_runs["Python do-nothing FMUs (pythonfmu)"] = cosim(py_null_plate, py_null_ctrl)

@@ -29,7 +29,8 @@ ENV_LIBRARY = "SMARTPLATE_KERNEL_LIBRARY"
 
 STATUS_OK, STATUS_TOO_MANY_SUBSTEPS = 0, 3  # sk_plate_step's results (step_kernel.h)
 PAIR_SLOTS = 4  # SK_PAIR_SLOTS: stress terms per pair of modes, at most (step_kernel.h)
-LAW_IDS = {"vvec": 1, "fbl": 2, "bsc": 3, "dvf": 4, "ppf": 5, "dob": 6, "linear": 7}
+LAW_IDS = {"vvec": 1, "fbl": 2, "bsc": 3, "dvf": 4, "ppf": 5, "dob": 6, "linear": 7,
+           "fxlms": 8}
 """The kernel's laws (SK_LAW_* in step_kernel.h); a law names its own in ``to_kernel``."""
 
 _double_p = ctypes.POINTER(ctypes.c_double)
@@ -85,6 +86,9 @@ class ControllerStruct(ctypes.Structure):
         ("lin_A", _double_p),
         ("lin_B", _double_p), ("lin_C", _double_p), ("lin_D", _double_p), ("lin_z", _double_p),
         ("lin_e", _double_p), ("lin_next", _double_p),
+        ("ff_count", ctypes.c_int), ("ff_adapt_time", ctypes.c_double),
+        ("ff_omega", _double_p), ("ff_gain_re", _double_p), ("ff_gain_im", _double_p),
+        ("ff_w_re", _double_p), ("ff_w_im", _double_p), ("ff_phase", _double_p),
         ("work", _double_p),
     ]
 

@@ -29,7 +29,7 @@ def test_the_secondary_path_is_the_closed_loops_measured_response() -> None:
     law = make_controller("fxlms", params, period=scenario.period, n_harmonics=1,
                           adapt_time=1e9)
     weights = np.array([1.0 + 0.5j, -0.3j])
-    law.weights[0] = weights
+    law.weight_re[0], law.weight_im[0] = weights.real, weights.imag
     plate = PlateModel(params)
     x = plate.initial_state()
     t = np.arange(15000) * STEP

@@ -377,7 +377,7 @@ def assert_kernel_matches(native: Any, reference: Any, inputs: Inputs) -> dict[s
 
 
 @pytest.mark.parametrize("name", ["vvec", "fbl", "bsc", "dvf", "ppf", "dob", "cppf",
-                                  "resonant", "lqg"])
+                                  "resonant", "lqg", "fxlms"])
 def test_law_steps_match_the_numpy_reference(name: str) -> None:
     rng = np.random.default_rng(sum(map(ord, name)))
     saturated_runs = 0
@@ -396,7 +396,7 @@ def _without(controller: Any, **defaults: float) -> Any:
     return type(controller)(controller.plate, dataclasses.replace(controller.gains, **defaults))
 
 
-LAWS = ("vvec", "fbl", "bsc", "dvf", "ppf", "dob")
+LAWS = ("vvec", "fbl", "bsc", "dvf", "ppf", "dob", "fxlms")
 # Settings that change the law's gains or basis: random non-default values. Saturation stays
 # off (v_max = 0) and the drift protection is the projection at its default bounds, so nothing
 # masks the setting and the fast adaptations adapt_time asks for stay finite.
@@ -619,17 +619,22 @@ def _flat_states(a: Any, b: Any, key: str = "") -> list[tuple[str, Any, Any]]:
     return [(key, a, b)]
 
 
-@pytest.mark.parametrize("name", ["vvec", "ppf", "dob"])
+# FxLMS sends its feedforward only with a period (the paper's first mode's, about 1/162 s)
+RESTORE_GAINS: dict[str, dict[str, float]] = {"fxlms": {"period": 1 / 162.0, "n_harmonics": 2}}
+
+
+@pytest.mark.parametrize("name", ["vvec", "ppf", "dob", "fxlms"])
 def test_law_state_restore_and_reset_reach_the_kernel(name: str) -> None:
     params = PlateParams()
-    native = make_controller(name, params)
+    gains = RESTORE_GAINS.get(name, {})
+    native = make_controller(name, params, **gains)
     rng = np.random.default_rng(3)
     inputs = rng.normal(size=(200, 2))
     for k in range(100):
         native.step(k * 1e-4, 1e-4, inputs[k])
     saved = native.state()
     first = [native.step(k * 1e-4, 1e-4, inputs[k]).copy() for k in range(100, 200)]
-    fresh = make_controller(name, params)
+    fresh = make_controller(name, params, **gains)
     fresh.load_state(saved)
     again = [fresh.step(k * 1e-4, 1e-4, inputs[k]).copy() for k in range(100, 200)]
     assert np.array_equal(np.array(first), np.array(again))
@@ -637,7 +642,7 @@ def test_law_state_restore_and_reset_reach_the_kernel(name: str) -> None:
     assert np.array_equal(np.array([native.step(k * 1e-4, 1e-4, inputs[k]).copy()
                                     for k in range(100, 200)]), np.array(first))
     native.reset()
-    reference = make_controller(name, params)
+    reference = make_controller(name, params, **gains)
     reference.kernel = None
     for k in range(50):
         assert close_series(native.step(k * 1e-4, 1e-4, inputs[k]),
@@ -774,6 +779,8 @@ print("ok")
     ("ControllerVVEC", "vvec", {"saturation_adaptation": 1, "Q_eta": 1e4, "v_max": 150.0}),
     ("ControllerFBL", "fbl", {"saturation_adaptation": 1, "Q_eta": 1e4, "E_max": 2e5}),
     ("ControllerBSC", "bsc", {"saturation_adaptation": 1, "Q_eta": 1e4, "slew_rate": 2e5}),
+    ("ControllerFXLMS", "fxlms", {"period": 0.006, "n_harmonics": 3, "adapt_time": 0.05,
+                                  "slew_rate": 2e5}),
 ])
 def test_fmu_state_restore_on_the_native_path_is_bit_identical(
         fmu_dir: Path, plate_fmu: Path, monkeypatch: pytest.MonkeyPatch, identifier: str,

@@ -39,6 +39,7 @@ from fmu_runtime.errors import ParameterError
 from fmu_runtime.parameters import parameter
 
 from ..estimator import sampled_plate
+from ..native_laws import KernelBinding
 from ..registry import register_law
 from .base import MAX_HARMONICS, CommonGains, LinearLaw, ModalController, harmonic_frequencies
 
@@ -77,8 +78,19 @@ class FxlmsController(ModalController[FxlmsGains]):
         self.path_step = -1.0
 
     def reset_law(self) -> None:
-        self.weights = np.zeros((len(self.reference_omega), self.n_patches), dtype=complex)
+        shape = (len(self.reference_omega), self.n_patches)
+        # the weights' real and imaginary parts apart, as the kernel holds them
+        self.weight_re, self.weight_im = np.zeros(shape), np.zeros(shape)
         self.error = np.zeros(self.n_patches)
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(harmonics, P) complex weights W_k (a copy)."""
+        return self.weight_re + 1j * self.weight_im
+
+    @weights.setter
+    def weights(self, value: np.ndarray) -> None:
+        self.weight_re, self.weight_im = np.real(value).copy(), np.imag(value).copy()
 
     def secondary_path(self, h: float) -> np.ndarray:
         """(harmonics, P, P): the design model's response from the held feedforward voltages to
@@ -113,8 +125,24 @@ class FxlmsController(ModalController[FxlmsGains]):
             return  # the weights learn nothing from a command that was not applied
         demodulated = self.error[None, :] * np.conj(self.phase)[:, None]  # e e^{-j w_k t}
         step = 2 * h / self.gains.adapt_time
-        self.weights = self.weights - step * np.einsum("kij,kj->ki", self.update_gain,
-                                                       demodulated)
+        update = step * np.einsum("kij,kj->ki", self.update_gain, demodulated)
+        self.weight_re = self.weight_re - update.real
+        self.weight_im = self.weight_im - update.imag
+
+    def to_kernel(self) -> KernelBinding:
+        def for_step(h: float) -> dict[str, Any]:
+            self.prepare(h)
+            gain = self.update_gain.reshape(-1, self.n_patches, self.n_patches)
+            return {"ff_gain_re": gain.real, "ff_gain_im": gain.imag}
+
+        count = len(self.reference_omega)
+        return KernelBinding("fxlms",
+                             scalars={"ff_count": count, "ff_adapt_time": self.gains.adapt_time},
+                             arrays={"g_v": np.full(self.n_modes, self.gains.G_v),
+                                     "ff_omega": self.reference_omega,
+                                     "ff_phase": np.zeros(2 * count)},
+                             shared=(("weight_re", "ff_w_re"), ("weight_im", "ff_w_im")),
+                             for_step=for_step)
 
     def linear_law(self, h: float) -> LinearLaw:
         """The velocity feedback under the feedforward, u = -G_v q^'."""

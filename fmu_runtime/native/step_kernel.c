@@ -338,8 +338,13 @@ static void law_command(const sk_controller *c, double t, const double *q, const
                         double *u)
 {
     int n = c->n;
-    if (c->law == SK_LAW_DVF) {
+    if (c->law == SK_LAW_DVF || c->law == SK_LAW_FXLMS) {
         for (int i = 0; i < n; i++) u[i] = -c->g_v[i] * qd[i];
+        if (c->law == SK_LAW_FXLMS)
+            for (int k = 0; k < c->ff_count; k++) {
+                c->ff_phase[2 * k] = cos(c->ff_omega[k] * t);
+                c->ff_phase[2 * k + 1] = sin(c->ff_omega[k] * t);
+            }
         return;
     }
     if (c->law == SK_LAW_DOB) {
@@ -455,6 +460,13 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
         } else {
             sum = 0.0;
             for (int i = 0; i < n; i++) sum += c->force_to_voltage[k * n + i] * c->u_desired[i];
+            if (c->law == SK_LAW_FXLMS) {
+                double feedforward = 0.0;
+                for (int j = 0; j < c->ff_count; j++)
+                    feedforward += c->ff_w_re[j * np + k] * c->ff_phase[2 * j]
+                                   - c->ff_w_im[j * np + k] * c->ff_phase[2 * j + 1];
+                sum += feedforward;
+            }
         }
         c->v[k] = sum;
         v_desired[k] = sum;
@@ -510,6 +522,24 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
     } else if (c->law == SK_LAW_DOB) { /* the low-pass runs whether clipped or not, as numpy */
         for (int i = 0; i < n; i++)
             c->d_filtered[i] = c->d_filtered[i] + c->dob_alpha * (c->dob_d[i] - c->d_filtered[i]);
+    } else if (c->law == SK_LAW_FXLMS) {
+        if (!saturated) { /* the weights learn nothing from a command that was not applied */
+            double step = 2 * h / c->ff_adapt_time;
+            for (int j = 0; j < c->ff_count; j++) {
+                double cos_t = c->ff_phase[2 * j], sin_t = c->ff_phase[2 * j + 1];
+                const double *g_re = c->ff_gain_re + j * np * np, *g_im = c->ff_gain_im + j * np * np;
+                for (int k = 0; k < np; k++) {
+                    double re = 0.0, im = 0.0;
+                    for (int l = 0; l < np; l++) { /* G_k^+ (v_sens e^{-j w_k t}) */
+                        double e_re = v_sens[l] * cos_t, e_im = -(v_sens[l] * sin_t);
+                        re += g_re[k * np + l] * e_re - g_im[k * np + l] * e_im;
+                        im += g_re[k * np + l] * e_im + g_im[k * np + l] * e_re;
+                    }
+                    c->ff_w_re[j * np + k] -= step * re;
+                    c->ff_w_im[j * np + k] -= step * im;
+                }
+            }
+        }
     } else if (c->law == SK_LAW_LINEAR) {
         int nz = c->n_states, m = c->lin_sensor ? np : 2 * n;
         int driven = !(saturated && c->lin_freeze);

@@ -65,6 +65,8 @@ int sk_plate_step(sk_plate *p, double *y, double t, double dt, const double *v_a
  * e = [q^; q^'] (fmu_controller.laws.LinearModalController), or with lin_sensor = 1 the
  * voltages v = C z + D e from e = v_sens (fmu_controller.laws.SensorLinearController) */
 #define SK_LAW_LINEAR 7
+/* FxLMS: DVF's u = -g_v q' plus the feedforward v += sum_k Re(W_k e^{j w_k t}) per patch */
+#define SK_LAW_FXLMS 8
 
 #define SK_DRIFT_NONE 0
 #define SK_DRIFT_PROJECTION 1
@@ -160,6 +162,18 @@ typedef struct {
     double *lin_z;
     double *lin_e;
     double *lin_next;
+    /* FXLMS: ff_count harmonics w_k (ff_omega), complex weights W_k = ff_w_re + j ff_w_im
+     * (ff_count x P, row-major), the path's pseudo-inverses G_k^+ (ff_gain_re, ff_gain_im,
+     * ff_count x P x P); ff_phase (2 ff_count) holds cos, sin of w_k t of the last command.
+     * While no limit cuts the voltages, W_k -= (2 h / ff_adapt_time) G_k^+ v_sens e^{-j w_k t} */
+    int ff_count;
+    double ff_adapt_time;
+    const double *ff_omega;
+    const double *ff_gain_re;
+    const double *ff_gain_im;
+    double *ff_w_re;
+    double *ff_w_im;
+    double *ff_phase;
     double *work;           /* scratch: 7 n + n^2 + n_patches doubles */
 } sk_controller;
 
