@@ -23,7 +23,7 @@ FMUs directly.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -59,6 +59,19 @@ class Amplifier:
     def active(self) -> bool:
         return (math.isfinite(self.bandwidth) or math.isfinite(self.current_limit)
                 or math.isfinite(self.field_max) or math.isfinite(self.field_min))
+
+    def within(self, peak_v: float, patch_h: float) -> Amplifier:
+        """The drive with its output held within +-``peak_v`` (V) too: field limits of
+        peak_v / patch_h in patches ``patch_h`` (m) thick, the tighter of those and its own (a
+        peak voltage budget on the patches, whatever the controller commands).
+        """
+        if not (peak_v > 0 and math.isfinite(peak_v)):
+            raise ValueError(f"the peak voltage must be > 0 V (got {peak_v!r})")
+        if not (patch_h > 0 and math.isfinite(patch_h)):
+            raise ValueError(f"the patch thickness must be > 0 m (got {patch_h!r})")
+        field = peak_v / patch_h
+        return replace(self, field_max=min(self.field_max, field),
+                       field_min=max(self.field_min, -field))
 
     def describe(self) -> dict[str, float]:
         """The settings, for a run's metadata (inf: no limit)."""

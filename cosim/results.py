@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .actuation import AMPLIFIER
 from .metrics import attenuation_db, rms, settling_time, window_mask
 from .plotting import pyplot
 from .scenarios import Scenario
@@ -185,7 +186,9 @@ def divergence_text(label: str, diverged: dict[str, Any]) -> str:
 
 def run_metrics(results: Results, open_loop: Results | None, scenario: Scenario) -> dict:
     """Vibration metrics in the scenario's window; attenuation against the open loop. A run
-    that diverged (``divergence``) gets ``diverged`` and no attenuation or settling time.
+    that diverged (``divergence``) gets ``diverged`` and no attenuation or settling time. The
+    voltages are what the patches got: behind an amplifier its output (the controller's peak
+    command is then ``peak_command_V``), else the commands.
     """
     diverged = divergence(results)
     if diverged is not None:
@@ -204,6 +207,11 @@ def run_metrics(results: Results, open_loop: Results | None, scenario: Scenario)
                            "peak_q_m": float(np.abs(q).max()) if q.size else 0.0,
                            "peak_voltage_V": float(np.abs(v).max()) if v.size else 0.0,
                            "rms_voltage_V": rms(v[mask]) if v.size else 0.0}
+    patches = results.matrix(AMPLIFIER, "v_act")
+    if patches.size:  # behind a drive the effort is what reached the patches
+        out["peak_command_V"] = out["peak_voltage_V"]
+        out["peak_voltage_V"] = float(np.abs(patches).max())
+        out["rms_voltage_V"] = rms(patches[mask])
     if open_loop is not None:
         q0 = open_loop.matrix(PLATE, "q")
         mask0 = window_mask(open_loop.time, start)

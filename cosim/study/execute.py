@@ -63,7 +63,8 @@ def fmu_payload(data: bytes) -> bytes:
 def study_metrics(results: Results, reference: dict[str, Any] | None,
                   scenario: Scenario) -> dict[str, float]:
     """The row metrics of a run; ``reference`` is the open-loop row of the same scenario and
-    sample (None for the open loop itself). Same definitions as ``results.run_metrics``.
+    sample (None for the open loop itself). Same definitions as ``results.run_metrics`` (the
+    voltages are what the patches got).
     """
     base = run_metrics(results, None, scenario)
     if base.get("diverged"):

@@ -100,7 +100,7 @@ def summary_text(summary: pd.DataFrame) -> str:
 
 # ---- plots and the report ----
 _LABELS = {"attenuation_db": "attenuation [dB]", "settling_s": "settling time [s]",
-           "peak_v": "peak actuator voltage [V]", "rms_v": "RMS actuator voltage [V]"}
+           "peak_v": "peak patch voltage [V]", "rms_v": "RMS patch voltage [V]"}
 
 
 def _plot_distributions(runs: pd.DataFrame, out: Path) -> list[Path]:
