@@ -1,5 +1,6 @@
 """Tuning a built-in law's gains on a scenario (``cosim tune``): the same optimiser for every
-law, at the same voltage budget.
+law, at the same voltage budget; and a controller FMU from elsewhere, in the parameters it
+declares (see "A controller FMU from elsewhere" below).
 
 What is minimised: the attenuation (dB) of the RMS modal amplitude in the scenario's window, of
 the pure closed loop (``fmu_controller.run_closed_loop``, identical to the co-simulation of the
@@ -23,12 +24,23 @@ scipy does here.
 Gains are searched in unit coordinates: log-uniform between bounds a decade or more apart, and
 linear otherwise. A gain's range is given (``G_v=30:3e4``) or defaults to a decade either side
 of its default, within its declared bounds.
+
+A controller FMU from elsewhere (``law`` a path to a ``.fmu``) is tuned in its Real or Integer
+parameters (fixed or tunable), their ranges within the ``min`` and ``max`` it declares and
+around its ``start``. An evaluation co-simulates it with the plate FMU (``fmu_dir``'s
+Plate.fmu, the project's by default) on the scenario; the metric and the open loop are the
+built-in laws'. Such an FMU has no ``v_max`` the budget could set (or, if it declares one, no
+promise what it does), so the peak budget is enforced on the patches: a drive whose rails are
+at +-budget (``budget_rails``, the amplifier model's field limits) clips what the FMU commands,
+and the peak reported is what the patches got. It has no linear model either, so
+``plate_modes`` is refused for it.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -89,12 +101,57 @@ class GainRange:
         return (value - self.low) / (self.high - self.low)
 
 
+@dataclass(frozen=True)
+class _Tunable:
+    """What a gain's range is checked against: its kind, default and bounds."""
+
+    kind: str
+    default: float
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+    option: bool = False  # a choice among options, not a number to tune
+    bounds: str = ""  # the allowed values in words (a law's own text)
+
+    def allowed(self) -> str:
+        parts = [f"{op} {bound:g}" for op, bound in ((">=", self.ge), (">", self.gt),
+                                                     ("<=", self.le), ("<", self.lt))
+                 if bound is not None]
+        return self.bounds or " and ".join(parts) or "any value"
+
+
+def _law_tunables(law: str) -> dict[str, _Tunable]:
+    defaults = law_named(law).gains_type()
+    return {p.name: _Tunable(p.kind, float(getattr(defaults, p.name))
+                             if p.kind in ("Real", "Integer") and not p.items else math.nan,
+                             p.ge, p.gt, p.le, p.lt,
+                             option=p.kind not in ("Real", "Integer") or bool(p.items),
+                             bounds=p.allowed())
+            for p in declared(law_named(law).gains_type)}
+
+
+def _fmu_tunables(path: str) -> dict[str, _Tunable]:
+    def number(text: Any) -> float | None:  # noqa: ANN401
+        try:
+            return float(text) if text is not None else None
+        except ValueError:
+            return None
+
+    out = {}
+    for name, v in fmu_parameters(path).items():
+        start = number(v.start)
+        out[name] = _Tunable(v.type, start if start is not None else math.nan,
+                             ge=number(v.min), le=number(v.max))
+    return out
+
+
 def gain_ranges(law: str, texts: Sequence[str]) -> list[GainRange]:
     """The ranges of ``texts`` (``NAME`` or ``NAME=LOW:HIGH``) for a built-in law's gains,
-    checked against the gains' declared bounds.
+    checked against the gains' declared bounds, or for an FMU's parameters (``law`` its path),
+    within the min and max it declares.
     """
-    declarations = {p.name: p for p in declared(law_named(law).gains_type)}
-    defaults = law_named(law).gains_type()
+    declarations = _fmu_tunables(law) if is_fmu(law) else _law_tunables(law)
     ranges = []
     for text in texts:
         name, _, spread = (part.strip() for part in text.partition("="))
@@ -102,7 +159,7 @@ def gain_ranges(law: str, texts: Sequence[str]) -> list[GainRange]:
             raise ConfigurationError(f"--gains {text!r}: {law} has no gain {name!r}; its gains "
                                      f"are {sorted(declarations)}")
         p = declarations[name]
-        if p.kind not in ("Real", "Integer") or p.items:
+        if p.option:
             raise ConfigurationError(f"--gains {text!r}: {name} is an option, not a number to "
                                      "tune")
         if spread:
@@ -112,10 +169,12 @@ def gain_ranges(law: str, texts: Sequence[str]) -> list[GainRange]:
                 raise ConfigurationError(f"--gains {text!r}: the range must be LOW:HIGH") \
                     from None
         else:
-            default = float(getattr(defaults, name))
-            if default <= 0:
-                raise ConfigurationError(f"--gains {text!r}: {name}'s default is {default:g}; "
-                                         f"give its range, {name}=LOW:HIGH")
+            default = p.default
+            if not default > 0:
+                what = (f"{name}'s default is {default:g}" if math.isfinite(default)
+                        else f"{name} has no start value")
+                raise ConfigurationError(f"--gains {text!r}: {what}; give its range, "
+                                         f"{name}=LOW:HIGH")
             low, high = default / 10, default * 10
             # within the declared bounds (an open bound a thousandth of the range inside it)
             if p.ge is not None:
@@ -156,9 +215,19 @@ class TuneSpec:
     population: int = 8  # candidates per gain per generation
     seed: int = 0
     step: float = 1e-4
+    fmu_dir: str | None = None  # the plate FMU's folder, for a controller FMU (None: fmus/)
 
     def __post_init__(self) -> None:
-        self.law = law_named(self.law).name
+        if is_fmu(self.law):
+            path = Path(self.law).resolve()
+            if not path.is_file():
+                raise ConfigurationError(f"--controller {self.law}: no such FMU")
+            self.law = str(path)
+            _ = self.plate_fmu  # (built or found here, not first in an evaluation)
+            names = set(fmu_parameters(path))
+        else:
+            self.law = law_named(self.law).name
+            names = {p.name for p in declared(law_named(self.law).gains_type)}
         texts = [g for g in self.gains if isinstance(g, str)]
         given = [g for g in self.gains if isinstance(g, GainRange)]
         self.gains = given + (gain_ranges(self.law, texts) if texts else [])
@@ -166,7 +235,6 @@ class TuneSpec:
             raise ConfigurationError(f"--scenario {self.scenario!r}: choose from "
                                      f"{sorted(SCENARIOS)}")
         tuned = {g.name for g in self.ranges}
-        names = {p.name for p in declared(law_named(self.law).gains_type)}
         for label, values in (("--set", self.fixed), ("--start", self.start)):
             unknown = sorted(set(values) - names)
             if unknown:
@@ -183,6 +251,9 @@ class TuneSpec:
                 raise ConfigurationError(f"{label} must be >= 0 V (got {value})")
         if self.budget_peak_v and "v_max" in {*self.fixed, *tuned}:
             raise ConfigurationError("--budget-peak-v sets v_max; do not set or tune it too")
+        if self.plate_modes is not None and self.is_fmu:
+            raise ConfigurationError("--plate-modes: the stability check needs the law's linear "
+                                     "model, which a controller FMU from elsewhere does not give")
         if self.plate_modes is not None and not 1 <= self.plate_modes <= MAX_TRUTH_MODES:
             raise ConfigurationError(f"--plate-modes must be in [1, {MAX_TRUTH_MODES}] (got "
                                      f"{self.plate_modes})")
@@ -190,25 +261,83 @@ class TuneSpec:
             raise ConfigurationError("--generations must be >= 1 and --population >= 2")
         try:
             SCENARIOS[self.scenario].mismatched(self.period_error or None)
-            # the held gains (and the budget's v_max) within their bounds
-            law_named(self.law).gains_type(**self.controller_gains({})).validate()
+            if not self.is_fmu:  # the held gains (and the budget's v_max) within their bounds
+                law_named(self.law).gains_type(**self.controller_gains({})).validate()
         except (TypeError, ValueError) as exc:
             raise ConfigurationError(str(exc)) from None
+
+    @property
+    def is_fmu(self) -> bool:
+        """Whether the controller is an FMU (from elsewhere), not a built-in law."""
+        return is_fmu(self.law)
+
+    @property
+    def plate_fmu(self) -> Path:
+        """The plate FMU an FMU controller is co-simulated with."""
+        from .build import DEFAULT_FMUS
+        from .locate import ensure_fmus
+
+        folder = Path(self.fmu_dir) if self.fmu_dir is not None else DEFAULT_FMUS
+        ensure_fmus(folder, quiet=True)
+        return folder / "Plate.fmu"
 
     @property
     def ranges(self) -> list[GainRange]:
         return [g for g in self.gains if isinstance(g, GainRange)]
 
     def controller_gains(self, tuned: dict[str, float]) -> dict[str, float]:
-        """The law's gains of one evaluation: held, tuned, and v_max at the peak budget."""
-        limit = {"v_max": self.budget_peak_v} if self.budget_peak_v else {}
+        """The law's gains of one evaluation: held, tuned, and v_max at the peak budget (a
+        built-in law's; an FMU's budget is its drive's rails).
+        """
+        limit = {"v_max": self.budget_peak_v} if self.budget_peak_v and not self.is_fmu else {}
         return {**self.fixed, **tuned, **limit}
 
     def definition(self) -> dict[str, Any]:
-        """What the results depend on (a resumed tuning must have the same)."""
+        """What the results depend on (a resumed tuning must have the same): for an FMU its
+        content too.
+        """
         out = dataclasses.asdict(self)
         out["gains"] = [dataclasses.asdict(g) for g in self.ranges]
+        if self.is_fmu:
+            out[FMU_DIGEST] = hashlib.sha256(Path(self.law).read_bytes()).hexdigest()
         return out
+
+
+FMU_DIGEST = "controller_sha256"  # a definition's record of the FMU's content
+
+
+def is_fmu(name: str) -> bool:
+    """Whether a controller name is an FMU's path (else a built-in law's name)."""
+    return str(name).lower().endswith(".fmu")
+
+
+def fmu_parameters(path: Path | str) -> dict[str, Any]:
+    """An FMU's Real and Integer parameters (fixed or tunable) by name: what can be tuned."""
+    from fmpy import read_model_description
+
+    try:
+        variables = read_model_description(str(path)).modelVariables
+    except Exception as exc:  # noqa: BLE001 - any unreadable file: say which and why
+        raise ConfigurationError(f"--controller {path}: not a readable FMU ({exc})") from None
+    return {v.name: v for v in variables if v.causality == "parameter"
+            and v.variability in ("fixed", "tunable") and v.type in ("Real", "Integer")}
+
+
+def budget_rails(plate_fmu: Path, budget_peak_v: float) -> Any:  # noqa: ANN401
+    """The drive that holds the patches within +-``budget_peak_v`` (an ``Amplifier`` of field
+    limits +-budget / patch_h, instantaneous otherwise), or None without a budget.
+    """
+    if not budget_peak_v:
+        return None
+    from .actuation import Amplifier
+    from .fmi import model_description
+
+    thickness = next((float(v.start) for v in model_description(plate_fmu).modelVariables
+                      if v.name == "patch_h" and v.start is not None), None)
+    if thickness is None:
+        raise ConfigurationError(f"{plate_fmu} declares no patch thickness patch_h: the peak "
+                                 "budget of a controller FMU is set as a field limit")
+    return Amplifier().within(budget_peak_v, thickness)
 
 
 @lru_cache(maxsize=16)
@@ -229,6 +358,8 @@ def evaluate(spec: TuneSpec, tuned: dict[str, float]) -> dict[str, Any]:
     row: dict[str, Any] = {**tuned, "attenuation_db": math.nan, "peak_v": math.nan,
                            "rms_v": math.nan, "status": "ok"}
     gains = spec.controller_gains(tuned)
+    if spec.is_fmu:
+        return _evaluate_fmu(spec, gains, row)
     params = scenario.plate_params()
     try:
         controller = scenario.controller(spec.law, **gains)
@@ -253,7 +384,12 @@ def evaluate(spec: TuneSpec, tuned: dict[str, float]) -> dict[str, Any]:
     db = attenuation_db(rms(run.q[mask]), reference)
     row.update(attenuation_db=db, peak_v=float(np.abs(run.v_act).max()),
                rms_v=rms(run.v_act))
-    objective = db
+    return _scored(spec, row)
+
+
+def _scored(spec: TuneSpec, row: dict[str, Any]) -> dict[str, Any]:
+    """``row`` with its objective: the attenuation, and the RMS budget's penalty."""
+    objective = row["attenuation_db"]
     if spec.budget_rms_v and row["rms_v"] > spec.budget_rms_v:
         row["status"] = "over the RMS budget"
         objective += 10.0 + RMS_PENALTY * (row["rms_v"] / spec.budget_rms_v - 1.0)
@@ -261,9 +397,47 @@ def evaluate(spec: TuneSpec, tuned: dict[str, float]) -> dict[str, Any]:
     return row
 
 
+def _evaluate_fmu(spec: TuneSpec, gains: dict[str, float],
+                  row: dict[str, Any]) -> dict[str, Any]:
+    """``evaluate`` for a controller FMU: its co-simulation with the plate FMU, the patches
+    held within the peak budget by the drive's rails (the module docstring).
+    """
+    from .actuation import AMPLIFIER
+    from .master import CoSimulation, CoSimulationError
+    from .results import divergence, run_metrics
+    from .system import CTRL, PLATE
+
+    scenario = SCENARIOS[spec.scenario].mismatched(spec.period_error or None)
+    plate = spec.plate_fmu
+    rails = budget_rails(plate, spec.budget_peak_v)
+    assignments = [*scenario.assignments(None),
+                   *(f"{CTRL}.{name}={value!r}" for name, value in gains.items())]
+    try:
+        sim = CoSimulation(plate, Path(spec.law), assignments, f_ext=scenario.f_ext(),
+                           leave_unconnected=["f_ext"], amplifier=rails)
+        results = sim.run(scenario.stop_time, spec.step, progress=False)
+    except CoSimulationError as exc:
+        diverged = divergence(exc.results) if exc.results is not None else None
+        status = "diverged" if diverged is not None else "refused"
+        return {**row, "status": f"{status}: {str(exc).splitlines()[0][:120]}",
+                "objective": PENALTY}
+    if run_metrics(results, None, scenario).get("diverged"):
+        return {**row, "status": "diverged", "objective": PENALTY}
+    mask, reference = _open_loop(spec.scenario, spec.period_error, spec.step)
+    q = results.matrix(PLATE, "q")
+    if len(q) != len(mask) or not np.isfinite(q).all():
+        return {**row, "status": "diverged: no finite amplitudes", "objective": PENALTY}
+    # what the patches got: the rails' output where there are rails, else the commands
+    v = results.matrix(AMPLIFIER if rails is not None else CTRL, "v_act")
+    row.update(attenuation_db=attenuation_db(rms(q[mask]), reference),
+               peak_v=float(np.abs(v).max()), rms_v=rms(v))
+    return _scored(spec, row)
+
+
 def _evaluate_point(spec_definition: dict[str, Any], tuned: dict[str, float]) -> dict[str, Any]:
     """``evaluate`` on a dask worker (the spec travels as its definition)."""
     definition = dict(spec_definition)
+    definition.pop(FMU_DIGEST, None)
     definition["gains"] = [GainRange(**g) for g in definition["gains"]]
     return evaluate(TuneSpec(**definition), tuned)
 
@@ -431,6 +605,10 @@ def read_params(path: Path | str) -> tuple[str, dict[str, Any]]:
     if not isinstance(record, dict) or record.get("format") != PARAMS_FORMAT:
         raise ConfigurationError(f"--params {path}: not a parameter file of cosim tune "
                                  f"(format {PARAMS_FORMAT!r})")
+    if is_fmu(str(record.get("law", ""))):
+        gains = " ".join(f"--set ctrl.{k}={v!r}" for k, v in (record.get("gains") or {}).items())
+        raise ConfigurationError(f"--params {path}: a tuning of the controller FMU "
+                                 f"{record['law']}; give its gains as settings instead: {gains}")
     law = law_named(str(record.get("law", ""))).name
     gains = record.get("gains")
     names = {p.name for p in declared(law_named(law).gains_type)}
@@ -498,15 +676,55 @@ def tune_to_budget(laws: Sequence[str], scenarios: Sequence[str], out: Path | st
                             step=step)
             result = tune(spec, out / "tuning" / f"{cls.name}-{scenario}", client=client,
                           workers=None if client is not None else 0)
-            best = result.best
-            law_gains = spec.controller_gains(result.tuned_gains)
-            gains.setdefault(scenario, {})[cls.name] = law_gains
-            use = best["peak_v"] / budget_peak_v if budget_peak_v else math.nan
-            flag = ""
-            if budget_peak_v and use < BUDGET_USE_FLAG:
-                flag = f"uses {100 * use:.0f} % of the peak budget at its best"
-            rows.append({"scenario": scenario, "controller": cls.name,
-                         "tuned_gains": json.dumps(result.tuned_gains),
-                         "tuned_db": best["attenuation_db"], "tuned_peak_v": best["peak_v"],
-                         "tuned_rms_v": best["rms_v"], "budget_use": use, "budget_flag": flag})
+            gains.setdefault(scenario, {})[cls.name] = spec.controller_gains(result.tuned_gains)
+            rows.append(_budget_row(scenario, cls.name, result, budget_peak_v))
     return gains, rows
+
+
+def tune_outside_to_budget(label: str, path: Path | str, gains: Sequence[str],
+                           scenarios: Sequence[str], out: Path | str, budget_peak_v: float,
+                           budget_rms_v: float = 0.0, client: Any = None,  # noqa: ANN401
+                           generations: int = 4, population: int = 4, seed: int = 0,
+                           step: float = 1e-4, fmu_dir: Path | str | None = None
+                           ) -> tuple[dict[str, dict[str, float]], list[dict[str, Any]]]:
+    """A controller FMU from elsewhere (``label``, ``path``) tuned in its parameters ``gains``
+    (``NAME`` or ``NAME=LOW:HIGH``) on every scenario at the budget, as ``tune_to_budget``
+    tunes the built-in laws (``OUT/tuning/LABEL-SCENARIO/``): returns (scenario -> its
+    gains; a row per scenario). Without ``gains`` it is scored at its own settings, and its
+    rows say so.
+    """
+    out = Path(out)
+    tuned: dict[str, dict[str, float]] = {}
+    rows: list[dict[str, Any]] = []
+    for scenario in scenarios:
+        if not gains:
+            rows.append({"scenario": scenario, "controller": label, "tuned_gains": "",
+                         "tuned_db": math.nan, "tuned_peak_v": math.nan,
+                         "tuned_rms_v": math.nan, "budget_use": math.nan,
+                         "budget_flag": "not tuned (name its gains: --controller-gains)"})
+            continue
+        spec = TuneSpec(str(path), list(gains), scenario=scenario, budget_peak_v=budget_peak_v,
+                        budget_rms_v=budget_rms_v, generations=generations,
+                        population=population, seed=seed, step=step,
+                        fmu_dir=None if fmu_dir is None else str(fmu_dir))
+        result = tune(spec, out / "tuning" / f"{label}-{scenario}", client=client,
+                      workers=None if client is not None else 0)
+        tuned[scenario] = spec.controller_gains(result.tuned_gains)
+        rows.append(_budget_row(scenario, label, result, budget_peak_v))
+    return tuned, rows
+
+
+def _budget_row(scenario: str, controller: str, result: TuneResult,
+                budget_peak_v: float) -> dict[str, Any]:
+    """The scorecard's budget columns of a tuning: its result, and the share of the peak
+    budget it uses (flagged below ``BUDGET_USE_FLAG``).
+    """
+    best = result.best
+    use = best["peak_v"] / budget_peak_v if budget_peak_v else math.nan
+    flag = ""
+    if budget_peak_v and use < BUDGET_USE_FLAG:
+        flag = f"uses {100 * use:.0f} % of the peak budget at its best"
+    return {"scenario": scenario, "controller": controller,
+            "tuned_gains": json.dumps(result.tuned_gains), "tuned_db": best["attenuation_db"],
+            "tuned_peak_v": best["peak_v"], "tuned_rms_v": best["rms_v"], "budget_use": use,
+            "budget_flag": flag}

@@ -818,3 +818,34 @@ def test_a_scorecard_at_a_voltage_budget_tunes_every_law_to_it_first(
     assert (tmp_path / "tuning" / "dvf-sine" / "tuned.json").exists()
     again = score("dvf", tmp_path, **arguments)[1]
     assert again.computed == 0
+
+
+@pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
+def test_a_scorecard_at_a_budget_holds_an_fmu_from_elsewhere_to_it_and_tunes_its_gains(
+        fmu_dir: Path, tmp_path: Path, cluster: str) -> None:
+    """An FMU with no v_max the budget could set: its patches are held within the budget in
+    every run (the drive's rails), and --controller-gains tunes it as the built-in laws are
+    tuned; without them it runs at its own settings, and the scorecard says so."""
+    from helpers.outside_fmus import THIRD_PARTY, build_outside_fmu
+
+    fmu = build_outside_fmu(THIRD_PARTY, tmp_path)
+    label, budget = "ThirdPartyRateFeedback", 250.0
+    arguments = dict(baselines=["dvf"], scenarios=["sine"], samples=1, fmu_dir=fmu_dir,
+                     scheduler=cluster, progress=False, budget_peak_v=budget,
+                     tune_generations=2, tune_population=3)
+    tuned, _ = score(str(fmu), tmp_path / "tuned", controller_gains=["gain=1e-4:1e-1"],
+                     **arguments)
+    plain, _ = score(str(fmu), tmp_path / "plain", **arguments)
+    for out in ("tuned", "plain"):
+        runs = load_runs(tmp_path / out)
+        outside = runs[runs["controller"] == label]
+        assert len(outside) == 1 and (outside["status"] == "ok").all()
+        assert (outside["peak_v"] <= budget + 1e-9).all(), out
+    row = tuned.set_index("controller").loc[label]
+    plain_row = plain.set_index("controller").loc[label]
+    assert set(json.loads(row["tuned_gains"])) == {"gain"} and row["tuned_peak_v"] <= budget
+    assert "not tuned" in plain_row["budget_flag"]
+    # its own gain (2e-3) leaves attenuation the tuned one takes
+    assert row["attenuation_db_median"] < plain_row["attenuation_db_median"] - 3.0
+    with pytest.raises(ConfigurationError, match="--controller-gains tunes a controller FMU"):
+        score("dvf", tmp_path / "refused", controller_gains=["G_v"], **arguments)

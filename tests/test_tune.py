@@ -45,6 +45,41 @@ def test_a_bad_start_is_improved_within_the_budget_and_the_file_reproduces_it_in
                 str(out), "--quiet"]) == 2
 
 
+@pytest.mark.slow  # builds an FMU with pythonfmu's own tool chain
+def test_an_fmu_from_elsewhere_is_tuned_in_its_parameters_with_its_patches_held_to_the_budget(
+        fmu_dir: Path, tmp_path: Path) -> None:
+    """A controller FMU with no v_max: the drive's rails hold the patches within the peak budget
+    in every evaluation (the command itself may exceed it), and a bad start of its parameter
+    is improved by more than 10 dB; what is refused is refused by name."""
+    from helpers.outside_fmus import THIRD_PARTY, build_outside_fmu
+
+    fmu = build_outside_fmu(THIRD_PARTY, tmp_path)
+    spec = TuneSpec(str(fmu), ["gain=1e-5:1e-1"], scenario="sine", budget_peak_v=250.0,
+                    start={"gain": 1e-5}, generations=2, population=4, fmu_dir=str(fmu_dir))
+    assert spec.controller_gains({"gain": 1e-3}) == {"gain": 1e-3}  # no v_max to set
+    start = evaluate(spec, {"gain": 1e-5})
+    result = tune(spec, tmp_path / "tune", workers=0)
+    assert result.best["attenuation_db"] < start["attenuation_db"] - 10.0
+    table = rows(tmp_path / "tune")
+    assert float(table[0]["gain"]) == 1e-5 and all(r["status"] == "ok" for r in table)
+    assert all(float(r["peak_v"]) <= 250.0 + 1e-9 for r in table)
+    assert max(float(r["peak_v"]) for r in table) == pytest.approx(250.0)  # the rails acted
+    # the patches' voltage is what the budget holds: without it the same gain asks for more
+    held, free = (evaluate(TuneSpec(str(fmu), ["gain"], scenario="sine", budget_peak_v=budget,
+                                    fmu_dir=str(fmu_dir)), {"gain": 1e-2})
+                  for budget in (250.0, 0.0))
+    assert held["peak_v"] == pytest.approx(250.0) and free["peak_v"] > 1.2 * 250.0
+    assert free["status"] == held["status"] == "ok"
+    with pytest.raises(ConfigurationError, match=r"--set ctrl\.gain="):
+        read_params(tmp_path / "tune" / "tuned.json")
+    with pytest.raises(ConfigurationError, match="has no gain 'G_v'"):
+        TuneSpec(str(fmu), ["G_v"], fmu_dir=str(fmu_dir))
+    with pytest.raises(ConfigurationError, match="linear model"):
+        TuneSpec(str(fmu), ["gain"], plate_modes=6, fmu_dir=str(fmu_dir))
+    with pytest.raises(ConfigurationError, match="no such FMU"):
+        TuneSpec(str(tmp_path / "missing.fmu"), ["gain"], fmu_dir=str(fmu_dir))
+
+
 def test_a_second_call_resumes_without_recomputing_and_another_definition_is_refused(
         tmp_path: Path) -> None:
     spec = TuneSpec("ppf", ["g", "zeta_f=0.05:0.9"], scenario="sine", generations=1,

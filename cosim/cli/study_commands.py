@@ -137,6 +137,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                                    "of the budget each law uses")
     score_parser.add_argument("--budget-rms-v", type=float, default=0.0, metavar="V",
                               help="the same with an RMS voltage budget (a penalty above it)")
+    score_parser.add_argument("--controller-gains", default="", metavar="NAME[=LOW:HIGH],...",
+                              help="with a budget and a controller FMU from elsewhere: tune "
+                                   "these of its parameters too, as the built-in laws are "
+                                   "(default: it runs at its own settings; either way its "
+                                   "patches are held within the peak budget by the drive)")
     score_parser.add_argument("--tune-generations", type=int, default=4, metavar="N",
                               help="generations of each tuning at a budget (default 4)")
     _params_option(score_parser)
@@ -200,7 +205,9 @@ def cmd_score(args: argparse.Namespace) -> int:
                              conditions=ROBUSTNESS_BATTERY if args.robustness else None,
                              budget_peak_v=args.budget_peak_v, budget_rms_v=args.budget_rms_v,
                              tune_generations=args.tune_generations,
-                             params=[read_params(path) for path in args.params])
+                             params=[read_params(path) for path in args.params],
+                             controller_gains=[g for g in args.controller_gains.split(",")
+                                               if g])
     except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -10,8 +10,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ..build import DEFAULT_FMUS_TEXT
 from ..system import ConfigurationError
-from ..tune import TuneSpec, read_params, tune
+from ..tune import TuneSpec, budget_rails, read_params, tune
 from .common import finite_float
 
 
@@ -37,7 +38,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
                         budget_peak_v=args.budget_peak_v, budget_rms_v=args.budget_rms_v,
                         plate_modes=args.plate_modes, period_error=args.period_error,
                         generations=args.generations, population=args.population,
-                        seed=args.seed, step=args.step)
+                        seed=args.seed, step=args.step, fmu_dir=args.fmus)
         result = tune(spec, Path(args.out), workers=args.workers, scheduler=args.scheduler)
     except (ConfigurationError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -47,8 +48,17 @@ def cmd_tune(args: argparse.Namespace) -> int:
     print(f"{spec.law} on {spec.scenario}: {gains}: {best['attenuation_db']:.2f} dB, peak "
           f"{best['peak_v']:.0f} V, RMS {best['rms_v']:.0f} V ({len(result.evaluations)} "
           f"evaluations, {result.computed} computed now)")
-    print(f"parameter file {result.out / 'tuned.json'} (give it to run, compare or export with "
-          f"--params); evaluations.csv and convergence.png in {result.out}")
+    if spec.is_fmu:
+        settings = " ".join(f"--set ctrl.{name}={value!r}"
+                            for name, value in spec.controller_gains(result.tuned_gains).items())
+        rails = budget_rails(spec.plate_fmu, spec.budget_peak_v)
+        if rails is not None:  # the budget it was tuned at, as the drive's field limits
+            settings += f" --amp-field={rails.field_min:g}:{rails.field_max:g}"
+        print(f"its settings for run, compare or export: {settings}; evaluations.csv, "
+              f"tuned.json and convergence.png in {result.out}")
+    else:
+        print(f"parameter file {result.out / 'tuned.json'} (give it to run, compare or export "
+              f"with --params); evaluations.csv and convergence.png in {result.out}")
     return 0
 
 
@@ -90,8 +100,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "penalises RMS voltage above it; --plate-modes refuses gains unstable against a truth "
         "plate. Writes evaluations.csv (appended as each evaluation finishes: a second call "
         "with the same definition resumes), tuned.json (a parameter file for run, compare and "
-        "export: --params) and convergence.png.")
-    p.add_argument("--controller", required=True, help="a built-in law, e.g. dvf, ppf, vvec")
+        "export: --params) and convergence.png. A controller FMU from elsewhere is tuned in "
+        "its parameters by co-simulating it with --fmus's Plate.fmu, its patches held within "
+        "--budget-peak-v by the drive's rails (it has no v_max the budget could set).")
+    p.add_argument("--controller", required=True,
+                   help="a built-in law, e.g. dvf, ppf, vvec, or a controller FMU's path")
     p.add_argument("--gains", required=True, metavar="NAME[=LOW:HIGH],...",
                    help="the gains to tune, e.g. G_v or Lambda,Q_eta=1e3:1e5,fat_n=10:45 "
                         "(default range: a decade either side of the default, within the "
@@ -122,5 +135,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                         "cores; 0: evaluate here, no cluster)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="use this running dask scheduler and its workers instead")
+    p.add_argument("--fmus", default=None,
+                   help="for a controller FMU: the folder of the plate FMU it is co-simulated "
+                        f"with (default: {DEFAULT_FMUS_TEXT}; built if missing)")
     p.add_argument("--out", default="out/tune", help="output folder (default: out/tune)")
     p.set_defaults(func=cmd_tune)

@@ -21,9 +21,9 @@ import pandas as pd
 
 from fmu_controller.registry import model_identifiers
 
-from ..system import (
-    ConfigurationError,
-)
+from ..build import DEFAULT_FMUS
+from ..locate import run_labels
+from ..system import ConfigurationError, registered_law
 from .client import connect
 from .execute import RUN_STARTED, base_row, execute_run, fmu_payload, running_for
 from .report import scorecard, summarize, write_report
@@ -304,6 +304,15 @@ def _definition(spec: SweepSpec) -> dict[str, Any]:
                if spec.conditions is not None else {})}
 
 
+def _outside_controller(controller: str, spec: SweepSpec) -> tuple[str, Path] | None:
+    """(label, path) of ``controller`` if it is an FMU built from none of the built-in laws."""
+    if controller in model_identifiers():
+        return None
+    fmu_dir = Path(spec.fmu_dir) if spec.fmu_dir is not None else DEFAULT_FMUS
+    label, path = run_labels([controller], fmu_dir)[0]
+    return None if registered_law(path) is not None else (label, path)
+
+
 def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,
           seed: int = BATTERY_SEED, baselines: Sequence[str] | None = None,
           stop_time: float | None = None, step: float = 1e-4, sensor_noise: float = 0.0,
@@ -315,7 +324,8 @@ def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,
           conditions: Sequence[Condition] | None = None, budget_peak_v: float = 0.0,
           budget_rms_v: float = 0.0, tune_generations: int = 4,
           tune_population: int = 4,
-          params: Sequence[tuple[str, dict[str, Any]]] = ()) -> tuple[pd.DataFrame, SweepResult]:
+          params: Sequence[tuple[str, dict[str, Any]]] = (),
+          controller_gains: Sequence[str] = ()) -> tuple[pd.DataFrame, SweepResult]:
     """The battery (or ``scenarios``) for ``controller`` (a law name or an FMU path) and the
     built-in baselines, against the FMUs' plate, against truth plates of ``plate_modes``
     modes each, or once per row of ``conditions`` (the robustness battery,
@@ -327,11 +337,14 @@ def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,
     search of ``tune_generations`` x ``tune_population`` per gain, on the nominal plate) and
     scored with its tuned gains and v_max at the budget: equal effort by construction. The
     scorecard gains the tuned attenuation and the share of the budget each law's peak uses
-    (``budget_flag`` names the laws that cannot use it); a controller FMU from elsewhere is
-    scored as it is. ``params`` ((law, gains) of parameter files, ``cosim.tune.read_params``)
-    set those laws' gains in every scenario instead (not with a budget, which tunes them).
+    (``budget_flag`` names the laws that cannot use it). A controller FMU from elsewhere drives
+    the patches through rails at the peak budget (``SweepSpec.voltage_rails``), and is tuned
+    the same way in ``controller_gains`` (its parameters, ``NAME`` or ``NAME=LOW:HIGH``; its
+    co-simulation behind those rails, ``cosim.tune``), or scored at its own settings without
+    them. ``params`` ((law, gains) of parameter files, ``cosim.tune.read_params``) set those
+    laws' gains in every scenario instead (not with a budget, which tunes them).
     """
-    from ..tune import tune_to_budget
+    from ..tune import tune_outside_to_budget, tune_to_budget
 
     spec = score_spec(controller, samples, seed, baselines, stop_time, step, sensor_noise,
                       delay, fmu_dir, scenarios, run_timeout, max_runs, plate_modes,
@@ -348,6 +361,13 @@ def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,
                                  "give one of them")
     if given:
         spec.law_gains = {scenario: given for scenario in spec.scenarios}
+    outside = _outside_controller(controller, spec)
+    if controller_gains and (outside is None or not (budget_peak_v or budget_rms_v)):
+        raise ConfigurationError("--controller-gains tunes a controller FMU from elsewhere at a "
+                                 "budget (--budget-peak-v or --budget-rms-v); a built-in law "
+                                 "is tuned in its own tuning gains")
+    if outside is not None and budget_peak_v:
+        spec.voltage_rails = {outside[0]: budget_peak_v}
     if budget_peak_v or budget_rms_v:
         laws = [name for name in spec.controllers if name in model_identifiers()]
         with (contextlib.nullcontext(client) if client is not None
@@ -355,6 +375,15 @@ def score(controller: str, out: Path | str, samples: int = BATTERY_SAMPLES,
             spec.law_gains, budget_rows = tune_to_budget(
                 laws, spec.scenarios, out, budget_peak_v, budget_rms_v, tuning_client,
                 tune_generations, tune_population, spec.seed, spec.step)
+            if outside is not None:
+                label, path = outside
+                outside_gains, outside_rows = tune_outside_to_budget(
+                    label, path, controller_gains, spec.scenarios, out, budget_peak_v,
+                    budget_rms_v, tuning_client, tune_generations, tune_population, spec.seed,
+                    spec.step, fmu_dir=spec.fmu_dir)
+                for scenario, gains in outside_gains.items():
+                    spec.law_gains.setdefault(scenario, {})[label] = gains
+                budget_rows += outside_rows
             result = run_sweep(spec, out, client=tuning_client, progress=progress,
                                report=False)
     else:

@@ -225,6 +225,10 @@ class SweepSpec:
     # law's controller in that scenario's runs after everything else (a scorecard at a voltage
     # budget: each law tuned to it, per scenario).
     law_gains: Mapping[str, Mapping[str, Mapping[str, float]]] | None = None
+    # Peak-voltage rails (V) per controller label: that controller's runs drive the patches
+    # through rails at +-V (a budget for a controller FMU from elsewhere, which has no v_max
+    # the budget could set; with a row's amplifier, the tighter limits of both).
+    voltage_rails: Mapping[str, float] | None = None
 
     def __post_init__(self) -> None:
         self.vary = [v if isinstance(v, Variation) else Variation.parse(v) for v in self.vary]
@@ -453,6 +457,15 @@ def _nominal(variation: Variation, fmus: dict[str, _Fmu],
     return next(iter(nominal.values()), None)
 
 
+def _patch_h(plate: _Fmu) -> float:
+    """The patch thickness a plate FMU declares (m): where a voltage rail is a field limit."""
+    thickness = plate.starts.get("patch_h", ("", None))[1]
+    if thickness is None:
+        raise ConfigurationError(f"{plate.path} declares no patch thickness patch_h, which "
+                                 "a voltage budget on the patches needs")
+    return thickness
+
+
 def _key(payload: dict[str, Any]) -> str:
     text = json.dumps(payload, sort_keys=True, default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
@@ -518,7 +531,8 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
                 fmus = {PLATE: plate, CTRL: ctrl}
                 # a varied window, like a set one, keeps the periodic scenario's window off
                 chosen = [*spec.fixed, *(v.name for v in variations)]
-                tuned = (spec.law_gains or {}).get(scenario_name, {}).get(ctrl.law or "", {})
+                tuned = (spec.law_gains or {}).get(scenario_name, {}).get(ctrl.law or ctrl.label,
+                                                                          {})
                 base = [*(Assignment.parse(a) for a in scenario.assignments(ctrl.law, chosen)),
                         *fixed, *(Assignment.parse(a) for a in condition.plate_settings),
                         *(Assignment.parse(f"ctrl.{k}={v!r}") for k, v in tuned.items())]
@@ -537,6 +551,9 @@ def plan(spec: SweepSpec) -> tuple[list[RunSpec], dict[str, bytes]]:
                 assignments = (*(str(a) for a in base), *varied)
                 closed = ctrl.path is not None
                 amplifier = condition.amplifier if closed else None
+                rail = (spec.voltage_rails or {}).get(ctrl.label) if closed else None
+                if rail:
+                    amplifier = (amplifier or Amplifier()).within(rail, _patch_h(plate))
                 payload = {"plate": plate.digest, "controller": ctrl.digest,
                            "label": ctrl.label, "scenario": scenario_def, "sample": sample,
                            "assignments": assignments, "stop_time": stop_time,
