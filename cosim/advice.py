@@ -2,6 +2,12 @@
 
 * **adaptation inert**: a FAT law whose integral action (``laws.adaptation_time``) is slower than
   the run cannot learn anything in it;
+* **adaptation slowed**: ``adapt_time`` is the time constant against a quasi-static load on the
+  linear plate; the plate's pulse deflects the cubic plate far enough that its stiffening slows
+  the integral action by more than 15 % (``quasi_static_decay``), or its modal force exceeds the
+  projection bound ``w_max`` the weights are kept in, so the integral action cannot cancel it;
+* **damping short**: ``zeta_add`` falls short from the run's initial state
+  (``damping_shortfall``);
 * **field limit**: the peak voltage the linear closed loop needs for the scenario's load exceeds
   the patches' field limit, E_max patch_h (E_max as set on the controller, else
   ``TYPICAL_FIELD_LIMIT``);
@@ -19,7 +25,8 @@ from collections.abc import Callable
 import numpy as np
 
 from fmu_controller.laws import ModalController, adaptation_time
-from fmu_plate import PlateParams
+from fmu_controller.laws.fat import DRIFT_PROJECTION, FatController
+from fmu_plate import PlateModel, PlateParams
 
 from .frf import LinearLoop
 from .system import GAUSS_SEIDEL
@@ -99,6 +106,80 @@ def damping_shortfall(plate: PlateParams, controller: ModalController) -> list[s
             "to put all of zeta_add in K_ds"]
 
 
+# adapt_time is said to fall short when the deflection takes this much longer to fall by e
+ADAPTATION_SHORTFALL = 1.15
+
+
+def quasi_static_decay(plate: PlateParams, controller: FatController, fraction: float = 1.0,
+                       model: PlateModel | None = None) -> tuple[int, float, float]:
+    """(mode, W/h, seconds): how long a FAT law's integral action takes to bring the plate's
+    quasi-static deflection under its pulse force from ``fraction`` of its static value to
+    fraction / e of it, on the mode the pulse deflects most, and that mode's static amplitude
+    over the plate's thickness.
+
+    The static deflection q_s solves (K + K_fb) q + sigma(q) = phi F (K_fb the law's position
+    feedback, sigma the cubic stiffening); as the integral action removes it, the local time
+    constant is the adaptation mapping's at the plate's tangent stiffness K + dsigma/dq
+    (``adaptation_time``), so the time is the integral of tau(r q_s) / r over r from
+    fraction / e to fraction. On the linear plate it is adapt_time's time constant itself.
+    Needs the plate to have the controller's modes (``model``: the plate's, if built).
+    """
+    from scipy.optimize import fsolve
+
+    model = model or PlateModel(plate)
+    n = controller.n_modes
+    feedback = -np.diag(controller.linear_parts()[1][:, :n])
+    stiffness, load = model.stiffness, model.load_shape * plate.pulse_F
+    held = stiffness + feedback
+    static = fsolve(lambda q: held * q + model.restoring_force(q) - load, load / held,
+                    xtol=1e-12)
+    mode = int(np.argmax(np.abs(static)))
+    unit = np.eye(n)[mode]
+
+    def tau(r: float) -> float:
+        q = r * static
+        dq = 1e-6 * abs(q[mode]) + 1e-12
+        tangent = stiffness.copy()
+        tangent[mode] += (model.restoring_force(q + dq * unit)[mode]
+                          - model.restoring_force(q - dq * unit)[mode]) / (2 * dq)
+        return adaptation_time(controller, mode, tangent)
+
+    ratios = np.linspace(fraction / math.e, fraction, 41)
+    taus = np.array([tau(float(r)) for r in ratios])
+    return mode, float(abs(static[mode]) / plate.h), float(np.trapezoid(taus / ratios, ratios))
+
+
+def adaptation_shortfall(plate: PlateParams, controller: ModalController) -> list[str]:
+    """Warnings when the plate's pulse is a quasi-static load that a FAT law's integral action
+    removes slower than ``adapt_time`` promises (the cubic stiffening), or cannot cancel (a
+    modal force beyond the projection bound ``w_max``).
+    """
+    if not isinstance(controller, FatController) or plate.pulse_F == 0 or plate.pulse_T <= 0 \
+            or not np.all(controller.q_eta > 0):
+        return []
+    model = PlateModel(plate)
+    if tuple(model.modes) != tuple(controller.nominal.modes):
+        return []  # a truth plate: its other modes are for the stability check
+    g, out = controller.gains, []
+    load = np.abs(model.load_shape * plate.pulse_F)
+    worst = int(np.argmax(load))
+    if g.drift == DRIFT_PROJECTION and load[worst] > g.w_max:
+        mode = controller.nominal.modes[worst]
+        out.append(f"the pulse's modal force on mode ({mode[0]},{mode[1]}), {load[worst]:.3g} "
+                   f"N, exceeds the projection bound w_max = {g.w_max:g} N: the weights cannot "
+                   "grow to cancel the load; raise w_max above it")
+    if g.adapt_time > 0 and plate.nonlinear:
+        mode, depth, seconds = quasi_static_decay(plate, controller, model=model)
+        if seconds > ADAPTATION_SHORTFALL * g.adapt_time:
+            name = controller.nominal.modes[mode]
+            out.append(f"adapt_time = {g.adapt_time:g} s is the integral action's time constant "
+                       f"at small deflections; the pulse deflects mode ({name[0]},{name[1]}) "
+                       f"to W/h = {depth:.2f}, where the cubic stiffening slows it: the "
+                       f"deflection takes about {seconds:.3g} s to fall by a factor e "
+                       f"({100 * seconds / g.adapt_time:.0f} % of adapt_time)")
+    return out
+
+
 def pre_run_warnings(plate: PlateParams, controller: ModalController, stop_time: float,
                      step: float, ordering: str = GAUSS_SEIDEL,
                      f_ext: Callable[[float], float] | None = None) -> list[str]:
@@ -109,6 +190,7 @@ def pre_run_warnings(plate: PlateParams, controller: ModalController, stop_time:
         out.append(f"adaptation inert: its time constant is {tau:.3g} s for a {stop_time:g} s "
                    "run (set adapt_time, or Q_eta)")
     out += damping_shortfall(plate, controller)
+    out += adaptation_shortfall(plate, controller)
     loop = LinearLoop(plate, controller, step, ordering)
     growing = loop.fastest_growing()
     if growing is not None and growing.time_constant < stop_time:

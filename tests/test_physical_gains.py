@@ -131,3 +131,50 @@ def test_zeta_add_at_the_papers_amplitudes_holds_or_is_warned_with_what_it_deliv
                                                      kappa=0.0)) == []
     small = params.with_(q0=(1e-5, 0.0))  # inside the boundary layer: no warning
     assert damping_shortfall(small, make_controller("vvec", small, zeta_add=0.1)) == []
+
+
+def decay_crossings(law: str, params: PlateParams, fraction: float, **gains: float) -> float:
+    """The simulated time the mode-1 deflection under the plate's held pulse takes to fall from
+    ``fraction`` of its peak to fraction / e of it (10 ms block means)."""
+    controller = make_controller(law, params, **gains)
+    q = run_closed_loop(PlateModel(params), controller, 4.0, STEP).q[:-1, 0]
+    blocks = np.abs(q.reshape(-1, 100).mean(axis=1))
+    peak = int(np.argmax(blocks))
+    after = blocks[peak:]
+    start = np.flatnonzero(after < fraction * after[0])[0]
+    end = np.flatnonzero(after < fraction * after[0] / np.e)[0]
+    return 0.01 * float(end - start)
+
+
+@pytest.mark.parametrize("force, depth", [(1000.0, 0.6), (3000.0, 1.07)])
+def test_adapt_time_at_the_papers_amplitudes_is_warned_with_what_it_delivers(
+        force: float, depth: float) -> None:
+    """A held pulse that deflects the plate to W/h = 0.6 and 1.07: the cubic stiffening slows
+    the integral action (the same adapt_time delivers 1.4 and 2.2 s for 1 s); the advice says
+    so before the run, with a decay time that the nonlinear simulation reproduces within 10 %;
+    the paper's 10 N pulse gets no warning. With the default projection bound the larger load
+    cannot be cancelled at all, and that is warned too."""
+    import re
+
+    from cosim.advice import adaptation_shortfall, quasi_static_decay
+
+    gains = {"adapt_time": 1.0, "fat_window": 0.05, "w_max": 1e5}
+    params = PlateParams(pulse_F=force, pulse_T=100.0)
+    controller = make_controller("vvec", params, **gains)
+    mode, w_over_h, seconds = quasi_static_decay(params, controller, fraction=0.8)
+    assert mode == 0 and w_over_h == pytest.approx(depth, abs=0.02)
+    assert seconds == pytest.approx(decay_crossings("vvec", params, 0.8, **gains), rel=0.10)
+    [warning] = adaptation_shortfall(params, controller)
+    stated = float(re.search(r"about ([0-9.]+) s to fall", warning).group(1))
+    assert stated == pytest.approx(quasi_static_decay(params, controller)[2], rel=5e-3)
+    assert stated > 1.3 and f"W/h = {depth:.2f}" in warning
+    # on the linear plate, and under the paper's pulse, adapt_time holds: no warning
+    linear = params.with_(nonlinear=False)
+    assert adaptation_shortfall(linear, make_controller("vvec", linear, **gains)) == []
+    assert quasi_static_decay(linear, make_controller("vvec", linear, **gains))[2] == \
+        pytest.approx(1.0, rel=1e-3)
+    paper = PlateParams()
+    assert adaptation_shortfall(paper, make_controller("vvec", paper, **gains)) == []
+    capped = [w for w in adaptation_shortfall(params, make_controller(
+        "vvec", params, **{**gains, "w_max": 1e3})) if "w_max" in w]
+    assert bool(capped) == (force > 1e3)

@@ -605,16 +605,20 @@ class BscController(FatController[BscGains]):
         return z2, feedback
 
 
-def adaptation_time(controller: ModalController, mode: int = 0) -> float:
+def adaptation_time(controller: ModalController, mode: int = 0,
+                    stiffness: np.ndarray | None = None) -> float:
     """The time constant (s) of a FAT law's integral action against a quasi-static load on one
     mode (the inverse of ``adapt_time``'s mapping); inf for laws without adaptation.
+    ``stiffness``: the plate's modal stiffness (N/m) where it differs from the design model's,
+    e.g. the tangent stiffness of the cubic plate at a deflection.
     """
     if not isinstance(controller, FatController) or controller.q_eta[mode] <= 0:
         return math.inf
     from scipy.optimize import brentq
 
     parts = controller.linear_parts()
-    stiffness, basis = controller.nominal.stiffness, controller.basis
+    basis = controller.basis
+    stiffness = controller.nominal.stiffness if stiffness is None else np.asarray(stiffness)
     driver = parts[0]
     n = controller.n_modes
     shortest = float(driver[mode, n + mode] / driver[mode, mode]) * (1 + 1e-9)
