@@ -7,7 +7,14 @@ modes and 22 more: spillover in time), and the tuned loop's linear stability (v_
 the design model and against 12 modes ("-" for a law without a linear model): a tuned gain the
 limit alone holds is unstable on both. The tables of docs/guide/which-controller.md.
 
-    .venv/bin/python benchmarks/tuned_contest.py [--workers 2] [--budget 250]
+    .venv/bin/python benchmarks/tuned_contest.py [--workers 2] [--budget 250] [--truth-tuned]
+
+``--truth-tuned``: the contest for a real plate. Every law is tuned with its linear loop stable
+against the 24-mode truth plate (``cosim tune --plate-modes 24``: unstable candidates are
+refused before they run), the velocity-feedback laws on the modal estimate (DVF, resonant,
+FxLMS, FAT-VVEC) behind the roll-off of docs/guide/analysis.md (``spillover.ROLL_OFF``: 200 Hz,
+order 4, the estimator at 200 Hz), which they need to be stable there at any useful gain; PPF
+(stable at low gains without it) and LQG (no modal estimate) as they are.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
+from spillover import ROLL_OFF  # noqa: E402
 
 from cosim.frf import LinearLoop  # noqa: E402
 from cosim.metrics import attenuation_db, rms, window_mask  # noqa: E402
@@ -48,6 +56,7 @@ LAWS = [
     ("FAT-VVEC", "vvec", ["Lambda=20:500", "Q_eta=100:1e5", "fat_n=10:45"]),
 ]
 ERRORS = (0.01, 0.02)
+ROLLED_OFF = ("dvf", "resonant", "fxlms", "vvec")  # behind ROLL_OFF with --truth-tuned
 
 
 def linearly_stable(scenario: str, law: str, gains: dict[str, float],
@@ -102,16 +111,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--budget", type=float, default=250.0)
+    parser.add_argument("--truth-tuned", action="store_true",
+                        help=f"tune for stability against {TRUTH_RUN_MODES} modes, the "
+                             "velocity-feedback laws behind the roll-off")
     args = parser.parse_args()
     with connect(args.workers) as client:
         for scenario in ("periodic", "sine"):
-            print(f"\n`{scenario}`, tuned at {args.budget:g} V:")
+            how = f", stable against {TRUTH_RUN_MODES} modes" if args.truth_tuned else ""
+            print(f"\n`{scenario}`, tuned at {args.budget:g} V{how}:")
             print(f"| law | tuned gains | exact [dB] | +1 % [dB] | +2 % [dB] | 1 mV noise "
                   f"[dB] | 10 mV noise [dB] | {TRUTH_RUN_MODES} modes [dB] | linear: design | "
                   f"{TRUTH_MODES} modes |\n|---|---|---:|---:|---:|---:|---:|---:|---|---|")
             for label, law, gains in LAWS:
+                held = dict(ROLL_OFF) if args.truth_tuned and law in ROLLED_OFF else {}
+                modes = TRUTH_RUN_MODES if args.truth_tuned else None
                 spec = TuneSpec(law, gains, scenario=scenario, budget_peak_v=args.budget,
-                                seed=1)
+                                seed=1, fixed=held, plate_modes=modes)
                 with tempfile.TemporaryDirectory() as out:
                     result = tune(spec, out, client=client)
                 tuned = result.tuned_gains
@@ -119,7 +134,7 @@ def main() -> None:
                 cells = [f"{result.best['attenuation_db']:.1f}"]
                 for error in ERRORS:
                     off = TuneSpec(law, gains, scenario=scenario, budget_peak_v=args.budget,
-                                   period_error=error)
+                                   period_error=error, fixed=held)
                     row = evaluate(off, tuned)
                     cells.append(f"{row['attenuation_db']:.1f}" if row["status"] == "ok"
                                  else row["status"].split(":")[0])

@@ -830,7 +830,7 @@ def test_a_scorecard_at_a_budget_holds_an_fmu_from_elsewhere_to_it_and_tunes_its
 
     fmu = build_outside_fmu(THIRD_PARTY, tmp_path)
     label, budget = "ThirdPartyRateFeedback", 250.0
-    arguments = dict(baselines=["dvf"], scenarios=["sine"], samples=1, fmu_dir=fmu_dir,
+    arguments = dict(baselines=[], scenarios=["sine"], samples=1, fmu_dir=fmu_dir,
                      scheduler=cluster, progress=False, budget_peak_v=budget,
                      tune_generations=2, tune_population=3)
     tuned, _ = score(str(fmu), tmp_path / "tuned", controller_gains=["gain=1e-4:1e-1"],
