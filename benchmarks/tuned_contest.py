@@ -14,7 +14,10 @@ against the 24-mode truth plate (``cosim tune --plate-modes 24``: unstable candi
 refused before they run), the velocity-feedback laws on the modal estimate (DVF, resonant,
 FxLMS, FAT-VVEC) behind the roll-off of docs/guide/analysis.md (``spillover.ROLL_OFF``: 200 Hz,
 order 4, the estimator at 200 Hz), which they need to be stable there at any useful gain; PPF
-(stable at low gains without it) and LQG (no modal estimate) as they are.
+(stable at low gains without it) and LQG (no modal estimate) as they are. The resonant law and
+FxLMS tune their ``n_harmonics`` too (1 to 5): a resonator or a reference near a residual mode
+makes the loop unstable against the truth plate at any gain (the optimiser picks how many
+harmonics stay). A law with no stable candidate in its ranges gets a row that says so.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from cosim.metrics import attenuation_db, rms, window_mask  # noqa: E402
 from cosim.scenarios import SCENARIOS  # noqa: E402
 from cosim.sensing import SensorPath  # noqa: E402
 from cosim.study import connect  # noqa: E402
+from cosim.system import ConfigurationError  # noqa: E402
 from cosim.tune import TuneSpec, evaluate, tune  # noqa: E402
 from fmu_controller import run_closed_loop  # noqa: E402
 from fmu_controller.laws import ModalController  # noqa: E402
@@ -57,6 +61,7 @@ LAWS = [
 ]
 ERRORS = (0.01, 0.02)
 ROLLED_OFF = ("dvf", "resonant", "fxlms", "vvec")  # behind ROLL_OFF with --truth-tuned
+HARMONICS_TUNED = ("resonant", "fxlms")  # and n_harmonics tuned with --truth-tuned
 
 
 def linearly_stable(scenario: str, law: str, gains: dict[str, float],
@@ -125,10 +130,16 @@ def main() -> None:
             for label, law, gains in LAWS:
                 held = dict(ROLL_OFF) if args.truth_tuned and law in ROLLED_OFF else {}
                 modes = TRUTH_RUN_MODES if args.truth_tuned else None
+                if args.truth_tuned and law in HARMONICS_TUNED:
+                    gains = [*gains, "n_harmonics=1:5"]
                 spec = TuneSpec(law, gains, scenario=scenario, budget_peak_v=args.budget,
                                 seed=1, fixed=held, plate_modes=modes)
                 with tempfile.TemporaryDirectory() as out:
-                    result = tune(spec, out, client=client)
+                    try:
+                        result = tune(spec, out, client=client)
+                    except ConfigurationError as exc:  # no feasible candidate in the ranges
+                        print(f"| {label} | {exc} |", flush=True)
+                        continue
                 tuned = result.tuned_gains
                 shown = ", ".join(f"{k} = {v:.3g}" for k, v in tuned.items())
                 cells = [f"{result.best['attenuation_db']:.1f}"]
