@@ -83,6 +83,30 @@ class ObserverModel:
 
 
 @dataclass(frozen=True)
+class StepMatrices:
+    """A low-passed estimator's step, matrix by matrix as ``correct`` and ``predict`` use them
+    (y = v_sens): the low-pass z = fc s + fd y, s <- fa s + fb y; the correction
+    c = p + G (W z - H p); the estimate [q, q', a] of mode i is c[pick[i]]; the prediction
+    p <- Phi c + Gamma w, w the applied modal force or (``voltage_input``) voltages; the first
+    sample starts from s = start_lowpass y and p = start_state y. What a native kernel runs.
+    """
+
+    fa: np.ndarray
+    fb: np.ndarray
+    fc: np.ndarray
+    fd: np.ndarray
+    start_lowpass: np.ndarray
+    start_state: np.ndarray
+    W: np.ndarray
+    H: np.ndarray
+    G: np.ndarray
+    Phi: np.ndarray
+    Gamma: np.ndarray
+    pick: np.ndarray  # (n, 3) indices into c
+    voltage_input: bool
+
+
+@dataclass(frozen=True)
 class SampledModel:
     """The design model at step h: x_{k+1} = A x + B v + G w, y = C x (x = [q; q'])."""
 
@@ -326,6 +350,15 @@ class LowPassedEstimator:
         self.current = np.zeros((self.n, 3))
         self.started = False
 
+    def step_matrices(self, dt: float) -> StepMatrices:
+        """The estimator's step at ``dt`` as matrices (``StepMatrices``)."""
+        raise NotImplementedError
+
+    def settled_lowpass(self) -> np.ndarray:
+        """(n_lowpass, P): the low-pass's state settled on a constant reading y, times y."""
+        fa, fb, _, _ = self._filter_matrices
+        return np.linalg.solve(np.eye(self.n_lowpass) - fa, fb)
+
     def low_pass(self, y: np.ndarray) -> np.ndarray:
         """The low-passed reading of this sample (kept as ``reading``); advances the low-pass."""
         fa, fb, fc, fd = self._filter_matrices
@@ -456,6 +489,19 @@ class ResidualModeObserver(LowPassedEstimator):
         gamma = np.vstack([self._gamma, np.zeros((nf, p))])
         return ObserverModel(m, big_n, pick, phi, gamma)
 
+    def step_matrices(self, dt: float) -> StepMatrices:
+        if dt != self._dt:
+            self._discretize(dt)
+        n, no, nf, p = self.n, self.n_model, self.n_lowpass, self.n_patches
+        start = np.zeros((self.n_states, p))
+        start[:n] = self.filter
+        settled = self.settled_lowpass()
+        if nf:
+            start[-nf:] = settled
+        pick = np.column_stack([np.arange(n), no + np.arange(n), 2 * no + np.arange(n)])
+        return StepMatrices(*self._filter_matrices, settled, start, np.eye(p), self._h,
+                            self._gain, self._phi, self._gamma, pick, voltage_input=True)
+
     def _publish(self) -> None:
         n, no = self.n, self.n_model
         c = self.corrected
@@ -472,8 +518,7 @@ class ResidualModeObserver(LowPassedEstimator):
             self.predicted_state = np.zeros(self.n_states)
             self.predicted_state[:self.n] = self.filter @ y
             if self.n_lowpass:
-                fa, fb, _, _ = self._filter_matrices
-                settled = np.linalg.solve(np.eye(self.n_lowpass) - fa, fb @ y)
+                settled = self.settled_lowpass() @ y
                 self.predicted_state[-self.n_lowpass:] = settled
                 self.lowpass_state = settled
             self.started = True
@@ -575,12 +620,11 @@ class RollOffEstimator(LowPassedEstimator):
         if dt != self._dt:
             self._discretize(dt)
         y = np.asarray(v_sens, dtype=float)
-        fa, fb, fc, fd = self._filter_matrices
         k = self.block
         if not self.started:
             # First sample: positions from the modal filter, the low-pass settled on this
             # reading (in the observer's model too), velocity and force unknown (zero).
-            self.lowpass_state = np.linalg.solve(np.eye(self.n_lowpass) - fa, fb @ y)
+            self.lowpass_state = self.settled_lowpass() @ y
             q_m = self.filter @ y
             settled = np.linalg.solve(np.eye(self.lowpass_order) - self._phi[3:k, 3:k],
                                       self._phi[3:k, 0])
@@ -599,6 +643,21 @@ class RollOffEstimator(LowPassedEstimator):
     def predict(self, modal_force: np.ndarray, voltages: np.ndarray) -> None:
         """Propagate to the next sample with the modal force applied over the step (N)."""
         self.predicted_state = self._phi @ self.corrected + self._gamma @ modal_force
+
+    def step_matrices(self, dt: float) -> StepMatrices:
+        if dt != self._dt:
+            self._discretize(dt)
+        n, k = self.n, self.block
+        settled = np.linalg.solve(np.eye(self.lowpass_order) - self._phi[3:k, 3:k],
+                                  self._phi[3:k, 0])
+        per_mode = np.zeros((self.n_states, n))  # p of the first sample from q_m = S^+ y
+        for i in range(n):
+            per_mode[k * i, i] = 1.0
+            per_mode[k * i + 3:k * i + k, i] = settled
+        pick = k * np.arange(n)[:, None] + np.arange(3)[None, :]
+        return StepMatrices(*self._filter_matrices, self.settled_lowpass(),
+                            per_mode @ self.filter, self.filter, self._h, self._gain,
+                            self._phi, self._gamma, pick, voltage_input=False)
 
 
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from fmu_runtime import kernel
 
-from .estimator import ModalEstimator
+from .estimator import LowPassedEstimator, ModalEstimator
 
 if TYPE_CHECKING:
     from .laws import ModalController
@@ -81,9 +81,9 @@ def binding_of(controller: ModalController) -> KernelBinding | None:
 def native_law(controller: ModalController) -> NativeLaw | None:
     """The kernel of a law with a binding, or None (no binding, or no kernel built)."""
     lib = kernel.library()
-    # the kernel has the per-mode estimator; the low-passed estimators run in numpy
-    per_mode = isinstance(controller.estimator, ModalEstimator)
-    binding = binding_of(controller) if lib is not None and per_mode else None
+    # the kernel has the per-mode estimator and the low-passed ones' step as matrices
+    known = isinstance(controller.estimator, ModalEstimator | LowPassedEstimator)
+    binding = binding_of(controller) if lib is not None and known else None
     if binding is None:
         return None
     return NativeLaw(controller, binding, lib)
@@ -115,6 +115,17 @@ class NativeLaw:
         self.predicted = bound.set_array("est_predicted", np.zeros((n, 3)))
         self.current = bound.set_array("est_current", np.zeros((n, 3)))
         self.started = bound.set_array("est_started", np.zeros(1, dtype=np.int32))
+        estimator = c.estimator
+        self.flat = isinstance(estimator, LowPassedEstimator)
+        if self.flat:  # its state vectors, shared as the law's arrays are
+            s.est_flat, s.flat_states = 1, estimator.n_states
+            s.flat_lowpass = estimator.n_lowpass
+            self.flat_predicted = bound.set_array("flat_predicted", np.zeros(estimator.n_states))
+            self.flat_corrected = bound.set_array("flat_corrected", np.zeros(estimator.n_states))
+            self.flat_lowpass = bound.set_array("flat_lowpass_state",
+                                                np.zeros(max(estimator.n_lowpass, 1)))
+            # (the signals it is corrected by: N modal or P sensor ones)
+            bound.set_array("flat_work", np.zeros(p + max(n, p) + estimator.n_lowpass))
         self.v = bound.set_array("v", np.zeros(p))
         bound.set_array("u_desired", np.zeros(n))
         self.u_applied = bound.set_array("u_applied", np.zeros(n))
@@ -148,10 +159,21 @@ class NativeLaw:
         bound, binding = self.bound, self.binding
         estimator = c.estimator
         if h != self._est_dt:
-            phi, gamma, gain = estimator.discrete_model(h)
-            bound.set_array("est_gain", kernel.doubles(gain))
-            bound.set_array("est_phi", kernel.doubles(phi))
-            bound.set_array("est_gamma", kernel.doubles(gamma))
+            if self.flat:
+                m = estimator.step_matrices(h)
+                for name in ("fa", "fb", "fc", "fd", "start_lowpass", "start_state", "W", "H",
+                             "G"):
+                    bound.set_array(f"flat_{name}", kernel.doubles(getattr(m, name)))
+                bound.set_array("flat_phi", kernel.doubles(m.Phi))
+                bound.set_array("flat_gamma", kernel.doubles(m.Gamma))
+                bound.set_array("flat_pick", np.ascontiguousarray(m.pick, dtype=np.int32))
+                self.bound.struct.flat_voltage_input = int(m.voltage_input)
+                self.bound.struct.flat_observed = m.W.shape[0]
+            else:
+                phi, gamma, gain = estimator.discrete_model(h)
+                bound.set_array("est_gain", kernel.doubles(gain))
+                bound.set_array("est_phi", kernel.doubles(phi))
+                bound.set_array("est_gamma", kernel.doubles(gamma))
             if binding.for_step is not None:
                 for name, value in binding.for_step(h).items():
                     if isinstance(value, np.ndarray):
@@ -159,7 +181,14 @@ class NativeLaw:
                     else:
                         self._set_scalar(name, value)
             self._est_dt = h
-        if estimator.predicted is not self.predicted:
+        if self.flat:
+            if estimator.predicted_state is not self.flat_predicted:
+                self.flat_predicted[:] = estimator.predicted_state
+                estimator.predicted_state = self.flat_predicted
+            if estimator.n_lowpass and estimator.lowpass_state is not self.flat_lowpass:
+                self.flat_lowpass[:] = estimator.lowpass_state
+                estimator.lowpass_state = self.flat_lowpass
+        elif estimator.predicted is not self.predicted:
             self.predicted[:] = estimator.predicted
             estimator.predicted = self.predicted
         self.started[0] = estimator.started
@@ -207,6 +236,8 @@ class NativeLaw:
         estimator = c.estimator
         estimator.started = bool(self.started[0])
         estimator.current = self.current.copy()
+        if self.flat:
+            estimator.corrected = self.flat_corrected.copy()
         saturated = bool(self.saturated[0])
         c.saturated = saturated
         for attribute, name in self.binding.flags:

@@ -89,6 +89,15 @@ class ControllerStruct(ctypes.Structure):
         ("ff_count", ctypes.c_int), ("ff_adapt_time", ctypes.c_double),
         ("ff_omega", _double_p), ("ff_gain_re", _double_p), ("ff_gain_im", _double_p),
         ("ff_w_re", _double_p), ("ff_w_im", _double_p), ("ff_phase", _double_p),
+        ("est_flat", ctypes.c_int), ("flat_states", ctypes.c_int),
+        ("flat_lowpass", ctypes.c_int), ("flat_observed", ctypes.c_int),
+        ("flat_voltage_input", ctypes.c_int),
+        ("flat_fa", _double_p), ("flat_fb", _double_p), ("flat_fc", _double_p),
+        ("flat_fd", _double_p), ("flat_start_lowpass", _double_p),
+        ("flat_start_state", _double_p), ("flat_W", _double_p), ("flat_H", _double_p),
+        ("flat_G", _double_p), ("flat_phi", _double_p), ("flat_gamma", _double_p),
+        ("flat_pick", _int_p), ("flat_predicted", _double_p), ("flat_corrected", _double_p),
+        ("flat_lowpass_state", _double_p), ("flat_work", _double_p),
         ("work", _double_p),
     ]
 

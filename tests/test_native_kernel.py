@@ -328,9 +328,9 @@ def random_controller_pair(rng: np.random.Generator, name: str,
     raise AssertionError(f"no valid random {name} controller for {settings} in 500 draws")
 
 
-def close_series(native: np.ndarray, reference: np.ndarray) -> bool:
+def close_series(native: np.ndarray, reference: np.ndarray, rtol: float = RTOL) -> bool:
     scale = float(np.max(np.abs(reference))) if reference.size else 0.0
-    return bool(np.max(np.abs(native - reference), initial=0.0) <= RTOL * scale)
+    return bool(np.max(np.abs(native - reference), initial=0.0) <= rtol * scale)
 
 
 Inputs = list[tuple[float, float, np.ndarray]]
@@ -364,15 +364,16 @@ def drive(controller: Any, inputs: Inputs) -> dict[str, np.ndarray]:
     return {key: np.array(rows) for key, rows in records.items()}
 
 
-def assert_kernel_matches(native: Any, reference: Any, inputs: Inputs) -> dict[str, np.ndarray]:
+def assert_kernel_matches(native: Any, reference: Any, inputs: Inputs,
+                          rtol: float = RTOL) -> dict[str, np.ndarray]:
     """The kernel's run equals the numpy run (records and final state); the kernel's records."""
     assert native.kernel is not None and reference.kernel is None
     ours, theirs = drive(native, inputs), drive(reference, inputs)
     assert np.array_equal(ours["saturated"], theirs["saturated"])
     for key in ("v", "q_hat", "qd_hat", "u"):
-        assert close_series(ours[key], theirs[key]), key
+        assert close_series(ours[key], theirs[key], rtol), key
     for key, a, b in _flat_states(native.state(), reference.state()):
-        assert close_series(np.asarray(a, dtype=float), np.asarray(b, dtype=float)), key
+        assert close_series(np.asarray(a, dtype=float), np.asarray(b, dtype=float), rtol), key
     return ours
 
 
@@ -617,6 +618,69 @@ def _flat_states(a: Any, b: Any, key: str = "") -> list[tuple[str, Any, Any]]:
     if isinstance(a, dict):
         return [item for k in a for item in _flat_states(a[k], b[k], f"{key}.{k}")]
     return [(key, a, b)]
+
+
+# The low-passed estimators' numpy step multiplies matrices in BLAS, with its own summation
+# order and fused multiply-adds, which the kernel's loops cannot follow; the per-mode estimator's
+# elementwise arithmetic they do (RTOL). Measured over these draws: 5e-12 on the records and
+# 1.2e-10 on the states at worst (FBL behind the roll-off, whose force state integrates them).
+RTOL_LOW_PASSED = 1e-9
+LOW_PASSED = {
+    "roll-off": lambda rng: {"sensor_lowpass_hz": lambda: float(rng.uniform(150, 1500)),
+                             "sensor_lowpass_order": lambda: int(rng.integers(1, 6))},
+    "residual-mode observer": lambda rng: {
+        "observer_modes": lambda: int(rng.integers(5, 9)),
+        "sensor_lowpass_hz": lambda: float(rng.choice([0.0, rng.uniform(300, 2000)]))},
+}
+
+
+@pytest.mark.parametrize("kind", list(LOW_PASSED))
+@pytest.mark.parametrize("name", ["dvf", "vvec", "fbl", "ppf", "dob", "fxlms", "resonant"])
+def test_the_low_passed_estimators_run_in_the_kernel(name: str, kind: str) -> None:
+    """The roll-off estimator and the residual-mode observer (with and without its low-pass)
+    step in the kernel, as the law does, and equal their numpy step."""
+    from fmu_controller.estimator import ResidualModeObserver, RollOffEstimator
+
+    rng = np.random.default_rng(sum(map(ord, name + kind)))
+    expected = RollOffEstimator if kind == "roll-off" else ResidualModeObserver
+    runs = 0
+    for _attempt in range(20):
+        native, reference = random_controller_pair(rng, name, LOW_PASSED[kind](rng))
+        assert isinstance(native.estimator, expected)
+        inputs = random_inputs(rng, native.n_patches)
+        if not stays_finite(native, inputs):
+            continue  # random gains the residual-mode observer's loop runs away with
+        assert_kernel_matches(native, reference, inputs, RTOL_LOW_PASSED)
+        runs += 1
+        if runs == 3:
+            break
+    assert runs == 3
+
+
+@pytest.mark.parametrize("kind", list(LOW_PASSED))
+def test_a_low_passed_estimators_state_restores_bit_identically_in_the_kernel(
+        kind: str) -> None:
+    settings = {"sensor_lowpass_hz": 200.0, "sensor_lowpass_order": 4,
+                "observer_modes": 0 if kind == "roll-off" else 6}
+    params = PlateParams()
+    native = make_controller("dvf", params, **settings)
+    assert native.kernel is not None
+    rng = np.random.default_rng(11)
+    inputs = rng.normal(size=(200, 2))
+    for k in range(100):
+        native.step(k * 1e-4, 1e-4, inputs[k])
+    saved = native.state()
+    first = np.array([native.step(k * 1e-4, 1e-4, inputs[k]).copy() for k in range(100, 200)])
+    fresh = make_controller("dvf", params, **settings)
+    fresh.load_state(saved)
+    again = np.array([fresh.step(k * 1e-4, 1e-4, inputs[k]).copy() for k in range(100, 200)])
+    assert np.array_equal(first, again)
+    native.reset()
+    reference = make_controller("dvf", params, **settings)
+    reference.kernel = None
+    ours, theirs = (np.array([c.step(k * 1e-4, 1e-4, inputs[k]).copy() for k in range(50)])
+                    for c in (native, reference))
+    assert close_series(ours, theirs, RTOL_LOW_PASSED)
 
 
 # FxLMS sends its feedforward only with a period (the paper's first mode's, about 1/162 s)

@@ -128,10 +128,16 @@ def test_a_saved_state_continues_bit_identically(options: dict) -> None:
                               second.step(k * STEP, STEP, readings[k]))
 
 
-def test_the_default_keeps_the_per_mode_estimator_and_its_native_kernel() -> None:
+def test_the_default_keeps_the_per_mode_estimator_and_every_estimator_has_the_kernel() -> None:
+    """The per-mode estimator by default; the low-passed ones step in the native kernel too
+    (their equality with numpy is tests/test_native_kernel.py's)."""
+    from fmu_runtime import kernel
+
     assert isinstance(make_controller("dvf", DESIGN).estimator, ModalEstimator)
     for options in ({"observer_modes": 6}, ROLL_OFF):
-        assert make_controller("dvf", DESIGN, **options).kernel is None  # numpy only
+        controller = make_controller("dvf", DESIGN, **options)
+        assert not isinstance(controller.estimator, ModalEstimator)
+        assert (controller.kernel is not None) == kernel.available()
 
 
 TRUTHS = [PlateParams(n_modes=n) for n in (2, 6, 12, 24, 48)] + [

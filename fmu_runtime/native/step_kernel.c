@@ -406,6 +406,67 @@ static void law_command(const sk_controller *c, double t, const double *q, const
     }
 }
 
+/* The correction of a low-passed estimator (est_flat, step_kernel.h): est_current from v_sens. */
+static void flat_correct(const sk_controller *c, const double *y)
+{
+    int n = c->n, np = c->n_patches, ns = c->flat_states, nf = c->flat_lowpass;
+    int m = c->flat_observed;
+    double *z = c->flat_work, *inner = z + np, *next = inner + m;  /* P, m, nf */
+    double *p = c->flat_predicted, *s = c->flat_lowpass_state, *corr = c->flat_corrected;
+    if (!*c->est_started) {
+        for (int j = 0; j < nf; j++) {
+            double sum = 0.0;
+            for (int k = 0; k < np; k++) sum += c->flat_start_lowpass[j * np + k] * y[k];
+            s[j] = sum;
+        }
+        for (int j = 0; j < ns; j++) {
+            double sum = 0.0;
+            for (int k = 0; k < np; k++) sum += c->flat_start_state[j * np + k] * y[k];
+            p[j] = sum;
+        }
+        *c->est_started = 1;
+    }
+    for (int k = 0; k < np; k++) {  /* z = fc s + fd y */
+        double from_state = 0.0, from_input = 0.0;
+        for (int j = 0; j < nf; j++) from_state += c->flat_fc[k * nf + j] * s[j];
+        for (int l = 0; l < np; l++) from_input += c->flat_fd[k * np + l] * y[l];
+        z[k] = from_state + from_input;
+    }
+    for (int j = 0; j < nf; j++) {  /* s <- fa s + fb y */
+        double from_state = 0.0, from_input = 0.0;
+        for (int r = 0; r < nf; r++) from_state += c->flat_fa[j * nf + r] * s[r];
+        for (int k = 0; k < np; k++) from_input += c->flat_fb[j * np + k] * y[k];
+        next[j] = from_state + from_input;
+    }
+    if (nf > 0) memcpy(s, next, (size_t)nf * sizeof(double));
+    for (int i = 0; i < m; i++) {  /* W z - H p */
+        double observed = 0.0, expected = 0.0;
+        for (int k = 0; k < np; k++) observed += c->flat_W[i * np + k] * z[k];
+        for (int j = 0; j < ns; j++) expected += c->flat_H[i * ns + j] * p[j];
+        inner[i] = observed - expected;
+    }
+    for (int j = 0; j < ns; j++) {
+        double sum = 0.0;
+        for (int i = 0; i < m; i++) sum += c->flat_G[j * m + i] * inner[i];
+        corr[j] = p[j] + sum;
+    }
+    for (int i = 0; i < n; i++)
+        for (int r = 0; r < 3; r++) c->est_current[3 * i + r] = corr[c->flat_pick[3 * i + r]];
+}
+
+/* The prediction of a low-passed estimator with the applied modal force or voltages. */
+static void flat_predict(const sk_controller *c)
+{
+    int ns = c->flat_states, nw = c->flat_voltage_input ? c->n_patches : c->n;
+    const double *w = c->flat_voltage_input ? c->v : c->u_applied;
+    for (int j = 0; j < ns; j++) {
+        double from_state = 0.0, from_input = 0.0;
+        for (int r = 0; r < ns; r++) from_state += c->flat_phi[j * ns + r] * c->flat_corrected[r];
+        for (int i = 0; i < nw; i++) from_input += c->flat_gamma[j * nw + i] * w[i];
+        c->flat_predicted[j] = from_state + from_input;
+    }
+}
+
 int sk_controller_step(const sk_controller *c, double t, double h, const double *v_sens)
 {
     int n = c->n, np = c->n_patches;
@@ -413,22 +474,27 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
     double *shortfall = c->work + 6 * n + n * n, *v_desired = shortfall + n;  /* n, P */
     double *pred = c->est_predicted, *cur = c->est_current;
     /* estimator correction */
-    for (int i = 0; i < n; i++) {
-        double sum = 0.0;
-        for (int k = 0; k < np; k++) sum += c->est_filter[i * np + k] * v_sens[k];
-        q_m[i] = sum;
-    }
-    if (!*c->est_started) {
+    if (c->est_flat) {
+        flat_correct(c, v_sens);
+    } else {
         for (int i = 0; i < n; i++) {
-            pred[3 * i] = q_m[i];
-            pred[3 * i + 1] = 0.0;
-            pred[3 * i + 2] = 0.0;
+            double sum = 0.0;
+            for (int k = 0; k < np; k++) sum += c->est_filter[i * np + k] * v_sens[k];
+            q_m[i] = sum;
         }
-        *c->est_started = 1;
-    }
-    for (int i = 0; i < n; i++) {
-        double innovation = q_m[i] - pred[3 * i];
-        for (int r = 0; r < 3; r++) cur[3 * i + r] = pred[3 * i + r] + c->est_gain[3 * i + r] * innovation;
+        if (!*c->est_started) {
+            for (int i = 0; i < n; i++) {
+                pred[3 * i] = q_m[i];
+                pred[3 * i + 1] = 0.0;
+                pred[3 * i + 2] = 0.0;
+            }
+            *c->est_started = 1;
+        }
+        for (int i = 0; i < n; i++) {
+            double innovation = q_m[i] - pred[3 * i];
+            for (int r = 0; r < 3; r++)
+                cur[3 * i + r] = pred[3 * i + r] + c->est_gain[3 * i + r] * innovation;
+        }
     }
     /* the law; q and q' are strided in cur, so copy them */
     double *q = c->work + 4 * n + n * n, *qd = q + n;
@@ -552,6 +618,10 @@ int sk_controller_step(const sk_controller *c, double t, double h, const double 
         if (nz > 0) memcpy(c->lin_z, c->lin_next, (size_t)nz * sizeof(double));
     }
     /* estimator prediction with the applied force */
+    if (c->est_flat) {
+        flat_predict(c);
+        return SK_OK;
+    }
     for (int i = 0; i < n; i++) {
         const double *f = c->est_phi + 9 * i;
         const double *x = cur + 3 * i;

@@ -174,6 +174,23 @@ typedef struct {
     double *ff_w_re;
     double *ff_w_im;
     double *ff_phase;
+    /* est_flat = 1: a low-passed estimator (fmu_controller.estimator.LowPassedEstimator) as one
+     * linear system instead of the per-mode observers (est_gain, est_phi, est_gamma,
+     * est_predicted unused). Per step, with y = v_sens: the sensor low-pass z = fc s + fd y,
+     * s <- fa s + fb y (flat_lowpass states s); the correction c = p + G (W z - H p) (p the
+     * flat_states predicted, W z the flat_observed signals it is corrected by); the estimate
+     * [q, q', a] of mode i is c[pick[3 i + r]] (est_current); the prediction p <- Phi c + Gamma w,
+     * w the applied modal force (n) or, with flat_voltage_input, the applied voltages (P). The
+     * first sample starts from s = S_lp y and p = S_p y (flat_start_lowpass, flat_start_state).
+     * Matrices row-major; flat_work holds P + flat_observed + flat_lowpass doubles. */
+    int est_flat;
+    int flat_states, flat_lowpass, flat_observed, flat_voltage_input;
+    const double *flat_fa, *flat_fb, *flat_fc, *flat_fd;
+    const double *flat_start_lowpass, *flat_start_state;
+    const double *flat_W, *flat_H, *flat_G, *flat_phi, *flat_gamma;
+    const int *flat_pick;
+    double *flat_predicted, *flat_corrected, *flat_lowpass_state;
+    double *flat_work;
     double *work;           /* scratch: 7 n + n^2 + n_patches doubles */
 } sk_controller;
 
