@@ -17,8 +17,8 @@ of ``--repeat`` interleaved runs of the paper's scenario (1e-4 s step, Gauss-Sei
   do-nothing FMU pair (pythonfmu's own overhead);
 * the 20-mode plate alone (2 patches) against the native do-nothing FMU with its variables;
 * ``--truth``: the 24-mode truth plate with the 2-mode DVF (G_v = 0.5 N s/m, stable against it,
-  see "Spillover" in docs/guide/analysis.md; and with its two spillover protections, which run
-  the controller's numpy step) and the plate alone, against the native
+  see "Spillover" in docs/guide/analysis.md; and with its two spillover protections, whose
+  low-passed estimators step in the kernel as matrices) and the plate alone, against the native
   do-nothing FMU with the 24-mode plate's variables (the plate-alone floor) and the do-nothing pair;
 * libcosim (libcosimpy) on the exported systems against the fmpy master with the Jacobi
   ordering (what libcosim's fixed-step algorithm does) on the same FMUs, and against its own
@@ -300,9 +300,9 @@ def truth_runs(out: Path, args: argparse.Namespace) -> dict[str, Callable[[], No
             f"plate alone, {n} modes": cosim_run(plate, None, args),
             f"{n}-mode plate + 2-mode DVF (G_v = 0.5)": cosim_run(
                 plate, ctrl, args, parameters=("ctrl.G_v=0.5",)),
-            f"{n}-mode plate + 2-mode DVF behind the roll-off (G_v = 80; numpy step)": cosim_run(
+            f"{n}-mode plate + 2-mode DVF behind the roll-off (G_v = 80)": cosim_run(
                 plate, ctrl, args, parameters=ROLL_OFF),
-            f"{n}-mode plate + 2-mode DVF, observer_modes = {n} (numpy step)": cosim_run(
+            f"{n}-mode plate + 2-mode DVF, observer_modes = {n}": cosim_run(
                 plate, ctrl, args, parameters=(f"ctrl.observer_modes={n}",))}
 
 

@@ -17,7 +17,9 @@ order 4, the estimator at 200 Hz), which they need to be stable there at any use
 (stable at low gains without it) and LQG (no modal estimate) as they are. The resonant law and
 FxLMS tune their ``n_harmonics`` too (1 to 5): a resonator or a reference near a residual mode
 makes the loop unstable against the truth plate at any gain (the optimiser picks how many
-harmonics stay). A law with no stable candidate in its ranges gets a row that says so.
+harmonics stay), and FAT-VVEC tunes its K_ds and a basis from one term up (fat_n = 1:45; the
+basis's higher harmonics are resonators near the residual modes too). A law with no stable
+candidate in its ranges gets a row that says so. ``--laws DVF,FAT-VVEC`` runs only those rows.
 """
 
 from __future__ import annotations
@@ -62,6 +64,8 @@ LAWS = [
 ERRORS = (0.01, 0.02)
 ROLLED_OFF = ("dvf", "resonant", "fxlms", "vvec")  # behind ROLL_OFF with --truth-tuned
 HARMONICS_TUNED = ("resonant", "fxlms")  # and n_harmonics tuned with --truth-tuned
+# FAT-VVEC's gains with --truth-tuned: its K_ds too, and a basis from one term up
+TRUTH_VVEC = ["Lambda=20:500", "Q_eta=100:1e5", "fat_n=1:45", "K_ds=3:3e3"]
 
 
 def linearly_stable(scenario: str, law: str, gains: dict[str, float],
@@ -116,6 +120,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--budget", type=float, default=250.0)
+    parser.add_argument("--laws", default=None, metavar="LABEL,...",
+                        help="only these rows, e.g. DVF,FAT-VVEC (default: all)")
     parser.add_argument("--truth-tuned", action="store_true",
                         help=f"tune for stability against {TRUTH_RUN_MODES} modes, the "
                              "velocity-feedback laws behind the roll-off")
@@ -128,10 +134,14 @@ def main() -> None:
                   f"[dB] | 10 mV noise [dB] | {TRUTH_RUN_MODES} modes [dB] | linear: design | "
                   f"{TRUTH_MODES} modes |\n|---|---|---:|---:|---:|---:|---:|---:|---|---|")
             for label, law, gains in LAWS:
+                if args.laws is not None and label not in args.laws.split(","):
+                    continue
                 held = dict(ROLL_OFF) if args.truth_tuned and law in ROLLED_OFF else {}
                 modes = TRUTH_RUN_MODES if args.truth_tuned else None
                 if args.truth_tuned and law in HARMONICS_TUNED:
                     gains = [*gains, "n_harmonics=1:5"]
+                if args.truth_tuned and law == "vvec":
+                    gains = TRUTH_VVEC
                 spec = TuneSpec(law, gains, scenario=scenario, budget_peak_v=args.budget,
                                 seed=1, fixed=held, plate_modes=modes)
                 with tempfile.TemporaryDirectory() as out:

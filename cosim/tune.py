@@ -223,7 +223,9 @@ class TuneSpec:
             if not path.is_file():
                 raise ConfigurationError(f"--controller {self.law}: no such FMU")
             self.law = str(path)
-            _ = self.plate_fmu  # (built or found here, not first in an evaluation)
+            from .locate import ensure_fmus
+
+            ensure_fmus(self.plate_fmu.parent, quiet=True)  # here, not in an evaluation
             names = set(fmu_parameters(path))
         else:
             self.law = law_named(self.law).name
@@ -275,10 +277,8 @@ class TuneSpec:
     def plate_fmu(self) -> Path:
         """The plate FMU an FMU controller is co-simulated with."""
         from .build import DEFAULT_FMUS
-        from .locate import ensure_fmus
 
         folder = Path(self.fmu_dir) if self.fmu_dir is not None else DEFAULT_FMUS
-        ensure_fmus(folder, quiet=True)
         return folder / "Plate.fmu"
 
     @property
