@@ -17,8 +17,10 @@ order 4, the estimator at 200 Hz), which they need to be stable there at any use
 (stable at low gains without it) and LQG (no modal estimate) as they are. The resonant law and
 FxLMS tune their ``n_harmonics`` too (1 to 5): a resonator or a reference near a residual mode
 makes the loop unstable against the truth plate at any gain (the optimiser picks how many
-harmonics stay), and FAT-VVEC tunes its K_ds and a basis from one term up (fat_n = 1:45; the
-basis's higher harmonics are resonators near the residual modes too). A law with no stable
+harmonics stay); the resonant law its resonators' damping ``zeta_r`` as well (the roll-off's
+phase lag at `periodic`'s 35.5 Hz makes an undamped resonator unstable at any K_r), and
+FAT-VVEC tunes its K_ds and a basis from one term up (fat_n = 1:45; the basis's higher
+harmonics are resonators near the residual modes too). A law with no stable
 candidate in its ranges gets a row that says so. ``--laws DVF,FAT-VVEC`` runs only those rows.
 """
 
@@ -140,6 +142,8 @@ def main() -> None:
                 modes = TRUTH_RUN_MODES if args.truth_tuned else None
                 if args.truth_tuned and law in HARMONICS_TUNED:
                     gains = [*gains, "n_harmonics=1:5"]
+                if args.truth_tuned and law == "resonant":
+                    gains = ["G_v=30:3e4", "K_r=10:4e5", "zeta_r=0.001:0.3", "n_harmonics=1:5"]
                 if args.truth_tuned and law == "vvec":
                     gains = TRUTH_VVEC
                 spec = TuneSpec(law, gains, scenario=scenario, budget_peak_v=args.budget,
