@@ -313,10 +313,10 @@ def is_fmu(name: str) -> bool:
 
 def fmu_parameters(path: Path | str) -> dict[str, Any]:
     """An FMU's Real and Integer parameters (fixed or tunable) by name: what can be tuned."""
-    from fmpy import read_model_description
+    from .fmi import model_description
 
     try:
-        variables = read_model_description(str(path)).modelVariables
+        variables = model_description(path).modelVariables
     except Exception as exc:  # noqa: BLE001 - any unreadable file: say which and why
         raise ConfigurationError(f"--controller {path}: not a readable FMU ({exc})") from None
     return {v.name: v for v in variables if v.causality == "parameter"
