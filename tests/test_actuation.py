@@ -112,6 +112,16 @@ def test_the_co_simulation_drives_the_patches_through_the_amplifier(fmu_dir: Pat
     patch = clipped[f"{AMPLIFIER}.v_act[1]"][:-1]
     assert patch.max() == pytest.approx(100.0) and patch.min() == pytest.approx(-50.0)
     assert np.abs(clipped["ctrl.v_act[1]"]).max() > 100.0  # the command was larger
+    # the metrics' voltages are what the patches got; the command's peak is kept beside them
+    from cosim.results import run_metrics
+    from cosim.scenarios import SCENARIOS
+
+    metrics = run_metrics(clipped, None, SCENARIOS["paper"])
+    assert metrics["peak_voltage_V"] == pytest.approx(np.abs(patch).max(), rel=1e-12)
+    assert metrics["peak_command_V"] == pytest.approx(
+        np.abs(clipped.matrix("ctrl", "v_act")).max(), rel=1e-12)
+    assert metrics["peak_command_V"] > metrics["peak_voltage_V"]
+    assert "peak_command_V" not in run_metrics(ideal, None, SCENARIOS["paper"])
     # the capacitance the current limit meets is the plate's own
     limited = CoSimulation(plate, ctrl, leave_unconnected=["f_ext"],
                            amplifier=Amplifier(bandwidth=2e3, current_limit=1e-3)).run(0.02, 1e-4)
