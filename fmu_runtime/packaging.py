@@ -9,9 +9,10 @@ post-processes the archive where pythonfmu falls short:
   ``InitialUnknowns`` and output ``dependencies`` (no output depends directly on an input), the
   capability flags (FMU state, serialization, no execution tool), a default experiment and a GUID
   derived from the content, so rebuilding the same sources gives the same GUID;
-* ``binaries/linux64``: the native front (``native/fmu_front.c`` beside this file, compiled with
-  the system C compiler, together with the step kernels ``native/step_kernel.c``) becomes
-  ``<id>.so`` and pythonfmu's binary moves to ``<id>.pythonfmu.so``;
+* ``binaries/linux64``: the native front (``FRONT_SOURCES``: ``native/fmu_front.c`` and its
+  ``front_*`` files beside this file, compiled with the system C compiler, together with the
+  step kernels ``native/step_kernel.c``) becomes ``<id>.so`` and pythonfmu's binary moves to
+  ``<id>.pythonfmu.so``;
 * ``binaries/win64``: when a MinGW-w64 cross-compiler is found (``MINGW_CC`` or
   ``x86_64-w64-mingw32-gcc``), the same front built for Windows becomes ``<id>.dll`` and
   pythonfmu's DLL moves to ``<id>.pythonfmu.dll``; without one, pythonfmu's DLL stays as it is;
@@ -49,7 +50,10 @@ from .relocation import RUNTIME_PACKAGES, RUNTIME_RECORD, record_text
 from .variables import VarSpec
 
 RUNTIME_DIR = Path(__file__).resolve().parent
-NATIVE_SOURCE = RUNTIME_DIR / "native" / "fmu_front.c"
+# The native front, by concern (fmu_front.c, the FMI 2.0 face, says which file holds what).
+FRONT_SOURCES = [RUNTIME_DIR / "native" / name for name in
+                 ("fmu_front.c", "front_platform.c", "front_python.c", "front_state.c",
+                  "front.h")]
 FRONT_FLAGS = ["-shared", "-fPIC", "-O3", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"]
 FRONT_LIBS = ["-ldl", "-lm"]
 # The win64 front (MinGW-w64): C99 printf formats, libgcc linked in (the DLL imports only
@@ -65,6 +69,8 @@ KERNEL_SOURCES = [RUNTIME_DIR / "native" / "step_kernel.c",
                   RUNTIME_DIR / "native" / "native_step.c",
                   RUNTIME_DIR / "native" / "step_kernel.h",
                   RUNTIME_DIR / "native" / "native_step.h"]
+NATIVE_SOURCES = [*FRONT_SOURCES, *KERNEL_SOURCES]
+"""Everything the FMUs' native binary is compiled from (shipped in each FMU's sources/)."""
 
 # SI base-unit exponents of every unit the FMUs use (FMI 2.0 BaseUnit attributes).
 UNITS: dict[str, dict[str, int]] = {
@@ -175,7 +181,7 @@ def compile_front(out_dir: Path) -> Path:
                          "native front")
     headers = fmi_headers()
     digest = hashlib.sha256()
-    for source in [NATIVE_SOURCE, *KERNEL_SOURCES, *sorted(headers.glob("fmi2*.h"))]:
+    for source in [*NATIVE_SOURCES, *sorted(headers.glob("fmi2*.h"))]:
         digest.update(source.read_bytes())
     data, mode = _front_library(compiler, str(headers), digest.hexdigest())
     target = out_dir / "fmu_front.so"
@@ -190,8 +196,8 @@ def _front_library(compiler: str, headers: str, sources_digest: str) -> tuple[by
     del sources_digest  # (part of the cache key only)
     with tempfile.TemporaryDirectory(prefix="front_") as tmp:
         target = Path(tmp) / "fmu_front.so"
-        cmd = [compiler, *FRONT_FLAGS, f"-I{headers}", str(NATIVE_SOURCE),
-               *(str(source) for source in KERNEL_SOURCES if source.suffix == ".c"),
+        cmd = [compiler, *FRONT_FLAGS, f"-I{headers}",
+               *(str(source) for source in NATIVE_SOURCES if source.suffix == ".c"),
                "-o", str(target), *FRONT_LIBS]
         result = subprocess.run(cmd, capture_output=True, text=True)
         if result.returncode != 0:
@@ -207,7 +213,7 @@ def win64_compiler() -> str | None:
 
 def win64_front_command(compiler: str, headers: str, ident: str) -> list[str]:
     """The command that compiles the win64 front as ``<ident>.dll`` in the sources' folder."""
-    c_files = [s.name for s in [NATIVE_SOURCE, *KERNEL_SOURCES] if s.suffix == ".c"]
+    c_files = [s.name for s in NATIVE_SOURCES if s.suffix == ".c"]
     return [compiler, *WIN64_FLAGS, f"-I{headers}", *c_files, "-o", f"{ident}.dll", *WIN64_LINK]
 
 
@@ -215,7 +221,7 @@ def win64_front_command(compiler: str, headers: str, ident: str) -> list[str]:
 def _win64_front(compiler: str, ident: str, sources_digest: str) -> bytes:
     del sources_digest  # (part of the cache key only)
     with tempfile.TemporaryDirectory(prefix="win64_front_") as tmp:
-        for source in [NATIVE_SOURCE, *KERNEL_SOURCES]:
+        for source in NATIVE_SOURCES:
             shutil.copy2(source, Path(tmp) / source.name)
         cmd = win64_front_command(compiler, str(fmi_headers()), ident)
         result = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
@@ -230,13 +236,13 @@ def compile_win64_front(ident: str) -> bytes | None:
     compiler = win64_compiler()
     if compiler is None:
         return None
-    digest = hashlib.sha256(b"".join(s.read_bytes() for s in [NATIVE_SOURCE, *KERNEL_SOURCES]))
+    digest = hashlib.sha256(b"".join(s.read_bytes() for s in NATIVE_SOURCES))
     return _win64_front(compiler, ident, digest.hexdigest())
 
 
 def build_note(ident: str) -> str:
     """sources/BUILD.txt: how to compile this FMU's native binary on another platform."""
-    c_files = " ".join(s.name for s in [NATIVE_SOURCE, *KERNEL_SOURCES] if s.suffix == ".c")
+    c_files = " ".join(s.name for s in NATIVE_SOURCES if s.suffix == ".c")
     win64 = win64_front_command(WIN64_COMPILER, "<FMI 2.0 headers>", ident)
     flags, link = len(WIN64_FLAGS) + 1, -len(WIN64_LINK)
     win64_lines = [" ".join(win64[:flags]), " ".join(win64[flags:link]), " ".join(win64[link:])]
@@ -474,7 +480,7 @@ def content_guid(recipe: FmuRecipe) -> str:
     digest = hashlib.sha256()
     digest.update(json.dumps(recipe.structure, sort_keys=True).encode())
     digest.update(recipe.script_source.encode())
-    files = [NATIVE_SOURCE, *KERNEL_SOURCES]
+    files = list(NATIVE_SOURCES)
     for package in recipe.packages:
         files += sorted(package.rglob("*.py")) if package.is_dir() else [package]
     for path in files:
@@ -669,7 +675,7 @@ def _post_process(raw: Path, finished: Path, recipe: FmuRecipe, front: Path,
         dst.writestr(RUNTIME_RECORD, record_text(runtime))
         if recipe.icon is not None:
             dst.writestr("model.png", recipe.icon() if callable(recipe.icon) else recipe.icon)
-        for source in [NATIVE_SOURCE, *KERNEL_SOURCES]:
+        for source in NATIVE_SOURCES:
             dst.write(source, f"sources/{source.name}")
         dst.writestr("sources/BUILD.txt", build_note(ident))
         # What the native front checks fmi2Instantiate's arguments against (hosts such as
