@@ -907,3 +907,40 @@ def test_fmu_state_restore_on_the_native_path_is_bit_identical(
         frozen = run_closed_loop(PlateModel(params), frozen_law, (saved_at + 100) * STEP, STEP)
         assert np.abs(frozen.v_act[:-1] - pure.v_act[:-1]).max() > 1e-6 * np.abs(
             pure.v_act).max()  # the option took effect
+
+
+def _header_fields(struct: str) -> list[tuple[str, str]]:
+    """(name, C type) of each field of ``typedef struct {...} <struct>;`` in step_kernel.h, in
+    order: the header's declarations are plain (``type a, *b;``, no nested types), so their
+    words are read as they stand."""
+    import re
+
+    text = re.sub(r"/\*.*?\*/", "", kernel.HEADER.read_text(), flags=re.S)
+    bodies = dict((name, body) for body, name in
+                  re.findall(r"typedef struct \{([^{}]*)\}\s*(\w+);", text))
+    assert struct in bodies, sorted(bodies)
+    fields = []
+    for declaration in bodies[struct].split(";"):
+        declaration = " ".join(declaration.split())
+        if not declaration:
+            continue
+        base, star, rest = re.match(r"((?:const )?\w+)(\s*\*?\s*)(.*)", declaration).groups()
+        for k, declarator in enumerate(part.strip() for part in rest.split(",")):
+            pointer = declarator.startswith("*") or (k == 0 and "*" in star)
+            fields.append((declarator.lstrip("* "), base.replace("const ", "")
+                           + (" *" if pointer else "")))
+    return fields
+
+
+@pytest.mark.parametrize("struct, binding", [("sk_plate", kernel.PlateStruct),
+                                             ("sk_controller", kernel.ControllerStruct)])
+def test_the_ctypes_structures_are_the_headers_field_by_field(struct: str, binding: Any) -> None:
+    """The same fields, in the same order, of the same types: a structure whose size still
+    matches (two pointers swapped, an int for a double's place) would pass the loader's size
+    check and read the wrong memory."""
+    import ctypes
+
+    kinds = {"int": ctypes.c_int, "double": ctypes.c_double,
+             "int *": ctypes.POINTER(ctypes.c_int), "double *": ctypes.POINTER(ctypes.c_double)}
+    declared = [(name, kinds[kind]) for name, kind in _header_fields(struct)]
+    assert declared == list(binding._fields_)
