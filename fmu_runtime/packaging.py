@@ -211,39 +211,47 @@ def win64_compiler() -> str | None:
     return os.environ.get("MINGW_CC") or shutil.which(WIN64_COMPILER)
 
 
-def win64_front_command(compiler: str, headers: str, ident: str) -> list[str]:
-    """The command that compiles the win64 front as ``<ident>.dll`` in the sources' folder."""
+WIN64_FRONT = "fmu_front.dll"
+"""The name the win64 front is compiled as, once for every FMU, then stored as <id>.dll (a DLL's
+export table records the name it was linked as; the loader goes by its file, as the Linux
+front's fmu_front.so does)."""
+
+
+def win64_front_command(compiler: str, headers: str) -> list[str]:
+    """The command that compiles the win64 front as ``WIN64_FRONT`` in the sources' folder."""
     c_files = [s.name for s in NATIVE_SOURCES if s.suffix == ".c"]
-    return [compiler, *WIN64_FLAGS, f"-I{headers}", *c_files, "-o", f"{ident}.dll", *WIN64_LINK]
+    return [compiler, *WIN64_FLAGS, f"-I{headers}", *c_files, "-o", WIN64_FRONT, *WIN64_LINK]
 
 
 @functools.cache
-def _win64_front(compiler: str, ident: str, sources_digest: str) -> bytes:
+def _win64_front(compiler: str, sources_digest: str) -> bytes:
     del sources_digest  # (part of the cache key only)
     with tempfile.TemporaryDirectory(prefix="win64_front_") as tmp:
         for source in NATIVE_SOURCES:
             shutil.copy2(source, Path(tmp) / source.name)
-        cmd = win64_front_command(compiler, str(fmi_headers()), ident)
+        cmd = win64_front_command(compiler, str(fmi_headers()))
         result = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
         if result.returncode != 0:
             raise BuildError(f"compiling the win64 front failed:\n{' '.join(cmd)}\n"
                              f"{result.stderr}")
-        return (Path(tmp) / f"{ident}.dll").read_bytes()
+        return (Path(tmp) / WIN64_FRONT).read_bytes()
 
 
-def compile_win64_front(ident: str) -> bytes | None:
-    """The win64 front as ``<ident>.dll`` (its export table names it), or None without MinGW."""
+def compile_win64_front() -> bytes | None:
+    """The win64 front (every FMU's <id>.dll), compiled once per process for the same compiler
+    and sources, or None without MinGW.
+    """
     compiler = win64_compiler()
     if compiler is None:
         return None
     digest = hashlib.sha256(b"".join(s.read_bytes() for s in NATIVE_SOURCES))
-    return _win64_front(compiler, ident, digest.hexdigest())
+    return _win64_front(compiler, digest.hexdigest())
 
 
 def build_note(ident: str) -> str:
     """sources/BUILD.txt: how to compile this FMU's native binary on another platform."""
     c_files = " ".join(s.name for s in NATIVE_SOURCES if s.suffix == ".c")
-    win64 = win64_front_command(WIN64_COMPILER, "<FMI 2.0 headers>", ident)
+    win64 = win64_front_command(WIN64_COMPILER, "<FMI 2.0 headers>")
     flags, link = len(WIN64_FLAGS) + 1, -len(WIN64_LINK)
     win64_lines = [" ".join(win64[:flags]), " ".join(win64[flags:link]), " ".join(win64[link:])]
     return f"""The native front of {ident} (FMI 2.0 Co-Simulation), with the per-step kernels.
@@ -256,8 +264,8 @@ the front for another POSIX platform (the front uses dlopen/dladdr there):
        -o {ident}.so {" ".join(FRONT_LIBS)}
 
 For Windows (x86_64), with the MinGW-w64 cross-compiler (Debian: gcc-mingw-w64-x86-64), in
-this folder; the result is binaries/win64/{ident}.dll when the FMU was built with it, beside
-pythonfmu's DLL as {ident}.pythonfmu.dll (see documentation/index.html):
+this folder; the result, {WIN64_FRONT}, is binaries/win64/{ident}.dll when the FMU was built
+with it, beside pythonfmu's DLL as {ident}.pythonfmu.dll (see documentation/index.html):
 
     {(" " + chr(92) + chr(10) + "       ").join(win64_lines)}
 
@@ -619,7 +627,7 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None,
         (stage / recipe.structure_file).write_text(json.dumps(recipe.structure, indent=1))
         project_files.append(stage / recipe.structure_file)
         runtime = runtime or python_runtime()
-        win64_front = compile_win64_front(recipe.model_identifier)
+        win64_front = compile_win64_front()
         docs = tmp_dir / "documentation"
         docs.mkdir()
         (docs / "index.html").write_text(documentation_html(recipe, runtime,

@@ -156,7 +156,7 @@ def test_the_build_note_compiles_the_fmus_win64_front_from_its_sources(
     result = subprocess.run([compiler, *args[1:]], cwd=tmp_path / "sources",
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
-    rebuilt = (tmp_path / "sources" / "Plate.dll").read_bytes()
+    rebuilt = (tmp_path / "sources" / packaging.WIN64_FRONT).read_bytes()
     assert rebuilt == win64_files(plate_fmu)["binaries/win64/Plate.dll"]
     assert FMI2_COSIMULATION <= PortableExecutable(rebuilt).exports()
 
