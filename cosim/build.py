@@ -2,6 +2,11 @@
 
 ``build_all`` builds them all into one folder, all or nothing; ``main`` is ``build_fmus.py`` and
 ``cosim build``. How one FMU is packaged is generic and lives in ``fmu_runtime.packaging``.
+
+``build_standalone_all`` (``cosim build --standalone``) builds the standalone FMUs, models in C
+without Python at run time (``fmu_runtime.standalone``), into the folder's ``standalone/``: the
+plate from its C core (``fmu_plate/native/plate_core.c``); a law without a C core yet is copied
+there as its Python FMU, and the folder's record (``standalone.txt``) says which is which.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from fmu_controller.estimator import checked_pinv
 from fmu_controller.laws import ModalController
 from fmu_controller.registry import CONTROLLERS, law_named
 from fmu_plate.model import PlateModel
+from fmu_plate.params import PlateParams
 from fmu_plate.plate_fmu import STRUCTURE_FILE as PLATE_STRUCTURE_FILE
 from fmu_plate.plate_fmu import plate_variables
 from fmu_runtime.packaging import (
@@ -33,8 +39,10 @@ from fmu_runtime.packaging import (
     compile_front,
     content_guid,
 )
+from fmu_runtime.parameters import declared
 from fmu_runtime.relocation import RelocationError, check_imports, runtime_of
 from fmu_runtime.slave import BuildStructure
+from fmu_runtime.standalone import StandaloneRecipe, build_standalone, standalone_guid
 
 from .system import ConfigurationError, Structure, structure_for
 
@@ -95,6 +103,38 @@ def plate_recipe(structure: Structure) -> FmuRecipe:
                     "project's documentation, docs/reference/plate-fmu.md.</p>"),
         icon=lambda: geometry_icon(structure, "Plate"),
     )
+
+
+PLATE_CORE = [ROOT / "fmu_plate" / "native" / "plate_core.c"]
+
+
+def plate_structure_lines(structure: Structure) -> str:
+    """The plate core's part of model_config.h: its mode set and number of patches."""
+    modes = structure.modes
+    return "\n".join([
+        f"#define PLATE_N_MODES {len(modes)}",
+        f"#define PLATE_N_PATCHES {structure.n_patches}",
+        "static const int PLATE_MODE_M[PLATE_N_MODES] = {"
+        + ", ".join(str(m) for m, _ in modes) + "};",
+        "static const int PLATE_MODE_N[PLATE_N_MODES] = {"
+        + ", ".join(str(n) for _, n in modes) + "};"])
+
+
+def plate_standalone_recipe(python_fmu: Path) -> StandaloneRecipe:
+    """The standalone twin of the Python Plate FMU ``python_fmu``, for its structure."""
+    structure = built_structure(python_fmu)
+    if structure is None:
+        raise BuildError(f"{python_fmu} is not a Plate FMU of this project")
+    n = len(structure.modes)
+    return StandaloneRecipe(
+        model_identifier="Plate", python_fmu=python_fmu, sources=PLATE_CORE,
+        variables=plate_variables(list(structure.modes), structure.n_patches,
+                                  structure.params()),
+        declarations={p.name: p for p in declared(PlateParams)},
+        model_config=plate_structure_lines(structure),
+        summary=(f"Von Karman smart plate, {n} modes {list(structure.modes)}, "
+                 f"{structure.n_patches} collocated piezo patch pairs (Al-Shuka et al., FME "
+                 "Transactions 2022); standalone: the model in C, no Python at run time"))
 
 
 def controller_script(law: type[ModalController]) -> str:
@@ -215,6 +255,71 @@ def build_all(out_dir: Path, modes: Sequence[tuple[int, int]] | int = 2, n_patch
     return built
 
 
+STANDALONE_FOLDER = "standalone"
+STANDALONE_RECORD = "standalone.txt"
+
+
+def standalone_folder(fmu_dir: Path) -> bool:
+    """Whether ``fmu_dir`` is (or is to be) a folder of standalone FMUs."""
+    return fmu_dir.name == STANDALONE_FOLDER or (fmu_dir / STANDALONE_RECORD).exists()
+
+
+def _standalone_record(python_dir: Path) -> str:
+    """What a standalone folder built from ``python_dir``'s FMUs holds: the GUID each of its
+    FMUs must have, and whether it is a standalone build or a copy of the Python FMU.
+    """
+    plate = standalone_guid(plate_standalone_recipe(python_dir / "Plate.fmu"))
+    lines = [f"Plate.fmu\tstandalone\t{plate}"]
+    for law in CONTROLLERS.values():
+        name = f"{law.model_identifier}.fmu"
+        lines.append(f"{name}\tpython\t{built_guid(python_dir / name)}")
+    return "\n".join(lines) + "\n"
+
+
+def stale_standalone(out_dir: Path) -> bool:
+    """Whether the standalone folder ``out_dir`` is missing an FMU or holds another build than
+    its Python FMUs (the folder above it) and these sources make.
+    """
+    python_dir = out_dir.parent
+    record = out_dir / STANDALONE_RECORD
+    if not record.exists() or not (python_dir / "Plate.fmu").exists():
+        return True
+    try:
+        expected = _standalone_record(python_dir)
+    except BuildError:
+        return True
+    names = [line.split("\t")[0] for line in expected.splitlines()]
+    return (record.read_text() != expected
+            or not all((out_dir / name).exists() for name in names))
+
+
+def build_standalone_all(python_dir: Path, log: Callable[[str], None] = print) -> list[Path]:
+    """The standalone FMUs of ``python_dir``'s Python FMUs (same structure, same variables)
+    into ``python_dir/standalone``, all or nothing: the plate standalone, each law for which no C
+    core exists yet copied as its Python FMU (said in the log and in standalone.txt).
+    """
+    out_dir = python_dir / STANDALONE_FOLDER
+    out_dir.mkdir(parents=True, exist_ok=True)
+    built = []
+    with tempfile.TemporaryDirectory(prefix="standalone_", dir=out_dir) as tmp:
+        staging = Path(tmp)
+        recipe = plate_standalone_recipe(python_dir / "Plate.fmu")
+        staged = [(build_standalone(recipe, staging), recipe.summary)]
+        for law in CONTROLLERS.values():
+            name = f"{law.model_identifier}.fmu"
+            copy = staging / name
+            copy.write_bytes((python_dir / name).read_bytes())
+            staged.append((copy, f"{law.title}: the Python FMU (no standalone core yet)"))
+        record = _standalone_record(python_dir)
+        for path, summary in staged:
+            target = out_dir / path.name
+            os.replace(path, target)
+            log(f"built {target} ({summary})")
+            built.append(target)
+        (out_dir / STANDALONE_RECORD).write_text(record)
+    return built
+
+
 def observability_warning(structure: Structure) -> str | None:
     """Why the controllers cannot start with the default patch layout, if they cannot."""
     model = PlateModel(structure.params().with_(nonlinear=False))
@@ -248,6 +353,9 @@ def add_build_arguments(parser: argparse.ArgumentParser) -> None:
                              "one); checked first, as by cosim retarget")
     parser.add_argument("--out", type=Path, default=DEFAULT_FMUS,
                         help=f"output folder (default: {DEFAULT_FMUS_TEXT})")
+    parser.add_argument("--standalone", action="store_true",
+                        help="also build the standalone FMUs (models in C, no Python at run "
+                             "time) into OUT/standalone/")
 
 
 def modes_arg(args: argparse.Namespace) -> Sequence[tuple[int, int]] | int:
@@ -261,9 +369,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "validate their model descriptions. The number of modes and patches is "
                     "structural: it is fixed here, at build time.")
     add_build_arguments(parser)
-    args = parser.parse_args(argv)
+    return build_from_args(parser.parse_args(argv))
+
+
+def build_from_args(args: argparse.Namespace) -> int:
+    """``cosim build`` and ``build_fmus.py`` with ``add_build_arguments``' options."""
     try:
-        build_all(args.out, modes_arg(args), args.patches, python=args.python)
+        build_all(Path(args.out), modes_arg(args), args.patches, python=args.python)
+        if args.standalone:
+            build_standalone_all(Path(args.out))
     except BuildError as exc:
         print(f"build failed: {exc}", file=sys.stderr)
         return 1

@@ -18,7 +18,14 @@ from pathlib import Path
 
 from fmu_controller.registry import model_identifiers
 
-from .build import build_all, built_structure, stale_fmus
+from .build import (
+    build_all,
+    build_standalone_all,
+    built_structure,
+    stale_fmus,
+    stale_standalone,
+    standalone_folder,
+)
 from .fmi import model_description
 from .master import ConfigurationError
 from .system import index_names
@@ -31,10 +38,18 @@ RESERVED_LABELS = (OPEN_LOOP, "plate", "ctrl")
 def ensure_fmus(fmu_dir: Path, quiet: bool, log: Callable[[str], None] | None = None) -> None:
     """Build every FMU into fmu_dir if one is missing, or all of them again, for the same
     structure, if one was built from other sources than these (``build.stale_fmus``: an edited
-    law would otherwise run as it was).
+    law would otherwise run as it was). A standalone folder (``fmus/standalone``) is built
+    from, and with, the Python FMUs of the folder above it.
     """
     needed = ["Plate", *model_identifiers().values()]
     emit = (lambda _m: None) if quiet else (log or print)
+    if standalone_folder(fmu_dir):  # built from the Python FMUs of the folder above it
+        ensure_fmus(fmu_dir.parent, quiet, log)
+        if stale_standalone(fmu_dir):
+            if not quiet:
+                print(f"building the standalone FMUs into {fmu_dir} ...", file=sys.stderr)
+            build_standalone_all(fmu_dir.parent, log=emit)
+        return
     if not all((fmu_dir / f"{name}.fmu").exists() for name in needed):
         if not quiet:
             print(f"building the FMUs into {fmu_dir} ...", file=sys.stderr)

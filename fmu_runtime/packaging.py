@@ -50,10 +50,13 @@ from .relocation import RUNTIME_PACKAGES, RUNTIME_RECORD, record_text
 from .variables import VarSpec
 
 RUNTIME_DIR = Path(__file__).resolve().parent
+# What every FMI 2.0 face shares, the Python-backed front's and the standalone models': the
+# state machine, the logging and the serialized state's header.
+FMI2_SHARED = ("fmi2_states.h", "fmi2_log.c", "fmi2_log.h", "state_blob.c", "state_blob.h")
 # The native front, by concern (fmu_front.c, the FMI 2.0 face, says which file holds what).
 FRONT_SOURCES = [RUNTIME_DIR / "native" / name for name in
                  ("fmu_front.c", "front_platform.c", "front_python.c", "front_state.c",
-                  "front.h")]
+                  "front.h", *FMI2_SHARED)]
 FRONT_FLAGS = ["-shared", "-fPIC", "-O3", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"]
 FRONT_LIBS = ["-ldl", "-lm"]
 # The win64 front (MinGW-w64): C99 printf formats, libgcc linked in (the DLL imports only

@@ -18,10 +18,8 @@ from fmu_runtime.relocation import RelocationError, retarget
 from ..build import (
     DEFAULT_FMUS,
     DEFAULT_FMUS_TEXT,
-    BuildError,
     add_build_arguments,
-    build_all,
-    modes_arg,
+    build_from_args,
 )
 from ..export import ORDERING_NOTE, SSV_RESOURCE, c_host_warnings, export_ssp_and_osp
 from ..fmi import validate
@@ -35,12 +33,7 @@ from .tune_command import settings_with_params
 
 def cmd_build(args: argparse.Namespace) -> int:
     """cosim build: every FMU, as build_fmus.py."""
-    try:
-        build_all(Path(args.out), modes_arg(args), args.patches, python=args.python)
-    except BuildError as exc:
-        print(f"build failed: {exc}", file=sys.stderr)
-        return 1
-    return 0
+    return build_from_args(args)
 
 
 def _worker_threads(text: str) -> int:

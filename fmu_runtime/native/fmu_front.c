@@ -46,78 +46,11 @@
 #include "front.h"
 #include "native_step.h"
 
-/* The states in which each FMI function may be called: the table of section 4.2.4, one mask
- * per function, as in the Modelica Reference FMUs. A call outside its mask returns fmi2Error
- * with a logged message and changes nothing.
- *
- * After fmi2Error. Section 2.1.3: "the simulation cannot be continued with this FMU instance";
- * the host may restore a state saved before (fmi2SetFMUstate) or must call fmi2Reset or
- * fmi2FreeInstance. In state error the table therefore allows exactly: fmi2GetReal/Integer/
- * Boolean/String, fmi2GetDirectionalDerivative and fmi2GetRealOutputDerivatives (to inspect
- * the failure), fmi2GetFMUstate, fmi2SetFMUstate, fmi2FreeFMUstate and the serialization
- * functions (to go back to a saved state), fmi2SetDebugLogging, fmi2Reset and
- * fmi2FreeInstance. Not fmi2Terminate (only from stepComplete or stepFailed), fmi2SetXXX,
- * fmi2DoStep or fmi2GetXXXStatus.
- * This FMU enters state error only when a call failed inside the model (fmi2DoStep), where the
- * model may be left inconsistent. A call it refuses before touching anything (not allowed in
- * the state, a bad argument, a value not applied, a state not restored) returns fmi2Error but
- * leaves the instance exactly as it was, in its state: a host that follows 2.1.3 stops there
- * anyway, and one that corrects the call can go on. A failed fmi2ExitInitializationMode stays
- * in initialization mode, so parameters can be corrected. */
-#define MASK_fmi2SetDebugLogging ST_ANY
-#define MASK_fmi2SetupExperiment ST_INSTANTIATED
-#define MASK_fmi2EnterInitializationMode ST_INSTANTIATED
-#define MASK_fmi2ExitInitializationMode ST_INITIALIZATION
-#define MASK_fmi2Terminate (ST_STEP_COMPLETE | ST_STEP_FAILED)
-#define MASK_fmi2Reset ST_ANY
-#define MASK_fmi2GetReal (ST_INITIALIZATION | ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED | \
-                          ST_ERROR)
-#define MASK_fmi2GetInteger MASK_fmi2GetReal
-#define MASK_fmi2GetBoolean MASK_fmi2GetReal
-#define MASK_fmi2GetString MASK_fmi2GetReal
-#define MASK_fmi2SetReal (ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP_COMPLETE)
-#define MASK_fmi2SetInteger MASK_fmi2SetReal
-#define MASK_fmi2SetBoolean MASK_fmi2SetReal
-#define MASK_fmi2SetString MASK_fmi2SetReal
-#define MASK_fmi2GetFMUstate ST_ANY
-#define MASK_fmi2SetFMUstate ST_ANY
-#define MASK_fmi2FreeFMUstate ST_ANY
-#define MASK_fmi2SerializedFMUstateSize ST_ANY
-#define MASK_fmi2SerializeFMUstate ST_ANY
-#define MASK_fmi2DeSerializeFMUstate ST_ANY
-#define MASK_fmi2GetDirectionalDerivative MASK_fmi2GetReal
-#define MASK_fmi2SetRealInputDerivatives MASK_fmi2SetReal
-#define MASK_fmi2GetRealOutputDerivatives (ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED | \
-                                           ST_ERROR)
-#define MASK_fmi2DoStep ST_STEP_COMPLETE
-#define MASK_fmi2CancelStep 0 /* stepInProgress only, which a synchronous doStep never enters */
-#define MASK_fmi2GetStatus (ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED)
-#define MASK_fmi2GetRealStatus MASK_fmi2GetStatus
-#define MASK_fmi2GetIntegerStatus MASK_fmi2GetStatus
-#define MASK_fmi2GetBooleanStatus MASK_fmi2GetStatus
-#define MASK_fmi2GetStringStatus MASK_fmi2GetStatus
-
-const char *phase_name(Phase p) {
-    switch (p) {
-    case ST_INSTANTIATED: return "instantiated";
-    case ST_INITIALIZATION: return "initialization mode";
-    case ST_STEP_COMPLETE: return "step complete";
-    case ST_STEP_FAILED: return "step failed (after fmi2Discard)";
-    case ST_TERMINATED: return "terminated";
-    case ST_ERROR: return "error";
-    }
-    return "unknown";
-}
-
 typedef struct {
     fmi2Component inner;
-    fmi2CallbackFunctions host;
-    fmi2CallbackFunctions mine;
-    char *name;
+    LogSink log;                /* the host's callbacks, instance name and log filter */
+    fmi2CallbackFunctions mine; /* what pythonfmu gets: our logger */
     Phase phase;
-    int logging_on;
-    size_t n_categories;
-    char **categories;
     int call_error; /* an error-level message was logged during the current call */
     void *native;   /* ns_plan of the native per-step path (native_step.c), owned by Python */
     double time;    /* the communication point the next fmi2DoStep must start from */
@@ -135,35 +68,7 @@ typedef struct {
 
 /* ---- logging ---------------------------------------------------------------------------- */
 
-static int category_enabled(const Instance *w, const char *category) {
-    if (!w->logging_on) return 0;
-    if (w->n_categories == 0) return 1;
-    for (size_t k = 0; k < w->n_categories; k++) {
-        if (strcmp(w->categories[k], "logAll") == 0) return 1;
-        if (category && strcmp(w->categories[k], category) == 0) return 1;
-    }
-    return 0;
-}
-
-static void emit(Instance *w, fmi2Status status, const char *category, const char *text) {
-    if (!w->host.logger) return;
-    if (status < fmi2Warning && !category_enabled(w, category)) return;
-    w->host.logger(w->host.componentEnvironment, w->name, status,
-                   category ? category : "logAll", "%s", text);
-}
-
-static void logf_(Instance *w, fmi2Status status, const char *fmt, ...) {
-    char buf[2048];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
-    va_end(ap);
-    const char *category = status == fmi2Error ? "logStatusError"
-                         : status == fmi2Warning ? "logStatusWarning"
-                         : status == fmi2Discard ? "logStatusDiscard"
-                         : status == fmi2Fatal ? "logStatusFatal" : "logAll";
-    emit(w, status, category, buf);
-}
+#define logf_(w, status, ...) log_status(&(w)->log, status, __VA_ARGS__)
 
 /* pythonfmu passes each message as a printf format without arguments (the Python glue escapes
  * '%'); formatting it here hands the host a plain string. */
@@ -178,7 +83,7 @@ static void inner_logger(fmi2ComponentEnvironment env, fmi2String instance_name,
     vsnprintf(buf, sizeof buf, message ? message : "", ap);
     va_end(ap);
     if (status >= fmi2Error) w->call_error = 1;
-    emit(w, status, category, buf);
+    log_emit(&w->log, status, category, buf);
 }
 
 /* ---- call helpers ---------------------------------------------------------------------------- */
@@ -276,32 +181,26 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
 
     Instance *w = (Instance *)calloc(1, sizeof *w);
     if (!w) return NULL;
-    w->host = *functions;
+    if (log_open(&w->log, functions, name, logging_on) != 0) {
+        free(w);
+        return NULL;
+    }
     w->mine = *functions;
     w->mine.logger = inner_logger;
     w->mine.stepFinished = NULL;
     w->mine.componentEnvironment = w;
-    w->name = strdup(name);
-    w->logging_on = logging_on ? 1 : 0;
     w->phase = ST_INSTANTIATED;
     memcpy(w->guid, build_guid, GUID_SIZE);
     /* pythonfmu gets the checked, decoded path: it only strips "file://" and decodes "%20". */
     w->inner = py.Instantiate(name, type, guid, resources, &w->mine, visible, fmi2True);
     if (!w->inner) {
         logf_(w, fmi2Error, "fmi2Instantiate: the Python model could not be instantiated");
-        free(w->name);
+        log_close(&w->log);
         free(w);
         return NULL;
     }
     w->call_error = 0;
     return w;
-}
-
-static void clear_categories(Instance *w) {
-    for (size_t k = 0; k < w->n_categories; k++) free(w->categories[k]);
-    free(w->categories);
-    w->categories = NULL;
-    w->n_categories = 0;
 }
 
 void fmi2FreeInstance(fmi2Component c) {
@@ -310,8 +209,7 @@ void fmi2FreeInstance(fmi2Component c) {
     /* After the exit handler released pythonfmu (a host freeing instances from its own static
      * destructors), the Python side is gone: only our part is left to free. */
     if (py.handle) py.FreeInstance(w->inner);
-    clear_categories(w);
-    free(w->name);
+    log_close(&w->log);
     free(w);
 }
 
@@ -322,12 +220,9 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
         logf_(w, fmi2Error, "fmi2SetDebugLogging: categories must not be NULL");
         return fmi2Error;
     }
-    clear_categories(w);
-    w->logging_on = on ? 1 : 0;
-    if (n > 0) {
-        w->categories = (char **)calloc(n, sizeof(char *));
-        for (size_t k = 0; k < n; k++) w->categories[k] = strdup(categories[k] ? categories[k] : "");
-        w->n_categories = n;
+    if (log_configure(&w->log, on, n, categories) != 0) {
+        logf_(w, fmi2Error, "fmi2SetDebugLogging: out of memory; logging is off");
+        return fmi2Error;
     }
     return fmi2OK;
 }
@@ -542,28 +437,13 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_
         return fmi2Error;
     }
     StateHeader header;
-    const char *problem = NULL;
     uint32_t payload_phase = 0;
     double payload_time = 0.0;
-    if (!data || size < sizeof header) {
-        problem = "too short to be a state of this FMU";
-    } else {
-        memcpy(&header, data, sizeof header);
-        if (header.magic != STATE_MAGIC) problem = "not a serialized state of this FMU";
-        else if (header.format != STATE_FORMAT) problem = "a state of another format version";
-        else if (header.payload_size != size - sizeof header)
-            problem = "truncated or padded (its length does not match)";
-        else if (header.checksum != state_checksum(&header, data + sizeof header))
-            problem = "altered (its checksum does not match)";
-        else if (!guid_field_is(header.guid, w->guid))
-            problem = "a state of another build of this FMU (another GUID)";
-        else if (header.reserved != 0 || !one_phase(header.phase) || !isfinite(header.time))
-            problem = "inconsistent (state or time)";
-        else if (payload_phase_time(data + sizeof header, (size_t)header.payload_size,
-                                    &payload_phase, &payload_time) != 0 ||
-                 payload_phase != header.phase || payload_time != header.time)
-            problem = "inconsistent (the header's state or time is not the payload's)";
-    }
+    const char *problem = state_problem(data, size, STATE_FORMAT, w->guid, &header);
+    if (!problem && (payload_phase_time(data + sizeof header, (size_t)header.payload_size,
+                                        &payload_phase, &payload_time) != 0 ||
+                     payload_phase != header.phase || payload_time != header.time))
+        problem = "inconsistent (the header's state or time is not the payload's)";
     if (problem) {
         logf_(w, fmi2Error, "fmi2DeSerializeFMUstate: the bytes are %s; nothing was restored",
               problem);

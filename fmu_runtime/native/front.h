@@ -10,6 +10,8 @@
 #include <stdint.h>
 
 #include "fmi2Functions.h"
+#include "fmi2_log.h"
+#include "state_blob.h"
 
 /* ---- platform ------------------------------------------------------------------------------ */
 #ifdef _WIN32
@@ -58,23 +60,7 @@ const char *base_name(const char *path);
 /* fmuResourceLocation as a local directory into out; a message, or NULL. */
 const char *resource_path(const char *uri, char *out, size_t size);
 
-/* ---- the state machine's states (fmu_front.c) ------------------------------------------- */
-/* The states of FMI 2.0 Co-Simulation (section 4.2.4) this FMU can be in. fmi2DoStep is
- * synchronous, so stepInProgress and stepCanceled are never entered; start/end and fatal are
- * not instances. */
-typedef enum {
-    ST_INSTANTIATED = 1 << 0,
-    ST_INITIALIZATION = 1 << 1,
-    ST_STEP_COMPLETE = 1 << 2,
-    ST_STEP_FAILED = 1 << 3,
-    ST_TERMINATED = 1 << 4,
-    ST_ERROR = 1 << 5,
-} Phase;
-
-#define ST_ANY (ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP_COMPLETE | ST_STEP_FAILED | \
-                ST_TERMINATED | ST_ERROR)
-
-const char *phase_name(Phase p);
+#include "fmi2_states.h"
 
 /* ---- the Python runtime and pythonfmu's library (front_python.c) ------------------------- */
 
@@ -97,10 +83,6 @@ typedef struct {
 
 extern PythonFmu py; /* loaded once per process (load_pythonfmu) */
 
-#define GUID_SIZE 64
-
-/* An error message to the host's logger before an instance exists. */
-void log_host(const fmi2CallbackFunctions *f, fmi2String name, const char *fmt, ...);
 /* Whether `resources` and `guid` belong to this FMU (the build's GUID into build_guid): a
  * message in why, or NULL. */
 const char *check_fmu(const char *resources, const char *guid, char *why, size_t size,
@@ -110,32 +92,12 @@ int ensure_python(const char *resources, const fmi2CallbackFunctions *f, fmi2Str
 /* pythonfmu's library beside this binary, its functions in `py`: 0, or -1 (logged). */
 int load_pythonfmu(const fmi2CallbackFunctions *f, fmi2String name);
 
-/* ---- serialized states (front_state.c) --------------------------------------------------- */
+/* ---- serialized states (front_state.c; the header: state_blob.h) ------------------------- */
 
-#define STATE_MAGIC 0x53504c54u /* "SPLT" */
-
-/* A serialized state: this header, then the Python slave's bytes (exact JSON that begins
- * {"phase": "<name>", "time": <repr>, ...). Every byte of the header is covered by the checksum
- * as it was received, the GUID field is the NUL-padded GUID, and the header's phase and time
- * must be the payload's own. Bytes from another build, another format, a truncated, altered
- * or inconsistent copy are refused with fmi2Error and the instance stays as it was. */
+/* The Python FMUs' payload is the slave's exact JSON, which begins
+ * {"phase": "<name>", "time": <repr>, ...; the header's phase and time must be the payload's. */
 #define STATE_FORMAT 2u
-typedef struct {
-    uint32_t magic;
-    uint32_t format;
-    uint32_t phase;
-    uint32_t reserved;
-    double time;
-    char guid[GUID_SIZE]; /* the build's GUID */
-    uint64_t payload_size;
-    uint64_t checksum; /* FNV-1a 64 of the header up to here and the payload */
-} StateHeader;
 
-uint64_t state_checksum(const StateHeader *header, const void *payload);
-/* Whether a recorded phase is exactly one state. */
-int one_phase(uint32_t phase);
-/* The GUID field holds exactly this build's GUID, NUL-padded: no byte of it is ignored. */
-int guid_field_is(const char field[GUID_SIZE], const char *guid);
 /* The phase and time the payload itself records: 0 and both filled, or -1. */
 int payload_phase_time(const fmi2Byte *payload, size_t size, uint32_t *phase, double *time);
 

@@ -33,16 +33,6 @@
 
 PythonFmu py;
 
-void log_host(const fmi2CallbackFunctions *f, fmi2String name, const char *fmt, ...) {
-    if (!f || !f->logger) return;
-    char buf[2048];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
-    va_end(ap);
-    f->logger(f->componentEnvironment, name, fmi2Error, "logStatusError", "%s", buf);
-}
-
 /* The whole of a small text file, NUL-terminated (free it), or NULL. */
 static char *read_text(const char *path, size_t limit) {
     FILE *f = fopen(path, "rb");

@@ -1,5 +1,5 @@
-/* The native front's serialized states: the header's checksum and the checks a state must
- * pass before it is restored (front.h; the format is described with StateHeader). */
+/* The Python FMUs' serialized states: the payload's own phase and time, which must be the
+ * header's (state_blob.h describes the header and its checks). */
 #define _GNU_SOURCE
 
 #include <locale.h>
@@ -7,26 +7,6 @@
 #include <string.h>
 
 #include "front.h"
-
-static uint64_t fnv1a(uint64_t hash, const void *data, size_t size) {
-    const unsigned char *p = (const unsigned char *)data;
-    for (size_t k = 0; k < size; k++) hash = (hash ^ p[k]) * 0x100000001b3ull;
-    return hash;
-}
-
-uint64_t state_checksum(const StateHeader *header, const void *payload) {
-    uint64_t hash = fnv1a(0xcbf29ce484222325ull, header, offsetof(StateHeader, checksum));
-    return fnv1a(hash, payload, (size_t)header->payload_size);
-}
-
-int one_phase(uint32_t phase) {
-    return phase != 0 && (phase & (phase - 1)) == 0 && (phase & ~(uint32_t)ST_ANY) == 0;
-}
-
-/* The GUID field holds exactly this build's GUID, NUL-padded: no byte of it is ignored. */
-int guid_field_is(const char field[GUID_SIZE], const char *guid) {
-    return memcmp(field, guid, GUID_SIZE) == 0;
-}
 
 /* A JSON number followed by ',' into *value, whatever the host's LC_NUMERIC (strtod reads the
  * locale's decimal point, which a host may have made ',' or a multi-byte character such as

@@ -7,6 +7,7 @@
 
 #include "fmi2Functions.h"
 
+#ifndef SMARTPLATE_STANDALONE /* (a standalone FMU steps its own plan: no Python attaches one) */
 __thread void **ns_attach_slot = NULL;
 
 int smartplate_native_attach(void *plan)
@@ -15,6 +16,7 @@ int smartplate_native_attach(void *plan)
     *ns_attach_slot = plan;
     return 0;
 }
+#endif
 
 int ns_set_real(ns_plan *p, const unsigned int vr[], size_t n, const double value[])
 {

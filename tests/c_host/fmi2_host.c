@@ -1,12 +1,27 @@
 /*
  * Minimal FMI 2.0 Co-Simulation host in plain C, for tests: loads an unzipped FMU's
- * binaries/linux64/<id>.so, sets Real values given as vr=value, steps, prints outputs.
+ * binaries/linux64/<id>.so (or, built with MinGW-w64 and run under wine, its
+ * binaries/win64/<id>.dll), sets Real values given as vr=value, steps, prints outputs.
  *
  *   fmi2_host <unzipped dir> <model id> <guid> <step> <n steps> <out vr,vr,..> [vr=value ...]
  *
  * Prints one line "t v1 v2 ..." per step (%.17g) and exits non-zero on any failed call.
  */
+#ifdef _WIN32
+#include <windows.h>
+#define PLATFORM "win64"
+#define SUFFIX ".dll"
+#define open_library(path) ((void *)LoadLibraryA(path))
+#define library_symbol(lib, name) ((void *)GetProcAddress((HMODULE)(lib), name))
+#define library_error() "LoadLibrary failed"
+#else
 #include <dlfcn.h>
+#define PLATFORM "linux64"
+#define SUFFIX ".so"
+#define open_library(path) dlopen(path, RTLD_NOW | RTLD_LOCAL)
+#define library_symbol(lib, name) dlsym(lib, name)
+#define library_error() dlerror()
+#endif
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -26,7 +41,7 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
 }
 
 #define SYM(type, name)                                                     \
-    type *name = (type *)dlsym(lib, #name);                                 \
+    type *name = (type *)library_symbol(lib, #name);                                 \
     if (!name) { fprintf(stderr, "missing %s\n", #name); return 2; }
 
 #define CALL(expr)                                                          \
@@ -45,10 +60,10 @@ int main(int argc, char **argv) {
     double h = atof(argv[4]);
     int n = atoi(argv[5]);
     char path[4096], resources[4096];
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
+    snprintf(path, sizeof path, "%s/binaries/" PLATFORM "/%s" SUFFIX, dir, id);
     snprintf(resources, sizeof resources, "file://%s/resources", dir);
-    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!lib) { fprintf(stderr, "dlopen: %s\n", dlerror()); return 2; }
+    void *lib = open_library(path);
+    if (!lib) { fprintf(stderr, "loading %s: %s\n", path, library_error()); return 2; }
     SYM(fmi2InstantiateTYPE, fmi2Instantiate);
     SYM(fmi2SetupExperimentTYPE, fmi2SetupExperiment);
     SYM(fmi2EnterInitializationModeTYPE, fmi2EnterInitializationMode);

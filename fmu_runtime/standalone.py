@@ -1,0 +1,281 @@
+"""Standalone FMUs: a model's C core behind the FMI 2.0 face ``native/fmi2_model_face.c``, with
+no Python at run time (only the C library and libm).
+
+Generic: a model brings its C sources and its variables (``StandaloneRecipe``); this module
+writes the configuration its core is compiled with (``model_config.h``: the value references
+``VR_<name>``, the variable table with each parameter's declared range, the GUID), compiles the
+binaries (linux64 with the system C compiler, win64 with MinGW-w64 when present) and packages
+them with the model description of the model's Python FMU, so a standalone FMU has exactly the
+Python FMU's variables, value references, units and bounds. The model's own part (the plate's:
+``fmu_plate.standalone``) says which sources and which structure.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from .packaging import (
+    PROJECT,
+    RUNTIME_DIR,
+    WIN64_COMPILER,
+    BuildError,
+    _version,
+    fmi_headers,
+    win64_compiler,
+)
+from .parameters import Parameter
+from .variables import VarSpec
+
+NATIVE = RUNTIME_DIR / "native"
+# The FMI 2.0 face and what it shares with the Python-backed front, and the per-step kernels.
+FACE_SOURCES = [NATIVE / name for name in (
+    "fmi2_model_face.c", "fmi2_log.c", "state_blob.c", "model.h", "fmi2_log.h",
+    "fmi2_states.h", "state_blob.h", "step_kernel.c", "native_step.c", "step_kernel.h",
+    "native_step.h")]
+CONFIG_HEADER = "model_config.h"
+FLAGS = ["-shared", "-O3", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off", "-std=gnu11",
+         "-DSMARTPLATE_STANDALONE"]
+LINUX_FLAGS = ["-fPIC", "-fvisibility=hidden"]  # only the fmi2 functions are exported
+LINUX_LIBS = ["-lm"]
+# A DLL that imports only KERNEL32 and msvcrt, reproducible (no time stamp, fixed image base).
+WIN64_FLAGS = ["-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc", "-s",
+               "-Wl,--no-insert-timestamp,--disable-auto-image-base"]
+STANDALONE_TOOL = "standalone C model, no run-time dependency"
+
+_KINDS = {"Real": "MV_REAL", "Integer": "MV_INTEGER", "Boolean": "MV_BOOLEAN"}
+_CAUSALITIES = {"parameter": "MV_PARAMETER", "input": "MV_INPUT", "output": "MV_OUTPUT",
+                "local": "MV_LOCAL"}
+
+
+@dataclass(frozen=True)
+class StandaloneRecipe:
+    """What goes into one standalone FMU."""
+
+    model_identifier: str
+    python_fmu: Path  # the model's Python FMU: its model description is the standalone's
+    sources: Sequence[Path]  # the model core's C files and headers
+    variables: Sequence[VarSpec]  # in value-reference order, as the Python FMU declares them
+    declarations: dict[str, Parameter]  # each parameter's declaration, by its base name
+    model_config: str  # the model's own lines of model_config.h (its structure)
+    summary: str
+
+
+def _c_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _c_double(value: float) -> str:
+    text = repr(float(value))
+    return text if text not in ("inf", "-inf", "nan") else "0.0"
+
+
+def base_name(name: str) -> str:
+    """``zeta`` of ``zeta[2]``."""
+    return name.split("[", 1)[0]
+
+
+def variable_rows(recipe: StandaloneRecipe) -> list[str]:
+    """The C initializers of the variable table, one per value reference."""
+    rows = []
+    for spec in recipe.variables:
+        declaration = recipe.declarations.get(base_name(spec.name))
+        bounds, low, high, items, allowed = [], 0.0, 0.0, 0, ""
+        if spec.causality == "parameter" and declaration is not None:
+            if declaration.ge is not None:
+                bounds.append("MV_GE")
+            if declaration.gt is not None:
+                bounds.append("MV_GT")
+            if declaration.le is not None:
+                bounds.append("MV_LE")
+            if declaration.lt is not None:
+                bounds.append("MV_LT")
+            low = declaration.low if declaration.low is not None else 0.0
+            high = declaration.high if declaration.high is not None else 0.0
+            items = len(declaration.items)
+            allowed = declaration.allowed()
+        start = float(spec.start)
+        rows.append(f"    {{{_c_string(spec.name)}, {_KINDS[spec.kind]}, "
+                    f"{_CAUSALITIES[spec.causality]}, {int(spec.variability == 'tunable')}, "
+                    f"{_c_double(start)}, {' | '.join(bounds) or '0'}, {_c_double(low)}, "
+                    f"{_c_double(high)}, {items}, {_c_string(allowed)}}},")
+    return rows
+
+
+def config_header(recipe: StandaloneRecipe, guid: str) -> str:
+    """model_config.h: the build's identity, value references and variable table."""
+    first: dict[str, int] = {}
+    for vr, spec in enumerate(recipe.variables):
+        first.setdefault(base_name(spec.name), vr)
+    lines = ["/* Generated by fmu_runtime/standalone.py for this build: do not edit. */",
+             "#ifndef SMARTPLATE_MODEL_CONFIG_H", "#define SMARTPLATE_MODEL_CONFIG_H", "",
+             '#include "model.h"', "",
+             f"#define MODEL_IDENTIFIER {_c_string(recipe.model_identifier)}",
+             f"#define MODEL_GUID {_c_string('{' + guid + '}')}",
+             f"#define MODEL_N_VARIABLES {len(recipe.variables)}", ""]
+    for name, vr in first.items():
+        if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
+            raise BuildError(f"variable {name!r} has no C name")
+        lines.append(f"#define VR_{name} {vr}")
+    lines += ["", recipe.model_config.rstrip(), "",
+              "static const ModelVariable MODEL_VARIABLES[MODEL_N_VARIABLES] = {",
+              *variable_rows(recipe), "};", "", "#endif", ""]
+    return "\n".join(lines)
+
+
+def standalone_guid(recipe: StandaloneRecipe) -> str:
+    """A GUID that changes exactly when the sources, the variables or the structure change."""
+    digest = hashlib.sha256(b"standalone")
+    for path in [*FACE_SOURCES, *recipe.sources]:
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    digest.update(config_header(recipe, "").encode())
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, digest.hexdigest()))
+
+
+def _all_sources(recipe: StandaloneRecipe, folder: Path, guid: str) -> list[str]:
+    """The sources and model_config.h copied into ``folder``; the C files' names."""
+    for path in [*FACE_SOURCES, *recipe.sources]:
+        shutil.copy2(path, folder / path.name)
+    (folder / CONFIG_HEADER).write_text(config_header(recipe, guid))
+    return [p.name for p in [*FACE_SOURCES, *recipe.sources] if p.suffix == ".c"]
+
+
+def compile_command(compiler: str, c_files: Sequence[str], output: str, headers: str,
+                    windows: bool) -> list[str]:
+    """The command that compiles a standalone binary in its sources' folder."""
+    target = WIN64_FLAGS if windows else LINUX_FLAGS
+    libs = [] if windows else LINUX_LIBS
+    return [compiler, *FLAGS, *target, "-I.", f"-I{headers}", *c_files, "-o", output, *libs]
+
+
+def compile_binary(recipe: StandaloneRecipe, guid: str, windows: bool) -> bytes | None:
+    """The linux64 .so (``windows`` False) or the win64 .dll (None without MinGW-w64)."""
+    compiler = win64_compiler() if windows else (
+        os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc"))
+    if compiler is None:
+        if windows:
+            return None
+        raise BuildError("no C compiler found (install gcc or set CC): it builds the "
+                         "standalone FMUs")
+    suffix = ".dll" if windows else ".so"
+    with tempfile.TemporaryDirectory(prefix="standalone_") as tmp:
+        folder = Path(tmp)
+        c_files = _all_sources(recipe, folder, guid)
+        output = recipe.model_identifier + suffix
+        cmd = compile_command(compiler, c_files, output, str(fmi_headers()), windows)
+        result = subprocess.run(cmd, cwd=folder, capture_output=True, text=True)
+        if result.returncode != 0:
+            raise BuildError(f"compiling the standalone {recipe.model_identifier} failed:\n"
+                             f"{' '.join(cmd)}\n{result.stderr}")
+        return (folder / output).read_bytes()
+
+
+def standalone_description(xml_text: bytes, guid: str, summary: str) -> bytes:
+    """The Python FMU's model description as the standalone FMU's: its GUID and tool."""
+    root = ET.fromstring(xml_text)
+    root.set("guid", "{" + guid + "}")
+    root.set("generationTool", f"{PROJECT} {_version(PROJECT)} ({STANDALONE_TOOL})")
+    root.set("description", summary)
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def _check_variables(xml_text: bytes, recipe: StandaloneRecipe) -> None:
+    """The model description declares the recipe's variables, in value-reference order."""
+    root = ET.fromstring(xml_text)
+    declared = [(sv.get("name"), int(sv.get("valueReference", "-1")))
+                for sv in root.iter("ScalarVariable")]
+    expected = [(spec.name, vr) for vr, spec in enumerate(recipe.variables)]
+    if declared != expected:
+        raise BuildError(f"{recipe.python_fmu} declares other variables than the standalone "
+                         f"{recipe.model_identifier} is compiled with (rebuild the Python FMUs)")
+
+
+def build_note(recipe: StandaloneRecipe) -> str:
+    """sources/BUILD.txt: how to compile the binary on another platform."""
+    c_files = [p.name for p in [*FACE_SOURCES, *recipe.sources] if p.suffix == ".c"]
+    ident = recipe.model_identifier
+    linux = " ".join(compile_command("cc", c_files, f"{ident}.so", "<FMI 2.0 headers>", False))
+    win64 = " ".join(compile_command(WIN64_COMPILER, c_files, f"{ident}.dll",
+                                     "<FMI 2.0 headers>", True))
+    return f"""The standalone {ident} (FMI 2.0 Co-Simulation): the model's C core behind the FMI
+2.0 face, with no run-time dependency beyond the C library and libm. {CONFIG_HEADER} is this
+build's (the structure, the variables, the GUID); the model description names the same GUID.
+From this folder, with the standard FMI 2.0 headers:
+
+Linux (binaries/linux64/{ident}.so):
+  {linux}
+
+Windows, cross-compiled with MinGW-w64 (binaries/win64/{ident}.dll):
+  {win64}
+"""
+
+
+def documentation(recipe: StandaloneRecipe, win64: bool) -> str:
+    platforms = "linux64" + (" and win64" if win64 else "")
+    return f"""<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>{recipe.model_identifier} (standalone)</title></head>
+<body>
+<h1>{recipe.model_identifier}: standalone FMI 2.0 Co-Simulation FMU</h1>
+<p>{recipe.summary}</p>
+<p>The model runs in C: no Python, no other library than the C library and libm, no
+resources. Binaries: {platforms}. Its variables, value references, units and bounds are those
+of the project's Python-based FMU of the same model, and its results equal that FMU's to
+1e-12 (the project's tests). The sources and the command that compiles them are in
+<code>sources/</code>.</p>
+</body></html>
+"""
+
+
+def build_standalone(recipe: StandaloneRecipe, out_dir: Path) -> Path:
+    """Build, package and validate one standalone FMU; returns its path in ``out_dir``."""
+    from fmpy.validation import validate_fmu
+
+    guid = standalone_guid(recipe)
+    with zipfile.ZipFile(recipe.python_fmu) as python_fmu:
+        xml_text = python_fmu.read("modelDescription.xml")
+        icon = python_fmu.read("model.png") if "model.png" in python_fmu.namelist() else None
+    _check_variables(xml_text, recipe)
+    linux = compile_binary(recipe, guid, windows=False)
+    assert linux is not None
+    win64 = compile_binary(recipe, guid, windows=True)
+    ident = recipe.model_identifier
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target = out_dir / f"{ident}.fmu"
+    with tempfile.TemporaryDirectory(prefix=f"standalone_{ident}_") as tmp:
+        staged = Path(tmp) / f"{ident}.fmu"
+        with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as fmu:
+            fmu.writestr("modelDescription.xml",
+                         standalone_description(xml_text, guid, recipe.summary))
+            info = zipfile.ZipInfo(f"binaries/linux64/{ident}.so")
+            info.external_attr = 0o755 << 16
+            info.compress_type = zipfile.ZIP_DEFLATED
+            fmu.writestr(info, linux)
+            if win64 is not None:
+                fmu.writestr(f"binaries/win64/{ident}.dll", win64)
+            for path in [*FACE_SOURCES, *recipe.sources]:
+                fmu.write(path, f"sources/{path.name}")
+            fmu.writestr(f"sources/{CONFIG_HEADER}", config_header(recipe, guid))
+            fmu.writestr("sources/BUILD.txt", build_note(recipe))
+            fmu.writestr("documentation/index.html", documentation(recipe, win64 is not None))
+            if icon is not None:
+                fmu.writestr("model.png", icon)
+        problems = validate_fmu(str(staged))
+        if problems:
+            raise BuildError(f"fmpy validate found problems in the standalone {ident}:\n"
+                             + "\n".join(f"  {p}" for p in problems))
+        tmp_target = out_dir / f".{ident}.fmu.tmp"
+        shutil.copy2(staged, tmp_target)
+        os.replace(tmp_target, target)
+    return target
