@@ -4,6 +4,7 @@
                                                [--libcosim-only]
     .venv/bin/python benchmarks/bench_cosim.py --plate-alone [--plate-modes 20]   # that table only
     .venv/bin/python benchmarks/bench_cosim.py --truth [--truth-modes 24]   # a truth plate only
+    .venv/bin/python benchmarks/bench_cosim.py --standalone   # the standalone Plate FMU only
 
 The floor is the same fmpy master driving do-nothing **native C** FMUs with exactly the
 variables of Plate.fmu and ControllerVVEC.fmu (generated from their model descriptions,
@@ -20,6 +21,10 @@ of ``--repeat`` interleaved runs of the paper's scenario (1e-4 s step, Gauss-Sei
   see "Spillover" in docs/guide/analysis.md; and with its two spillover protections, whose
   low-passed estimators step in the kernel as matrices) and the plate alone, against the native
   do-nothing FMU with the 24-mode plate's variables (the plate-alone floor) and the do-nothing pair;
+* ``--standalone``: the standalone Plate FMU (its model in C, no Python at run time) against
+  the Python Plate FMU, alone and with ControllerDVF, against the native do-nothing FMUs; and
+  both plates' instantiation time (fmi2Instantiate to the end of initialization, minimum of 20)
+  and FMU size;
 * libcosim (libcosimpy) on the exported systems against the fmpy master with the Jacobi
   ordering (what libcosim's fixed-step algorithm does) on the same FMUs, and against its own
   floor: libcosim driving the do-nothing FMUs, exported the same way. Two exports: the OSP
@@ -44,8 +49,14 @@ sys.path[:0] = [str(ROOT), str(HERE)]
 
 from native_null import native_null_fmu  # noqa: E402
 
-from cosim.build import build_all, controller_recipe, plate_recipe  # noqa: E402
+from cosim.build import (  # noqa: E402
+    build_all,
+    build_standalone_all,
+    controller_recipe,
+    plate_recipe,
+)
 from cosim.export import export_ssp_and_osp  # noqa: E402
+from cosim.fmi import FmuInstance  # noqa: E402
 from cosim.master import CoSimulation  # noqa: E402
 from cosim.reference import run_reference  # noqa: E402
 from cosim.system import structure_for  # noqa: E402
@@ -102,6 +113,8 @@ def main() -> None:
                         help="run only the truth-plate table: a 2-mode controller against it")
     parser.add_argument("--truth-modes", type=int, default=24,
                         help="modes of the truth plate of --truth (default 24)")
+    parser.add_argument("--standalone", action="store_true",
+                        help="run only the standalone Plate FMU's tables")
     parser.add_argument("--markdown", action="store_true", help="print Markdown tables")
     parser.add_argument("--libcosim-only", action="store_true",
                         help="only libcosim against the fmpy master and its own floor")
@@ -122,6 +135,20 @@ def main() -> None:
               f"of {args.repeat} interleaved runs\n")
         table(f"{args.truth_modes}-mode truth plate, 2-mode controller, 2 patches", truth,
               steps, args.stop_time, args.markdown)
+        return
+    if args.standalone:
+        with tempfile.TemporaryDirectory() as tmp:
+            alone_runs, pair_runs, plates = standalone_runs(Path(tmp), args)
+            timed = fastest({**alone_runs, **pair_runs}, args.repeat)
+            setup = {name: instantiation(path) for name, path in plates.items()}
+            sizes = {name: path.stat().st_size for name, path in plates.items()}
+        print(f"{args.stop_time:g} s simulated, step {args.step:g} s ({steps} steps), minimum "
+              f"of {args.repeat} interleaved runs\n")
+        table("the Plate FMU alone, 2 modes, 2 patches", {n: timed[n] for n in alone_runs},
+              steps, args.stop_time, args.markdown)
+        table("the Plate FMU with ControllerDVF (its Python FMU, native per-step path)",
+              {n: timed[n] for n in pair_runs}, steps, args.stop_time, args.markdown)
+        setup_table(setup, sizes, args.markdown)
         return
     laws = model_identifiers()
     with tempfile.TemporaryDirectory() as tmp:
@@ -276,6 +303,54 @@ def plate_alone_runs(out: Path, args: argparse.Namespace) -> dict[str, Callable[
     return {f"native floor ({args.plate_modes}-mode plate variables)": cosim_run(
                 null_big, None, args),
             f"plate alone, {args.plate_modes} modes": cosim_run(big_plate, None, args)}
+
+
+def standalone_runs(out: Path, args: argparse.Namespace
+                    ) -> tuple[dict[str, Callable[[], None]], dict[str, Callable[[], None]],
+                               dict[str, Path]]:
+    """The standalone and the Python Plate FMU alone, and with ControllerDVF, each with its
+    floor first; the two plates' files."""
+    fmus = out / "fmus"
+    build_all(fmus, laws=["dvf"], log=lambda _m: None)
+    build_standalone_all(fmus, log=lambda _m: None)
+    plate, standalone = fmus / "Plate.fmu", fmus / "standalone" / "Plate.fmu"
+    ctrl = fmus / "ControllerDVF.fmu"
+    null_plate, null_ctrl = native_null_fmu(plate, out), native_null_fmu(ctrl, out)
+    alone = {"native floor (C do-nothing FMU, plate variables)": cosim_run(
+                 null_plate, None, args),
+             "standalone Plate alone": cosim_run(standalone, None, args),
+             "Python Plate alone": cosim_run(plate, None, args)}
+    pair = {"native floor (C do-nothing FMUs, plate and controller variables)": cosim_run(
+                null_plate, null_ctrl, args),
+            "standalone Plate + ControllerDVF": cosim_run(standalone, ctrl, args),
+            "Python Plate + ControllerDVF": cosim_run(plate, ctrl, args)}
+    return alone, pair, {"standalone Plate.fmu": standalone, "Python Plate.fmu": plate}
+
+
+def instantiation(path: Path, repeat: int = 20) -> float:
+    """The fastest of ``repeat`` instantiations through the end of initialization (s)."""
+    best = float("inf")
+    with FmuInstance(path):  # the first one loads the binary (and, in the Python FMU, Python)
+        pass
+    for _ in range(repeat):
+        start = time.perf_counter()
+        with FmuInstance(path) as fmu:
+            fmu.initialize()
+            best = min(best, time.perf_counter() - start)
+    return best
+
+
+def setup_table(setup: dict[str, float], sizes: dict[str, int], markdown: bool) -> None:
+    if markdown:
+        print("| FMU | instantiation and initialization | size |\n|---|---:|---:|")
+        for name, seconds in setup.items():
+            print(f"| {name} | {1e3 * seconds:.2f} ms | {sizes[name] / 1024:.0f} KiB |")
+        print()
+        return
+    print(f"{'FMU':<24}{'setup [ms]':>12}{'size [KiB]':>12}")
+    for name, seconds in setup.items():
+        print(f"{name:<24}{1e3 * seconds:>12.2f}{sizes[name] / 1024:>12.0f}")
+    print()
 
 
 # the roll-off of docs/guide/analysis.md, "Residual-mode protection in the modal laws"

@@ -272,7 +272,8 @@ def _standalone_record(python_dir: Path) -> str:
     lines = [f"Plate.fmu\tstandalone\t{plate}"]
     for law in CONTROLLERS.values():
         name = f"{law.model_identifier}.fmu"
-        lines.append(f"{name}\tpython\t{built_guid(python_dir / name)}")
+        if (python_dir / name).exists():
+            lines.append(f"{name}\tpython\t{built_guid(python_dir / name)}")
     return "\n".join(lines) + "\n"
 
 
@@ -295,8 +296,9 @@ def stale_standalone(out_dir: Path) -> bool:
 
 def build_standalone_all(python_dir: Path, log: Callable[[str], None] = print) -> list[Path]:
     """The standalone FMUs of ``python_dir``'s Python FMUs (same structure, same variables)
-    into ``python_dir/standalone``, all or nothing: the plate standalone, each law for which no C
-    core exists yet copied as its Python FMU (said in the log and in standalone.txt).
+    into ``python_dir/standalone``, all or nothing: the plate standalone, each law's FMU of the
+    folder, for which no C core exists yet, copied as its Python FMU (said in the log and in
+    standalone.txt).
     """
     out_dir = python_dir / STANDALONE_FOLDER
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -307,6 +309,8 @@ def build_standalone_all(python_dir: Path, log: Callable[[str], None] = print) -
         staged = [(build_standalone(recipe, staging), recipe.summary)]
         for law in CONTROLLERS.values():
             name = f"{law.model_identifier}.fmu"
+            if not (python_dir / name).exists():  # (a folder built for some laws only)
+                continue
             copy = staging / name
             copy.write_bytes((python_dir / name).read_bytes())
             staged.append((copy, f"{law.title}: the Python FMU (no standalone core yet)"))

@@ -38,6 +38,20 @@ def plate_fmu(fmu_dir: Path) -> Path:
 
 
 @pytest.fixture(scope="session")
+def standalone_dir(fmu_dir: Path) -> Path:
+    """The standalone FMUs of ``fmu_dir`` (``cosim build --standalone``), once per session."""
+    from cosim.build import STANDALONE_FOLDER, build_standalone_all
+
+    build_standalone_all(fmu_dir, log=lambda _msg: None)
+    return fmu_dir / STANDALONE_FOLDER
+
+
+@pytest.fixture(scope="session")
+def standalone_plate(standalone_dir: Path) -> Path:
+    return standalone_dir / "Plate.fmu"
+
+
+@pytest.fixture(scope="session")
 def c_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The plain C host of tests/c_host, compiled against the standard FMI 2.0 headers."""
     import shutil
@@ -60,7 +74,7 @@ def c_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
 # `-m cli` the command line, `-m cluster` the dask studies, `-m docs` the documentation site.
 # Each test is in exactly one tier.
 TIERS = ("pure", "fmu", "cli", "cluster", "docs")
-_FMU_FIXTURES = {"fmu_dir", "plate_fmu", "c_host"}
+_FMU_FIXTURES = {"fmu_dir", "plate_fmu", "c_host", "standalone_dir", "standalone_plate"}
 _CLI_MODULES = {"test_cli", "test_cli_robustness"}
 
 

@@ -14,21 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.build import STANDALONE_FOLDER, build_standalone_all, stale_standalone
+from cosim.build import stale_standalone
 from cosim.fmi import FmuError, FmuInstance, model_description
 
 RTOL = 1e-12
-
-
-@pytest.fixture(scope="session")
-def standalone_dir(fmu_dir: Path) -> Path:
-    build_standalone_all(fmu_dir, log=lambda _msg: None)
-    return fmu_dir / STANDALONE_FOLDER
-
-
-@pytest.fixture(scope="session")
-def standalone_plate(standalone_dir: Path) -> Path:
-    return standalone_dir / "Plate.fmu"
 
 
 def outputs_of(fmu: FmuInstance) -> np.ndarray:
