@@ -4,9 +4,10 @@
 ``cosim build``. How one FMU is packaged is generic and lives in ``fmu_runtime.packaging``.
 
 ``build_standalone_all`` (``cosim build --standalone``) builds the standalone FMUs, models in C
-without Python at run time (``fmu_runtime.standalone``), into the folder's ``standalone/``: the
-plate from its C core (``fmu_plate/native/plate_core.c``); a law without a C core yet is copied
-there as its Python FMU, and the folder's record (``standalone.txt``) says which is which.
+without Python at run time (``fmu_runtime.standalone``), into the folder's ``standalone/``
+(FMI 2.0) and ``fmi3/`` (FMI 3.0): the plate from its C core
+(``fmu_plate/native/plate_core.c``); a law without a C core yet is copied into ``standalone/``
+as its Python FMU, and the folder's record (``standalone.txt``) says which is which.
 """
 
 from __future__ import annotations
@@ -256,30 +257,34 @@ def build_all(out_dir: Path, modes: Sequence[tuple[int, int]] | int = 2, n_patch
 
 
 STANDALONE_FOLDER = "standalone"
+FMI3_FOLDER = "fmi3"
 STANDALONE_RECORD = "standalone.txt"
 
 
 def standalone_folder(fmu_dir: Path) -> bool:
-    """Whether ``fmu_dir`` is (or is to be) a folder of standalone FMUs."""
+    """Whether ``fmu_dir`` is (or is to be) a folder of standalone FMUs (FMI 2.0)."""
     return fmu_dir.name == STANDALONE_FOLDER or (fmu_dir / STANDALONE_RECORD).exists()
 
 
 def _standalone_record(python_dir: Path) -> str:
-    """What a standalone folder built from ``python_dir``'s FMUs holds: the GUID each of its
-    FMUs must have, and whether it is a standalone build or a copy of the Python FMU.
+    """What the standalone FMUs built from ``python_dir``'s FMUs are, one line each: the path
+    below ``python_dir``, its kind (a standalone build, or a copy of the Python FMU) and the
+    GUID it must have.
     """
-    plate = standalone_guid(plate_standalone_recipe(python_dir / "Plate.fmu"))
-    lines = [f"Plate.fmu\tstandalone\t{plate}"]
+    recipe = plate_standalone_recipe(python_dir / "Plate.fmu")
+    lines = [f"{STANDALONE_FOLDER}/Plate.fmu\tstandalone FMI 2.0\t{standalone_guid(recipe, 2)}",
+             f"{FMI3_FOLDER}/Plate.fmu\tstandalone FMI 3.0\t{standalone_guid(recipe, 3)}"]
     for law in CONTROLLERS.values():
         name = f"{law.model_identifier}.fmu"
         if (python_dir / name).exists():
-            lines.append(f"{name}\tpython\t{built_guid(python_dir / name)}")
+            lines.append(f"{STANDALONE_FOLDER}/{name}\tPython FMU, copied\t"
+                         f"{built_guid(python_dir / name)}")
     return "\n".join(lines) + "\n"
 
 
 def stale_standalone(out_dir: Path) -> bool:
-    """Whether the standalone folder ``out_dir`` is missing an FMU or holds another build than
-    its Python FMUs (the folder above it) and these sources make.
+    """Whether the standalone folder ``out_dir`` (or its FMI 3.0 sibling) is missing an FMU or
+    holds another build than its Python FMUs (the folder above it) and these sources make.
     """
     python_dir = out_dir.parent
     record = out_dir / STANDALONE_RECORD
@@ -289,34 +294,38 @@ def stale_standalone(out_dir: Path) -> bool:
         expected = _standalone_record(python_dir)
     except BuildError:
         return True
-    names = [line.split("\t")[0] for line in expected.splitlines()]
+    paths = [line.split("\t")[0] for line in expected.splitlines()]
     return (record.read_text() != expected
-            or not all((out_dir / name).exists() for name in names))
+            or not all((python_dir / path).exists() for path in paths))
 
 
 def build_standalone_all(python_dir: Path, log: Callable[[str], None] = print) -> list[Path]:
-    """The standalone FMUs of ``python_dir``'s Python FMUs (same structure, same variables)
-    into ``python_dir/standalone``, all or nothing: the plate standalone, each law's FMU of the
-    folder, for which no C core exists yet, copied as its Python FMU (said in the log and in
-    standalone.txt).
+    """The standalone FMUs of ``python_dir``'s Python FMUs (same structure, same variables),
+    all or nothing: the plate as FMI 2.0 into ``python_dir/standalone`` and as FMI 3.0 into
+    ``python_dir/fmi3``; each law's FMU of the folder, for which no C core exists yet, copied
+    into ``standalone`` as its Python FMU (said in the log and in standalone.txt).
     """
-    out_dir = python_dir / STANDALONE_FOLDER
+    out_dir, fmi3_dir = python_dir / STANDALONE_FOLDER, python_dir / FMI3_FOLDER
     out_dir.mkdir(parents=True, exist_ok=True)
+    fmi3_dir.mkdir(parents=True, exist_ok=True)
     built = []
     with tempfile.TemporaryDirectory(prefix="standalone_", dir=out_dir) as tmp:
         staging = Path(tmp)
         recipe = plate_standalone_recipe(python_dir / "Plate.fmu")
-        staged = [(build_standalone(recipe, staging), recipe.summary)]
+        staged = [(build_standalone(recipe, staging / "2", 2), out_dir, recipe.summary),
+                  (build_standalone(recipe, staging / "3", 3), fmi3_dir,
+                   "the same, FMI 3.0 Co-Simulation")]
         for law in CONTROLLERS.values():
             name = f"{law.model_identifier}.fmu"
             if not (python_dir / name).exists():  # (a folder built for some laws only)
                 continue
             copy = staging / name
             copy.write_bytes((python_dir / name).read_bytes())
-            staged.append((copy, f"{law.title}: the Python FMU (no standalone core yet)"))
+            staged.append((copy, out_dir,
+                           f"{law.title}: the Python FMU (no standalone core yet)"))
         record = _standalone_record(python_dir)
-        for path, summary in staged:
-            target = out_dir / path.name
+        for path, folder, summary in staged:
+            target = folder / path.name
             os.replace(path, target)
             log(f"built {target} ({summary})")
             built.append(target)
@@ -359,7 +368,7 @@ def add_build_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"output folder (default: {DEFAULT_FMUS_TEXT})")
     parser.add_argument("--standalone", action="store_true",
                         help="also build the standalone FMUs (models in C, no Python at run "
-                             "time) into OUT/standalone/")
+                             "time) into OUT/standalone/ (FMI 2.0) and OUT/fmi3/ (FMI 3.0)")
 
 
 def modes_arg(args: argparse.Namespace) -> Sequence[tuple[int, int]] | int:

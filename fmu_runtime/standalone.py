@@ -38,11 +38,19 @@ from .parameters import Parameter
 from .variables import VarSpec
 
 NATIVE = RUNTIME_DIR / "native"
-# The FMI 2.0 face and what it shares with the Python-backed front, and the per-step kernels.
-FACE_SOURCES = [NATIVE / name for name in (
-    "fmi2_model_face.c", "fmi2_log.c", "state_blob.c", "model.h", "fmi2_log.h",
-    "fmi2_states.h", "state_blob.h", "step_kernel.c", "native_step.c", "step_kernel.h",
+# What both faces are compiled with: the shared logic, the state header, the per-step kernels.
+COMMON_SOURCES = [NATIVE / name for name in (
+    "standalone_core.c", "fmi_log.c", "state_blob.c", "step_kernel.c", "native_step.c",
+    "model.h", "standalone_core.h", "fmi_log.h", "state_blob.h", "step_kernel.h",
     "native_step.h")]
+# Each FMI version's face.
+FACE_SOURCES = {
+    2: [NATIVE / name for name in ("fmi2_model_face.c", "fmi2_log.c", "fmi2_log.h",
+                                   "fmi2_states.h")],
+    3: [NATIVE / "fmi3_model_face.c"],
+}
+# Where each version puts its binaries (FMI 2.0 and 3.0 name the platforms differently).
+PLATFORMS = {2: ("linux64", "win64"), 3: ("x86_64-linux", "x86_64-windows")}
 CONFIG_HEADER = "model_config.h"
 FLAGS = ["-shared", "-O3", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off", "-std=gnu11",
          "-DSMARTPLATE_STANDALONE"]
@@ -133,22 +141,30 @@ def config_header(recipe: StandaloneRecipe, guid: str) -> str:
     return "\n".join(lines)
 
 
-def standalone_guid(recipe: StandaloneRecipe) -> str:
-    """A GUID that changes exactly when the sources, the variables or the structure change."""
-    digest = hashlib.sha256(b"standalone")
-    for path in [*FACE_SOURCES, *recipe.sources]:
+def sources(recipe: StandaloneRecipe, fmi_version: int) -> list[Path]:
+    """Everything the binary of ``fmi_version`` is compiled from (model_config.h aside)."""
+    return [*FACE_SOURCES[fmi_version], *COMMON_SOURCES, *recipe.sources]
+
+
+def standalone_guid(recipe: StandaloneRecipe, fmi_version: int = 2) -> str:
+    """A GUID (FMI 3.0: instantiation token) that changes exactly when the sources, the
+    variables or the structure change.
+    """
+    digest = hashlib.sha256(f"standalone FMI {fmi_version}".encode())
+    for path in sources(recipe, fmi_version):
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
     digest.update(config_header(recipe, "").encode())
     return str(uuid.uuid5(uuid.NAMESPACE_URL, digest.hexdigest()))
 
 
-def _all_sources(recipe: StandaloneRecipe, folder: Path, guid: str) -> list[str]:
+def _all_sources(recipe: StandaloneRecipe, fmi_version: int, folder: Path, guid: str
+                 ) -> list[str]:
     """The sources and model_config.h copied into ``folder``; the C files' names."""
-    for path in [*FACE_SOURCES, *recipe.sources]:
+    for path in sources(recipe, fmi_version):
         shutil.copy2(path, folder / path.name)
     (folder / CONFIG_HEADER).write_text(config_header(recipe, guid))
-    return [p.name for p in [*FACE_SOURCES, *recipe.sources] if p.suffix == ".c"]
+    return [p.name for p in sources(recipe, fmi_version) if p.suffix == ".c"]
 
 
 def compile_command(compiler: str, c_files: Sequence[str], output: str, headers: str,
@@ -159,8 +175,11 @@ def compile_command(compiler: str, c_files: Sequence[str], output: str, headers:
     return [compiler, *FLAGS, *target, "-I.", f"-I{headers}", *c_files, "-o", output, *libs]
 
 
-def compile_binary(recipe: StandaloneRecipe, guid: str, windows: bool) -> bytes | None:
-    """The linux64 .so (``windows`` False) or the win64 .dll (None without MinGW-w64)."""
+def compile_binary(recipe: StandaloneRecipe, fmi_version: int, guid: str, windows: bool
+                   ) -> bytes | None:
+    """The Linux .so (``windows`` False) or the Windows .dll (None without MinGW-w64), both
+    x86_64, of the FMI ``fmi_version`` face.
+    """
     compiler = win64_compiler() if windows else (
         os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc"))
     if compiler is None:
@@ -171,7 +190,7 @@ def compile_binary(recipe: StandaloneRecipe, guid: str, windows: bool) -> bytes 
     suffix = ".dll" if windows else ".so"
     with tempfile.TemporaryDirectory(prefix="standalone_") as tmp:
         folder = Path(tmp)
-        c_files = _all_sources(recipe, folder, guid)
+        c_files = _all_sources(recipe, fmi_version, folder, guid)
         output = recipe.model_identifier + suffix
         cmd = compile_command(compiler, c_files, output, str(fmi_headers()), windows)
         result = subprocess.run(cmd, cwd=folder, capture_output=True, text=True)
@@ -191,6 +210,75 @@ def standalone_description(xml_text: bytes, guid: str, summary: str) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
+FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Enumeration": "Enumeration",
+              "Boolean": "Boolean"}
+"""The FMI 3.0 variable element of each FMI 2.0 type (an FMI 3.0 Enumeration is an Int64)."""
+
+
+def fmi3_description(xml_text: bytes, token: str, recipe: StandaloneRecipe) -> bytes:
+    """The FMI 3.0 model description of the Python FMU's (FMI 2.0) ``xml_text``: the same
+    variables, value references, units, quantities, enumerations, bounds and starts, the
+    independent variable ``time`` after them, ``token`` as instantiation token.
+    """
+    old = ET.fromstring(xml_text)
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "3.0", "modelName": old.get("modelName", recipe.model_identifier),
+        "instantiationToken": "{" + token + "}", "description": recipe.summary,
+        **{key: old.get(key, "") for key in ("author", "version", "copyright", "license")},
+        "generationTool": f"{PROJECT} {_version(PROJECT)} ({STANDALONE_TOOL})",
+        "generationDateAndTime": old.get("generationDateAndTime", ""),
+        "variableNamingConvention": "structured"})
+    ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": recipe.model_identifier,
+        "canHandleVariableCommunicationStepSize": "true",
+        "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
+        "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false",
+        "providesAdjointDerivatives": "false", "hasEventMode": "false",
+        "providesIntermediateUpdate": "false", "canReturnEarlyAfterIntermediateUpdate": "false",
+        "providesEvaluateDiscreteStates": "false"})
+    units = old.find("UnitDefinitions")
+    if units is not None:
+        root.append(units)
+    types = old.find("TypeDefinitions")
+    if types is not None:
+        new_types = ET.SubElement(root, "TypeDefinitions")
+        for simple in types.findall("SimpleType"):
+            real, enumeration = simple.find("Real"), simple.find("Enumeration")
+            if real is not None:
+                ET.SubElement(new_types, "Float64Type", {"name": simple.get("name", ""),
+                                                          **real.attrib})
+            elif enumeration is not None:
+                node = ET.SubElement(new_types, "EnumerationType",
+                                     {"name": simple.get("name", "")})
+                for item in enumeration.findall("Item"):
+                    ET.SubElement(node, "Item", item.attrib)
+    experiment = old.find("DefaultExperiment")
+    if experiment is not None:
+        root.append(experiment)
+    variables = ET.SubElement(root, "ModelVariables")
+    ET.SubElement(variables, "Float64", {
+        "name": "time", "valueReference": str(len(recipe.variables)),
+        "causality": "independent", "variability": "continuous",
+        "description": "simulation time"})
+    outputs = []
+    for sv in old.iter("ScalarVariable"):
+        typed = sv[0]
+        attributes = {key: sv.get(key) for key in ("name", "valueReference", "description",
+                                                   "causality", "variability", "initial")
+                      if sv.get(key) is not None}
+        attributes.update(typed.attrib)
+        ET.SubElement(variables, FMI3_TYPES[typed.tag], attributes)
+        if sv.get("causality") == "output":
+            outputs.append(sv.get("valueReference", ""))
+    structure = ET.SubElement(root, "ModelStructure")
+    for vr in outputs:  # functions of the state only: no direct feedthrough
+        ET.SubElement(structure, "Output", {"valueReference": vr, "dependencies": ""})
+    for vr in outputs:
+        ET.SubElement(structure, "InitialUnknown", {"valueReference": vr})
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
 def _check_variables(xml_text: bytes, recipe: StandaloneRecipe) -> None:
     """The model description declares the recipe's variables, in value-reference order."""
     root = ET.fromstring(xml_text)
@@ -202,32 +290,33 @@ def _check_variables(xml_text: bytes, recipe: StandaloneRecipe) -> None:
                          f"{recipe.model_identifier} is compiled with (rebuild the Python FMUs)")
 
 
-def build_note(recipe: StandaloneRecipe) -> str:
+def build_note(recipe: StandaloneRecipe, fmi_version: int) -> str:
     """sources/BUILD.txt: how to compile the binary on another platform."""
-    c_files = [p.name for p in [*FACE_SOURCES, *recipe.sources] if p.suffix == ".c"]
-    ident = recipe.model_identifier
-    linux = " ".join(compile_command("cc", c_files, f"{ident}.so", "<FMI 2.0 headers>", False))
-    win64 = " ".join(compile_command(WIN64_COMPILER, c_files, f"{ident}.dll",
-                                     "<FMI 2.0 headers>", True))
-    return f"""The standalone {ident} (FMI 2.0 Co-Simulation): the model's C core behind the FMI
-2.0 face, with no run-time dependency beyond the C library and libm. {CONFIG_HEADER} is this
-build's (the structure, the variables, the GUID); the model description names the same GUID.
-From this folder, with the standard FMI 2.0 headers:
+    c_files = [p.name for p in sources(recipe, fmi_version) if p.suffix == ".c"]
+    ident, (linux_dir, windows_dir) = recipe.model_identifier, PLATFORMS[fmi_version]
+    headers = f"<FMI {fmi_version}.0 headers>"
+    linux = " ".join(compile_command("cc", c_files, f"{ident}.so", headers, False))
+    win64 = " ".join(compile_command(WIN64_COMPILER, c_files, f"{ident}.dll", headers, True))
+    return f"""The standalone {ident} (FMI {fmi_version}.0 Co-Simulation): the model's C core behind
+the FMI {fmi_version}.0 face, with no run-time dependency beyond the C library and libm.
+{CONFIG_HEADER} is this build's (the structure, the variables, the GUID); the model description
+names the same one. From this folder, with the standard FMI {fmi_version}.0 headers:
 
-Linux (binaries/linux64/{ident}.so):
+Linux (binaries/{linux_dir}/{ident}.so):
   {linux}
 
-Windows, cross-compiled with MinGW-w64 (binaries/win64/{ident}.dll):
+Windows, cross-compiled with MinGW-w64 (binaries/{windows_dir}/{ident}.dll):
   {win64}
 """
 
 
-def documentation(recipe: StandaloneRecipe, win64: bool) -> str:
-    platforms = "linux64" + (" and win64" if win64 else "")
+def documentation(recipe: StandaloneRecipe, fmi_version: int, win64: bool) -> str:
+    linux_dir, windows_dir = PLATFORMS[fmi_version]
+    platforms = linux_dir + (f" and {windows_dir}" if win64 else "")
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{recipe.model_identifier} (standalone)</title></head>
 <body>
-<h1>{recipe.model_identifier}: standalone FMI 2.0 Co-Simulation FMU</h1>
+<h1>{recipe.model_identifier}: standalone FMI {fmi_version}.0 Co-Simulation FMU</h1>
 <p>{recipe.summary}</p>
 <p>The model runs in C: no Python, no other library than the C library and libm, no
 resources. Binaries: {platforms}. Its variables, value references, units and bounds are those
@@ -238,37 +327,41 @@ of the project's Python-based FMU of the same model, and its results equal that 
 """
 
 
-def build_standalone(recipe: StandaloneRecipe, out_dir: Path) -> Path:
-    """Build, package and validate one standalone FMU; returns its path in ``out_dir``."""
+def build_standalone(recipe: StandaloneRecipe, out_dir: Path, fmi_version: int = 2) -> Path:
+    """Build, package and validate one standalone FMU of FMI ``fmi_version`` (2 or 3); returns
+    its path in ``out_dir``.
+    """
     from fmpy.validation import validate_fmu
 
-    guid = standalone_guid(recipe)
+    guid = standalone_guid(recipe, fmi_version)
     with zipfile.ZipFile(recipe.python_fmu) as python_fmu:
         xml_text = python_fmu.read("modelDescription.xml")
         icon = python_fmu.read("model.png") if "model.png" in python_fmu.namelist() else None
     _check_variables(xml_text, recipe)
-    linux = compile_binary(recipe, guid, windows=False)
+    description = (standalone_description(xml_text, guid, recipe.summary) if fmi_version == 2
+                   else fmi3_description(xml_text, guid, recipe))
+    linux = compile_binary(recipe, fmi_version, guid, windows=False)
     assert linux is not None
-    win64 = compile_binary(recipe, guid, windows=True)
-    ident = recipe.model_identifier
+    win64 = compile_binary(recipe, fmi_version, guid, windows=True)
+    ident, (linux_dir, windows_dir) = recipe.model_identifier, PLATFORMS[fmi_version]
     out_dir.mkdir(parents=True, exist_ok=True)
     target = out_dir / f"{ident}.fmu"
     with tempfile.TemporaryDirectory(prefix=f"standalone_{ident}_") as tmp:
         staged = Path(tmp) / f"{ident}.fmu"
         with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as fmu:
-            fmu.writestr("modelDescription.xml",
-                         standalone_description(xml_text, guid, recipe.summary))
-            info = zipfile.ZipInfo(f"binaries/linux64/{ident}.so")
+            fmu.writestr("modelDescription.xml", description)
+            info = zipfile.ZipInfo(f"binaries/{linux_dir}/{ident}.so")
             info.external_attr = 0o755 << 16
             info.compress_type = zipfile.ZIP_DEFLATED
             fmu.writestr(info, linux)
             if win64 is not None:
-                fmu.writestr(f"binaries/win64/{ident}.dll", win64)
-            for path in [*FACE_SOURCES, *recipe.sources]:
+                fmu.writestr(f"binaries/{windows_dir}/{ident}.dll", win64)
+            for path in sources(recipe, fmi_version):
                 fmu.write(path, f"sources/{path.name}")
             fmu.writestr(f"sources/{CONFIG_HEADER}", config_header(recipe, guid))
-            fmu.writestr("sources/BUILD.txt", build_note(recipe))
-            fmu.writestr("documentation/index.html", documentation(recipe, win64 is not None))
+            fmu.writestr("sources/BUILD.txt", build_note(recipe, fmi_version))
+            fmu.writestr("documentation/index.html",
+                         documentation(recipe, fmi_version, win64 is not None))
             if icon is not None:
                 fmu.writestr("model.png", icon)
         problems = validate_fmu(str(staged))

@@ -17,19 +17,13 @@ import pytest
 from cosim.build import stale_standalone
 from cosim.fmi import FmuError, FmuInstance, model_description
 
-RTOL = 1e-12
-
-
-def outputs_of(fmu: FmuInstance) -> np.ndarray:
-    names = [v.name for v in fmu.model_description.modelVariables if v.causality == "output"]
-    return np.array(fmu.get_reals([fmu.vr(n) for n in names]))
+from helpers.standalone import assert_equal, outputs_of, random_parameters
 
 
 def lockstep(python_fmu: Path, standalone: Path, parameters: dict, steps: int, h: float,
              seed: int, tune: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Both FMUs driven by the same random actuator voltages and point force, step by step
     (``tune`` set after half the steps); their outputs after every step."""
-    rng = np.random.default_rng(seed)
     runs = []
     for path in (python_fmu, standalone):
         with FmuInstance(path) as fmu:
@@ -44,41 +38,7 @@ def lockstep(python_fmu: Path, standalone: Path, parameters: dict, steps: int, h
                 fmu.do_step(k * h, h)
                 rows.append(outputs_of(fmu))
             runs.append(np.array(rows))
-    del rng
     return runs[0], runs[1]
-
-
-def assert_equal(python: np.ndarray, standalone: np.ndarray) -> None:
-    scale = np.abs(python).max(axis=0)
-    scale[scale == 0] = 1.0
-    assert np.all(np.isfinite(standalone))
-    worst = (np.abs(standalone - python) / scale).max()
-    assert worst <= RTOL, f"largest difference {worst:.3g} of the output's range"
-
-
-def random_parameters(rng: np.random.Generator) -> dict:
-    """A plate well away from the defaults, inside every rule."""
-    a = rng.uniform(0.25, 0.8)
-    b = rng.uniform(0.25, 0.8)
-    return {
-        "a": a, "b": b, "h": rng.uniform(1e-3, 5e-3), "E": rng.uniform(60e9, 220e9),
-        "rho": rng.uniform(2500.0, 8000.0), "nu": rng.uniform(0.25, 0.35),
-        "zeta[1]": rng.uniform(0.001, 0.05), "zeta[2]": rng.uniform(0.001, 0.05),
-        "nonlinear": bool(rng.integers(2)), "inplane": int(rng.integers(2)),
-        "patch_model": int(rng.integers(2)),
-        "patch_x[1]": rng.uniform(0.1, 0.4) * a, "patch_x[2]": rng.uniform(0.6, 0.9) * a,
-        "patch_y[1]": rng.uniform(0.3, 0.7) * b, "patch_y[2]": rng.uniform(0.3, 0.7) * b,
-        "patch_a": rng.uniform(0.015, 0.05), "patch_b": rng.uniform(0.015, 0.05),
-        "patch_h": rng.uniform(1e-4, 5e-4), "E_p": rng.uniform(40e9, 80e9),
-        "rho_p": rng.uniform(7000.0, 8000.0), "nu_p": rng.uniform(0.25, 0.35),
-        "d31": -rng.uniform(100e-12, 300e-12), "eps33": rng.uniform(1e-8, 3e-8),
-        "pulse_F": rng.uniform(-300.0, 300.0), "pulse_t0": rng.uniform(0.0, 0.01),
-        "pulse_T": rng.uniform(0.005, 0.02), "load_x": rng.uniform(0.2, 0.8) * a,
-        "load_y": rng.uniform(0.2, 0.8) * b, "probe_x": rng.uniform(0.1, 0.9) * a,
-        "probe_y": rng.uniform(0.1, 0.9) * b,
-        "q0[1]": rng.uniform(-1.0, 1.0) * 1e-3, "qd0[2]": rng.uniform(-0.1, 0.1),
-        "max_phase_step": rng.uniform(0.05, 0.3),
-    }
 
 
 def test_the_paper_plate_equals_the_python_fmu(plate_fmu: Path, standalone_plate: Path) -> None:
@@ -261,8 +221,24 @@ def test_the_build_validates_and_records_what_is_standalone(standalone_dir: Path
     md = model_description(standalone_dir / "Plate.fmu")
     assert "standalone" in md.generationTool
     record = (standalone_dir / "standalone.txt").read_text()
-    assert record.startswith("Plate.fmu\tstandalone\t")
+    assert record.startswith(f"standalone/Plate.fmu\tstandalone FMI 2.0\t{md.guid.strip('{}')}")
+    assert "\nfmi3/Plate.fmu\tstandalone FMI 3.0\t" in record
+    assert "\nstandalone/ControllerDVF.fmu\tPython FMU, copied\t" in record
     assert not stale_standalone(standalone_dir)
+
+
+def test_a_standalone_folder_of_another_build_is_stale(standalone_dir: Path,
+                                                       tmp_path: Path) -> None:
+    shutil.copytree(standalone_dir.parent, tmp_path / "fmus",
+                    ignore=shutil.ignore_patterns("truth-plates"))
+    copy = tmp_path / "fmus" / "standalone"
+    assert not stale_standalone(copy)
+    (tmp_path / "fmus" / "fmi3" / "Plate.fmu").unlink()
+    assert stale_standalone(copy)
+    shutil.copy2(standalone_dir.parent / "fmi3" / "Plate.fmu", tmp_path / "fmus" / "fmi3")
+    record = copy / "standalone.txt"
+    record.write_text(record.read_text().replace("standalone FMI 2.0\t", "standalone FMI 2.0\t0"))
+    assert stale_standalone(copy)
 
 
 def test_a_closed_loop_through_the_master_equals_the_python_fmus(

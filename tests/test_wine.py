@@ -1,6 +1,7 @@
-"""The standalone Plate FMU's win64 DLL, run: a plain C host cross-compiled with MinGW-w64
-loads it under Debian's wine (64-bit) and runs the paper's plate; the result is the Linux
-binary's to 1e-12.
+"""The standalone Plate FMU's Windows DLLs, run: a plain C host cross-compiled with MinGW-w64
+loads the FMI 2.0 FMU's binaries/win64 DLL (and the FMI 3.0 FMU's binaries/x86_64-windows DLL)
+under Debian's wine (64-bit) and runs the paper's plate; the result is the Linux binary's, in
+the same host compiled for Linux, to 1e-12.
 
 Skipped without MinGW-w64 or wine (``.ci/run`` installs both where they are absent).
 """
@@ -15,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fmpy import read_model_description
 
-from cosim.fmi import model_description
 from fmu_runtime.packaging import fmi_headers, win64_compiler
 
 HERE = Path(__file__).resolve().parent
@@ -36,12 +37,25 @@ pytestmark = pytest.mark.skipif(
 
 
 @pytest.fixture(scope="module")
-def windows_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    compiler = win64_compiler()
-    assert compiler is not None
-    exe = tmp_path_factory.mktemp("win_host") / "fmi2_host.exe"
-    subprocess.run([compiler, "-O2", "-D__USE_MINGW_ANSI_STDIO=1", f"-I{fmi_headers()}",
-                    str(HERE / "c_host" / "fmi2_host.c"), "-o", str(exe)], check=True)
+def wine_prefix(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One wine prefix for the module (creating one takes seconds)."""
+    return tmp_path_factory.mktemp("wine") / "prefix"
+
+
+def compiled_host(version: int, windows: bool, folder: Path) -> Path:
+    """tests/c_host/fmi<version>_host.c for Linux or, with MinGW-w64, for Windows."""
+    source = HERE / "c_host" / f"fmi{version}_host.c"
+    if windows:
+        compiler = win64_compiler()
+        assert compiler is not None
+        exe = folder / f"fmi{version}_host.exe"
+        command = [compiler, "-O2", "-D__USE_MINGW_ANSI_STDIO=1", f"-I{fmi_headers()}",
+                   str(source), "-o", str(exe)]
+    else:
+        exe = folder / f"fmi{version}_host"
+        command = [shutil.which("cc") or "gcc", "-O2", f"-I{fmi_headers()}", str(source), "-o",
+                   str(exe), "-ldl"]
+    subprocess.run(command, check=True)
     return exe
 
 
@@ -51,30 +65,33 @@ def host_table(command: list[str], env: dict[str, str] | None = None) -> np.ndar
     return np.loadtxt(result.stdout.splitlines())
 
 
-@pytest.mark.parametrize("parameters", [
-    {},  # the paper's plate: 10 N for 1 s at the centre
-    {"pulse_F": 400.0, "load_x": 0.13, "load_y": 0.11, "h": 2e-3, "zeta[2]": 0.02},
-], ids=["paper", "off-centre"])  # (the host sets Reals only)
-def test_the_win64_dll_runs_under_wine_as_the_linux_one(standalone_dir: Path, c_host: Path,
-                                                        windows_host: Path, tmp_path: Path,
-                                                        parameters: dict) -> None:
-    fmu = standalone_dir / "Plate.fmu"
+@pytest.mark.parametrize(("version", "parameters"), [
+    (2, {}),  # the paper's plate: 10 N for 1 s at the centre
+    (3, {"pulse_F": 400.0, "load_x": 0.13, "load_y": 0.11, "h": 2e-3, "zeta[2]": 0.02}),
+], ids=["fmi2-paper", "fmi3-off-centre"])  # (the hosts set Reals only)
+def test_the_windows_dll_runs_under_wine_as_the_linux_one(standalone_dir: Path,
+                                                          tmp_path: Path, wine_prefix: Path,
+                                                          parameters: dict,
+                                                          version: int) -> None:
+    fmu = standalone_dir / "Plate.fmu" if version == 2 else \
+        standalone_dir.parent / "fmi3" / "Plate.fmu"
     unzipped = tmp_path / "Plate"
     with zipfile.ZipFile(fmu) as archive:
         archive.extractall(unzipped)
-    assert (unzipped / "binaries/win64/Plate.dll").exists()
-    md = model_description(fmu)
+    windows_dir = "win64" if version == 2 else "x86_64-windows"
+    assert (unzipped / f"binaries/{windows_dir}/Plate.dll").exists()
+    md = read_model_description(str(fmu))
     refs = {v.name: v.valueReference for v in md.modelVariables}
     outputs = ",".join(str(refs[n]) for n in ("v_sens[1]", "v_sens[2]", "q[1]", "q[2]",
                                               "w_probe"))
     settings = [f"{refs[name]}={value!r}" for name, value in parameters.items()]
     arguments = [str(unzipped), "Plate", md.guid, "1e-4", "1500", outputs, *settings]
-    linux = host_table([str(c_host), *arguments])
+    linux = host_table([str(compiled_host(version, False, tmp_path)), *arguments])
     wine = wine_launcher()
     assert wine is not None
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "WINEDEBUG": "-all",
-           "WINEPREFIX": str(tmp_path / "wineprefix")}
-    windows = host_table([wine, str(windows_host), *arguments], env)
+           "WINEPREFIX": str(wine_prefix)}
+    windows = host_table([wine, str(compiled_host(version, True, tmp_path)), *arguments], env)
     assert windows.shape == linux.shape
     amplitude = np.abs(linux[:, 3:5]).max()  # the modal amplitudes share one scale
     scale = np.abs(linux).max(axis=0)

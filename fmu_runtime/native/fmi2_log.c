@@ -1,89 +1,15 @@
-/* Logging of an FMI 2.0 instance; see fmi2_log.h. */
-#define _GNU_SOURCE
+/* The FMI 2.0 faces' logging writer; see fmi2_log.h. */
 #include "fmi2_log.h"
 
 #include <stdarg.h>
 #include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
 
-static char *copy_text(const char *text) {
-    size_t size = strlen(text) + 1;
-    char *copy = (char *)malloc(size);
-    if (copy) memcpy(copy, text, size);
-    return copy;
-}
-
-int log_open(LogSink *sink, const fmi2CallbackFunctions *host, const char *name, int on) {
-    memset(sink, 0, sizeof *sink);
-    sink->host = *host;
-    sink->name = copy_text(name ? name : "");
-    sink->logging_on = on ? 1 : 0;
-    return sink->name ? 0 : -1;
-}
-
-static void clear_categories(LogSink *sink) {
-    for (size_t k = 0; k < sink->n_categories; k++) free(sink->categories[k]);
-    free(sink->categories);
-    sink->categories = NULL;
-    sink->n_categories = 0;
-}
-
-void log_close(LogSink *sink) {
-    clear_categories(sink);
-    free(sink->name);
-    sink->name = NULL;
-}
-
-int log_configure(LogSink *sink, int on, size_t n, const fmi2String categories[]) {
-    clear_categories(sink);
-    sink->logging_on = on ? 1 : 0;
-    if (n == 0) return 0;
-    sink->categories = (char **)calloc(n, sizeof(char *));
-    if (!sink->categories) {
-        sink->logging_on = 0;
-        return -1;
-    }
-    sink->n_categories = n;
-    for (size_t k = 0; k < n; k++) {
-        sink->categories[k] = copy_text(categories[k] ? categories[k] : "");
-        if (!sink->categories[k]) {
-            clear_categories(sink);
-            sink->logging_on = 0;
-            return -1;
-        }
-    }
-    return 0;
-}
-
-static int category_enabled(const LogSink *sink, const char *category) {
-    if (!sink->logging_on) return 0;
-    if (sink->n_categories == 0) return 1;
-    for (size_t k = 0; k < sink->n_categories; k++) {
-        if (strcmp(sink->categories[k], "logAll") == 0) return 1;
-        if (category && strcmp(sink->categories[k], category) == 0) return 1;
-    }
-    return 0;
-}
-
-void log_emit(const LogSink *sink, fmi2Status status, const char *category, const char *text) {
-    if (!sink->host.logger) return;
-    if (status < fmi2Warning && !category_enabled(sink, category)) return;
-    sink->host.logger(sink->host.componentEnvironment, sink->name, status,
-                      category ? category : "logAll", "%s", text);
-}
-
-void log_status(const LogSink *sink, fmi2Status status, const char *fmt, ...) {
-    char buf[2048];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
-    va_end(ap);
-    const char *category = status == fmi2Error ? "logStatusError"
-                         : status == fmi2Warning ? "logStatusWarning"
-                         : status == fmi2Discard ? "logStatusDiscard"
-                         : status == fmi2Fatal ? "logStatusFatal" : "logAll";
-    log_emit(sink, status, category, buf);
+void fmi2_log_writer(void *env, const char *instance, int status, const char *category,
+                     const char *text) {
+    const fmi2CallbackFunctions *host = (const fmi2CallbackFunctions *)env;
+    if (host && host->logger)
+        host->logger(host->componentEnvironment, instance, (fmi2Status)status, category, "%s",
+                     text);
 }
 
 void log_host(const fmi2CallbackFunctions *f, fmi2String name, const char *fmt, ...) {

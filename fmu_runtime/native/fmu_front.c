@@ -48,7 +48,8 @@
 
 typedef struct {
     fmi2Component inner;
-    LogSink log;                /* the host's callbacks, instance name and log filter */
+    LogSink log;                /* instance name and log filter, writing to host's logger */
+    fmi2CallbackFunctions host; /* the host's callbacks */
     fmi2CallbackFunctions mine; /* what pythonfmu gets: our logger */
     Phase phase;
     int call_error; /* an error-level message was logged during the current call */
@@ -181,7 +182,8 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
 
     Instance *w = (Instance *)calloc(1, sizeof *w);
     if (!w) return NULL;
-    if (log_open(&w->log, functions, name, logging_on) != 0) {
+    w->host = *functions;
+    if (log_open(&w->log, fmi2_log_writer, &w->host, name, logging_on) != 0) {
         free(w);
         return NULL;
     }
@@ -220,7 +222,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
         logf_(w, fmi2Error, "fmi2SetDebugLogging: categories must not be NULL");
         return fmi2Error;
     }
-    if (log_configure(&w->log, on, n, categories) != 0) {
+    if (log_configure(&w->log, on, n, (const char *const *)categories) != 0) {
         logf_(w, fmi2Error, "fmi2SetDebugLogging: out of memory; logging is off");
         return fmi2Error;
     }
@@ -439,7 +441,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_
     StateHeader header;
     uint32_t payload_phase = 0;
     double payload_time = 0.0;
-    const char *problem = state_problem(data, size, STATE_FORMAT, w->guid, &header);
+    const char *problem = state_problem(data, size, STATE_FORMAT, w->guid, ST_ANY, &header);
     if (!problem && (payload_phase_time(data + sizeof header, (size_t)header.payload_size,
                                         &payload_phase, &payload_time) != 0 ||
                      payload_phase != header.phase || payload_time != header.time))

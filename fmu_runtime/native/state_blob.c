@@ -4,7 +4,6 @@
 #include <math.h>
 #include <string.h>
 
-#include "fmi2_states.h"
 
 static uint64_t fnv1a(uint64_t hash, const void *data, size_t size) {
     const unsigned char *p = (const unsigned char *)data;
@@ -17,8 +16,8 @@ uint64_t state_checksum(const StateHeader *header, const void *payload) {
     return fnv1a(hash, payload, (size_t)header->payload_size);
 }
 
-int one_phase(uint32_t phase) {
-    return phase != 0 && (phase & (phase - 1)) == 0 && (phase & ~(uint32_t)ST_ANY) == 0;
+int one_phase(uint32_t phase, uint32_t valid) {
+    return phase != 0 && (phase & (phase - 1)) == 0 && (phase & ~valid) == 0;
 }
 
 int guid_field_is(const char field[GUID_SIZE], const char *guid) {
@@ -28,7 +27,7 @@ int guid_field_is(const char field[GUID_SIZE], const char *guid) {
 }
 
 const char *state_problem(const void *data, size_t size, uint32_t format, const char *guid,
-                          StateHeader *header) {
+                          uint32_t valid, StateHeader *header) {
     if (!data || size < sizeof *header) return "too short to be a state of this FMU";
     memcpy(header, data, sizeof *header);
     const unsigned char *payload = (const unsigned char *)data + sizeof *header;
@@ -40,7 +39,7 @@ const char *state_problem(const void *data, size_t size, uint32_t format, const 
         return "altered (its checksum does not match)";
     if (!guid_field_is(header->guid, guid))
         return "a state of another build of this FMU (another GUID)";
-    if (header->reserved != 0 || !one_phase(header->phase) || !isfinite(header->time))
+    if (header->reserved != 0 || !one_phase(header->phase, valid) || !isfinite(header->time))
         return "inconsistent (state or time)";
     return NULL;
 }

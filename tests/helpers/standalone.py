@@ -1,0 +1,48 @@
+"""What the standalone FMUs' tests share: reading an FMU's outputs, comparing two runs, and
+randomised plates inside every rule."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cosim.fmi import FmuInstance
+
+RTOL = 1e-12
+
+
+def outputs_of(fmu: FmuInstance) -> np.ndarray:
+    names = [v.name for v in fmu.model_description.modelVariables if v.causality == "output"]
+    return np.array(fmu.get_reals([fmu.vr(n) for n in names]))
+
+
+def assert_equal(python: np.ndarray, standalone: np.ndarray) -> None:
+    scale = np.abs(python).max(axis=0)
+    scale[scale == 0] = 1.0
+    assert np.all(np.isfinite(standalone))
+    worst = (np.abs(standalone - python) / scale).max()
+    assert worst <= RTOL, f"largest difference {worst:.3g} of the output's range"
+
+
+def random_parameters(rng: np.random.Generator) -> dict:
+    """A plate well away from the defaults, inside every rule."""
+    a = rng.uniform(0.25, 0.8)
+    b = rng.uniform(0.25, 0.8)
+    return {
+        "a": a, "b": b, "h": rng.uniform(1e-3, 5e-3), "E": rng.uniform(60e9, 220e9),
+        "rho": rng.uniform(2500.0, 8000.0), "nu": rng.uniform(0.25, 0.35),
+        "zeta[1]": rng.uniform(0.001, 0.05), "zeta[2]": rng.uniform(0.001, 0.05),
+        "nonlinear": bool(rng.integers(2)), "inplane": int(rng.integers(2)),
+        "patch_model": int(rng.integers(2)),
+        "patch_x[1]": rng.uniform(0.1, 0.4) * a, "patch_x[2]": rng.uniform(0.6, 0.9) * a,
+        "patch_y[1]": rng.uniform(0.3, 0.7) * b, "patch_y[2]": rng.uniform(0.3, 0.7) * b,
+        "patch_a": rng.uniform(0.015, 0.05), "patch_b": rng.uniform(0.015, 0.05),
+        "patch_h": rng.uniform(1e-4, 5e-4), "E_p": rng.uniform(40e9, 80e9),
+        "rho_p": rng.uniform(7000.0, 8000.0), "nu_p": rng.uniform(0.25, 0.35),
+        "d31": -rng.uniform(100e-12, 300e-12), "eps33": rng.uniform(1e-8, 3e-8),
+        "pulse_F": rng.uniform(-300.0, 300.0), "pulse_t0": rng.uniform(0.0, 0.01),
+        "pulse_T": rng.uniform(0.005, 0.02), "load_x": rng.uniform(0.2, 0.8) * a,
+        "load_y": rng.uniform(0.2, 0.8) * b, "probe_x": rng.uniform(0.1, 0.9) * a,
+        "probe_y": rng.uniform(0.1, 0.9) * b,
+        "q0[1]": rng.uniform(-1.0, 1.0) * 1e-3, "qd0[2]": rng.uniform(-0.1, 0.1),
+        "max_phase_step": rng.uniform(0.05, 0.3),
+    }
