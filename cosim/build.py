@@ -6,8 +6,10 @@
 ``build_standalone_all`` (``cosim build --standalone``) builds the standalone FMUs, models in C
 without Python at run time (``fmu_runtime.standalone``), into the folder's ``standalone/``
 (FMI 2.0) and ``fmi3/`` (FMI 3.0): the plate from its C core
-(``fmu_plate/native/plate_core.c``); a law without a C core yet is copied into ``standalone/``
-as its Python FMU, and the folder's record (``standalone.txt``) says which is which.
+(``fmu_plate/native/plate_core.c``), DVF and DOB from theirs
+(``fmu_controller/native/controller_core.c``, FMI 2.0); a law without a C core yet is copied
+into ``standalone/`` as its Python FMU, and the folder's record (``standalone.txt``) says which
+is which.
 """
 
 from __future__ import annotations
@@ -106,7 +108,8 @@ def plate_recipe(structure: Structure) -> FmuRecipe:
     )
 
 
-PLATE_CORE = [ROOT / "fmu_plate" / "native" / "plate_core.c"]
+PLATE_SETUP = [ROOT / "fmu_plate" / "native" / name for name in ("plate_setup.c", "plate_setup.h")]
+PLATE_CORE = [ROOT / "fmu_plate" / "native" / "plate_core.c", *PLATE_SETUP]
 
 
 def plate_structure_lines(structure: Structure) -> str:
@@ -136,6 +139,35 @@ def plate_standalone_recipe(python_fmu: Path) -> StandaloneRecipe:
         summary=(f"Von Karman smart plate, {n} modes {list(structure.modes)}, "
                  f"{structure.n_patches} collocated piezo patch pairs (Al-Shuka et al., FME "
                  "Transactions 2022); standalone: the model in C, no Python at run time"))
+
+
+CONTROLLER_CORE = [ROOT / "fmu_controller" / "native" / "controller_core.c", *PLATE_SETUP]
+# The laws with a C core (controller_core.c), as the kernel names them.
+STANDALONE_LAWS = {"dvf": "SK_LAW_DVF", "dob": "SK_LAW_DOB"}
+
+
+def controller_standalone_recipe(law: type[ModalController], python_dir: Path
+                                 ) -> StandaloneRecipe:
+    """The standalone twin of the law's Python FMU in ``python_dir`` (its structure is the
+    folder's Plate.fmu's).
+    """
+    structure = built_structure(python_dir / "Plate.fmu")
+    if structure is None:
+        raise BuildError(f"{python_dir / 'Plate.fmu'} is not a Plate FMU of this project")
+    declarations = {p.name: p for p in declared(PlateParams)}
+    declarations.update({p.name: p for p in declared(law.gains_type)})
+    return StandaloneRecipe(
+        model_identifier=law.model_identifier,
+        python_fmu=python_dir / f"{law.model_identifier}.fmu", sources=CONTROLLER_CORE,
+        variables=controller_variables(law, list(structure.modes), structure.n_patches,
+                                       structure.params()),
+        declarations=declarations,
+        model_config=(plate_structure_lines(structure)
+                      + f"\n#define CONTROLLER_LAW {STANDALONE_LAWS[law.name]}"),
+        summary=(f"Smart-plate vibration controller: {law.title}; modal estimator from the "
+                 "collocated sensors (Al-Shuka et al., FME Transactions 2022); standalone: the "
+                 "law in C, no Python at run time (sensor_lowpass_hz and observer_modes must "
+                 "stay 0: those estimators are in the Python FMU only)"))
 
 
 def controller_script(law: type[ModalController]) -> str:
@@ -276,7 +308,10 @@ def _standalone_record(python_dir: Path) -> str:
              f"{FMI3_FOLDER}/Plate.fmu\tstandalone FMI 3.0\t{standalone_guid(recipe, 3)}"]
     for law in CONTROLLERS.values():
         name = f"{law.model_identifier}.fmu"
-        if (python_dir / name).exists():
+        if law.name in STANDALONE_LAWS and (python_dir / name).exists():
+            guid = standalone_guid(controller_standalone_recipe(law, python_dir), 2)
+            lines.append(f"{STANDALONE_FOLDER}/{name}\tstandalone FMI 2.0\t{guid}")
+        elif (python_dir / name).exists():
             lines.append(f"{STANDALONE_FOLDER}/{name}\tPython FMU, copied\t"
                          f"{built_guid(python_dir / name)}")
     return "\n".join(lines) + "\n"
@@ -302,8 +337,9 @@ def stale_standalone(out_dir: Path) -> bool:
 def build_standalone_all(python_dir: Path, log: Callable[[str], None] = print) -> list[Path]:
     """The standalone FMUs of ``python_dir``'s Python FMUs (same structure, same variables),
     all or nothing: the plate as FMI 2.0 into ``python_dir/standalone`` and as FMI 3.0 into
-    ``python_dir/fmi3``; each law's FMU of the folder, for which no C core exists yet, copied
-    into ``standalone`` as its Python FMU (said in the log and in standalone.txt).
+    ``python_dir/fmi3``; the laws with a C core (``STANDALONE_LAWS``) as FMI 2.0 into
+    ``standalone``, each other law's FMU of the folder copied there as its Python FMU (said in
+    the log and in standalone.txt).
     """
     out_dir, fmi3_dir = python_dir / STANDALONE_FOLDER, python_dir / FMI3_FOLDER
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -318,6 +354,11 @@ def build_standalone_all(python_dir: Path, log: Callable[[str], None] = print) -
         for law in CONTROLLERS.values():
             name = f"{law.model_identifier}.fmu"
             if not (python_dir / name).exists():  # (a folder built for some laws only)
+                continue
+            if law.name in STANDALONE_LAWS:
+                law_recipe = controller_standalone_recipe(law, python_dir)
+                staged.append((build_standalone(law_recipe, staging / "2", 2), out_dir,
+                               law_recipe.summary))
                 continue
             copy = staging / name
             copy.write_bytes((python_dir / name).read_bytes())

@@ -98,3 +98,45 @@ def test_the_windows_dll_runs_under_wine_as_the_linux_one(standalone_dir: Path,
     scale[3:5] = amplitude
     assert np.abs(linux[:, 3]).max() > 1e-6  # the plate moved
     assert (np.abs(windows - linux) / scale).max() <= 1e-12
+
+
+def test_the_standalone_loop_runs_under_wine_as_on_linux(standalone_dir: Path, tmp_path: Path,
+                                                         wine_prefix: Path) -> None:
+    """The paper's plate under DVF, both FMUs standalone, in the plain C master
+    (tests/c_host/fmi2_closed_loop.c) cross-compiled for Windows: the Linux result to 1e-12."""
+    dirs, guids, refs = {}, {}, {}
+    for key, name in (("plate", "Plate"), ("ctrl", "ControllerDVF")):
+        dirs[key] = tmp_path / key
+        with zipfile.ZipFile(standalone_dir / f"{name}.fmu") as archive:
+            archive.extractall(dirs[key])
+        md = read_model_description(str(standalone_dir / f"{name}.fmu"))
+        guids[key] = md.guid
+        refs[key] = {v.name: v.valueReference for v in md.modelVariables}
+
+    def vrs(key: str, base: str) -> str:
+        return ",".join(str(refs[key][f"{base}[{k}]"]) for k in (1, 2))
+
+    arguments = [str(dirs["plate"]), "Plate", guids["plate"], str(dirs["ctrl"]),
+                 "ControllerDVF", guids["ctrl"], "1e-4", "1500", "2", vrs("plate", "v_sens"),
+                 vrs("ctrl", "v_sens"), vrs("ctrl", "v_act"), vrs("plate", "v_act"),
+                 ",".join(str(refs["plate"][n]) for n in ("q[1]", "qd[1]", "v_sens[1]"))]
+    hosts = {}
+    for windows in (False, True):
+        source = HERE / "c_host" / "fmi2_closed_loop.c"
+        exe = tmp_path / ("loop.exe" if windows else "loop")
+        compiler = win64_compiler() if windows else (shutil.which("cc") or "gcc")
+        assert compiler is not None
+        flags = ["-D__USE_MINGW_ANSI_STDIO=1"] if windows else []
+        subprocess.run([compiler, "-O2", *flags, f"-I{fmi_headers()}", str(source), "-o",
+                        str(exe), *([] if windows else ["-ldl"])], check=True)
+        hosts[windows] = exe
+    linux = host_table([str(hosts[False]), *arguments])
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "WINEDEBUG": "-all",
+           "WINEPREFIX": str(wine_prefix)}
+    wine = wine_launcher()
+    assert wine is not None
+    windows = host_table([wine, str(hosts[True]), *arguments], env)
+    assert windows.shape == linux.shape
+    assert np.abs(linux[:, 1]).max() > 1e-6
+    scale = np.abs(linux).max(axis=0)
+    assert (np.abs(windows - linux) / scale).max() <= 1e-12

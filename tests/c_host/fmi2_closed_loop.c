@@ -6,9 +6,24 @@
  *                    <step> <n steps> <P> <plate v_sens vrs> <ctrl v_sens vrs>
  *                    <ctrl v_act vrs> <plate v_act vrs> <plate out vrs> [p|c:vr=value ...]
  *
- * vr lists are comma-separated; prints "t out1 out2 ..." per step (%.17g).
+ * vr lists are comma-separated; prints "t out1 out2 ..." per step (%.17g). Built with
+ * MinGW-w64 (and run under wine) it loads the FMUs' binaries/win64/<id>.dll instead.
  */
+#ifdef _WIN32
+#include <windows.h>
+#define PLATFORM "win64"
+#define SUFFIX ".dll"
+#define open_library(path) ((void *)LoadLibraryA(path))
+#define library_symbol(lib, name) ((void *)GetProcAddress((HMODULE)(lib), name))
+#define library_error() "LoadLibrary failed"
+#else
 #include <dlfcn.h>
+#define PLATFORM "linux64"
+#define SUFFIX ".so"
+#define open_library(path) dlopen(path, RTLD_NOW | RTLD_LOCAL)
+#define library_symbol(lib, name) dlsym(lib, name)
+#define library_error() dlerror()
+#endif
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -44,15 +59,15 @@ static fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
 
 static int load(Fmu *f, const char *dir, const char *id, const char *guid, const char *name) {
     char path[4096], resources[4096];
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
+    snprintf(path, sizeof path, "%s/binaries/" PLATFORM "/%s" SUFFIX, dir, id);
     snprintf(resources, sizeof resources, "file://%s/resources", dir);
-    f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!f->lib) { fprintf(stderr, "dlopen: %s\n", dlerror()); return -1; }
+    f->lib = open_library(path);
+    if (!f->lib) { fprintf(stderr, "loading %s: %s\n", path, library_error()); return -1; }
 #define SYM(field, symbol)                                                        \
-    *(void **)(&f->field) = dlsym(f->lib, symbol);                                \
+    *(void **)(&f->field) = library_symbol(f->lib, symbol);                                \
     if (!f->field) { fprintf(stderr, "missing %s\n", symbol); return -1; }
     fmi2InstantiateTYPE *instantiate;
-    *(void **)(&instantiate) = dlsym(f->lib, "fmi2Instantiate");
+    *(void **)(&instantiate) = library_symbol(f->lib, "fmi2Instantiate");
     if (!instantiate) return -1;
     SYM(setup, "fmi2SetupExperiment");
     SYM(enter, "fmi2EnterInitializationMode");

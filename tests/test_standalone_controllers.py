@@ -1,0 +1,174 @@
+"""The standalone controller FMUs with a C core (DVF and DOB: the law, the modal estimator and
+its discretization in C, no Python at run time) against their Python FMUs: closed loops
+through the master with the standalone plate, the controller alone with random sensor
+voltages, changed step sizes and restored states, the same refusals, and the loop in a C host
+under wine."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+
+from cosim.build import STANDALONE_LAWS
+from cosim.fmi import FmuError, FmuInstance
+from cosim.master import CoSimulation
+
+from helpers.standalone import RTOL, outputs_of
+
+LAWS = {"dvf": "ControllerDVF", "dob": "ControllerDOB"}
+
+
+def group_of(column: str) -> str:
+    """The quantity a result column is (modal amplitudes of every mode share one scale)."""
+    name = column.split(".", 1)[1].split("[")[0]
+    return {"q_hat": "q", "w_probe": "q", "qd_hat": "qd"}.get(name, name)
+
+
+def assert_runs_equal(python: dict[str, np.ndarray], standalone: dict[str, np.ndarray]) -> None:
+    scales: dict[str, float] = {}
+    for column, values in python.items():
+        scales[group_of(column)] = max(scales.get(group_of(column), 0.0),
+                                       float(np.abs(values).max()))
+    for column, values in python.items():
+        scale = scales[group_of(column)] or 1.0
+        worst = float(np.abs(standalone[column] - values).max()) / scale
+        assert worst <= RTOL, f"{column}: largest difference {worst:.3g} of its range"
+
+
+def test_the_standalone_folder_has_the_c_laws(standalone_dir: Path) -> None:
+    assert set(STANDALONE_LAWS) == set(LAWS)
+    record = (standalone_dir / "standalone.txt").read_text()
+    for identifier in LAWS.values():
+        assert f"standalone/{identifier}.fmu\tstandalone FMI 2.0\t" in record
+        md = read_model_description(str(standalone_dir / f"{identifier}.fmu"))
+        assert "standalone" in md.generationTool
+    assert "standalone/ControllerVVEC.fmu\tPython FMU, copied\t" in record
+
+
+SETTINGS = {
+    "default": [],
+    "limits": ["ctrl.v_max=150", "ctrl.slew_rate=3e5", "ctrl.E_max=9e5", "plate.pulse_F=40"],
+    "design": ["ctrl.zeta_add=0.08", "ctrl.est_bandwidth=4000", "ctrl.est_damping=0.9",
+               "zeta[1]=0.02", "patch_x[1]=0.12", "patch_y[2]=0.15", "patch_model=1",
+               "plate.pulse_F=60", "plate.pulse_T=0.02"],
+}
+
+
+@pytest.mark.parametrize("settings", sorted(SETTINGS))
+@pytest.mark.parametrize("law", sorted(LAWS))
+def test_closed_loops_equal_the_python_fmus(fmu_dir: Path, standalone_dir: Path, law: str,
+                                           settings: str) -> None:
+    extra = ["ctrl.dob_share=0.7", "ctrl.dob_bandwidth=300"] if law == "dob" else []
+    runs = []
+    for folder in (fmu_dir, standalone_dir):
+        results = CoSimulation(folder / "Plate.fmu", folder / f"{LAWS[law]}.fmu",
+                               [*SETTINGS[settings], *extra],
+                               leave_unconnected=["f_ext"]).run(0.06, 1e-4)
+        runs.append(dict(results.columns))
+    assert np.abs(runs[0]["ctrl.v_act[1]"]).max() > 1.0  # the law acted
+    assert_runs_equal(runs[0], runs[1])
+
+
+def test_the_controller_alone_with_step_changes_and_states(fmu_dir: Path,
+                                                           standalone_dir: Path) -> None:
+    """Random sensor voltages, a step size that changes (the estimator is discretized
+    again), a state serialized at step 8 and restored in a fresh instance."""
+    rng = np.random.default_rng(3)
+    sensed = rng.normal(0.0, 0.5, (16, 2))
+    steps = [1e-4] * 6 + [2.5e-4] * 6 + [1e-4] * 4
+    runs = []
+    for folder in (fmu_dir, standalone_dir):
+        path = folder / "ControllerDOB.fmu"
+        with FmuInstance(path) as fmu, FmuInstance(path) as other:
+            fmu.initialize(parameters={"G_v": 120.0, "dob_share": 0.5, "slew_rate": 4e5})
+            refs = [fmu.vr("v_sens[1]"), fmu.vr("v_sens[2]")]
+            rows, t, data = [outputs_of(fmu)], 0.0, b""
+            for k, h in enumerate(steps):
+                if k == 8:
+                    data = fmu.serialize_state(fmu.get_state())
+                fmu.set_reals(refs, list(sensed[k]))
+                fmu.do_step(t, h)
+                t += h
+                rows.append(outputs_of(fmu))
+            other.set_state(other.deserialize_state(data))
+            again, t = [], sum(steps[:8])
+            for k in range(8, len(steps)):
+                other.set_reals(refs, list(sensed[k]))
+                other.do_step(t, steps[k])
+                t += steps[k]
+                again.append(outputs_of(other))
+            assert np.array_equal(np.array(rows[9:]), np.array(again))
+            runs.append(np.array(rows))
+    python, standalone = runs
+    scale = np.abs(python).max(axis=0)
+    assert np.abs(standalone - python).max(axis=0).max() <= RTOL * scale.max()
+    for cols in (slice(0, 2), slice(2, 4), slice(4, 6)):  # v_act, q_hat, qd_hat
+        assert (np.abs(standalone[:, cols] - python[:, cols]).max()
+                <= RTOL * np.abs(python[:, cols]).max())
+
+
+def refusal(path: Path, action: str) -> str:
+    with FmuInstance(path) as fmu:
+        try:
+            if action == "G_v":
+                fmu.set(G_v=-1.0)
+            elif action == "est_damping":
+                fmu.set(est_damping=1.5)
+            elif action == "layout":  # both patches on one line x = 0.2: mode shapes alike
+                fmu.enter_initialization()
+                fmu.set_values({"patch_x[1]": 0.2, "patch_x[2]": 0.2, "patch_y[1]": 0.1,
+                                "patch_y[2]": 0.25})
+                fmu.exit_initialization()
+            elif action == "overlap":
+                fmu.enter_initialization()
+                fmu.set_values({"patch_x[2]": 0.11})
+                fmu.exit_initialization()
+            elif action == "long step":
+                fmu.initialize()
+                fmu.do_step(0.0, 2.0)
+        except FmuError as exc:
+            return "; ".join(m.message for m in exc.messages)
+    raise AssertionError(f"{action} was accepted")
+
+
+@pytest.mark.parametrize("action", ["G_v", "est_damping", "layout", "overlap", "long step"])
+def test_refusals_are_the_python_fmus_in_its_words(fmu_dir: Path, standalone_dir: Path,
+                                                   action: str) -> None:
+    expected = refusal(fmu_dir / "ControllerDVF.fmu", action)
+    words = refusal(standalone_dir / "ControllerDVF.fmu", action)
+    if action == "layout":  # the condition number of a singular matrix is rounding noise
+        number = r"condition number [^ ]+ >"
+        assert re.sub(number, "#", words) == re.sub(number, "#", expected)
+    else:
+        assert words == expected
+
+
+@pytest.mark.parametrize("name, value", [("sensor_lowpass_hz", 200.0), ("observer_modes", 4)])
+def test_the_estimators_without_a_c_core_are_refused_by_name(fmu_dir: Path,
+                                                             standalone_dir: Path, name: str,
+                                                             value: float) -> None:
+    with FmuInstance(fmu_dir / "ControllerDVF.fmu") as python:
+        python.initialize(parameters={name: value})  # the Python FMU has them
+    with FmuInstance(standalone_dir / "ControllerDVF.fmu") as fmu:
+        fmu.enter_initialization()
+        fmu.set_values({name: value})
+        with pytest.raises(FmuError, match=f"parameter '{name}' must be 0 in this standalone"):
+            fmu.exit_initialization()
+
+
+def test_the_controllers_need_only_the_c_library(standalone_dir: Path, tmp_path: Path) -> None:
+    for identifier in LAWS.values():
+        with zipfile.ZipFile(standalone_dir / f"{identifier}.fmu") as archive:
+            archive.extractall(tmp_path / identifier)
+            assert not [n for n in archive.namelist() if n.startswith("resources/")]
+        needed = subprocess.run(["readelf", "-d", str(tmp_path / identifier / "binaries" /
+                                                      "linux64" / f"{identifier}.so")],
+                                capture_output=True, text=True, check=True).stdout
+        assert {line.split("[")[1].rstrip("]") for line in needed.splitlines()
+                if "(NEEDED)" in line} == {"libc.so.6", "libm.so.6"}
