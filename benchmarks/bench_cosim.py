@@ -21,10 +21,10 @@ of ``--repeat`` interleaved runs of the paper's scenario (1e-4 s step, Gauss-Sei
   see "Spillover" in docs/guide/analysis.md; and with its two spillover protections, whose
   low-passed estimators step in the kernel as matrices) and the plate alone, against the native
   do-nothing FMU with the 24-mode plate's variables (the plate-alone floor) and the do-nothing pair;
-* ``--standalone``: the standalone Plate FMU (its model in C, no Python at run time) against
-  the Python Plate FMU, alone and with ControllerDVF, against the native do-nothing FMUs; and
-  both plates' instantiation time (fmi2Instantiate to the end of initialization, minimum of 20)
-  and FMU size;
+* ``--standalone``: the standalone FMUs (their models in C, no Python at run time) against
+  the Python ones: the plate alone, and with ControllerDVF, against the native do-nothing FMUs;
+  and each FMU's instantiation time (fmi2Instantiate to the end of initialization, minimum of
+  20) and size;
 * libcosim (libcosimpy) on the exported systems against the fmpy master with the Jacobi
   ordering (what libcosim's fixed-step algorithm does) on the same FMUs, and against its own
   floor: libcosim driving the do-nothing FMUs, exported the same way. Two exports: the OSP
@@ -146,7 +146,7 @@ def main() -> None:
               f"of {args.repeat} interleaved runs\n")
         table("the Plate FMU alone, 2 modes, 2 patches", {n: timed[n] for n in alone_runs},
               steps, args.stop_time, args.markdown)
-        table("the Plate FMU with ControllerDVF (its Python FMU, native per-step path)",
+        table("the Plate FMU with ControllerDVF",
               {n: timed[n] for n in pair_runs}, steps, args.stop_time, args.markdown)
         setup_table(setup, sizes, args.markdown)
         return
@@ -320,11 +320,16 @@ def standalone_runs(out: Path, args: argparse.Namespace
                  null_plate, None, args),
              "standalone Plate alone": cosim_run(standalone, None, args),
              "Python Plate alone": cosim_run(plate, None, args)}
+    standalone_ctrl = fmus / "standalone" / "ControllerDVF.fmu"
     pair = {"native floor (C do-nothing FMUs, plate and controller variables)": cosim_run(
                 null_plate, null_ctrl, args),
-            "standalone Plate + ControllerDVF": cosim_run(standalone, ctrl, args),
-            "Python Plate + ControllerDVF": cosim_run(plate, ctrl, args)}
-    return alone, pair, {"standalone Plate.fmu": standalone, "Python Plate.fmu": plate}
+            "standalone Plate + standalone ControllerDVF": cosim_run(standalone,
+                                                                      standalone_ctrl, args),
+            "standalone Plate + Python ControllerDVF": cosim_run(standalone, ctrl, args),
+            "Python Plate + Python ControllerDVF": cosim_run(plate, ctrl, args)}
+    return alone, pair, {"standalone Plate.fmu": standalone, "Python Plate.fmu": plate,
+                         "standalone ControllerDVF.fmu": standalone_ctrl,
+                         "Python ControllerDVF.fmu": ctrl}
 
 
 def instantiation(path: Path, repeat: int = 20) -> float:
@@ -347,9 +352,9 @@ def setup_table(setup: dict[str, float], sizes: dict[str, int], markdown: bool) 
             print(f"| {name} | {1e3 * seconds:.2f} ms | {sizes[name] / 1024:.0f} KiB |")
         print()
         return
-    print(f"{'FMU':<24}{'setup [ms]':>12}{'size [KiB]':>12}")
+    print(f"{'FMU':<32}{'setup [ms]':>12}{'size [KiB]':>12}")
     for name, seconds in setup.items():
-        print(f"{name:<24}{1e3 * seconds:>12.2f}{sizes[name] / 1024:>12.0f}")
+        print(f"{name:<32}{1e3 * seconds:>12.2f}{sizes[name] / 1024:>12.0f}")
     print()
 
 
