@@ -143,7 +143,7 @@ def plate_standalone_recipe(python_fmu: Path) -> StandaloneRecipe:
 
 CONTROLLER_CORE = [ROOT / "fmu_controller" / "native" / "controller_core.c", *PLATE_SETUP]
 # The laws with a C core (controller_core.c), as the kernel names them.
-STANDALONE_LAWS = {"dvf": "SK_LAW_DVF", "dob": "SK_LAW_DOB"}
+STANDALONE_LAWS = {"dvf": "SK_LAW_DVF", "dob": "SK_LAW_DOB", "vvec": "SK_LAW_VVEC"}
 
 
 def controller_standalone_recipe(law: type[ModalController], python_dir: Path

@@ -1,8 +1,7 @@
-"""The standalone controller FMUs with a C core (DVF and DOB: the law, the modal estimator and
-its discretization in C, no Python at run time) against their Python FMUs: closed loops
-through the master with the standalone plate, the controller alone with random sensor
-voltages, changed step sizes and restored states, the same refusals, and the loop in a C host
-under wine."""
+"""The standalone controller FMUs with a C core (DVF, DOB and FAT-VVEC: the law, the modal
+estimator and its discretization in C, no Python at run time) against their Python FMUs:
+closed loops through the master with the standalone plate, the controller alone with random
+sensor voltages, changed step sizes and restored states, the same refusals."""
 
 from __future__ import annotations
 
@@ -21,7 +20,7 @@ from cosim.master import CoSimulation
 
 from helpers.standalone import RTOL, outputs_of
 
-LAWS = {"dvf": "ControllerDVF", "dob": "ControllerDOB"}
+LAWS = {"dvf": "ControllerDVF", "dob": "ControllerDOB", "vvec": "ControllerVVEC"}
 
 
 def group_of(column: str) -> str:
@@ -30,7 +29,8 @@ def group_of(column: str) -> str:
     return {"q_hat": "q", "w_probe": "q", "qd_hat": "qd"}.get(name, name)
 
 
-def assert_runs_equal(python: dict[str, np.ndarray], standalone: dict[str, np.ndarray]) -> None:
+def assert_runs_equal(python: dict[str, np.ndarray], standalone: dict[str, np.ndarray],
+                      rtol: float = RTOL) -> None:
     scales: dict[str, float] = {}
     for column, values in python.items():
         scales[group_of(column)] = max(scales.get(group_of(column), 0.0),
@@ -38,7 +38,7 @@ def assert_runs_equal(python: dict[str, np.ndarray], standalone: dict[str, np.nd
     for column, values in python.items():
         scale = scales[group_of(column)] or 1.0
         worst = float(np.abs(standalone[column] - values).max()) / scale
-        assert worst <= RTOL, f"{column}: largest difference {worst:.3g} of its range"
+        assert worst <= rtol, f"{column}: largest difference {worst:.3g} of its range"
 
 
 def test_the_standalone_folder_has_the_c_laws(standalone_dir: Path) -> None:
@@ -48,7 +48,7 @@ def test_the_standalone_folder_has_the_c_laws(standalone_dir: Path) -> None:
         assert f"standalone/{identifier}.fmu\tstandalone FMI 2.0\t" in record
         md = read_model_description(str(standalone_dir / f"{identifier}.fmu"))
         assert "standalone" in md.generationTool
-    assert "standalone/ControllerVVEC.fmu\tPython FMU, copied\t" in record
+    assert "standalone/ControllerLQG.fmu\tPython FMU, copied\t" in record
 
 
 SETTINGS = {
@@ -58,21 +58,37 @@ SETTINGS = {
                "zeta[1]=0.02", "patch_x[1]=0.12", "patch_y[2]=0.15", "patch_model=1",
                "plate.pulse_F=60", "plate.pulse_T=0.02"],
 }
+LAW_SETTINGS = {
+    "dvf": {"gains": ["ctrl.G_v=150"]},
+    "dob": {"gains": ["ctrl.dob_share=0.7", "ctrl.dob_bandwidth=300"]},
+    "vvec": {"gains": ["ctrl.Q_eta=500", "ctrl.Q_M=0.1", "ctrl.kappa=0.2", "ctrl.Lambda=40"],
+             "adapt_time": ["ctrl.adapt_time=1", "ctrl.fat_window=0.05", "ctrl.fat_n=9"],
+             "sigma, period": ["ctrl.drift=2", "ctrl.sigma_leak=2", "ctrl.period=0.01",
+                               "ctrl.fat_n=5"],
+             "augmented": ["ctrl.v_max=30", "ctrl.saturation_adaptation=1",
+                           "plate.pulse_F=100"]},
+}
+CASES = [(law, name, [*SETTINGS[name], *LAW_SETTINGS[law]["gains"]])
+         for law in sorted(LAWS) for name in sorted(SETTINGS)]
+CASES += [(law, name, settings) for law in sorted(LAWS)
+          for name, settings in LAW_SETTINGS[law].items() if name != "gains"]
 
 
-@pytest.mark.parametrize("settings", sorted(SETTINGS))
-@pytest.mark.parametrize("law", sorted(LAWS))
+@pytest.mark.parametrize(("law", "case", "settings"), CASES,
+                         ids=[f"{law}-{case}" for law, case, _ in CASES])
 def test_closed_loops_equal_the_python_fmus(fmu_dir: Path, standalone_dir: Path, law: str,
-                                           settings: str) -> None:
-    extra = ["ctrl.dob_share=0.7", "ctrl.dob_bandwidth=300"] if law == "dob" else []
+                                           case: str, settings: list[str]) -> None:
+    """To 1e-12 of each quantity's range; with the augmented error at the voltage limit to
+    1e-11: there the weights integrate the shortfall filter over every clipped step, and the
+    filter's input column (an exponential's entry of order h^2, formed by cancellation) differs
+    from scipy's by 2e-14 of itself, as two roundings of the same formula do."""
     runs = []
     for folder in (fmu_dir, standalone_dir):
-        results = CoSimulation(folder / "Plate.fmu", folder / f"{LAWS[law]}.fmu",
-                               [*SETTINGS[settings], *extra],
+        results = CoSimulation(folder / "Plate.fmu", folder / f"{LAWS[law]}.fmu", settings,
                                leave_unconnected=["f_ext"]).run(0.06, 1e-4)
         runs.append(dict(results.columns))
     assert np.abs(runs[0]["ctrl.v_act[1]"]).max() > 1.0  # the law acted
-    assert_runs_equal(runs[0], runs[1])
+    assert_runs_equal(runs[0], runs[1], 1e-11 if case == "augmented" else RTOL)
 
 
 def test_the_controller_alone_with_step_changes_and_states(fmu_dir: Path,
@@ -172,3 +188,22 @@ def test_the_controllers_need_only_the_c_library(standalone_dir: Path, tmp_path:
                                 capture_output=True, text=True, check=True).stdout
         assert {line.split("[")[1].rstrip("]") for line in needed.splitlines()
                 if "(NEEDED)" in line} == {"libc.so.6", "libm.so.6"}
+
+
+@pytest.mark.parametrize("settings", [
+    {"zeta_add": 0.08, "kappa": 2.0},  # the robust term alone adds more damping
+    {"adapt_time": 0.5},  # shorter than 5 periods of the basis (fat_window 2 s)
+    {"adapt_time": 0.04, "fat_window": 0.001},  # shorter than the sliding surface's 1/Lambda
+], ids=["zeta_add", "adapt_time-basis", "adapt_time-surface"])
+def test_vvec_refuses_its_gains_in_the_python_fmus_words(fmu_dir: Path, standalone_dir: Path,
+                                                         settings: dict) -> None:
+    words = []
+    for folder in (fmu_dir, standalone_dir):
+        with FmuInstance(folder / "ControllerVVEC.fmu") as fmu:
+            fmu.enter_initialization()
+            fmu.set_values(settings)
+            with pytest.raises(FmuError) as caught:
+                fmu.exit_initialization()
+            words.append("; ".join(m.message for m in caught.value.messages))
+    assert words[0] == words[1]
+    assert "invalid parameters: parameter '" in words[0]

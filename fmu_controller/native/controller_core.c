@@ -2,19 +2,22 @@
  * A controller's model core in C (model.h), for the standalone controller FMUs: everything
  * fmu_controller.laws.ModalController sets up from its nominal plate and gains, then the same
  * per-step kernel (sk_controller_step) and the same step checks (native_step.c) the Python
- * FMU's native path runs. The law is the build's (CONTROLLER_LAW in model_config.h): DVF and
- * DOB so far, with the per-mode modal estimator.
+ * FMU's native path runs. The law is the build's (CONTROLLER_LAW in model_config.h): DVF, DOB
+ * and FAT-VVEC so far, with the per-mode modal estimator.
  *
  * The numpy code is the reference: the nominal plate is plate_setup.c's (the plate's own
  * setup, linear), estimator.py (the modal filter and the actuators' pseudo-inverses with their
  * conditioning check, each mode's exact zero-order-hold model and its observer gains by
- * Ackermann's formula), laws/base.py (the voltage limits, damping_gains) and laws/velocity.py.
+ * Ackermann's formula), laws/base.py (the voltage limits, damping_gains), laws/velocity.py and
+ * laws/fat.py (VVEC's gains, the Chebyshev basis's window, adapt_time's gains, the augmented
+ * error's shortfall filter).
  * The tests compare this core with it through the FMUs to 1e-12.
  *
  * Not in this core: the sensor low-pass (sensor_lowpass_hz > 0) and the residual-mode
  * observer (observer_modes > 0), whose designs (a Butterworth filter, a steady-state Kalman
- * filter) have no C form here yet. The standalone FMU refuses them by name when its
- * initialization ends; their Python FMUs run them.
+ * filter) have no C form here yet, nor VVEC's adapt_time with the restarted basis window (its
+ * gains come from the spectrum of the sampled basis, an FFT). The standalone FMU refuses them
+ * by name when its initialization ends; their Python FMUs run them.
  */
 #include <complex.h>
 #include <math.h>
@@ -28,6 +31,9 @@
 #include "plate_setup.h"
 
 #define CONDITION_LIMIT 1e4 /* fmu_controller.estimator.CONDITION_LIMIT */
+#define MAX_BASIS 100       /* fmu_controller.basis.MAX_BASIS */
+#define Q_M_PER_Q_ETA (0.01 / 75.0) /* fmu_controller.laws.fat.Q_M_PER_Q_ETA */
+#define IS_FAT (CONTROLLER_LAW == SK_LAW_VVEC)
 #define MAX_STEP_SIZE 1.0   /* fmu_controller.controller_fmu.ControllerSlave.max_step_size */
 
 struct ModelInstance {
@@ -50,6 +56,12 @@ struct ModelInstance {
     int saturated;
     double g_v[N];
     double d_filtered[N], dob_d[N];
+    /* FAT-VVEC: the weights on the basis, what they adapt on, the shortfall filter */
+    double w_eta[MAX_BASIS * N], w_m[MAX_BASIS * N * N], w_m_start[MAX_BASIS * N * N];
+    double driver[N], regressor[N], phi[MAX_BASIS], q_eta[N], k_ds[N], m_floor[N];
+    double driver_matrix[N * 2 * N], chi[2 * N], chi_phi[4 * N], chi_gamma[2 * N];
+    int chi_active;
+    double shortfall_a[4 * N]; /* per mode, the loop's 2 x 2 state matrix (shortfall_dynamics) */
     double work[7 * N + N * N + P];
     double spare[1];      /* what every field of another law points at */
     int spare_int[1];
@@ -60,8 +72,11 @@ const char *model_identifier(void) { return MODEL_IDENTIFIER; }
 const char *model_guid(void) { return MODEL_GUID; }
 
 /* predicted, current (3N each), started, v_previous (P), has_previous, v (P), u_applied (N),
- * saturated, stepped, d_filtered, dob_d (N each) */
-#define STATE_SIZE (9 * N + 2 * P + 4)
+ * saturated, stepped, d_filtered, dob_d (N each); with FAT: w_eta, w_m (for MAX_BASIS basis
+ * functions), driver, regressor (N each), phi (MAX_BASIS), chi (2N), chi_active */
+#define BASE_STATE (9 * N + 2 * P + 4)
+#define FAT_STATE (MAX_BASIS * N + MAX_BASIS * N * N + 4 * N + MAX_BASIS + 1)
+#define STATE_SIZE (BASE_STATE + (IS_FAT ? FAT_STATE : 0))
 size_t model_state_size(void) { return STATE_SIZE; }
 
 const ModelVariable *model_variables(size_t *count) {
@@ -383,6 +398,17 @@ static void expm4(const double *a, double *out) {
     }
 }
 
+/* exp(a) of a 3 x 3 matrix: as the 4 x 4 one padded with a zero row and column (the padding
+ * changes no norm of any power, so the algorithm chooses as it does for the 3 x 3 matrix). */
+static void expm3(const double *a, double *out) {
+    double padded[16] = {0}, e[16];
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < 3; c++) padded[4 * r + c] = a[3 * r + c];
+    expm4(padded, e);
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < 3; c++) out[3 * r + c] = e[4 * r + c];
+}
+
 /* ---- the estimator's discretization (estimator.ModalEstimator._discretize) ---------------- */
 
 static void discretize(ModelInstance *m, double dt) {
@@ -437,6 +463,19 @@ static void discretize(ModelInstance *m, double dt) {
         for (int r = 0; r < 3; r++) m->est_gain[3 * i + r] = k_gain[r];
     }
     if (CONTROLLER_LAW == SK_LAW_DOB) m->kernel.dob_alpha = 1.0 - exp(-m->dob_bandwidth * dt);
+    if (IS_FAT && m->kernel.saturation_adaptation) /* FatController.shortfall_filter */
+        for (int i = 0; i < N; i++) {
+            const double *a = m->shortfall_a + 4 * i;
+            double aug[9] = {a[0] * dt, a[1] * dt, 0.0, a[2] * dt, a[3] * dt, 1.0 * dt,
+                             0.0, 0.0, 0.0}, e[9];
+            expm3(aug, e);
+            m->chi_phi[4 * i] = e[0];
+            m->chi_phi[4 * i + 1] = e[1];
+            m->chi_phi[4 * i + 2] = e[3];
+            m->chi_phi[4 * i + 3] = e[4];
+            m->chi_gamma[2 * i] = e[2];
+            m->chi_gamma[2 * i + 1] = e[5];
+        }
     m->prepared = dt;
     m->plan.prepared_step = dt;
 }
@@ -470,6 +509,137 @@ static void publish(const ModelInstance *m, double *values) {
     }
 }
 
+/* laws/base.damping_gains for one mode: the gain c - robust that adds the damping ratio
+ * zeta_add to a mode of mass m and stiffness k when the law's linear part is c (q' + slope q). */
+static double damping_gain(double zeta_add, double mass, double stiffness, double slope,
+                           double robust) {
+    double z2m = 2 * pow(zeta_add, 2) * mass;
+    double total = z2m * slope + sqrt(pow(z2m * slope, 2) + 2 * z2m * stiffness);
+    return total - robust;
+}
+
+#if IS_FAT
+/* numpy's sum of a short vector (pairwise: eight running sums for 8 <= n <= 128), so a sum
+ * of many terms rounds as the reference's does. */
+static double numpy_sum(const double *x, int n) {
+    if (n < 8) {
+        double sum = 0.0;
+        for (int k = 0; k < n; k++) sum += x[k];
+        return sum;
+    }
+    double r[8];
+    for (int j = 0; j < 8; j++) r[j] = x[j];
+    int k;
+    for (k = 8; k < n - (n % 8); k += 8)
+        for (int j = 0; j < 8; j++) r[j] += x[k + j];
+    double sum = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+    for (; k < n; k++) sum += x[k];
+    return sum;
+}
+
+/* FAT-VVEC's setup (laws/fat.py: FatController.setup, VvecController.setup, derive_gains,
+ * reset_law, the kernel binding): 0, or -1 and why. */
+static int fat_setup(ModelInstance *m, const double *values, const Params *p, char *why,
+                     size_t size) {
+    const PlateStructure *ps = &m->plate;
+    sk_controller *c = &m->kernel;
+    double period = values[VR_period];
+    int nb = (int)values[VR_fat_n];
+    int mapping = period > 0 ? 1 : (int)values[VR_fat_mapping];
+    double window = period > 0 ? period : values[VR_fat_window];
+    double basis_period = mapping == 0 ? 2.0 * window : window;
+    double lambda = values[VR_Lambda], kappa = values[VR_kappa], boundary = values[VR_Phi];
+    double zeta_add = values[VR_zeta_add], robust = kappa / boundary;
+    for (int i = 0; i < N; i++) {
+        m->k_ds[i] = values[VR_K_ds];
+        if (zeta_add > 0) {
+            m->k_ds[i] = damping_gain(zeta_add, ps->mass[i], ps->stiffness[i], lambda, robust);
+            if (m->k_ds[i] <= 0) {
+                snprintf(why, size, "parameter 'zeta_add' = %g is below what the robust term "
+                         "kappa/Phi = %g N s/m already adds; lower 'kappa' or raise 'zeta_add'",
+                         zeta_add, robust);
+                return -1;
+            }
+        }
+    }
+    double q_m = values[VR_Q_M];
+    for (int i = 0; i < N; i++) m->q_eta[i] = values[VR_Q_eta];
+    double tau = values[VR_adapt_time];
+    if (tau > 0) {
+        if (tau < 5 * basis_period) {
+            snprintf(why, size, "parameter 'adapt_time' = %g s is shorter than 5 periods of the "
+                     "basis (%g s; the period is 2 fat_window for fold, the window for "
+                     "restart): the adaptation's kernel does not average over it; shorten "
+                     "'fat_window' or choose a longer 'adapt_time'", tau, 5 * basis_period);
+            return -1;
+        }
+        if (mapping != 0) {
+            snprintf(why, size, "parameter 'adapt_time' must be 0 with the restarted basis "
+                     "window (fat_mapping = 1 or period > 0) in this standalone FMU (its gains "
+                     "come from the sampled basis's spectrum, which its C core does not "
+                     "compute; its Python FMU does) (got %g)", tau);
+            return -1;
+        }
+        /* adaptation_gains: Q = (k + k_fb) / (C (d_p tau - d_v)), driver s = q' + Lambda q */
+        double lever = lambda * tau - 1.0;
+        if (lever <= 0) {
+            char shortest[40];
+            snprintf(shortest, sizeof shortest, "%.3g", 1.0 / lambda);
+            snprintf(why, size, "parameter 'adapt_time' = %g s is too short: it must exceed %s "
+                     "s (the sliding surface's own time constant)", tau, shortest);
+            return -1;
+        }
+        /* kernel_weight for fold: c_0 = 1, c_k = 1/2 at omega_k = k pi / window */
+        double terms[MAX_BASIS];
+        for (int k = 0; k < nb; k++) {
+            double omega = k * M_PI / window;
+            terms[k] = (k == 0 ? 1.0 : 0.5) / (1.0 + pow(omega * tau, 2));
+        }
+        double weight = numpy_sum(terms, nb);
+        for (int i = 0; i < N; i++) {
+            double k_total = ps->stiffness[i] - (0.0 - (m->k_ds[i] + robust) * lambda);
+            m->q_eta[i] = k_total / (weight * lever);
+        }
+        q_m = m->q_eta[0] * Q_M_PER_Q_ETA;
+    }
+    /* the driver s = [Lambda I, I] [q; q'], and the loop a shortfall goes through */
+    for (int i = 0; i < N; i++) {
+        for (int j = 0; j < 2 * N; j++)
+            m->driver_matrix[i * 2 * N + j] = j == i ? lambda : j == N + i ? 1.0 : 0.0;
+        double gain = m->k_ds[i] + robust;
+        double stiffness = ps->stiffness[i] - (0.0 - gain * lambda);
+        double damping = 2.0 * m->zeta[i] * ps->omega[i] * ps->mass[i] - (0.0 - gain);
+        m->shortfall_a[4 * i] = 0.0;
+        m->shortfall_a[4 * i + 1] = 1.0;
+        m->shortfall_a[4 * i + 2] = -stiffness / ps->mass[i];
+        m->shortfall_a[4 * i + 3] = -damping / ps->mass[i];
+        m->m_floor[i] = 0.0;
+    }
+    /* reset_law: no weights, the basis at t = 0 */
+    memset(m->w_eta, 0, sizeof m->w_eta);
+    memset(m->w_m, 0, sizeof m->w_m);
+    memset(m->w_m_start, 0, sizeof m->w_m_start);
+    double angle = acos(fmin(1.0, fmax(-1.0, mapping == 0 ? cos(0.0) : -1.0)));
+    for (int k = 0; k < nb; k++) m->phi[k] = cos(k * angle);
+    c->n_basis = nb;
+    c->mapping = mapping;
+    c->window = window;
+    c->adaptation_sign = -1.0;
+    c->Q_M = q_m;
+    c->kappa = kappa;
+    c->Phi = boundary;
+    c->drift = (int)values[VR_drift];
+    c->w_max = values[VR_w_max];
+    c->m_max = values[VR_m_max];
+    c->sigma_leak = values[VR_sigma_leak];
+    c->has_floor = 0;
+    c->saturation_adaptation = (int)values[VR_saturation_adaptation];
+    c->Lambda = lambda;
+    (void)p;
+    return 0;
+}
+#endif
+
 int model_build(ModelInstance *m, double *values, char *why, size_t size) {
     if (values[VR_observer_modes] != 0) {
         snprintf(why, size, "parameter 'observer_modes' must be 0 in this standalone FMU (the "
@@ -497,18 +667,19 @@ int model_build(ModelInstance *m, double *values, char *why, size_t size) {
     double v_max = values[VR_v_max], field = values[VR_E_max] * p.patch_h, limit = 0.0;
     if (v_max > 0) limit = v_max;
     if (field > 0) limit = limit > 0 ? fmin(limit, field) : field;
+    sk_controller *c = &m->kernel;
+    memset(c, 0, sizeof *c);
+#if IS_FAT
+    if (fat_setup(m, values, &p, why, size) != 0) return -1;
+#else
     /* the law's gains (laws/velocity.py): G_v on every mode, or what adds zeta_add */
     double zeta_add = values[VR_zeta_add];
     for (int i = 0; i < N; i++) {
-        if (zeta_add > 0) {
-            double z2m = 2 * pow(zeta_add, 2) * ps->mass[i];
-            m->g_v[i] = z2m * 0.0 + sqrt(pow(z2m * 0.0, 2) + 2 * z2m * ps->stiffness[i]);
-        } else {
-            m->g_v[i] = values[VR_G_v];
-        }
+        if (zeta_add > 0) m->g_v[i] = damping_gain(zeta_add, ps->mass[i], ps->stiffness[i],
+                                                   0.0, 0.0);
+        else m->g_v[i] = values[VR_G_v];
     }
-    sk_controller *c = &m->kernel;
-    memset(c, 0, sizeof *c);
+#endif
     c->law = CONTROLLER_LAW;
     c->n = N;
     c->n_patches = P;
@@ -555,6 +726,22 @@ int model_build(ModelInstance *m, double *values, char *why, size_t size) {
     c->flat_predicted = c->flat_corrected = c->flat_lowpass_state = c->flat_work = spare;
     c->flat_pick = spare_int;
     c->chi_active = spare_int;
+#if IS_FAT
+    c->w_eta = m->w_eta;
+    c->w_m = m->w_m;
+    c->w_m_start = m->w_m_start;
+    c->driver = m->driver;
+    c->regressor = m->regressor;
+    c->phi = m->phi;
+    c->q_eta = m->q_eta;
+    c->k_ds = m->k_ds;
+    c->m_floor = m->m_floor;
+    c->driver_matrix = m->driver_matrix;
+    c->chi = m->chi;
+    c->chi_phi = m->chi_phi;
+    c->chi_gamma = m->chi_gamma;
+    c->chi_active = &m->chi_active;
+#endif
     /* native_step.c's controller step, on the value table: inputs v_sens, then outputs */
     for (int k = 0; k < MODEL_N_VARIABLES; k++) m->io_of_vr[k] = -1;
     for (int k = 0; k < VR_qd_hat + N; k++) m->io_of_vr[k] = k;
@@ -610,6 +797,15 @@ void model_save(const ModelInstance *m, double *state) {
     *s++ = m->stepped;
     for (int i = 0; i < N; i++) *s++ = m->d_filtered[i];
     for (int i = 0; i < N; i++) *s++ = m->dob_d[i];
+#if IS_FAT
+    for (int k = 0; k < MAX_BASIS * N; k++) *s++ = m->w_eta[k];
+    for (int k = 0; k < MAX_BASIS * N * N; k++) *s++ = m->w_m[k];
+    for (int i = 0; i < N; i++) *s++ = m->driver[i];
+    for (int i = 0; i < N; i++) *s++ = m->regressor[i];
+    for (int k = 0; k < MAX_BASIS; k++) *s++ = m->phi[k];
+    for (int k = 0; k < 2 * N; k++) *s++ = m->chi[k];
+    *s++ = m->chi_active;
+#endif
 }
 
 int model_load(ModelInstance *m, double *values, const double *state, char *why, size_t size) {
@@ -630,6 +826,15 @@ int model_load(ModelInstance *m, double *values, const double *state, char *why,
     m->stepped = *s++ != 0.0;
     for (int i = 0; i < N; i++) m->d_filtered[i] = *s++;
     for (int i = 0; i < N; i++) m->dob_d[i] = *s++;
+#if IS_FAT
+    for (int k = 0; k < MAX_BASIS * N; k++) m->w_eta[k] = *s++;
+    for (int k = 0; k < MAX_BASIS * N * N; k++) m->w_m[k] = *s++;
+    for (int i = 0; i < N; i++) m->driver[i] = *s++;
+    for (int i = 0; i < N; i++) m->regressor[i] = *s++;
+    for (int k = 0; k < MAX_BASIS; k++) m->phi[k] = *s++;
+    for (int k = 0; k < 2 * N; k++) m->chi[k] = *s++;
+    m->chi_active = *s++ != 0.0;
+#endif
     publish(m, values);
     return 0;
 }
