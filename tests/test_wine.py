@@ -102,10 +102,11 @@ def test_the_windows_dll_runs_under_wine_as_the_linux_one(standalone_dir: Path,
 
 def test_the_standalone_loop_runs_under_wine_as_on_linux(standalone_dir: Path, tmp_path: Path,
                                                          wine_prefix: Path) -> None:
-    """The paper's plate under DVF, both FMUs standalone, in the plain C master
-    (tests/c_host/fmi2_closed_loop.c) cross-compiled for Windows: the Linux result to 1e-12."""
+    """The paper's scenario (its plate under FAT-VVEC), both FMUs standalone, in the plain C
+    master (tests/c_host/fmi2_closed_loop.c) cross-compiled for Windows: the Linux result to
+    1e-12."""
     dirs, guids, refs = {}, {}, {}
-    for key, name in (("plate", "Plate"), ("ctrl", "ControllerDVF")):
+    for key, name in (("plate", "Plate"), ("ctrl", "ControllerVVEC")):
         dirs[key] = tmp_path / key
         with zipfile.ZipFile(standalone_dir / f"{name}.fmu") as archive:
             archive.extractall(dirs[key])
@@ -117,7 +118,7 @@ def test_the_standalone_loop_runs_under_wine_as_on_linux(standalone_dir: Path, t
         return ",".join(str(refs[key][f"{base}[{k}]"]) for k in (1, 2))
 
     arguments = [str(dirs["plate"]), "Plate", guids["plate"], str(dirs["ctrl"]),
-                 "ControllerDVF", guids["ctrl"], "1e-4", "1500", "2", vrs("plate", "v_sens"),
+                 "ControllerVVEC", guids["ctrl"], "1e-4", "1500", "2", vrs("plate", "v_sens"),
                  vrs("ctrl", "v_sens"), vrs("ctrl", "v_act"), vrs("plate", "v_act"),
                  ",".join(str(refs["plate"][n]) for n in ("q[1]", "qd[1]", "v_sens[1]"))]
     hosts = {}
