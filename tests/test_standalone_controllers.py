@@ -207,3 +207,31 @@ def test_vvec_refuses_its_gains_in_the_python_fmus_words(fmu_dir: Path, standalo
             words.append("; ".join(m.message for m in caught.value.messages))
     assert words[0] == words[1]
     assert "invalid parameters: parameter '" in words[0]
+
+
+def test_the_ssp_export_packages_the_standalone_fmus(standalone_dir: Path,
+                                                    tmp_path: Path) -> None:
+    """``cosim export`` of the standalone folder: fmpy's SSP runner (Jacobi, the values from
+    the packaged SSV) gives the master's result with the same FMUs."""
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import read_ssv
+
+    from cosim.export import export_ssp
+
+    settings = ["plate.pulse_F=20", "plate.pulse_T=0.02", "K_ds=200", "zeta[1]=0.01",
+                "plate.inplane=movable"]
+    plate, ctrl = standalone_dir / "Plate.fmu", standalone_dir / "ControllerVVEC.fmu"
+    ssp = export_ssp(tmp_path / "standalone.ssp", plate, ctrl, settings, 1e-4, 0.01)
+    with zipfile.ZipFile(ssp) as archive:  # (the export's copies: Enumerations as Integers)
+        for name in ("Plate", "ControllerVVEC"):
+            packaged = tmp_path / f"{name}.fmu"
+            packaged.write_bytes(archive.read(f"resources/{name}.fmu"))
+            assert "standalone" in read_model_description(str(packaged)).generationTool
+    reference = CoSimulation(plate, ctrl, settings, leave_unconnected=["f_ext"]).run(
+        0.01, 1e-4, "jacobi")
+    expected = reference["plate.v_sens[1]"][1:]
+    values = read_ssv(str(ssp), resource="resources/parameters.ssv")
+    got = simulate_ssp(str(ssp), stop_time=0.01, step_size=1e-4,
+                       parameter_set=values)["plate.v_sens[1]"][: len(expected)]
+    assert len(got) == len(expected)
+    assert np.abs(got - expected).max() <= 1e-12 * np.abs(expected).max()
