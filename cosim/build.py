@@ -23,6 +23,7 @@ import sys
 import tempfile
 import zipfile
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from fmu_controller.controller_fmu import STRUCTURE_FILE as CONTROLLER_STRUCTURE_FILE
@@ -348,18 +349,22 @@ def build_standalone_all(python_dir: Path, log: Callable[[str], None] = print) -
     with tempfile.TemporaryDirectory(prefix="standalone_", dir=out_dir) as tmp:
         staging = Path(tmp)
         recipe = plate_standalone_recipe(python_dir / "Plate.fmu")
-        staged = [(build_standalone(recipe, staging / "2", 2), out_dir, recipe.summary),
-                  (build_standalone(recipe, staging / "3", 3), fmi3_dir,
-                   "the same, FMI 3.0 Co-Simulation")]
+        jobs = [(recipe, 2, out_dir, recipe.summary),
+                (recipe, 3, fmi3_dir, "the same, FMI 3.0 Co-Simulation")]
+        jobs += [(law_recipe, 2, out_dir, law_recipe.summary) for law_recipe in
+                 (controller_standalone_recipe(law, python_dir) for law in CONTROLLERS.values()
+                  if law.name in STANDALONE_LAWS
+                  and (python_dir / f"{law.model_identifier}.fmu").exists())]
+        # (the compilers run as subprocesses: two at a time use both cores)
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            paths = list(pool.map(lambda job: build_standalone(
+                job[0], staging / f"{job[0].model_identifier}-{job[1]}", job[1]), jobs))
+        staged = [(path, folder, summary)
+                  for path, (_, _, folder, summary) in zip(paths, jobs, strict=True)]
         for law in CONTROLLERS.values():
             name = f"{law.model_identifier}.fmu"
-            if not (python_dir / name).exists():  # (a folder built for some laws only)
-                continue
-            if law.name in STANDALONE_LAWS:
-                law_recipe = controller_standalone_recipe(law, python_dir)
-                staged.append((build_standalone(law_recipe, staging / "2", 2), out_dir,
-                               law_recipe.summary))
-                continue
+            if law.name in STANDALONE_LAWS or not (python_dir / name).exists():
+                continue  # (built above; or a folder built for some laws only)
             copy = staging / name
             copy.write_bytes((python_dir / name).read_bytes())
             staged.append((copy, out_dir,

@@ -51,9 +51,9 @@ from .variables import VarSpec
 
 RUNTIME_DIR = Path(__file__).resolve().parent
 # What every FMI 2.0 face shares, the Python-backed front's and the standalone models': the
-# state machine, the logging and the serialized state's header.
-FMI2_SHARED = ("fmi2_states.h", "fmi_log.c", "fmi_log.h", "fmi2_log.c", "fmi2_log.h",
-               "state_blob.c", "state_blob.h")
+# state machine, the calls answered alike, the logging and the serialized state's header.
+FMI2_SHARED = ("fmi2_states.h", "fmi2_calls.h", "fmi_log.c", "fmi_log.h", "fmi2_log.c",
+               "fmi2_log.h", "state_blob.c", "state_blob.h")
 # The native front, by concern (fmu_front.c, the FMI 2.0 face, says which file holds what).
 FRONT_SOURCES = [RUNTIME_DIR / "native" / name for name in
                  ("fmu_front.c", "front_platform.c", "front_python.c", "front_state.c",

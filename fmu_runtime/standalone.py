@@ -1,17 +1,20 @@
-"""Standalone FMUs: a model's C core behind the FMI 2.0 face ``native/fmi2_model_face.c``, with
-no Python at run time (only the C library and libm).
+"""Standalone FMUs: a model's C core behind the FMI 2.0 face ``native/fmi2_model_face.c`` or the
+FMI 3.0 face ``native/fmi3_model_face.c``, with no Python at run time (only the C library and
+libm).
 
 Generic: a model brings its C sources and its variables (``StandaloneRecipe``); this module
 writes the configuration its core is compiled with (``model_config.h``: the value references
 ``VR_<name>``, the variable table with each parameter's declared range, the GUID), compiles the
-binaries (linux64 with the system C compiler, win64 with MinGW-w64 when present) and packages
-them with the model description of the model's Python FMU, so a standalone FMU has exactly the
-Python FMU's variables, value references, units and bounds. The model's own part (the plate's:
-``fmu_plate.standalone``) says which sources and which structure.
+binaries (Linux with the system C compiler, Windows with MinGW-w64 when present) and packages
+them with the model description of the model's Python FMU (FMI 3.0: one made from it), so a
+standalone FMU has exactly the Python FMU's variables, value references, units and bounds. The
+project's recipes (``cosim.build``: ``plate_standalone_recipe``,
+``controller_standalone_recipe``) say which sources and which structure.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import re
@@ -46,7 +49,7 @@ COMMON_SOURCES = [NATIVE / name for name in (
 # Each FMI version's face.
 FACE_SOURCES = {
     2: [NATIVE / name for name in ("fmi2_model_face.c", "fmi2_log.c", "fmi2_log.h",
-                                   "fmi2_states.h")],
+                                   "fmi2_states.h", "fmi2_calls.h")],
     3: [NATIVE / "fmi3_model_face.c"],
 }
 # Where each version puts its binaries (FMI 2.0 and 3.0 name the platforms differently).
@@ -54,7 +57,7 @@ PLATFORMS = {2: ("linux64", "win64"), 3: ("x86_64-linux", "x86_64-windows")}
 CONFIG_HEADER = "model_config.h"
 FLAGS = ["-shared", "-O3", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off", "-std=gnu11",
          "-DSMARTPLATE_STANDALONE"]
-LINUX_FLAGS = ["-fPIC", "-fvisibility=hidden"]  # only the fmi2 functions are exported
+LINUX_FLAGS = ["-fPIC", "-fvisibility=hidden"]  # only the FMI functions are exported
 LINUX_LIBS = ["-lm"]
 # A DLL that imports only KERNEL32 and msvcrt, reproducible (no time stamp, fixed image base).
 WIN64_FLAGS = ["-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc", "-s",
@@ -168,35 +171,76 @@ def _all_sources(recipe: StandaloneRecipe, fmi_version: int, folder: Path, guid:
 
 
 def compile_command(compiler: str, c_files: Sequence[str], output: str, headers: str,
-                    windows: bool) -> list[str]:
+                    windows: bool, optimize: str = "-O3") -> list[str]:
     """The command that compiles a standalone binary in its sources' folder."""
     target = WIN64_FLAGS if windows else LINUX_FLAGS
     libs = [] if windows else LINUX_LIBS
-    return [compiler, *FLAGS, *target, "-I.", f"-I{headers}", *c_files, "-o", output, *libs]
+    flags = [optimize if f == "-O3" else f for f in FLAGS]
+    return [compiler, *flags, *target, "-I.", f"-I{headers}", *c_files, "-o", output, *libs]
+
+
+def _compiler(windows: bool) -> str | None:
+    return win64_compiler() if windows else (
+        os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc"))
+
+
+def _run(cmd: list[str], folder: Path, what: str) -> None:
+    result = subprocess.run(cmd, cwd=folder, capture_output=True, text=True)
+    if result.returncode != 0:
+        raise BuildError(f"compiling {what} failed:\n{' '.join(cmd)}\n{result.stderr}")
+
+
+@functools.cache
+def _face_objects(compiler: str, headers: str, fmi_version: int, windows: bool,
+                  sources_digest: str) -> tuple[tuple[str, bytes], ...]:
+    """The object files of a face and the shared code, which no model's configuration enters:
+    compiled once per process for the same compiler and sources, and linked into every
+    standalone FMU of that FMI version and platform.
+    """
+    del sources_digest  # (part of the cache key only)
+    with tempfile.TemporaryDirectory(prefix="standalone_objects_") as tmp:
+        folder = Path(tmp)
+        shared = [*FACE_SOURCES[fmi_version], *COMMON_SOURCES]
+        for path in shared:
+            shutil.copy2(path, folder / path.name)
+        c_files = [p.name for p in shared if p.suffix == ".c"]
+        target = WIN64_FLAGS[:1] if windows else LINUX_FLAGS
+        flags = [f for f in FLAGS if f != "-shared"]
+        _run([compiler, *flags, *target, "-I.", f"-I{headers}", "-c", *c_files], folder,
+             f"the standalone FMI {fmi_version}.0 face")
+        return tuple((Path(c).with_suffix(".o").name, (folder / Path(c).with_suffix(".o")
+                                                       ).read_bytes()) for c in c_files)
 
 
 def compile_binary(recipe: StandaloneRecipe, fmi_version: int, guid: str, windows: bool
                    ) -> bytes | None:
     """The Linux .so (``windows`` False) or the Windows .dll (None without MinGW-w64), both
-    x86_64, of the FMI ``fmi_version`` face.
+    x86_64, of the FMI ``fmi_version`` face: the model's core compiled with this build's
+    model_config.h, linked with the face's objects (``_face_objects``).
     """
-    compiler = win64_compiler() if windows else (
-        os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc"))
+    compiler = _compiler(windows)
     if compiler is None:
         if windows:
             return None
         raise BuildError("no C compiler found (install gcc or set CC): it builds the "
                          "standalone FMUs")
+    headers = str(fmi_headers())
+    digest = hashlib.sha256(b"".join(
+        p.read_bytes() for p in [*FACE_SOURCES[fmi_version], *COMMON_SOURCES]))
+    objects = _face_objects(compiler, headers, fmi_version, windows, digest.hexdigest())
     suffix = ".dll" if windows else ".so"
     with tempfile.TemporaryDirectory(prefix="standalone_") as tmp:
         folder = Path(tmp)
-        c_files = _all_sources(recipe, fmi_version, folder, guid)
+        _all_sources(recipe, fmi_version, folder, guid)
+        for name, data in objects:
+            (folder / name).write_bytes(data)
+        core = [p.name for p in recipe.sources if p.suffix == ".c"]
         output = recipe.model_identifier + suffix
-        cmd = compile_command(compiler, c_files, output, str(fmi_headers()), windows)
-        result = subprocess.run(cmd, cwd=folder, capture_output=True, text=True)
-        if result.returncode != 0:
-            raise BuildError(f"compiling the standalone {recipe.model_identifier} failed:\n"
-                             f"{' '.join(cmd)}\n{result.stderr}")
+        # -O1 for the model's setup (the per-step kernels are the objects' -O3): it compiles
+        # in a third of the time, and without -ffast-math the numbers are the same
+        cmd = compile_command(compiler, [*core, *(name for name, _ in objects)], output,
+                              headers, windows, optimize="-O1")
+        _run(cmd, folder, f"the standalone {recipe.model_identifier}")
         return (folder / output).read_bytes()
 
 

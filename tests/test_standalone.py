@@ -17,7 +17,10 @@ import pytest
 from cosim.build import stale_standalone
 from cosim.fmi import FmuError, FmuInstance, model_description
 
-from helpers.standalone import assert_equal, outputs_of, random_parameters
+from helpers.standalone import assert_equal, assert_runs_equal, outputs_of, random_parameters
+
+# One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
+pytestmark = pytest.mark.xdist_group("standalone")
 
 
 def lockstep(python_fmu: Path, standalone: Path, parameters: dict, steps: int, h: float,
@@ -223,7 +226,7 @@ def test_the_build_validates_and_records_what_is_standalone(standalone_dir: Path
     record = (standalone_dir / "standalone.txt").read_text()
     assert record.startswith(f"standalone/Plate.fmu\tstandalone FMI 2.0\t{md.guid.strip('{}')}")
     assert "\nfmi3/Plate.fmu\tstandalone FMI 3.0\t" in record
-    assert "\nstandalone/ControllerDVF.fmu\tPython FMU, copied\t" in record
+    assert "\nstandalone/ControllerLQG.fmu\tPython FMU, copied\t" in record
     assert not stale_standalone(standalone_dir)
 
 
@@ -243,12 +246,13 @@ def test_a_standalone_folder_of_another_build_is_stale(standalone_dir: Path,
 
 def test_a_closed_loop_through_the_master_equals_the_python_fmus(
         fmu_dir: Path, standalone_dir: Path) -> None:
-    """The paper's plate under DVF, the plate standalone (the law is still its Python FMU)."""
+    """The paper's plate under PPF, a law still in Python: the standalone plate takes the
+    Python plate's place in a loop."""
     from cosim.master import CoSimulation
 
     runs = []
     for folder in (fmu_dir, standalone_dir):
-        results = CoSimulation(folder / "Plate.fmu", folder / "ControllerDVF.fmu",
+        results = CoSimulation(folder / "Plate.fmu", fmu_dir / "ControllerPPF.fmu",
                                leave_unconnected=["f_ext"]).run(0.05, 1e-4)
-        runs.append(np.column_stack([results[name] for name in sorted(results.columns)]))
-    assert_equal(runs[0], runs[1])
+        runs.append(dict(results.columns))
+    assert_runs_equal(runs[0], runs[1])

@@ -18,27 +18,12 @@ from cosim.build import STANDALONE_LAWS
 from cosim.fmi import FmuError, FmuInstance
 from cosim.master import CoSimulation
 
-from helpers.standalone import RTOL, outputs_of
+from helpers.standalone import RTOL, assert_runs_equal, outputs_of
 
 LAWS = {"dvf": "ControllerDVF", "dob": "ControllerDOB", "vvec": "ControllerVVEC"}
 
-
-def group_of(column: str) -> str:
-    """The quantity a result column is (modal amplitudes of every mode share one scale)."""
-    name = column.split(".", 1)[1].split("[")[0]
-    return {"q_hat": "q", "w_probe": "q", "qd_hat": "qd"}.get(name, name)
-
-
-def assert_runs_equal(python: dict[str, np.ndarray], standalone: dict[str, np.ndarray],
-                      rtol: float = RTOL) -> None:
-    scales: dict[str, float] = {}
-    for column, values in python.items():
-        scales[group_of(column)] = max(scales.get(group_of(column), 0.0),
-                                       float(np.abs(values).max()))
-    for column, values in python.items():
-        scale = scales[group_of(column)] or 1.0
-        worst = float(np.abs(standalone[column] - values).max()) / scale
-        assert worst <= rtol, f"{column}: largest difference {worst:.3g} of its range"
+# One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
+pytestmark = pytest.mark.xdist_group("standalone")
 
 
 def test_the_standalone_folder_has_the_c_laws(standalone_dir: Path) -> None:

@@ -20,6 +20,9 @@ from cosim.fmi import FmuError, FmuInstance
 
 from helpers.standalone import assert_equal, outputs_of, random_parameters
 
+# One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
+pytestmark = pytest.mark.xdist_group("standalone")
+
 
 @pytest.fixture(scope="module")
 def fmi3_plate(standalone_dir: Path) -> Path:

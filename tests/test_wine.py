@@ -31,9 +31,13 @@ def wine_launcher() -> str | None:
     return None
 
 
-pytestmark = pytest.mark.skipif(
-    win64_compiler() is None or wine_launcher() is None,
-    reason="needs MinGW-w64 (gcc-mingw-w64-x86-64) and wine (wine64), which .ci/run installs")
+pytestmark = [
+    pytest.mark.skipif(
+        win64_compiler() is None or wine_launcher() is None,
+        reason="needs MinGW-w64 (gcc-mingw-w64-x86-64) and wine (wine64), which .ci/run installs"),
+    # one xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once
+    pytest.mark.xdist_group("standalone"),
+]
 
 
 @pytest.fixture(scope="module")
@@ -66,9 +70,9 @@ def host_table(command: list[str], env: dict[str, str] | None = None) -> np.ndar
 
 
 @pytest.mark.parametrize(("version", "parameters"), [
-    (2, {}),  # the paper's plate: 10 N for 1 s at the centre
+    # (FMI 2.0's plate DLL runs in the loop below, the paper's scenario)
     (3, {"pulse_F": 400.0, "load_x": 0.13, "load_y": 0.11, "h": 2e-3, "zeta[2]": 0.02}),
-], ids=["fmi2-paper", "fmi3-off-centre"])  # (the hosts set Reals only)
+], ids=["fmi3-off-centre"])  # (the hosts set Reals only)
 def test_the_windows_dll_runs_under_wine_as_the_linux_one(standalone_dir: Path,
                                                           tmp_path: Path, wine_prefix: Path,
                                                           parameters: dict,

@@ -315,38 +315,6 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_
     return fmi2OK;
 }
 
-/* ---- what this FMU does not provide ----------------------------------------------------- */
-
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[],
-                                        size_t nu, const fmi2ValueReference z[], size_t nz,
-                                        const fmi2Real dv[], fmi2Real dz[]) {
-    (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz;
-    ENTER(GetDirectionalDerivative);
-    logf_(w, fmi2Error, "fmi2GetDirectionalDerivative is not supported "
-          "(providesDirectionalDerivative=false)");
-    return fmi2Error;
-}
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                       size_t nvr, const fmi2Integer order[],
-                                       const fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
-    ENTER(SetRealInputDerivatives);
-    logf_(w, fmi2Error, "fmi2SetRealInputDerivatives is not supported (canInterpolateInputs="
-          "false): inputs are held constant over a step");
-    return fmi2Error;
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                        size_t nvr, const fmi2Integer order[],
-                                        fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
-    ENTER(GetRealOutputDerivatives);
-    logf_(w, fmi2Error, "fmi2GetRealOutputDerivatives is not supported "
-          "(maxOutputDerivativeOrder=0)");
-    return fmi2Error;
-}
-
 /* ---- stepping ------------------------------------------------------------------------------ */
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
@@ -359,49 +327,5 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     return (fmi2Status)s;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    ENTER(CancelStep); /* refused in every state: fmi2DoStep never returns fmi2Pending */
-    return fmi2Error;
-}
-
-/* fmi2Get*Status: as the Python-backed front answers them (fmu_front.c says why). */
-static fmi2Status no_status(Instance *w, const char *function, fmi2StatusKind kind) {
-    logf_(w, fmi2Discard, "%s: no status of kind %d (fmi2DoStep is synchronous; available: "
-          "fmi2GetRealStatus(fmi2LastSuccessfulTime), fmi2GetBooleanStatus(fmi2Terminated))",
-          function, (int)kind);
-    return fmi2Discard;
-}
-
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Status *value) {
-    ENTER(GetStatus);
-    NEED(value, "fmi2GetStatus");
-    return no_status(w, "fmi2GetStatus", kind);
-}
-
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value) {
-    ENTER(GetRealStatus);
-    NEED(value, "fmi2GetRealStatus");
-    if (kind != fmi2LastSuccessfulTime) return no_status(w, "fmi2GetRealStatus", kind);
-    *value = w->core.time;
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Integer *value) {
-    ENTER(GetIntegerStatus);
-    NEED(value, "fmi2GetIntegerStatus");
-    return no_status(w, "fmi2GetIntegerStatus", kind);
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Boolean *value) {
-    ENTER(GetBooleanStatus);
-    NEED(value, "fmi2GetBooleanStatus");
-    if (kind != fmi2Terminated) return no_status(w, "fmi2GetBooleanStatus", kind);
-    *value = fmi2False;
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind kind, fmi2String *value) {
-    ENTER(GetStringStatus);
-    NEED(value, "fmi2GetStringStatus");
-    return no_status(w, "fmi2GetStringStatus", kind);
-}
+#define FACE_TIME(w) ((w)->core.time)
+#include "fmi2_calls.h"

@@ -1,9 +1,11 @@
 /*
- * Native front of the project's FMUs: binaries/linux64/<id>.so (and, cross-compiled with
- * MinGW-w64, binaries/win64/<id>.dll). This file is its FMI 2.0 face: the state machine, the
- * logging and every fmi2 function. Beside it, by concern (front.h declares what they share):
- * front_platform.c (the few platform differences), front_python.c (the resources' checks, the
- * Python runtime, pythonfmu's library) and front_state.c (serialized states).
+ * Native front of the project's Python FMUs: binaries/linux64/<id>.so (and, cross-compiled
+ * with MinGW-w64, binaries/win64/<id>.dll). This file is its FMI 2.0 face: every fmi2 function.
+ * Beside it, by concern (front.h declares what they share): front_platform.c (the few platform
+ * differences), front_python.c (the resources' checks, the Python runtime, pythonfmu's library)
+ * and front_state.c (the serialized states' payload). What it shares with the standalone FMUs'
+ * face (fmi2_model_face.c): the state machine (fmi2_states.h), the calls both answer alike
+ * (fmi2_calls.h), the logging (fmi_log.c, fmi2_log.c) and the state header (state_blob.c).
  *
  * pythonfmu's prebuilt binary (shipped next to this one as <id>.pythonfmu.so) runs the Python
  * model, but it (1) turns every Python error into fmi2Fatal, (2) has no FMI state machine,
@@ -470,36 +472,6 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_
     return s;
 }
 
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[],
-                                        size_t nu, const fmi2ValueReference z[], size_t nz,
-                                        const fmi2Real dv[], fmi2Real dz[]) {
-    (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz;
-    ENTER(GetDirectionalDerivative);
-    logf_(w, fmi2Error, "fmi2GetDirectionalDerivative is not supported "
-          "(providesDirectionalDerivative=false)");
-    return fmi2Error;
-}
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                       size_t nvr, const fmi2Integer order[],
-                                       const fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
-    ENTER(SetRealInputDerivatives);
-    logf_(w, fmi2Error, "fmi2SetRealInputDerivatives is not supported (canInterpolateInputs="
-          "false): inputs are held constant over a step");
-    return fmi2Error;
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                        size_t nvr, const fmi2Integer order[],
-                                        fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
-    ENTER(GetRealOutputDerivatives);
-    logf_(w, fmi2Error, "fmi2GetRealOutputDerivatives is not supported "
-          "(maxOutputDerivativeOrder=0)");
-    return fmi2Error;
-}
-
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
     ENTER(DoStep);
     if (!isfinite(t) || !isfinite(h) || !(h > 0)) {
@@ -524,53 +496,5 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     return s;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    ENTER(CancelStep); /* refused in every state: fmi2DoStep never returns fmi2Pending */
-    return fmi2Error;
-}
-
-/* fmi2Get*Status (FMI 2.0 section 4.2.3): fmi2DoStep is synchronous and never returns
- * fmi2Pending, so fmi2DoStepStatus and fmi2PendingStatus have nothing to report (fmi2Discard);
- * fmi2LastSuccessfulTime is the end of the last completed step (the FMU's time), and
- * fmi2Terminated is false: after a discarded step the FMU does not ask to end the simulation
- * (a master may restore a state and retry). Other kinds do not exist for a type: fmi2Discard. */
-static fmi2Status no_status(Instance *w, const char *function, fmi2StatusKind kind) {
-    logf_(w, fmi2Discard, "%s: no status of kind %d (fmi2DoStep is synchronous; available: "
-          "fmi2GetRealStatus(fmi2LastSuccessfulTime), fmi2GetBooleanStatus(fmi2Terminated))",
-          function, (int)kind);
-    return fmi2Discard;
-}
-
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Status *value) {
-    ENTER(GetStatus);
-    NEED(value, "fmi2GetStatus");
-    return no_status(w, "fmi2GetStatus", kind);
-}
-
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value) {
-    ENTER(GetRealStatus);
-    NEED(value, "fmi2GetRealStatus");
-    if (kind != fmi2LastSuccessfulTime) return no_status(w, "fmi2GetRealStatus", kind);
-    *value = w->time;
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Integer *value) {
-    ENTER(GetIntegerStatus);
-    NEED(value, "fmi2GetIntegerStatus");
-    return no_status(w, "fmi2GetIntegerStatus", kind);
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Boolean *value) {
-    ENTER(GetBooleanStatus);
-    NEED(value, "fmi2GetBooleanStatus");
-    if (kind != fmi2Terminated) return no_status(w, "fmi2GetBooleanStatus", kind);
-    *value = fmi2False;
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind kind, fmi2String *value) {
-    ENTER(GetStringStatus);
-    NEED(value, "fmi2GetStringStatus");
-    return no_status(w, "fmi2GetStringStatus", kind);
-}
+#define FACE_TIME(w) ((w)->time)
+#include "fmi2_calls.h"

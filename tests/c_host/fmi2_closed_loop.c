@@ -9,21 +9,7 @@
  * vr lists are comma-separated; prints "t out1 out2 ..." per step (%.17g). Built with
  * MinGW-w64 (and run under wine) it loads the FMUs' binaries/win64/<id>.dll instead.
  */
-#ifdef _WIN32
-#include <windows.h>
-#define PLATFORM "win64"
-#define SUFFIX ".dll"
-#define open_library(path) ((void *)LoadLibraryA(path))
-#define library_symbol(lib, name) ((void *)GetProcAddress((HMODULE)(lib), name))
-#define library_error() "LoadLibrary failed"
-#else
-#include <dlfcn.h>
-#define PLATFORM "linux64"
-#define SUFFIX ".so"
-#define open_library(path) dlopen(path, RTLD_NOW | RTLD_LOCAL)
-#define library_symbol(lib, name) dlsym(lib, name)
-#define library_error() dlerror()
-#endif
+#include "host_platform.h"
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -59,7 +45,7 @@ static fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
 
 static int load(Fmu *f, const char *dir, const char *id, const char *guid, const char *name) {
     char path[4096], resources[4096];
-    snprintf(path, sizeof path, "%s/binaries/" PLATFORM "/%s" SUFFIX, dir, id);
+    snprintf(path, sizeof path, "%s/binaries/" FMI_PLATFORM_2 "/%s" SUFFIX, dir, id);
     snprintf(resources, sizeof resources, "file://%s/resources", dir);
     f->lib = open_library(path);
     if (!f->lib) { fprintf(stderr, "loading %s: %s\n", path, library_error()); return -1; }

@@ -7,21 +7,7 @@
  *
  * Prints one line "t v1 v2 ..." per step (%.17g) and exits non-zero on any failed call.
  */
-#ifdef _WIN32
-#include <windows.h>
-#define PLATFORM "win64"
-#define SUFFIX ".dll"
-#define open_library(path) ((void *)LoadLibraryA(path))
-#define library_symbol(lib, name) ((void *)GetProcAddress((HMODULE)(lib), name))
-#define library_error() "LoadLibrary failed"
-#else
-#include <dlfcn.h>
-#define PLATFORM "linux64"
-#define SUFFIX ".so"
-#define open_library(path) dlopen(path, RTLD_NOW | RTLD_LOCAL)
-#define library_symbol(lib, name) dlsym(lib, name)
-#define library_error() dlerror()
-#endif
+#include "host_platform.h"
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -60,7 +46,7 @@ int main(int argc, char **argv) {
     double h = atof(argv[4]);
     int n = atoi(argv[5]);
     char path[4096], resources[4096];
-    snprintf(path, sizeof path, "%s/binaries/" PLATFORM "/%s" SUFFIX, dir, id);
+    snprintf(path, sizeof path, "%s/binaries/" FMI_PLATFORM_2 "/%s" SUFFIX, dir, id);
     snprintf(resources, sizeof resources, "file://%s/resources", dir);
     void *lib = open_library(path);
     if (!lib) { fprintf(stderr, "loading %s: %s\n", path, library_error()); return 2; }

@@ -46,3 +46,21 @@ def random_parameters(rng: np.random.Generator) -> dict:
         "q0[1]": rng.uniform(-1.0, 1.0) * 1e-3, "qd0[2]": rng.uniform(-0.1, 0.1),
         "max_phase_step": rng.uniform(0.05, 0.3),
     }
+
+
+def group_of(column: str) -> str:
+    """The quantity a result column is (modal amplitudes of every mode share one scale)."""
+    name = column.split(".", 1)[1].split("[")[0]
+    return {"q_hat": "q", "w_probe": "q", "qd_hat": "qd"}.get(name, name)
+
+
+def assert_runs_equal(python: dict[str, np.ndarray], standalone: dict[str, np.ndarray],
+                      rtol: float = RTOL) -> None:
+    scales: dict[str, float] = {}
+    for column, values in python.items():
+        scales[group_of(column)] = max(scales.get(group_of(column), 0.0),
+                                       float(np.abs(values).max()))
+    for column, values in python.items():
+        scale = scales[group_of(column)] or 1.0
+        worst = float(np.abs(standalone[column] - values).max()) / scale
+        assert worst <= rtol, f"{column}: largest difference {worst:.3g} of its range"
