@@ -1,5 +1,5 @@
-"""The standalone controller FMUs with a C core (DVF, DOB and FAT-VVEC: the law, the modal
-estimator and its discretization in C, no Python at run time) against their Python FMUs:
+"""The standalone controller FMUs with a C core (DVF, DOB, FAT-VVEC and FAT-BSC: the law, the
+modal estimator and its discretization in C, no Python at run time) against their Python FMUs:
 closed loops through the master with the standalone plate, the controller alone with random
 sensor voltages, changed step sizes and restored states, the same refusals."""
 
@@ -20,7 +20,8 @@ from cosim.master import CoSimulation
 
 from helpers.standalone import RTOL, assert_runs_equal, outputs_of
 
-LAWS = {"dvf": "ControllerDVF", "dob": "ControllerDOB", "vvec": "ControllerVVEC"}
+LAWS = {"dvf": "ControllerDVF", "dob": "ControllerDOB", "vvec": "ControllerVVEC",
+        "bsc": "ControllerBSC"}
 
 # One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
 pytestmark = pytest.mark.xdist_group("standalone")
@@ -39,19 +40,24 @@ def test_the_standalone_folder_has_the_c_laws(standalone_dir: Path) -> None:
 SETTINGS = {
     "default": [],
     "limits": ["ctrl.v_max=150", "ctrl.slew_rate=3e5", "ctrl.E_max=9e5", "plate.pulse_F=40"],
-    "design": ["ctrl.zeta_add=0.08", "ctrl.est_bandwidth=4000", "ctrl.est_damping=0.9",
+    "design": ["ctrl.est_bandwidth=4000", "ctrl.est_damping=0.9",
                "zeta[1]=0.02", "patch_x[1]=0.12", "patch_y[2]=0.15", "patch_model=1",
                "plate.pulse_F=60", "plate.pulse_T=0.02"],
 }
 LAW_SETTINGS = {
-    "dvf": {"gains": ["ctrl.G_v=150"]},
-    "dob": {"gains": ["ctrl.dob_share=0.7", "ctrl.dob_bandwidth=300"]},
+    "dvf": {"gains": ["ctrl.G_v=150"], "zeta_add": ["ctrl.zeta_add=0.08", "patch_model=1"]},
+    "dob": {"gains": ["ctrl.dob_share=0.7", "ctrl.dob_bandwidth=300"],
+            "zeta_add": ["ctrl.zeta_add=0.08", "zeta[2]=0.02"]},
     "vvec": {"gains": ["ctrl.Q_eta=500", "ctrl.Q_M=0.1", "ctrl.kappa=0.2", "ctrl.Lambda=40"],
              "adapt_time": ["ctrl.adapt_time=1", "ctrl.fat_window=0.05", "ctrl.fat_n=9"],
+             "zeta_add": ["ctrl.zeta_add=0.08", "patch_model=1"],
              "sigma, period": ["ctrl.drift=2", "ctrl.sigma_leak=2", "ctrl.period=0.01",
                                "ctrl.fat_n=5"],
              "augmented": ["ctrl.v_max=30", "ctrl.saturation_adaptation=1",
                            "plate.pulse_F=100"]},
+    "bsc": {"gains": ["ctrl.c1=30", "ctrl.Q_eta=300", "ctrl.m_min_ratio=0.5"],
+            "default c2, adapt_time": ["ctrl.c2=0", "ctrl.adapt_time=1", "ctrl.fat_window=0.05"],
+            "sigma, period": ["ctrl.drift=2", "ctrl.period=0.01", "ctrl.fat_n=5"]},
 }
 CASES = [(law, name, [*SETTINGS[name], *LAW_SETTINGS[law]["gains"]])
          for law in sorted(LAWS) for name in sorted(SETTINGS)]

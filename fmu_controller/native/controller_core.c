@@ -2,15 +2,15 @@
  * A controller's model core in C (model.h), for the standalone controller FMUs: everything
  * fmu_controller.laws.ModalController sets up from its nominal plate and gains, then the same
  * per-step kernel (sk_controller_step) and the same step checks (native_step.c) the Python
- * FMU's native path runs. The law is the build's (CONTROLLER_LAW in model_config.h): DVF, DOB
- * and FAT-VVEC so far, with the per-mode modal estimator.
+ * FMU's native path runs. The law is the build's (CONTROLLER_LAW in model_config.h): DVF, DOB,
+ * FAT-VVEC and FAT-BSC so far, with the per-mode modal estimator.
  *
  * The numpy code is the reference: the nominal plate is plate_setup.c's (the plate's own
  * setup, linear), estimator.py (the modal filter and the actuators' pseudo-inverses with their
  * conditioning check, each mode's exact zero-order-hold model and its observer gains by
  * Ackermann's formula), laws/base.py (the voltage limits, damping_gains), laws/velocity.py and
- * laws/fat.py (VVEC's gains, the Chebyshev basis's window, adapt_time's gains, the augmented
- * error's shortfall filter).
+ * laws/fat.py (VVEC's and BSC's gains, the Chebyshev basis's window, adapt_time's gains, the
+ * augmented error's shortfall filter, BSC's inertia estimate and its floor).
  * The tests compare this core with it through the FMUs to 1e-12.
  *
  * Not in this core: the sensor low-pass (sensor_lowpass_hz > 0) and the residual-mode
@@ -33,7 +33,7 @@
 #define CONDITION_LIMIT 1e4 /* fmu_controller.estimator.CONDITION_LIMIT */
 #define MAX_BASIS 100       /* fmu_controller.basis.MAX_BASIS */
 #define Q_M_PER_Q_ETA (0.01 / 75.0) /* fmu_controller.laws.fat.Q_M_PER_Q_ETA */
-#define IS_FAT (CONTROLLER_LAW == SK_LAW_VVEC)
+#define IS_FAT (CONTROLLER_LAW == SK_LAW_VVEC || CONTROLLER_LAW == SK_LAW_BSC)
 #define MAX_STEP_SIZE 1.0   /* fmu_controller.controller_fmu.ControllerSlave.max_step_size */
 
 struct ModelInstance {
@@ -511,12 +511,14 @@ static void publish(const ModelInstance *m, double *values) {
 
 /* laws/base.damping_gains for one mode: the gain c - robust that adds the damping ratio
  * zeta_add to a mode of mass m and stiffness k when the law's linear part is c (q' + slope q). */
+#if CONTROLLER_LAW != SK_LAW_BSC /* (BSC has no zeta_add) */
 static double damping_gain(double zeta_add, double mass, double stiffness, double slope,
                            double robust) {
     double z2m = 2 * pow(zeta_add, 2) * mass;
     double total = z2m * slope + sqrt(pow(z2m * slope, 2) + 2 * z2m * stiffness);
     return total - robust;
 }
+#endif
 
 #if IS_FAT
 /* numpy's sum of a short vector (pairwise: eight running sums for 8 <= n <= 128), so a sum
@@ -537,10 +539,9 @@ static double numpy_sum(const double *x, int n) {
     return sum;
 }
 
-/* FAT-VVEC's setup (laws/fat.py: FatController.setup, VvecController.setup, derive_gains,
- * reset_law, the kernel binding): 0, or -1 and why. */
-static int fat_setup(ModelInstance *m, const double *values, const Params *p, char *why,
-                     size_t size) {
+/* The FAT laws' setup (laws/fat.py: FatController.setup, derive_gains, reset_law, the kernel
+ * binding, and VvecController's or BscController's own): 0, or -1 and why. */
+static int fat_setup(ModelInstance *m, const double *values, char *why, size_t size) {
     const PlateStructure *ps = &m->plate;
     sk_controller *c = &m->kernel;
     double period = values[VR_period];
@@ -548,8 +549,12 @@ static int fat_setup(ModelInstance *m, const double *values, const Params *p, ch
     int mapping = period > 0 ? 1 : (int)values[VR_fat_mapping];
     double window = period > 0 ? period : values[VR_fat_window];
     double basis_period = mapping == 0 ? 2.0 * window : window;
-    double lambda = values[VR_Lambda], kappa = values[VR_kappa], boundary = values[VR_Phi];
-    double zeta_add = values[VR_zeta_add], robust = kappa / boundary;
+    double kappa = values[VR_kappa], boundary = values[VR_Phi], robust = kappa / boundary;
+    /* the linear parts (linear_parts()): the driver d_p q + q' the weights adapt on, and the
+     * diagonal of the law's feedback on q and q' without its adaptation */
+    double d_p, feedback_q[N], feedback_qd[N], initial_mass_ratio = 0.0;
+#if CONTROLLER_LAW == SK_LAW_VVEC
+    double lambda = values[VR_Lambda], zeta_add = values[VR_zeta_add];
     for (int i = 0; i < N; i++) {
         m->k_ds[i] = values[VR_K_ds];
         if (zeta_add > 0) {
@@ -561,7 +566,32 @@ static int fat_setup(ModelInstance *m, const double *values, const Params *p, ch
                 return -1;
             }
         }
+        feedback_q[i] = 0.0 - (m->k_ds[i] + robust) * lambda;
+        feedback_qd[i] = 0.0 - (m->k_ds[i] + robust);
+        m->m_floor[i] = 0.0;
     }
+    d_p = lambda;
+    c->Lambda = lambda;
+    c->has_floor = 0;
+#else /* BSC: z2 = q' + c1 q, nu = -c1 q' - q - c2 z2, the inertia estimate from the nominal */
+    double c1 = values[VR_c1], c2 = values[VR_c2];
+    if (!(c2 > 0)) { /* the VVEC-equivalent default: K_ds / mean(m_nom) - c1, at least 1 */
+        double equivalent = 300.0 / (numpy_sum(ps->mass, N) / N);
+        c2 = fmax(equivalent - c1, 1.0);
+    }
+    int has_floor = 0;
+    for (int i = 0; i < N; i++) {
+        feedback_q[i] = ps->mass[i] * ((-1.0) - c2 * c1) - robust * c1;
+        feedback_qd[i] = ps->mass[i] * ((-c1) - c2 * 1.0) - robust * 1.0;
+        m->m_floor[i] = values[VR_m_min_ratio] * ps->mass[i];
+        has_floor |= m->m_floor[i] > 0;
+    }
+    d_p = c1;
+    c->c1 = c1;
+    c->c2 = c2;
+    c->has_floor = has_floor;
+    initial_mass_ratio = 1.0;
+#endif
     double q_m = values[VR_Q_M];
     for (int i = 0; i < N; i++) m->q_eta[i] = values[VR_Q_eta];
     double tau = values[VR_adapt_time];
@@ -580,11 +610,11 @@ static int fat_setup(ModelInstance *m, const double *values, const Params *p, ch
                      "compute; its Python FMU does) (got %g)", tau);
             return -1;
         }
-        /* adaptation_gains: Q = (k + k_fb) / (C (d_p tau - d_v)), driver s = q' + Lambda q */
-        double lever = lambda * tau - 1.0;
+        /* adaptation_gains: Q = (k + k_fb) / (C (d_p tau - d_v)), with d_v = 1 */
+        double lever = d_p * tau - 1.0;
         if (lever <= 0) {
             char shortest[40];
-            snprintf(shortest, sizeof shortest, "%.3g", 1.0 / lambda);
+            snprintf(shortest, sizeof shortest, "%.3g", 1.0 / d_p);
             snprintf(why, size, "parameter 'adapt_time' = %g s is too short: it must exceed %s "
                      "s (the sliding surface's own time constant)", tau, shortest);
             return -1;
@@ -596,29 +626,26 @@ static int fat_setup(ModelInstance *m, const double *values, const Params *p, ch
             terms[k] = (k == 0 ? 1.0 : 0.5) / (1.0 + pow(omega * tau, 2));
         }
         double weight = numpy_sum(terms, nb);
-        for (int i = 0; i < N; i++) {
-            double k_total = ps->stiffness[i] - (0.0 - (m->k_ds[i] + robust) * lambda);
-            m->q_eta[i] = k_total / (weight * lever);
-        }
+        for (int i = 0; i < N; i++)
+            m->q_eta[i] = (ps->stiffness[i] - feedback_q[i]) / (weight * lever);
         q_m = m->q_eta[0] * Q_M_PER_Q_ETA;
     }
-    /* the driver s = [Lambda I, I] [q; q'], and the loop a shortfall goes through */
+    /* the driver [d_p I, I] [q; q'], and the loop a force shortfall goes through */
     for (int i = 0; i < N; i++) {
         for (int j = 0; j < 2 * N; j++)
-            m->driver_matrix[i * 2 * N + j] = j == i ? lambda : j == N + i ? 1.0 : 0.0;
-        double gain = m->k_ds[i] + robust;
-        double stiffness = ps->stiffness[i] - (0.0 - gain * lambda);
-        double damping = 2.0 * m->zeta[i] * ps->omega[i] * ps->mass[i] - (0.0 - gain);
+            m->driver_matrix[i * 2 * N + j] = j == i ? d_p : j == N + i ? 1.0 : 0.0;
+        double stiffness = ps->stiffness[i] - feedback_q[i];
+        double damping = 2.0 * m->zeta[i] * ps->omega[i] * ps->mass[i] - feedback_qd[i];
         m->shortfall_a[4 * i] = 0.0;
         m->shortfall_a[4 * i + 1] = 1.0;
         m->shortfall_a[4 * i + 2] = -stiffness / ps->mass[i];
         m->shortfall_a[4 * i + 3] = -damping / ps->mass[i];
-        m->m_floor[i] = 0.0;
     }
-    /* reset_law: no weights, the basis at t = 0 */
+    /* reset_law: no weights but M^(0) = initial_mass_ratio M_nom, the basis at t = 0 */
     memset(m->w_eta, 0, sizeof m->w_eta);
     memset(m->w_m, 0, sizeof m->w_m);
-    memset(m->w_m_start, 0, sizeof m->w_m_start);
+    for (int i = 0; i < N; i++) m->w_m[i * (N + 1)] = initial_mass_ratio * ps->mass[i];
+    memcpy(m->w_m_start, m->w_m, sizeof m->w_m);
     double angle = acos(fmin(1.0, fmax(-1.0, mapping == 0 ? cos(0.0) : -1.0)));
     for (int k = 0; k < nb; k++) m->phi[k] = cos(k * angle);
     c->n_basis = nb;
@@ -632,10 +659,7 @@ static int fat_setup(ModelInstance *m, const double *values, const Params *p, ch
     c->w_max = values[VR_w_max];
     c->m_max = values[VR_m_max];
     c->sigma_leak = values[VR_sigma_leak];
-    c->has_floor = 0;
     c->saturation_adaptation = (int)values[VR_saturation_adaptation];
-    c->Lambda = lambda;
-    (void)p;
     return 0;
 }
 #endif
@@ -670,7 +694,7 @@ int model_build(ModelInstance *m, double *values, char *why, size_t size) {
     sk_controller *c = &m->kernel;
     memset(c, 0, sizeof *c);
 #if IS_FAT
-    if (fat_setup(m, values, &p, why, size) != 0) return -1;
+    if (fat_setup(m, values, why, size) != 0) return -1;
 #else
     /* the law's gains (laws/velocity.py): G_v on every mode, or what adds zeta_add */
     double zeta_add = values[VR_zeta_add];

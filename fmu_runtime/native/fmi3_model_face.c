@@ -427,10 +427,10 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte data[],
     ENTER(DeserializeFMUState, S3_ANY);
     NEED(state, "fmi3DeserializeFMUState");
     const char *problem = NULL;
-    /* (FMI 3.0: *FMUState is the output; a state of this instance there is reused) */
-    Snapshot *given = core_own(&w->core, *state);
+    /* (FMI 3.0: *FMUState is only an output, which a host need not have initialized: a new
+     * state, never a read of what it points to) */
     Snapshot *saved = core_deserialize(&w->core, data, size, STANDALONE3_STATE_FORMAT, S3_ANY,
-                                       given, &problem);
+                                       NULL, &problem);
     if (!saved) {
         if (problem)
             logf_(w, fmi3Error, "fmi3DeserializeFMUState: the bytes are %s; nothing was "
