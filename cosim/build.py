@@ -6,7 +6,7 @@
 ``build_standalone_all`` (``cosim build --standalone``) builds the standalone FMUs, models in C
 without Python at run time (``fmu_runtime.standalone``), into the folder's ``standalone/``
 (FMI 2.0) and ``fmi3/`` (FMI 3.0): the plate from its C core
-(``fmu_plate/native/plate_core.c``), FAT-VVEC, FAT-BSC, DVF and DOB from theirs
+(``fmu_plate/native/plate_core.c``), the FAT laws, DVF and DOB from theirs
 (``fmu_controller/native/controller_core.c``, FMI 2.0); a law without a C core yet is copied
 into ``standalone/`` as its Python FMU, and the folder's record (``standalone.txt``) says which
 is which.
@@ -145,7 +145,7 @@ def plate_standalone_recipe(python_fmu: Path) -> StandaloneRecipe:
 CONTROLLER_CORE = [ROOT / "fmu_controller" / "native" / "controller_core.c", *PLATE_SETUP]
 # The laws with a C core (controller_core.c), as the kernel names them.
 STANDALONE_LAWS = {"dvf": "SK_LAW_DVF", "dob": "SK_LAW_DOB", "vvec": "SK_LAW_VVEC",
-                   "bsc": "SK_LAW_BSC"}
+                   "fbl": "SK_LAW_FBL", "bsc": "SK_LAW_BSC"}
 
 
 def controller_standalone_recipe(law: type[ModalController], python_dir: Path

@@ -1,5 +1,6 @@
-"""The standalone controller FMUs with a C core (DVF, DOB, FAT-VVEC and FAT-BSC: the law, the
-modal estimator and its discretization in C, no Python at run time) against their Python FMUs:
+"""The standalone controller FMUs with a C core (DVF, DOB and the FAT laws VVEC, FBL and BSC:
+the law, the modal estimator and its discretization in C, no Python at run time) against their
+Python FMUs:
 closed loops through the master with the standalone plate, the controller alone with random
 sensor voltages, changed step sizes and restored states, the same refusals."""
 
@@ -21,7 +22,7 @@ from cosim.master import CoSimulation
 from helpers.standalone import RTOL, assert_runs_equal, outputs_of
 
 LAWS = {"dvf": "ControllerDVF", "dob": "ControllerDOB", "vvec": "ControllerVVEC",
-        "bsc": "ControllerBSC"}
+        "fbl": "ControllerFBL", "bsc": "ControllerBSC"}
 
 # One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
 pytestmark = pytest.mark.xdist_group("standalone")
@@ -55,6 +56,9 @@ LAW_SETTINGS = {
                                "ctrl.fat_n=5"],
              "augmented": ["ctrl.v_max=30", "ctrl.saturation_adaptation=1",
                            "plate.pulse_F=100"]},
+    "fbl": {"gains": ["ctrl.K_p=5000", "ctrl.K_d=60", "ctrl.Theta=2", "ctrl.Q_eta=300"],
+            "augmented": ["ctrl.v_max=30", "ctrl.saturation_adaptation=1",
+                          "plate.pulse_F=100"]},
     "bsc": {"gains": ["ctrl.c1=30", "ctrl.Q_eta=300", "ctrl.m_min_ratio=0.5"],
             "default c2, adapt_time": ["ctrl.c2=0", "ctrl.adapt_time=1", "ctrl.fat_window=0.05"],
             "sigma, period": ["ctrl.drift=2", "ctrl.period=0.01", "ctrl.fat_n=5"]},
@@ -226,3 +230,35 @@ def test_the_ssp_export_packages_the_standalone_fmus(standalone_dir: Path,
                        parameter_set=values)["plate.v_sens[1]"][: len(expected)]
     assert len(got) == len(expected)
     assert np.abs(got - expected).max() <= 1e-12 * np.abs(expected).max()
+
+
+@pytest.mark.parametrize("law, settings", [
+    ("fbl", {"adapt_time": 200.0, "fat_window": 0.05, "K_p": 5000.0, "K_d": 60.0}),
+    ("fbl", {"adapt_time": 30.0, "fat_window": 0.05}),  # its default K_p, K_d
+    ("bsc", {"adapt_time": 1.0, "fat_window": 0.05, "c2": 0.0}),
+], ids=["fbl-gains", "fbl-defaults", "bsc"])
+def test_adapt_time_sets_the_same_gains(fmu_dir: Path, standalone_dir: Path, law: str,
+                                        settings: dict) -> None:
+    """The controller alone, a few steps of random sensor voltages: adapt_time's gains (with
+    FBL's Lyapunov-matrix driver, whose gains are in the 1e8 and whose loop with the plate
+    runs at hundreds of kV, too far from any real drive to compare in a loop). With FBL's
+    default K_p, K_d to 1e-11: scipy's Schur-method solution of the Lyapunov equation (the
+    reference) is off the closed form the C code uses by 5e-13 in P's coupling entry, and the
+    gains of 1e8 carry that into the voltages."""
+    sensed = np.random.default_rng(5).normal(0.0, 0.2, (8, 2))
+    runs = []
+    for folder in (fmu_dir, standalone_dir):
+        with FmuInstance(folder / f"{LAWS[law]}.fmu") as fmu:
+            fmu.initialize(parameters=settings)
+            refs = [fmu.vr("v_sens[1]"), fmu.vr("v_sens[2]")]
+            rows = []
+            for k in range(len(sensed)):
+                fmu.set_reals(refs, list(sensed[k]))
+                fmu.do_step(k * 1e-4, 1e-4)
+                rows.append(outputs_of(fmu))
+            runs.append(np.array(rows))
+    python, standalone = runs
+    rtol = 1e-11 if law == "fbl" and "K_p" not in settings else RTOL
+    for cols in (slice(0, 2), slice(2, 4), slice(4, 6)):  # v_act, q_hat, qd_hat
+        assert (np.abs(standalone[:, cols] - python[:, cols]).max()
+                <= rtol * np.abs(python[:, cols]).max())

@@ -2,15 +2,16 @@
  * A controller's model core in C (model.h), for the standalone controller FMUs: everything
  * fmu_controller.laws.ModalController sets up from its nominal plate and gains, then the same
  * per-step kernel (sk_controller_step) and the same step checks (native_step.c) the Python
- * FMU's native path runs. The law is the build's (CONTROLLER_LAW in model_config.h): DVF, DOB,
- * FAT-VVEC and FAT-BSC so far, with the per-mode modal estimator.
+ * FMU's native path runs. The law is the build's (CONTROLLER_LAW in model_config.h): DVF, DOB
+ * and the three FAT laws (VVEC, FBL, BSC) so far, with the per-mode modal estimator.
  *
  * The numpy code is the reference: the nominal plate is plate_setup.c's (the plate's own
  * setup, linear), estimator.py (the modal filter and the actuators' pseudo-inverses with their
  * conditioning check, each mode's exact zero-order-hold model and its observer gains by
  * Ackermann's formula), laws/base.py (the voltage limits, damping_gains), laws/velocity.py and
- * laws/fat.py (VVEC's and BSC's gains, the Chebyshev basis's window, adapt_time's gains, the
- * augmented error's shortfall filter, BSC's inertia estimate and its floor).
+ * laws/fat.py (the FAT laws' gains, FBL's Lyapunov matrix, the Chebyshev basis's window,
+ * adapt_time's gains, the augmented error's shortfall filter, the inertia estimate and its
+ * floor).
  * The tests compare this core with it through the FMUs to 1e-12.
  *
  * Not in this core: the sensor low-pass (sensor_lowpass_hz > 0) and the residual-mode
@@ -33,7 +34,8 @@
 #define CONDITION_LIMIT 1e4 /* fmu_controller.estimator.CONDITION_LIMIT */
 #define MAX_BASIS 100       /* fmu_controller.basis.MAX_BASIS */
 #define Q_M_PER_Q_ETA (0.01 / 75.0) /* fmu_controller.laws.fat.Q_M_PER_Q_ETA */
-#define IS_FAT (CONTROLLER_LAW == SK_LAW_VVEC || CONTROLLER_LAW == SK_LAW_BSC)
+#define IS_FAT (CONTROLLER_LAW == SK_LAW_VVEC || CONTROLLER_LAW == SK_LAW_FBL || \
+                CONTROLLER_LAW == SK_LAW_BSC)
 #define MAX_STEP_SIZE 1.0   /* fmu_controller.controller_fmu.ControllerSlave.max_step_size */
 
 struct ModelInstance {
@@ -61,6 +63,7 @@ struct ModelInstance {
     double driver[N], regressor[N], phi[MAX_BASIS], q_eta[N], k_ds[N], m_floor[N];
     double driver_matrix[N * 2 * N], chi[2 * N], chi_phi[4 * N], chi_gamma[2 * N];
     int chi_active;
+    double pb[2 * N * N];      /* FBL: P B, 2N x N */
     double shortfall_a[4 * N]; /* per mode, the loop's 2 x 2 state matrix (shortfall_dynamics) */
     double work[7 * N + N * N + P];
     double spare[1];      /* what every field of another law points at */
@@ -511,7 +514,7 @@ static void publish(const ModelInstance *m, double *values) {
 
 /* laws/base.damping_gains for one mode: the gain c - robust that adds the damping ratio
  * zeta_add to a mode of mass m and stiffness k when the law's linear part is c (q' + slope q). */
-#if CONTROLLER_LAW != SK_LAW_BSC /* (BSC has no zeta_add) */
+#if CONTROLLER_LAW != SK_LAW_BSC && CONTROLLER_LAW != SK_LAW_FBL /* (they have no zeta_add) */
 static double damping_gain(double zeta_add, double mass, double stiffness, double slope,
                            double robust) {
     double z2m = 2 * pow(zeta_add, 2) * mass;
@@ -550,9 +553,9 @@ static int fat_setup(ModelInstance *m, const double *values, char *why, size_t s
     double window = period > 0 ? period : values[VR_fat_window];
     double basis_period = mapping == 0 ? 2.0 * window : window;
     double kappa = values[VR_kappa], boundary = values[VR_Phi], robust = kappa / boundary;
-    /* the linear parts (linear_parts()): the driver d_p q + q' the weights adapt on, and the
+    /* the linear parts (linear_parts()): the driver d_p q + d_v q' the weights adapt on, and the
      * diagonal of the law's feedback on q and q' without its adaptation */
-    double d_p, feedback_q[N], feedback_qd[N], initial_mass_ratio = 0.0;
+    double d_p, d_v = 1.0, feedback_q[N], feedback_qd[N], initial_mass_ratio = 0.0;
 #if CONTROLLER_LAW == SK_LAW_VVEC
     double lambda = values[VR_Lambda], zeta_add = values[VR_zeta_add];
     for (int i = 0; i < N; i++) {
@@ -573,6 +576,38 @@ static int fat_setup(ModelInstance *m, const double *values, char *why, size_t s
     d_p = lambda;
     c->Lambda = lambda;
     c->has_floor = 0;
+#elif CONTROLLER_LAW == SK_LAW_FBL
+    /* v = -K_d q' - K_p q, the weights adapt on y = B^T P [q; q'] with A^T P + P A = -Theta I
+     * for the error dynamics A = [[0, I], [-K_p I, -K_d I]]: P = P2 (x) I, P2 the 2 x 2
+     * solution, in closed form (scipy's Schur method gives it to rounding) */
+    double m_ref = numpy_sum(ps->mass, N) / N;
+    double k_d = values[VR_K_d] > 0 ? values[VR_K_d] : 300.0 / m_ref;
+    double k_p = values[VR_K_p] > 0 ? values[VR_K_p] : 300.0 * 20.0 / m_ref;
+    double theta = values[VR_Theta];
+    (void)robust; /* (FBL's linear parts have no robust term) */
+    double p12 = theta / (2 * k_p), p22 = (2 * p12 + theta) / (2 * k_d);
+    double p11 = k_d * p12 + k_p * p22;
+    if (!(p11 > 0 && p11 * p22 - p12 * p12 > 0)) {
+        snprintf(why, size, "parameters 'K_p', 'K_d': the error dynamics are not stable (the "
+                 "Lyapunov matrix P is not positive definite)");
+        return -1;
+    }
+    for (int r = 0; r < 2 * N; r++) /* P B (2N x N) with B = [0; I] */
+        for (int i = 0; i < N; i++)
+            m->pb[r * N + i] = r == i ? p12 : r == N + i ? p22 : 0.0;
+    int has_floor = 0;
+    for (int i = 0; i < N; i++) {
+        feedback_q[i] = ps->mass[i] * -k_p;
+        feedback_qd[i] = ps->mass[i] * -k_d;
+        m->m_floor[i] = values[VR_m_min_ratio] * ps->mass[i];
+        has_floor |= m->m_floor[i] > 0;
+    }
+    d_p = p12;
+    d_v = p22;
+    c->K_p = k_p;
+    c->K_d = k_d;
+    c->has_floor = has_floor;
+    initial_mass_ratio = 1.0;
 #else /* BSC: z2 = q' + c1 q, nu = -c1 q' - q - c2 z2, the inertia estimate from the nominal */
     double c1 = values[VR_c1], c2 = values[VR_c2];
     if (!(c2 > 0)) { /* the VVEC-equivalent default: K_ds / mean(m_nom) - c1, at least 1 */
@@ -610,11 +645,11 @@ static int fat_setup(ModelInstance *m, const double *values, char *why, size_t s
                      "compute; its Python FMU does) (got %g)", tau);
             return -1;
         }
-        /* adaptation_gains: Q = (k + k_fb) / (C (d_p tau - d_v)), with d_v = 1 */
-        double lever = d_p * tau - 1.0;
+        /* adaptation_gains: Q = (k + k_fb) / (C (d_p tau - d_v)) */
+        double lever = d_p * tau - d_v;
         if (lever <= 0) {
             char shortest[40];
-            snprintf(shortest, sizeof shortest, "%.3g", 1.0 / d_p);
+            snprintf(shortest, sizeof shortest, "%.3g", d_v / d_p);
             snprintf(why, size, "parameter 'adapt_time' = %g s is too short: it must exceed %s "
                      "s (the sliding surface's own time constant)", tau, shortest);
             return -1;
@@ -630,10 +665,10 @@ static int fat_setup(ModelInstance *m, const double *values, char *why, size_t s
             m->q_eta[i] = (ps->stiffness[i] - feedback_q[i]) / (weight * lever);
         q_m = m->q_eta[0] * Q_M_PER_Q_ETA;
     }
-    /* the driver [d_p I, I] [q; q'], and the loop a force shortfall goes through */
+    /* the driver [d_p I, d_v I] [q; q'], and the loop a force shortfall goes through */
     for (int i = 0; i < N; i++) {
         for (int j = 0; j < 2 * N; j++)
-            m->driver_matrix[i * 2 * N + j] = j == i ? d_p : j == N + i ? 1.0 : 0.0;
+            m->driver_matrix[i * 2 * N + j] = j == i ? d_p : j == N + i ? d_v : 0.0;
         double stiffness = ps->stiffness[i] - feedback_q[i];
         double damping = 2.0 * m->zeta[i] * ps->omega[i] * ps->mass[i] - feedback_qd[i];
         m->shortfall_a[4 * i] = 0.0;
@@ -765,6 +800,7 @@ int model_build(ModelInstance *m, double *values, char *why, size_t size) {
     c->chi_phi = m->chi_phi;
     c->chi_gamma = m->chi_gamma;
     c->chi_active = &m->chi_active;
+    c->PB = m->pb;
 #endif
     /* native_step.c's controller step, on the value table: inputs v_sens, then outputs */
     for (int k = 0; k < MODEL_N_VARIABLES; k++) m->io_of_vr[k] = -1;
