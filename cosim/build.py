@@ -343,13 +343,13 @@ def build_standalone_all(python_dir: Path, log: Callable[[str], None] = print) -
     ``standalone``, each other law's FMU of the folder copied there as its Python FMU (said in
     the log and in standalone.txt).
     """
+    recipe = plate_standalone_recipe(python_dir / "Plate.fmu")  # (refused before any folder)
     out_dir, fmi3_dir = python_dir / STANDALONE_FOLDER, python_dir / FMI3_FOLDER
     out_dir.mkdir(parents=True, exist_ok=True)
     fmi3_dir.mkdir(parents=True, exist_ok=True)
     built = []
     with tempfile.TemporaryDirectory(prefix="standalone_", dir=out_dir) as tmp:
         staging = Path(tmp)
-        recipe = plate_standalone_recipe(python_dir / "Plate.fmu")
         jobs = [(recipe, 2, out_dir, recipe.summary),
                 (recipe, 3, fmi3_dir, "the same, FMI 3.0 Co-Simulation")]
         jobs += [(law_recipe, 2, out_dir, law_recipe.summary) for law_recipe in
