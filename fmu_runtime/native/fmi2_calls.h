@@ -1,15 +1,30 @@
 /* The FMI 2.0 calls both FMI 2.0 faces (the Python-backed front fmu_front.c and the standalone
  * models' fmi2_model_face.c) answer alike: what this project's FMUs do not provide
- * (directional and input/output derivatives, fmi2CancelStep) and the fmi2Get*Status calls.
+ * (directional and input/output derivatives, fmi2CancelStep), fmi2SetDebugLogging and the
+ * fmi2Get*Status calls.
  * Included once by each face, after it has defined its Instance type and the macros
  * ENTER(F) (the instance `w` from `c`, the state machine's check of MASK_fmi2F), NEED and
- * logf_, and FACE_TIME(w) (the FMU's time).
+ * logf_, FACE_TIME(w) (the FMU's time) and FACE_LOG(w) (its LogSink).
  *
  * fmi2Get*Status (FMI 2.0 section 4.2.3): fmi2DoStep is synchronous and never returns
  * fmi2Pending, so fmi2DoStepStatus and fmi2PendingStatus have nothing to report (fmi2Discard);
  * fmi2LastSuccessfulTime is the end of the last completed step (the FMU's time), and
  * fmi2Terminated is false: after a discarded step the FMU does not ask to end the simulation
  * (a master may restore a state and retry). Other kinds do not exist for a type: fmi2Discard. */
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
+                               const fmi2String categories[]) {
+    ENTER(SetDebugLogging);
+    if (n > 0 && !categories) {
+        logf_(w, fmi2Error, "fmi2SetDebugLogging: categories must not be NULL");
+        return fmi2Error;
+    }
+    if (log_configure(FACE_LOG(w), on, n, (const char *const *)categories) != 0) {
+        logf_(w, fmi2Error, "fmi2SetDebugLogging: out of memory; logging is off");
+        return fmi2Error;
+    }
+    return fmi2OK;
+}
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[],
                                         size_t nu, const fmi2ValueReference z[], size_t nz,

@@ -217,20 +217,6 @@ void fmi2FreeInstance(fmi2Component c) {
     free(w);
 }
 
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
-                               const fmi2String categories[]) {
-    ENTER(SetDebugLogging);
-    if (n > 0 && !categories) {
-        logf_(w, fmi2Error, "fmi2SetDebugLogging: categories must not be NULL");
-        return fmi2Error;
-    }
-    if (log_configure(&w->log, on, n, (const char *const *)categories) != 0) {
-        logf_(w, fmi2Error, "fmi2SetDebugLogging: out of memory; logging is off");
-        return fmi2Error;
-    }
-    return fmi2OK;
-}
-
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolerance_defined,
                                fmi2Real tolerance, fmi2Real start_time,
                                fmi2Boolean stop_time_defined, fmi2Real stop_time) {
@@ -497,4 +483,5 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
 }
 
 #define FACE_TIME(w) ((w)->time)
+#define FACE_LOG(w) (&(w)->log)
 #include "fmi2_calls.h"
