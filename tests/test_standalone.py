@@ -256,3 +256,24 @@ def test_a_closed_loop_through_the_master_equals_the_python_fmus(
                                leave_unconnected=["f_ext"]).run(0.05, 1e-4)
         runs.append(dict(results.columns))
     assert_runs_equal(runs[0], runs[1])
+
+
+def test_a_run_from_the_standalone_folder_builds_it_first(fmu_dir: Path,
+                                                          tmp_path: Path) -> None:
+    """The README's `cosim run --fmus fmus/standalone --controller vvec` on a folder of Python
+    FMUs without a standalone/ yet: the run builds it, and a second run reuses it."""
+    from cosim.cli import main as cli
+
+    folder = tmp_path / "fmus"
+    folder.mkdir()
+    for fmu in fmu_dir.glob("*.fmu"):
+        shutil.copy2(fmu, folder / fmu.name)
+    arguments = ["run", "--fmus", str(folder / "standalone"), "--controller", "vvec",
+                 "--stop-time", "0.02", "--quiet"]
+    assert cli([*arguments, "--out", str(tmp_path / "first")]) == 0
+    plate = folder / "standalone" / "Plate.fmu"
+    assert "standalone" in model_description(plate).generationTool
+    built = plate.stat().st_mtime_ns
+    assert cli([*arguments, "--out", str(tmp_path / "second")]) == 0
+    assert plate.stat().st_mtime_ns == built
+    assert (tmp_path / "second" / "metrics.json").exists()
