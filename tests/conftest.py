@@ -54,19 +54,9 @@ def standalone_plate(standalone_dir: Path) -> Path:
 @pytest.fixture(scope="session")
 def c_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The plain C host of tests/c_host, compiled against the standard FMI 2.0 headers."""
-    import shutil
-    import subprocess
+    from helpers.c_hosts import compile_c_host
 
-    from fmu_runtime.packaging import fmi_headers
-
-    compiler = shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        pytest.skip("no C compiler")
-    exe = tmp_path_factory.mktemp("c_host") / "fmi2_host"
-    subprocess.run([compiler, "-O2", f"-I{fmi_headers()}",
-                    str(Path(__file__).parent / "c_host" / "fmi2_host.c"), "-o", str(exe),
-                    "-ldl"], check=True)
-    return exe
+    return compile_c_host("fmi2_host", tmp_path_factory.mktemp("c_host"))
 
 
 # Tiers, as markers derived from what a test uses (so they cannot drift): `pytest -m pure` runs

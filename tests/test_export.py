@@ -21,7 +21,8 @@ from cosim.cli import main as cli
 from cosim.export import export_osp, export_ssp, export_ssp_and_osp
 from cosim.fmi import FmuInstance
 from cosim.master import ConfigurationError, CoSimulation
-from fmu_runtime.packaging import fmi_headers
+
+from helpers.c_hosts import compile_c_host
 
 HERE = Path(__file__).parent
 # Every value differs from its default, so a tool that ignores one gives another result; the
@@ -255,13 +256,7 @@ print(sorted(m for m in sys.modules if m.startswith(("scipy.fft", "scipy.signal"
 def test_plain_c_master_runs_plate_and_controller(fmu_dir: Path, tmp_path: Path) -> None:
     """Both FMUs in one plain C process (no Python in the host, no PYTHON*/LD_* variables),
     Gauss-Seidel, against this project's master."""
-    compiler = shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        pytest.skip("no C compiler")
-    exe = tmp_path / "fmi2_closed_loop"
-    subprocess.run([compiler, "-O2", f"-I{fmi_headers()}",
-                    str(HERE / "c_host" / "fmi2_closed_loop.c"), "-o", str(exe), "-ldl"],
-                   check=True)
+    exe = compile_c_host("fmi2_closed_loop", tmp_path)
     dirs, guids, refs = {}, {}, {}
     for key, name in (("plate", "Plate"), ("ctrl", "ControllerVVEC")):
         dirs[key] = tmp_path / key

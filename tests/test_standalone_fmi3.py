@@ -18,6 +18,7 @@ from fmpy.fmi3 import FMU3Slave
 from cosim.build import FMI3_FOLDER
 from cosim.fmi import FmuError, FmuInstance
 
+from helpers.c_hosts import compile_c_host
 from helpers.standalone import assert_equal, outputs_of, random_parameters
 
 # One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
@@ -181,17 +182,8 @@ def test_fmi3_binaries_need_only_the_c_library(fmi3_plate: Path, tmp_path: Path)
 
 @pytest.fixture(scope="module")
 def c_host3(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The plain FMI 3.0 C host of tests/c_host, compiled against the standard headers."""
-    from fmu_runtime.packaging import fmi_headers
-
-    compiler = shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        pytest.skip("no C compiler")
-    exe = tmp_path_factory.mktemp("c_host3") / "fmi3_host"
-    subprocess.run([compiler, "-O2", f"-I{fmi_headers()}",
-                    str(Path(__file__).parent / "c_host" / "fmi3_host.c"), "-o", str(exe),
-                    "-ldl"], check=True)
-    return exe
+    """The plain FMI 3.0 C host of tests/c_host."""
+    return compile_c_host("fmi3_host", tmp_path_factory.mktemp("c_host3"))
 
 
 def test_fmi3_in_a_plain_c_host_with_nothing_in_its_environment(

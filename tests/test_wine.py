@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from fmu_runtime.packaging import fmi_headers, win64_compiler
+from fmu_runtime.packaging import win64_compiler
 
-HERE = Path(__file__).resolve().parent
+from helpers.c_hosts import compile_c_host
 
 
 def wine_launcher() -> str | None:
@@ -44,23 +44,6 @@ pytestmark = [
 def wine_prefix(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One wine prefix for the module (creating one takes seconds)."""
     return tmp_path_factory.mktemp("wine") / "prefix"
-
-
-def compiled_host(version: int, windows: bool, folder: Path) -> Path:
-    """tests/c_host/fmi<version>_host.c for Linux or, with MinGW-w64, for Windows."""
-    source = HERE / "c_host" / f"fmi{version}_host.c"
-    if windows:
-        compiler = win64_compiler()
-        assert compiler is not None
-        exe = folder / f"fmi{version}_host.exe"
-        command = [compiler, "-O2", "-D__USE_MINGW_ANSI_STDIO=1", f"-I{fmi_headers()}",
-                   str(source), "-o", str(exe)]
-    else:
-        exe = folder / f"fmi{version}_host"
-        command = [shutil.which("cc") or "gcc", "-O2", f"-I{fmi_headers()}", str(source), "-o",
-                   str(exe), "-ldl"]
-    subprocess.run(command, check=True)
-    return exe
 
 
 def host_table(command: list[str], env: dict[str, str] | None = None) -> np.ndarray:
@@ -90,12 +73,13 @@ def test_the_windows_dll_runs_under_wine_as_the_linux_one(standalone_dir: Path,
                                               "w_probe"))
     settings = [f"{refs[name]}={value!r}" for name, value in parameters.items()]
     arguments = [str(unzipped), "Plate", md.guid, "1e-4", "1500", outputs, *settings]
-    linux = host_table([str(compiled_host(version, False, tmp_path)), *arguments])
+    linux = host_table([str(compile_c_host(f"fmi{version}_host", tmp_path)), *arguments])
     wine = wine_launcher()
     assert wine is not None
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "WINEDEBUG": "-all",
            "WINEPREFIX": str(wine_prefix)}
-    windows = host_table([wine, str(compiled_host(version, True, tmp_path)), *arguments], env)
+    windows_host = compile_c_host(f"fmi{version}_host", tmp_path, windows=True)
+    windows = host_table([wine, str(windows_host), *arguments], env)
     assert windows.shape == linux.shape
     amplitude = np.abs(linux[:, 3:5]).max()  # the modal amplitudes share one scale
     scale = np.abs(linux).max(axis=0)
@@ -125,16 +109,8 @@ def test_the_standalone_loop_runs_under_wine_as_on_linux(standalone_dir: Path, t
                  "ControllerVVEC", guids["ctrl"], "1e-4", "1500", "2", vrs("plate", "v_sens"),
                  vrs("ctrl", "v_sens"), vrs("ctrl", "v_act"), vrs("plate", "v_act"),
                  ",".join(str(refs["plate"][n]) for n in ("q[1]", "qd[1]", "v_sens[1]"))]
-    hosts = {}
-    for windows in (False, True):
-        source = HERE / "c_host" / "fmi2_closed_loop.c"
-        exe = tmp_path / ("loop.exe" if windows else "loop")
-        compiler = win64_compiler() if windows else (shutil.which("cc") or "gcc")
-        assert compiler is not None
-        flags = ["-D__USE_MINGW_ANSI_STDIO=1"] if windows else []
-        subprocess.run([compiler, "-O2", *flags, f"-I{fmi_headers()}", str(source), "-o",
-                        str(exe), *([] if windows else ["-ldl"])], check=True)
-        hosts[windows] = exe
+    hosts = {windows: compile_c_host("fmi2_closed_loop", tmp_path, windows)
+             for windows in (False, True)}
     linux = host_table([str(hosts[False]), *arguments])
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "WINEDEBUG": "-all",
            "WINEPREFIX": str(wine_prefix)}
