@@ -311,8 +311,11 @@ def _standalone_record(python_dir: Path) -> str:
     for law in CONTROLLERS.values():
         name = f"{law.model_identifier}.fmu"
         if law.name in STANDALONE_LAWS and (python_dir / name).exists():
-            guid = standalone_guid(controller_standalone_recipe(law, python_dir), 2)
-            lines.append(f"{STANDALONE_FOLDER}/{name}\tstandalone FMI 2.0\t{guid}")
+            law_recipe = controller_standalone_recipe(law, python_dir)
+            lines += [f"{STANDALONE_FOLDER}/{name}\tstandalone FMI 2.0\t"
+                      f"{standalone_guid(law_recipe, 2)}",
+                      f"{FMI3_FOLDER}/{name}\tstandalone FMI 3.0\t"
+                      f"{standalone_guid(law_recipe, 3)}"]
         elif (python_dir / name).exists():
             lines.append(f"{STANDALONE_FOLDER}/{name}\tPython FMU, copied\t"
                          f"{built_guid(python_dir / name)}")
@@ -339,9 +342,9 @@ def stale_standalone(out_dir: Path) -> bool:
 def build_standalone_all(python_dir: Path, log: Callable[[str], None] = print) -> list[Path]:
     """The standalone FMUs of ``python_dir``'s Python FMUs (same structure, same variables),
     all or nothing: the plate as FMI 2.0 into ``python_dir/standalone`` and as FMI 3.0 into
-    ``python_dir/fmi3``; the laws with a C core (``STANDALONE_LAWS``) as FMI 2.0 into
-    ``standalone``, each other law's FMU of the folder copied there as its Python FMU (said in
-    the log and in standalone.txt).
+    ``python_dir/fmi3``; the laws with a C core (``STANDALONE_LAWS``) the same way, each other
+    law's FMU of the folder copied into ``standalone`` as its Python FMU (said in the log and
+    in standalone.txt; ``fmi3`` holds only standalone FMUs).
     """
     recipe = plate_standalone_recipe(python_dir / "Plate.fmu")  # (refused before any folder)
     out_dir, fmi3_dir = python_dir / STANDALONE_FOLDER, python_dir / FMI3_FOLDER
@@ -352,10 +355,12 @@ def build_standalone_all(python_dir: Path, log: Callable[[str], None] = print) -
         staging = Path(tmp)
         jobs = [(recipe, 2, out_dir, recipe.summary),
                 (recipe, 3, fmi3_dir, "the same, FMI 3.0 Co-Simulation")]
-        jobs += [(law_recipe, 2, out_dir, law_recipe.summary) for law_recipe in
-                 (controller_standalone_recipe(law, python_dir) for law in CONTROLLERS.values()
-                  if law.name in STANDALONE_LAWS
-                  and (python_dir / f"{law.model_identifier}.fmu").exists())]
+        for law in CONTROLLERS.values():
+            if law.name in STANDALONE_LAWS and (python_dir / f"{law.model_identifier}.fmu"
+                                                ).exists():
+                law_recipe = controller_standalone_recipe(law, python_dir)
+                jobs += [(law_recipe, 2, out_dir, law_recipe.summary),
+                         (law_recipe, 3, fmi3_dir, "the same, FMI 3.0 Co-Simulation")]
         # (the compilers run as subprocesses: two at a time use both cores)
         with ThreadPoolExecutor(max_workers=2) as pool:
             paths = list(pool.map(lambda job: build_standalone(

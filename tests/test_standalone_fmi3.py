@@ -11,15 +11,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi3 import FMU3Slave
 
 from cosim.build import FMI3_FOLDER
 from cosim.fmi import FmuError, FmuInstance
 
 from helpers.c_hosts import compile_c_host
-from helpers.standalone import assert_equal, outputs_of, random_parameters
+from helpers.standalone import Fmi3Instance, assert_equal, outputs_of, random_parameters
 
 # One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
 pytestmark = pytest.mark.xdist_group("standalone")
@@ -28,43 +27,6 @@ pytestmark = pytest.mark.xdist_group("standalone")
 @pytest.fixture(scope="module")
 def fmi3_plate(standalone_dir: Path) -> Path:
     return standalone_dir.parent / FMI3_FOLDER / "Plate.fmu"
-
-
-class Fmi3Plate:
-    """The FMI 3.0 plate through fmpy's FMU3Slave, by variable name, with its log."""
-
-    def __init__(self, path: Path, folder: Path) -> None:
-        self.md = read_model_description(str(path))
-        self.variables = {v.name: v for v in self.md.modelVariables}
-        self.log: list[str] = []
-        self.slave = FMU3Slave(guid=self.md.guid, unzipDirectory=extract(str(path), str(folder)),
-                               modelIdentifier=self.md.coSimulation.modelIdentifier,
-                               instanceName="plate3")
-        self.slave.instantiate(logMessage=self._log)
-        self.outputs = [v.valueReference for v in self.md.modelVariables
-                        if v.causality == "output"]
-
-    def _log(self, env, status, category, message) -> None:  # type: ignore[no-untyped-def]
-        self.log.append(message.decode())
-
-    def set(self, values: dict) -> None:
-        for name, value in values.items():
-            v = self.variables[name]
-            method = {"Float64": self.slave.setFloat64, "Int32": self.slave.setInt32,
-                      "Enumeration": self.slave.setInt64, "Boolean": self.slave.setBoolean}
-            method[v.type]([v.valueReference], [value])
-
-    def initialize(self, parameters: dict | None = None) -> None:
-        self.slave.enterInitializationMode(startTime=0.0)
-        self.set(parameters or {})
-        self.slave.exitInitializationMode()
-
-    def read(self) -> np.ndarray:
-        return np.array(self.slave.getFloat64(self.outputs))
-
-    def free(self) -> None:
-        self.slave.freeInstance()
-        self.slave.freeLibrary()
 
 
 def test_the_model_description_is_fmi3_and_valid(fmi3_plate: Path, plate_fmu: Path) -> None:
@@ -89,7 +51,7 @@ def test_fmi3_equals_the_python_fmu(plate_fmu: Path, fmi3_plate: Path, tmp_path:
                   else random_parameters(np.random.default_rng(200 + seed)))
     h, steps = 2e-4, 150
     drive = np.random.default_rng(7).normal(0.0, 40.0, (steps, 3))
-    plate3 = Fmi3Plate(fmi3_plate, tmp_path)
+    plate3 = Fmi3Instance(fmi3_plate, tmp_path)
     try:
         plate3.initialize(parameters)
         inputs = [plate3.variables[n].valueReference for n in ("v_act[1]", "v_act[2]", "f_ext")]
@@ -112,8 +74,8 @@ def test_fmi3_equals_the_python_fmu(plate_fmu: Path, fmi3_plate: Path, tmp_path:
 
 
 def test_fmi3_states_serialized_and_restored(fmi3_plate: Path, tmp_path: Path) -> None:
-    plate3 = Fmi3Plate(fmi3_plate, tmp_path / "a")
-    other = Fmi3Plate(fmi3_plate, tmp_path / "b")
+    plate3 = Fmi3Instance(fmi3_plate, tmp_path / "a")
+    other = Fmi3Instance(fmi3_plate, tmp_path / "b")
     try:
         h = 1e-4
         plate3.initialize({"pulse_F": 300.0, "patch_model": 1})
@@ -146,7 +108,7 @@ def test_fmi3_refuses_in_the_python_fmus_words(plate_fmu: Path, fmi3_plate: Path
     with FmuInstance(plate_fmu) as fmu, pytest.raises(FmuError) as caught:
         fmu.set(a=-1.0)
     expected = caught.value.messages[0].message
-    plate3 = Fmi3Plate(fmi3_plate, tmp_path)
+    plate3 = Fmi3Instance(fmi3_plate, tmp_path)
     try:
         with pytest.raises(FMICallException):
             plate3.set({"a": -1.0})

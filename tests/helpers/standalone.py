@@ -3,7 +3,11 @@ randomised plates inside every rule."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi3 import FMU3Slave
 
 from cosim.fmi import FmuInstance
 
@@ -64,3 +68,40 @@ def assert_runs_equal(python: dict[str, np.ndarray], standalone: dict[str, np.nd
         scale = scales[group_of(column)] or 1.0
         worst = float(np.abs(standalone[column] - values).max()) / scale
         assert worst <= rtol, f"{column}: largest difference {worst:.3g} of its range"
+
+
+class Fmi3Instance:
+    """An FMI 3.0 FMU through fmpy's FMU3Slave, by variable name, with its log."""
+
+    def __init__(self, path: Path, folder: Path) -> None:
+        self.md = read_model_description(str(path))
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.log: list[str] = []
+        self.slave = FMU3Slave(guid=self.md.guid, unzipDirectory=extract(str(path), str(folder)),
+                               modelIdentifier=self.md.coSimulation.modelIdentifier,
+                               instanceName=path.stem)
+        self.slave.instantiate(logMessage=self._log)
+        self.outputs = [v.valueReference for v in self.md.modelVariables
+                        if v.causality == "output"]
+
+    def _log(self, env, status, category, message) -> None:  # type: ignore[no-untyped-def]
+        self.log.append(message.decode())
+
+    def set(self, values: dict) -> None:
+        for name, value in values.items():
+            v = self.variables[name]
+            method = {"Float64": self.slave.setFloat64, "Int32": self.slave.setInt32,
+                      "Enumeration": self.slave.setInt64, "Boolean": self.slave.setBoolean}
+            method[v.type]([v.valueReference], [value])
+
+    def initialize(self, parameters: dict | None = None) -> None:
+        self.slave.enterInitializationMode(startTime=0.0)
+        self.set(parameters or {})
+        self.slave.exitInitializationMode()
+
+    def read(self) -> np.ndarray:
+        return np.array(self.slave.getFloat64(self.outputs))
+
+    def free(self) -> None:
+        self.slave.freeInstance()
+        self.slave.freeLibrary()
