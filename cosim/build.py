@@ -6,8 +6,8 @@
 ``build_standalone_all`` (``cosim build --standalone``) builds the standalone FMUs, models in C
 without Python at run time (``fmu_runtime.standalone``), into the folder's ``standalone/``
 (FMI 2.0) and ``fmi3/`` (FMI 3.0): the plate from its C core
-(``fmu_plate/native/plate_core.c``), the FAT laws, DVF and DOB from theirs
-(``fmu_controller/native/controller_core.c``, FMI 2.0); a law without a C core yet is copied
+(``fmu_plate/native/plate_core.c``), the laws with a C core from theirs
+(``fmu_controller/native/controller_core.c`` and the law's file); a law without one yet is copied
 into ``standalone/`` as its Python FMU, and the folder's record (``standalone.txt``) says which
 is which.
 """
@@ -142,10 +142,14 @@ def plate_standalone_recipe(python_fmu: Path) -> StandaloneRecipe:
                  "Transactions 2022); standalone: the model in C, no Python at run time"))
 
 
-CONTROLLER_CORE = [ROOT / "fmu_controller" / "native" / "controller_core.c", *PLATE_SETUP]
-# The laws with a C core (controller_core.c), as the kernel names them.
-STANDALONE_LAWS = {"dvf": "SK_LAW_DVF", "dob": "SK_LAW_DOB", "vvec": "SK_LAW_VVEC",
-                   "fbl": "SK_LAW_FBL", "bsc": "SK_LAW_BSC"}
+CONTROLLER_NATIVE = ROOT / "fmu_controller" / "native"
+CONTROLLER_CORE = [*(CONTROLLER_NATIVE / name for name in (
+    "controller_core.c", "controller_core.h", "dense.c", "dense.h")), *PLATE_SETUP]
+# The laws with a C core: the kernel's name for the law, and its law file (controller_core.h).
+STANDALONE_LAWS = {"dvf": ("SK_LAW_DVF", "law_velocity.c"),
+                   "dob": ("SK_LAW_DOB", "law_velocity.c"),
+                   "vvec": ("SK_LAW_VVEC", "law_fat.c"), "fbl": ("SK_LAW_FBL", "law_fat.c"),
+                   "bsc": ("SK_LAW_BSC", "law_fat.c")}
 
 
 def controller_standalone_recipe(law: type[ModalController], python_dir: Path
@@ -158,14 +162,16 @@ def controller_standalone_recipe(law: type[ModalController], python_dir: Path
         raise BuildError(f"{python_dir / 'Plate.fmu'} is not a Plate FMU of this project")
     declarations = {p.name: p for p in declared(PlateParams)}
     declarations.update({p.name: p for p in declared(law.gains_type)})
+    kernel_law, law_file = STANDALONE_LAWS[law.name]
     return StandaloneRecipe(
         model_identifier=law.model_identifier,
-        python_fmu=python_dir / f"{law.model_identifier}.fmu", sources=CONTROLLER_CORE,
+        python_fmu=python_dir / f"{law.model_identifier}.fmu",
+        sources=[*CONTROLLER_CORE, CONTROLLER_NATIVE / law_file],
         variables=controller_variables(law, list(structure.modes), structure.n_patches,
                                        structure.params()),
         declarations=declarations,
         model_config=(plate_structure_lines(structure)
-                      + f"\n#define CONTROLLER_LAW {STANDALONE_LAWS[law.name]}"),
+                      + f"\n#define CONTROLLER_LAW {kernel_law}"),
         summary=(f"Smart-plate vibration controller: {law.title}; modal estimator from the "
                  "collocated sensors (Al-Shuka et al., FME Transactions 2022); standalone: the "
                  "law in C, no Python at run time (sensor_lowpass_hz and observer_modes must "

@@ -1,0 +1,65 @@
+/* A standalone controller's model core (model.h): what every law shares, in C. The law's own
+ * part (its gains, what changes with the step size, its state) is a law file behind the
+ * contract below, one per law family: law_velocity.c (DVF, DOB), law_fat.c (FAT-VVEC, FBL,
+ * BSC), law_ppf.c (PPF), law_linear.c (resonant, CPPF). The build compiles this core with the
+ * law's file and CONTROLLER_LAW (model_config.h) naming the law. */
+#ifndef SMARTPLATE_CONTROLLER_CORE_H
+#define SMARTPLATE_CONTROLLER_CORE_H
+
+#include <stddef.h>
+
+#include "model.h"
+#include "native_step.h"
+#include "plate_setup.h"
+#include "step_kernel.h"
+
+typedef struct LawData LawData; /* a law's own setup and state (its law file) */
+
+struct ModelInstance {
+    sk_controller kernel;
+    ns_plan plan;
+    double time;
+    int dirty, step_failed;
+    int io_of_vr[MODEL_N_VARIABLES];
+    PlateStructure plate; /* the nominal (linear) plate */
+    double zeta[N];
+    double filter[N * P], force_to_voltage[P * N];
+    double bandwidth, damping;
+    double prepared;      /* the step size the estimator is discretized for (-1: none) */
+    double est_gain[3 * N], est_phi[9 * N], est_gamma[3 * N];
+    double est_predicted[3 * N], est_current[3 * N];
+    int est_started;
+    double v_previous[P];
+    int has_previous;
+    double v[P], u_desired[N], u_applied[N];
+    int saturated;
+    double work[7 * N + N * N + P];
+    double spare[1];      /* what every field of another law points at */
+    int spare_int[1];
+    int stepped;          /* a step was taken (before it the outputs are zero) */
+    LawData *law;
+};
+
+/* ---- the contract every law file implements ------------------------------------------------ */
+
+LawData *law_new(void); /* zeroed; NULL when out of memory */
+void law_free(LawData *d);
+/* The law's gains from the value table (every parameter within its declaration; the nominal
+ * plate, the estimator's poles and the limits are set), its fields of m->kernel pointed at
+ * d's arrays, its state reset: 0, or -1 and why (in the Python FMU's words). */
+int law_setup(ModelInstance *m, LawData *d, const double *values, char *why, size_t size);
+/* What changes with the step size h, after the estimator's discretization: 0, or -1 and why. */
+int law_discretize(ModelInstance *m, LawData *d, double h, char *why, size_t size);
+/* The law's state: its size in doubles (fixed for the build), saved, loaded (finite). */
+size_t law_state_size(void);
+void law_save(const LawData *d, double *state);
+void law_load(LawData *d, const double *state);
+
+/* ---- shared by the laws -------------------------------------------------------------------- */
+
+/* laws/base.damping_gains for one mode: the gain c - robust that adds the damping ratio
+ * zeta_add to a mode of mass m and stiffness k when the law's linear part is c (q' + slope q). */
+double controller_damping_gain(double zeta_add, double mass, double stiffness, double slope,
+                               double robust);
+
+#endif

@@ -1,0 +1,27 @@
+/* Small dense linear algebra for the standalone controllers' setup, following the numpy and
+ * scipy routines the Python laws call, so that their results agree to rounding: Gaussian
+ * elimination with partial pivoting (LAPACK's dgesv), a one-sided Jacobi SVD (the singular
+ * values and vectors numpy.linalg.pinv uses), numpy's pairwise sum, and scipy.linalg.expm's
+ * algorithm (Al-Mohy and Higham's choice of the Pade degree and the squarings). */
+#ifndef SMARTPLATE_DENSE_H
+#define SMARTPLATE_DENSE_H
+
+/* x = A^-1 b for the n x n a (row-major, destroyed), in b: 0, or -1 if singular. */
+int dense_solve(int n, double *a, double *b);
+/* The rows x cols a (rows >= cols, row-major, destroyed: it becomes U Sigma): the singular
+ * values (descending) in s and V (cols x cols) in v. */
+void dense_jacobi_svd(int rows, int cols, double *a, double *s, double *v);
+/* numpy's sum of a vector of n <= 128 (pairwise from 8 on, as numpy rounds it). */
+double dense_numpy_sum(const double *x, int n);
+/* exp(a) of the n x n a (row-major) into out: scaling and squaring with the Pade approximant
+ * of degree m and the number of squarings s chosen as Al-Mohy and Higham's algorithm chooses
+ * them (SIAM J. Matrix Anal. Appl. 31(3), 2009: the eta_k from exact norms of powers, the
+ * backward-error bound from the 1-norms of |A|'s powers), as scipy.linalg.expm does: 0, or
+ * -1 out of memory. */
+int dense_expm(int n, const double *a, double *out);
+/* The same for 4 x 4 and 3 x 3 matrices (the 3 x 3 one padded with a zero row and column,
+ * which changes no norm of any power, so the algorithm chooses as for the 3 x 3 matrix). */
+void dense_expm4(const double *a, double *out);
+void dense_expm3(const double *a, double *out);
+
+#endif
