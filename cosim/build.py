@@ -149,7 +149,13 @@ CONTROLLER_CORE = [*(CONTROLLER_NATIVE / name for name in (
 STANDALONE_LAWS = {"dvf": ("SK_LAW_DVF", "law_velocity.c"),
                    "dob": ("SK_LAW_DOB", "law_velocity.c"),
                    "vvec": ("SK_LAW_VVEC", "law_fat.c"), "fbl": ("SK_LAW_FBL", "law_fat.c"),
-                   "bsc": ("SK_LAW_BSC", "law_fat.c")}
+                   "bsc": ("SK_LAW_BSC", "law_fat.c"), "ppf": ("SK_LAW_PPF", "law_ppf.c")}
+# What a law's standalone FMU refuses beyond the estimators every one refuses (its law file
+# says why), for its model description.
+_FAT_REFUSAL = "; adapt_time needs fat_mapping = 0 and period = 0"
+STANDALONE_REFUSALS = {"vvec": _FAT_REFUSAL, "fbl": _FAT_REFUSAL, "bsc": _FAT_REFUSAL,
+                       "ppf": "; zeta_f and filter_ratio must be > 0 (0 asks for the "
+                              "H-infinity tuning)"}
 
 
 def controller_standalone_recipe(law: type[ModalController], python_dir: Path
@@ -175,7 +181,8 @@ def controller_standalone_recipe(law: type[ModalController], python_dir: Path
         summary=(f"Smart-plate vibration controller: {law.title}; modal estimator from the "
                  "collocated sensors (Al-Shuka et al., FME Transactions 2022); standalone: the "
                  "law in C, no Python at run time (sensor_lowpass_hz and observer_modes must "
-                 "stay 0: those estimators are in the Python FMU only)"))
+                 f"stay 0{STANDALONE_REFUSALS.get(law.name, '')}: those designs are in the "
+                 "Python FMU only)"))
 
 
 def controller_script(law: type[ModalController]) -> str:

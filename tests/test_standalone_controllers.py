@@ -1,4 +1,4 @@
-"""The standalone controller FMUs with a C core (DVF, DOB and the FAT laws VVEC, FBL and BSC:
+"""The standalone controller FMUs with a C core (each law of cosim.build's STANDALONE_LAWS:
 the law, the modal estimator and its discretization in C, no Python at run time) against their
 Python FMUs:
 closed loops through the master with the standalone plate, the controller alone with random
@@ -22,7 +22,7 @@ from cosim.master import CoSimulation
 from helpers.standalone import RTOL, assert_runs_equal, outputs_of
 
 LAWS = {"dvf": "ControllerDVF", "dob": "ControllerDOB", "vvec": "ControllerVVEC",
-        "fbl": "ControllerFBL", "bsc": "ControllerBSC"}
+        "fbl": "ControllerFBL", "bsc": "ControllerBSC", "ppf": "ControllerPPF"}
 
 # One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
 pytestmark = pytest.mark.xdist_group("standalone")
@@ -59,6 +59,8 @@ LAW_SETTINGS = {
     "fbl": {"gains": ["ctrl.K_p=5000", "ctrl.K_d=60", "ctrl.Theta=2", "ctrl.Q_eta=300"],
             "augmented": ["ctrl.v_max=30", "ctrl.saturation_adaptation=1",
                           "plate.pulse_F=100"]},
+    "ppf": {"gains": ["ctrl.g=0.8", "ctrl.zeta_f=0.1", "ctrl.filter_ratio=1.2"],
+            "slow filters": ["ctrl.filter_ratio=0.6", "ctrl.zeta_f=0.9", "patch_model=1"]},
     "bsc": {"gains": ["ctrl.c1=30", "ctrl.Q_eta=300", "ctrl.m_min_ratio=0.5"],
             "default c2, adapt_time": ["ctrl.c2=0", "ctrl.adapt_time=1", "ctrl.fat_window=0.05"],
             "sigma, period": ["ctrl.drift=2", "ctrl.period=0.01", "ctrl.fat_n=5"]},
@@ -86,18 +88,24 @@ def test_closed_loops_equal_the_python_fmus(fmu_dir: Path, standalone_dir: Path,
     assert_runs_equal(runs[0], runs[1], 1e-11 if case == "augmented" else RTOL)
 
 
+ALONE = {"dob": {"G_v": 120.0, "dob_share": 0.5, "slew_rate": 4e5},
+         "ppf": {"g": 0.7, "zeta_f": 0.2, "filter_ratio": 0.9, "slew_rate": 4e5}}
+
+
+@pytest.mark.parametrize("law", sorted(ALONE))
 def test_the_controller_alone_with_step_changes_and_states(fmu_dir: Path,
-                                                           standalone_dir: Path) -> None:
-    """Random sensor voltages, a step size that changes (the estimator is discretized
-    again), a state serialized at step 8 and restored in a fresh instance."""
+                                                           standalone_dir: Path,
+                                                           law: str) -> None:
+    """Random sensor voltages, a step size that changes (the estimator and the law's filters
+    are discretized again), a state serialized at step 8 and restored in a fresh instance."""
     rng = np.random.default_rng(3)
     sensed = rng.normal(0.0, 0.5, (16, 2))
     steps = [1e-4] * 6 + [2.5e-4] * 6 + [1e-4] * 4
     runs = []
     for folder in (fmu_dir, standalone_dir):
-        path = folder / "ControllerDOB.fmu"
+        path = folder / f"{LAWS[law]}.fmu"
         with FmuInstance(path) as fmu, FmuInstance(path) as other:
-            fmu.initialize(parameters={"G_v": 120.0, "dob_share": 0.5, "slew_rate": 4e5})
+            fmu.initialize(parameters=ALONE[law])
             refs = [fmu.vr("v_sens[1]"), fmu.vr("v_sens[2]")]
             rows, t, data = [outputs_of(fmu)], 0.0, b""
             for k, h in enumerate(steps):
@@ -170,6 +178,20 @@ def test_the_estimators_without_a_c_core_are_refused_by_name(fmu_dir: Path,
         fmu.enter_initialization()
         fmu.set_values({name: value})
         with pytest.raises(FmuError, match=f"parameter '{name}' must be 0 in this standalone"):
+            fmu.exit_initialization()
+
+
+@pytest.mark.parametrize("name", ["zeta_f", "filter_ratio"])
+def test_ppf_refuses_the_hinf_tuning_by_name(fmu_dir: Path, standalone_dir: Path,
+                                            name: str) -> None:
+    """0 asks for the filters' H-infinity tuning (a Nelder-Mead search), which only the Python
+    FMU makes."""
+    with FmuInstance(fmu_dir / "ControllerPPF.fmu") as python:
+        python.initialize(parameters={name: 0.0})
+    with FmuInstance(standalone_dir / "ControllerPPF.fmu") as fmu:
+        fmu.enter_initialization()
+        fmu.set_values({name: 0.0})
+        with pytest.raises(FmuError, match=f"parameter '{name}' must be > 0 in this standalone"):
             fmu.exit_initialization()
 
 

@@ -1,4 +1,4 @@
-"""The standalone controller FMUs' FMI 3.0 face (DVF, DOB, VVEC, FBL, BSC: the same C cores as
+"""The standalone controller FMUs' FMI 3.0 face (each law with a C core: the same C cores as
 their FMI 2.0 FMUs) in a closed loop with the FMI 3.0 plate, stepped through fmpy as the
 master steps the Python FMUs: equal to the Python pair to 1e-12, a controller state
 serialized and restored in another instance, the same refusals and a valid description."""
@@ -30,6 +30,7 @@ CASES = {
     "vvec": {"Q_eta": 500.0, "Q_M": 0.1, "kappa": 0.2, "Lambda": 40.0, "slew_rate": 3e5},
     "fbl": {"K_p": 5000.0, "K_d": 60.0, "Theta": 2.0, "Q_eta": 300.0},
     "bsc": {"c1": 30.0, "Q_eta": 300.0, "m_min_ratio": 0.5, "est_bandwidth": 4000.0},
+    "ppf": {"g": 0.8, "zeta_f": 0.1, "filter_ratio": 1.2, "slew_rate": 3e5},
 }
 PLATE = {"pulse_F": 60.0, "pulse_T": 0.02}
 H, STEPS = 1e-4, 400
