@@ -145,11 +145,15 @@ def plate_standalone_recipe(python_fmu: Path) -> StandaloneRecipe:
 CONTROLLER_NATIVE = ROOT / "fmu_controller" / "native"
 CONTROLLER_CORE = [*(CONTROLLER_NATIVE / name for name in (
     "controller_core.c", "controller_core.h", "dense.c", "dense.h")), *PLATE_SETUP]
-# The laws with a C core: the kernel's name for the law, and its law file (controller_core.h).
-STANDALONE_LAWS = {"dvf": ("SK_LAW_DVF", "law_velocity.c"),
-                   "dob": ("SK_LAW_DOB", "law_velocity.c"),
-                   "vvec": ("SK_LAW_VVEC", "law_fat.c"), "fbl": ("SK_LAW_FBL", "law_fat.c"),
-                   "bsc": ("SK_LAW_BSC", "law_fat.c"), "ppf": ("SK_LAW_PPF", "law_ppf.c")}
+# The laws with a C core: the kernel's name for the law, and its law file (controller_core.h)
+# with what that file builds on.
+_LINEAR = ("linear_model.c", "linear_model.h")
+STANDALONE_LAWS = {"dvf": ("SK_LAW_DVF", ("law_velocity.c",)),
+                   "dob": ("SK_LAW_DOB", ("law_velocity.c",)),
+                   "vvec": ("SK_LAW_VVEC", ("law_fat.c",)), "fbl": ("SK_LAW_FBL", ("law_fat.c",)),
+                   "bsc": ("SK_LAW_BSC", ("law_fat.c",)), "ppf": ("SK_LAW_PPF", ("law_ppf.c",)),
+                   "resonant": ("SK_LAW_LINEAR", ("law_resonant.c", *_LINEAR)),
+                   "cppf": ("SK_LAW_LINEAR", ("law_cppf.c", *_LINEAR))}
 # What a law's standalone FMU refuses beyond the estimators every one refuses (its law file
 # says why), for its model description.
 _FAT_REFUSAL = "; adapt_time needs fat_mapping = 0 and period = 0"
@@ -168,11 +172,11 @@ def controller_standalone_recipe(law: type[ModalController], python_dir: Path
         raise BuildError(f"{python_dir / 'Plate.fmu'} is not a Plate FMU of this project")
     declarations = {p.name: p for p in declared(PlateParams)}
     declarations.update({p.name: p for p in declared(law.gains_type)})
-    kernel_law, law_file = STANDALONE_LAWS[law.name]
+    kernel_law, law_files = STANDALONE_LAWS[law.name]
     return StandaloneRecipe(
         model_identifier=law.model_identifier,
         python_fmu=python_dir / f"{law.model_identifier}.fmu",
-        sources=[*CONTROLLER_CORE, CONTROLLER_NATIVE / law_file],
+        sources=[*CONTROLLER_CORE, *(CONTROLLER_NATIVE / name for name in law_files)],
         variables=controller_variables(law, list(structure.modes), structure.n_patches,
                                        structure.params()),
         declarations=declarations,

@@ -22,7 +22,8 @@ from cosim.master import CoSimulation
 from helpers.standalone import RTOL, assert_runs_equal, outputs_of
 
 LAWS = {"dvf": "ControllerDVF", "dob": "ControllerDOB", "vvec": "ControllerVVEC",
-        "fbl": "ControllerFBL", "bsc": "ControllerBSC", "ppf": "ControllerPPF"}
+        "fbl": "ControllerFBL", "bsc": "ControllerBSC", "ppf": "ControllerPPF",
+        "resonant": "ControllerResonant", "cppf": "ControllerCPPF"}
 
 # One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
 pytestmark = pytest.mark.xdist_group("standalone")
@@ -61,6 +62,12 @@ LAW_SETTINGS = {
                           "plate.pulse_F=100"]},
     "ppf": {"gains": ["ctrl.g=0.8", "ctrl.zeta_f=0.1", "ctrl.filter_ratio=1.2"],
             "slow filters": ["ctrl.filter_ratio=0.6", "ctrl.zeta_f=0.9", "patch_model=1"]},
+    # 50 harmonics: an augmented matrix of 204 (scipy's expm changes its norm estimates at 200)
+    "resonant": {"gains": ["ctrl.G_v=200", "ctrl.period=0.01", "ctrl.K_r=1e5",
+                           "ctrl.n_harmonics=3"],
+                 "damped": ["ctrl.period=0.004", "ctrl.zeta_r=0.05", "patch_model=1"],
+                 "50 harmonics": ["ctrl.period=0.002", "ctrl.n_harmonics=50", "ctrl.K_r=1e3"]},
+    "cppf": {"gains": ["ctrl.g=0.7", "ctrl.zeta_f=0.2", "ctrl.filter_ratio=1.1"]},
     "bsc": {"gains": ["ctrl.c1=30", "ctrl.Q_eta=300", "ctrl.m_min_ratio=0.5"],
             "default c2, adapt_time": ["ctrl.c2=0", "ctrl.adapt_time=1", "ctrl.fat_window=0.05"],
             "sigma, period": ["ctrl.drift=2", "ctrl.period=0.01", "ctrl.fat_n=5"]},
@@ -89,7 +96,9 @@ def test_closed_loops_equal_the_python_fmus(fmu_dir: Path, standalone_dir: Path,
 
 
 ALONE = {"dob": {"G_v": 120.0, "dob_share": 0.5, "slew_rate": 4e5},
-         "ppf": {"g": 0.7, "zeta_f": 0.2, "filter_ratio": 0.9, "slew_rate": 4e5}}
+         "ppf": {"g": 0.7, "zeta_f": 0.2, "filter_ratio": 0.9, "slew_rate": 4e5},
+         "resonant": {"period": 0.005, "n_harmonics": 4, "zeta_r": 0.01, "slew_rate": 4e5},
+         "cppf": {"g": 0.6, "zeta_f": 0.3, "filter_ratio": 0.8, "v_max": 80.0}}
 
 
 @pytest.mark.parametrize("law", sorted(ALONE))

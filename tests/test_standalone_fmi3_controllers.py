@@ -31,6 +31,8 @@ CASES = {
     "fbl": {"K_p": 5000.0, "K_d": 60.0, "Theta": 2.0, "Q_eta": 300.0},
     "bsc": {"c1": 30.0, "Q_eta": 300.0, "m_min_ratio": 0.5, "est_bandwidth": 4000.0},
     "ppf": {"g": 0.8, "zeta_f": 0.1, "filter_ratio": 1.2, "slew_rate": 3e5},
+    "resonant": {"period": 0.01, "n_harmonics": 3, "K_r": 1e5, "v_max": 150.0},
+    "cppf": {"g": 0.7, "zeta_f": 0.2, "patch_x[1]": 0.12},
 }
 PLATE = {"pulse_F": 60.0, "pulse_T": 0.02}
 H, STEPS = 1e-4, 400

@@ -176,9 +176,8 @@ static void discretize(ModelInstance *m, double dt) {
 
 /* ---- the parameters ------------------------------------------------------------------- */
 
-/* The nominal plate: the controller's plate parameters, the others at the plate's defaults
- * (controller_fmu.nominal_plate; the load, probe and initial state do not enter the law). */
-static Params nominal_of(const double *v) {
+/* (controller_fmu.nominal_plate; the load, probe and initial state do not enter the law) */
+Params controller_nominal_plate(const double *v) {
     Params p;
     memset(&p, 0, sizeof p);
     p.a = v[VR_a]; p.b = v[VR_b]; p.h = v[VR_h]; p.E = v[VR_E]; p.rho = v[VR_rho];
@@ -240,7 +239,7 @@ int model_build(ModelInstance *m, double *values, char *why, size_t size) {
                  "FMU has it) (got %s)", plate_number(values[VR_sensor_lowpass_hz], got));
         return -1;
     }
-    Params p = nominal_of(values);
+    Params p = controller_nominal_plate(values);
     if (plate_validate(&p, why, size) != 0) return -1;
     PlateStructure *ps = &m->plate;
     plate_structure_free(ps); /* (a build again after a failed initialization) */

@@ -436,6 +436,36 @@ static void piezo(PlateStructure *m, const Params *p) {
         for (int i = 0; i < N; i++) m->sensor[k * N + i] = sensor_t[i * P + k];
 }
 
+double plate_static_loop_gain(const Params *p, int n_terms) {
+    double lambda = p->E_p * p->d31 * (p->h + p->patch_h) / (2.0 * (1.0 - p->nu_p));
+    double capacitance = p->eps33 * p->patch_a * p->patch_b / p->patch_h;
+    double rho_h = p->rho * p->h, D = p->E * pow(p->h, 3) / (12.0 * (1.0 - pow(p->nu, 2)));
+    double radius = sqrt(4.0 * n_terms / (M_PI * p->a * p->b));
+    int m_max = (int)(radius * p->a), n_max = (int)(radius * p->b);
+    double g[P * P], b[P];
+    memset(g, 0, sizeof g);
+    for (int m = 1; m <= m_max; m++) /* the lattice points in the ellipse, m-major as numpy's */
+        for (int n = 1; n <= n_max; n++) {
+            if (pow(m / p->a, 2) + pow(n / p->b, 2) > pow(radius, 2)) continue;
+            double al = m * M_PI / p->a, be = n * M_PI / p->b, k2 = pow(al, 2) + pow(be, 2);
+            double stiffness = rho_h * p->a * p->b / 4.0 * (D / rho_h) * pow(k2, 2);
+            for (int k = 0; k < P; k++) {
+                double x1 = p->patch_x[k] - p->patch_a / 2, x2 = p->patch_x[k] + p->patch_a / 2;
+                double y1 = p->patch_y[k] - p->patch_b / 2, y2 = p->patch_y[k] + p->patch_b / 2;
+                double ix = (cos(al * x1) - cos(al * x2)) / al;
+                double iy = (cos(be * y1) - cos(be * y2)) / be;
+                b[k] = lambda * (k2 * ix * iy);
+            }
+            for (int k = 0; k < P; k++) /* -G_0 = B^T K^-1 B / C_p, its symmetric part */
+                for (int l = 0; l < P; l++) g[k * P + l] += (b[k] / capacitance) * (b[l] / stiffness);
+        }
+    double sym[P * P], v[P * P], w[P];
+    for (int k = 0; k < P; k++)
+        for (int l = 0; l < P; l++) sym[k * P + l] = 0.5 * (g[k * P + l] + g[l * P + k]);
+    symmetric_eigen(P, sym, v, w);
+    return w[P - 1];
+}
+
 int plate_structure(PlateStructure *s, const Params *p, int nonlinear, char *why, size_t size) {
     memset(s, 0, sizeof *s);
     double rho_h = p->rho * p->h;

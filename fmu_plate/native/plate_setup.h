@@ -42,6 +42,10 @@ int plate_validate(const Params *p, char *why, size_t size);
  * membrane's pair table and kappa: 0, or -1 and why (free it with plate_structure_free). */
 int plate_structure(PlateStructure *s, const Params *p, int nonlinear, char *why, size_t size);
 void plate_structure_free(PlateStructure *s);
+/* lambda_max(-(G_0 + G_0^T) / 2), G_0 (P x P, V/V) the static sensor gain of the simply
+ * supported bare plate summed over the sine modes inside the ellipse of `n_terms` lattice
+ * points (piezo.static_sensor_gain): the static loop gain that bounds collocated feedback. */
+double plate_static_loop_gain(const Params *p, int n_terms);
 /* out (N x cols) = basis^T in (N x cols): quantities per sine mode as per plate mode. */
 void plate_to_modes(const PlateStructure *s, const double *in, int cols, double *out);
 /* alpha_i = m_i pi / a, beta_i = n_i pi / b (1/m). */
