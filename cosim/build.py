@@ -153,7 +153,8 @@ STANDALONE_LAWS = {"dvf": ("SK_LAW_DVF", ("law_velocity.c",)),
                    "vvec": ("SK_LAW_VVEC", ("law_fat.c",)), "fbl": ("SK_LAW_FBL", ("law_fat.c",)),
                    "bsc": ("SK_LAW_BSC", ("law_fat.c",)), "ppf": ("SK_LAW_PPF", ("law_ppf.c",)),
                    "resonant": ("SK_LAW_LINEAR", ("law_resonant.c", *_LINEAR)),
-                   "cppf": ("SK_LAW_LINEAR", ("law_cppf.c", *_LINEAR))}
+                   "cppf": ("SK_LAW_LINEAR", ("law_cppf.c", *_LINEAR)),
+                   "lqg": ("SK_LAW_LINEAR", ("law_lqg.c", *_LINEAR))}
 # What a law's standalone FMU refuses beyond the estimators every one refuses (its law file
 # says why), for its model description.
 _FAT_REFUSAL = "; adapt_time needs fat_mapping = 0 and period = 0"

@@ -14,16 +14,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy import read_model_description
+from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
 from cosim.build import STANDALONE_LAWS
 from cosim.fmi import FmuError, FmuInstance
 from cosim.master import CoSimulation
+from cosim.reference import run_reference
+from fmu_controller.laws import lqg
 
 from helpers.standalone import RTOL, assert_runs_equal, outputs_of
 
 LAWS = {"dvf": "ControllerDVF", "dob": "ControllerDOB", "vvec": "ControllerVVEC",
         "fbl": "ControllerFBL", "bsc": "ControllerBSC", "ppf": "ControllerPPF",
-        "resonant": "ControllerResonant", "cppf": "ControllerCPPF"}
+        "resonant": "ControllerResonant", "cppf": "ControllerCPPF", "lqg": "ControllerLQG"}
 
 # One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
 pytestmark = pytest.mark.xdist_group("standalone")
@@ -36,7 +39,7 @@ def test_the_standalone_folder_has_the_c_laws(standalone_dir: Path) -> None:
         assert f"standalone/{identifier}.fmu\tstandalone FMI 2.0\t" in record
         md = read_model_description(str(standalone_dir / f"{identifier}.fmu"))
         assert "standalone" in md.generationTool
-    assert "standalone/ControllerLQG.fmu\tPython FMU, copied\t" in record
+    assert "standalone/ControllerFXLMS.fmu\tPython FMU, copied\t" in record
 
 
 SETTINGS = {
@@ -68,14 +71,26 @@ LAW_SETTINGS = {
                  "damped": ["ctrl.period=0.004", "ctrl.zeta_r=0.05", "patch_model=1"],
                  "50 harmonics": ["ctrl.period=0.002", "ctrl.n_harmonics=50", "ctrl.K_r=1e3"]},
     "cppf": {"gains": ["ctrl.g=0.7", "ctrl.zeta_f=0.2", "ctrl.filter_ratio=1.1"]},
+    # the weights' extremes: there scipy's Riccati residual is 1e-10 of the solution
+    "lqg": {"gains": ["ctrl.lqr_deflection=2e-5", "ctrl.kf_noise=3e-3"],
+            "cheap voltage": ["ctrl.lqr_voltage=1e5"],
+            "quiet plate": ["ctrl.kf_force=0.01", "patch_model=1"]},
     "bsc": {"gains": ["ctrl.c1=30", "ctrl.Q_eta=300", "ctrl.m_min_ratio=0.5"],
             "default c2, adapt_time": ["ctrl.c2=0", "ctrl.adapt_time=1", "ctrl.fat_window=0.05"],
             "sigma, period": ["ctrl.drift=2", "ctrl.period=0.01", "ctrl.fat_n=5"]},
 }
-CASES = [(law, name, [*SETTINGS[name], *LAW_SETTINGS[law]["gains"]])
-         for law in sorted(LAWS) for name in sorted(SETTINGS)]
-CASES += [(law, name, settings) for law in sorted(LAWS)
-          for name, settings in LAW_SETTINGS[law].items() if name != "gains"]
+ALL_CASES = [(law, name, [*SETTINGS[name], *LAW_SETTINGS[law]["gains"]])
+             for law in sorted(LAWS) for name in sorted(SETTINGS)]
+ALL_CASES += [(law, name, settings) for law in sorted(LAWS)
+              for name, settings in LAW_SETTINGS[law].items() if name != "gains"]
+CASES = [case for case in ALL_CASES if case[0] != "lqg"]
+LQG_CASES = [case[1:] for case in ALL_CASES if case[0] == "lqg"]
+
+
+def standalone_loop(standalone_dir: Path, law: str, settings: list[str]) -> dict:
+    results = CoSimulation(standalone_dir / "Plate.fmu", standalone_dir / f"{LAWS[law]}.fmu",
+                           settings, leave_unconnected=["f_ext"]).run(0.06, 1e-4)
+    return dict(results.columns)
 
 
 @pytest.mark.parametrize(("law", "case", "settings"), CASES,
@@ -86,19 +101,50 @@ def test_closed_loops_equal_the_python_fmus(fmu_dir: Path, standalone_dir: Path,
     1e-11: there the weights integrate the shortfall filter over every clipped step, and the
     filter's input column (an exponential's entry of order h^2, formed by cancellation) differs
     from scipy's by 2e-14 of itself, as two roundings of the same formula do."""
-    runs = []
-    for folder in (fmu_dir, standalone_dir):
-        results = CoSimulation(folder / "Plate.fmu", folder / f"{LAWS[law]}.fmu", settings,
-                               leave_unconnected=["f_ext"]).run(0.06, 1e-4)
-        runs.append(dict(results.columns))
-    assert np.abs(runs[0]["ctrl.v_act[1]"]).max() > 1.0  # the law acted
-    assert_runs_equal(runs[0], runs[1], 1e-11 if case == "augmented" else RTOL)
+    python = dict(CoSimulation(fmu_dir / "Plate.fmu", fmu_dir / f"{LAWS[law]}.fmu", settings,
+                               leave_unconnected=["f_ext"]).run(0.06, 1e-4).columns)
+    assert np.abs(python["ctrl.v_act[1]"]).max() > 1.0  # the law acted
+    assert_runs_equal(python, standalone_loop(standalone_dir, law, settings),
+                      1e-11 if case == "augmented" else RTOL)
+
+
+def exact_riccati(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The discrete Riccati equation's stabilising solution to rounding: scipy's, refined by
+    Newton's method (Hewer 1971; each step a Stein equation for the correction). scipy's own
+    is off by up to 1e-10 of itself at LQG's extreme weights."""
+    x = solve_discrete_are(a, b, q, r)
+    for _ in range(3):
+        t = a.T @ x @ b
+        residual = a.T @ x @ a - x - t @ np.linalg.solve(r + b.T @ x @ b, t.T) + q
+        closed = a - b @ np.linalg.solve(r + b.T @ x @ b, t.T)
+        x = x + solve_discrete_lyapunov(closed.T, residual)
+        x = 0.5 * (x + x.T)
+    return x
+
+
+@pytest.mark.filterwarnings("ignore::scipy.linalg.LinAlgWarning")  # the Stein solves' scale
+@pytest.mark.parametrize(("case", "settings"), LQG_CASES, ids=[c for c, _ in LQG_CASES])
+def test_lqg_equals_the_python_law_with_an_exact_riccati_solution(
+        fmu_dir: Path, standalone_dir: Path, monkeypatch: pytest.MonkeyPatch, case: str,
+        settings: list[str]) -> None:
+    """The standalone LQG solves its Riccati equations by doubling, the Python law by scipy's
+    Schur method: against the Python law (in-process, the master's ordering) with the exact
+    solution the loops agree to 1e-12; against the Python FMU to scipy's error, 1e-9."""
+    standalone = standalone_loop(standalone_dir, "lqg", settings)
+    python = dict(CoSimulation(fmu_dir / "Plate.fmu", fmu_dir / "ControllerLQG.fmu", settings,
+                               leave_unconnected=["f_ext"]).run(0.06, 1e-4).columns)
+    assert np.abs(python["ctrl.v_act[1]"]).max() > 1.0  # the law acted
+    assert_runs_equal(python, standalone, 1e-9)
+    monkeypatch.setattr(lqg, "solve_discrete_are", exact_riccati)
+    exact = dict(run_reference("lqg", settings, 0.06, 1e-4).columns)
+    assert_runs_equal(exact, standalone)
 
 
 ALONE = {"dob": {"G_v": 120.0, "dob_share": 0.5, "slew_rate": 4e5},
          "ppf": {"g": 0.7, "zeta_f": 0.2, "filter_ratio": 0.9, "slew_rate": 4e5},
          "resonant": {"period": 0.005, "n_harmonics": 4, "zeta_r": 0.01, "slew_rate": 4e5},
-         "cppf": {"g": 0.6, "zeta_f": 0.3, "filter_ratio": 0.8, "v_max": 80.0}}
+         "cppf": {"g": 0.6, "zeta_f": 0.3, "filter_ratio": 0.8, "v_max": 80.0},
+         "lqg": {"lqr_voltage": 30.0, "kf_force": 10.0}}
 
 
 @pytest.mark.parametrize("law", sorted(ALONE))
@@ -134,11 +180,11 @@ def test_the_controller_alone_with_step_changes_and_states(fmu_dir: Path,
             assert np.array_equal(np.array(rows[9:]), np.array(again))
             runs.append(np.array(rows))
     python, standalone = runs
-    scale = np.abs(python).max(axis=0)
-    assert np.abs(standalone - python).max(axis=0).max() <= RTOL * scale.max()
+    # (LQG's gains differ by scipy's Riccati error: see the test against the exact solution)
+    rtol = 1e-9 if law == "lqg" else RTOL
     for cols in (slice(0, 2), slice(2, 4), slice(4, 6)):  # v_act, q_hat, qd_hat
         assert (np.abs(standalone[:, cols] - python[:, cols]).max()
-                <= RTOL * np.abs(python[:, cols]).max())
+                <= rtol * np.abs(python[:, cols]).max())
 
 
 def refusal(path: Path, action: str) -> str:

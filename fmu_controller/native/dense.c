@@ -7,7 +7,9 @@
 
 /* x = A^-1 b for the n x n a (row-major, destroyed) by Gaussian elimination with partial
  * pivoting (LAPACK's dgesv does the same): 0, or -1 if singular. */
-int dense_solve(int n, double *a, double *b) {
+int dense_solve(int n, double *a, double *b) { return dense_solve_many(n, a, b, 1); }
+
+int dense_solve_many(int n, double *a, double *b, int cols) {
     for (int col = 0; col < n; col++) {
         int pivot = col;
         for (int r = col + 1; r < n; r++)
@@ -19,22 +21,40 @@ int dense_solve(int n, double *a, double *b) {
                 a[col * n + k] = a[pivot * n + k];
                 a[pivot * n + k] = t;
             }
-            double t = b[col];
-            b[col] = b[pivot];
-            b[pivot] = t;
+            for (int j = 0; j < cols; j++) {
+                double t = b[col * cols + j];
+                b[col * cols + j] = b[pivot * cols + j];
+                b[pivot * cols + j] = t;
+            }
         }
         for (int r = col + 1; r < n; r++) {
             double f = a[r * n + col] / a[col * n + col];
             for (int k = col; k < n; k++) a[r * n + k] -= f * a[col * n + k];
-            b[r] -= f * b[col];
+            for (int j = 0; j < cols; j++) b[r * cols + j] -= f * b[col * cols + j];
         }
     }
-    for (int r = n - 1; r >= 0; r--) {
-        double s = b[r];
-        for (int k = r + 1; k < n; k++) s -= a[r * n + k] * b[k];
-        b[r] = s / a[r * n + r];
-    }
+    for (int j = 0; j < cols; j++)
+        for (int r = n - 1; r >= 0; r--) {
+            double s = b[r * cols + j];
+            for (int k = r + 1; k < n; k++) s -= a[r * n + k] * b[k * cols + j];
+            b[r * cols + j] = s / a[r * n + r];
+        }
     return 0;
+}
+
+void dense_matmul(int rows, int inner, int cols, const double *a, const double *b,
+                  double *out) {
+    for (int r = 0; r < rows; r++)
+        for (int c = 0; c < cols; c++) {
+            double s = 0.0;
+            for (int k = 0; k < inner; k++) s += a[r * inner + k] * b[k * cols + c];
+            out[r * cols + c] = s;
+        }
+}
+
+void dense_transpose(int rows, int cols, const double *a, double *out) {
+    for (int r = 0; r < rows; r++)
+        for (int c = 0; c < cols; c++) out[c * rows + r] = a[r * cols + c];
 }
 
 /* The one-sided Jacobi SVD of the rows x cols a (rows >= cols, row-major, destroyed: it

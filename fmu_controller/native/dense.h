@@ -8,6 +8,12 @@
 
 /* x = A^-1 b for the n x n a (row-major, destroyed), in b: 0, or -1 if singular. */
 int dense_solve(int n, double *a, double *b);
+/* The same for the n x cols right-hand sides b (row-major), in b. */
+int dense_solve_many(int n, double *a, double *b, int cols);
+/* out (rows x cols) = a (rows x inner) b (inner x cols); out (cols x rows) = a^T. */
+void dense_matmul(int rows, int inner, int cols, const double *a, const double *b,
+                  double *out);
+void dense_transpose(int rows, int cols, const double *a, double *out);
 /* The rows x cols a (rows >= cols, row-major, destroyed: it becomes U Sigma): the singular
  * values (descending) in s and V (cols x cols) in v. */
 void dense_jacobi_svd(int rows, int cols, double *a, double *s, double *v);
