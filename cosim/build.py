@@ -7,9 +7,9 @@
 without Python at run time (``fmu_runtime.standalone``), into the folder's ``standalone/``
 (FMI 2.0) and ``fmi3/`` (FMI 3.0): the plate from its C core
 (``fmu_plate/native/plate_core.c``), the laws with a C core from theirs
-(``fmu_controller/native/controller_core.c`` and the law's file); a law without one yet is copied
-into ``standalone/`` as its Python FMU, and the folder's record (``standalone.txt``) says which
-is which.
+(``fmu_controller/native/controller_core.c`` and the law's file: every built-in law); a law
+without one (a user's own law) is copied into ``standalone/`` as its Python FMU, and the
+folder's record (``standalone.txt``) says which is which.
 """
 
 from __future__ import annotations
@@ -154,7 +154,8 @@ STANDALONE_LAWS = {"dvf": ("SK_LAW_DVF", ("law_velocity.c",)),
                    "bsc": ("SK_LAW_BSC", ("law_fat.c",)), "ppf": ("SK_LAW_PPF", ("law_ppf.c",)),
                    "resonant": ("SK_LAW_LINEAR", ("law_resonant.c", *_LINEAR)),
                    "cppf": ("SK_LAW_LINEAR", ("law_cppf.c", *_LINEAR)),
-                   "lqg": ("SK_LAW_LINEAR", ("law_lqg.c", *_LINEAR))}
+                   "lqg": ("SK_LAW_LINEAR", ("law_lqg.c", *_LINEAR)),
+                   "fxlms": ("SK_LAW_FXLMS", ("law_fxlms.c",))}
 # What a law's standalone FMU refuses beyond the estimators every one refuses (its law file
 # says why), for its model description.
 _FAT_REFUSAL = "; adapt_time needs fat_mapping = 0 and period = 0"
@@ -392,7 +393,7 @@ def build_standalone_all(python_dir: Path, log: Callable[[str], None] = print) -
             copy = staging / name
             copy.write_bytes((python_dir / name).read_bytes())
             staged.append((copy, out_dir,
-                           f"{law.title}: the Python FMU (no standalone core yet)"))
+                           f"{law.title}: the Python FMU (the law has no C core)"))
         record = _standalone_record(python_dir)
         for path, folder, summary in staged:
             target = folder / path.name

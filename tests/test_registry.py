@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from cosim.build import build_all
+from cosim.build import build_all, build_standalone_all
 from cosim.master import CoSimulation
 from cosim.reference import run_reference
 from fmu_controller import CONTROLLERS, ModalController, make_controller, register_law
@@ -94,6 +94,18 @@ def test_a_new_law_gets_an_fmu_that_the_master_runs(proportional_law: type[Modal
     default = CoSimulation(out / "Plate.fmu", out / "ControllerProp.fmu", settings[1:],
                            leave_unconnected=["f_ext"]).run(0.02, 1e-4)
     assert not np.allclose(default["plate.q[1]"], run["plate.q[1]"])
+
+    # A law without a C core goes into the standalone folder as its Python FMU, said so, and
+    # runs there with the standalone plate.
+    build_standalone_all(out, log=lambda _m: None)
+    record = (out / "standalone" / "standalone.txt").read_text()
+    assert "standalone/ControllerProp.fmu\tPython FMU, copied\t" in record
+    assert not (out / "fmi3" / "ControllerProp.fmu").exists()
+    standalone = out / "standalone"
+    mixed = CoSimulation(standalone / "Plate.fmu", standalone / "ControllerProp.fmu", settings,
+                         leave_unconnected=["f_ext"]).run(0.02, 1e-4)
+    for name, values in reference.columns.items():
+        assert np.abs(mixed[name] - values).max() <= 1e-10 * np.abs(values).max(), name
 
 
 def test_the_new_law_runs_natively_through_its_linear_model(

@@ -226,7 +226,6 @@ def test_the_build_validates_and_records_what_is_standalone(standalone_dir: Path
     record = (standalone_dir / "standalone.txt").read_text()
     assert record.startswith(f"standalone/Plate.fmu\tstandalone FMI 2.0\t{md.guid.strip('{}')}")
     assert "\nfmi3/Plate.fmu\tstandalone FMI 3.0\t" in record
-    assert "\nstandalone/ControllerLQG.fmu\tPython FMU, copied\t" in record
     assert not stale_standalone(standalone_dir)
 
 

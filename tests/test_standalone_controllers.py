@@ -20,26 +20,28 @@ from cosim.build import STANDALONE_LAWS
 from cosim.fmi import FmuError, FmuInstance
 from cosim.master import CoSimulation
 from cosim.reference import run_reference
+from fmu_controller import CONTROLLERS
 from fmu_controller.laws import lqg
 
 from helpers.standalone import RTOL, assert_runs_equal, outputs_of
 
 LAWS = {"dvf": "ControllerDVF", "dob": "ControllerDOB", "vvec": "ControllerVVEC",
         "fbl": "ControllerFBL", "bsc": "ControllerBSC", "ppf": "ControllerPPF",
-        "resonant": "ControllerResonant", "cppf": "ControllerCPPF", "lqg": "ControllerLQG"}
+        "resonant": "ControllerResonant", "cppf": "ControllerCPPF", "lqg": "ControllerLQG",
+        "fxlms": "ControllerFXLMS"}
 
 # One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
 pytestmark = pytest.mark.xdist_group("standalone")
 
 
-def test_the_standalone_folder_has_the_c_laws(standalone_dir: Path) -> None:
-    assert set(STANDALONE_LAWS) == set(LAWS)
+def test_every_built_in_law_has_a_c_core(standalone_dir: Path) -> None:
+    assert set(STANDALONE_LAWS) == set(LAWS) == set(CONTROLLERS)
     record = (standalone_dir / "standalone.txt").read_text()
     for identifier in LAWS.values():
         assert f"standalone/{identifier}.fmu\tstandalone FMI 2.0\t" in record
         md = read_model_description(str(standalone_dir / f"{identifier}.fmu"))
         assert "standalone" in md.generationTool
-    assert "standalone/ControllerFXLMS.fmu\tPython FMU, copied\t" in record
+    assert "Python FMU, copied" not in record
 
 
 SETTINGS = {
@@ -71,6 +73,10 @@ LAW_SETTINGS = {
                  "damped": ["ctrl.period=0.004", "ctrl.zeta_r=0.05", "patch_model=1"],
                  "50 harmonics": ["ctrl.period=0.002", "ctrl.n_harmonics=50", "ctrl.K_r=1e3"]},
     "cppf": {"gains": ["ctrl.g=0.7", "ctrl.zeta_f=0.2", "ctrl.filter_ratio=1.1"]},
+    "fxlms": {"gains": ["ctrl.period=0.01", "ctrl.n_harmonics=3", "ctrl.adapt_time=0.05"],
+              "laminate, strong feedback": ["ctrl.period=0.01", "ctrl.n_harmonics=4",
+                                            "ctrl.adapt_time=0.05", "ctrl.G_v=500",
+                                            "patch_model=1"]},
     # the weights' extremes: there scipy's Riccati residual is 1e-10 of the solution
     "lqg": {"gains": ["ctrl.lqr_deflection=2e-5", "ctrl.kf_noise=3e-3"],
             "cheap voltage": ["ctrl.lqr_voltage=1e5"],
@@ -144,7 +150,8 @@ ALONE = {"dob": {"G_v": 120.0, "dob_share": 0.5, "slew_rate": 4e5},
          "ppf": {"g": 0.7, "zeta_f": 0.2, "filter_ratio": 0.9, "slew_rate": 4e5},
          "resonant": {"period": 0.005, "n_harmonics": 4, "zeta_r": 0.01, "slew_rate": 4e5},
          "cppf": {"g": 0.6, "zeta_f": 0.3, "filter_ratio": 0.8, "v_max": 80.0},
-         "lqg": {"lqr_voltage": 30.0, "kf_force": 10.0}}
+         "lqg": {"lqr_voltage": 30.0, "kf_force": 10.0},
+         "fxlms": {"period": 0.004, "n_harmonics": 2, "adapt_time": 0.02, "G_v": 200.0}}
 
 
 @pytest.mark.parametrize("law", sorted(ALONE))
@@ -234,6 +241,20 @@ def test_the_estimators_without_a_c_core_are_refused_by_name(fmu_dir: Path,
         fmu.set_values({name: value})
         with pytest.raises(FmuError, match=f"parameter '{name}' must be 0 in this standalone"):
             fmu.exit_initialization()
+
+
+def test_fxlms_refuses_a_short_adapt_time_in_the_python_fmus_words(fmu_dir: Path,
+                                                                  standalone_dir: Path) -> None:
+    words = []
+    for folder in (fmu_dir, standalone_dir):
+        with FmuInstance(folder / "ControllerFXLMS.fmu") as fmu:
+            fmu.enter_initialization()
+            fmu.set_values({"period": 0.01, "adapt_time": 0.04})
+            with pytest.raises(FmuError) as caught:
+                fmu.exit_initialization()
+            words.append("; ".join(m.message for m in caught.value.messages))
+    assert "parameter 'adapt_time' = 0.04 s is shorter than 5 periods (0.05 s)" in words[0]
+    assert words[1] == words[0]
 
 
 @pytest.mark.parametrize("name", ["zeta_f", "filter_ratio"])

@@ -35,6 +35,7 @@ CASES = {
     "resonant": {"period": 0.01, "n_harmonics": 3, "K_r": 1e5, "v_max": 150.0},
     "cppf": {"g": 0.7, "zeta_f": 0.2, "patch_x[1]": 0.12},
     "lqg": {"lqr_voltage": 30.0, "kf_force": 10.0},
+    "fxlms": {"period": 0.01, "n_harmonics": 3, "adapt_time": 0.05, "G_v": 400.0},
 }
 PLATE = {"pulse_F": 60.0, "pulse_T": 0.02}
 H, STEPS = 1e-4, 400

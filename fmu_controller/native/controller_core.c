@@ -117,6 +117,34 @@ static int checked_pinv(const double *matrix, int rows, int cols, const char *wh
     return 0;
 }
 
+void controller_sampled_plate(const ModelInstance *m, double h, double *a, double *b, double *g,
+                              double *c) {
+    enum { SIZE = 3 * N + P, NX = 2 * N };
+    double aug[SIZE * SIZE], e[SIZE * SIZE];
+    memset(aug, 0, sizeof aug);
+    for (int i = 0; i < N; i++) {
+        double mass = m->plate.mass[i], inv_m = 1.0 / mass;
+        double damping = 2.0 * m->zeta[i] * m->plate.omega[i] * mass;
+        aug[i * SIZE + N + i] = 1.0;
+        aug[(N + i) * SIZE + i] = -(m->plate.stiffness[i] * inv_m);
+        aug[(N + i) * SIZE + N + i] = -(damping * inv_m);
+        for (int k = 0; k < P; k++)
+            aug[(N + i) * SIZE + NX + k] = inv_m * m->plate.actuator[i * P + k];
+        aug[(N + i) * SIZE + NX + P + i] = inv_m;
+    }
+    for (int k = 0; k < SIZE * SIZE; k++) aug[k] *= h;
+    if (dense_expm(SIZE, aug, e) != 0) /* (NaN: every law's check refuses it) */
+        for (int k = 0; k < SIZE * SIZE; k++) e[k] = NAN;
+    for (int r = 0; r < NX; r++) {
+        for (int col = 0; col < NX; col++) a[r * NX + col] = e[r * SIZE + col];
+        for (int k = 0; k < P; k++) b[r * P + k] = e[r * SIZE + NX + k];
+        for (int i = 0; i < N; i++) g[r * N + i] = e[r * SIZE + NX + P + i];
+    }
+    memset(c, 0, sizeof(double) * P * NX);
+    for (int k = 0; k < P; k++)
+        for (int i = 0; i < N; i++) c[k * NX + i] = m->plate.sensor[k * N + i];
+}
+
 /* ---- the estimator's discretization (estimator.ModalEstimator._discretize) ---------------- */
 
 static void discretize(ModelInstance *m, double dt) {

@@ -1,8 +1,8 @@
 /* A standalone controller's model core (model.h): what every law shares, in C. The law's own
  * part (its gains, what changes with the step size, its state) is a law file behind the
  * contract below, one per law family: law_velocity.c (DVF, DOB), law_fat.c (FAT-VVEC, FBL,
- * BSC), law_ppf.c (PPF), law_resonant.c and law_cppf.c (the resonant law and CPPF, on
- * linear_model.c). The build compiles this core with the
+ * BSC), law_ppf.c (PPF), law_fxlms.c (FxLMS), and on linear_model.c law_resonant.c,
+ * law_cppf.c and law_lqg.c (the resonant law, CPPF and LQG). The build compiles this core with the
  * law's file and CONTROLLER_LAW (model_config.h) naming the law. */
 #ifndef SMARTPLATE_CONTROLLER_CORE_H
 #define SMARTPLATE_CONTROLLER_CORE_H
@@ -61,6 +61,11 @@ void law_load(LawData *d, const double *state);
 /* The nominal plate of the value table: the controller's plate parameters, the others at the
  * plate's defaults. */
 Params controller_nominal_plate(const double *values);
+/* estimator.sampled_plate: the nominal plate's modes, x = [q; q'], sampled with the voltages
+ * and a modal force held over h (exact: scipy's expm algorithm): x <- a x + b v + g f,
+ * v_sens = c x; a (2N x 2N), b (2N x P), g (2N x N), c (P x 2N), row-major. */
+void controller_sampled_plate(const ModelInstance *m, double h, double *a, double *b, double *g,
+                              double *c);
 /* laws/base.damping_gains for one mode: the gain c - robust that adds the damping ratio
  * zeta_add to a mode of mass m and stiffness k when the law's linear part is c (q' + slope q). */
 double controller_damping_gain(double zeta_add, double mass, double stiffness, double slope,

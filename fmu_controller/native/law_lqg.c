@@ -50,39 +50,16 @@ int law_setup(ModelInstance *m, LawData *d, const double *values, char *why, siz
     return 0;
 }
 
-/* The design model at step h: a (NX x NX), b (NX x P), g (NX x N), c (P x NX). */
-static void sampled_plate(const ModelInstance *m, double h, double *a, double *b, double *g,
-                          double *c) {
-    enum { SIZE = 3 * N + P };
-    double aug[SIZE * SIZE], e[SIZE * SIZE];
-    memset(aug, 0, sizeof aug);
-    for (int i = 0; i < N; i++) {
-        double mass = m->plate.mass[i], inv_m = 1.0 / mass;
-        double damping = 2.0 * m->zeta[i] * m->plate.omega[i] * mass;
-        aug[i * SIZE + N + i] = 1.0;
-        aug[(N + i) * SIZE + i] = -(m->plate.stiffness[i] * inv_m);
-        aug[(N + i) * SIZE + N + i] = -(damping * inv_m);
-        for (int k = 0; k < P; k++)
-            aug[(N + i) * SIZE + NX + k] = inv_m * m->plate.actuator[i * P + k];
-        aug[(N + i) * SIZE + NX + P + i] = inv_m;
-    }
-    for (int k = 0; k < SIZE * SIZE; k++) aug[k] *= h;
-    if (dense_expm(SIZE, aug, e) != 0)
-        for (int k = 0; k < SIZE * SIZE; k++) e[k] = NAN; /* (refused below as not finite) */
-    for (int r = 0; r < NX; r++) {
-        for (int col = 0; col < NX; col++) a[r * NX + col] = e[r * SIZE + col];
-        for (int k = 0; k < P; k++) b[r * P + k] = e[r * SIZE + NX + k];
-        for (int i = 0; i < N; i++) g[r * N + i] = e[r * SIZE + NX + P + i];
-    }
-    memset(c, 0, sizeof(double) * P * NX);
-    for (int k = 0; k < P; k++)
-        for (int i = 0; i < N; i++) c[k * NX + i] = m->plate.sensor[k * N + i];
-}
-
 static double largest(int count, const double *x) {
     double most = 0.0;
     for (int k = 0; k < count; k++) most = fmax(most, fabs(x[k]));
     return most;
+}
+
+static int all_finite(int count, const double *x) {
+    for (int k = 0; k < count; k++)
+        if (!isfinite(x[k])) return 0;
+    return 1;
 }
 
 /* The stabilising solution x (NX x NX) of the discrete algebraic Riccati equation
@@ -127,7 +104,7 @@ static int riccati(const double *a, const double *b, int inputs, const double *q
         dense_matmul(NX, NX, NX, ak, wa, t1);
         memcpy(ak, t1, sizeof ak);
         double size_h = largest(NX * NX, hk);
-        if (!isfinite(size_h) || !isfinite(largest(NX * NX, gk))) return -1;
+        if (!all_finite(NX * NX, hk) || !all_finite(NX * NX, gk)) return -1;
         if (change <= 1e-15 * size_h) {
             for (int row = 0; row < NX; row++) /* (symmetric to rounding: made exactly so) */
                 for (int col = 0; col < NX; col++)
@@ -140,7 +117,7 @@ static int riccati(const double *a, const double *b, int inputs, const double *q
 
 int law_discretize(ModelInstance *m, LawData *d, double h, char *why, size_t size) {
     double a[NX * NX], b[NX * P], g[NX * N], c[P * NX];
-    sampled_plate(m, h, a, b, g, c);
+    controller_sampled_plate(m, h, a, b, g, c);
     double q[NX * NX], r[P * P], x[NX * NX], w[NX * NX], rn[P * P], s[NX * NX];
     memset(q, 0, sizeof q);
     memset(r, 0, sizeof r);
