@@ -1,7 +1,7 @@
-"""The standalone Plate FMU's Windows DLLs, run: a plain C host cross-compiled with MinGW-w64
-loads the FMI 2.0 FMU's binaries/win64 DLL (and the FMI 3.0 FMU's binaries/x86_64-windows DLL)
-under Debian's wine (64-bit) and runs the paper's plate; the result is the Linux binary's, in
-the same host compiled for Linux, to 1e-12.
+"""The standalone FMUs' Windows DLLs, run: a plain C host cross-compiled with MinGW-w64 loads
+the FMI 2.0 FMU's binaries/win64 DLL (and the FMI 3.0 FMU's binaries/x86_64-windows DLL) under
+Debian's wine (64-bit) and runs the paper's plate, alone and under standalone laws; the result
+is the Linux binary's, in the same host compiled for Linux, to 1e-12.
 
 Skipped without MinGW-w64 or wine (``.ci/run`` installs both where they are absent).
 """
@@ -88,13 +88,26 @@ def test_the_windows_dll_runs_under_wine_as_the_linux_one(standalone_dir: Path,
     assert (np.abs(windows - linux) / scale).max() <= 1e-12
 
 
+@pytest.fixture(scope="module")
+def loop_hosts(tmp_path_factory: pytest.TempPathFactory) -> dict[bool, Path]:
+    """The plain C master, compiled for Linux (False) and for Windows (True)."""
+    folder = tmp_path_factory.mktemp("loop_hosts")
+    return {windows: compile_c_host("fmi2_closed_loop", folder, windows)
+            for windows in (False, True)}
+
+
+# FAT-VVEC: the paper's scenario; LQG and CPPF: the Riccati doubling and the 1600-mode static
+# gain at their defaults (the master sets no parameters; resonant and FxLMS are DVF then)
+@pytest.mark.parametrize("law", ["ControllerVVEC", "ControllerLQG", "ControllerCPPF"])
 def test_the_standalone_loop_runs_under_wine_as_on_linux(standalone_dir: Path, tmp_path: Path,
-                                                         wine_prefix: Path) -> None:
-    """The paper's scenario (its plate under FAT-VVEC), both FMUs standalone, in the plain C
-    master (tests/c_host/fmi2_closed_loop.c) cross-compiled for Windows: the Linux result to
+                                                         wine_prefix: Path,
+                                                         loop_hosts: dict[bool, Path],
+                                                         law: str) -> None:
+    """The paper's plate under a standalone law, both FMUs standalone, in the plain C master
+    (tests/c_host/fmi2_closed_loop.c) cross-compiled for Windows: the Linux result to
     1e-12."""
     dirs, guids, refs = {}, {}, {}
-    for key, name in (("plate", "Plate"), ("ctrl", "ControllerVVEC")):
+    for key, name in (("plate", "Plate"), ("ctrl", law)):
         dirs[key] = tmp_path / key
         with zipfile.ZipFile(standalone_dir / f"{name}.fmu") as archive:
             archive.extractall(dirs[key])
@@ -106,17 +119,15 @@ def test_the_standalone_loop_runs_under_wine_as_on_linux(standalone_dir: Path, t
         return ",".join(str(refs[key][f"{base}[{k}]"]) for k in (1, 2))
 
     arguments = [str(dirs["plate"]), "Plate", guids["plate"], str(dirs["ctrl"]),
-                 "ControllerVVEC", guids["ctrl"], "1e-4", "1500", "2", vrs("plate", "v_sens"),
+                 law, guids["ctrl"], "1e-4", "1500", "2", vrs("plate", "v_sens"),
                  vrs("ctrl", "v_sens"), vrs("ctrl", "v_act"), vrs("plate", "v_act"),
                  ",".join(str(refs["plate"][n]) for n in ("q[1]", "qd[1]", "v_sens[1]"))]
-    hosts = {windows: compile_c_host("fmi2_closed_loop", tmp_path, windows)
-             for windows in (False, True)}
-    linux = host_table([str(hosts[False]), *arguments])
+    linux = host_table([str(loop_hosts[False]), *arguments])
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "WINEDEBUG": "-all",
            "WINEPREFIX": str(wine_prefix)}
     wine = wine_launcher()
     assert wine is not None
-    windows = host_table([wine, str(hosts[True]), *arguments], env)
+    windows = host_table([wine, str(loop_hosts[True]), *arguments], env)
     assert windows.shape == linux.shape
     assert np.abs(linux[:, 1]).max() > 1e-6
     scale = np.abs(linux).max(axis=0)
