@@ -30,18 +30,11 @@
 #define CONDITION_LIMIT 1e4 /* fmu_controller.estimator.CONDITION_LIMIT */
 #define MAX_STEP_SIZE 1.0   /* fmu_controller.controller_fmu.ControllerSlave.max_step_size */
 
-const char *model_identifier(void) { return MODEL_IDENTIFIER; }
-const char *model_guid(void) { return MODEL_GUID; }
 
 /* predicted, current (3N each), started, v_previous (P), has_previous, v (P), u_applied (N),
  * saturated, stepped; then the law's */
 #define BASE_STATE (7 * N + 2 * P + 4)
 size_t model_state_size(void) { return BASE_STATE + law_state_size(); }
-
-const ModelVariable *model_variables(size_t *count) {
-    *count = MODEL_N_VARIABLES;
-    return MODEL_VARIABLES;
-}
 
 ModelInstance *model_new(void) {
     ModelInstance *m = (ModelInstance *)calloc(1, sizeof(ModelInstance));
