@@ -269,8 +269,16 @@ def compile_binary(recipe: StandaloneRecipe, fmi_version: int, guid: str, window
         cmd = compile_command(compiler, [*(Path(c).with_suffix(".o").name for c in core),
                                          *(name for name, _ in objects)], output, headers,
                               windows, optimize="-O1")
-        _run(cmd, folder, f"the standalone {recipe.model_identifier}")
-        return (folder / output).read_bytes()
+        # the same objects link to the same bytes (the flags make the DLL reproducible)
+        linked = hashlib.sha256(repr(cmd).encode())
+        for name in cmd:
+            if name.endswith(".o"):
+                linked.update((folder / name).read_bytes())
+        key = linked.hexdigest()
+        if key not in _BINARIES:
+            _run(cmd, folder, f"the standalone {recipe.model_identifier}")
+            _BINARIES[key] = (folder / output).read_bytes()
+        return _BINARIES[key]
 
 
 def _core_object(command: list[str], c_file: str, folder: Path, what: str) -> bytes:
@@ -294,6 +302,8 @@ def _core_object(command: list[str], c_file: str, folder: Path, what: str) -> by
 _OBJECTS: dict[str, bytes] = {}
 """The model cores' object files compiled in this process, by their command and preprocessed
 text."""
+_BINARIES: dict[str, bytes] = {}
+"""The binaries linked in this process, by their command and objects."""
 
 
 def standalone_description(xml_text: bytes, guid: str, summary: str) -> bytes:
