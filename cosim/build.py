@@ -144,7 +144,8 @@ def plate_standalone_recipe(python_fmu: Path) -> StandaloneRecipe:
 
 CONTROLLER_NATIVE = ROOT / "fmu_controller" / "native"
 CONTROLLER_CORE = [*(CONTROLLER_NATIVE / name for name in (
-    "controller_core.c", "controller_core.h", "dense.c", "dense.h")), *PLATE_SETUP]
+    "controller_core.c", "controller_core.h", "dense.c", "dense.h", "rolloff.c", "rolloff.h")),
+    *PLATE_SETUP]
 # The laws with a C core: the kernel's name for the law, and its law file (controller_core.h)
 # with what that file builds on.
 _LINEAR = ("linear_model.c", "linear_model.h")
@@ -186,9 +187,9 @@ def controller_standalone_recipe(law: type[ModalController], python_dir: Path
                       + f"\n#define CONTROLLER_LAW {kernel_law}"),
         summary=(f"Smart-plate vibration controller: {law.title}; modal estimator from the "
                  "collocated sensors (Al-Shuka et al., FME Transactions 2022); standalone: the "
-                 "law in C, no Python at run time (sensor_lowpass_hz and observer_modes must "
-                 f"stay 0{STANDALONE_REFUSALS.get(law.name, '')}: those designs are in the "
-                 "Python FMU only)"))
+                 "law in C, no Python at run time (observer_modes must stay 0"
+                 f"{STANDALONE_REFUSALS.get(law.name, '')}: those designs are in the Python "
+                 "FMU only)"))
 
 
 def controller_script(law: type[ModalController]) -> str:

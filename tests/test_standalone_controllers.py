@@ -52,7 +52,11 @@ SETTINGS = {
                "plate.pulse_F=60", "plate.pulse_T=0.02"],
 }
 LAW_SETTINGS = {
-    "dvf": {"gains": ["ctrl.G_v=150"], "zeta_add": ["ctrl.zeta_add=0.08", "patch_model=1"]},
+    "dvf": {"gains": ["ctrl.G_v=150"], "zeta_add": ["ctrl.zeta_add=0.08", "patch_model=1"],
+            # the roll-off estimator behind the sensor low-pass
+            "roll-off": ["ctrl.sensor_lowpass_hz=2000"],
+            "roll-off, 8th order": ["ctrl.sensor_lowpass_hz=4000", "ctrl.sensor_lowpass_order=8",
+                                    "patch_model=1"]},
     "dob": {"gains": ["ctrl.dob_share=0.7", "ctrl.dob_bandwidth=300"],
             "zeta_add": ["ctrl.zeta_add=0.08", "zeta[2]=0.02"]},
     "vvec": {"gains": ["ctrl.Q_eta=500", "ctrl.Q_M=0.1", "ctrl.kappa=0.2", "ctrl.Lambda=40"],
@@ -61,7 +65,8 @@ LAW_SETTINGS = {
              "sigma, period": ["ctrl.drift=2", "ctrl.sigma_leak=2", "ctrl.period=0.01",
                                "ctrl.fat_n=5"],
              "augmented": ["ctrl.v_max=30", "ctrl.saturation_adaptation=1",
-                           "plate.pulse_F=100"]},
+                           "plate.pulse_F=100"],
+             "roll-off": ["ctrl.sensor_lowpass_hz=600", "ctrl.sensor_lowpass_order=3"]},
     "fbl": {"gains": ["ctrl.K_p=5000", "ctrl.K_d=60", "ctrl.Theta=2", "ctrl.Q_eta=300"],
             "augmented": ["ctrl.v_max=30", "ctrl.saturation_adaptation=1",
                           "plate.pulse_F=100"]},
@@ -72,7 +77,8 @@ LAW_SETTINGS = {
                            "ctrl.n_harmonics=3"],
                  "damped": ["ctrl.period=0.004", "ctrl.zeta_r=0.05", "patch_model=1"],
                  "50 harmonics": ["ctrl.period=0.002", "ctrl.n_harmonics=50", "ctrl.K_r=1e3"]},
-    "cppf": {"gains": ["ctrl.g=0.7", "ctrl.zeta_f=0.2", "ctrl.filter_ratio=1.1"]},
+    "cppf": {"gains": ["ctrl.g=0.7", "ctrl.zeta_f=0.2", "ctrl.filter_ratio=1.1"],
+             "roll-off": ["ctrl.sensor_lowpass_hz=2000"]},
     "fxlms": {"gains": ["ctrl.period=0.01", "ctrl.n_harmonics=3", "ctrl.adapt_time=0.05"],
               "laminate, strong feedback": ["ctrl.period=0.01", "ctrl.n_harmonics=4",
                                             "ctrl.adapt_time=0.05", "ctrl.G_v=500",
@@ -147,6 +153,8 @@ def test_lqg_equals_the_python_law_with_an_exact_riccati_solution(
 
 
 ALONE = {"dob": {"G_v": 120.0, "dob_share": 0.5, "slew_rate": 4e5},
+         # (a low-pass below the Nyquist frequency of both step sizes)
+         "dvf": {"G_v": 150.0, "sensor_lowpass_hz": 1500.0, "sensor_lowpass_order": 3},
          "ppf": {"g": 0.7, "zeta_f": 0.2, "filter_ratio": 0.9, "slew_rate": 4e5},
          "resonant": {"period": 0.005, "n_harmonics": 4, "zeta_r": 0.01, "slew_rate": 4e5},
          "cppf": {"g": 0.6, "zeta_f": 0.3, "filter_ratio": 0.8, "v_max": 80.0},
@@ -230,17 +238,32 @@ def test_refusals_are_the_python_fmus_in_its_words(fmu_dir: Path, standalone_dir
         assert words == expected
 
 
-@pytest.mark.parametrize("name, value", [("sensor_lowpass_hz", 200.0), ("observer_modes", 4)])
-def test_the_estimators_without_a_c_core_are_refused_by_name(fmu_dir: Path,
-                                                             standalone_dir: Path, name: str,
-                                                             value: float) -> None:
+def test_the_residual_mode_observer_is_refused_by_name(fmu_dir: Path,
+                                                      standalone_dir: Path) -> None:
     with FmuInstance(fmu_dir / "ControllerDVF.fmu") as python:
-        python.initialize(parameters={name: value})  # the Python FMU has them
+        python.initialize(parameters={"observer_modes": 4})  # the Python FMU has it
     with FmuInstance(standalone_dir / "ControllerDVF.fmu") as fmu:
         fmu.enter_initialization()
-        fmu.set_values({name: value})
-        with pytest.raises(FmuError, match=f"parameter '{name}' must be 0 in this standalone"):
+        fmu.set_values({"observer_modes": 4})
+        with pytest.raises(FmuError, match="parameter 'observer_modes' must be 0 in this "
+                                           "standalone"):
             fmu.exit_initialization()
+
+
+def test_a_low_pass_above_the_nyquist_frequency_is_refused_in_the_python_fmus_words(
+        fmu_dir: Path, standalone_dir: Path) -> None:
+    """At the first step, whose size sets the Nyquist frequency; the Python FMU then fails
+    the step (fmi2Error), the standalone one discards it."""
+    words = []
+    for folder in (fmu_dir, standalone_dir):
+        with FmuInstance(folder / "ControllerDVF.fmu") as fmu:
+            fmu.initialize(parameters={"sensor_lowpass_hz": 6000.0})
+            with pytest.raises(FmuError) as caught:
+                fmu.do_step(0.0, 1e-4)
+            words.append("; ".join(m.message for m in caught.value.messages))
+    expected = ("parameter 'sensor_lowpass_hz' = 6000 Hz must be below the Nyquist frequency "
+                "1 / (2 h) = 5000 Hz of the step h = 0.0001 s; lower it or shorten the step")
+    assert all(expected in text for text in words), words
 
 
 def test_fxlms_refuses_a_short_adapt_time_in_the_python_fmus_words(fmu_dir: Path,

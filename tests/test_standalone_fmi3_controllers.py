@@ -27,7 +27,8 @@ pytestmark = pytest.mark.xdist_group("standalone")
 # Per law: non-default gains, and the plate both the loop and the controller's design see.
 CASES = {
     "dvf": {"G_v": 150.0, "zeta[1]": 0.02, "patch_model": 1},
-    "dob": {"dob_share": 0.7, "dob_bandwidth": 300.0, "v_max": 150.0},
+    "dob": {"dob_share": 0.7, "dob_bandwidth": 300.0, "v_max": 150.0,
+            "sensor_lowpass_hz": 2000.0},
     "vvec": {"Q_eta": 500.0, "Q_M": 0.1, "kappa": 0.2, "Lambda": 40.0, "slew_rate": 3e5},
     "fbl": {"K_p": 5000.0, "K_d": 60.0, "Theta": 2.0, "Q_eta": 300.0},
     "bsc": {"c1": 30.0, "Q_eta": 300.0, "m_min_ratio": 0.5, "est_bandwidth": 4000.0},
@@ -156,7 +157,7 @@ def test_an_fmi3_controller_state_restored_in_another_instance(fmi3_dir: Path,
         other.free()
 
 
-@pytest.mark.parametrize("values", [{"G_v": -1.0}, {"sensor_lowpass_hz": 200.0}],
+@pytest.mark.parametrize("values", [{"G_v": -1.0}, {"observer_modes": 4}],
                          ids=["bound", "no C estimator"])
 def test_fmi3_controllers_refuse_as_the_fmi2_ones(standalone_dir: Path, fmi3_dir: Path,
                                                   tmp_path: Path, values: dict) -> None:

@@ -8,13 +8,13 @@
  * The numpy code is the reference: the nominal plate is plate_setup.c's (the plate's own
  * setup, linear), estimator.py (the modal filter and the actuators' pseudo-inverses with their
  * conditioning check, each mode's exact zero-order-hold model and its observer gains by
- * Ackermann's formula), laws/base.py (the voltage limits, damping_gains).
- * The tests compare this core with it through the FMUs to 1e-12.
+ * Ackermann's formula; behind a sensor low-pass the roll-off estimator, rolloff.c), laws/base.py
+ * (the voltage limits, damping_gains). The tests compare this core with it through the FMUs
+ * to 1e-12.
  *
- * Not in this core: the sensor low-pass (sensor_lowpass_hz > 0) and the residual-mode
- * observer (observer_modes > 0), whose designs (a Butterworth filter, a steady-state Kalman
- * filter) have no C form here yet. The standalone FMU refuses them by name when its
- * initialization ends; their Python FMUs run them.
+ * Not in this core: the residual-mode observer (observer_modes > 0), whose steady-state Kalman
+ * design needs the nominal plate with more modes than the build's. The standalone FMU refuses
+ * it by name when its initialization ends; its Python FMU runs it.
  */
 #include "controller_core.h"
 
@@ -34,7 +34,7 @@
 /* predicted, current (3N each), started, v_previous (P), has_previous, v (P), u_applied (N),
  * saturated, stepped; then the law's */
 #define BASE_STATE (7 * N + 2 * P + 4)
-size_t model_state_size(void) { return BASE_STATE + law_state_size(); }
+size_t model_state_size(void) { return BASE_STATE + law_state_size() + ROLLOFF_STATE_SIZE; }
 
 ModelInstance *model_new(void) {
     ModelInstance *m = (ModelInstance *)calloc(1, sizeof(ModelInstance));
@@ -48,6 +48,7 @@ ModelInstance *model_new(void) {
 void model_free(ModelInstance *m) {
     if (!m) return;
     plate_structure_free(&m->plate);
+    rolloff_free(&m->rolloff);
     law_free(m->law);
     free(m);
 }
@@ -59,9 +60,6 @@ double controller_damping_gain(double zeta_add, double mass, double stiffness, d
     return total - robust;
 }
 
-/* estimator.checked_pinv: the pseudo-inverse (cols x rows of `matrix`, into out) of a P x N
- * sensor or N x P actuator matrix that must have rank N, with its words for a layout that
- * cannot observe or drive the modes: 0, or -1 and why. */
 /* estimator.checked_pinv: the pseudo-inverse (cols x rows of `matrix`, into out) of a P x N
  * sensor or N x P actuator matrix that must have rank N, with its words for a layout that
  * cannot observe or drive the modes: 0, or -1 and why. */
@@ -253,11 +251,10 @@ int model_build(ModelInstance *m, double *values, char *why, size_t size) {
                  "has it) (got %.0f)", values[VR_observer_modes]);
         return -1;
     }
-    if (values[VR_sensor_lowpass_hz] != 0) {
-        char got[40];
-        snprintf(why, size, "parameter 'sensor_lowpass_hz' must be 0 in this standalone FMU "
-                 "(the sensor low-pass's Butterworth design is not in its C core; its Python "
-                 "FMU has it) (got %s)", plate_number(values[VR_sensor_lowpass_hz], got));
+    m->rolls_off = values[VR_sensor_lowpass_hz] > 0;
+    if (m->rolls_off && rolloff_alloc(&m->rolloff, (int)values[VR_sensor_lowpass_order],
+                                      values[VR_sensor_lowpass_hz]) != 0) {
+        snprintf(why, size, "out of memory for the roll-off estimator");
         return -1;
     }
     Params p = controller_nominal_plate(values);
@@ -299,6 +296,7 @@ int model_build(ModelInstance *m, double *values, char *why, size_t size) {
     c->mass = ps->mass;
     c->work = m->work;
     point_at_spare(m);
+    if (m->rolls_off) rolloff_bind(&m->rolloff, c, m->filter);
     if (law_setup(m, m->law, values, why, size) != 0) return -1;
     /* native_step.c's controller step, on the value table: inputs v_sens, then outputs */
     for (int k = 0; k < MODEL_N_VARIABLES; k++) m->io_of_vr[k] = -1;
@@ -338,7 +336,10 @@ int model_step(ModelInstance *m, double *values, double t, double h, void *conte
      * discretization (native_step.c); another one is discretized anew. */
     if (!(fabs(h - m->prepared) <= 1e-12 * m->prepared)) {
         discretize(m, h);
-        if (law_discretize(m, m->law, h, message, sizeof message) != 0) {
+        if ((m->rolls_off && rolloff_discretize(&m->rolloff, m->est_phi, m->est_gamma, m->filter,
+                                                m->bandwidth, m->damping, h, message,
+                                                sizeof message) != 0) ||
+            law_discretize(m, m->law, h, message, sizeof message) != 0) {
             m->prepared = -1.0; /* (nothing was stepped: the next call discretizes again) */
             m->plan.prepared_step = -1.0;
             log(context, fmi2Discard, message);
@@ -363,6 +364,9 @@ void model_save(const ModelInstance *m, double *state) {
     *s++ = m->saturated;
     *s++ = m->stepped;
     law_save(m->law, s);
+    s += law_state_size();
+    if (m->rolls_off) rolloff_save(&m->rolloff, s);
+    else for (int k = 0; k < ROLLOFF_STATE_SIZE; k++) s[k] = 0.0;
 }
 
 int model_load(ModelInstance *m, double *values, const double *state, char *why, size_t size) {
@@ -382,6 +386,8 @@ int model_load(ModelInstance *m, double *values, const double *state, char *why,
     m->saturated = *s++ != 0.0;
     m->stepped = *s++ != 0.0;
     law_load(m->law, s);
+    s += law_state_size();
+    if (m->rolls_off) rolloff_load(&m->rolloff, s);
     publish(m, values);
     return 0;
 }

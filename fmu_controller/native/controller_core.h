@@ -12,6 +12,7 @@
 #include "model.h"
 #include "native_step.h"
 #include "plate_setup.h"
+#include "rolloff.h"
 #include "step_kernel.h"
 
 typedef struct LawData LawData; /* a law's own setup and state (its law file) */
@@ -38,6 +39,8 @@ struct ModelInstance {
     double spare[1];      /* what every field of another law points at */
     int spare_int[1];
     int stepped;          /* a step was taken (before it the outputs are zero) */
+    int rolls_off;        /* sensor_lowpass_hz > 0: the roll-off estimator instead */
+    RollOff rolloff;
     LawData *law;
 };
 

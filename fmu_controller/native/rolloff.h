@@ -1,0 +1,41 @@
+/* The roll-off estimator of a standalone controller (fmu_controller.estimator.RollOffEstimator,
+ * sensor_lowpass_hz > 0): a digital Butterworth on every sensor sample, and per mode a current
+ * observer of [q, q', a, the low-pass's states driven by q] corrected by the low-passed modal
+ * signal, its error poles the modal estimator's three and the low-pass's own. The kernel runs
+ * it as its flat estimator (est_flat, step_kernel.h); this file makes its matrices. */
+#ifndef SMARTPLATE_ROLLOFF_H
+#define SMARTPLATE_ROLLOFF_H
+
+#include <stddef.h>
+
+#include "model.h"
+#include "plate_setup.h"
+#include "step_kernel.h"
+
+#define ROLLOFF_MAX_ORDER 8 /* sensor_lowpass_order's upper bound */
+/* the largest state it saves: the predicted states and the low-pass's */
+#define ROLLOFF_STATE_SIZE (N * (3 + ROLLOFF_MAX_ORDER) + ROLLOFF_MAX_ORDER * P)
+
+typedef struct {
+    int order, block, n_states, n_lowpass; /* block = 3 + order states per mode */
+    double corner_hz;
+    double *fa, *fb, *fc, *fd;   /* the low-pass on the P sensors (kron(I_P, .)) */
+    double *start_lowpass, *start_state, *H, *G, *phi, *gamma;
+    int pick[3 * N];
+    double *predicted, *corrected, *lowpass_state, *work;
+} RollOff;
+
+/* Its arrays for `order` (freed first if any): 0, or -1 out of memory. */
+int rolloff_alloc(RollOff *r, int order, double corner_hz);
+void rolloff_free(RollOff *r);
+/* The kernel's flat estimator on r (its modal filter `filter`, N x P). */
+void rolloff_bind(RollOff *r, sk_controller *c, const double *filter);
+/* The matrices for the step dt (the per-mode ZOH models est_phi, est_gamma made, N of each):
+ * 0, or -1 and why (a corner not below the Nyquist frequency, in the Python FMU's words). */
+int rolloff_discretize(RollOff *r, const double *est_phi, const double *est_gamma,
+                       const double *filter, double bandwidth, double damping, double dt,
+                       char *why, size_t size);
+void rolloff_save(const RollOff *r, double *state);
+void rolloff_load(RollOff *r, const double *state);
+
+#endif
