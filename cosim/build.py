@@ -157,11 +157,9 @@ STANDALONE_LAWS = {"dvf": ("SK_LAW_DVF", ("law_velocity.c",)),
                    "cppf": ("SK_LAW_LINEAR", ("law_cppf.c", *_LINEAR)),
                    "lqg": ("SK_LAW_LINEAR", ("law_lqg.c", *_LINEAR)),
                    "fxlms": ("SK_LAW_FXLMS", ("law_fxlms.c",))}
-# What a law's standalone FMU refuses beyond the estimators every one refuses (its law file
+# What a law's standalone FMU refuses beyond the estimator every one refuses (its law file
 # says why), for its model description.
-_FAT_REFUSAL = "; adapt_time needs fat_mapping = 0 and period = 0"
-STANDALONE_REFUSALS = {"vvec": _FAT_REFUSAL, "fbl": _FAT_REFUSAL, "bsc": _FAT_REFUSAL,
-                       "ppf": "; zeta_f and filter_ratio must be > 0 (0 asks for the "
+STANDALONE_REFUSALS = {"ppf": "; zeta_f and filter_ratio must be > 0 (0 asks for the "
                               "H-infinity tuning)"}
 
 

@@ -61,6 +61,10 @@ LAW_SETTINGS = {
             "zeta_add": ["ctrl.zeta_add=0.08", "zeta[2]=0.02"]},
     "vvec": {"gains": ["ctrl.Q_eta=500", "ctrl.Q_M=0.1", "ctrl.kappa=0.2", "ctrl.Lambda=40"],
              "adapt_time": ["ctrl.adapt_time=1", "ctrl.fat_window=0.05", "ctrl.fat_n=9"],
+             # the restarted window's gains: the sampled basis's spectrum
+             "adapt_time, restart": ["ctrl.adapt_time=1", "ctrl.fat_window=0.05",
+                                     "ctrl.fat_mapping=1"],
+             "adapt_time, period": ["ctrl.period=0.01", "ctrl.adapt_time=0.5", "ctrl.fat_n=5"],
              "zeta_add": ["ctrl.zeta_add=0.08", "patch_model=1"],
              "sigma, period": ["ctrl.drift=2", "ctrl.sigma_leak=2", "ctrl.period=0.01",
                                "ctrl.fat_n=5"],
@@ -89,6 +93,7 @@ LAW_SETTINGS = {
             "quiet plate": ["ctrl.kf_force=0.01", "patch_model=1"]},
     "bsc": {"gains": ["ctrl.c1=30", "ctrl.Q_eta=300", "ctrl.m_min_ratio=0.5"],
             "default c2, adapt_time": ["ctrl.c2=0", "ctrl.adapt_time=1", "ctrl.fat_window=0.05"],
+            "adapt_time, period": ["ctrl.period=0.01", "ctrl.adapt_time=0.5"],
             "sigma, period": ["ctrl.drift=2", "ctrl.period=0.01", "ctrl.fat_n=5"]},
 }
 ALL_CASES = [(law, name, [*SETTINGS[name], *LAW_SETTINGS[law]["gains"]])
@@ -356,8 +361,10 @@ def test_the_ssp_export_packages_the_standalone_fmus(standalone_dir: Path,
 @pytest.mark.parametrize("law, settings", [
     ("fbl", {"adapt_time": 200.0, "fat_window": 0.05, "K_p": 5000.0, "K_d": 60.0}),
     ("fbl", {"adapt_time": 30.0, "fat_window": 0.05}),  # its default K_p, K_d
+    ("fbl", {"adapt_time": 200.0, "period": 0.01, "K_p": 5000.0, "K_d": 60.0}),
     ("bsc", {"adapt_time": 1.0, "fat_window": 0.05, "c2": 0.0}),
-], ids=["fbl-gains", "fbl-defaults", "bsc"])
+    ("bsc", {"adapt_time": 1.0, "fat_window": 0.05, "fat_mapping": 1, "c2": 0.0}),
+], ids=["fbl-gains", "fbl-defaults", "fbl-period", "bsc", "bsc-restart"])
 def test_adapt_time_sets_the_same_gains(fmu_dir: Path, standalone_dir: Path, law: str,
                                         settings: dict) -> None:
     """The controller alone, a few steps of random sensor voltages: adapt_time's gains (with
@@ -365,7 +372,9 @@ def test_adapt_time_sets_the_same_gains(fmu_dir: Path, standalone_dir: Path, law
     runs at hundreds of kV, too far from any real drive to compare in a loop). With FBL's
     default K_p, K_d to 1e-11: scipy's Schur-method solution of the Lyapunov equation (the
     reference) is off the closed form the C code uses by 5e-13 in P's coupling entry, and the
-    gains of 1e8 carry that into the voltages."""
+    gains of 1e8 carry that into the voltages. FBL on the restarted window to 1e-11 too: the
+    basis's spectrum comes from another FFT than numpy's (1e-16 apart), and the same gains
+    carry it."""
     sensed = np.random.default_rng(5).normal(0.0, 0.2, (8, 2))
     runs = []
     for folder in (fmu_dir, standalone_dir):
@@ -379,7 +388,7 @@ def test_adapt_time_sets_the_same_gains(fmu_dir: Path, standalone_dir: Path, law
                 rows.append(outputs_of(fmu))
             runs.append(np.array(rows))
     python, standalone = runs
-    rtol = 1e-11 if law == "fbl" and "K_p" not in settings else RTOL
+    rtol = 1e-11 if law == "fbl" and ("K_p" not in settings or "period" in settings) else RTOL
     for cols in (slice(0, 2), slice(2, 4), slice(4, 6)):  # v_act, q_hat, qd_hat
         assert (np.abs(standalone[:, cols] - python[:, cols]).max()
                 <= rtol * np.abs(python[:, cols]).max())

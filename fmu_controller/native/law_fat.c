@@ -2,10 +2,8 @@
  * (CONTROLLER_LAW), following laws/fat.py: FatController.setup, derive_gains, reset_law, the
  * kernel binding, and VvecController's, FblController's or BscController's own (the linear
  * parts, the Chebyshev basis's window, zeta_add, adapt_time's gains, FBL's Lyapunov matrix, the
- * inertia estimate and its floor, the augmented error's shortfall filter).
- *
- * Not here: adapt_time with the restarted basis window (fat_mapping = 1 or period > 0): its
- * gains come from the spectrum of the sampled basis (an FFT); the FMU refuses it by name. */
+ * inertia estimate and its floor, the augmented error's shortfall filter; for adapt_time with the
+ * restarted window, the sampled basis's spectrum by an FFT). */
 #include "controller_core.h"
 
 #include <math.h>
@@ -34,6 +32,57 @@ void law_free(LawData *d) { free(d); }
 
 /* The FAT laws' setup (laws/fat.py: FatController.setup, derive_gains, reset_law, the kernel
  * binding, and VvecController's or BscController's own): 0, or -1 and why. */
+#define SPECTRUM_SAMPLES 4096 /* kernel_weight samples the window at window / 4096 */
+
+/* kernel_weight for the restarted window: sum_m c_m / (1 + (omega_m tau)^2) over the harmonics
+ * omega_m = 2 pi m / window of the basis sampled 4096 times per window (ChebyshevBasis.harmonics:
+ * c_m the power of the m-th DFT bin summed over the basis's nb functions, doubled but for the
+ * mean and the Nyquist bin), by a radix-2 FFT: 0, or -1 out of memory. */
+static int restart_kernel_weight(int nb, double window, double tau, double *weight) {
+    enum { M = SPECTRUM_SAMPLES, BINS = M / 2 + 1 };
+    double *re = (double *)malloc(sizeof(double) * M), *im = (double *)malloc(sizeof(double) * M);
+    double *power = (double *)calloc(BINS, sizeof(double));
+    if (!re || !im || !power) {
+        free(re);
+        free(im);
+        free(power);
+        return -1;
+    }
+    int bits = 0;
+    while ((1 << bits) < M) bits++;
+    for (int k = 0; k < nb; k++) {
+        for (int j = 0; j < M; j++) { /* bit-reversed order, then the butterflies */
+            int rev = 0;
+            for (int b = 0; b < bits; b++) rev |= ((j >> b) & 1) << (bits - 1 - b);
+            double t = (double)j / M;
+            re[rev] = cos(k * acos(fmin(1.0, fmax(-1.0, 2.0 * t - 1.0))));
+            im[rev] = 0.0;
+        }
+        for (int len = 2; len <= M; len <<= 1)
+            for (int start = 0; start < M; start += len)
+                for (int j = 0; j < len / 2; j++) {
+                    double angle = -2 * M_PI * j / len, wr = cos(angle), wi = sin(angle);
+                    int a = start + j, b = a + len / 2;
+                    double xr = re[b] * wr - im[b] * wi, xi = re[b] * wi + im[b] * wr;
+                    re[b] = re[a] - xr;
+                    im[b] = im[a] - xi;
+                    re[a] += xr;
+                    im[a] += xi;
+                }
+        for (int m = 0; m < BINS; m++) power[m] += pow(re[m] / M, 2) + pow(im[m] / M, 2);
+    }
+    double sum = 0.0;
+    for (int m = 0; m < BINS; m++) {
+        double c_m = (m == 0 || m == M / 2 ? 1.0 : 2.0) * power[m];
+        sum += c_m / (1.0 + pow(2 * M_PI * m / window * tau, 2));
+    }
+    *weight = sum;
+    free(re);
+    free(im);
+    free(power);
+    return 0;
+}
+
 int law_setup(ModelInstance *m, LawData *d, const double *values, char *why, size_t size) {
     const PlateStructure *ps = &m->plate;
     sk_controller *c = &m->kernel;
@@ -128,13 +177,6 @@ int law_setup(ModelInstance *m, LawData *d, const double *values, char *why, siz
                      "'fat_window' or choose a longer 'adapt_time'", tau, 5 * basis_period);
             return -1;
         }
-        if (mapping != 0) {
-            snprintf(why, size, "parameter 'adapt_time' must be 0 with the restarted basis "
-                     "window (fat_mapping = 1 or period > 0) in this standalone FMU (its gains "
-                     "come from the sampled basis's spectrum, which its C core does not "
-                     "compute; its Python FMU does) (got %g)", tau);
-            return -1;
-        }
         /* adaptation_gains: Q = (k + k_fb) / (C (d_p tau - d_v)) */
         double lever = d_p * tau - d_v;
         if (lever <= 0) {
@@ -144,13 +186,18 @@ int law_setup(ModelInstance *m, LawData *d, const double *values, char *why, siz
                      "s (the sliding surface's own time constant)", tau, shortest);
             return -1;
         }
-        /* kernel_weight for fold: c_0 = 1, c_k = 1/2 at omega_k = k pi / window */
-        double terms[MAX_BASIS];
-        for (int k = 0; k < nb; k++) {
-            double omega = k * M_PI / window;
-            terms[k] = (k == 0 ? 1.0 : 0.5) / (1.0 + pow(omega * tau, 2));
+        double weight;
+        if (mapping == 0) { /* kernel_weight for fold: c_0 = 1, c_k = 1/2 at k pi / window */
+            double terms[MAX_BASIS];
+            for (int k = 0; k < nb; k++) {
+                double omega = k * M_PI / window;
+                terms[k] = (k == 0 ? 1.0 : 0.5) / (1.0 + pow(omega * tau, 2));
+            }
+            weight = dense_numpy_sum(terms, nb);
+        } else if (restart_kernel_weight(nb, window, tau, &weight) != 0) {
+            snprintf(why, size, "out of memory for the basis's spectrum");
+            return -1;
         }
-        double weight = dense_numpy_sum(terms, nb);
         for (int i = 0; i < N; i++)
             d->q_eta[i] = (ps->stiffness[i] - feedback_q[i]) / (weight * lever);
         q_m = d->q_eta[0] * Q_M_PER_Q_ETA;
