@@ -157,10 +157,6 @@ STANDALONE_LAWS = {"dvf": ("SK_LAW_DVF", ("law_velocity.c",)),
                    "cppf": ("SK_LAW_LINEAR", ("law_cppf.c", *_LINEAR)),
                    "lqg": ("SK_LAW_LINEAR", ("law_lqg.c", *_LINEAR)),
                    "fxlms": ("SK_LAW_FXLMS", ("law_fxlms.c",))}
-# What a law's standalone FMU refuses beyond the estimator every one refuses (its law file
-# says why), for its model description.
-STANDALONE_REFUSALS = {"ppf": "; zeta_f and filter_ratio must be > 0 (0 asks for the "
-                              "H-infinity tuning)"}
 
 
 def controller_standalone_recipe(law: type[ModalController], python_dir: Path
@@ -185,9 +181,8 @@ def controller_standalone_recipe(law: type[ModalController], python_dir: Path
                       + f"\n#define CONTROLLER_LAW {kernel_law}"),
         summary=(f"Smart-plate vibration controller: {law.title}; modal estimator from the "
                  "collocated sensors (Al-Shuka et al., FME Transactions 2022); standalone: the "
-                 "law in C, no Python at run time (observer_modes must stay 0"
-                 f"{STANDALONE_REFUSALS.get(law.name, '')}: those designs are in the Python "
-                 "FMU only)"))
+                 "law in C, no Python at run time (observer_modes must stay 0: the "
+                 "residual-mode observer is in the Python FMU only)"))
 
 
 def controller_script(law: type[ModalController]) -> str:

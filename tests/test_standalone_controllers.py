@@ -75,7 +75,11 @@ LAW_SETTINGS = {
             "augmented": ["ctrl.v_max=30", "ctrl.saturation_adaptation=1",
                           "plate.pulse_F=100"]},
     "ppf": {"gains": ["ctrl.g=0.8", "ctrl.zeta_f=0.1", "ctrl.filter_ratio=1.2"],
-            "slow filters": ["ctrl.filter_ratio=0.6", "ctrl.zeta_f=0.9", "patch_model=1"]},
+            "slow filters": ["ctrl.filter_ratio=0.6", "ctrl.zeta_f=0.9", "patch_model=1"],
+            # the filters' H-infinity tuning (a Nelder-Mead search per mode)
+            "H-infinity": ["ctrl.zeta_f=0", "ctrl.filter_ratio=0", "ctrl.g=0.8",
+                           "zeta[1]=0.02"],
+            "H-infinity ratio": ["ctrl.filter_ratio=0", "ctrl.g=0.3"]},
     # 50 harmonics: an augmented matrix of 204 (scipy's expm changes its norm estimates at 200)
     "resonant": {"gains": ["ctrl.G_v=200", "ctrl.period=0.01", "ctrl.K_r=1e5",
                            "ctrl.n_harmonics=3"],
@@ -283,20 +287,6 @@ def test_fxlms_refuses_a_short_adapt_time_in_the_python_fmus_words(fmu_dir: Path
             words.append("; ".join(m.message for m in caught.value.messages))
     assert "parameter 'adapt_time' = 0.04 s is shorter than 5 periods (0.05 s)" in words[0]
     assert words[1] == words[0]
-
-
-@pytest.mark.parametrize("name", ["zeta_f", "filter_ratio"])
-def test_ppf_refuses_the_hinf_tuning_by_name(fmu_dir: Path, standalone_dir: Path,
-                                            name: str) -> None:
-    """0 asks for the filters' H-infinity tuning (a Nelder-Mead search), which only the Python
-    FMU makes."""
-    with FmuInstance(fmu_dir / "ControllerPPF.fmu") as python:
-        python.initialize(parameters={name: 0.0})
-    with FmuInstance(standalone_dir / "ControllerPPF.fmu") as fmu:
-        fmu.enter_initialization()
-        fmu.set_values({name: 0.0})
-        with pytest.raises(FmuError, match=f"parameter '{name}' must be > 0 in this standalone"):
-            fmu.exit_initialization()
 
 
 def test_the_controllers_need_only_the_c_library(standalone_dir: Path, tmp_path: Path) -> None:
