@@ -252,30 +252,30 @@ def compile_binary(recipe: StandaloneRecipe, fmi_version: int, guid: str, window
     objects = _face_objects(compiler, headers, fmi_version, windows, digest.hexdigest())
     suffix = ".dll" if windows else ".so"
     target = WIN64_FLAGS[:1] if windows else LINUX_FLAGS
-    # -O1 for the model's setup (the per-step kernels are the objects' -O3): it compiles in a
-    # third of the time, and without -ffast-math the numbers are the same
-    flags = ["-O1" if f == "-O3" else f for f in FLAGS if f != "-shared"]
+    # -O0 for the model's setup (the per-step kernels are the face objects' -O3): it compiles
+    # in a sixth of the time, and without -ffast-math the numbers are the same
+    flags = ["-O0" if f == "-O3" else f for f in FLAGS if f != "-shared"]
     with tempfile.TemporaryDirectory(prefix="standalone_") as tmp:
         folder = Path(tmp)
         _all_sources(recipe, fmi_version, folder, guid)
         for name, data in objects:
             (folder / name).write_bytes(data)
         core = [p.name for p in recipe.sources if p.suffix == ".c"] + [IDENTITY_SOURCE]
-        for c_file in core:
-            compile_object = [compiler, *flags, *target, "-I.", f"-I{headers}"]
-            (folder / Path(c_file).with_suffix(".o")).write_bytes(
-                _core_object(compile_object, c_file, folder, recipe.model_identifier))
+        compile_object = [compiler, *flags, *target, "-I.", f"-I{headers}"]
         output = recipe.model_identifier + suffix
         cmd = compile_command(compiler, [*(Path(c).with_suffix(".o").name for c in core),
                                          *(name for name, _ in objects)], output, headers,
-                              windows, optimize="-O1")
-        # the same objects link to the same bytes (the flags make the DLL reproducible)
-        linked = hashlib.sha256(repr(cmd).encode())
-        for name in cmd:
-            if name.endswith(".o"):
-                linked.update((folder / name).read_bytes())
-        key = linked.hexdigest()
+                              windows, optimize="-O0")
+        # The same inputs give the same bytes (the flags make the DLL reproducible): a folder
+        # built again in this process reuses its binaries.
+        inputs = hashlib.sha256(repr((compile_object, cmd)).encode())
+        for path in sorted(folder.iterdir()):
+            inputs.update(path.name.encode() + b"\0" + path.read_bytes())
+        key = inputs.hexdigest()
         if key not in _BINARIES:
+            for c_file in core:
+                (folder / Path(c_file).with_suffix(".o")).write_bytes(
+                    _core_object(compile_object, c_file, folder, recipe.model_identifier))
             _run(cmd, folder, f"the standalone {recipe.model_identifier}")
             _BINARIES[key] = (folder / output).read_bytes()
         return _BINARIES[key]
@@ -303,7 +303,7 @@ _OBJECTS: dict[str, bytes] = {}
 """The model cores' object files compiled in this process, by their command and preprocessed
 text."""
 _BINARIES: dict[str, bytes] = {}
-"""The binaries linked in this process, by their command and objects."""
+"""The binaries built in this process, by their commands and input files."""
 
 
 def standalone_description(xml_text: bytes, guid: str, summary: str) -> bytes:
