@@ -163,7 +163,9 @@ def identity_source(recipe: StandaloneRecipe, guid: str) -> str:
 
 
 def sources(recipe: StandaloneRecipe, fmi_version: int) -> list[Path]:
-    """Everything the binary of ``fmi_version`` is compiled from (model_config.h aside)."""
+    """Everything the binary of ``fmi_version`` is compiled from (the generated model_config.h
+    and model_identity.c aside).
+    """
     return [*FACE_SOURCES[fmi_version], *COMMON_SOURCES, *recipe.sources]
 
 
