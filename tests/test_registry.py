@@ -68,6 +68,8 @@ def proportional_law(tmp_path: Path) -> Iterator[type[ModalController]]:
         sys.path.remove(str(folder))
 
 
+# (on the standalone tests' xdist worker: the standalone plate it builds is that worker's)
+@pytest.mark.xdist_group("standalone")
 def test_a_new_law_gets_an_fmu_that_the_master_runs(proportional_law: type[ModalController],
                                                     tmp_path: Path) -> None:
     out = tmp_path / "fmus"

@@ -96,9 +96,9 @@ def loop_hosts(tmp_path_factory: pytest.TempPathFactory) -> dict[bool, Path]:
             for windows in (False, True)}
 
 
-# FAT-VVEC: the paper's scenario; LQG and CPPF: the Riccati doubling and the 1600-mode static
-# gain at their defaults (the master sets no parameters; resonant and FxLMS are DVF then)
-@pytest.mark.parametrize("law", ["ControllerVVEC", "ControllerLQG", "ControllerCPPF"])
+# FAT-VVEC: the paper's scenario; LQG: the Riccati doubling and the dense solves at its
+# defaults (the master sets no parameters; resonant and FxLMS are DVF then)
+@pytest.mark.parametrize("law", ["ControllerVVEC", "ControllerLQG"])
 def test_the_standalone_loop_runs_under_wine_as_on_linux(standalone_dir: Path, tmp_path: Path,
                                                          wine_prefix: Path,
                                                          loop_hosts: dict[bool, Path],

@@ -317,6 +317,18 @@ void dense_expm3(const double *a, double *out) {
         for (int c = 0; c < 3; c++) out[3 * r + c] = e[4 * r + c];
 }
 
+void dense_zoh2(const double *a, const double *b, double h, double *phi, double *gamma) {
+    double aug[9] = {a[0] * h, a[1] * h, b[0] * h, a[2] * h, a[3] * h, b[1] * h, 0.0, 0.0, 0.0};
+    double e[9];
+    dense_expm3(aug, e);
+    phi[0] = e[0];
+    phi[1] = e[1];
+    phi[2] = e[3];
+    phi[3] = e[4];
+    gamma[0] = e[2];
+    gamma[1] = e[5];
+}
+
 void dense_expm4(const double *a, double *out) {
     /* (the work of a 4 x 4 exponential is small enough that an allocation cannot fail in
      * practice; should it, the result is NaN, which every step check refuses) */

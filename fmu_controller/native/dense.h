@@ -29,5 +29,8 @@ int dense_expm(int n, const double *a, double *out);
  * which changes no norm of any power, so the algorithm chooses as for the 3 x 3 matrix). */
 void dense_expm4(const double *a, double *out);
 void dense_expm3(const double *a, double *out);
+/* The zero-order hold over h of x' = a x + b u (a 2 x 2, b 2, row-major): x <- phi x + gamma u,
+ * from the exponential of [[a, b], [0, 0]] h (each entry times h, as numpy's aug * h). */
+void dense_zoh2(const double *a, const double *b, double h, double *phi, double *gamma);
 
 #endif

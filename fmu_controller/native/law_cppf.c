@@ -45,18 +45,17 @@ int law_discretize(ModelInstance *m, LawData *d, double h, char *why, size_t siz
     LinearModel *lin = &d->lin;
     int nz = lin->n_states;
     for (int i = 0; i < N; i++) { /* one filter per design mode: its zero-order hold */
-        double w = d->omega_f[i], e[9];
-        double aug[9] = {0.0, 1.0, 0.0, -w * w, -2 * d->zeta_f * w, w * w, 0.0, 0.0, 0.0};
-        for (int k = 0; k < 9; k++) aug[k] *= h;
-        dense_expm3(aug, e);
+        double w = d->omega_f[i], phi[4], gamma[2];
+        double a[4] = {0.0, 1.0, -w * w, -2 * d->zeta_f * w}, b[2] = {0.0, w * w};
+        dense_zoh2(a, b, h, phi, gamma);
         for (int k = 0; k < P; k++) { /* the same bank on every patch (kron(I_P, .)) */
             int row = 2 * N * k + 2 * i;
-            lin->A[row * nz + row] = e[0];
-            lin->A[row * nz + row + 1] = e[1];
-            lin->A[(row + 1) * nz + row] = e[3];
-            lin->A[(row + 1) * nz + row + 1] = e[4];
-            lin->B[row * P + k] = e[2];
-            lin->B[(row + 1) * P + k] = e[5];
+            lin->A[row * nz + row] = phi[0];
+            lin->A[row * nz + row + 1] = phi[1];
+            lin->A[(row + 1) * nz + row] = phi[2];
+            lin->A[(row + 1) * nz + row + 1] = phi[3];
+            lin->B[row * P + k] = gamma[0];
+            lin->B[(row + 1) * P + k] = gamma[1];
             lin->C[k * nz + row] = -d->kappa; /* v_k = -kappa sum_i xi_ki */
         }
     }

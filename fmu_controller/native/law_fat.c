@@ -258,16 +258,8 @@ int law_discretize(ModelInstance *m, LawData *d, double dt, char *why, size_t si
     (void)why; (void)size;
     if (!m->kernel.saturation_adaptation) return 0;
     for (int i = 0; i < N; i++) { /* FatController.shortfall_filter */
-        const double *a = d->shortfall_a + 4 * i;
-        double aug[9] = {a[0] * dt, a[1] * dt, 0.0, a[2] * dt, a[3] * dt, 1.0 * dt,
-                         0.0, 0.0, 0.0}, e[9];
-        dense_expm3(aug, e);
-        d->chi_phi[4 * i] = e[0];
-        d->chi_phi[4 * i + 1] = e[1];
-        d->chi_phi[4 * i + 2] = e[3];
-        d->chi_phi[4 * i + 3] = e[4];
-        d->chi_gamma[2 * i] = e[2];
-        d->chi_gamma[2 * i + 1] = e[5];
+        const double b[2] = {0.0, 1.0};
+        dense_zoh2(d->shortfall_a + 4 * i, b, dt, d->chi_phi + 4 * i, d->chi_gamma + 2 * i);
     }
     return 0;
 }

@@ -199,16 +199,9 @@ int law_setup(ModelInstance *m, LawData *d, const double *values, char *why, siz
 int law_discretize(ModelInstance *m, LawData *d, double h, char *why, size_t size) {
     (void)m; (void)why; (void)size;
     for (int i = 0; i < N; i++) { /* PpfController.discretize */
-        double w = d->omega_f[i], e[9];
-        double aug[9] = {0.0, 1.0, 0.0, -w * w, -2 * d->zeta_f[i] * w, w * w, 0.0, 0.0, 0.0};
-        for (int k = 0; k < 9; k++) aug[k] *= h;
-        dense_expm3(aug, e);
-        d->phi[4 * i] = e[0];
-        d->phi[4 * i + 1] = e[1];
-        d->phi[4 * i + 2] = e[3];
-        d->phi[4 * i + 3] = e[4];
-        d->gamma[2 * i] = e[2];
-        d->gamma[2 * i + 1] = e[5];
+        double w = d->omega_f[i];
+        double a[4] = {0.0, 1.0, -w * w, -2 * d->zeta_f[i] * w}, b[2] = {0.0, w * w};
+        dense_zoh2(a, b, h, d->phi + 4 * i, d->gamma + 2 * i);
     }
     return 0;
 }
