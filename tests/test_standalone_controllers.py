@@ -22,6 +22,7 @@ from cosim.master import CoSimulation
 from cosim.reference import run_reference
 from fmu_controller import CONTROLLERS
 from fmu_controller.laws import lqg
+from fmu_runtime.parameters import declared
 
 from helpers.standalone import RTOL, assert_runs_equal, outputs_of
 
@@ -209,6 +210,57 @@ def test_the_controller_alone_with_step_changes_and_states(fmu_dir: Path,
     for cols in (slice(0, 2), slice(2, 4), slice(4, 6)):  # v_act, q_hat, qd_hat
         assert (np.abs(standalone[:, cols] - python[:, cols]).max()
                 <= rtol * np.abs(python[:, cols]).max())
+
+
+def randomised_gains(law: str) -> dict[str, float]:
+    """Every scalar Real gain of the law with a nonzero default (a zero asks for a design the
+    value then replaces) scaled by a random factor in [0.7, 1.4], kept within its bounds; a
+    load period of about 10 ms for the laws that take one."""
+    rng = np.random.default_rng(sum(map(ord, law)))
+    gains_type = CONTROLLERS[law].gains_type
+    defaults = gains_type()
+    settings = {}
+    for parameter in declared(gains_type):
+        value = getattr(defaults, parameter.name)
+        if parameter.name == "period":
+            value = 0.01
+        if parameter.kind != "Real" or parameter.per or not value:
+            continue
+        factor = rng.uniform(0.7, 1.4)
+        high = parameter.high
+        if high is not None and value * factor >= high:
+            factor = rng.uniform(0.7, 1.0)
+        settings[parameter.name] = float(value * factor)
+    return settings
+
+
+@pytest.mark.parametrize("law", sorted(LAWS))
+def test_randomised_gains_step_as_in_the_python_fmu(fmu_dir: Path, standalone_dir: Path,
+                                                   law: str) -> None:
+    """The controller alone with randomised gains (``randomised_gains``) on random sensor
+    voltages, the step size changed midway: the Python FMU's outputs to 1e-12 of their range
+    (LQG to scipy's Riccati error, 1e-9)."""
+    settings = randomised_gains(law)
+    assert len(settings) >= 3  # the law's own gains and the estimator's
+    sensed = np.random.default_rng(11).normal(0.0, 0.3, (12, 2))
+    steps = [1e-4] * 6 + [2e-4] * 6
+    runs = []
+    for folder in (fmu_dir, standalone_dir):
+        with FmuInstance(folder / f"{LAWS[law]}.fmu") as fmu:
+            fmu.initialize(parameters=settings)
+            refs = [fmu.vr("v_sens[1]"), fmu.vr("v_sens[2]")]
+            rows, t = [], 0.0
+            for k, h in enumerate(steps):
+                fmu.set_reals(refs, list(sensed[k]))
+                fmu.do_step(t, h)
+                t += h
+                rows.append(outputs_of(fmu))
+            runs.append(np.array(rows))
+    python, standalone = runs
+    rtol = 1e-9 if law == "lqg" else RTOL
+    for cols in (slice(0, 2), slice(2, 4), slice(4, 6)):  # v_act, q_hat, qd_hat
+        assert (np.abs(standalone[:, cols] - python[:, cols]).max()
+                <= rtol * np.abs(python[:, cols]).max()), (cols, settings)
 
 
 def refusal(path: Path, action: str) -> str:
