@@ -1,16 +1,15 @@
 /* LQG's part of a standalone controller (controller_core.h), following laws/lqg.py's
  * LqgController: the design model (the nominal plate's modes, x = [q; q']) sampled with the
- * voltages and a modal force held over the step (estimator.sampled_plate, scipy's expm
- * algorithm), the LQR and Kalman gains from the two discrete algebraic Riccati equations, and
- * the current estimator as a discrete linear law from the sensor voltages to the voltages
- * (linear_model.h):
+ * voltages and a modal force held over the step (controller_sampled_plate), the LQR and Kalman
+ * gains from the two discrete algebraic Riccati equations, and the current estimator as a
+ * discrete linear law from the sensor voltages to the voltages (linear_model.h):
  *     x^ = (I - L C) z + L y,  v = -K x^,  z <- (A - B K) x^.
  *
  * The Riccati equations are solved by the structure-preserving doubling algorithm (Chu, Fan,
- * Lin and Wang, Linear Algebra Appl. 396, 2005), where the Python law calls scipy's
- * solve_discrete_are (a generalized Schur method): the same stabilising solution, met by
- * another rounding. Doubling's residual is at rounding level; scipy's, at the weights' extremes,
- * is up to 1e-10 of the solution, and the gains differ by that much. */
+ * Lin and Wang, 2004), where the Python law calls scipy's solve_discrete_are (a generalized
+ * Schur method): the same stabilising solution, met by another rounding. Doubling's residual
+ * is at rounding level; scipy's, at the weights' extremes, is up to 1e-10 of the solution, and
+ * the gains differ by that much. */
 #include "controller_core.h"
 
 #include <math.h>
