@@ -6,6 +6,7 @@ sensor voltages, changed step sizes and restored states, the same refusals."""
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 import zipfile
@@ -261,6 +262,27 @@ def test_randomised_gains_step_as_in_the_python_fmu(fmu_dir: Path, standalone_di
     for cols in (slice(0, 2), slice(2, 4), slice(4, 6)):  # v_act, q_hat, qd_hat
         assert (np.abs(standalone[:, cols] - python[:, cols]).max()
                 <= rtol * np.abs(python[:, cols]).max()), (cols, settings)
+
+
+def test_compare_runs_the_laws_from_the_standalone_folder(fmu_dir: Path, standalone_dir: Path,
+                                                          tmp_path: Path) -> None:
+    """`cosim compare --fmus fmus/standalone` on the periodic scenario, whose period reaches the
+    resonant law, FxLMS and the FAT laws' restarted window: the laws' metrics are those of the
+    Python FMUs' folder (LQG's to scipy's Riccati error)."""
+    from cosim.cli import main as cli
+
+    laws = ["vvec", "resonant", "fxlms", "lqg"]
+    metrics = {}
+    for name, folder in (("python", fmu_dir), ("standalone", standalone_dir)):
+        assert cli(["compare", "--fmus", str(folder), "--scenario", "periodic",
+                    "--controllers", ",".join(laws), "--stop-time", "0.04", "--quiet",
+                    "--out", str(tmp_path / name)]) == 0
+        metrics[name] = json.loads((tmp_path / name / "metrics.json").read_text())["metrics"]
+    assert set(metrics["standalone"]) == {"open-loop", *laws}
+    for run, expected in metrics["python"].items():
+        got = metrics["standalone"][run]
+        for key in ("rms_q_m", "peak_q_m", "peak_voltage_V", "rms_voltage_V"):
+            assert got[key] == pytest.approx(expected[key], rel=1e-9, abs=1e-300), (run, key)
 
 
 def refusal(path: Path, action: str) -> str:
