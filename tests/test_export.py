@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import read_model_description
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd, read_ssv
 
@@ -22,7 +21,7 @@ from cosim.export import export_osp, export_ssp, export_ssp_and_osp
 from cosim.fmi import FmuInstance
 from cosim.master import ConfigurationError, CoSimulation
 
-from helpers.c_hosts import compile_c_host
+from helpers.c_hosts import closed_loop_arguments, compile_c_host
 
 HERE = Path(__file__).parent
 # Every value differs from its default, so a tool that ignores one gives another result; the
@@ -257,27 +256,13 @@ def test_plain_c_master_runs_plate_and_controller(fmu_dir: Path, tmp_path: Path)
     """Both FMUs in one plain C process (no Python in the host, no PYTHON*/LD_* variables),
     Gauss-Seidel, against this project's master."""
     exe = compile_c_host("fmi2_closed_loop", tmp_path)
-    dirs, guids, refs = {}, {}, {}
-    for key, name in (("plate", "Plate"), ("ctrl", "ControllerVVEC")):
-        dirs[key] = tmp_path / key
-        with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as archive:
-            archive.extractall(dirs[key])
-        md = read_model_description(str(fmu_dir / f"{name}.fmu"))
-        guids[key] = md.guid
-        refs[key] = {v.name: v.valueReference for v in md.modelVariables}
-
-    def vrs(key: str, base: str) -> str:
-        return ",".join(str(refs[key][f"{base}[{k}]"]) for k in (1, 2))
-
+    arguments, refs = closed_loop_arguments(fmu_dir / "Plate.fmu", fmu_dir / "ControllerVVEC.fmu",
+                                            tmp_path, STEP, int(round(STOP / STEP)),
+                                            ["q[1]", "qd[1]"])
     settings = [f"p:{refs['plate']['pulse_F']}=20", f"p:{refs['plate']['pulse_T']}=0.02",
                 f"c:{refs['ctrl']['K_ds']}=200", f"c:{refs['ctrl']['zeta[1]']}=0.01",
                 f"p:{refs['plate']['zeta[1]']}=0.01"]
-    steps = int(round(STOP / STEP))
-    args = [str(exe), str(dirs["plate"]), "Plate", guids["plate"], str(dirs["ctrl"]),
-            "ControllerVVEC", guids["ctrl"], repr(STEP), str(steps), "2",
-            vrs("plate", "v_sens"), vrs("ctrl", "v_sens"), vrs("ctrl", "v_act"),
-            vrs("plate", "v_act"), f"{refs['plate']['q[1]']},{refs['plate']['qd[1]']}",
-            *settings]
+    args = [str(exe), *arguments, *settings]
     result = subprocess.run(args, env={"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)},
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]

@@ -20,7 +20,7 @@ from fmpy import read_model_description
 
 from fmu_runtime.packaging import win64_compiler
 
-from helpers.c_hosts import compile_c_host
+from helpers.c_hosts import closed_loop_arguments, compile_c_host
 
 
 def wine_launcher() -> str | None:
@@ -106,22 +106,9 @@ def test_the_standalone_loop_runs_under_wine_as_on_linux(standalone_dir: Path, t
     """The paper's plate under a standalone law, both FMUs standalone, in the plain C master
     (tests/c_host/fmi2_closed_loop.c) cross-compiled for Windows: the Linux result to
     1e-12."""
-    dirs, guids, refs = {}, {}, {}
-    for key, name in (("plate", "Plate"), ("ctrl", law)):
-        dirs[key] = tmp_path / key
-        with zipfile.ZipFile(standalone_dir / f"{name}.fmu") as archive:
-            archive.extractall(dirs[key])
-        md = read_model_description(str(standalone_dir / f"{name}.fmu"))
-        guids[key] = md.guid
-        refs[key] = {v.name: v.valueReference for v in md.modelVariables}
-
-    def vrs(key: str, base: str) -> str:
-        return ",".join(str(refs[key][f"{base}[{k}]"]) for k in (1, 2))
-
-    arguments = [str(dirs["plate"]), "Plate", guids["plate"], str(dirs["ctrl"]),
-                 law, guids["ctrl"], "1e-4", "1500", "2", vrs("plate", "v_sens"),
-                 vrs("ctrl", "v_sens"), vrs("ctrl", "v_act"), vrs("plate", "v_act"),
-                 ",".join(str(refs["plate"][n]) for n in ("q[1]", "qd[1]", "v_sens[1]"))]
+    arguments, _ = closed_loop_arguments(standalone_dir / "Plate.fmu",
+                                         standalone_dir / f"{law}.fmu", tmp_path, 1e-4, 1500,
+                                         ["q[1]", "qd[1]", "v_sens[1]"])
     linux = host_table([str(loop_hosts[False]), *arguments])
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "WINEDEBUG": "-all",
            "WINEPREFIX": str(wine_prefix)}

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import zipfile
 from pathlib import Path
 
 import pytest
+from fmpy import read_model_description
 
 from fmu_runtime.packaging import fmi_headers, win64_compiler
 
@@ -24,3 +26,26 @@ def compile_c_host(name: str, folder: Path, windows: bool = False) -> Path:
     subprocess.run([compiler, "-O2", *flags, f"-I{fmi_headers()}", str(SOURCES / f"{name}.c"),
                     "-o", str(exe), *libs], check=True)
     return exe
+
+
+def closed_loop_arguments(plate_fmu: Path, ctrl_fmu: Path, folder: Path, step: float,
+                          steps: int, recorded: list[str]
+                          ) -> tuple[list[str], dict[str, dict[str, int]]]:
+    """The arguments of tests/c_host/fmi2_closed_loop.c for a plate and a controller FMU of 2
+    patches, each unpacked into ``folder``, recording the plate's variables ``recorded``; and
+    each FMU's value references by name ("plate", "ctrl"), for the settings that follow."""
+    arguments, refs = [], {}
+    for key, fmu in (("plate", plate_fmu), ("ctrl", ctrl_fmu)):
+        with zipfile.ZipFile(fmu) as archive:
+            archive.extractall(folder / key)
+        md = read_model_description(str(fmu))
+        refs[key] = {v.name: v.valueReference for v in md.modelVariables}
+        arguments += [str(folder / key), md.coSimulation.modelIdentifier, md.guid]
+
+    def vrs(key: str, base: str) -> str:
+        return ",".join(str(refs[key][f"{base}[{k}]"]) for k in (1, 2))
+
+    arguments += [repr(step), str(steps), "2", vrs("plate", "v_sens"), vrs("ctrl", "v_sens"),
+                  vrs("ctrl", "v_act"), vrs("plate", "v_act"),
+                  ",".join(str(refs["plate"][name]) for name in recorded)]
+    return arguments, refs
