@@ -13,6 +13,8 @@ from fmpy import read_model_description
 
 from cosim.fmi import FmuInstance
 
+from helpers.fmpy_cli import FMPY, assert_simulate_gives_the_pure_plate
+
 HERE = Path(__file__).parent
 OUTPUTS = ["q[1]", "q[2]", "qd[1]", "v_sens[1]", "v_sens[2]", "w_probe"]
 PARAMETERS = {"pulse_F": 25.0, "pulse_T": 0.01, "q0[2]": 5e-4, "zeta[1]": 0.02}
@@ -96,28 +98,10 @@ def test_plain_c_host_gets_fmi2error_for_a_bad_parameter(plate_fmu: Path, c_host
 def test_fmpy_command_line_recipes(plate_fmu: Path, fmu_dir: Path, tmp_path: Path) -> None:
     """The 'fmpy info' / 'fmpy validate' / 'fmpy simulate' recipes of the guide (every build
     already validates each FMU with fmpy's validator, so the command line checks one)."""
-    import sys
-
-    from fmpy.util import read_csv
-
-    from fmu_plate import PlateModel, PlateParams
-
-    fmpy = [sys.executable, "-c", "from fmpy.cli import main; main()"]
-    info = subprocess.run([*fmpy, "info", str(plate_fmu)], capture_output=True, text=True,
+    info = subprocess.run([*FMPY, "info", str(plate_fmu)], capture_output=True, text=True,
                           timeout=120)
     assert info.returncode == 0 and "Co-Simulation" in info.stdout and "v_sens[1]" in info.stdout
-    check = subprocess.run([*fmpy, "validate", str(fmu_dir / "ControllerVVEC.fmu")],
+    check = subprocess.run([*FMPY, "validate", str(fmu_dir / "ControllerVVEC.fmu")],
                            capture_output=True, text=True, timeout=120)
     assert check.returncode == 0 and "No problems found" in check.stdout
-    out = tmp_path / "plate.csv"
-    sim = subprocess.run([*fmpy, "simulate", str(plate_fmu), "--stop-time", "0.05",
-                          "--output-interval", "1e-3", "--start-values", "pulse_F", "20",
-                          "--output-file", str(out)], capture_output=True, text=True,
-                         timeout=120)
-    assert sim.returncode == 0, sim.stderr
-    result = read_csv(out)
-    model = PlateModel(PlateParams(pulse_F=20.0))
-    x = model.initial_state()
-    for k in range(50):
-        x = model.step(x, k * 1e-3, 1e-3, np.zeros(2))
-    assert result["q[1]"][-1] == pytest.approx(x[0], rel=1e-12)
+    assert_simulate_gives_the_pure_plate(plate_fmu, tmp_path)

@@ -18,6 +18,7 @@ from cosim.build import FMI3_FOLDER
 from cosim.fmi import FmuError, FmuInstance
 
 from helpers.c_hosts import compile_c_host
+from helpers.fmpy_cli import assert_simulate_gives_the_pure_plate
 from helpers.standalone import Fmi3Instance, assert_equal, outputs_of, random_parameters
 
 # One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
@@ -176,22 +177,4 @@ def test_fmi3_in_a_plain_c_host_with_nothing_in_its_environment(
 def test_the_guides_fmpy_command_on_the_fmi3_plate(fmi3_plate: Path, tmp_path: Path) -> None:
     """``fmpy simulate fmus/fmi3/Plate.fmu --stop-time 0.05 --start-values pulse_F 20`` (the
     guide's recipe) gives the pure model's result."""
-    import sys
-
-    from fmpy.util import read_csv
-
-    from fmu_plate import PlateModel, PlateParams
-
-    out = tmp_path / "plate.csv"
-    sim = subprocess.run([sys.executable, "-c", "from fmpy.cli import main; main()",
-                          "simulate", str(fmi3_plate), "--stop-time", "0.05",
-                          "--output-interval", "1e-3", "--start-values", "pulse_F", "20",
-                          "--output-file", str(out)], capture_output=True, text=True,
-                         timeout=120)
-    assert sim.returncode == 0, sim.stderr
-    result = read_csv(out)
-    model = PlateModel(PlateParams(pulse_F=20.0))
-    x = model.initial_state()
-    for k in range(50):
-        x = model.step(x, k * 1e-3, 1e-3, np.zeros(2))
-    assert result["q[1]"][-1] == pytest.approx(x[0], rel=1e-12)
+    assert_simulate_gives_the_pure_plate(fmi3_plate, tmp_path)
