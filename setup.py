@@ -1,7 +1,8 @@
-"""Builds the optional native step kernel; all other metadata is in pyproject.toml.
+"""Builds the optional native step kernels; all other metadata is in pyproject.toml.
 
-The kernel is a plain C shared library loaded with ctypes (``fmu_runtime.kernel``). It is
-optional: without a C compiler the install succeeds and the numpy reference runs instead.
+Each model's kernel is a plain C shared library beside its Python, loaded with ctypes
+(``fmu_plate.kernel_binding``, ``fmu_controller.native_laws``). They are optional: without a
+C compiler the install succeeds and the numpy reference runs instead.
 """
 
 import hashlib
@@ -9,16 +10,25 @@ from pathlib import Path
 
 from setuptools import Extension, setup
 
-HEADER = "fmu_runtime/native/step_kernel.h"
-# The loader compares it with the header it ships, so a stale build is refused (step_kernel.h).
-HEADER_DIGEST = hashlib.sha256((Path(__file__).parent / HEADER).read_bytes()).hexdigest()[:16]
+HERE = Path(__file__).parent
 
-setup(ext_modules=[Extension(
-    "fmu_runtime._step_kernel",
-    sources=["fmu_runtime/native/step_kernel.c"],
-    depends=[HEADER],
-    define_macros=[("SK_HEADER_DIGEST", f'"{HEADER_DIGEST}"')],
-    # No fused multiply-adds: the kernel rounds like the numpy reference on every CPU.
-    extra_compile_args=["-O3", "-ffp-contract=off"],
-    optional=True,
-)])
+
+def kernel(package: str, name: str, digest_macro: str) -> Extension:
+    """``<package>/native/<name>.c`` as ``<package>._<name>``, with its header's digest: the
+    loader compares it with the header it ships, so a stale build is refused.
+    """
+    header = f"{package}/native/{name}.h"
+    digest = hashlib.sha256((HERE / header).read_bytes()).hexdigest()[:16]
+    return Extension(
+        f"{package}._{name}",
+        sources=[f"{package}/native/{name}.c"],
+        depends=[header],
+        define_macros=[(digest_macro, f'"{digest}"')],
+        # No fused multiply-adds: the kernel rounds like the numpy reference on every CPU.
+        extra_compile_args=["-O3", "-ffp-contract=off"],
+        optional=True,
+    )
+
+
+setup(ext_modules=[kernel("fmu_plate", "plate_kernel", "SK_PLATE_HEADER_DIGEST"),
+                   kernel("fmu_controller", "law_kernel", "SK_LAW_HEADER_DIGEST")])

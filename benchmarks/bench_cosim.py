@@ -61,7 +61,7 @@ from cosim.master import CoSimulation  # noqa: E402
 from cosim.reference import run_reference  # noqa: E402
 from cosim.system import structure_for  # noqa: E402
 from fmu_controller.registry import model_identifiers  # noqa: E402
-from fmu_runtime.packaging import FmuRecipe, build_fmu, compile_front  # noqa: E402
+from fmu_runtime.packaging import FmuRecipe, build_fmu  # noqa: E402
 
 # VVEC with added damping, an adaptation time constant (on a 0.1 s fold period), the patches'
 # field limit (1 kV in 0.25 mm patches) and an amplifier slew rate.
@@ -165,9 +165,7 @@ def main() -> None:
 
         engines = libcosim_comparison(out, (plate, ctrl), (null_plate, null_ctrl), cosim, args)
         if not args.libcosim_only:
-            front = compile_front(out)
-            py_null_plate, py_null_ctrl = (build_fmu(r, out, front)
-                                           for r in python_null_recipes())
+            py_null_plate, py_null_ctrl = (build_fmu(r, out) for r in python_null_recipes())
             pair_runs: dict[str, Callable[[], None]] = {
                 "native floor (C do-nothing FMUs)": cosim(null_plate, null_ctrl)}
             for name, identifier in laws.items():

@@ -26,11 +26,13 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from fmu_controller import native_laws
 from fmu_controller.controller_fmu import STRUCTURE_FILE as CONTROLLER_STRUCTURE_FILE
 from fmu_controller.controller_fmu import controller_variables
 from fmu_controller.estimator import checked_pinv
 from fmu_controller.laws import ModalController
 from fmu_controller.registry import CONTROLLERS, law_named
+from fmu_plate import kernel_binding as plate_kernel
 from fmu_plate.model import PlateModel
 from fmu_plate.params import PlateParams
 from fmu_plate.plate_fmu import STRUCTURE_FILE as PLATE_STRUCTURE_FILE
@@ -40,7 +42,6 @@ from fmu_runtime.packaging import (
     FmuRecipe,
     build_fmu,
     built_guid,
-    compile_front,
     content_guid,
 )
 from fmu_runtime.parameters import declared
@@ -61,6 +62,10 @@ DEFAULT_FMUS_TEXT = f"${FMUS_VARIABLE}, or the project's fmus/"  # for the comma
 # command line.
 _NOT_IN_FMUS = ("__main__.py", "plate_fmu.py")
 RUNTIME_PACKAGES = [ROOT / "fmu_runtime", ROOT / "fmu_plate"]
+# The per-step kernels in a Python FMU's binary: the plate's, and with a controller (whose
+# design plate is a PlateModel) the laws' as well.
+PLATE_KERNEL = plate_kernel.SOURCES
+CONTROLLER_KERNELS = (*plate_kernel.SOURCES, *native_laws.SOURCES)
 
 
 def geometry_icon(structure: Structure, title: str) -> bytes:
@@ -97,6 +102,7 @@ def plate_recipe(structure: Structure) -> FmuRecipe:
         script_source=(ROOT / "fmu_plate" / "plate_fmu.py").read_text(),
         packages=RUNTIME_PACKAGES,
         exclude=_NOT_IN_FMUS,
+        kernel_sources=PLATE_KERNEL,
         structure_file=PLATE_STRUCTURE_FILE,
         structure=structure.as_json,
         variables=lambda: plate_variables(list(structure.modes), p, params),
@@ -109,8 +115,10 @@ def plate_recipe(structure: Structure) -> FmuRecipe:
     )
 
 
-PLATE_SETUP = [ROOT / "fmu_plate" / "native" / name for name in ("plate_setup.c", "plate_setup.h")]
-PLATE_CORE = [ROOT / "fmu_plate" / "native" / "plate_core.c", *PLATE_SETUP]
+PLATE_SETUP = [ROOT / "fmu_plate" / "native" / name
+               for name in ("plate_setup.c", "plate_setup.h", "plate_kernel.h")]
+PLATE_CORE = [ROOT / "fmu_plate" / "native" / "plate_core.c", *PLATE_SETUP,
+              ROOT / "fmu_plate" / "native" / "plate_kernel.c"]
 
 
 def plate_structure_lines(structure: Structure) -> str:
@@ -144,8 +152,8 @@ def plate_standalone_recipe(python_fmu: Path) -> StandaloneRecipe:
 
 CONTROLLER_NATIVE = ROOT / "fmu_controller" / "native"
 CONTROLLER_CORE = [*(CONTROLLER_NATIVE / name for name in (
-    "controller_core.c", "controller_core.h", "dense.c", "dense.h", "rolloff.c", "rolloff.h")),
-    *PLATE_SETUP]
+    "controller_core.c", "controller_core.h", "dense.c", "dense.h", "rolloff.c", "rolloff.h",
+    "law_kernel.c", "law_kernel.h")), *PLATE_SETUP]
 # The laws with a C core: the kernel's name for the law, and its law file (controller_core.h)
 # with what that file builds on.
 _LINEAR = ("linear_model.c", "linear_model.h")
@@ -224,6 +232,7 @@ def controller_recipe(law: type[ModalController] | str, structure: Structure) ->
         script_source=controller_script(law_cls),
         packages=packages,
         exclude=_NOT_IN_FMUS,
+        kernel_sources=CONTROLLER_KERNELS,
         structure_file=CONTROLLER_STRUCTURE_FILE,
         structure=structure.as_json,
         variables=lambda: controller_variables(law_cls, list(structure.modes), p, params),
@@ -287,8 +296,7 @@ def build_all(out_dir: Path, modes: Sequence[tuple[int, int]] | int = 2, n_patch
     # All or nothing: a failure leaves the previous set of FMUs in out_dir untouched.
     with tempfile.TemporaryDirectory(prefix="fmus_", dir=out_dir) as tmp:
         staging = Path(tmp)
-        front = compile_front(staging)
-        staged = [build_fmu(recipe, staging / "fmus", front, runtime) for recipe in recipes]
+        staged = [build_fmu(recipe, staging / "fmus", runtime) for recipe in recipes]
         if runtime is not None:
             for path in staged:
                 try:

@@ -21,12 +21,13 @@ from typing import Any, ClassVar
 import numpy as np
 
 from fmu_plate.params import PlateParams
-from fmu_runtime.native_io import NS_CONTROLLER, NativeIO, PlanStruct
+from fmu_runtime.native_io import NativeIO
 from fmu_runtime.parameters import declared, values_to_fields
 from fmu_runtime.slave import GlueSlave
 from fmu_runtime.variables import VarSpec, mode_constants
 
 from .laws import ModalController
+from .native_laws import KERNEL, NATIVE_STEP
 
 STRUCTURE_FILE = "controller_structure.json"
 
@@ -142,13 +143,13 @@ class ControllerSlave(GlueSlave):
         if law is None:
             return None
 
-        def sync_state(plan: PlanStruct, bound: Any) -> None:
+        def sync_state(plan: Any, bound: Any) -> None:
             # the first step and every change of step size run in Python (discretization)
             plan.prepared_step = law.prepared_step()
 
         # inputs [v_sens...] and outputs as declared: the kernel's io layout
-        return self.native_plan(NS_CONTROLLER, law.bound.address, on_pull=law.pull,
-                                on_push=sync_state)
+        return self.native_plan(KERNEL.address(NATIVE_STEP), law.bound.address,
+                                on_pull=law.pull, on_push=sync_state, prepared_step=-1.0)
 
     def model_state(self) -> dict[str, Any]:
         assert self.controller is not None

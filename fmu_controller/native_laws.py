@@ -1,7 +1,7 @@
 """A law's per-step work in the native kernel (``sk_controller_step``), bound by the law itself.
 
 A law that the kernel can run says how in ``to_kernel()``: a ``KernelBinding`` that names the
-kernel's law (``fmu_runtime.kernel.LAW_IDS``) and lists what the kernel reads and writes, by
+kernel's law (``LAW_IDS``) and lists what the kernel reads and writes, by
 the law's own public attribute names. This module knows no law: it fills the kernel structure
 with the parts every law shares (the estimator, the force-to-voltage map, the voltage limits)
 and with what the binding lists, and keeps both sides in step. The numpy law stays the
@@ -20,9 +20,11 @@ them (a reset, a restored state); the slew limit's previous voltages are the law
 
 from __future__ import annotations
 
+import ctypes
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -34,12 +36,33 @@ from .estimator import LowPassedEstimator, ModalEstimator
 if TYPE_CHECKING:
     from .laws import ModalController
 
+HEADER = Path(__file__).resolve().parent / "native" / "law_kernel.h"
+KERNEL = kernel.ModelKernel(
+    "law_kernel", HEADER, "sk_controller", ("sk_controller",),
+    {"sk_controller_step": ([ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
+                             ctypes.c_void_p], ctypes.c_int)})
+"""The laws' kernel (``native/law_kernel.h``); ``KERNEL.library()`` is None where the numpy
+laws run. Its structure is read from the header, the one place it is declared."""
+SOURCES = (HEADER.with_suffix(".c"), HEADER)
+"""What the kernel is compiled from (into an FMU's binary, cosim.build)."""
+ControllerStruct = KERNEL.structs["sk_controller"]
+CONTROLLER_FIELDS = frozenset(name for name, _ in ControllerStruct._fields_)
+"""The field names of the kernel's controller structure."""
+CONTROLLER_ARRAYS = kernel.array_fields(ControllerStruct)
+"""The array (pointer) fields of the controller structure and their element types."""
+LAW_IDS = {name.removeprefix("SK_LAW_").lower(): value
+           for name, value in kernel.header_constants(HEADER).items()
+           if name.startswith("SK_LAW_")}
+"""The kernel's laws (SK_LAW_* in law_kernel.h); a law names its own in ``to_kernel``."""
+NATIVE_STEP = "sk_controller_native_step"
+"""A law's step on an FMU's value buffer (ns_model_step, fmu_runtime's native_step.h)."""
+
 @dataclass
 class KernelBinding:
     """What a law hands the kernel (``ModalController.to_kernel``); attribute names are the
-    law's, field names the kernel structure's (``step_kernel.h``).
+    law's, field names the kernel structure's (``law_kernel.h``).
 
-    * ``law``: the kernel's law, a key of ``fmu_runtime.kernel.LAW_IDS``;
+    * ``law``: the kernel's law, a key of ``LAW_IDS``;
     * ``scalars``: structure fields set once (gains);
     * ``arrays``: constant arrays, copied once;
     * ``shared``: (attribute, field) state the kernel advances in place;
@@ -80,7 +103,7 @@ def binding_of(controller: ModalController) -> KernelBinding | None:
 
 def native_law(controller: ModalController) -> NativeLaw | None:
     """The kernel of a law with a binding, or None (no binding, or no kernel built)."""
-    lib = kernel.library()
+    lib = KERNEL.library()
     # the kernel has the per-mode estimator and the low-passed ones' step as matrices
     known = isinstance(controller.estimator, ModalEstimator | LowPassedEstimator)
     binding = binding_of(controller) if lib is not None and known else None
@@ -99,12 +122,12 @@ class NativeLaw:
         self._step = lib.sk_controller_step
         c = controller
         n, p = c.n_modes, c.n_patches
-        bound = self.bound = kernel.Bound(kernel.ControllerStruct())
+        bound = self.bound = kernel.Bound(ControllerStruct())
         s = bound.struct
-        if binding.law not in kernel.LAW_IDS:
+        if binding.law not in LAW_IDS:
             raise ValueError(f"{type(c).__qualname__}.to_kernel names the kernel law "
-                             f"{binding.law!r}; the kernel has {sorted(kernel.LAW_IDS)}")
-        s.law, s.n, s.n_patches = kernel.LAW_IDS[binding.law], n, p
+                             f"{binding.law!r}; the kernel has {sorted(LAW_IDS)}")
+        s.law, s.n, s.n_patches = LAW_IDS[binding.law], n, p
         bound.set_array("est_filter", kernel.doubles(c.estimator.filter))
         bound.set_array("force_to_voltage", kernel.doubles(c.force_to_voltage))
         bound.set_array("actuator", kernel.doubles(c.actuator))
@@ -133,7 +156,7 @@ class NativeLaw:
         bound.set_array("work", np.zeros(7 * n + n * n + p))
         # Every other array field points at a one-element dummy until set (here, or at the first
         # step): the kernel never reads another law's fields, and none is ever NULL.
-        for name, dtype in kernel.CONTROLLER_ARRAYS.items():
+        for name, dtype in CONTROLLER_ARRAYS.items():
             if name not in bound.arrays:
                 bound.set_array(name, np.zeros(1, dtype=dtype))
         for name, value in binding.scalars.items():
@@ -149,7 +172,7 @@ class NativeLaw:
         self._est_dt = -1.0
 
     def _set_scalar(self, name: str, value: float | int) -> None:
-        if name not in kernel.CONTROLLER_FIELDS:
+        if name not in CONTROLLER_FIELDS:
             raise ValueError(f"the kernel's controller structure has no field {name!r}")
         setattr(self.bound.struct, name, value)
 

@@ -18,7 +18,7 @@ step the caller asks for; steps are also split at the pulse's switching instants
 the discontinuous load is integrated exactly. Everything is deterministic: the same inputs give
 bit-identical results.
 
-``step`` runs the native kernel (``fmu_runtime/native/step_kernel.c``, sparse in the stress
+``step`` runs the native kernel (``native/plate_kernel.c``, sparse in the stress
 matrices) when it is built; ``step_reference`` is the numpy implementation it is tested against,
 and ``PlateModel(params, native=False)`` (or ``SMARTPLATE_KERNEL=numpy``) selects it for
 ``step``.
@@ -39,6 +39,13 @@ import numpy as np
 from fmu_runtime import kernel as native_kernel
 from fmu_runtime.errors import ParameterError
 
+from .kernel_binding import (
+    KERNEL,
+    PAIR_SLOTS,
+    STATUS_OK,
+    STATUS_TOO_MANY_SUBSTEPS,
+    PlateStruct,
+)
 from .membrane import Membrane
 from .modes import lowest_modes, natural_frequency, shapes_at
 from .params import PATCH_LAMINATE, Q0_OVER_H, PlateParams
@@ -171,7 +178,7 @@ class PlateModel:
         # that a NaN or an infinite velocity fails the test as well.
         limit = BLOW_UP_W_OVER_H * p.h
         self._blow_up_weights = np.concatenate([np.full(n, 1.0 / limit**2), np.full(n, 1e-300)])
-        self._native_lib = native_kernel.library() if native else None
+        self._native_lib = KERNEL.library() if native else None
         if self._native_lib is not None:
             self._init_native()
         self.retune(p)
@@ -218,19 +225,19 @@ class PlateModel:
     def _init_native(self) -> None:
         """The kernel's structure: the structural arrays, the non-zero entries of G', scratch."""
         n, p = self.n_modes, self.n_patches
-        bound = self._native = native_kernel.Bound(native_kernel.PlateStruct())
+        bound = self._native = native_kernel.Bound(PlateStruct())
         s = bound.struct
         s.n, s.n_patches = n, p
         n_terms = self.membrane.n_terms if self.membrane is not None else 0
         s.n_terms = n_terms
         if self.membrane is not None:
             # G'_s is symmetric and sparse: per pair of modes i <= j the few terms that are
-            # non-zero on it (step_kernel.h), padded with zeros for the term S.
+            # non-zero on it (plate_kernel.h), padded with zeros for the term S.
             g = self._g_accel.reshape(n_terms, n, n)
             upper_i, upper_j = np.triu_indices(n)  # the pairs i <= j, row by row
             on_pair = g[:, upper_i, upper_j].T  # (pairs, S)
             counts = np.count_nonzero(on_pair, axis=1)
-            slots = native_kernel.PAIR_SLOTS
+            slots = PAIR_SLOTS
             if counts.max() > slots:
                 raise ParameterError("modes", f"give a pair of modes {counts.max()} stress "
                                      f"terms, more than the {slots} the native kernel provides",
@@ -335,12 +342,12 @@ class PlateModel:
             v_address = self._native_v_address
         status = self._native_step(self._native_address, self._native_y_address, float(t),
                                    float(dt), v_address, float(f_ext))
-        if status == native_kernel.STATUS_TOO_MANY_SUBSTEPS:
+        if status == STATUS_TOO_MANY_SUBSTEPS:
             s = self._native.struct
             raise StepTooCostly(s.failed_span, s.failed_needed, self.params.max_phase_step, t,
                                 self._amplitude_bound(np.asarray(x, dtype=float)),
                                 self.params.h)
-        if status != native_kernel.STATUS_OK:
+        if status != STATUS_OK:
             raise StateNotFinite(NOT_FINITE, t)
         return self._checked(y.copy(), t, dt, v_act, f_ext)
 

@@ -14,9 +14,11 @@ from typing import Any
 
 import numpy as np
 
+from fmu_plate.kernel_binding import KERNEL, NATIVE_STEP, StepperStruct
 from fmu_plate.model import BLOW_UP_W_OVER_H, PlateModel, PlateStepError
 from fmu_plate.params import PlateParams
-from fmu_runtime.native_io import NS_PLATE, NativeIO, PlanStruct
+from fmu_runtime.kernel import Bound
+from fmu_runtime.native_io import NativeIO
 from fmu_runtime.parameters import declared, values_to_fields
 from fmu_runtime.slave import GlueSlave, guard_module_dict
 from fmu_runtime.variables import VarSpec, indexed, mode_constants
@@ -120,18 +122,22 @@ class Plate(GlueSlave):
             return None
         trial = np.zeros(2 * model.n_modes)
         me = weakref.proxy(self)  # the plan must not keep the slave alive
+        stepper = Bound(StepperStruct())  # (kept alive by the plan's on_push)
+        stepper.struct.plate = model.native_address
+        stepper.struct.n_outputs = len(self.output_names)
+        stepper.struct.blow_up_thicknesses = BLOW_UP_W_OVER_H
 
-        def point_at_arrays(plan: PlanStruct, bound: Any) -> None:
+        def point_at_arrays(plan: Any, bound: Any) -> None:
             # (re)point at what the Python side may have replaced: state, retuned outputs
             assert me.model is not None
-            bound.set_array("x", me.x)
-            bound.set_array("trial", trial)
-            bound.set_array("outputs_matrix", me.model.outputs_matrix)
-            bound.set_array("blow_up_weights", me._blow_up_weights)
-            plan.blow_up_thicknesses = BLOW_UP_W_OVER_H
+            stepper.set_array("x", me.x)
+            stepper.set_array("trial", trial)
+            stepper.set_array("outputs_matrix", me.model.outputs_matrix)
+            stepper.set_array("blow_up_weights", me._blow_up_weights)
 
         # inputs [v_act..., f_ext] and outputs as declared: the kernel's io layout
-        return self.native_plan(NS_PLATE, model.native_address, on_push=point_at_arrays)
+        return self.native_plan(KERNEL.address(NATIVE_STEP), stepper.address,
+                                on_push=point_at_arrays)
 
     def model_state(self) -> dict[str, Any]:
         return {"x": [float(v) for v in self.x]}

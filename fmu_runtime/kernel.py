@@ -1,13 +1,17 @@
-"""The native per-step kernels (``native/step_kernel.c``), loaded with ctypes.
+"""Models' native per-step kernels, loaded with ctypes; nothing here knows a model.
 
-The kernel is compiled by ``pip install`` (``setup.py``, an optional extension) into
-``fmu_runtime/_step_kernel*.so``; inside an FMU it is part of the FMU's native binary
-(``packaging.compile_front``), which the slave names with ``prefer_library``. ``library()`` is
-None when there is no kernel (no C compiler at install: one warning line, then the numpy
-reference runs) or when ``SMARTPLATE_KERNEL=numpy`` selects the numpy reference.
+A model declares its kernel once, as a ``ModelKernel``: the C header its structures are
+declared in, and the library it is compiled into. ``pip install`` compiles each kernel
+(``setup.py``, an optional extension) into ``<package>/_<name>*.so``; inside an FMU it is part
+of the FMU's native binary (``packaging.compile_front``), which the slave names with
+``prefer_library``. ``ModelKernel.library()`` is None when there is no kernel (no C compiler at
+install: one warning line, then the model's numpy reference runs) or when
+``SMARTPLATE_KERNEL=numpy`` selects the numpy reference.
 
-The structures mirror ``step_kernel.h``; ``bind`` keeps the numpy arrays a structure points to
-alive and contiguous.
+The ctypes structures are read from the headers themselves (``structure``), so the C
+declarations are the only ones; the loader still compares the structures' sizes and the
+header's digest with what the library was compiled from, so a stale build is refused instead
+of read wrongly. ``Bound`` keeps the numpy arrays a structure points to alive and contiguous.
 """
 
 from __future__ import annotations
@@ -17,151 +21,81 @@ import hashlib
 import importlib.machinery
 import logging
 import os
+import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 ENV_SELECT = "SMARTPLATE_KERNEL"
-"""Set to ``numpy`` to run the numpy reference instead of the native kernel."""
+"""Set to ``numpy`` to run the numpy reference instead of the native kernels."""
 ENV_LIBRARY = "SMARTPLATE_KERNEL_LIBRARY"
-"""Path of a shared library that exports the kernel (the FMU's own binary)."""
-
-STATUS_OK, STATUS_TOO_MANY_SUBSTEPS = 0, 3  # sk_plate_step's results (step_kernel.h)
-PAIR_SLOTS = 4  # SK_PAIR_SLOTS: stress terms per pair of modes, at most (step_kernel.h)
-LAW_IDS = {"vvec": 1, "fbl": 2, "bsc": 3, "dvf": 4, "ppf": 5, "dob": 6, "linear": 7,
-           "fxlms": 8}
-"""The kernel's laws (SK_LAW_* in step_kernel.h); a law names its own in ``to_kernel``."""
-
-_double_p = ctypes.POINTER(ctypes.c_double)
-_int_p = ctypes.POINTER(ctypes.c_int)
-
-
-class PlateStruct(ctypes.Structure):
-    _fields_ = [
-        ("n", ctypes.c_int), ("n_patches", ctypes.c_int), ("n_terms", ctypes.c_int),
-        ("pair_term", _int_p), ("pair_val", _double_p),
-        ("stiffness_over_mass", _double_p), ("damping_over_mass", _double_p),
-        ("load_accel", _double_p), ("actuator_accel", _double_p),
-        ("amplitude_weights", _double_p), ("basis", _double_p),
-        ("omega_max", ctypes.c_double), ("kappa", ctypes.c_double),
-        ("max_phase_step", ctypes.c_double),
-        ("pulse_F", ctypes.c_double), ("pulse_t0", ctypes.c_double),
-        ("pulse_T", ctypes.c_double), ("max_substeps", ctypes.c_double),
-        ("work", _double_p),
-        ("failed_span", ctypes.c_double), ("failed_needed", ctypes.c_double),
-    ]
-
-
-class ControllerStruct(ctypes.Structure):
-    _fields_ = [
-        ("law", ctypes.c_int), ("n", ctypes.c_int), ("n_patches", ctypes.c_int),
-        ("est_filter", _double_p), ("est_gain", _double_p), ("est_phi", _double_p),
-        ("est_gamma", _double_p), ("est_predicted", _double_p), ("est_current", _double_p),
-        ("est_started", _int_p),
-        ("force_to_voltage", _double_p), ("actuator", _double_p), ("v_limit", ctypes.c_double),
-        ("slew_rate", ctypes.c_double), ("v_previous", _double_p), ("has_previous", _int_p),
-        ("v", _double_p), ("u_desired", _double_p), ("u_applied", _double_p),
-        ("saturated", _int_p),
-        ("n_basis", ctypes.c_int), ("mapping", ctypes.c_int), ("window", ctypes.c_double),
-        ("adaptation_sign", ctypes.c_double),
-        ("q_eta", _double_p), ("Q_M", ctypes.c_double), ("kappa", ctypes.c_double),
-        ("Phi", ctypes.c_double), ("drift", ctypes.c_int),
-        ("w_max", ctypes.c_double), ("m_max", ctypes.c_double),
-        ("sigma_leak", ctypes.c_double),
-        ("w_eta", _double_p), ("w_m", _double_p), ("w_m_start", _double_p),
-        ("driver", _double_p), ("regressor", _double_p), ("phi", _double_p),
-        ("m_floor", _double_p), ("has_floor", ctypes.c_int),
-        ("saturation_adaptation", ctypes.c_int), ("driver_matrix", _double_p),
-        ("chi_phi", _double_p), ("chi_gamma", _double_p), ("chi", _double_p),
-        ("chi_active", _int_p),
-        ("Lambda", ctypes.c_double), ("K_p", ctypes.c_double),
-        ("K_d", ctypes.c_double), ("c1", ctypes.c_double), ("c2", ctypes.c_double),
-        ("k_ds", _double_p), ("g_v", _double_p), ("PB", _double_p),
-        ("ppf_g", ctypes.c_double), ("stiffness", _double_p), ("xi", _double_p),
-        ("ppf_q", _double_p), ("ppf_phi", _double_p), ("ppf_gamma", _double_p),
-        ("dob_share", ctypes.c_double), ("dob_alpha", ctypes.c_double), ("mass", _double_p),
-        ("d_filtered", _double_p), ("dob_d", _double_p),
-        ("n_states", ctypes.c_int), ("lin_sensor", ctypes.c_int), ("lin_freeze", ctypes.c_int),
-        ("lin_A", _double_p),
-        ("lin_B", _double_p), ("lin_C", _double_p), ("lin_D", _double_p), ("lin_z", _double_p),
-        ("lin_e", _double_p), ("lin_next", _double_p),
-        ("ff_count", ctypes.c_int), ("ff_adapt_time", ctypes.c_double),
-        ("ff_omega", _double_p), ("ff_gain_re", _double_p), ("ff_gain_im", _double_p),
-        ("ff_w_re", _double_p), ("ff_w_im", _double_p), ("ff_phase", _double_p),
-        ("est_flat", ctypes.c_int), ("flat_states", ctypes.c_int),
-        ("flat_lowpass", ctypes.c_int), ("flat_observed", ctypes.c_int),
-        ("flat_voltage_input", ctypes.c_int),
-        ("flat_fa", _double_p), ("flat_fb", _double_p), ("flat_fc", _double_p),
-        ("flat_fd", _double_p), ("flat_start_lowpass", _double_p),
-        ("flat_start_state", _double_p), ("flat_W", _double_p), ("flat_H", _double_p),
-        ("flat_G", _double_p), ("flat_phi", _double_p), ("flat_gamma", _double_p),
-        ("flat_pick", _int_p), ("flat_predicted", _double_p), ("flat_corrected", _double_p),
-        ("flat_lowpass_state", _double_p), ("flat_work", _double_p),
-        ("work", _double_p),
-    ]
-
-
-CONTROLLER_FIELDS = frozenset(name for name, _ in ControllerStruct._fields_)
-"""The field names of the kernel's controller structure."""
-CONTROLLER_ARRAYS = {name: np.int32 if kind is _int_p else np.float64
-                     for name, kind in ControllerStruct._fields_ if kind in (_int_p, _double_p)}
-"""The array (pointer) fields of the controller structure and their element types."""
+"""Path of a shared library that exports the kernels (an FMU's own binary)."""
 
 _log = logging.getLogger(__name__)
-_loaded: list[ctypes.CDLL | None] = []
 _preferred: list[Path] = []
+
+# The C types a kernel header's structures use (plain declarations: ``type a, *b;``).
+_C_TYPES: dict[str, Any] = {"int": ctypes.c_int, "long": ctypes.c_long,
+                            "double": ctypes.c_double}
+
+
+def header_fields(text: str, name: str) -> list[tuple[str, Any]]:
+    """The ctypes fields of ``typedef struct {...} <name>;`` in a C header's ``text``, in
+    order. A header's structures are plain: ``int``, ``long`` or ``double`` fields, pointers
+    to them, and pointers to other structures (as ``void *``); anything else is refused.
+    """
+    text = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
+    bodies = {struct: body for body, struct in
+              re.findall(r"typedef struct \{([^{}]*)\}\s*(\w+);", text)}
+    if name not in bodies:
+        raise ValueError(f"no 'typedef struct {{...}} {name};' in the header (it has "
+                         f"{sorted(bodies)})")
+    fields: list[tuple[str, Any]] = []
+    for declaration in bodies[name].split(";"):
+        declaration = " ".join(declaration.split())
+        if not declaration:
+            continue
+        match = re.fullmatch(r"(?:const )?(\w+)\s*(.*)", declaration)
+        if match is None:
+            raise ValueError(f"{name}: cannot read the declaration {declaration!r}")
+        base, declarators = match.groups()
+        for declarator in declarators.split(","):
+            stars, field = re.fullmatch(r"\s*(\**)\s*(\w+)\s*", declarator).groups()  # type: ignore[union-attr]
+            if base not in _C_TYPES and stars != "*":
+                raise ValueError(f"{name}.{field}: type {base}{' ' + stars if stars else ''} "
+                                 f"is not one a kernel structure may hold ({sorted(_C_TYPES)} "
+                                 "and pointers)")
+            if len(stars) > 1:
+                raise ValueError(f"{name}.{field}: pointers to pointers are not supported")
+            if base not in _C_TYPES:
+                kind = ctypes.c_void_p
+            else:
+                kind = ctypes.POINTER(_C_TYPES[base]) if stars else _C_TYPES[base]
+            fields.append((field, kind))
+    return fields
+
+
+def header_constants(header: Path) -> dict[str, int]:
+    """The integer constants a kernel header defines (``#define NAME <integer>``)."""
+    return {name: int(value) for name, value in
+            re.findall(r"^#define (\w+) (-?\d+)\b", header.read_text(), flags=re.M)}
+
+
+def structure(header: Path, name: str) -> type[ctypes.Structure]:
+    """A ctypes structure of ``typedef struct {...} <name>;`` as ``header`` declares it."""
+    return type(name, (ctypes.Structure,), {"_fields_": header_fields(header.read_text(), name)})
 
 
 def prefer_library(path: Path) -> None:
-    """Look for the kernel in ``path`` first (an FMU's own binary), unless already loaded."""
-    if not _loaded and path not in _preferred:
+    """Look for the kernels in ``path`` first (an FMU's own binary), unless already loaded."""
+    if path not in _preferred:
         _preferred.append(path)
 
 
-def _candidates() -> list[Path]:
-    explicit = os.environ.get(ENV_LIBRARY)
-    if explicit:
-        return [Path(explicit)]
-    here = Path(__file__).resolve().parent
-    return [*_preferred, *(here / f"_step_kernel{suffix}"
-                           for suffix in importlib.machinery.EXTENSION_SUFFIXES)]
-
-
-def _load() -> ctypes.CDLL | None:
-    if os.environ.get(ENV_SELECT, "").lower() == "numpy":
-        return None
-    for path in _candidates():
-        if path.exists() and (path not in _preferred or _exports_kernel(path)):
-            try:
-                lib = ctypes.CDLL(str(path))
-                plate_step, controller_step = lib.sk_plate_step, lib.sk_controller_step
-            except (OSError, AttributeError) as exc:
-                _log.warning("native step kernel %s unusable (%s); using the numpy reference",
-                             path, exc)
-                return None
-            stale = _layout_mismatch(lib)
-            if stale:
-                _log.warning("native step kernel %s was built from other sources (%s; rebuild: "
-                             "pip install -e .); using the numpy reference", path, stale)
-                return None
-            plate_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
-                                   ctypes.c_double, ctypes.c_void_p, ctypes.c_double]
-            plate_step.restype = ctypes.c_int
-            controller_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
-                                        ctypes.c_void_p]
-            controller_step.restype = ctypes.c_int
-            return lib
-    _log.warning("native step kernel not built (no C compiler at install?); using the numpy "
-                 "reference")
-    return None
-
-
-HEADER = Path(__file__).resolve().parent / "native" / "step_kernel.h"
-
-
-def header_digest(path: Path = HEADER) -> str:
-    """The first 16 hex digits of the SHA-256 of the kernel's header (what setup.py compiles in);
+def header_digest(path: Path) -> str:
+    """The first 16 hex digits of the SHA-256 of a kernel's header (what setup.py compiles in);
     '' where the header is not shipped.
     """
     try:
@@ -170,43 +104,98 @@ def header_digest(path: Path = HEADER) -> str:
         return ""
 
 
-def _layout_mismatch(lib: ctypes.CDLL) -> str:
-    """'' when the library was built from the header declared here, else what differs: the
-    header's digest where both sides know it, and the structures' sizes always.
+class ModelKernel:
+    """One model's kernel: its library, checked against the structures of its header.
+
+    The library exports ``<prefix>_struct_size(which)`` (sizeof of ``structs[which]``),
+    ``<prefix>_header_digest()`` and ``functions`` (name: (argtypes, restype)); the first
+    function tells a binary with this kernel from one without it.
     """
-    try:
-        size, digest = lib.sk_struct_size, lib.sk_header_digest
-    except AttributeError as missing:
-        return f"it has no {str(missing).rsplit(' ', 1)[-1].strip(chr(39))}"
-    size.argtypes, size.restype = [ctypes.c_int], ctypes.c_long
-    digest.argtypes, digest.restype = [], ctypes.c_char_p
-    differ = [f"{name} is {size(which)} bytes there, {ctypes.sizeof(struct)} here"
-              for which, (name, struct) in enumerate((("sk_plate", PlateStruct),
-                                                      ("sk_controller", ControllerStruct)))
-              if size(which) != ctypes.sizeof(struct)]
-    built, shipped = (digest() or b"").decode(), header_digest()
-    if built and shipped and built != shipped:
-        differ.insert(0, f"its step_kernel.h digest is {built}, the installed one {shipped}")
-    return "; ".join(differ)
 
+    def __init__(self, name: str, header: Path, prefix: str, structs: Sequence[str],
+                 functions: dict[str, tuple[list[Any], Any]]) -> None:
+        self.name, self.header, self.prefix = name, header, prefix
+        self.structs = {struct: structure(header, struct) for struct in structs}
+        self.functions = functions
+        self._loaded: list[ctypes.CDLL | None] = []
 
-def _exports_kernel(path: Path) -> bool:
-    """Whether a binary has the kernel (an FMU binary without it: the Windows one, say)."""
-    try:
-        return hasattr(ctypes.CDLL(str(path)), "sk_plate_step")
-    except OSError:
-        return False
+    def _candidates(self) -> list[Path]:
+        explicit = os.environ.get(ENV_LIBRARY)
+        if explicit:
+            return [Path(explicit)]
+        here = self.header.parent.parent
+        return [*_preferred, *(here / f"_{self.name}{suffix}"
+                               for suffix in importlib.machinery.EXTENSION_SUFFIXES)]
 
+    def _exports(self, path: Path) -> bool:
+        """Whether a binary has this kernel (an FMU binary without it: the Windows one, say)."""
+        try:
+            return hasattr(ctypes.CDLL(str(path)), next(iter(self.functions)))
+        except OSError:
+            return False
 
-def library() -> ctypes.CDLL | None:
-    """The kernel library, loaded once; None selects the numpy reference."""
-    if not _loaded:
-        _loaded.append(_load())
-    return _loaded[0]
+    def _load(self) -> ctypes.CDLL | None:
+        if os.environ.get(ENV_SELECT, "").lower() == "numpy":
+            return None
+        for path in self._candidates():
+            if path.exists() and (path not in _preferred or self._exports(path)):
+                try:
+                    lib = ctypes.CDLL(str(path))
+                    functions = {name: getattr(lib, name) for name in self.functions}
+                except (OSError, AttributeError) as exc:
+                    _log.warning("native %s %s unusable (%s); using the numpy reference",
+                                 self.name, path, exc)
+                    return None
+                stale = self._layout_mismatch(lib)
+                if stale:
+                    _log.warning("native %s %s was built from other sources (%s; rebuild: "
+                                 "pip install -e .); using the numpy reference", self.name,
+                                 path, stale)
+                    return None
+                for name, (argtypes, restype) in self.functions.items():
+                    functions[name].argtypes, functions[name].restype = argtypes, restype
+                return lib
+        _log.warning("native %s not built (no C compiler at install?); using the numpy "
+                     "reference", self.name)
+        return None
 
+    def _layout_mismatch(self, lib: ctypes.CDLL) -> str:
+        """'' when the library was built from this header, else what differs: the header's
+        digest where both sides know it, and the structures' sizes always.
+        """
+        try:
+            size = getattr(lib, f"{self.prefix}_struct_size")
+            digest = getattr(lib, f"{self.prefix}_header_digest")
+        except AttributeError as missing:
+            return f"it has no {str(missing).rsplit(' ', 1)[-1].strip(chr(39))}"
+        size.argtypes, size.restype = [ctypes.c_int], ctypes.c_long
+        digest.argtypes, digest.restype = [], ctypes.c_char_p
+        differ = [f"{name} is {size(which)} bytes there, {ctypes.sizeof(struct)} here"
+                  for which, (name, struct) in enumerate(self.structs.items())
+                  if size(which) != ctypes.sizeof(struct)]
+        built, shipped = (digest() or b"").decode(), header_digest(self.header)
+        if built and shipped and built != shipped:
+            differ.insert(0, f"its {self.header.name} digest is {built}, the installed one "
+                          f"{shipped}")
+        return "; ".join(differ)
 
-def available() -> bool:
-    return library() is not None
+    def library(self) -> ctypes.CDLL | None:
+        """The kernel's library, loaded once; None selects the numpy reference."""
+        if not self._loaded:
+            self._loaded.append(self._load())
+        return self._loaded[0]
+
+    def available(self) -> bool:
+        return self.library() is not None
+
+    def address(self, function: str) -> int:
+        """The address of one of the kernel's functions (a plan's step, native_io)."""
+        lib = self.library()
+        if lib is None:
+            raise RuntimeError(f"the native {self.name} is not loaded")
+        address = ctypes.cast(getattr(lib, function), ctypes.c_void_p).value
+        assert address is not None
+        return address
 
 
 def pointer(array: np.ndarray, kind: Any = ctypes.c_double) -> Any:
@@ -219,6 +208,13 @@ def pointer(array: np.ndarray, kind: Any = ctypes.c_double) -> Any:
 def doubles(values: Any) -> np.ndarray:
     """A fresh C-contiguous float64 copy."""
     return np.array(values, dtype=np.float64, order="C", copy=True)
+
+
+def array_fields(struct: type[ctypes.Structure]) -> dict[str, Any]:
+    """The pointer fields of a structure to int or double, with their numpy element types."""
+    kinds = {ctypes.POINTER(ctypes.c_int): np.int32, ctypes.POINTER(ctypes.c_double): np.float64}
+    return {name: kinds[kind] for name, kind in struct._fields_  # type: ignore[misc]
+            if kind in kinds}
 
 
 class Bound:

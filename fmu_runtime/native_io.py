@@ -20,22 +20,11 @@ import numpy as np
 
 from . import kernel
 
-NS_PLATE, NS_CONTROLLER = 1, 2
 ATTACH_SYMBOL = "smartplate_native_attach"
 
-_double_p = ctypes.POINTER(ctypes.c_double)
-_int_p = ctypes.POINTER(ctypes.c_int)
-
-
-class PlanStruct(ctypes.Structure):
-    _fields_ = [
-        ("kind", ctypes.c_int), ("kernel", ctypes.c_void_p), ("io", _double_p),
-        ("n_inputs", ctypes.c_int), ("n_outputs", ctypes.c_int), ("io_of_vr", _int_p),
-        ("n_vr", ctypes.c_int), ("time", _double_p), ("dirty", _int_p),
-        ("step_failed", _int_p), ("x", _double_p), ("trial", _double_p),
-        ("outputs_matrix", _double_p), ("blow_up_weights", _double_p),
-        ("blow_up_thicknesses", ctypes.c_double), ("prepared_step", ctypes.c_double),
-    ]
+PlanStruct = kernel.structure(Path(__file__).resolve().parent / "native" / "native_step.h",
+                              "ns_plan")
+"""The plan the front steps with (``ns_plan``, read from its header)."""
 
 
 _fronts: dict[Path, Any] = {}
@@ -58,14 +47,15 @@ def _attach_function(binary: Path) -> Any:
 class NativeIO:
     """A plan for the front plus the buffers it points to."""
 
-    def __init__(self, kind: int, kernel_address: int, vr_of: dict[str, int],
+    def __init__(self, step_address: int, model_address: int, vr_of: dict[str, int],
                  inputs: Sequence[str], outputs: Sequence[str],
                  on_pull: Callable[[], None] | None = None,
-                 on_push: Callable[[PlanStruct, kernel.Bound], None] | None = None) -> None:
+                 on_push: Callable[[Any, kernel.Bound], None] | None = None,
+                 prepared_step: float = 0.0) -> None:
         self.names = [*inputs, *outputs]
         self.bound = bound = kernel.Bound(PlanStruct())
         plan = self.plan = bound.struct
-        plan.kind, plan.kernel = kind, kernel_address
+        plan.step, plan.model = step_address, model_address
         plan.n_inputs, plan.n_outputs = len(inputs), len(outputs)
         self.io = bound.set_array("io", np.zeros(len(self.names)))
         io_of_vr = np.full(max(vr_of.values()) + 1, -1, dtype=np.int32)
@@ -76,7 +66,7 @@ class NativeIO:
         self.time = bound.set_array("time", np.zeros(1))
         self.dirty = bound.set_array("dirty", np.zeros(1, dtype=np.int32))
         self.step_failed = bound.set_array("step_failed", np.zeros(1, dtype=np.int32))
-        plan.prepared_step = -1.0
+        plan.prepared_step = prepared_step  # (0: any step size; see native_step.h)
         self._on_pull, self._on_push = on_pull, on_push
 
     def attach(self, binary: Path) -> bool:

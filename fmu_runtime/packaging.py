@@ -11,8 +11,8 @@ post-processes the archive where pythonfmu falls short:
   derived from the content, so rebuilding the same sources gives the same GUID;
 * ``binaries/linux64``: the native front (``FRONT_SOURCES``: ``native/fmu_front.c`` and its
   ``front_*`` files beside this file, compiled with the system C compiler, together with the
-  step kernels ``native/step_kernel.c``) becomes ``<id>.so`` and pythonfmu's binary moves to
-  ``<id>.pythonfmu.so``;
+  models' per-step kernels the recipe names, ``FmuRecipe.kernel_sources``) becomes ``<id>.so``
+  and pythonfmu's binary moves to ``<id>.pythonfmu.so``;
 * ``binaries/win64``: when a MinGW-w64 cross-compiler is found (``MINGW_CC`` or
   ``x86_64-w64-mingw32-gcc``), the same front built for Windows becomes ``<id>.dll`` and
   pythonfmu's DLL moves to ``<id>.pythonfmu.dll``; without one, pythonfmu's DLL stays as it is;
@@ -54,10 +54,11 @@ RUNTIME_DIR = Path(__file__).resolve().parent
 # state machine, the calls answered alike, the logging and the serialized state's header.
 FMI2_SHARED = ("fmi2_states.h", "fmi2_calls.h", "fmi_log.c", "fmi_log.h", "fmi2_log.c",
                "fmi2_log.h", "state_blob.c", "state_blob.h")
-# The native front, by concern (fmu_front.c, the FMI 2.0 face, says which file holds what).
+# The native front, by concern (fmu_front.c, the FMI 2.0 face, says which file holds what),
+# with the native per-step path its models' kernels plug into (native_step.h).
 FRONT_SOURCES = [RUNTIME_DIR / "native" / name for name in
                  ("fmu_front.c", "front_platform.c", "front_python.c", "front_state.c",
-                  "front.h", *FMI2_SHARED)]
+                  "front.h", "native_step.c", "native_step.h", *FMI2_SHARED)]
 FRONT_FLAGS = ["-shared", "-fPIC", "-O3", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"]
 FRONT_LIBS = ["-ldl", "-lm"]
 # The win64 front (MinGW-w64): C99 printf formats, libgcc linked in (the DLL imports only
@@ -68,13 +69,13 @@ WIN64_FLAGS = ["-shared", "-O3", "-Wall", "-Wextra", "-Werror", "-ffp-contract=o
                "-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc", "-s"]
 WIN64_LINK = ["-Wl,--export-all-symbols,--exclude-libs,ALL,--no-insert-timestamp,"
               "--disable-auto-image-base"]
-# The per-step kernels, compiled into the same binary (fmu_runtime.kernel loads them from it).
-KERNEL_SOURCES = [RUNTIME_DIR / "native" / "step_kernel.c",
-                  RUNTIME_DIR / "native" / "native_step.c",
-                  RUNTIME_DIR / "native" / "step_kernel.h",
-                  RUNTIME_DIR / "native" / "native_step.h"]
-NATIVE_SOURCES = [*FRONT_SOURCES, *KERNEL_SOURCES]
-"""Everything the FMUs' native binary is compiled from (shipped in each FMU's sources/)."""
+
+
+def native_sources(kernel_sources: Sequence[Path]) -> list[Path]:
+    """Everything an FMU's native binary is compiled from (shipped in its sources/): the front
+    and the models' kernels (fmu_runtime.kernel loads them from the same binary).
+    """
+    return [*FRONT_SOURCES, *kernel_sources]
 
 # SI base-unit exponents of every unit the FMUs use (FMI 2.0 BaseUnit attributes).
 UNITS: dict[str, dict[str, int]] = {
@@ -157,6 +158,9 @@ class FmuRecipe:
     summary: str
     extra_docs: str = ""
     exclude: Sequence[str] = ()  # package files the FMU does not need
+    # the C sources and headers of the per-step kernels its packages load (compiled into the
+    # FMU's binary; each header beside its model's Python, where the binding reads it)
+    kernel_sources: Sequence[Path] = ()
     # model.png (FMI 2.0: a picture of the model, in the zip root), or what draws it (drawn
     # when the FMU is written, so a recipe made to compare content costs nothing)
     icon: bytes | Callable[[], bytes] | None = None
@@ -175,33 +179,37 @@ def fmi_headers() -> Path:
     return path
 
 
-def compile_front(out_dir: Path) -> Path:
-    """Compile the native front into ``out_dir`` with the system C compiler; once per process
-    for the same compiler, headers and sources (a failed compile is not remembered).
+def compile_front(out_dir: Path, kernel_sources: Sequence[Path] = ()) -> Path:
+    """Compile the native front with these kernels into ``out_dir`` with the system C compiler;
+    once per process for the same compiler, headers and sources (a failed compile is not
+    remembered).
     """
     compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if compiler is None:
         raise BuildError("no C compiler found (install gcc or set CC): it builds the FMUs' "
                          "native front")
     headers = fmi_headers()
+    sources = native_sources(kernel_sources)
     digest = hashlib.sha256()
-    for source in [*NATIVE_SOURCES, *sorted(headers.glob("fmi2*.h"))]:
+    for source in [*sources, *sorted(headers.glob("fmi2*.h"))]:
         digest.update(source.read_bytes())
-    data, mode = _front_library(compiler, str(headers), digest.hexdigest())
-    target = out_dir / "fmu_front.so"
+    data, mode = _front_library(compiler, str(headers), tuple(sources), digest.hexdigest())
+    target = out_dir / f"fmu_front_{digest.hexdigest()[:12]}.so"
     target.write_bytes(data)
     target.chmod(mode)
     return target
 
 
 @functools.cache
-def _front_library(compiler: str, headers: str, sources_digest: str) -> tuple[bytes, int]:
+def _front_library(compiler: str, headers: str, sources: tuple[Path, ...],
+                   sources_digest: str) -> tuple[bytes, int]:
     """The compiled front's bytes and file mode."""
     del sources_digest  # (part of the cache key only)
     with tempfile.TemporaryDirectory(prefix="front_") as tmp:
         target = Path(tmp) / "fmu_front.so"
-        cmd = [compiler, *FRONT_FLAGS, f"-I{headers}",
-               *(str(source) for source in NATIVE_SOURCES if source.suffix == ".c"),
+        folders = sorted({str(source.parent) for source in sources})
+        cmd = [compiler, *FRONT_FLAGS, f"-I{headers}", *(f"-I{folder}" for folder in folders),
+               *(str(source) for source in sources if source.suffix == ".c"),
                "-o", str(target), *FRONT_LIBS]
         result = subprocess.run(cmd, capture_output=True, text=True)
         if result.returncode != 0:
@@ -221,19 +229,19 @@ export table records the name it was linked as; the loader goes by its file, as 
 front's fmu_front.so does)."""
 
 
-def win64_front_command(compiler: str, headers: str) -> list[str]:
+def win64_front_command(compiler: str, headers: str, sources: Sequence[Path]) -> list[str]:
     """The command that compiles the win64 front as ``WIN64_FRONT`` in the sources' folder."""
-    c_files = [s.name for s in NATIVE_SOURCES if s.suffix == ".c"]
+    c_files = [s.name for s in sources if s.suffix == ".c"]
     return [compiler, *WIN64_FLAGS, f"-I{headers}", *c_files, "-o", WIN64_FRONT, *WIN64_LINK]
 
 
 @functools.cache
-def _win64_front(compiler: str, sources_digest: str) -> bytes:
+def _win64_front(compiler: str, sources: tuple[Path, ...], sources_digest: str) -> bytes:
     del sources_digest  # (part of the cache key only)
     with tempfile.TemporaryDirectory(prefix="win64_front_") as tmp:
-        for source in NATIVE_SOURCES:
+        for source in sources:
             shutil.copy2(source, Path(tmp) / source.name)
-        cmd = win64_front_command(compiler, str(fmi_headers()))
+        cmd = win64_front_command(compiler, str(fmi_headers()), sources)
         result = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
         if result.returncode != 0:
             raise BuildError(f"compiling the win64 front failed:\n{' '.join(cmd)}\n"
@@ -241,21 +249,23 @@ def _win64_front(compiler: str, sources_digest: str) -> bytes:
         return (Path(tmp) / WIN64_FRONT).read_bytes()
 
 
-def compile_win64_front() -> bytes | None:
-    """The win64 front (every FMU's <id>.dll), compiled once per process for the same compiler
-    and sources, or None without MinGW.
+def compile_win64_front(kernel_sources: Sequence[Path] = ()) -> bytes | None:
+    """The win64 front with these kernels (an FMU's <id>.dll), compiled once per process for
+    the same compiler and sources, or None without MinGW.
     """
     compiler = win64_compiler()
     if compiler is None:
         return None
-    digest = hashlib.sha256(b"".join(s.read_bytes() for s in NATIVE_SOURCES))
-    return _win64_front(compiler, digest.hexdigest())
+    sources = tuple(native_sources(kernel_sources))
+    digest = hashlib.sha256(b"".join(s.read_bytes() for s in sources))
+    return _win64_front(compiler, sources, digest.hexdigest())
 
 
-def build_note(ident: str) -> str:
+def build_note(ident: str, kernel_sources: Sequence[Path] = ()) -> str:
     """sources/BUILD.txt: how to compile this FMU's native binary on another platform."""
-    c_files = " ".join(s.name for s in NATIVE_SOURCES if s.suffix == ".c")
-    win64 = win64_front_command(WIN64_COMPILER, "<FMI 2.0 headers>")
+    sources = native_sources(kernel_sources)
+    c_files = " ".join(s.name for s in sources if s.suffix == ".c")
+    win64 = win64_front_command(WIN64_COMPILER, "<FMI 2.0 headers>", sources)
     flags, link = len(WIN64_FLAGS) + 1, -len(WIN64_LINK)
     win64_lines = [" ".join(win64[:flags]), " ".join(win64[flags:link]), " ".join(win64[link:])]
     return f"""The native front of {ident} (FMI 2.0 Co-Simulation), with the per-step kernels.
@@ -492,7 +502,7 @@ def content_guid(recipe: FmuRecipe) -> str:
     digest = hashlib.sha256()
     digest.update(json.dumps(recipe.structure, sort_keys=True).encode())
     digest.update(recipe.script_source.encode())
-    files = list(NATIVE_SOURCES)
+    files = native_sources(recipe.kernel_sources)
     for package in recipe.packages:
         files += sorted(package.rglob("*.py")) if package.is_dir() else [package]
     for path in files:
@@ -581,7 +591,7 @@ def relative_imports(source: str, vendored: set[str], depth: int) -> str:
     return _rewrite_imports(source, vendored, lambda module: f"{dots}{module}")
 
 
-def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None,
+def build_fmu(recipe: FmuRecipe, out_dir: Path,
               runtime: dict[str, str] | None = None) -> Path:
     """Build, post-process and validate one FMU; returns its path in ``out_dir``.
 
@@ -594,8 +604,7 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None,
     target = out_dir / f"{recipe.model_identifier}.fmu"
     with tempfile.TemporaryDirectory(prefix=f"build_{recipe.model_identifier}_") as tmp:
         tmp_dir = Path(tmp)
-        if front is None:
-            front = compile_front(tmp_dir)
+        front = compile_front(tmp_dir, recipe.kernel_sources)  # (compiled once per process)
         stage = tmp_dir / "stage"
         stage.mkdir()
         # Per-build names: the packages under a top-level package named after the content, the
@@ -613,9 +622,9 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None,
         (top_dir / "__init__.py").write_text(f'"""The Python packages of one build ({tag})."""\n')
         for package in recipe.packages:
             if package.is_dir():
-                # (the kernel library built at install: the FMU's own binary carries it)
+                # (no kernel library built at install: the FMU's own binary carries them)
                 shutil.copytree(package, top_dir / package.name, ignore=shutil.ignore_patterns(
-                    "__pycache__", "*.pyc", "_step_kernel*", *recipe.exclude))
+                    "__pycache__", "*.pyc", "*.so", "*.pyd", *recipe.exclude))
             else:
                 shutil.copy2(package, top_dir / package.name)
         (top_dir / f"{recipe.script_name}.py").write_text(recipe.script_source)
@@ -631,7 +640,7 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, front: Path | None = None,
         (stage / recipe.structure_file).write_text(json.dumps(recipe.structure, indent=1))
         project_files.append(stage / recipe.structure_file)
         runtime = runtime or python_runtime()
-        win64_front = compile_win64_front()
+        win64_front = compile_win64_front(recipe.kernel_sources)
         docs = tmp_dir / "documentation"
         docs.mkdir()
         (docs / "index.html").write_text(documentation_html(recipe, runtime,
@@ -687,9 +696,9 @@ def _post_process(raw: Path, finished: Path, recipe: FmuRecipe, front: Path,
         dst.writestr(RUNTIME_RECORD, record_text(runtime))
         if recipe.icon is not None:
             dst.writestr("model.png", recipe.icon() if callable(recipe.icon) else recipe.icon)
-        for source in NATIVE_SOURCES:
+        for source in native_sources(recipe.kernel_sources):
             dst.write(source, f"sources/{source.name}")
-        dst.writestr("sources/BUILD.txt", build_note(ident))
+        dst.writestr("sources/BUILD.txt", build_note(ident, recipe.kernel_sources))
         # What the native front checks fmi2Instantiate's arguments against (hosts such as
         # fmpy's simulate_fmu extract only binaries/ and resources/).
         dst.writestr(f"resources/{BUILD_RECORD}",

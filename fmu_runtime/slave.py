@@ -37,7 +37,7 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Intege
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
 from .errors import InconsistentParameters, ParameterError
-from .native_io import NativeIO, PlanStruct
+from .native_io import NativeIO
 from .process import front_binary, prepare_fmu_process
 from .variables import VarSpec
 
@@ -344,12 +344,16 @@ class GlueSlave(Fmi2Slave):
         for name, value in zip(self.output_names, outputs, strict=True):
             values[name] = value
 
-    def native_plan(self, kind: int, kernel_address: int,
+    def native_plan(self, step_address: int, model_address: int,
                     on_pull: Callable[[], None] | None = None,
-                    on_push: Callable[[PlanStruct, Any], None] | None = None) -> NativeIO:
-        """A native per-step path serving the Real inputs and outputs (declaration order)."""
-        return NativeIO(kind, kernel_address, self.value_references, self.input_names,
-                        self.output_names, on_pull=on_pull, on_push=on_push)
+                    on_push: Callable[[Any, Any], None] | None = None,
+                    prepared_step: float = 0.0) -> NativeIO:
+        """A native per-step path serving the Real inputs and outputs (declaration order):
+        the model's step function (``ns_model_step``) on the structure at ``model_address``.
+        """
+        return NativeIO(step_address, model_address, self.value_references, self.input_names,
+                        self.output_names, on_pull=on_pull, on_push=on_push,
+                        prepared_step=prepared_step)
 
     def array(self, base: str, count: int) -> list[Any]:
         """Values of base[1] ... base[count]."""

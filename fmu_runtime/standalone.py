@@ -42,11 +42,11 @@ from .parameters import Parameter
 from .variables import VarSpec
 
 NATIVE = RUNTIME_DIR / "native"
-# What both faces are compiled with: the shared logic, the state header, the per-step kernels.
+# What both faces are compiled with: the shared logic, the state header, the per-step path a
+# model's kernel plugs into (the model's sources, StandaloneRecipe.sources, bring the kernel).
 COMMON_SOURCES = [NATIVE / name for name in (
-    "standalone_core.c", "fmi_log.c", "state_blob.c", "step_kernel.c", "native_step.c",
-    "model.h", "standalone_core.h", "fmi_log.h", "state_blob.h", "step_kernel.h",
-    "native_step.h")]
+    "standalone_core.c", "fmi_log.c", "state_blob.c", "native_step.c",
+    "model.h", "standalone_core.h", "fmi_log.h", "state_blob.h", "native_step.h")]
 # Each FMI version's face.
 FACE_SOURCES = {
     2: [NATIVE / name for name in ("fmi2_model_face.c", "fmi2_log.c", "fmi2_log.h",

@@ -24,7 +24,7 @@ from cosim.fmi import FmuInstance
 from cosim.system import structure_for
 from fmu_controller import make_controller, run_closed_loop
 from fmu_plate import PlateModel
-from fmu_runtime import kernel
+from fmu_plate.kernel_binding import KERNEL as PLATE_KERNEL
 from fmu_runtime.slave import BuildStructure
 
 from helpers.slaves import patch_slaves
@@ -84,7 +84,7 @@ def test_inputs_and_outputs_follow_the_declared_variables(three_patch_fmus: Path
                                       + [f"qd_hat{i}" for i in modes]]
 
 
-@pytest.mark.skipif(not kernel.available(), reason="native kernel not built")
+@pytest.mark.skipif(not PLATE_KERNEL.available(), reason="native kernel not built")
 def test_every_output_is_served_natively_under_its_own_name(
         three_patch_fmus: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Plate and DOB stepped through their fronts (native path) equal the numpy models, each

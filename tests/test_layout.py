@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -162,7 +163,7 @@ def test_no_test_imports_another_test_module_or_conftest() -> None:
 
 # Private names of the standard library the project uses on purpose (os._exit ends a process
 # without running cleanup; argparse's subparsers type has no public name).
-STDLIB_PRIVATE = {"_exit", "_SubParsersAction"}
+STDLIB_PRIVATE = {"_exit", "_SubParsersAction", "_fields_"}  # (_fields_: ctypes' own)
 
 
 def _private_names_defined(tree: ast.AST) -> set[str]:
@@ -214,3 +215,17 @@ def test_the_plate_fmu_loads_no_scipy() -> None:
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             timeout=120)
     assert result.returncode == 0, result.stderr
+
+
+def test_the_runtimes_c_code_knows_no_model() -> None:
+    """fmu_runtime's C (the fronts, the standalone faces, the per-step path) reaches a model
+    only through its contracts (model.h, ns_model_step): it includes no model's header and
+    calls no model's kernel (sk_*), so a model's C lives with the model."""
+    native = ROOT / "fmu_runtime" / "native"
+    own = {path.name for path in native.glob("*.h")}
+    standard = {"fmi2Functions.h", "fmi3Functions.h"}
+    for path in sorted(native.glob("*.[ch]")):
+        code = re.sub(r"/\*.*?\*/", "", path.read_text(), flags=re.S)
+        included = set(re.findall(r'#include "([^"]+)"', code))
+        assert included <= own | standard, f"{path.name} includes {included - own - standard}"
+        assert not re.findall(r"\bsk_\w+", code), path.name

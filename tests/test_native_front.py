@@ -15,12 +15,14 @@ import numpy as np
 import pytest
 
 from cosim.fmi import FmuError, FmuInstance
-from fmu_runtime import kernel
+from fmu_controller.native_laws import KERNEL as LAW_KERNEL
+from fmu_plate.kernel_binding import KERNEL as PLATE_KERNEL
 from fmu_runtime.slave import GlueSlave
 
 from helpers.slaves import patch_slaves
 
-pytestmark = pytest.mark.skipif(not kernel.available(), reason="native kernel not built")
+pytestmark = pytest.mark.skipif(not (PLATE_KERNEL.available() and LAW_KERNEL.available()),
+                                reason="native kernels not built")
 
 HERE = Path(__file__).parent
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from cosim.fmi import FmuInstance
-from fmu_controller import CONTROLLERS, make_controller, run_closed_loop
+from fmu_controller import CONTROLLERS, make_controller, native_laws, run_closed_loop
 from fmu_controller.laws import (
     CommonGains,
     DvfController,
@@ -25,13 +25,16 @@ from fmu_controller.laws import (
     parameter,
 )
 from fmu_plate import PlateModel, PlateParams
+from fmu_plate import kernel_binding as plate_kernel
 from fmu_plate.model import StepTooCostly
 from fmu_runtime import kernel
 
 from helpers.fmu_loops import STEP, fmu_closed_loop
 from helpers.slaves import patch_slaves
 
-pytestmark = pytest.mark.skipif(not kernel.available(), reason="native kernel not built")
+pytestmark = pytest.mark.skipif(not (plate_kernel.KERNEL.available()
+                                     and native_laws.KERNEL.available()),
+                                reason="native kernels not built")
 
 RTOL = 1e-12
 
@@ -110,8 +113,8 @@ def test_the_kernels_pair_slots_hold_exactly_the_stress_matrices(inplane: int) -
     model = PlateModel(PlateParams(n_modes=20, inplane=inplane))
     n, n_terms = 20, model.membrane.n_terms
     arrays = model._native.arrays
-    term = arrays["pair_term"].reshape(-1, kernel.PAIR_SLOTS)
-    value = arrays["pair_val"].reshape(-1, kernel.PAIR_SLOTS)
+    term = arrays["pair_term"].reshape(-1, plate_kernel.PAIR_SLOTS)
+    value = arrays["pair_val"].reshape(-1, plate_kernel.PAIR_SLOTS)
     rebuilt = np.zeros((n_terms + 1, n, n))  # the last: the padding's term
     for pair, (i, j) in enumerate(zip(*np.triu_indices(n), strict=True)):
         for s, g in zip(term[pair], value[pair], strict=True):
@@ -207,13 +210,14 @@ def test_without_the_kernel_numpy_runs_after_one_warning_line() -> None:
 
 STALE_KERNELS = {
     # (extra C source, what the one warning line must name)
-    "without the layout check": ("", "it has no sk_struct_size"),
-    "with other structures": ("long sk_struct_size(int which) { return 8 + which; }\n"
-                              'const char *sk_header_digest(void) { return ""; }\n',
+    "without the layout check": ("", "it has no sk_plate_struct_size"),
+    "with other structures": ("long sk_plate_struct_size(int which) { return 8 + which; }\n"
+                              'const char *sk_plate_header_digest(void) { return ""; }\n',
                               "sk_plate is 8 bytes there"),
-    "from another header": ("long sk_struct_size(int which) { return which ? @C@ : @P@; }\n"
-                            'const char *sk_header_digest(void) { return "0123456789abcdef"; }\n',
-                            "step_kernel.h digest is 0123456789abcdef"),
+    "from another header": ("long sk_plate_struct_size(int which) { return which ? @S@ : @P@; }\n"
+                            'const char *sk_plate_header_digest(void) '
+                            '{ return "0123456789abcdef"; }\n',
+                            "plate_kernel.h digest is 0123456789abcdef"),
 }
 
 
@@ -228,20 +232,18 @@ def test_a_kernel_built_from_other_sources_is_refused_not_used(tmp_path: Path, k
     if compiler is None:
         pytest.skip("no C compiler")
     extra, named = STALE_KERNELS[kind]
-    extra = (extra.replace("@P@", str(ctypes.sizeof(kernel.PlateStruct)))
-             .replace("@C@", str(ctypes.sizeof(kernel.ControllerStruct))))
+    extra = (extra.replace("@P@", str(ctypes.sizeof(plate_kernel.PlateStruct)))
+             .replace("@S@", str(ctypes.sizeof(plate_kernel.StepperStruct))))
     source = tmp_path / "stale.c"
     source.write_text("int sk_plate_step(void *p, double *y, double t, double dt, "
-                      "const double *v, double f) { return 0; }\n"
-                      "int sk_controller_step(const void *c, double t, double h, "
-                      "const double *v) { return 0; }\n" + extra)
+                      "const double *v, double f) { return 0; }\n" + extra)
     library = tmp_path / "stale.so"
     subprocess.run([compiler, "-shared", "-fPIC", "-o", str(library), str(source)], check=True)
     code = ("import numpy as np\n"
             "from fmu_plate import PlateModel, PlateParams\n"
-            "from fmu_runtime import kernel\n"
+            "from fmu_plate.kernel_binding import KERNEL\n"
             "m = PlateModel(PlateParams())\n"
-            "assert kernel.library() is None and not m.native\n"
+            "assert KERNEL.library() is None and not m.native\n"
             "x = np.full(4, 1e-4)\n"
             "assert np.array_equal(m.step(x, 0.0, 1e-4), m.step_reference(x, 0.0, 1e-4))\n")
     run = _run_python(code, SMARTPLATE_KERNEL_LIBRARY=str(library))
@@ -251,16 +253,20 @@ def test_a_kernel_built_from_other_sources_is_refused_not_used(tmp_path: Path, k
     assert named in lines[0], lines[0]
 
 
-def test_the_installed_kernel_carries_the_digest_of_its_header() -> None:
+@pytest.mark.parametrize("binding", [plate_kernel, native_laws], ids=["plate", "laws"])
+def test_the_installed_kernel_carries_the_digest_of_its_header(binding: Any) -> None:
     import ctypes
 
-    built_here = sorted(Path(kernel.__file__).parent.glob("_step_kernel*"))
+    model_kernel = binding.KERNEL
+    package = model_kernel.header.parent.parent
+    built_here = sorted(package.glob(f"_{model_kernel.name}*"))
     if not built_here:
         pytest.skip("no native kernel in this installation")
     lib = ctypes.CDLL(str(built_here[0]))  # the install's own build, not an FMU's binary
-    lib.sk_header_digest.restype = ctypes.c_char_p
-    built = lib.sk_header_digest().decode()
-    assert built == kernel.header_digest() and len(built) == 16
+    digest = getattr(lib, f"{model_kernel.prefix}_header_digest")
+    digest.restype = ctypes.c_char_p
+    built = digest().decode()
+    assert built == kernel.header_digest(model_kernel.header) and len(built) == 16
 
 
 # ---- control laws ---------------------------------------------------------------------------
@@ -807,7 +813,8 @@ def test_fmus_carry_the_kernel_and_a_single_threaded_blas(fmu_dir: Path, tmp_pat
     target = tmp_path / fmu_name
     with zipfile.ZipFile(fmu_dir / f"{fmu_name}.fmu") as archive:
         archive.extractall(target)
-        assert not [n for n in archive.namelist() if "_step_kernel" in n and n.endswith(".so")]
+        assert not [n for n in archive.namelist()
+                    if n.startswith("resources/") and n.endswith((".so", ".pyd"))]
     resources = target / "resources"
     binary = target / "binaries" / "linux64" / f"{fmu_name}.so"
     module = (resources / "slavemodule.txt").read_text().strip()
@@ -821,8 +828,11 @@ inst.setup_experiment(0.0, None, None)
 inst.enter_initialization_mode()
 inst.exit_initialization_mode()
 assert inst.do_step(0.0, 1e-4), [str(m.msg) for m in inst.log_queue]
-kernel = next(m for name, m in sys.modules.items() if name.endswith("fmu_runtime.kernel"))
-assert kernel.library()._name == {str(binary)!r}, kernel.library()
+bindings = [m for name, m in sys.modules.items()
+            if name.endswith(("fmu_plate.kernel_binding", "fmu_controller.native_laws"))]
+assert len(bindings) == {1 if fmu_name == "Plate" else 2}, bindings
+for binding in bindings:
+    assert binding.KERNEL.library()._name == {str(binary)!r}, binding.KERNEL.library()
 native = inst.model.native if hasattr(inst, "model") else inst.controller.kernel is not None
 assert native
 from threadpoolctl import threadpool_info
@@ -909,38 +919,59 @@ def test_fmu_state_restore_on_the_native_path_is_bit_identical(
             pure.v_act).max()  # the option took effect
 
 
-def _header_fields(struct: str) -> list[tuple[str, str]]:
-    """(name, C type) of each field of ``typedef struct {...} <struct>;`` in step_kernel.h, in
-    order: the header's declarations are plain (``type a, *b;``, no nested types), so their
-    words are read as they stand."""
-    import re
-
-    text = re.sub(r"/\*.*?\*/", "", kernel.HEADER.read_text(), flags=re.S)
-    bodies = dict((name, body) for body, name in
-                  re.findall(r"typedef struct \{([^{}]*)\}\s*(\w+);", text))
-    assert struct in bodies, sorted(bodies)
-    fields = []
-    for declaration in bodies[struct].split(";"):
-        declaration = " ".join(declaration.split())
-        if not declaration:
-            continue
-        base, star, rest = re.match(r"((?:const )?\w+)(\s*\*?\s*)(.*)", declaration).groups()
-        for k, declarator in enumerate(part.strip() for part in rest.split(",")):
-            pointer = declarator.startswith("*") or (k == 0 and "*" in star)
-            fields.append((declarator.lstrip("* "), base.replace("const ", "")
-                           + (" *" if pointer else "")))
-    return fields
+KERNEL_STRUCTURES = [(plate_kernel.HEADER, "sk_plate"), (plate_kernel.HEADER, "sk_plate_stepper"),
+                     (native_laws.HEADER, "sk_controller"),
+                     (Path(kernel.__file__).parent / "native" / "native_step.h", "ns_plan")]
 
 
-@pytest.mark.parametrize("struct, binding", [("sk_plate", kernel.PlateStruct),
-                                             ("sk_controller", kernel.ControllerStruct)])
-def test_the_ctypes_structures_are_the_headers_field_by_field(struct: str, binding: Any) -> None:
-    """The same fields, in the same order, of the same types: a structure whose size still
-    matches (two pointers swapped, an int for a double's place) would pass the loader's size
-    check and read the wrong memory."""
+@pytest.mark.parametrize("header, struct", KERNEL_STRUCTURES,
+                         ids=[name for _, name in KERNEL_STRUCTURES])
+def test_the_structures_read_from_the_headers_have_the_c_compilers_layout(
+        tmp_path: Path, header: Path, struct: str) -> None:
+    """Every field at the offset and of the size the C compiler gives it: a structure whose
+    total size still matched (two pointers swapped, an int for a double's place) would pass the
+    loader's size check and read the wrong memory."""
+    import ctypes
+    import shutil
+
+    compiler = shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        pytest.skip("no C compiler")
+    binding = kernel.structure(header, struct)
+    fields = [name for name, _ in binding._fields_]
+    lines = [f'    printf("%zu %zu\\n", offsetof({struct}, {name}), '
+             f"sizeof(((({struct} *)0)->{name})));" for name in fields]
+    source = tmp_path / "layout.c"
+    source.write_text(f'#include <stddef.h>\n#include <stdio.h>\n#include "{header.name}"\n'
+                      "int main(void) {\n" + "\n".join(lines)
+                      + f'\n    printf("%zu\\n", sizeof({struct}));\n    return 0;\n}}\n')
+    program = tmp_path / "layout"
+    subprocess.run([compiler, f"-I{header.parent}", str(source), "-o", str(program)],
+                   check=True)
+    printed = subprocess.run([str(program)], capture_output=True, text=True,
+                             check=True).stdout.split("\n")
+    expected = [f"{getattr(binding, name).offset} {getattr(binding, name).size}"
+                for name in fields]
+    assert printed[:len(fields)] == expected
+    assert int(printed[len(fields)]) == ctypes.sizeof(binding)
+
+
+@pytest.mark.parametrize("declaration, named", [
+    ("float gain;", "gain: type float"),
+    ("double **rows;", "rows: pointers to pointers"),
+    ("struct { int a; } inner;", "no 'typedef struct"),
+])
+def test_a_header_declaration_the_binding_cannot_read_is_refused_by_name(
+        declaration: str, named: str) -> None:
+    with pytest.raises(ValueError, match=named):
+        kernel.header_fields(f"typedef struct {{\n    int n;\n    {declaration}\n}} s;\n", "s")
+
+
+def test_the_header_reader_takes_every_declarator_of_a_line() -> None:
     import ctypes
 
-    kinds = {"int": ctypes.c_int, "double": ctypes.c_double,
-             "int *": ctypes.POINTER(ctypes.c_int), "double *": ctypes.POINTER(ctypes.c_double)}
-    declared = [(name, kinds[kind]) for name, kind in _header_fields(struct)]
-    assert declared == list(binding._fields_)
+    fields = kernel.header_fields("typedef struct {\n  const double *a, *b; /* two */\n"
+                                  "  int n, m;\n  long k;\n  other_t *link;\n} s;\n", "s")
+    double_p, int_ = ctypes.POINTER(ctypes.c_double), ctypes.c_int
+    assert fields == [("a", double_p), ("b", double_p), ("n", int_), ("m", int_),
+                      ("k", ctypes.c_long), ("link", ctypes.c_void_p)]

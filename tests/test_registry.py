@@ -114,9 +114,9 @@ def test_the_new_law_runs_natively_through_its_linear_model(
         proportional_law: type[ModalController]) -> None:
     """The law states its linear model and nothing else; the native kernel runs it (the
     generic linear law) with the numpy step's results."""
-    from fmu_runtime import kernel
+    from fmu_controller.native_laws import KERNEL
 
-    if not kernel.available():
+    if not KERNEL.available():
         pytest.skip("native kernel not built")
     native = make_controller("prop", k_p=3e4, k_d=40.0, v_max=5.0)
     reference = make_controller("prop", k_p=3e4, k_d=40.0, v_max=5.0)

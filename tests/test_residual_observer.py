@@ -131,13 +131,13 @@ def test_a_saved_state_continues_bit_identically(options: dict) -> None:
 def test_the_default_keeps_the_per_mode_estimator_and_every_estimator_has_the_kernel() -> None:
     """The per-mode estimator by default; the low-passed ones step in the native kernel too
     (their equality with numpy is tests/test_native_kernel.py's)."""
-    from fmu_runtime import kernel
+    from fmu_controller.native_laws import KERNEL
 
     assert isinstance(make_controller("dvf", DESIGN).estimator, ModalEstimator)
     for options in ({"observer_modes": 6}, ROLL_OFF):
         controller = make_controller("dvf", DESIGN, **options)
         assert not isinstance(controller.estimator, ModalEstimator)
-        assert (controller.kernel is not None) == kernel.available()
+        assert (controller.kernel is not None) == KERNEL.available()
 
 
 TRUTHS = [PlateParams(n_modes=n) for n in (2, 6, 12, 24, 48)] + [

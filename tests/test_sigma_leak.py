@@ -10,8 +10,8 @@ import pytest
 
 from fmu_controller import make_controller
 from fmu_controller.laws import DRIFT_SIGMA
+from fmu_controller.native_laws import KERNEL as LAW_KERNEL
 from fmu_plate import PlateParams
-from fmu_runtime import kernel
 
 STEP = 1e-4
 
@@ -50,7 +50,7 @@ def time_constant(t: np.ndarray, size: np.ndarray) -> float:
     return -1.0 / float(slope)
 
 
-NATIVE = [False, *([True] if kernel.available() else [])]
+NATIVE = [False, *([True] if LAW_KERNEL.available() else [])]
 
 
 @pytest.mark.parametrize("native", NATIVE)

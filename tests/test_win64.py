@@ -35,7 +35,9 @@ FMI2_COSIMULATION = {
     "fmi2GetRealStatus", "fmi2GetIntegerStatus", "fmi2GetBooleanStatus", "fmi2GetStringStatus",
 }
 # What Python takes from the FMU's own binary (fmu_runtime.kernel, fmu_runtime.native_io).
-KERNEL_EXPORTS = {"sk_plate_step", "sk_controller_step", "smartplate_native_attach"}
+# The native path and the kernels of the models an FMU ships (a controller: its design plate's too).
+KERNEL_EXPORTS = {"smartplate_native_attach", "sk_plate_step", "sk_plate_native_step"}
+LAW_EXPORTS = {"sk_controller_step", "sk_controller_native_step"}
 # DLLs present on every Windows installation: the front must not need Python at load time.
 SYSTEM_DLLS = {"kernel32.dll", "msvcrt.dll"}
 
@@ -118,6 +120,7 @@ def test_every_fmu_carries_a_win64_front_that_exports_fmi2(fmu_dir: Path) -> Non
         exports = front.exports()
         assert FMI2_COSIMULATION <= exports, FMI2_COSIMULATION - exports
         assert KERNEL_EXPORTS <= exports
+        assert (LAW_EXPORTS <= exports) == (ident != "Plate"), ident
         imports = {name.lower() for name in front.imports()}
         assert imports <= SYSTEM_DLLS, imports - SYSTEM_DLLS
         assert "kernel32.dll" in imports

@@ -1,8 +1,8 @@
 /*
  * A controller's model core in C (model.h), for the standalone controller FMUs: everything
  * fmu_controller.laws.ModalController sets up from its nominal plate and gains for every law,
- * then the same per-step kernel (sk_controller_step) and the same step checks (native_step.c)
- * the Python FMU's native path runs. The law's own part is its law file
+ * then the same per-step kernel and step checks (sk_controller_native_step, law_kernel.c) the
+ * Python FMU's native path runs. The law's own part is its law file
  * (controller_core.h).
  *
  * The numpy code is the reference: the nominal plate is plate_setup.c's (the plate's own
@@ -298,12 +298,12 @@ int model_build(ModelInstance *m, double *values, char *why, size_t size) {
     point_at_spare(m);
     if (m->rolls_off) rolloff_bind(&m->rolloff, c, m->filter);
     if (law_setup(m, m->law, values, why, size) != 0) return -1;
-    /* native_step.c's controller step, on the value table: inputs v_sens, then outputs */
+    /* the law's native step on the value table: inputs v_sens, then outputs */
     for (int k = 0; k < MODEL_N_VARIABLES; k++) m->io_of_vr[k] = -1;
     for (int k = 0; k < VR_qd_hat + N; k++) m->io_of_vr[k] = k;
     ns_plan *plan = &m->plan;
-    plan->kind = NS_CONTROLLER;
-    plan->kernel = c;
+    plan->step = sk_controller_native_step;
+    plan->model = c;
     plan->n_inputs = P;
     plan->n_outputs = P + 2 * N;
     plan->io_of_vr = m->io_of_vr;

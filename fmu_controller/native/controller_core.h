@@ -13,7 +13,7 @@
 #include "native_step.h"
 #include "plate_setup.h"
 #include "rolloff.h"
-#include "step_kernel.h"
+#include "law_kernel.h"
 
 typedef struct LawData LawData; /* a law's own setup and state (its law file) */
 

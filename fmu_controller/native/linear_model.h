@@ -6,7 +6,7 @@
 #ifndef SMARTPLATE_LINEAR_MODEL_H
 #define SMARTPLATE_LINEAR_MODEL_H
 
-#include "step_kernel.h"
+#include "law_kernel.h"
 
 typedef struct {
     int n_states, n_in, n_out;

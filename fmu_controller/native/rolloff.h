@@ -2,7 +2,7 @@
  * sensor_lowpass_hz > 0): a digital Butterworth on every sensor sample, and per mode a current
  * observer of [q, q', a, the low-pass's states driven by q] corrected by the low-passed modal
  * signal, its error poles the modal estimator's three and the low-pass's own. The kernel runs
- * it as its flat estimator (est_flat, step_kernel.h); this file makes its matrices. */
+ * it as its flat estimator (est_flat, law_kernel.h); this file makes its matrices. */
 #ifndef SMARTPLATE_ROLLOFF_H
 #define SMARTPLATE_ROLLOFF_H
 
@@ -10,7 +10,7 @@
 
 #include "model.h"
 #include "plate_setup.h"
-#include "step_kernel.h"
+#include "law_kernel.h"
 
 #define ROLLOFF_MAX_ORDER 8 /* sensor_lowpass_order's upper bound */
 /* the largest state it saves: the predicted states and the low-pass's */

@@ -1,7 +1,7 @@
 /*
  * The plate's model core in C (model.h), for the standalone Plate FMU: everything
  * fmu_plate.model.PlateModel sets up from the parameters, then the same per-step kernel
- * (sk_plate_step) and the same step checks (native_step.c) the Python FMU's native path runs.
+ * (sk_plate_native_step, plate_kernel.c) the Python FMU's native path runs.
  *
  * The setup from the parameters is plate_setup.c's; this file adds what model.py does with it
  * for a run (damping, load, probe, the blow-up bound, the kernel's structure) and the model
@@ -20,6 +20,7 @@
 #include "fmi2Functions.h" /* (fmi2Discard: the status native_step.c returns) */
 #include "model.h"
 #include "native_step.h"
+#include "plate_kernel.h"
 #include "plate_setup.h"
 
 #define MAX_SUBSTEPS 20000        /* fmu_plate.model.MAX_SUBSTEPS */
@@ -27,6 +28,7 @@
 
 struct ModelInstance {
     sk_plate kernel;
+    sk_plate_stepper stepper;
     ns_plan plan;
     double time;
     int dirty, step_failed;
@@ -163,12 +165,19 @@ int model_build(ModelInstance *m, double *values, char *why, size_t size) {
         m->x[N + i] = p.qd0[i];
     }
     retune(m, &p);
-    /* the step of native_step.c, on the value table: inputs [v_act, f_ext], then outputs */
+    /* the plate's native step on the value table: inputs [v_act, f_ext], then outputs */
     for (int k = 0; k < MODEL_N_VARIABLES; k++) m->io_of_vr[k] = -1;
     for (int k = 0; k <= VR_w_probe; k++) m->io_of_vr[k] = k;
     ns_plan *plan = &m->plan;
-    plan->kind = NS_PLATE;
-    plan->kernel = s;
+    m->stepper.plate = s;
+    m->stepper.x = m->x;
+    m->stepper.trial = m->trial;
+    m->stepper.outputs_matrix = m->outputs_matrix;
+    m->stepper.n_outputs = P + 2 * N + 1;
+    m->stepper.blow_up_weights = m->blow_up_weights;
+    m->stepper.blow_up_thicknesses = BLOW_UP_W_OVER_H;
+    plan->step = sk_plate_native_step;
+    plan->model = &m->stepper;
     plan->n_inputs = P + 1;
     plan->n_outputs = P + 2 * N + 1;
     plan->io_of_vr = m->io_of_vr;
@@ -176,11 +185,6 @@ int model_build(ModelInstance *m, double *values, char *why, size_t size) {
     plan->time = &m->time;
     plan->dirty = &m->dirty;
     plan->step_failed = &m->step_failed;
-    plan->x = m->x;
-    plan->trial = m->trial;
-    plan->outputs_matrix = m->outputs_matrix;
-    plan->blow_up_weights = m->blow_up_weights;
-    plan->blow_up_thicknesses = BLOW_UP_W_OVER_H;
     publish(m, values);
     return outputs_finite(values, why, size);
 }

@@ -7,7 +7,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "step_kernel.h"
+#include "plate_kernel.h"
 
 /* ---- linear algebra the setup needs (small, dense, symmetric) ------------------------------ */
 
@@ -380,7 +380,7 @@ static int membrane(PlateStructure *m, const Params *p, char *why, size_t size) 
     for (int i = 1; i < N; i++) mass_min = fmin(mass_min, m->mass[i]);
     m->kappa = 12.0 * bound / mass_min;
     if (m->basis) m->kappa *= pow(spectral_norm(N, m->basis), 4);
-    /* G' pair by pair (step_kernel.h): the non-zero terms of each pair i <= j, in order */
+    /* G' pair by pair (plate_kernel.h): the non-zero terms of each pair i <= j, in order */
     int pairs = N * (N + 1) / 2;
     m->pair_term = (int *)malloc(sizeof(int) * SK_PAIR_SLOTS * pairs);
     m->pair_val = (double *)calloc((size_t)SK_PAIR_SLOTS * pairs, sizeof(double));

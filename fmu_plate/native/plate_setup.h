@@ -31,7 +31,7 @@ typedef struct {
     double actuator[N * P]; /* basis^T B, N per V */
     double sensor[P * N];   /* V per m */
     int n_terms;            /* stress terms (0: linear) */
-    int *pair_term;         /* the kernel's pair table (step_kernel.h) */
+    int *pair_term;         /* the kernel's pair table (plate_kernel.h) */
     double *pair_val;
     double kappa;           /* the substep bound's stiffening coefficient */
 } PlateStructure;

@@ -2,24 +2,25 @@
  * fmi2GetReal without entering Python.
  *
  * When an instance is initialized, its Python slave builds a plan (fmu_runtime/native_io.py):
- * the kernel structure of its model (step_kernel.h), a value buffer for its inputs and outputs,
- * its time and flags, all in memory the slave owns, and hands it to the front with
- * smartplate_native_attach during that call. From then on the front serves those calls here;
- * every other call still goes to Python, which first takes the buffer's values back (the
- * ``dirty`` flag says when) and afterwards returns its own. */
+ * its model's step function and the structure it steps (the model's kernel), a value buffer
+ * for its inputs and outputs, its time and flags, all in memory the slave owns, and hands it
+ * to the front with smartplate_native_attach during that call. From then on the front serves
+ * those calls here; every other call still goes to Python, which first takes the buffer's
+ * values back (the ``dirty`` flag says when) and afterwards returns its own. A standalone
+ * FMU's core steps the same plan in C. Nothing here knows a model. */
 #ifndef SMARTPLATE_NATIVE_STEP_H
 #define SMARTPLATE_NATIVE_STEP_H
 
 #include <stddef.h>
 
-#include "step_kernel.h"
-
-#define NS_PLATE 1
-#define NS_CONTROLLER 2
+/* A model's step (the contract its kernel implements, e.g. plate_kernel.h, law_kernel.h):
+ * advance ``model`` over [t, t + h] from the inputs io[0 .. n_inputs) and write the outputs
+ * after them; 0, or 1 to discard the step, with the reason in why (size bytes). */
+typedef int ns_model_step(void *model, double *io, double t, double h, char *why, size_t size);
 
 typedef struct {
-    int kind;                 /* NS_PLATE or NS_CONTROLLER */
-    void *kernel;             /* sk_plate or sk_controller */
+    ns_model_step *step;
+    void *model;              /* what step advances */
     double *io;               /* inputs, then outputs */
     int n_inputs, n_outputs;
     const int *io_of_vr;      /* value reference -> index in io, or -1 */
@@ -27,14 +28,9 @@ typedef struct {
     double *time;             /* the slave's time */
     int *dirty;               /* set here: Python must read io, time and flags back */
     int *step_failed;         /* set here on fmi2Discard */
-    /* plate: state x (2n) stepped on a trial copy; outputs = outputs_matrix (n_outputs x 2n) x;
-     * a step whose x^T diag(blow_up_weights) x > 1 is discarded */
-    double *x, *trial;
-    const double *outputs_matrix;
-    const double *blow_up_weights;
-    double blow_up_thicknesses;
-    /* controller: the kernel is discretized for this step size (to 1e-12 relative; other
-     * sizes go to Python, which discretizes and updates the plan) */
+    /* 0: any step size; else the model is prepared for this one only (to 1e-12 relative: a
+     * sampled-data law's discretization), other sizes (and a negative value, not prepared yet)
+     * go to Python, which prepares the model and updates the plan */
     double prepared_step;
 } ns_plan;
 

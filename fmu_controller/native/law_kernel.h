@@ -1,60 +1,16 @@
-/* Per-step kernels of the smart plate and the built-in control laws.
+/* The built-in control laws' per-step kernel (fmu_controller.laws).
  *
- * Python computes everything at initialization (stress-function matrices, piezo matrices,
- * observer and filter discretizations, gains) and fills these structures with pointers to its
- * own arrays; a kernel call then does one communication step without allocating memory. The
- * numpy code in fmu_plate.model and fmu_controller.laws is the reference these kernels are
- * tested against (fmu_runtime.kernel loads them with ctypes).
+ * Python computes everything at initialization (observer and filter discretizations, gains)
+ * and fills sk_controller with pointers to its own arrays (fmu_controller.native_laws), as
+ * the standalone FMU's setup (controller_core.c) does in C; a call then does one
+ * communication step without allocating memory. The numpy laws are the reference this kernel
+ * is tested against.
  */
-#ifndef SMARTPLATE_STEP_KERNEL_H
-#define SMARTPLATE_STEP_KERNEL_H
+#ifndef SMARTPLATE_LAW_KERNEL_H
+#define SMARTPLATE_LAW_KERNEL_H
 
-/* Status codes of the kernels. */
-#define SK_OK 0
-#define SK_NOT_FINITE 1      /* the state is not finite (numerical blow-up) */
-#define SK_BAD_STEP 2        /* step size not > 0 */
-#define SK_TOO_MANY_SUBSTEPS 3 /* a stretch needs more than max_substeps RK4 substeps */
+#include <stddef.h>
 
-#define SK_PAIR_SLOTS 4      /* stress terms per pair of modes, at most (sk_plate) */
-
-/* The plate: y' = [q'; -(K/M) q - (C/M) q' - sigma(q)/M + b], b = (B v + phi f) / M held over
- * the step, classical RK4 with substeps sized from the amplitude (fmu_plate.model). */
-typedef struct {
-    int n;                 /* modes */
-    int n_patches;
-    int n_terms;           /* S, stress terms; 0 for the linear plate */
-    /* G'_s = G_s sqrt(4/m) (membrane.py, g_stacked) is symmetric, and on a pair i <= j of
-     * modes at most SK_PAIR_SLOTS of the G'_s are non-zero (the four cosine terms (|m_i -+ m_j|,
-     * |n_i -+ n_j|); for i = j two of them vanish and the two uniform stresses take their place).
-     * So G' is kept pair by pair, the n (n + 1) / 2 pairs i <= j numbered row by row: slot l of
-     * pair p holds G'_s[i, j] = pair_val[SK_PAIR_SLOTS p + l] of the term
-     * s = pair_term[SK_PAIR_SLOTS p + l]; unused slots hold 0 of the term S, which the kernel
-     * keeps at zero. */
-    const int *pair_term;
-    const double *pair_val;
-    const double *stiffness_over_mass;  /* K_i / M_i, n */
-    const double *damping_over_mass;    /* C_i / M_i, n */
-    const double *load_accel;           /* phi_i / M_i, n */
-    const double *actuator_accel;       /* B_ik / M_i, n x P row-major */
-    const double *amplitude_weights;    /* 2n: 1 for q, 1/omega^2 for q' */
-    /* NULL, or the plate's modes in the sine modes (laminate patches, fmu_plate.model): n x n
-     * row-major, the cubic force is then basis^T sigma(basis q) */
-    const double *basis;
-    double omega_max;
-    double kappa;
-    double max_phase_step;
-    double pulse_F, pulse_t0, pulse_T;
-    double max_substeps;   /* the most RK4 substeps one stretch may take */
-    double *work;          /* scratch: 14 n + S + 1 doubles */
-    /* after SK_TOO_MANY_SUBSTEPS: the stretch (s) and the substeps it needed */
-    double failed_span, failed_needed;
-} sk_plate;
-
-int sk_plate_substeps(sk_plate *p, const double *y, double span, long *substeps);
-int sk_plate_step(sk_plate *p, double *y, double t, double dt, const double *v_act,
-                  double f_ext);
-
-/* The built-in control laws (fmu_controller.laws). */
 #define SK_LAW_VVEC 1
 #define SK_LAW_FBL 2
 #define SK_LAW_BSC 3
@@ -194,16 +150,20 @@ typedef struct {
     double *work;           /* scratch: 7 n + n^2 + n_patches doubles */
 } sk_controller;
 
+/* One communication step: the estimate, the law's voltages (c->v) and its adaptation; 0 */
 int sk_controller_step(const sk_controller *c, double t, double h, const double *v_sens);
 
-/* sizeof(sk_plate) for which = 0, sizeof(sk_controller) for 1, else 0: the loader compares them
- * with its own declarations, so a kernel built from other sources (a stale build) is refused
- * instead of reading its structures wrongly. */
-long sk_struct_size(int which);
+/* The law's step as the FMUs' native per-step path calls it (native_step.h): io holds the
+ * inputs v_sens (P), then the outputs v_act (P), q_hat (n), qd_hat (n); 0, or 1 with the
+ * reason in why when the voltages are not finite (the step is discarded). */
+int sk_controller_native_step(void *controller, double *io, double t, double h, char *why,
+                              size_t size);
 
-/* The SHA-256 (first 16 hex digits) of this header the library was compiled from, as the
- * install's build defines it (SK_HEADER_DIGEST); "" when the build did not (an FMU's binary,
- * compiled together with its Python): then only the structure sizes are checked. */
-const char *sk_header_digest(void);
+/* sizeof(sk_controller) for which = 0, else 0 (the loader's check, as plate_kernel.h's). */
+long sk_controller_struct_size(int which);
+
+/* The SHA-256 (first 16 hex digits) of this header, as the install's build defines it
+ * (SK_LAW_HEADER_DIGEST); "" in an FMU's binary. */
+const char *sk_controller_header_digest(void);
 
 #endif
