@@ -152,8 +152,8 @@ def plate_standalone_recipe(python_fmu: Path) -> StandaloneRecipe:
 
 CONTROLLER_NATIVE = ROOT / "fmu_controller" / "native"
 CONTROLLER_CORE = [*(CONTROLLER_NATIVE / name for name in (
-    "controller_core.c", "controller_core.h", "dense.c", "dense.h", "rolloff.c", "rolloff.h",
-    "law_kernel.c", "law_kernel.h")), *PLATE_SETUP]
+    "controller_core.c", "controller_core.h", "dense.c", "dense.h", "rolloff.c", "rolloff.h")),
+    *native_laws.SOURCES, *PLATE_SETUP]
 # The laws with a C core: the kernel's name for the law, and its law file (controller_core.h)
 # with what that file builds on.
 _LINEAR = ("linear_model.c", "linear_model.h")

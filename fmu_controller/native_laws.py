@@ -1,10 +1,11 @@
 """A law's per-step work in the native kernel (``sk_controller_step``), bound by the law itself.
 
 A law that the kernel can run says how in ``to_kernel()``: a ``KernelBinding`` that names the
-kernel's law (``LAW_IDS``) and lists what the kernel reads and writes, by
-the law's own public attribute names. This module knows no law: it fills the kernel structure
-with the parts every law shares (the estimator, the force-to-voltage map, the voltage limits)
-and with what the binding lists, and keeps both sides in step. The numpy law stays the
+kernel's law (``LAW_IDS``) and lists what the kernel reads and writes, by the law's own public
+attribute names. This module knows no law class: it fills the kernel's shared structure
+(``sk_controller``) with the parts every law shares (the estimator, the force-to-voltage map,
+the voltage limits), the kernel law's own structure (``LAW_STRUCTS``) with what the binding
+lists, and keeps both sides in step. The numpy law stays the
 reference the kernel is tested against (``tests/test_native_kernel.py``), and a law without a
 binding runs its numpy ``step``.
 
@@ -37,19 +38,25 @@ if TYPE_CHECKING:
     from .laws import ModalController
 
 HEADER = Path(__file__).resolve().parent / "native" / "law_kernel.h"
+LAW_STRUCTS = {"vvec": "sk_fat", "fbl": "sk_fat", "bsc": "sk_fat", "dvf": "sk_velocity",
+               "dob": "sk_velocity", "ppf": "sk_ppf", "linear": "sk_linear",
+               "fxlms": "sk_fxlms"}
+"""Each kernel law's own structure (law_kernel.h), which sk_controller.law_state points at."""
 KERNEL = kernel.ModelKernel(
-    "law_kernel", HEADER, "sk_controller", ("sk_controller",),
+    "law_kernel", HEADER, "sk_controller",
+    ("sk_controller", "sk_fat", "sk_velocity", "sk_ppf", "sk_linear", "sk_fxlms"),
     {"sk_controller_step": ([ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
                              ctypes.c_void_p], ctypes.c_int)})
 """The laws' kernel (``native/law_kernel.h``); ``KERNEL.library()`` is None where the numpy
-laws run. Its structure is read from the header, the one place it is declared."""
-SOURCES = (HEADER.with_suffix(".c"), HEADER)
-"""What the kernel is compiled from (into an FMU's binary, cosim.build)."""
+laws run. Its structures are read from the header, the one place they are declared."""
+SOURCES = (HEADER.with_suffix(".c"), HEADER,
+           *(HEADER.parent / f"kernel_{family}.c"
+             for family in ("fat", "velocity", "ppf", "linear", "fxlms")))
+"""What the kernel is compiled from (into an FMU's binary, cosim.build): the shared step and
+each law family's part."""
 ControllerStruct = KERNEL.structs["sk_controller"]
 CONTROLLER_FIELDS = frozenset(name for name, _ in ControllerStruct._fields_)
-"""The field names of the kernel's controller structure."""
-CONTROLLER_ARRAYS = kernel.array_fields(ControllerStruct)
-"""The array (pointer) fields of the controller structure and their element types."""
+"""The field names of the kernel's shared controller structure."""
 LAW_IDS = {name.removeprefix("SK_LAW_").lower(): value
            for name, value in kernel.header_constants(HEADER).items()
            if name.startswith("SK_LAW_")}
@@ -60,7 +67,8 @@ NATIVE_STEP = "sk_controller_native_step"
 @dataclass
 class KernelBinding:
     """What a law hands the kernel (``ModalController.to_kernel``); attribute names are the
-    law's, field names the kernel structure's (``law_kernel.h``).
+    law's, field names those of the kernel's structures (``law_kernel.h``: ``sk_controller``,
+    shared by every law, else the law's own, ``LAW_STRUCTS``).
 
     * ``law``: the kernel's law, a key of ``LAW_IDS``;
     * ``scalars``: structure fields set once (gains);
@@ -113,7 +121,9 @@ def native_law(controller: ModalController) -> NativeLaw | None:
 
 
 class NativeLaw:
-    """One controller's kernel structure and buffers; ``step`` replaces the numpy step."""
+    """One controller's kernel structures (the shared one and its law's) and buffers; ``step``
+    replaces the numpy step.
+    """
 
     def __init__(self, controller: ModalController, binding: KernelBinding, lib: Any) -> None:
         # The controller holds this object: a weak link back, so neither waits for the GC.
@@ -127,7 +137,11 @@ class NativeLaw:
         if binding.law not in LAW_IDS:
             raise ValueError(f"{type(c).__qualname__}.to_kernel names the kernel law "
                              f"{binding.law!r}; the kernel has {sorted(LAW_IDS)}")
-        s.law, s.n, s.n_patches = LAW_IDS[binding.law], n, p
+        # the law's own structure, beside the shared one
+        self.law_bound = kernel.Bound(KERNEL.structs[LAW_STRUCTS[binding.law]]())
+        self._holders: dict[str, kernel.Bound] = {}  # field -> structure, as looked up
+        s.law, s.law_state = LAW_IDS[binding.law], self.law_bound.address
+        s.n, s.n_patches = n, p
         bound.set_array("est_filter", kernel.doubles(c.estimator.filter))
         bound.set_array("force_to_voltage", kernel.doubles(c.force_to_voltage))
         bound.set_array("actuator", kernel.doubles(c.actuator))
@@ -156,25 +170,42 @@ class NativeLaw:
         bound.set_array("work", np.zeros(7 * n + n * n + p))
         # Every other array field points at a one-element dummy until set (here, or at the first
         # step): the kernel never reads another law's fields, and none is ever NULL.
-        for name, dtype in CONTROLLER_ARRAYS.items():
-            if name not in bound.arrays:
-                bound.set_array(name, np.zeros(1, dtype=dtype))
+        for struct in (bound, self.law_bound):
+            for name, dtype in kernel.array_fields(type(struct.struct)).items():
+                if name not in struct.arrays:
+                    struct.set_array(name, np.zeros(1, dtype=dtype))
         for name, value in binding.scalars.items():
             self._set_scalar(name, value)
         for name, array in binding.arrays.items():
-            bound.set_array(name, kernel.doubles(array))
+            self._set_array(name, kernel.doubles(array))
         for attribute, name in (*binding.shared, *binding.inputs):
-            bound.set_array(name, kernel.doubles(getattr(c, attribute)))
-        self._flags = {name: bound.set_array(name, np.zeros(1, dtype=np.int32))
+            self._set_array(name, kernel.doubles(getattr(c, attribute)))
+        self._flags = {name: self._set_array(name, np.zeros(1, dtype=np.int32))
                        for _, name in binding.flags}
         # the arrays last copied in, held so that a replaced one is told apart by identity
         self._inputs_seen: dict[str, np.ndarray] = {}
         self._est_dt = -1.0
 
+    def _holder(self, name: str) -> kernel.Bound:
+        """The structure with the field ``name``: the shared one, else the law's."""
+        holder = self._holders.get(name)
+        if holder is None:
+            law = self.law_bound
+            if name in CONTROLLER_FIELDS:
+                holder = self.bound
+            elif name in {field for field, _ in type(law.struct)._fields_}:
+                holder = law
+            else:
+                raise ValueError(f"the kernel's structures sk_controller and "
+                                 f"{type(law.struct).__name__} have no field {name!r}")
+            self._holders[name] = holder
+        return holder
+
     def _set_scalar(self, name: str, value: float | int) -> None:
-        if name not in CONTROLLER_FIELDS:
-            raise ValueError(f"the kernel's controller structure has no field {name!r}")
-        setattr(self.bound.struct, name, value)
+        setattr(self._holder(name).struct, name, value)
+
+    def _set_array(self, name: str, array: np.ndarray) -> np.ndarray:
+        return self._holder(name).set_array(name, array)
 
     def _prepare(self, h: float) -> None:
         """Discretizations for h, and state the Python side replaced, into the kernel."""
@@ -200,7 +231,7 @@ class NativeLaw:
             if binding.for_step is not None:
                 for name, value in binding.for_step(h).items():
                     if isinstance(value, np.ndarray):
-                        bound.set_array(name, kernel.doubles(value))
+                        self._set_array(name, kernel.doubles(value))
                     else:
                         self._set_scalar(name, value)
             self._est_dt = h
@@ -215,10 +246,9 @@ class NativeLaw:
             self.predicted[:] = estimator.predicted
             estimator.predicted = self.predicted
         self.started[0] = estimator.started
-        arrays = bound.arrays
         for attribute, name in binding.shared:
             value = getattr(c, attribute)
-            buffer = arrays[name]
+            buffer = self._holder(name).arrays[name]
             if value is not buffer:
                 buffer[...] = value
                 setattr(c, attribute, buffer)
@@ -226,7 +256,7 @@ class NativeLaw:
             value = getattr(c, attribute)
             if self._inputs_seen.get(name) is not value:
                 self._inputs_seen[name] = value
-                bound.set_array(name, kernel.doubles(value))
+                self._set_array(name, kernel.doubles(value))
         for attribute, name in binding.flags:
             self._flags[name][0] = bool(getattr(c, attribute))
         for attribute, name in binding.live:

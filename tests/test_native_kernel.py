@@ -920,7 +920,7 @@ def test_fmu_state_restore_on_the_native_path_is_bit_identical(
 
 
 KERNEL_STRUCTURES = [(plate_kernel.HEADER, "sk_plate"), (plate_kernel.HEADER, "sk_plate_stepper"),
-                     (native_laws.HEADER, "sk_controller"),
+                     *((native_laws.HEADER, name) for name in native_laws.KERNEL.structs),
                      (Path(kernel.__file__).parent / "native" / "native_step.h", "ns_plan")]
 
 
@@ -975,3 +975,27 @@ def test_the_header_reader_takes_every_declarator_of_a_line() -> None:
     double_p, int_ = ctypes.POINTER(ctypes.c_double), ctypes.c_int
     assert fields == [("a", double_p), ("b", double_p), ("n", int_), ("m", int_),
                       ("k", ctypes.c_long), ("link", ctypes.c_void_p)]
+
+
+def test_every_kernel_law_is_bound_to_the_structure_its_c_functions_read() -> None:
+    """A law's fields go to the structure LAW_STRUCTS names; the kernel's functions cast
+    law_state to their own, which the library reports per law (by its place in the
+    structures' size check)."""
+    import ctypes
+
+    structure = native_laws.KERNEL.library().sk_law_structure
+    structure.argtypes, structure.restype = [ctypes.c_int], ctypes.c_int
+    assert set(native_laws.LAW_STRUCTS) == set(native_laws.LAW_IDS)
+    order = list(native_laws.KERNEL.structs)  # sk_controller_struct_size's numbering
+    for law, law_id in native_laws.LAW_IDS.items():
+        assert structure(law_id) == order.index(native_laws.LAW_STRUCTS[law]), law
+    assert structure(0) == 0 and structure(max(native_laws.LAW_IDS.values()) + 1) == 0
+
+
+def test_a_binding_that_names_a_field_no_structure_has_is_refused_by_name() -> None:
+    from fmu_controller.native_laws import KernelBinding, NativeLaw
+
+    controller = make_controller("dvf", PlateParams())
+    with pytest.raises(ValueError, match="sk_controller and sk_velocity have no field 'w_eta'"):
+        NativeLaw(controller, KernelBinding("dvf", scalars={"w_eta": 1.0}),
+                  native_laws.KERNEL.library())

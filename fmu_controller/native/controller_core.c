@@ -221,27 +221,18 @@ static void publish(const ModelInstance *m, double *values) {
     }
 }
 
-/* Every law's field of the kernel at a spare element (the kernel reads only its law's; the
- * law's setup points its own at its arrays). */
+/* The flat estimator's fields at a spare element until the roll-off estimator binds them
+ * (the kernel reads them only then; the law's setup points its own structure's fields at
+ * its arrays). */
 static void point_at_spare(ModelInstance *m) {
     sk_controller *c = &m->kernel;
     double *spare = m->spare;
     int *spare_int = m->spare_int;
-    c->q_eta = c->w_m_start = c->m_floor = c->driver_matrix = c->chi_phi = c->chi_gamma = spare;
-    c->w_eta = c->w_m = c->driver = c->regressor = c->phi = c->chi = spare;
-    c->k_ds = c->g_v = c->PB = c->stiffness = c->ppf_phi = c->ppf_gamma = spare;
-    c->xi = c->ppf_q = spare;
-    c->d_filtered = c->dob_d = spare;
-    c->lin_A = c->lin_B = c->lin_C = c->lin_D = spare;
-    c->lin_z = c->lin_e = c->lin_next = spare;
-    c->ff_omega = c->ff_gain_re = c->ff_gain_im = spare;
-    c->ff_w_re = c->ff_w_im = c->ff_phase = spare;
     c->flat_fa = c->flat_fb = c->flat_fc = c->flat_fd = spare;
     c->flat_start_lowpass = c->flat_start_state = spare;
     c->flat_W = c->flat_H = c->flat_G = c->flat_phi = c->flat_gamma = spare;
     c->flat_predicted = c->flat_corrected = c->flat_lowpass_state = c->flat_work = spare;
     c->flat_pick = spare_int;
-    c->chi_active = spare_int;
 }
 
 int model_build(ModelInstance *m, double *values, char *why, size_t size) {

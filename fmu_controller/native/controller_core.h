@@ -36,7 +36,7 @@ struct ModelInstance {
     double v[P], u_desired[N], u_applied[N];
     int saturated;
     double work[7 * N + N * N + P];
-    double spare[1];      /* what every field of another law points at */
+    double spare[1];      /* what the flat estimator's fields point at until bound */
     int spare_int[1];
     int stepped;          /* a step was taken (before it the outputs are zero) */
     int rolls_off;        /* sensor_lowpass_hz > 0: the roll-off estimator instead */

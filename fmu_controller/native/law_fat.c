@@ -24,6 +24,7 @@ struct LawData {
     int chi_active;
     double pb[2 * N * N];      /* FBL: P B, 2N x N */
     double shortfall_a[4 * N]; /* per mode, the loop's 2 x 2 state matrix (shortfall_dynamics) */
+    sk_fat kernel;             /* the law's part of the per-step kernel */
 };
 
 LawData *law_new(void) { return (LawData *)calloc(1, sizeof(LawData)); }
@@ -85,7 +86,8 @@ static int restart_kernel_weight(int nb, double window, double tau, double *weig
 
 int law_setup(ModelInstance *m, LawData *d, const double *values, char *why, size_t size) {
     const PlateStructure *ps = &m->plate;
-    sk_controller *c = &m->kernel;
+    sk_fat *c = &d->kernel;
+    m->kernel.law_state = c;
     double period = values[VR_period];
     int nb = (int)values[VR_fat_n];
     int mapping = period > 0 ? 1 : (int)values[VR_fat_mapping];
@@ -256,7 +258,8 @@ int law_setup(ModelInstance *m, LawData *d, const double *values, char *why, siz
 
 int law_discretize(ModelInstance *m, LawData *d, double dt, char *why, size_t size) {
     (void)why; (void)size;
-    if (!m->kernel.saturation_adaptation) return 0;
+    (void)m;
+    if (!d->kernel.saturation_adaptation) return 0;
     for (int i = 0; i < N; i++) { /* FatController.shortfall_filter */
         const double b[2] = {0.0, 1.0};
         dense_zoh2(d->shortfall_a + 4 * i, b, dt, d->chi_phi + 4 * i, d->chi_gamma + 2 * i);

@@ -26,6 +26,7 @@ struct LawData {
     double w_re[MAX_HARMONICS * P], w_im[MAX_HARMONICS * P]; /* the weights W_k */
     double gain_re[MAX_HARMONICS * P * P], gain_im[MAX_HARMONICS * P * P]; /* G_k^+ */
     double phase[2 * MAX_HARMONICS];
+    sk_fxlms kernel; /* the law's part of the per-step kernel */
 };
 
 LawData *law_new(void) { return (LawData *)calloc(1, sizeof(LawData)); }
@@ -44,7 +45,8 @@ int law_setup(ModelInstance *m, LawData *d, const double *values, char *why, siz
     for (int i = 0; i < N; i++) d->g_v[i] = values[VR_G_v];
     memset(d->w_re, 0, sizeof d->w_re);
     memset(d->w_im, 0, sizeof d->w_im);
-    sk_controller *c = &m->kernel;
+    sk_fxlms *c = &d->kernel;
+    m->kernel.law_state = c;
     c->g_v = d->g_v;
     c->ff_count = d->count;
     c->ff_adapt_time = adapt_time;

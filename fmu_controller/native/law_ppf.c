@@ -17,6 +17,7 @@ struct LawData {
     double omega_f[N], zeta_f[N]; /* each mode's filter: frequency (rad/s), damping ratio */
     double xi[2 * N], q[N];       /* the filters' states [xi, xi'], the estimate they are fed */
     double phi[4 * N], gamma[2 * N];
+    sk_ppf kernel; /* the law's part of the per-step kernel */
 };
 
 /* ---- the H-infinity tuning (ppf.py: _PEAK_GRID, _compliance_peak, hinf_filter_tuning) ---- */
@@ -168,7 +169,8 @@ LawData *law_new(void) { return (LawData *)calloc(1, sizeof(LawData)); }
 void law_free(LawData *d) { free(d); }
 
 int law_setup(ModelInstance *m, LawData *d, const double *values, char *why, size_t size) {
-    sk_controller *c = &m->kernel;
+    sk_ppf *c = &d->kernel;
+    m->kernel.law_state = c;
     double ratio = values[VR_filter_ratio], zeta_f = values[VR_zeta_f];
     double *grid = NULL;
     if (!(ratio > 0) || !(zeta_f > 0)) {

@@ -13,6 +13,7 @@ struct LawData {
     double g_v[N];
     double d_filtered[N], dob_d[N]; /* DOB: the filtered load estimate, the last command's */
     double dob_bandwidth;
+    sk_velocity kernel; /* the law's part of the per-step kernel */
 };
 
 LawData *law_new(void) { return (LawData *)calloc(1, sizeof(LawData)); }
@@ -21,7 +22,8 @@ void law_free(LawData *d) { free(d); }
 int law_setup(ModelInstance *m, LawData *d, const double *values, char *why, size_t size) {
     (void)why; (void)size; /* (every gain alone within its declaration is a valid law) */
     const PlateStructure *ps = &m->plate;
-    sk_controller *c = &m->kernel;
+    sk_velocity *c = &d->kernel;
+    m->kernel.law_state = c;
     double zeta_add = values[VR_zeta_add];
     for (int i = 0; i < N; i++) {
         if (zeta_add > 0) d->g_v[i] = controller_damping_gain(zeta_add, ps->mass[i],
@@ -31,9 +33,9 @@ int law_setup(ModelInstance *m, LawData *d, const double *values, char *why, siz
     c->g_v = d->g_v;
     memset(d->d_filtered, 0, sizeof d->d_filtered);
     memset(d->dob_d, 0, sizeof d->dob_d);
-#if IS_DOB
     c->d_filtered = d->d_filtered;
     c->dob_d = d->dob_d;
+#if IS_DOB
     c->dob_share = values[VR_dob_share];
     d->dob_bandwidth = values[VR_dob_bandwidth];
 #endif
@@ -42,7 +44,8 @@ int law_setup(ModelInstance *m, LawData *d, const double *values, char *why, siz
 
 int law_discretize(ModelInstance *m, LawData *d, double h, char *why, size_t size) {
     (void)why; (void)size;
-    if (IS_DOB) m->kernel.dob_alpha = 1.0 - exp(-d->dob_bandwidth * h);
+    (void)m;
+    if (IS_DOB) d->kernel.dob_alpha = 1.0 - exp(-d->dob_bandwidth * h);
     return 0;
 }
 

@@ -33,7 +33,9 @@ int linear_model_alloc(LinearModel *lin, int n_states, int n_in, int n_out) {
     return -1;
 }
 
-void linear_model_bind(LinearModel *lin, sk_controller *c, int sensor, int freeze) {
+void linear_model_bind(LinearModel *lin, sk_controller *controller, int sensor, int freeze) {
+    sk_linear *c = &lin->kernel;
+    controller->law_state = c;
     c->n_states = lin->n_states;
     c->lin_sensor = sensor;
     c->lin_freeze = freeze;

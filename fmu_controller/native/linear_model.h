@@ -13,6 +13,7 @@ typedef struct {
     double *A, *B, *C, *D; /* row-major: n_states^2, n_states x n_in, n_out x n_states,
                             * n_out x n_in */
     double *z, *e, *next;  /* the states, the last command's input, scratch */
+    sk_linear kernel;      /* the kernel's linear law on these */
 } LinearModel;
 
 /* Zeroed matrices and states of these sizes (freed first if any): 0, or -1 out of memory. */
