@@ -81,3 +81,27 @@ def test_a_cheaper_voltage_buys_more_attenuation_for_more_volts() -> None:
                      float(np.abs(run.v_act).max())))
     (cheap_db, cheap_v), (default_db, default_v) = rows
     assert default_db < cheap_db - 5.0 < -5.0 and default_v > 3 * cheap_v
+
+
+@pytest.mark.parametrize("weights", [{}, {"lqr_deflection": 2e-5, "kf_noise": 3e-3},
+                                     {"lqr_voltage": 1e5}, {"kf_force": 0.01}],
+                         ids=["defaults", "stiff", "cheap-voltage", "quiet-plate"])
+def test_the_riccati_solutions_satisfy_their_equations_to_rounding(weights: dict) -> None:
+    """Both Riccati equations' residuals at the law's solutions, at the default weights and at
+    their extremes (where scipy's solution alone leaves a residual of 1e-10 of itself): at
+    rounding, the level the standalone FMU's doubling reaches as well."""
+    from fmu_controller.laws.lqg import stabilising_riccati
+
+    law = make_controller("lqg", PlateParams(), **weights)
+    m = law.sampled_model(STEP)
+    n, p, g = law.n_modes, law.n_patches, law.gains
+    q = np.diag(np.concatenate([np.ones(n), 1 / law.nominal.omega**2])) / g.lqr_deflection**2
+    problems = [(m.A, m.B, q, np.eye(p) / g.lqr_voltage**2),
+                (m.A.T, m.C.T, g.kf_force**2 * m.G @ m.G.T, g.kf_noise**2 * np.eye(p))]
+    for a, b, q_, r in problems:
+        x = stabilising_riccati(a, b, q_, r)
+        t = a.T @ x @ b
+        residual = a.T @ x @ a - x - t @ np.linalg.solve(r + b.T @ x @ b, t.T) + q_
+        assert np.abs(residual).max() <= 1e-14 * np.abs(x).max()
+        assert np.all(np.abs(np.linalg.eigvals(a - b @ np.linalg.solve(
+            r + b.T @ x @ b, t.T))) < 1)  # the stabilising one

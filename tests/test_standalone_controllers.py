@@ -15,14 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy import read_model_description
-from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
 from cosim.build import STANDALONE_LAWS
 from cosim.fmi import FmuError, FmuInstance
 from cosim.master import CoSimulation
-from cosim.reference import run_reference
 from fmu_controller import CONTROLLERS
-from fmu_controller.laws import lqg
 from fmu_runtime.parameters import declared
 
 from helpers.standalone import RTOL, assert_runs_equal, outputs_of
@@ -93,7 +90,7 @@ LAW_SETTINGS = {
               "laminate, strong feedback": ["ctrl.period=0.01", "ctrl.n_harmonics=4",
                                             "ctrl.adapt_time=0.05", "ctrl.G_v=500",
                                             "patch_model=1"]},
-    # the weights' extremes: there scipy's Riccati residual is 1e-10 of the solution
+    # the weights' extremes: there scipy's Riccati solution alone is 1e-10 off
     "lqg": {"gains": ["ctrl.lqr_deflection=2e-5", "ctrl.kf_noise=3e-3"],
             "cheap voltage": ["ctrl.lqr_voltage=1e5"],
             "quiet plate": ["ctrl.kf_force=0.01", "patch_model=1"]},
@@ -131,36 +128,17 @@ def test_closed_loops_equal_the_python_fmus(fmu_dir: Path, standalone_dir: Path,
                       1e-11 if case == "augmented" else RTOL)
 
 
-def exact_riccati(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """The discrete Riccati equation's stabilising solution to rounding: scipy's, refined by
-    Newton's method (Hewer 1971; each step a Stein equation for the correction). scipy's own
-    is off by up to 1e-10 of itself at LQG's extreme weights."""
-    x = solve_discrete_are(a, b, q, r)
-    for _ in range(3):
-        t = a.T @ x @ b
-        residual = a.T @ x @ a - x - t @ np.linalg.solve(r + b.T @ x @ b, t.T) + q
-        closed = a - b @ np.linalg.solve(r + b.T @ x @ b, t.T)
-        x = x + solve_discrete_lyapunov(closed.T, residual)
-        x = 0.5 * (x + x.T)
-    return x
-
-
-@pytest.mark.filterwarnings("ignore::scipy.linalg.LinAlgWarning")  # the Stein solves' scale
 @pytest.mark.parametrize(("case", "settings"), LQG_CASES, ids=[c for c, _ in LQG_CASES])
-def test_lqg_equals_the_python_law_with_an_exact_riccati_solution(
-        fmu_dir: Path, standalone_dir: Path, monkeypatch: pytest.MonkeyPatch, case: str,
-        settings: list[str]) -> None:
+def test_lqg_equals_the_python_fmu_at_the_weights_extremes(
+        fmu_dir: Path, standalone_dir: Path, case: str, settings: list[str]) -> None:
     """The standalone LQG solves its Riccati equations by doubling, the Python law by scipy's
-    Schur method: against the Python law (in-process, the master's ordering) with the exact
-    solution the loops agree to 1e-12; against the Python FMU to scipy's error, 1e-9."""
+    Schur method refined by Newton's method (lqg.stabilising_riccati): both reach the
+    solution to rounding, where scipy's alone is 1e-10 off, so the loops agree to 1e-12."""
     standalone = standalone_loop(standalone_dir, "lqg", settings)
     python = dict(CoSimulation(fmu_dir / "Plate.fmu", fmu_dir / "ControllerLQG.fmu", settings,
                                leave_unconnected=["f_ext"]).run(0.06, 1e-4).columns)
     assert np.abs(python["ctrl.v_act[1]"]).max() > 1.0  # the law acted
-    assert_runs_equal(python, standalone, 1e-9)
-    monkeypatch.setattr(lqg, "solve_discrete_are", exact_riccati)
-    exact = dict(run_reference("lqg", settings, 0.06, 1e-4).columns)
-    assert_runs_equal(exact, standalone)
+    assert_runs_equal(python, standalone)
 
 
 ALONE = {"dob": {"G_v": 120.0, "dob_share": 0.5, "slew_rate": 4e5},
@@ -206,11 +184,9 @@ def test_the_controller_alone_with_step_changes_and_states(fmu_dir: Path,
             assert np.array_equal(np.array(rows[9:]), np.array(again))
             runs.append(np.array(rows))
     python, standalone = runs
-    # (LQG's gains differ by scipy's Riccati error: see the test against the exact solution)
-    rtol = 1e-9 if law == "lqg" else RTOL
     for cols in (slice(0, 2), slice(2, 4), slice(4, 6)):  # v_act, q_hat, qd_hat
         assert (np.abs(standalone[:, cols] - python[:, cols]).max()
-                <= rtol * np.abs(python[:, cols]).max())
+                <= RTOL * np.abs(python[:, cols]).max())
 
 
 def randomised_gains(law: str) -> dict[str, float]:
@@ -239,8 +215,7 @@ def randomised_gains(law: str) -> dict[str, float]:
 def test_randomised_gains_step_as_in_the_python_fmu(fmu_dir: Path, standalone_dir: Path,
                                                    law: str) -> None:
     """The controller alone with randomised gains (``randomised_gains``) on random sensor
-    voltages, the step size changed midway: the Python FMU's outputs to 1e-12 of their range
-    (LQG to scipy's Riccati error, 1e-9)."""
+    voltages, the step size changed midway: the Python FMU's outputs to 1e-12 of their range."""
     settings = randomised_gains(law)
     assert len(settings) >= 3  # the law's own gains and the estimator's
     sensed = np.random.default_rng(11).normal(0.0, 0.3, (12, 2))
@@ -258,17 +233,16 @@ def test_randomised_gains_step_as_in_the_python_fmu(fmu_dir: Path, standalone_di
                 rows.append(outputs_of(fmu))
             runs.append(np.array(rows))
     python, standalone = runs
-    rtol = 1e-9 if law == "lqg" else RTOL
     for cols in (slice(0, 2), slice(2, 4), slice(4, 6)):  # v_act, q_hat, qd_hat
         assert (np.abs(standalone[:, cols] - python[:, cols]).max()
-                <= rtol * np.abs(python[:, cols]).max()), (cols, settings)
+                <= RTOL * np.abs(python[:, cols]).max()), (cols, settings)
 
 
 def test_compare_runs_the_laws_from_the_standalone_folder(fmu_dir: Path, standalone_dir: Path,
                                                           tmp_path: Path) -> None:
     """`cosim compare --fmus fmus/standalone` on the periodic scenario, whose period reaches the
     resonant law, FxLMS and the FAT laws' restarted window: the laws' metrics are those of the
-    Python FMUs' folder (LQG's to scipy's Riccati error)."""
+    Python FMUs' folder."""
     from cosim.cli import main as cli
 
     laws = ["vvec", "resonant", "fxlms", "lqg"]
@@ -282,7 +256,7 @@ def test_compare_runs_the_laws_from_the_standalone_folder(fmu_dir: Path, standal
     for run, expected in metrics["python"].items():
         got = metrics["standalone"][run]
         for key in ("rms_q_m", "peak_q_m", "peak_voltage_V", "rms_voltage_V"):
-            assert got[key] == pytest.approx(expected[key], rel=1e-9, abs=1e-300), (run, key)
+            assert got[key] == pytest.approx(expected[key], rel=1e-12, abs=1e-300), (run, key)
 
 
 def refusal(path: Path, action: str) -> str:

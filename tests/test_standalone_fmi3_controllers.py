@@ -1,8 +1,7 @@
 """The standalone controller FMUs' FMI 3.0 face (each law with a C core: the same C cores as
 their FMI 2.0 FMUs) in a closed loop with the FMI 3.0 plate, stepped through fmpy as the
-master steps the Python FMUs: equal to the Python pair to 1e-12 (LQG to scipy's Riccati
-error, 1e-9), a controller state serialized and restored in another instance, the same
-refusals and a valid description."""
+master steps the Python FMUs: equal to the Python pair to 1e-12, a controller state
+serialized and restored in another instance, the same refusals and a valid description."""
 
 from __future__ import annotations
 
@@ -19,7 +18,7 @@ from cosim.fmi import FmuError, FmuInstance
 from cosim.master import CoSimulation
 from fmu_controller import CONTROLLERS
 
-from helpers.standalone import RTOL, Fmi3Instance, assert_runs_equal
+from helpers.standalone import Fmi3Instance, assert_runs_equal
 
 # One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
 pytestmark = pytest.mark.xdist_group("standalone")
@@ -118,10 +117,7 @@ def test_fmi3_loops_equal_the_python_fmus(fmu_dir: Path, fmi3_dir: Path, tmp_pat
     expected = dict(python.columns)
     columns = fmi3_loop(fmi3_dir, law, tmp_path)
     assert np.abs(expected["ctrl.v_act[1]"]).max() > 1.0  # the law acted
-    # (LQG's gains differ by scipy's Riccati error: test_standalone_controllers.py checks them
-    # against the exact solution)
-    assert_runs_equal({name: expected[name] for name in columns}, columns,
-                      1e-9 if law == "lqg" else RTOL)
+    assert_runs_equal({name: expected[name] for name in columns}, columns)
 
 
 def test_an_fmi3_controller_state_restored_in_another_instance(fmi3_dir: Path,
