@@ -17,9 +17,15 @@ from fmpy.fmi1 import FMICallException
 from cosim.build import FMI3_FOLDER
 from cosim.fmi import FmuError, FmuInstance
 
-from helpers.c_hosts import compile_c_host
+from helpers.c_hosts import compile_c_host, host_arguments
 from helpers.fmpy_cli import assert_simulate_gives_the_pure_plate
-from helpers.standalone import Fmi3Instance, assert_equal, outputs_of, random_parameters
+from helpers.standalone import (
+    Fmi3Instance,
+    assert_declares_the_fmi2_variables,
+    assert_equal,
+    outputs_of,
+    random_parameters,
+)
 
 # One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
 pytestmark = pytest.mark.xdist_group("standalone")
@@ -36,13 +42,11 @@ def test_the_model_description_is_fmi3_and_valid(fmi3_plate: Path, plate_fmu: Pa
     assert validate_fmu(str(fmi3_plate)) == []  # (the FMI 3.0 schema included)
     md3, md2 = read_model_description(str(fmi3_plate)), read_model_description(str(plate_fmu))
     assert md3.fmiVersion == "3.0" and md3.coSimulation is not None
-    by_name = {v.name: v for v in md3.modelVariables}
-    assert by_name["time"].causality == "independent"
-    for v in md2.modelVariables:  # the Python FMU's variables, references, units and bounds
-        w = by_name[v.name]
-        assert (w.valueReference, w.causality, w.variability) == \
-            (v.valueReference, v.causality, v.variability)
-        assert (w.unit, w.min, w.max, w.start) == (v.unit, v.min, v.max, v.start)
+    assert {v.name: v for v in md3.modelVariables}["time"].causality == "independent"
+    assert_declares_the_fmi2_variables(md3, md2)
+    arrays = {v.name: v.shape for v in md3.modelVariables if v.shape}
+    assert arrays == {name: (2,) for name in ("v_act", "v_sens", "q", "qd", "zeta", "patch_x",
+                                               "patch_y", "q0", "qd0", "mode_m", "mode_n")}
 
 
 @pytest.mark.parametrize("seed", [None, 0, 1, 2])
@@ -55,7 +59,7 @@ def test_fmi3_equals_the_python_fmu(plate_fmu: Path, fmi3_plate: Path, tmp_path:
     plate3 = Fmi3Instance(fmi3_plate, tmp_path)
     try:
         plate3.initialize(parameters)
-        inputs = [plate3.variables[n].valueReference for n in ("v_act[1]", "v_act[2]", "f_ext")]
+        inputs = [plate3.variables[n].valueReference for n in ("v_act", "f_ext")]  # (2 + 1)
         rows3 = [plate3.read()]
         for k in range(steps):
             plate3.slave.setFloat64(inputs, list(drive[k]))
@@ -72,6 +76,28 @@ def test_fmi3_equals_the_python_fmu(plate_fmu: Path, fmi3_plate: Path, tmp_path:
             fmu.do_step(k * h, h)
             rows2.append(outputs_of(fmu))
     assert_equal(np.array(rows2), np.array(rows3))
+
+
+def test_an_array_is_read_and_written_whole(fmi3_plate: Path, tmp_path: Path) -> None:
+    """An array's reference holds all its elements (their count is the calls' nValues); its
+    later elements' references name nothing."""
+    plate3 = Fmi3Instance(fmi3_plate, tmp_path)
+    try:
+        zeta, mode_n = plate3.variables["zeta"], plate3.variables["mode_n"]
+        plate3.slave.enterInitializationMode(startTime=0.0)
+        with pytest.raises(FMICallException):
+            plate3.slave.setFloat64([zeta.valueReference], [0.01])
+        assert "1 values for 1 value references, which hold 2" in plate3.log[-1]
+        with pytest.raises(FMICallException):
+            plate3.slave.getFloat64([zeta.valueReference + 1])
+        assert f"value reference {zeta.valueReference + 1} is not a variable" in plate3.log[-1]
+        plate3.slave.setFloat64([zeta.valueReference], [0.01, 0.03])
+        assert plate3.slave.getFloat64([zeta.valueReference], 2) == [0.01, 0.03]
+        # (mode_m and mode_n interleave in the table: each array gathers its own elements)
+        assert plate3.slave.getInt32([mode_n.valueReference, plate3.variables["mode_m"]
+                                      .valueReference], 4) == [1, 1, 1, 2]
+    finally:
+        plate3.free()
 
 
 def test_fmi3_states_serialized_and_restored(fmi3_plate: Path, tmp_path: Path) -> None:
@@ -155,23 +181,23 @@ def test_fmi3_in_a_plain_c_host_with_nothing_in_its_environment(
     with zipfile.ZipFile(fmi3_plate) as archive:
         archive.extractall(unzipped)
     md = read_model_description(str(fmi3_plate))
-    refs = {v.name: v.valueReference for v in md.modelVariables}
-    names = ("v_sens[1]", "q[1]", "q[2]", "w_probe")
+    names = ["v_sens[1]", "q[1]", "q[2]", "w_probe"]
+    settings = {"pulse_F": 400.0, "load_x": 0.13, "zeta[2]": 0.02}
+    outputs, assignments, columns = host_arguments(md, names, settings)
     h, steps = 1e-4, 200
     result = subprocess.run(["env", "-i", str(c_host3), str(unzipped), "Plate", md.guid,
-                             repr(h), str(steps), ",".join(str(refs[n]) for n in names),
-                             f"{refs['pulse_F']}=400.0", f"{refs['load_x']}=0.13"],
+                             repr(h), str(steps), outputs, *assignments],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     table = np.loadtxt(result.stdout.splitlines())
     assert np.allclose(table[:, 0], h * np.arange(1, steps + 1), rtol=1e-12)
     with FmuInstance(plate_fmu) as fmu:
-        fmu.initialize(parameters={"pulse_F": 400.0, "load_x": 0.13})
+        fmu.initialize(parameters=settings)
         expected = []
         for k in range(steps):
             fmu.do_step(k * h, h)
             expected.append(fmu.get(*names))
-    assert_equal(np.array(expected), table[:, 1:])
+    assert_equal(np.array(expected), table[:, [1 + c for c in columns]])
 
 
 def test_the_guides_fmpy_command_on_the_fmi3_plate(fmi3_plate: Path, tmp_path: Path) -> None:

@@ -18,7 +18,7 @@ from cosim.fmi import FmuError, FmuInstance
 from cosim.master import CoSimulation
 from fmu_controller import CONTROLLERS
 
-from helpers.standalone import Fmi3Instance, assert_runs_equal
+from helpers.standalone import Fmi3Instance, assert_declares_the_fmi2_variables, assert_runs_equal
 
 # One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
 pytestmark = pytest.mark.xdist_group("standalone")
@@ -64,23 +64,21 @@ def fmi3_loop(fmi3_dir: Path, law: str, folder: Path) -> dict[str, np.ndarray]:
     try:
         plate.initialize(plate_parameters)
         ctrl.initialize(ctrl_parameters)
-        sensed = [plate.variables[f"v_sens[{k}]"].valueReference for k in (1, 2)]
-        to_ctrl = [ctrl.variables[f"v_sens[{k}]"].valueReference for k in (1, 2)]
-        actuated = [ctrl.variables[f"v_act[{k}]"].valueReference for k in (1, 2)]
-        to_plate = [plate.variables[f"v_act[{k}]"].valueReference for k in (1, 2)]
+        # the voltages are arrays of the 2 patches, exchanged whole
+        sensed, to_ctrl = plate.variables["v_sens"], ctrl.variables["v_sens"]
+        actuated, to_plate = ctrl.variables["v_act"], plate.variables["v_act"]
         rows = {"plate": [plate.read()], "ctrl": [ctrl.read()]}
         for k in range(STEPS):
-            ctrl.slave.setFloat64(to_ctrl, plate.slave.getFloat64(sensed))
+            ctrl.slave.setFloat64([to_ctrl.valueReference], plate.get(sensed))
             ctrl.slave.doStep(k * H, H)
             rows["ctrl"].append(ctrl.read())
-            plate.slave.setFloat64(to_plate, ctrl.slave.getFloat64(actuated))
+            plate.slave.setFloat64([to_plate.valueReference], ctrl.get(actuated))
             plate.slave.doStep(k * H, H)
             rows["plate"].append(plate.read())
         columns = {}
         for key, fmu in (("plate", plate), ("ctrl", ctrl)):
-            names = [v.name for v in fmu.md.modelVariables if v.causality == "output"]
             table = np.array(rows[key])
-            columns |= {f"{key}.{name}": table[:, j] for j, name in enumerate(names)}
+            columns |= {f"{key}.{name}": table[:, j] for j, name in enumerate(fmu.output_names)}
         return columns
     finally:
         plate.free()
@@ -98,11 +96,7 @@ def test_every_c_law_has_an_fmi3_fmu(fmi3_dir: Path, standalone_dir: Path) -> No
         md3 = read_model_description(str(path))
         md2 = read_model_description(str(standalone_dir / f"{identifier}.fmu"))
         assert md3.fmiVersion == "3.0"
-        by_name = {v.name: v for v in md3.modelVariables}
-        for v in md2.modelVariables:
-            w = by_name[v.name]
-            assert (w.valueReference, w.causality, w.variability, w.unit, w.min, w.max) == \
-                (v.valueReference, v.causality, v.variability, v.unit, v.min, v.max)
+        assert_declares_the_fmi2_variables(md3, md2)
 
 
 @pytest.mark.parametrize("law", sorted(CASES))
@@ -131,7 +125,7 @@ def test_an_fmi3_controller_state_restored_in_another_instance(fmi3_dir: Path,
     try:
         first.initialize({"Q_eta": 800.0, "v_max": 40.0})
         other.initialize({"Q_eta": 800.0, "v_max": 40.0})
-        refs = [first.variables[f"v_sens[{k}]"].valueReference for k in (1, 2)]
+        refs = [first.variables["v_sens"].valueReference]  # (an array of the 2 patches)
         ahead, data = [], b""
         for k in range(40):
             if k == 20:

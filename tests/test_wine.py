@@ -20,7 +20,7 @@ from fmpy import read_model_description
 
 from fmu_runtime.packaging import win64_compiler
 
-from helpers.c_hosts import closed_loop_arguments, compile_c_host
+from helpers.c_hosts import closed_loop_arguments, compile_c_host, host_arguments
 
 
 def wine_launcher() -> str | None:
@@ -68,10 +68,10 @@ def test_the_windows_dll_runs_under_wine_as_the_linux_one(standalone_dir: Path,
     windows_dir = "win64" if version == 2 else "x86_64-windows"
     assert (unzipped / f"binaries/{windows_dir}/Plate.dll").exists()
     md = read_model_description(str(fmu))
-    refs = {v.name: v.valueReference for v in md.modelVariables}
-    outputs = ",".join(str(refs[n]) for n in ("v_sens[1]", "v_sens[2]", "q[1]", "q[2]",
-                                              "w_probe"))
-    settings = [f"{refs[name]}={value!r}" for name, value in parameters.items()]
+    # (the FMI 3.0 plate's per-patch and per-mode variables are arrays: read and set whole)
+    outputs, settings, columns = host_arguments(
+        md, ["v_sens[1]", "v_sens[2]", "q[1]", "q[2]", "w_probe"], parameters)
+    assert columns == list(range(5))
     arguments = [str(unzipped), "Plate", md.guid, "1e-4", "1500", outputs, *settings]
     linux = host_table([str(compile_c_host(f"fmi{version}_host", tmp_path)), *arguments])
     wine = wine_launcher()

@@ -212,26 +212,60 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
 
 /* ---- values ------------------------------------------------------------------------------ */
 
-/* Whether every reference is an Integer of the kind FMI 3.0 reads it as: Int64 for an
+/* The table's elements the references name, in order, as a new list (free it): an array's
+ * reference (its first element's, model_elements) stands for all its elements, `time`'s for
+ * itself. NULL, logged, when a reference names no variable or n_values is not the number of
+ * values the references hold. */
+static uint32_t *elements_of(Instance *w, const fmi3ValueReference vr[], size_t n,
+                             size_t n_values, const char *function) {
+    size_t total = 0;
+    for (size_t k = 0; k < n; k++) {
+        const int *elements;
+        int count = vr[k] == time_reference(w) ? 1 : model_elements(vr[k], &elements);
+        if (count == 0) {
+            logf_(w, fmi3Error, "%s: value reference %u is not a variable of this FMU",
+                  function, (unsigned)vr[k]);
+            return NULL;
+        }
+        total += (size_t)count;
+    }
+    if (total != n_values) {
+        logf_(w, fmi3Error, "%s: %zu values for %zu value references, which hold %zu (an "
+              "array's reference holds all its elements)", function, n_values, n, total);
+        return NULL;
+    }
+    uint32_t *out = (uint32_t *)malloc((total ? total : 1) * sizeof(uint32_t));
+    if (!out) {
+        logf_(w, fmi3Error, "%s: out of memory", function);
+        return NULL;
+    }
+    size_t next = 0;
+    for (size_t k = 0; k < n; k++) {
+        const int *elements;
+        if (vr[k] == time_reference(w)) {
+            out[next++] = vr[k];
+            continue;
+        }
+        int count = model_elements(vr[k], &elements);
+        for (int e = 0; e < count; e++) out[next++] = (uint32_t)elements[e];
+    }
+    return out;
+}
+
+/* Whether every element is an Integer of the kind FMI 3.0 reads it as: Int64 for an
  * enumeration, Int32 for the others (a message and 0 if not). */
-static int integer_kind(Instance *w, const fmi3ValueReference vr[], size_t n, int enumeration,
+static int integer_kind(Instance *w, const uint32_t element[], size_t n, int enumeration,
                         const char *function) {
     for (size_t k = 0; k < n; k++) {
-        const ModelVariable *v = vr[k] < w->core.n_values ? &w->core.variables[vr[k]] : NULL;
+        const ModelVariable *v = element[k] < w->core.n_values
+                                     ? &w->core.variables[element[k]] : NULL;
         if (!v || v->type != MV_INTEGER || (v->n_items > 0) != enumeration) {
-            logf_(w, fmi3Error, "%s: value reference %u is not a variable of type %s", function,
-                  (unsigned)vr[k], enumeration ? "Enumeration (Int64)" : "Int32");
+            logf_(w, fmi3Error, "%s: %s is not a variable of type %s", function,
+                  v ? v->name : "time", enumeration ? "Enumeration (Int64)" : "Int32");
             return 0;
         }
     }
     return 1;
-}
-
-static int counts_match(Instance *w, size_t n_refs, size_t n_values, const char *function) {
-    if (n_refs == n_values) return 1;
-    logf_(w, fmi3Error, "%s: %zu values for %zu value references (this FMU has scalar "
-          "variables only)", function, n_values, n_refs);
-    return 0;
 }
 
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t n,
@@ -240,15 +274,15 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
     if (n == 0) return fmi3OK;
     NEED(vr, "fmi3GetFloat64");
     NEED(values, "fmi3GetFloat64");
-    if (!counts_match(w, n, n_values, "fmi3GetFloat64")) return fmi3Error;
-    for (size_t k = 0; k < n; k++) {
-        if (vr[k] == time_reference(w)) {
-            values[k] = w->core.time;
-        } else if (core_get(&w->core, &vr[k], 1, MV_REAL, &values[k]) != LOG_OK) {
-            return fmi3Error;
-        }
+    uint32_t *element = elements_of(w, vr, n, n_values, "fmi3GetFloat64");
+    if (!element) return fmi3Error;
+    int s = LOG_OK;
+    for (size_t k = 0; s == LOG_OK && k < n_values; k++) {
+        if (element[k] == time_reference(w)) values[k] = w->core.time;
+        else s = core_get(&w->core, &element[k], 1, MV_REAL, &values[k]);
     }
-    return fmi3OK;
+    free(element);
+    return (fmi3Status)s;
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t n,
@@ -257,14 +291,17 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
     if (n == 0) return fmi3OK;
     NEED(vr, "fmi3SetFloat64");
     NEED(values, "fmi3SetFloat64");
-    if (!counts_match(w, n, n_values, "fmi3SetFloat64")) return fmi3Error;
     for (size_t k = 0; k < n; k++)
         if (vr[k] == time_reference(w)) {
             logf_(w, fmi3Error, "'time' is the independent variable and cannot be set");
             return fmi3Error;
         }
-    return (fmi3Status)core_set(&w->core, vr, n, MV_REAL, values, built(w->phase),
-                                w->phase == S3_STEP_MODE);
+    uint32_t *element = elements_of(w, vr, n, n_values, "fmi3SetFloat64");
+    if (!element) return fmi3Error;
+    int s = core_set(&w->core, element, n_values, MV_REAL, values, built(w->phase),
+                     w->phase == S3_STEP_MODE);
+    free(element);
+    return (fmi3Status)s;
 }
 
 /* Int32, Int64 (enumerations) and Boolean values through the table's doubles. */
@@ -275,12 +312,14 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
         if (n == 0) return fmi3OK;                                                          \
         NEED(vr, "fmi3Get" #Type);                                                          \
         NEED(values, "fmi3Get" #Type);                                                      \
-        if (!counts_match(w, n, n_values, "fmi3Get" #Type) || !check) return fmi3Error;     \
-        double *got = (double *)malloc(n * sizeof(double));                                 \
-        if (!got) return fmi3Error;                                                         \
-        int s = core_get(&w->core, vr, n, kind, got);                                       \
-        for (size_t k = 0; s == LOG_OK && k < n; k++) values[k] = (ctype)got[k];            \
+        uint32_t *element = elements_of(w, vr, n, n_values, "fmi3Get" #Type);               \
+        if (!element) return fmi3Error;                                                     \
+        double *got = (double *)malloc(n_values * sizeof(double));                          \
+        int s = !got || !check(w, element, n_values, "fmi3Get" #Type)                       \
+                    ? LOG_ERROR : core_get(&w->core, element, n_values, kind, got);         \
+        for (size_t k = 0; s == LOG_OK && k < n_values; k++) values[k] = (ctype)got[k];     \
         free(got);                                                                          \
+        free(element);                                                                      \
         return (fmi3Status)s;                                                               \
     }                                                                                       \
     fmi3Status fmi3Set##Type(fmi3Instance instance, const fmi3ValueReference vr[],          \
@@ -289,20 +328,27 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
         if (n == 0) return fmi3OK;                                                          \
         NEED(vr, "fmi3Set" #Type);                                                          \
         NEED(values, "fmi3Set" #Type);                                                      \
-        if (!counts_match(w, n, n_values, "fmi3Set" #Type) || !check) return fmi3Error;     \
-        double *given = (double *)malloc(n * sizeof(double));                               \
-        if (!given) return fmi3Error;                                                       \
-        for (size_t k = 0; k < n; k++) given[k] = convert(values[k]);                       \
-        int s = core_set(&w->core, vr, n, kind, given, built(w->phase),                     \
+        uint32_t *element = elements_of(w, vr, n, n_values, "fmi3Set" #Type);               \
+        if (!element) return fmi3Error;                                                     \
+        double *given = (double *)malloc(n_values * sizeof(double));                        \
+        int s = LOG_ERROR;                                                                  \
+        if (given && check(w, element, n_values, "fmi3Set" #Type)) {                        \
+            for (size_t k = 0; k < n_values; k++) given[k] = convert(values[k]);            \
+            s = core_set(&w->core, element, n_values, kind, given, built(w->phase),         \
                          w->phase == S3_STEP_MODE);                                         \
+        }                                                                                   \
         free(given);                                                                        \
+        free(element);                                                                      \
         return (fmi3Status)s;                                                               \
     }
 #define AS_DOUBLE(v) ((double)(v))
 #define AS_TRUTH(v) ((v) ? 1.0 : 0.0)
-CONVERTED(Int32, fmi3Int32, MV_INTEGER, integer_kind(w, vr, n, 0, "fmi3Int32"), AS_DOUBLE)
-CONVERTED(Int64, fmi3Int64, MV_INTEGER, integer_kind(w, vr, n, 1, "fmi3Int64"), AS_DOUBLE)
-CONVERTED(Boolean, fmi3Boolean, MV_BOOLEAN, 1, AS_TRUTH)
+#define INT32_KIND(w, e, n, f) integer_kind(w, e, n, 0, f)
+#define INT64_KIND(w, e, n, f) integer_kind(w, e, n, 1, f)
+#define ANY_KIND(w, e, n, f) ((void)(w), (void)(e), (void)(n), (void)(f), 1)
+CONVERTED(Int32, fmi3Int32, MV_INTEGER, INT32_KIND, AS_DOUBLE)
+CONVERTED(Int64, fmi3Int64, MV_INTEGER, INT64_KIND, AS_DOUBLE)
+CONVERTED(Boolean, fmi3Boolean, MV_BOOLEAN, ANY_KIND, AS_TRUTH)
 
 /* The types this FMU has no variable of. */
 #define NO_VARIABLES(Type, ctype)                                                           \

@@ -49,6 +49,10 @@ typedef void model_logger(void *context, int status, const char *message);
 const char *model_identifier(void);
 const char *model_guid(void);
 const ModelVariable *model_variables(size_t *count);
+/* The table's elements a value reference of the FMI description names, into *elements, and
+ * their number: 1 for a scalar, an array's length for its first element's reference (FMI
+ * 3.0), 0 for a reference the description does not declare. */
+int model_elements(unsigned int vr, const int **elements);
 /* doubles in the model's saved state (fixed for the build) */
 size_t model_state_size(void);
 

@@ -6,7 +6,9 @@ import shutil
 import subprocess
 import zipfile
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 from fmpy import read_model_description
 
@@ -49,3 +51,42 @@ def closed_loop_arguments(plate_fmu: Path, ctrl_fmu: Path, folder: Path, step: f
                   vrs("ctrl", "v_act"), vrs("plate", "v_act"),
                   ",".join(str(refs["plate"][name]) for name in recorded)]
     return arguments, refs
+
+
+def host_arguments(md: Any, outputs: list[str], settings: dict[str, float]
+                   ) -> tuple[str, list[str], list[int]]:
+    """The plain hosts' (fmi2_host.c, fmi3_host.c) output references and vr=value settings for
+    variables and array elements named as the FMI 2.0 FMUs name them (``base[k]``), and each
+    requested output's column in the host's table (after the time). An FMI 3.0 array is read
+    whole (vr:count) and set whole (its other elements at their start values)."""
+    variables = {v.name: v for v in md.modelVariables}
+
+    def located(name: str) -> tuple[Any, int | None]:
+        if name in variables:
+            return variables[name], None
+        base, _, index = name.partition("[")
+        return variables[base], int(index.rstrip("]")) - 1
+
+    items, columns, placed, width = [], [], {}, 0
+    for name in outputs:
+        variable, index = located(name)
+        if variable.name not in placed:
+            size = int(np.prod(variable.shape)) if variable.shape else 1
+            placed[variable.name] = width
+            items.append(f"{variable.valueReference}:{size}" if variable.shape
+                         else str(variable.valueReference))
+            width += size
+        columns.append(placed[variable.name] + (index or 0))
+    given: dict[str, tuple[Any, list[float]]] = {}
+    for name, value in settings.items():
+        variable, index = located(name)
+        if index is None:
+            given[variable.name] = (variable, [value])
+            continue
+        array = given.get(variable.name,
+                          (variable, [float(s) for s in str(variable.start).split()]))[1]
+        array[index] = value
+        given[variable.name] = (variable, array)
+    arguments = [f"{variable.valueReference}=" + ",".join(repr(float(v)) for v in values)
+                 for variable, values in given.values()]
+    return ",".join(items), arguments, columns

@@ -30,4 +30,6 @@ def assert_simulate_gives_the_pure_plate(plate_fmu: Path, folder: Path) -> None:
     x = model.initial_state()
     for k in range(50):
         x = model.step(x, k * 1e-3, 1e-3, np.zeros(2))
-    assert result["q[1]"][-1] == pytest.approx(x[0], rel=1e-12)
+    # (FMI 2.0: the scalar q[1]; FMI 3.0: the array q, which fmpy reads as one column)
+    last = result["q[1]"][-1] if "q[1]" in result.dtype.names else result["q"][-1][0]
+    assert last == pytest.approx(x[0], rel=1e-12)

@@ -4,6 +4,7 @@ randomised plates inside every rule."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from fmpy import extract, read_model_description
@@ -70,8 +71,32 @@ def assert_runs_equal(python: dict[str, np.ndarray], standalone: dict[str, np.nd
         assert worst <= rtol, f"{column}: largest difference {worst:.3g} of its range"
 
 
+def assert_declares_the_fmi2_variables(md3: Any, md2: Any) -> None:
+    """The FMI 3.0 description has the FMI 2.0 one's variables (a per-mode or per-patch one
+    as an element of its array, named by its first element's value reference) with their
+    causality, variability, unit, bounds and start."""
+    by_name = {v.name: v for v in md3.modelVariables}
+    references = {v.name: v.valueReference for v in md2.modelVariables}
+    for v in md2.modelVariables:
+        base, _, index = v.name.partition("[")
+        w = by_name[base if index else v.name]
+        element = int(index.rstrip("]")) - 1 if index else 0
+        assert (w.causality, w.variability, w.unit, w.min, w.max) == \
+            (v.causality, v.variability, v.unit, v.min, v.max), v.name
+        assert w.valueReference == references[f"{base}[1]" if index else v.name], v.name
+        assert (str(w.start).split()[element] if w.start is not None else None) == \
+            (str(v.start) if v.start is not None else None), v.name
+
+
 class Fmi3Instance:
-    """An FMI 3.0 FMU through fmpy's FMU3Slave, by variable name, with its log."""
+    """An FMI 3.0 FMU through fmpy's FMU3Slave, by variable name, with its log. Arrays (the
+    per-mode and per-patch variables) are read and written whole, as FMI 3.0 wants; their
+    elements are named as the FMI 2.0 FMUs name their scalars, ``base[k]``."""
+
+    SETTERS = {"Float64": "setFloat64", "Int32": "setInt32", "Enumeration": "setInt64",
+               "Boolean": "setBoolean"}
+    GETTERS = {"Float64": "getFloat64", "Int32": "getInt32", "Enumeration": "getInt64",
+               "Boolean": "getBoolean"}
 
     def __init__(self, path: Path, folder: Path) -> None:
         self.md = read_model_description(str(path))
@@ -81,18 +106,49 @@ class Fmi3Instance:
                                modelIdentifier=self.md.coSimulation.modelIdentifier,
                                instanceName=path.stem)
         self.slave.instantiate(logMessage=self._log)
-        self.outputs = [v.valueReference for v in self.md.modelVariables
-                        if v.causality == "output"]
+        outputs = [v for v in self.md.modelVariables if v.causality == "output"]
+        self.outputs = [v.valueReference for v in outputs]
+        self.output_names = [name for v in outputs for name in self.element_names(v)]
+
+    @staticmethod
+    def size(variable: Any) -> int:
+        return int(np.prod(variable.shape)) if variable.shape else 1
+
+    @classmethod
+    def element_names(cls, variable: Any) -> list[str]:
+        """An array's elements as base[k], a scalar's own name."""
+        if not variable.shape:
+            return [variable.name]
+        return [f"{variable.name}[{k + 1}]" for k in range(cls.size(variable))]
 
     def _log(self, env, status, category, message) -> None:  # type: ignore[no-untyped-def]
         self.log.append(message.decode())
 
+    def _variable_of(self, name: str) -> tuple[Any, int | None]:
+        """The variable an element name belongs to, and the element's index (None: a scalar)."""
+        if name in self.variables:
+            return self.variables[name], None
+        base, _, index = name.partition("[")
+        return self.variables[base], int(index.rstrip("]")) - 1
+
+    def get(self, variable: Any) -> list:
+        getter = getattr(self.slave, self.GETTERS[variable.type])
+        return getter([variable.valueReference], self.size(variable))
+
     def set(self, values: dict) -> None:
+        """Set variables and array elements by name (an element: its array set whole)."""
+        whole: dict[str, tuple[Any, list]] = {}
         for name, value in values.items():
-            v = self.variables[name]
-            method = {"Float64": self.slave.setFloat64, "Int32": self.slave.setInt32,
-                      "Enumeration": self.slave.setInt64, "Boolean": self.slave.setBoolean}
-            method[v.type]([v.valueReference], [value])
+            variable, index = self._variable_of(name)
+            if index is None:
+                whole[variable.name] = (variable, [value])
+                continue
+            current = whole.get(variable.name, (variable, self.get(variable)))[1]
+            current[index] = value
+            whole[variable.name] = (variable, current)
+        for variable, array in whole.values():
+            setter = getattr(self.slave, self.SETTERS[variable.type])
+            setter([variable.valueReference], array)
 
     def initialize(self, parameters: dict | None = None) -> None:
         self.slave.enterInitializationMode(startTime=0.0)
@@ -100,7 +156,8 @@ class Fmi3Instance:
         self.slave.exitInitializationMode()
 
     def read(self) -> np.ndarray:
-        return np.array(self.slave.getFloat64(self.outputs))
+        """Every output element, in the order of ``output_names``."""
+        return np.array(self.slave.getFloat64(self.outputs, len(self.output_names)))
 
     def free(self) -> None:
         self.slave.freeInstance()
