@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from fmu_plate.params import PlateParams
+from fmu_runtime.errors import ParameterError
 from fmu_runtime.native_io import NativeIO
 from fmu_runtime.parameters import declared, values_to_fields
 from fmu_runtime.slave import GlueSlave
@@ -118,7 +119,13 @@ class ControllerSlave(GlueSlave):
         controller = self.controller
         assert controller is not None
         v_sens = np.array(self.array("v_sens", self.n_patches))
-        v_act = controller.step(t, h, v_sens)
+        try:
+            v_act = controller.step(t, h, v_sens)
+        except ParameterError as exc:
+            # A design the step size decides (a low-pass above its Nyquist frequency, Riccati
+            # equations without a stabilising solution) failed before the step changed any
+            # state: the host may retry with another step size, as with the standalone FMUs.
+            return str(exc)
         last = controller.last
         if not all(math.isfinite(float(x @ x)) for x in (v_act, last.q_hat, last.qd_hat)):
             return (f"the control law produced non-finite voltages or estimates at t = {t:g} s "

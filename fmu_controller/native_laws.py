@@ -213,6 +213,9 @@ class NativeLaw:
         bound, binding = self.bound, self.binding
         estimator = c.estimator
         if h != self._est_dt:
+            # (until every discretization for h is in place: one that fails leaves the kernel
+            # to be prepared again, whatever the next step size)
+            self._est_dt = -1.0
             if self.flat:
                 m = estimator.step_matrices(h)
                 for name in ("fa", "fb", "fc", "fd", "start_lowpass", "start_state", "W", "H",

@@ -999,3 +999,29 @@ def test_a_binding_that_names_a_field_no_structure_has_is_refused_by_name() -> N
     with pytest.raises(ValueError, match="sk_controller and sk_velocity have no field 'w_eta'"):
         NativeLaw(controller, KernelBinding("dvf", scalars={"w_eta": 1.0}),
                   native_laws.KERNEL.library())
+
+
+def test_a_discretization_that_fails_leaves_the_kernel_to_be_prepared_again() -> None:
+    """A design that fails at a new step size (raised while the kernel is being prepared for
+    it) must not leave half of that step size's matrices behind: the step after it, at the
+    old size, is the one an uninterrupted controller takes."""
+    from fmu_runtime.errors import ParameterError
+
+    plate = PlateParams()
+    failing, reference = make_controller("dvf", plate), make_controller("dvf", plate)
+    sensed = np.random.default_rng(2).normal(0.0, 0.3, (4, 2))
+    h = 1e-4
+    for k in range(2):
+        assert np.array_equal(failing.step(k * h, h, sensed[k]),
+                              reference.step(k * h, h, sensed[k]))
+
+    def refused(step: float) -> dict:
+        raise ParameterError("G_v", f"no design at {step:g} s")
+
+    failing.kernel.binding.for_step = refused
+    with pytest.raises(ParameterError, match="no design at 0.0002 s"):
+        failing.step(2 * h, 2 * h, sensed[2])
+    failing.kernel.binding.for_step = None
+    for k in range(2, 4):
+        assert np.array_equal(failing.step(k * h, h, sensed[k]),
+                              reference.step(k * h, h, sensed[k]))

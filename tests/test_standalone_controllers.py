@@ -307,20 +307,32 @@ def test_the_residual_mode_observer_is_refused_by_name(fmu_dir: Path,
             fmu.exit_initialization()
 
 
-def test_a_low_pass_above_the_nyquist_frequency_is_refused_in_the_python_fmus_words(
+def test_a_low_pass_above_the_nyquist_frequency_discards_the_step_in_the_python_fmus_words(
         fmu_dir: Path, standalone_dir: Path) -> None:
-    """At the first step, whose size sets the Nyquist frequency; the Python FMU then fails
-    the step (fmi2Error), the standalone one discards it."""
-    words = []
+    """At the first step, whose size sets the Nyquist frequency, both FMUs discard the step in
+    the same words, nothing changed: the state from before it, restored, steps at a shorter
+    size as a fresh instance does."""
+    words, outputs = [], []
     for folder in (fmu_dir, standalone_dir):
-        with FmuInstance(folder / "ControllerDVF.fmu") as fmu:
-            fmu.initialize(parameters={"sensor_lowpass_hz": 6000.0})
+        path = folder / "ControllerDVF.fmu"
+        with FmuInstance(path) as fmu, FmuInstance(path) as fresh:
+            for instance in (fmu, fresh):
+                instance.initialize(parameters={"sensor_lowpass_hz": 6000.0})
+                instance.set(**{"v_sens[1]": 0.3, "v_sens[2]": -0.1})
+            before = fmu.get_state()
             with pytest.raises(FmuError) as caught:
                 fmu.do_step(0.0, 1e-4)
+            assert caught.value.discard, caught.value
             words.append("; ".join(m.message for m in caught.value.messages))
-    expected = ("parameter 'sensor_lowpass_hz' = 6000 Hz must be below the Nyquist frequency "
-                "1 / (2 h) = 5000 Hz of the step h = 0.0001 s; lower it or shorten the step")
-    assert all(expected in text for text in words), words
+            fmu.set_state(before)
+            fmu.do_step(0.0, 5e-5)
+            fresh.do_step(0.0, 5e-5)
+            assert np.array_equal(outputs_of(fmu), outputs_of(fresh))
+            outputs.append(outputs_of(fmu))  # (v_act, q_hat, qd_hat)
+    assert words[0] == words[1] == (
+        "parameter 'sensor_lowpass_hz' = 6000 Hz must be below the Nyquist frequency "
+        "1 / (2 h) = 5000 Hz of the step h = 0.0001 s; lower it or shorten the step"), words
+    assert all(np.abs(o[2:4]).max() > 0 for o in outputs)  # (the estimates moved)
 
 
 def test_fxlms_refuses_a_short_adapt_time_in_the_python_fmus_words(fmu_dir: Path,

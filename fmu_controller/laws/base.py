@@ -316,8 +316,10 @@ class ModalController(Generic[GainsT]):
         """Actuator voltages (V) to hold over [t, t + h] from the sensor voltages at t."""
         if self.kernel is not None:
             return self.kernel.step(t, h, v_sens)
-        q, qd = self.estimator.correct(v_sens, h)
+        # The law's discretization for h first: a design that fails at this step size raises
+        # ParameterError before any state changed (the FMUs discard such a step).
         self.prepare(h)
+        q, qd = self.estimator.correct(v_sens, h)
         v_desired = self.voltages(t, q, qd, v_sens)
         v = v_desired
         saturated = False
