@@ -28,6 +28,7 @@ the old one atomically: a failed build leaves no half-written FMU behind.
 from __future__ import annotations
 
 import ast
+import datetime
 import functools
 import hashlib
 import html
@@ -334,6 +335,14 @@ def _describe_model(root: ET.Element, recipe: FmuRecipe, guid: str) -> None:
              f"{_version('pythonfmu')}, native FMI front)")
     root.set("copyright", COPYRIGHT)
     root.set("license", LICENSE)
+    epoch = os.environ.get(SOURCE_DATE_EPOCH, "").strip()
+    if epoch:  # a reproducible build's time (pythonfmu writes the time of the build)
+        try:
+            when = datetime.datetime.fromtimestamp(int(epoch), datetime.UTC)
+        except (ValueError, OverflowError, OSError):
+            raise BuildError(f"{SOURCE_DATE_EPOCH} must be whole seconds since 1970 "
+                             f"(got {epoch!r})") from None
+        root.set("generationDateAndTime", when.strftime("%Y-%m-%dT%H:%M:%SZ"))
     cs = root.find("CoSimulation")
     assert cs is not None
     cs.attrib.update({
@@ -497,6 +506,25 @@ def _version(name: str) -> str:
 
 
 # ---- building ---------------------------------------------------------------------------------
+SOURCE_DATE_EPOCH = "SOURCE_DATE_EPOCH"
+"""Set (seconds since 1970, the reproducible-builds convention) to date the model descriptions
+by it instead of the build's time: the same sources then give the same archives."""
+ENTRY_TIME = (1980, 1, 1, 0, 0, 0)
+"""Every archive entry's time stamp (the zip format's first): the same contents give the same
+bytes, whenever they are packaged."""
+
+
+def add_entry(archive: zipfile.ZipFile, name: str, data: bytes | str,
+              executable: bool = False) -> None:
+    """``data`` as the entry ``name``, deflated, with the fixed time stamp and a fixed mode
+    (0755 for a binary, else 0644).
+    """
+    info = zipfile.ZipInfo(name, date_time=ENTRY_TIME)
+    info.compress_type = zipfile.ZIP_DEFLATED
+    info.external_attr = (0o755 if executable else 0o644) << 16
+    archive.writestr(info, data)
+
+
 def content_guid(recipe: FmuRecipe) -> str:
     """A GUID that changes exactly when what the FMU contains changes."""
     digest = hashlib.sha256()
@@ -683,25 +711,25 @@ def _post_process(raw: Path, finished: Path, recipe: FmuRecipe, front: Path,
             if name == "modelDescription.xml":
                 data = complete_model_description(data, recipe, guid)
             if name == linux_binary:
-                dst.writestr(f"binaries/linux64/{ident}.pythonfmu.so", data)
-                dst.write(front, linux_binary)
+                add_entry(dst, f"binaries/linux64/{ident}.pythonfmu.so", data, executable=True)
+                add_entry(dst, linux_binary, front.read_bytes(), executable=True)
                 continue
             if name == win64_binary and win64_front is not None:
-                dst.writestr(f"binaries/win64/{ident}.pythonfmu.dll", data)
-                dst.writestr(win64_binary, win64_front)
+                add_entry(dst, f"binaries/win64/{ident}.pythonfmu.dll", data, executable=True)
+                add_entry(dst, win64_binary, win64_front, executable=True)
                 continue
             if "__pycache__" in name or name in PYTHONFMU_BUILD_ONLY:
                 continue
-            dst.writestr(name, data)
-        dst.writestr(RUNTIME_RECORD, record_text(runtime))
+            add_entry(dst, name, data, executable=name.startswith("binaries/"))
+        add_entry(dst, RUNTIME_RECORD, record_text(runtime))
         if recipe.icon is not None:
-            dst.writestr("model.png", recipe.icon() if callable(recipe.icon) else recipe.icon)
+            add_entry(dst, "model.png", recipe.icon() if callable(recipe.icon) else recipe.icon)
         for source in native_sources(recipe.kernel_sources):
-            dst.write(source, f"sources/{source.name}")
-        dst.writestr("sources/BUILD.txt", build_note(ident, recipe.kernel_sources))
+            add_entry(dst, f"sources/{source.name}", source.read_bytes())
+        add_entry(dst, "sources/BUILD.txt", build_note(ident, recipe.kernel_sources))
         # What the native front checks fmi2Instantiate's arguments against (hosts such as
         # fmpy's simulate_fmu extract only binaries/ and resources/).
-        dst.writestr(f"resources/{BUILD_RECORD}",
-                     f"guid\t{{{guid}}}\nmodelIdentifier\t{ident}\n")
+        add_entry(dst, f"resources/{BUILD_RECORD}",
+                  f"guid\t{{{guid}}}\nmodelIdentifier\t{ident}\n")
 
 

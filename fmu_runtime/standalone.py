@@ -36,6 +36,7 @@ from .packaging import (
     WIN64_COMPILER,
     BuildError,
     _version,
+    add_entry,
     fmi_headers,
     win64_compiler,
 )
@@ -526,23 +527,20 @@ def build_standalone(recipe: StandaloneRecipe, out_dir: Path, fmi_version: int =
     with tempfile.TemporaryDirectory(prefix=f"standalone_{ident}_") as tmp:
         staged = Path(tmp) / f"{ident}.fmu"
         with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as fmu:
-            fmu.writestr("modelDescription.xml", description)
-            info = zipfile.ZipInfo(f"binaries/{linux_dir}/{ident}.so")
-            info.external_attr = 0o755 << 16
-            info.compress_type = zipfile.ZIP_DEFLATED
-            fmu.writestr(info, linux)
+            add_entry(fmu, "modelDescription.xml", description)
+            add_entry(fmu, f"binaries/{linux_dir}/{ident}.so", linux, executable=True)
             if win64 is not None:
-                fmu.writestr(f"binaries/{windows_dir}/{ident}.dll", win64)
+                add_entry(fmu, f"binaries/{windows_dir}/{ident}.dll", win64, executable=True)
             for path in sources(recipe, fmi_version):
-                fmu.write(path, f"sources/{path.name}")
-            fmu.writestr(f"sources/{CONFIG_HEADER}", config_header(recipe))
-            fmu.writestr(f"sources/{IDENTITY_SOURCE}",
-                         identity_source(recipe, guid, fmi_version))
-            fmu.writestr("sources/BUILD.txt", build_note(recipe, fmi_version))
-            fmu.writestr("documentation/index.html",
-                         documentation(recipe, fmi_version, win64 is not None))
+                add_entry(fmu, f"sources/{path.name}", path.read_bytes())
+            add_entry(fmu, f"sources/{CONFIG_HEADER}", config_header(recipe))
+            add_entry(fmu, f"sources/{IDENTITY_SOURCE}",
+                      identity_source(recipe, guid, fmi_version))
+            add_entry(fmu, "sources/BUILD.txt", build_note(recipe, fmi_version))
+            add_entry(fmu, "documentation/index.html",
+                      documentation(recipe, fmi_version, win64 is not None))
             if icon is not None:
-                fmu.writestr("model.png", icon)
+                add_entry(fmu, "model.png", icon)
         problems = validate_fmu(str(staged))
         if problems:
             raise BuildError(f"fmpy validate found problems in the standalone {ident}:\n"

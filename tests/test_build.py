@@ -195,3 +195,21 @@ def test_the_fmu_carries_the_sources_of_its_native_binary(plate_fmu: Path, tmp_p
     assert result.returncode == 0, result.stderr
     binary = ctypes.CDLL(str(tmp_path / "sources" / "Plate.so"))
     assert binary.fmi2Instantiate and binary.fmi2DoStep
+
+
+def test_the_same_sources_give_the_same_archive(tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """With SOURCE_DATE_EPOCH (the reproducible-builds convention) two builds of the same
+    sources are the same bytes: every entry has one time stamp and mode, and the model
+    description is dated by the variable."""
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1766620800")
+    first = build_fmu(plate_recipe(structure_for()), tmp_path / "first")
+    second = build_fmu(plate_recipe(structure_for()), tmp_path / "second")
+    assert first.read_bytes() == second.read_bytes()
+    with zipfile.ZipFile(first) as archive:
+        assert {info.date_time for info in archive.infolist()} == {(1980, 1, 1, 0, 0, 0)}
+        assert b'generationDateAndTime="2025-12-25T00:00:00Z"' in archive.read(
+            "modelDescription.xml")
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "Christmas")
+    with pytest.raises(BuildError, match="SOURCE_DATE_EPOCH must be whole seconds"):
+        build_fmu(plate_recipe(structure_for()), tmp_path / "third")

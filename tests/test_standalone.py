@@ -276,3 +276,16 @@ def test_a_run_from_the_standalone_folder_builds_it_first(fmu_dir: Path,
     assert cli([*arguments, "--out", str(tmp_path / "second")]) == 0
     assert plate.stat().st_mtime_ns == built
     assert (tmp_path / "second" / "metrics.json").exists()
+
+
+@pytest.mark.parametrize("fmi_version", [2, 3])
+def test_the_same_python_fmu_gives_the_same_standalone_archive(plate_fmu: Path,
+                                                               tmp_path: Path,
+                                                               fmi_version: int) -> None:
+    from cosim.build import plate_standalone_recipe
+    from fmu_runtime.standalone import build_standalone
+
+    recipe = plate_standalone_recipe(plate_fmu)
+    first = build_standalone(recipe, tmp_path / "first", fmi_version)
+    second = build_standalone(recipe, tmp_path / "second", fmi_version)
+    assert first.read_bytes() == second.read_bytes()
