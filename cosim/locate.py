@@ -17,11 +17,13 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from fmu_controller.registry import model_identifiers
+from fmu_runtime.standalone import build_standalone
 
 from .build import (
     build_all,
     build_standalone_all,
     built_structure,
+    plate_standalone_recipe,
     stale_fmus,
     stale_standalone,
     standalone_folder,
@@ -76,7 +78,8 @@ def truth_plate(fmu_dir: Path, n_modes: int | None, quiet: bool) -> Path:
     """The plate FMU a run uses: ``fmu_dir/Plate.fmu`` (``n_modes`` None), or one with the
     ``n_modes`` lowest modes and the patches of ``fmu_dir``'s FMUs (the truth a controller
     designed on fewer modes is judged against), built into ``fmu_dir/truth-plates/`` the
-    first time it is asked for, and again after ``fmu_dir``'s FMUs were rebuilt.
+    first time it is asked for, and again after ``fmu_dir``'s FMUs were rebuilt. In a
+    standalone folder it is the standalone twin of the Python folder's truth plate.
     """
     default = fmu_dir / PLATE_FMU
     if n_modes is None:
@@ -84,6 +87,16 @@ def truth_plate(fmu_dir: Path, n_modes: int | None, quiet: bool) -> Path:
     if not (isinstance(n_modes, int) and 1 <= n_modes <= MAX_TRUTH_MODES):
         raise ConfigurationError(f"--plate-modes {n_modes!r}: must be an integer in "
                                  f"[1, {MAX_TRUTH_MODES}]")
+    if standalone_folder(fmu_dir):  # the standalone twin of the Python folder's truth plate
+        python_truth = truth_plate(fmu_dir.parent, n_modes, quiet)
+        folder = fmu_dir / TRUTH_FOLDER / python_truth.parent.name
+        path = folder / PLATE_FMU
+        if not path.exists() or path.stat().st_mtime < python_truth.stat().st_mtime:
+            if not quiet:
+                print(f"building the standalone plate with {n_modes} modes into {folder} ...",
+                      file=sys.stderr)
+            build_standalone(plate_standalone_recipe(python_truth), folder)
+        return path
     n_patches = len(index_names([v.name for v in model_description(default).modelVariables],
                                 "v_act"))
     folder = fmu_dir / TRUTH_FOLDER / f"{n_modes}-modes-{n_patches}-patches"

@@ -257,6 +257,29 @@ def test_a_closed_loop_through_the_master_equals_the_python_fmus(
     assert_runs_equal(runs[0], runs[1])
 
 
+def test_a_truth_plate_of_the_standalone_folder_is_the_python_ones_twin(
+        fmu_dir: Path, standalone_dir: Path) -> None:
+    """`--plate-modes 6` with `--fmus fmus/standalone`: the standalone twin of the Python
+    folder's 6-mode plate, built once; under the standalone DVF the 2-mode design meets the
+    truer plate as the Python pair does, to 1e-12."""
+    from cosim.locate import truth_plate
+    from cosim.master import CoSimulation
+
+    plate = truth_plate(standalone_dir, 6, quiet=True)
+    assert plate == standalone_dir / "truth-plates" / "6-modes-2-patches" / "Plate.fmu"
+    assert "standalone" in model_description(plate).generationTool
+    built = plate.stat().st_mtime_ns
+    assert truth_plate(standalone_dir, 6, quiet=True).stat().st_mtime_ns == built  # reused
+    runs = []
+    for folder in (fmu_dir, standalone_dir):
+        results = CoSimulation(truth_plate(folder, 6, quiet=True),
+                               folder / "ControllerDVF.fmu", ["ctrl.G_v=1"],
+                               leave_unconnected=["f_ext"]).run(0.03, 1e-4)
+        assert results.metadata["modes"] != results.metadata["controller_modes"]
+        runs.append(dict(results.columns))
+    assert_runs_equal(runs[0], runs[1])
+
+
 def test_a_run_from_the_standalone_folder_builds_it_first(fmu_dir: Path,
                                                           tmp_path: Path) -> None:
     """The README's `cosim run --fmus fmus/standalone --controller vvec` on a folder of Python
