@@ -335,14 +335,9 @@ def _describe_model(root: ET.Element, recipe: FmuRecipe, guid: str) -> None:
              f"{_version('pythonfmu')}, native FMI front)")
     root.set("copyright", COPYRIGHT)
     root.set("license", LICENSE)
-    epoch = os.environ.get(SOURCE_DATE_EPOCH, "").strip()
-    if epoch:  # a reproducible build's time (pythonfmu writes the time of the build)
-        try:
-            when = datetime.datetime.fromtimestamp(int(epoch), datetime.UTC)
-        except (ValueError, OverflowError, OSError):
-            raise BuildError(f"{SOURCE_DATE_EPOCH} must be whole seconds since 1970 "
-                             f"(got {epoch!r})") from None
-        root.set("generationDateAndTime", when.strftime("%Y-%m-%dT%H:%M:%SZ"))
+    when = build_time()
+    if when is not None:  # a reproducible build's time (pythonfmu writes the time of the build)
+        root.set("generationDateAndTime", when)
     cs = root.find("CoSimulation")
     assert cs is not None
     cs.attrib.update({
@@ -509,6 +504,21 @@ def _version(name: str) -> str:
 SOURCE_DATE_EPOCH = "SOURCE_DATE_EPOCH"
 """Set (seconds since 1970, the reproducible-builds convention) to date the model descriptions
 by it instead of the build's time: the same sources then give the same archives."""
+
+
+def build_time() -> str | None:
+    """``SOURCE_DATE_EPOCH`` as an FMI date and time (UTC), or None where it is not set."""
+    epoch = os.environ.get(SOURCE_DATE_EPOCH, "").strip()
+    if not epoch:
+        return None
+    try:
+        when = datetime.datetime.fromtimestamp(int(epoch), datetime.UTC)
+    except (ValueError, OverflowError, OSError):
+        raise BuildError(f"{SOURCE_DATE_EPOCH} must be whole seconds since 1970 "
+                         f"(got {epoch!r})") from None
+    return when.strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
 ENTRY_TIME = (1980, 1, 1, 0, 0, 0)
 """Every archive entry's time stamp (the zip format's first): the same contents give the same
 bytes, whenever they are packaged."""
@@ -628,6 +638,7 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path,
     from fmpy.validation import validate_fmu
     from pythonfmu.builder import FmuBuilder
 
+    build_time()  # (a malformed SOURCE_DATE_EPOCH is refused before any work)
     out_dir.mkdir(parents=True, exist_ok=True)
     target = out_dir / f"{recipe.model_identifier}.fmu"
     with tempfile.TemporaryDirectory(prefix=f"build_{recipe.model_identifier}_") as tmp:
