@@ -141,6 +141,7 @@ def plate_standalone_recipe(python_fmu: Path) -> StandaloneRecipe:
     n = len(structure.modes)
     return StandaloneRecipe(
         model_identifier="Plate", python_fmu=python_fmu, sources=PLATE_CORE,
+        kernel_sources=plate_kernel.SOURCES,
         variables=plate_variables(list(structure.modes), structure.n_patches,
                                   structure.params()),
         declarations={p.name: p for p in declared(PlateParams)},
@@ -182,6 +183,7 @@ def controller_standalone_recipe(law: type[ModalController], python_dir: Path
         model_identifier=law.model_identifier,
         python_fmu=python_dir / f"{law.model_identifier}.fmu",
         sources=[*CONTROLLER_CORE, *(CONTROLLER_NATIVE / name for name in law_files)],
+        kernel_sources=native_laws.SOURCES,
         variables=controller_variables(law, list(structure.modes), structure.n_patches,
                                        structure.params()),
         declarations=declarations,

@@ -62,7 +62,11 @@ def header_fields(text: str, name: str) -> list[tuple[str, Any]]:
             raise ValueError(f"{name}: cannot read the declaration {declaration!r}")
         base, declarators = match.groups()
         for declarator in declarators.split(","):
-            stars, field = re.fullmatch(r"\s*(\**)\s*(\w+)\s*", declarator).groups()  # type: ignore[union-attr]
+            parts = re.fullmatch(r"\s*(\**)\s*(\w+)\s*", declarator)
+            if parts is None:  # (an array, a bit field, a function pointer, ...)
+                raise ValueError(f"{name}: cannot read the declarator {declarator.strip()!r} "
+                                 f"of {declaration!r}")
+            stars, field = parts.groups()
             if base not in _C_TYPES and stars != "*":
                 raise ValueError(f"{name}.{field}: type {base}{' ' + stars if stars else ''} "
                                  f"is not one a kernel structure may hold ({sorted(_C_TYPES)} "

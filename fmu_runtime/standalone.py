@@ -83,6 +83,8 @@ class StandaloneRecipe:
     declarations: dict[str, Parameter]  # each parameter's declaration, by its base name
     model_config: str  # the model's own lines of model_config.h (its structure)
     summary: str
+    # the per-step kernels among ``sources``: compiled -O3, the rest of the core -O0
+    kernel_sources: Sequence[Path] = ()
 
 
 def _c_string(text: str) -> str:
@@ -312,9 +314,10 @@ def compile_binary(recipe: StandaloneRecipe, fmi_version: int, guid: str, window
     objects = _face_objects(compiler, headers, fmi_version, windows, digest.hexdigest())
     suffix = ".dll" if windows else ".so"
     target = WIN64_FLAGS[:1] if windows else LINUX_FLAGS
-    # -O0 for the model's setup (the per-step kernels are the face objects' -O3): it compiles
-    # in a sixth of the time, and without -ffast-math the numbers are the same
+    # -O0 for the model's setup, -O3 for its per-step kernels (as for the face objects): the
+    # setup compiles in a sixth of the time, and without -ffast-math the numbers are the same
     flags = ["-O0" if f == "-O3" else f for f in FLAGS if f != "-shared"]
+    fast = {path.name for path in recipe.kernel_sources}
     with tempfile.TemporaryDirectory(prefix="standalone_") as tmp:
         folder = Path(tmp)
         _all_sources(recipe, fmi_version, folder, guid)
@@ -322,20 +325,22 @@ def compile_binary(recipe: StandaloneRecipe, fmi_version: int, guid: str, window
             (folder / name).write_bytes(data)
         core = [p.name for p in recipe.sources if p.suffix == ".c"] + [IDENTITY_SOURCE]
         compile_object = [compiler, *flags, *target, "-I.", f"-I{headers}"]
+        compile_kernel = ["-O3" if f == "-O0" else f for f in compile_object]
         output = recipe.model_identifier + suffix
         cmd = compile_command(compiler, [*(Path(c).with_suffix(".o").name for c in core),
                                          *(name for name, _ in objects)], output, headers,
                               windows, optimize="-O0")
         # The same inputs give the same bytes (the flags make the DLL reproducible): a folder
         # built again in this process reuses its binaries.
-        inputs = hashlib.sha256(repr((compile_object, cmd)).encode())
+        inputs = hashlib.sha256(repr((compile_object, sorted(fast), cmd)).encode())
         for path in sorted(folder.iterdir()):
             inputs.update(path.name.encode() + b"\0" + path.read_bytes())
         key = inputs.hexdigest()
         if key not in _BINARIES:
             for c_file in core:
+                command = compile_kernel if c_file in fast else compile_object
                 (folder / Path(c_file).with_suffix(".o")).write_bytes(
-                    _core_object(compile_object, c_file, folder, recipe.model_identifier))
+                    _core_object(command, c_file, folder, recipe.model_identifier))
             _run(cmd, folder, f"the standalone {recipe.model_identifier}")
             _BINARIES[key] = (folder / output).read_bytes()
         return _BINARIES[key]

@@ -960,6 +960,7 @@ def test_the_structures_read_from_the_headers_have_the_c_compilers_layout(
     ("float gain;", "gain: type float"),
     ("double **rows;", "rows: pointers to pointers"),
     ("struct { int a; } inner;", "no 'typedef struct"),
+    ("double gains[3];", "cannot read the declarator 'gains\\[3\\]'"),
 ])
 def test_a_header_declaration_the_binding_cannot_read_is_refused_by_name(
         declaration: str, named: str) -> None:
