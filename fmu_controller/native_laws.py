@@ -278,7 +278,8 @@ class NativeLaw:
         sens = np.ascontiguousarray(v_sens, dtype=np.float64)
         if sens.shape != (c.n_patches,):
             raise ValueError(f"v_sens must have {c.n_patches} values (got shape {sens.shape})")
-        self._step(self.bound.address, float(t), float(h), sens.ctypes.data)
+        if self._step(self.bound.address, float(t), float(h), sens.ctypes.data) != 0:
+            raise RuntimeError(f"the native kernel has no law {self.bound.struct.law}")
         return self._publish()
 
     def pull(self) -> None:

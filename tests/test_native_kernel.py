@@ -1026,3 +1026,20 @@ def test_a_discretization_that_fails_leaves_the_kernel_to_be_prepared_again() ->
     for k in range(2, 4):
         assert np.array_equal(failing.step(k * h, h, sensed[k]),
                               reference.step(k * h, h, sensed[k]))
+
+
+def test_a_structure_naming_no_law_is_refused_not_stepped() -> None:
+    """A structure whose law id the kernel has no law for (a binding gone wrong) is refused
+    with an error, in a subprocess: read as a law it would crash the process."""
+    code = ("import numpy as np\n"
+            "from fmu_controller import make_controller\n"
+            "from fmu_plate import PlateParams\n"
+            "c = make_controller('dvf', PlateParams())\n"
+            "c.kernel.bound.struct.law = 99\n"
+            "try:\n"
+            "    c.step(0.0, 1e-4, np.zeros(2))\n"
+            "except RuntimeError as exc:\n"
+            "    print(exc)\n")
+    run = _run_python(code)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.strip() == "the native kernel has no law 99"

@@ -83,6 +83,7 @@ static void flat_predict(const sk_controller *c)
 
 int sk_controller_step(const sk_controller *c, double t, double h, const double *v_sens)
 {
+    if (c->law <= 0 || c->law >= SK_LAWS || !LAWS[c->law]) return -1; /* (no such law) */
     int n = c->n, np = c->n_patches;
     const sk_law_ops *law = LAWS[c->law];
     double *q_m = c->work + 3 * n + n * n;  /* n, after the command's scratch */
@@ -179,7 +180,10 @@ int sk_controller_native_step(void *controller, double *io, double t, double h, 
                               size_t size)
 {
     const sk_controller *c = (const sk_controller *)controller;
-    sk_controller_step(c, t, h, io);
+    if (sk_controller_step(c, t, h, io) != 0) {
+        snprintf(why, size, "the kernel has no law %d; the step was discarded", c->law);
+        return 1;
+    }
     double square = 0.0;
     for (int k = 0; k < c->n_patches; k++) square += c->v[k] * c->v[k];
     if (!isfinite(square)) {

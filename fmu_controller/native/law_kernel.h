@@ -177,7 +177,8 @@ typedef struct {
     double *ff_phase;
 } sk_fxlms;
 
-/* One communication step: the estimate, the law's voltages (c->v) and its adaptation; 0 */
+/* One communication step: the estimate, the law's voltages (c->v) and its adaptation; 0, or
+ * -1 (nothing done) when c->law names no law */
 int sk_controller_step(const sk_controller *c, double t, double h, const double *v_sens);
 
 /* ---- the contract of a law's kernel (sk_controller_step calls these, in this order) ---- */
