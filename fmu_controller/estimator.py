@@ -37,10 +37,11 @@ the estimator does not model lags at the controlled modes. Two estimators addres
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm, solve_discrete_are
+from scipy.linalg import LinAlgWarning, expm, solve_discrete_are, solve_discrete_lyapunov
 
 from fmu_plate import PlateModel
 from fmu_runtime.errors import ParameterError
@@ -381,6 +382,48 @@ class LowPassedEstimator:
         self.started = bool(state["started"])
 
 
+NEWTON_STEPS = 3
+"""Newton steps after scipy's solution: each squares the relative error (scipy's is up to 1e-10
+at the weights' extremes), so three reach rounding from any error below 1e-3."""
+
+
+def stabilising_riccati(a: np.ndarray, b: np.ndarray, q: np.ndarray,
+                        r: np.ndarray) -> np.ndarray:
+    """The stabilising solution X of the discrete Riccati equation
+    A^T X A - X - A^T X B (R + B^T X B)^-1 B^T X A + Q = 0, to rounding: scipy's Schur solution
+    refined by Newton's method (Hewer 1971: each step a Stein equation for the correction, with
+    the closed loop of the current X), a step kept only while it lowers the residual. scipy's
+    alone is off by up to 1e-10 of itself where the weights are extreme; refined, it is the
+    solution the standalone FMUs' doubling finds, to 1e-15.
+    """
+
+    def residual_and_gain(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        t = a.T @ x @ b
+        gain = np.linalg.solve(r + b.T @ x @ b, t.T)
+        return a.T @ x @ a - x - t @ gain + q, gain
+
+    x = solve_discrete_are(a, b, q, r)
+    residual, gain = residual_and_gain(x)
+    for _ in range(NEWTON_STEPS):
+        with warnings.catch_warnings():
+            # (the Stein equation is as badly scaled as the model's states; a correction that
+            # does not lower the residual is not taken)
+            warnings.simplefilter("ignore", LinAlgWarning)
+            correction = solve_discrete_lyapunov((a - b @ gain).T, residual)
+        refined = x + correction
+        refined = 0.5 * (refined + refined.T)
+        refined_residual, refined_gain = residual_and_gain(refined)
+        if not np.linalg.norm(refined_residual) < np.linalg.norm(residual):
+            break
+        x, residual, gain = refined, refined_residual, refined_gain
+    return x
+
+
+SENSED_FLOOR = 1e-6
+"""The least sensor-column norm, relative to the largest, the residual-mode observer weights
+and scales a mode by (see ``ResidualModeObserver``)."""
+
+
 class ResidualModeObserver(LowPassedEstimator):
     """A steady-state Kalman filter of the sensor voltages on the plate's ``model`` (the
     controlled modes first, then residual ones) and the sensor low-pass; see the module
@@ -392,7 +435,12 @@ class ResidualModeObserver(LowPassedEstimator):
     sensor noise density r of each sensor, a controlled mode's force state is a random walk of
     density bandwidth^6 r / s_i^2 (alone, its estimate's poles would be the third-order
     Butterworth of that bandwidth) and every residual mode is driven by a white acceleration of
-    density bandwidth^4 r / s_j^2, s the norm of the mode's column of the sensor matrix.
+    density bandwidth^4 r / s_j^2, s the norm of the mode's column of the sensor matrix, at
+    least ``SENSED_FLOOR`` of the largest: a residual mode on the patches' nodal lines (their
+    sensors see it at rounding level, 1e-25 of the others on the default layout) is weighted as
+    one seen at that floor. The sensors cannot tell its estimate anything either way, and the
+    unbounded weight 1 / s_j^2 made the Riccati equation as badly conditioned as that rounding:
+    the controlled modes' estimate depended on it.
     """
 
     def __init__(self, model: PlateModel, controlled: int, bandwidth: float,
@@ -441,6 +489,7 @@ class ResidualModeObserver(LowPassedEstimator):
         # Weights (module docstring), densities made per-step variances.
         r_c = 1.0
         column = np.linalg.norm(model.sensor, axis=0)
+        column = np.maximum(column, SENSED_FLOOR * column.max())
         w = self.bandwidth
         q = np.zeros((ns, ns))
         q[nx:nx + n, nx:nx + n] = np.diag(w**6 * r_c / column[:n] ** 2 * dt)
@@ -454,7 +503,7 @@ class ResidualModeObserver(LowPassedEstimator):
         h_s = h / scale[None, :]
         q_s = q * scale[:, None] * scale[None, :]
         try:
-            cov = solve_discrete_are(phi_s.T, h_s.T, q_s, r)
+            cov = stabilising_riccati(phi_s.T, h_s.T, q_s, r)
         except (np.linalg.LinAlgError, ValueError) as exc:
             raise ParameterError(("observer_modes", "sensor_lowpass_hz", "est_bandwidth"),
                                  f"the residual-mode observer has no stabilising Kalman gain at "

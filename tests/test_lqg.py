@@ -90,7 +90,7 @@ def test_the_riccati_solutions_satisfy_their_equations_to_rounding(weights: dict
     """Both Riccati equations' residuals at the law's solutions, at the default weights and at
     their extremes (where scipy's solution alone leaves a residual of 1e-10 of itself): at
     rounding, the level the standalone FMU's doubling reaches as well."""
-    from fmu_controller.laws.lqg import stabilising_riccati
+    from fmu_controller.estimator import stabilising_riccati
 
     law = make_controller("lqg", PlateParams(), **weights)
     m = law.sampled_model(STEP)

@@ -23,16 +23,14 @@ voltages, it needs no modal estimate (the shared estimator still runs for the ou
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import LinAlgWarning, solve_discrete_are, solve_discrete_lyapunov
 
 from fmu_runtime.errors import ParameterError
 from fmu_runtime.parameters import parameter
 
-from ..estimator import SampledModel, sampled_plate
+from ..estimator import SampledModel, sampled_plate, stabilising_riccati
 from ..registry import register_law
 from .base import CommonGains, LinearLaw, SensorLinearController
 
@@ -92,40 +90,3 @@ class LqgController(SensorLinearController[LqgGains]):
         correct = np.eye(self.n_states) - ell @ m.C  # x^ = (I - L C) z + L y
         closed = m.A - m.B @ k
         return LinearLaw(closed @ correct, closed @ ell, -k @ correct, -k @ ell)
-
-
-NEWTON_STEPS = 3
-"""Newton steps after scipy's solution: each squares the relative error (scipy's is up to 1e-10
-at the weights' extremes), so three reach rounding from any error below 1e-3."""
-
-
-def stabilising_riccati(a: np.ndarray, b: np.ndarray, q: np.ndarray,
-                        r: np.ndarray) -> np.ndarray:
-    """The stabilising solution X of the discrete Riccati equation
-    A^T X A - X - A^T X B (R + B^T X B)^-1 B^T X A + Q = 0, to rounding: scipy's Schur solution
-    refined by Newton's method (Hewer 1971: each step a Stein equation for the correction, with
-    the closed loop of the current X), a step kept only while it lowers the residual. scipy's
-    alone is off by up to 1e-10 of itself where the weights are extreme; refined, it is the
-    solution the standalone FMU's doubling finds, to 1e-15.
-    """
-
-    def residual_and_gain(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        t = a.T @ x @ b
-        gain = np.linalg.solve(r + b.T @ x @ b, t.T)
-        return a.T @ x @ a - x - t @ gain + q, gain
-
-    x = solve_discrete_are(a, b, q, r)
-    residual, gain = residual_and_gain(x)
-    for _ in range(NEWTON_STEPS):
-        with warnings.catch_warnings():
-            # (the Stein equation is as badly scaled as the model's states; a correction that
-            # does not lower the residual is not taken)
-            warnings.simplefilter("ignore", LinAlgWarning)
-            correction = solve_discrete_lyapunov((a - b @ gain).T, residual)
-        refined = x + correction
-        refined = 0.5 * (refined + refined.T)
-        refined_residual, refined_gain = residual_and_gain(refined)
-        if not np.linalg.norm(refined_residual) < np.linalg.norm(residual):
-            break
-        x, residual, gain = refined, refined_residual, refined_gain
-    return x
