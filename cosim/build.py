@@ -141,7 +141,7 @@ def plate_standalone_recipe(python_fmu: Path) -> StandaloneRecipe:
     n = len(structure.modes)
     return StandaloneRecipe(
         model_identifier="Plate", python_fmu=python_fmu, sources=PLATE_CORE,
-        kernel_sources=plate_kernel.SOURCES,
+        optimized_sources=plate_kernel.SOURCES,
         variables=plate_variables(list(structure.modes), structure.n_patches,
                                   structure.params()),
         declarations={p.name: p for p in declared(PlateParams)},
@@ -153,7 +153,8 @@ def plate_standalone_recipe(python_fmu: Path) -> StandaloneRecipe:
 
 CONTROLLER_NATIVE = ROOT / "fmu_controller" / "native"
 CONTROLLER_CORE = [*(CONTROLLER_NATIVE / name for name in (
-    "controller_core.c", "controller_core.h", "dense.c", "dense.h", "rolloff.c", "rolloff.h")),
+    "controller_core.c", "controller_core.h", "dense.c", "dense.h", "rolloff.c", "rolloff.h",
+    "residual.c", "residual.h")),
     *native_laws.SOURCES, *PLATE_SETUP]
 # The laws with a C core: the kernel's name for the law, and its law file (controller_core.h)
 # with what that file builds on.
@@ -183,7 +184,7 @@ def controller_standalone_recipe(law: type[ModalController], python_dir: Path
         model_identifier=law.model_identifier,
         python_fmu=python_dir / f"{law.model_identifier}.fmu",
         sources=[*CONTROLLER_CORE, *(CONTROLLER_NATIVE / name for name in law_files)],
-        kernel_sources=native_laws.SOURCES,
+        optimized_sources=[*native_laws.SOURCES, CONTROLLER_NATIVE / "dense.c"],
         variables=controller_variables(law, list(structure.modes), structure.n_patches,
                                        structure.params()),
         declarations=declarations,
@@ -191,8 +192,7 @@ def controller_standalone_recipe(law: type[ModalController], python_dir: Path
                       + f"\n#define CONTROLLER_LAW {kernel_law}"),
         summary=(f"Smart-plate vibration controller: {law.title}; modal estimator from the "
                  "collocated sensors (Al-Shuka et al., FME Transactions 2022); standalone: the "
-                 "law in C, no Python at run time (observer_modes must stay 0: the "
-                 "residual-mode observer is in the Python FMU only)"))
+                 "law and its estimator in C, no Python at run time"))
 
 
 def controller_script(law: type[ModalController]) -> str:

@@ -83,8 +83,9 @@ class StandaloneRecipe:
     declarations: dict[str, Parameter]  # each parameter's declaration, by its base name
     model_config: str  # the model's own lines of model_config.h (its structure)
     summary: str
-    # the per-step kernels among ``sources``: compiled -O3, the rest of the core -O0
-    kernel_sources: Sequence[Path] = ()
+    # compiled -O3, the rest of the core -O0: the per-step kernels among ``sources`` and the
+    # setup's O(n^3) parts (a residual-mode observer's Riccati equation on 200 states)
+    optimized_sources: Sequence[Path] = ()
 
 
 def _c_string(text: str) -> str:
@@ -314,10 +315,11 @@ def compile_binary(recipe: StandaloneRecipe, fmi_version: int, guid: str, window
     objects = _face_objects(compiler, headers, fmi_version, windows, digest.hexdigest())
     suffix = ".dll" if windows else ".so"
     target = WIN64_FLAGS[:1] if windows else LINUX_FLAGS
-    # -O0 for the model's setup, -O3 for its per-step kernels (as for the face objects): the
-    # setup compiles in a sixth of the time, and without -ffast-math the numbers are the same
+    # -O0 for the model's setup, -O3 for its per-step kernels and dense linear algebra (as for
+    # the face objects): the setup compiles in a sixth of the time, and without -ffast-math the
+    # numbers are the same
     flags = ["-O0" if f == "-O3" else f for f in FLAGS if f != "-shared"]
-    fast = {path.name for path in recipe.kernel_sources}
+    fast = {path.name for path in recipe.optimized_sources}
     with tempfile.TemporaryDirectory(prefix="standalone_") as tmp:
         folder = Path(tmp)
         _all_sources(recipe, fmi_version, folder, guid)

@@ -141,22 +141,58 @@ def test_lqg_equals_the_python_fmu_at_the_weights_extremes(
     assert_runs_equal(python, standalone)
 
 
-ALONE = {"dob": {"G_v": 120.0, "dob_share": 0.5, "slew_rate": 4e5},
+OBSERVER_LOOPS = {
+    "dvf": ["ctrl.observer_modes=6"],
+    "dvf, low-pass, laminate": ["ctrl.observer_modes=6", "ctrl.sensor_lowpass_hz=2000",
+                                "patch_model=1", "patch_y[2]=0.15"],
+    "vvec": ["ctrl.observer_modes=6", "zeta[1]=0.02"],
+    "lqg": ["ctrl.observer_modes=6"]}
+
+
+@pytest.mark.parametrize("case", sorted(OBSERVER_LOOPS))
+def test_the_residual_mode_observer_equals_the_python_fmus_on_a_truer_plate(
+        fmu_dir: Path, standalone_dir: Path, case: str) -> None:
+    """A 2-mode law with the residual-mode observer (``observer_modes = 6``: its Kalman filter
+    models four residual modes and tells them apart) on the 6-mode truth plate (where DVF
+    without it is unstable): both folders' loops to 1e-12."""
+    from cosim.locate import truth_plate
+
+    law, settings = case.split(",")[0], OBSERVER_LOOPS[case]
+    runs = [dict(CoSimulation(truth_plate(folder, 6, quiet=True),
+                              folder / f"{LAWS[law]}.fmu", settings,
+                              leave_unconnected=["f_ext"]).run(0.06, 1e-4).columns)
+            for folder in (fmu_dir, standalone_dir)]
+    python, standalone = runs
+    assert np.abs(python["ctrl.v_act[1]"]).max() > 1.0  # the law acted
+    assert np.abs(python["plate.q[1]"]).max() < 1e-3  # and the loop is stable
+    assert_runs_equal(python, standalone)
+
+
+ALONE = {"dob": ("dob", {"G_v": 120.0, "dob_share": 0.5, "slew_rate": 4e5}),
          # (a low-pass below the Nyquist frequency of both step sizes)
-         "dvf": {"G_v": 150.0, "sensor_lowpass_hz": 1500.0, "sensor_lowpass_order": 3},
-         "ppf": {"g": 0.7, "zeta_f": 0.2, "filter_ratio": 0.9, "slew_rate": 4e5},
-         "resonant": {"period": 0.005, "n_harmonics": 4, "zeta_r": 0.01, "slew_rate": 4e5},
-         "cppf": {"g": 0.6, "zeta_f": 0.3, "filter_ratio": 0.8, "v_max": 80.0},
-         "lqg": {"lqr_voltage": 30.0, "kf_force": 10.0},
-         "fxlms": {"period": 0.004, "n_harmonics": 2, "adapt_time": 0.02, "G_v": 200.0}}
+         "dvf": ("dvf", {"G_v": 150.0, "sensor_lowpass_hz": 1500.0, "sensor_lowpass_order": 3}),
+         "ppf": ("ppf", {"g": 0.7, "zeta_f": 0.2, "filter_ratio": 0.9, "slew_rate": 4e5}),
+         "resonant": ("resonant", {"period": 0.005, "n_harmonics": 4, "zeta_r": 0.01,
+                                   "slew_rate": 4e5}),
+         "cppf": ("cppf", {"g": 0.6, "zeta_f": 0.3, "filter_ratio": 0.8, "v_max": 80.0}),
+         "lqg": ("lqg", {"lqr_voltage": 30.0, "kf_force": 10.0}),
+         "fxlms": ("fxlms", {"period": 0.004, "n_harmonics": 2, "adapt_time": 0.02,
+                             "G_v": 200.0}),
+         # the residual-mode observer: its model's plate, Kalman gain and sensor low-pass
+         "dvf, observer": ("dvf", {"observer_modes": 8, "sensor_lowpass_hz": 1500.0,
+                                   "sensor_lowpass_order": 3, "patch_model": 1,
+                                   "zeta[2]": 0.02}),
+         "vvec, observer": ("vvec", {"observer_modes": 16, "est_bandwidth": 3000.0}),
+         "lqg, observer": ("lqg", {"observer_modes": 2, "patch_model": 1})}
 
 
-@pytest.mark.parametrize("law", sorted(ALONE))
+@pytest.mark.parametrize("case", sorted(ALONE))
 def test_the_controller_alone_with_step_changes_and_states(fmu_dir: Path,
                                                            standalone_dir: Path,
-                                                           law: str) -> None:
+                                                           case: str) -> None:
     """Random sensor voltages, a step size that changes (the estimator and the law's filters
     are discretized again), a state serialized at step 8 and restored in a fresh instance."""
+    law, parameters = ALONE[case]
     rng = np.random.default_rng(3)
     sensed = rng.normal(0.0, 0.5, (16, 2))
     steps = [1e-4] * 6 + [2.5e-4] * 6 + [1e-4] * 4
@@ -164,7 +200,7 @@ def test_the_controller_alone_with_step_changes_and_states(fmu_dir: Path,
     for folder in (fmu_dir, standalone_dir):
         path = folder / f"{LAWS[law]}.fmu"
         with FmuInstance(path) as fmu, FmuInstance(path) as other:
-            fmu.initialize(parameters=ALONE[law])
+            fmu.initialize(parameters=parameters)
             refs = [fmu.vr("v_sens[1]"), fmu.vr("v_sens[2]")]
             rows, t, data = [outputs_of(fmu)], 0.0, b""
             for k, h in enumerate(steps):
@@ -278,12 +314,17 @@ def refusal(path: Path, action: str) -> str:
             elif action == "long step":
                 fmu.initialize()
                 fmu.do_step(0.0, 2.0)
+            elif action == "observer_modes":  # fewer than the modes it controls
+                fmu.enter_initialization()
+                fmu.set_values({"observer_modes": 1})
+                fmu.exit_initialization()
         except FmuError as exc:
             return "; ".join(m.message for m in exc.messages)
     raise AssertionError(f"{action} was accepted")
 
 
-@pytest.mark.parametrize("action", ["G_v", "est_damping", "layout", "overlap", "long step"])
+@pytest.mark.parametrize("action", ["G_v", "est_damping", "layout", "overlap", "long step",
+                                    "observer_modes"])
 def test_refusals_are_the_python_fmus_in_its_words(fmu_dir: Path, standalone_dir: Path,
                                                    action: str) -> None:
     expected = refusal(fmu_dir / "ControllerDVF.fmu", action)
@@ -293,18 +334,6 @@ def test_refusals_are_the_python_fmus_in_its_words(fmu_dir: Path, standalone_dir
         assert re.sub(number, "#", words) == re.sub(number, "#", expected)
     else:
         assert words == expected
-
-
-def test_the_residual_mode_observer_is_refused_by_name(fmu_dir: Path,
-                                                      standalone_dir: Path) -> None:
-    with FmuInstance(fmu_dir / "ControllerDVF.fmu") as python:
-        python.initialize(parameters={"observer_modes": 4})  # the Python FMU has it
-    with FmuInstance(standalone_dir / "ControllerDVF.fmu") as fmu:
-        fmu.enter_initialization()
-        fmu.set_values({"observer_modes": 4})
-        with pytest.raises(FmuError, match="parameter 'observer_modes' must be 0 in this "
-                                           "standalone"):
-            fmu.exit_initialization()
 
 
 def test_a_low_pass_above_the_nyquist_frequency_discards_the_step_in_the_python_fmus_words(

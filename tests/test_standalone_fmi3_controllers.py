@@ -147,8 +147,8 @@ def test_an_fmi3_controller_state_restored_in_another_instance(fmi3_dir: Path,
         other.free()
 
 
-@pytest.mark.parametrize("values", [{"G_v": -1.0}, {"observer_modes": 4}],
-                         ids=["bound", "no C estimator"])
+@pytest.mark.parametrize("values", [{"G_v": -1.0}, {"observer_modes": 1}],
+                         ids=["bound", "rule"])
 def test_fmi3_controllers_refuse_as_the_fmi2_ones(standalone_dir: Path, fmi3_dir: Path,
                                                   tmp_path: Path, values: dict) -> None:
     with FmuInstance(standalone_dir / "ControllerDVF.fmu") as fmu, \

@@ -8,13 +8,9 @@
  * The numpy code is the reference: the nominal plate is plate_setup.c's (the plate's own
  * setup, linear), estimator.py (the modal filter and the actuators' pseudo-inverses with their
  * conditioning check, each mode's exact zero-order-hold model and its observer gains by
- * Ackermann's formula; behind a sensor low-pass the roll-off estimator, rolloff.c), laws/base.py
- * (the voltage limits, damping_gains). The tests compare this core with it through the FMUs
- * to 1e-12.
- *
- * Not in this core: the residual-mode observer (observer_modes > 0), whose steady-state Kalman
- * design needs the nominal plate with more modes than the build's. The standalone FMU refuses
- * it by name when its initialization ends; its Python FMU runs it.
+ * Ackermann's formula; behind a sensor low-pass the roll-off estimator, rolloff.c; with
+ * observer_modes > 0 the residual-mode observer, residual.c), laws/base.py (the voltage
+ * limits, damping_gains). The tests compare this core with it through the FMUs to 1e-12.
  */
 #include "controller_core.h"
 
@@ -32,9 +28,11 @@
 
 
 /* predicted, current (3N each), started, v_previous (P), has_previous, v (P), u_applied (N),
- * saturated, stepped; then the law's */
+ * saturated, stepped; then the law's, the roll-off estimator's, the residual-mode observer's */
 #define BASE_STATE (7 * N + 2 * P + 4)
-size_t model_state_size(void) { return BASE_STATE + law_state_size() + ROLLOFF_STATE_SIZE; }
+size_t model_state_size(void) {
+    return BASE_STATE + law_state_size() + ROLLOFF_STATE_SIZE + RESIDUAL_STATE_SIZE;
+}
 
 ModelInstance *model_new(void) {
     ModelInstance *m = (ModelInstance *)calloc(1, sizeof(ModelInstance));
@@ -49,6 +47,7 @@ void model_free(ModelInstance *m) {
     if (!m) return;
     plate_structure_free(&m->plate);
     rolloff_free(&m->rolloff);
+    residual_free(&m->residual);
     law_free(m->law);
     free(m);
 }
@@ -60,11 +59,8 @@ double controller_damping_gain(double zeta_add, double mass, double stiffness, d
     return total - robust;
 }
 
-/* estimator.checked_pinv: the pseudo-inverse (cols x rows of `matrix`, into out) of a P x N
- * sensor or N x P actuator matrix that must have rank N, with its words for a layout that
- * cannot observe or drive the modes: 0, or -1 and why. */
-static int checked_pinv(const double *matrix, int rows, int cols, const char *what,
-                        double *out, char *why, size_t size) {
+int controller_checked_pinv(const double *matrix, int rows, int cols, const char *what,
+                            double *out, char *why, size_t size) {
     /* the patches along the first axis: rows of a (patches x N) matrix */
     int transposed = cols != N;
     int r = transposed ? cols : rows, c = N;
@@ -108,32 +104,49 @@ static int checked_pinv(const double *matrix, int rows, int cols, const char *wh
     return 0;
 }
 
+int controller_sampled_modes(int n, const double *omega, const double *mass,
+                             const double *stiffness, const double *zeta,
+                             const double *actuator, const double *sensor, double h, double *a,
+                             double *b, double *g, double *c) {
+    int size = 3 * n + P, nx = 2 * n;
+    double *aug = (double *)calloc(2 * (size_t)size * size, sizeof(double));
+    if (!aug) return -1;
+    double *e = aug + (size_t)size * size;
+    for (int i = 0; i < n; i++) {
+        double inv_m = 1.0 / mass[i];
+        double damping = 2.0 * zeta[i] * omega[i] * mass[i];
+        aug[i * size + n + i] = 1.0;
+        aug[(n + i) * size + i] = -(stiffness[i] * inv_m);
+        aug[(n + i) * size + n + i] = -(damping * inv_m);
+        for (int k = 0; k < P; k++) aug[(n + i) * size + nx + k] = inv_m * actuator[i * P + k];
+        aug[(n + i) * size + nx + P + i] = inv_m;
+    }
+    for (int k = 0; k < size * size; k++) aug[k] *= h;
+    if (dense_expm(size, aug, e) != 0) {
+        free(aug);
+        return -1;
+    }
+    for (int r = 0; r < nx; r++) {
+        for (int col = 0; col < nx; col++) a[r * nx + col] = e[r * size + col];
+        for (int k = 0; k < P; k++) b[r * P + k] = e[r * size + nx + k];
+        for (int i = 0; i < n; i++) g[r * n + i] = e[r * size + nx + P + i];
+    }
+    memset(c, 0, sizeof(double) * P * nx);
+    for (int k = 0; k < P; k++)
+        for (int i = 0; i < n; i++) c[k * nx + i] = sensor[k * n + i];
+    free(aug);
+    return 0;
+}
+
 void controller_sampled_plate(const ModelInstance *m, double h, double *a, double *b, double *g,
                               double *c) {
-    enum { SIZE = 3 * N + P, NX = 2 * N };
-    double aug[SIZE * SIZE], e[SIZE * SIZE];
-    memset(aug, 0, sizeof aug);
-    for (int i = 0; i < N; i++) {
-        double mass = m->plate.mass[i], inv_m = 1.0 / mass;
-        double damping = 2.0 * m->zeta[i] * m->plate.omega[i] * mass;
-        aug[i * SIZE + N + i] = 1.0;
-        aug[(N + i) * SIZE + i] = -(m->plate.stiffness[i] * inv_m);
-        aug[(N + i) * SIZE + N + i] = -(damping * inv_m);
-        for (int k = 0; k < P; k++)
-            aug[(N + i) * SIZE + NX + k] = inv_m * m->plate.actuator[i * P + k];
-        aug[(N + i) * SIZE + NX + P + i] = inv_m;
+    const PlateStructure *ps = &m->plate;
+    if (controller_sampled_modes(N, ps->omega, ps->mass, ps->stiffness, m->zeta, ps->actuator,
+                                 ps->sensor, h, a, b, g, c) != 0) { /* (NaN: every law refuses) */
+        for (int k = 0; k < 2 * N * 2 * N; k++) a[k] = NAN;
+        for (int k = 0; k < 2 * N * P; k++) b[k] = NAN;
+        for (int k = 0; k < 2 * N * N; k++) g[k] = NAN;
     }
-    for (int k = 0; k < SIZE * SIZE; k++) aug[k] *= h;
-    if (dense_expm(SIZE, aug, e) != 0) /* (NaN: every law's check refuses it) */
-        for (int k = 0; k < SIZE * SIZE; k++) e[k] = NAN;
-    for (int r = 0; r < NX; r++) {
-        for (int col = 0; col < NX; col++) a[r * NX + col] = e[r * SIZE + col];
-        for (int k = 0; k < P; k++) b[r * P + k] = e[r * SIZE + NX + k];
-        for (int i = 0; i < N; i++) g[r * N + i] = e[r * SIZE + NX + P + i];
-    }
-    memset(c, 0, sizeof(double) * P * NX);
-    for (int k = 0; k < P; k++)
-        for (int i = 0; i < N; i++) c[k * NX + i] = m->plate.sensor[k * N + i];
 }
 
 /* ---- the estimator's discretization (estimator.ModalEstimator._discretize) ---------------- */
@@ -236,13 +249,9 @@ static void point_at_spare(ModelInstance *m) {
 }
 
 int model_build(ModelInstance *m, double *values, char *why, size_t size) {
-    if (values[VR_observer_modes] != 0) {
-        snprintf(why, size, "parameter 'observer_modes' must be 0 in this standalone FMU (the "
-                 "residual-mode observer's Kalman design is not in its C core; its Python FMU "
-                 "has it) (got %.0f)", values[VR_observer_modes]);
-        return -1;
-    }
-    m->rolls_off = values[VR_sensor_lowpass_hz] > 0;
+    int observer_modes = (int)values[VR_observer_modes];
+    m->observes = observer_modes > 0;
+    m->rolls_off = !m->observes && values[VR_sensor_lowpass_hz] > 0;
     if (m->rolls_off && rolloff_alloc(&m->rolloff, (int)values[VR_sensor_lowpass_order],
                                       values[VR_sensor_lowpass_hz]) != 0) {
         snprintf(why, size, "out of memory for the roll-off estimator");
@@ -254,8 +263,19 @@ int model_build(ModelInstance *m, double *values, char *why, size_t size) {
     plate_structure_free(ps); /* (a build again after a failed initialization) */
     if (plate_structure(ps, &p, 0, why, size) != 0) return -1;
     for (int i = 0; i < N; i++) m->zeta[i] = p.zeta[i];
-    if (checked_pinv(ps->sensor, P, N, "observe", m->filter, why, size) != 0 ||
-        checked_pinv(ps->actuator, N, P, "drive", m->force_to_voltage, why, size) != 0)
+    if (m->observes) { /* (estimator.make_estimator) */
+        if (observer_modes < N) {
+            snprintf(why, size, "parameter 'observer_modes' must be 0 or at least the %d modes "
+                     "the controller controls (got %d)", N, observer_modes);
+            return -1;
+        }
+        if (residual_setup(&m->residual, &p, observer_modes, values[VR_est_bandwidth],
+                           values[VR_sensor_lowpass_hz], (int)values[VR_sensor_lowpass_order],
+                           why, size) != 0)
+            return -1;
+    }
+    if (controller_checked_pinv(ps->sensor, P, N, "observe", m->filter, why, size) != 0 ||
+        controller_checked_pinv(ps->actuator, N, P, "drive", m->force_to_voltage, why, size) != 0)
         return -1;
     m->bandwidth = values[VR_est_bandwidth];
     m->damping = values[VR_est_damping];
@@ -288,6 +308,7 @@ int model_build(ModelInstance *m, double *values, char *why, size_t size) {
     c->work = m->work;
     point_at_spare(m);
     if (m->rolls_off) rolloff_bind(&m->rolloff, c, m->filter);
+    if (m->observes) residual_bind(&m->residual, c);
     if (law_setup(m, m->law, values, why, size) != 0) return -1;
     /* the law's native step on the value table: inputs v_sens, then outputs */
     for (int k = 0; k < MODEL_N_VARIABLES; k++) m->io_of_vr[k] = -1;
@@ -330,6 +351,7 @@ int model_step(ModelInstance *m, double *values, double t, double h, void *conte
         if ((m->rolls_off && rolloff_discretize(&m->rolloff, m->est_phi, m->est_gamma, m->filter,
                                                 m->bandwidth, m->damping, h, message,
                                                 sizeof message) != 0) ||
+            (m->observes && residual_discretize(&m->residual, h, message, sizeof message) != 0) ||
             law_discretize(m, m->law, h, message, sizeof message) != 0) {
             m->prepared = -1.0; /* (nothing was stepped: the next call discretizes again) */
             m->plan.prepared_step = -1.0;
@@ -358,6 +380,9 @@ void model_save(const ModelInstance *m, double *state) {
     s += law_state_size();
     if (m->rolls_off) rolloff_save(&m->rolloff, s);
     else for (int k = 0; k < ROLLOFF_STATE_SIZE; k++) s[k] = 0.0;
+    s += ROLLOFF_STATE_SIZE;
+    if (m->observes) residual_save(&m->residual, s);
+    else for (int k = 0; k < RESIDUAL_STATE_SIZE; k++) s[k] = 0.0;
 }
 
 int model_load(ModelInstance *m, double *values, const double *state, char *why, size_t size) {
@@ -379,6 +404,8 @@ int model_load(ModelInstance *m, double *values, const double *state, char *why,
     law_load(m->law, s);
     s += law_state_size();
     if (m->rolls_off) rolloff_load(&m->rolloff, s);
+    s += ROLLOFF_STATE_SIZE;
+    if (m->observes) residual_load(&m->residual, s);
     publish(m, values);
     return 0;
 }

@@ -12,6 +12,7 @@
 #include "model.h"
 #include "native_step.h"
 #include "plate_setup.h"
+#include "residual.h"
 #include "rolloff.h"
 #include "law_kernel.h"
 
@@ -41,6 +42,8 @@ struct ModelInstance {
     int stepped;          /* a step was taken (before it the outputs are zero) */
     int rolls_off;        /* sensor_lowpass_hz > 0: the roll-off estimator instead */
     RollOff rolloff;
+    int observes;         /* observer_modes > 0: the residual-mode observer instead */
+    Residual residual;
     LawData *law;
 };
 
@@ -64,6 +67,18 @@ void law_load(LawData *d, const double *state);
 /* The nominal plate of the value table: the controller's plate parameters, the others at the
  * plate's defaults. */
 Params controller_nominal_plate(const double *values);
+/* estimator.checked_pinv: the pseudo-inverse (cols x rows, into out) of a P x N sensor or an
+ * N x P actuator matrix that must have rank N, in its words for a layout that cannot `what`
+ * ("observe", "drive") the modes: 0, or -1 and why. */
+int controller_checked_pinv(const double *matrix, int rows, int cols, const char *what,
+                            double *out, char *why, size_t size);
+/* estimator.sampled_plate of a linear plate's n modes (each's omega, mass, stiffness, zeta;
+ * actuator n x P, sensor P x n): a (2n x 2n), b (2n x P), g (2n x n), c (P x 2n), as below:
+ * 0, or -1 out of memory. */
+int controller_sampled_modes(int n, const double *omega, const double *mass,
+                             const double *stiffness, const double *zeta,
+                             const double *actuator, const double *sensor, double h, double *a,
+                             double *b, double *g, double *c);
 /* estimator.sampled_plate: the nominal plate's modes, x = [q; q'], sampled with the voltages
  * and a modal force held over h (exact: scipy's expm algorithm): x <- a x + b v + g f,
  * v_sens = c x; a (2N x 2N), b (2N x P), g (2N x N), c (P x 2N), row-major. */

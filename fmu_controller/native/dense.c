@@ -335,3 +335,74 @@ void dense_expm4(const double *a, double *out) {
     if (dense_expm(4, a, out) != 0)
         for (int i = 0; i < 16; i++) out[i] = NAN;
 }
+
+/* ---- the discrete algebraic Riccati equation ----------------------------------------------- */
+
+static double max_abs(size_t count, const double *x) {
+    double most = 0.0;
+    for (size_t k = 0; k < count; k++) most = fmax(most, fabs(x[k]));
+    return most;
+}
+
+static int all_finite(size_t count, const double *x) {
+    for (size_t k = 0; k < count; k++)
+        if (!isfinite(x[k])) return 0;
+    return 1;
+}
+
+int dense_riccati(int n, int inputs, const double *a, const double *b, const double *q,
+                  const double *r, double *x) {
+    size_t nn = (size_t)n * n;
+    /* ak gk hk w lu t1 t2 at wa wg, rhs (n x 2n), rb (inputs x n), rr (inputs^2) */
+    double *heap = (double *)malloc(sizeof(double) * (12 * nn + (size_t)inputs * n +
+                                                      (size_t)inputs * inputs + 1));
+    if (!heap) return -1;
+    double *ak = heap, *gk = ak + nn, *hk = gk + nn, *w = hk + nn, *lu = w + nn, *t1 = lu + nn,
+           *t2 = t1 + nn, *at = t2 + nn, *wa = at + nn, *wg = wa + nn, *rhs = wg + nn,
+           *rb = rhs + 2 * nn, *rr = rb + (size_t)inputs * n;
+    int status = -1;
+    memcpy(ak, a, sizeof(double) * nn);
+    memcpy(hk, q, sizeof(double) * nn);
+    memcpy(rr, r, sizeof(double) * inputs * inputs);
+    dense_transpose(n, inputs, b, rb); /* R^-1 B^T */
+    if (dense_solve_many(inputs, rr, rb, n) != 0) goto done;
+    dense_matmul(n, inputs, n, b, rb, gk);
+    for (int step = 0; step < DENSE_DOUBLING_STEPS; step++) {
+        dense_matmul(n, n, n, gk, hk, w);
+        for (int k = 0; k < n; k++) w[k * n + k] += 1.0;
+        for (int row = 0; row < n; row++) /* [W^-1 A_k, W^-1 G_k] */
+            for (int col = 0; col < n; col++) {
+                rhs[row * 2 * n + col] = ak[row * n + col];
+                rhs[row * 2 * n + n + col] = gk[row * n + col];
+            }
+        memcpy(lu, w, sizeof(double) * nn);
+        if (dense_solve_many(n, lu, rhs, 2 * n) != 0) goto done;
+        for (int row = 0; row < n; row++)
+            for (int col = 0; col < n; col++) {
+                wa[row * n + col] = rhs[row * 2 * n + col];
+                wg[row * n + col] = rhs[row * 2 * n + n + col];
+            }
+        dense_transpose(n, n, ak, at);
+        dense_matmul(n, n, n, hk, wa, t1); /* H_k W^-1 A_k */
+        dense_matmul(n, n, n, at, t1, t2);
+        double change = max_abs(nn, t2);
+        for (size_t k = 0; k < nn; k++) hk[k] += t2[k];
+        dense_matmul(n, n, n, wg, at, t1); /* W^-1 G_k A_k^T */
+        dense_matmul(n, n, n, ak, t1, t2);
+        for (size_t k = 0; k < nn; k++) gk[k] += t2[k];
+        dense_matmul(n, n, n, ak, wa, t1);
+        memcpy(ak, t1, sizeof(double) * nn);
+        double size_h = max_abs(nn, hk);
+        if (!all_finite(nn, hk) || !all_finite(nn, gk)) goto done;
+        if (change <= 1e-15 * size_h) {
+            for (int row = 0; row < n; row++) /* (symmetric to rounding: made exactly so) */
+                for (int col = 0; col < n; col++)
+                    x[row * n + col] = 0.5 * (hk[row * n + col] + hk[col * n + row]);
+            status = 0;
+            goto done;
+        }
+    }
+done:
+    free(heap);
+    return status;
+}

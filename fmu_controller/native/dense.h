@@ -33,4 +33,17 @@ void dense_expm3(const double *a, double *out);
  * from the exponential of [[a, b], [0, 0]] h (each entry times h, as numpy's aug * h). */
 void dense_zoh2(const double *a, const double *b, double h, double *phi, double *gamma);
 
+/* The stabilising solution x (n x n) of the discrete algebraic Riccati equation
+ *     A^T X A - X - A^T X B (R + B^T X B)^-1 B^T X A + Q = 0
+ * (B: n x inputs, R: inputs x inputs) by the structure-preserving doubling algorithm (Chu,
+ * Fan, Lin and Wang, 2004): A_0 = A, G_0 = B R^-1 B^T, H_0 = Q, W = I + G_k H_k,
+ * A_k+1 = A_k W^-1 A_k, G_k+1 = G_k + A_k W^-1 G_k A_k^T, H_k+1 = H_k + A_k^T H_k W^-1 A_k,
+ * H_k -> X quadratically. Where the Python laws call scipy's solve_discrete_are (a generalized
+ * Schur method) they refine its solution by Newton's method to rounding
+ * (estimator.stabilising_riccati), which doubling's is at: 0, or -1 without convergence (or
+ * out of memory). */
+#define DENSE_DOUBLING_STEPS 100
+int dense_riccati(int n, int inputs, const double *a, const double *b, const double *q,
+                  const double *r, double *x);
+
 #endif

@@ -5,11 +5,8 @@
  * discrete linear law from the sensor voltages to the voltages (linear_model.h):
  *     x^ = (I - L C) z + L y,  v = -K x^,  z <- (A - B K) x^.
  *
- * The Riccati equations are solved by the structure-preserving doubling algorithm (Chu, Fan,
- * Lin and Wang, 2004), where the Python law calls scipy's solve_discrete_are (a generalized
- * Schur method): the same stabilising solution, met by another rounding. Doubling's residual
- * is at rounding level; scipy's, at the weights' extremes, is up to 1e-10 of the solution, and
- * the gains differ by that much. */
+ * The Riccati equations are solved by doubling (dense_riccati), where the Python law refines
+ * scipy's Schur solution by Newton's method: both reach the stabilising solution to rounding. */
 #include "controller_core.h"
 
 #include <math.h>
@@ -20,9 +17,7 @@
 #include "dense.h"
 #include "linear_model.h"
 
-#define NX (2 * N)          /* the design model's states */
-#define NS (NX > P ? NX : P) /* the larger of the two Riccati sizes' inputs */
-#define DOUBLING_STEPS 100
+#define NX (2 * N) /* the design model's states */
 
 struct LawData {
     LinearModel lin;
@@ -49,71 +44,6 @@ int law_setup(ModelInstance *m, LawData *d, const double *values, char *why, siz
     return 0;
 }
 
-static double largest(int count, const double *x) {
-    double most = 0.0;
-    for (int k = 0; k < count; k++) most = fmax(most, fabs(x[k]));
-    return most;
-}
-
-static int all_finite(int count, const double *x) {
-    for (int k = 0; k < count; k++)
-        if (!isfinite(x[k])) return 0;
-    return 1;
-}
-
-/* The stabilising solution x (NX x NX) of the discrete algebraic Riccati equation
- *     A^T X A - X - A^T X B (R + B^T X B)^-1 B^T X A + Q = 0
- * (B: NX x inputs, R: inputs x inputs) by doubling: A_0 = A, G_0 = B R^-1 B^T, H_0 = Q,
- * W = I + G_k H_k, A_k+1 = A_k W^-1 A_k, G_k+1 = G_k + A_k W^-1 G_k A_k^T,
- * H_k+1 = H_k + A_k^T H_k W^-1 A_k, H_k -> X quadratically: 0, or -1 without convergence. */
-static int riccati(const double *a, const double *b, int inputs, const double *q,
-                   const double *r, double *x) {
-    double ak[NX * NX], gk[NX * NX], hk[NX * NX], w[NX * NX], lu[NX * NX], rhs[NX * 2 * NX];
-    double rb[NS * NX], rr[NS * NS], t1[NX * NX], t2[NX * NX], at[NX * NX];
-    memcpy(ak, a, sizeof ak);
-    memcpy(hk, q, sizeof hk);
-    memcpy(rr, r, sizeof(double) * inputs * inputs);
-    dense_transpose(NX, inputs, b, rb); /* R^-1 B^T */
-    if (dense_solve_many(inputs, rr, rb, NX) != 0) return -1;
-    dense_matmul(NX, inputs, NX, b, rb, gk);
-    for (int step = 0; step < DOUBLING_STEPS; step++) {
-        dense_matmul(NX, NX, NX, gk, hk, w);
-        for (int k = 0; k < NX; k++) w[k * NX + k] += 1.0;
-        for (int row = 0; row < NX; row++) /* [W^-1 A_k, W^-1 G_k] */
-            for (int col = 0; col < NX; col++) {
-                rhs[row * 2 * NX + col] = ak[row * NX + col];
-                rhs[row * 2 * NX + NX + col] = gk[row * NX + col];
-            }
-        memcpy(lu, w, sizeof lu);
-        if (dense_solve_many(NX, lu, rhs, 2 * NX) != 0) return -1;
-        double wa[NX * NX], wg[NX * NX];
-        for (int row = 0; row < NX; row++)
-            for (int col = 0; col < NX; col++) {
-                wa[row * NX + col] = rhs[row * 2 * NX + col];
-                wg[row * NX + col] = rhs[row * 2 * NX + NX + col];
-            }
-        dense_transpose(NX, NX, ak, at);
-        dense_matmul(NX, NX, NX, hk, wa, t1); /* H_k W^-1 A_k */
-        dense_matmul(NX, NX, NX, at, t1, t2);
-        double change = largest(NX * NX, t2);
-        for (int k = 0; k < NX * NX; k++) hk[k] += t2[k];
-        dense_matmul(NX, NX, NX, wg, at, t1); /* W^-1 G_k A_k^T */
-        dense_matmul(NX, NX, NX, ak, t1, t2);
-        for (int k = 0; k < NX * NX; k++) gk[k] += t2[k];
-        dense_matmul(NX, NX, NX, ak, wa, t1);
-        memcpy(ak, t1, sizeof ak);
-        double size_h = largest(NX * NX, hk);
-        if (!all_finite(NX * NX, hk) || !all_finite(NX * NX, gk)) return -1;
-        if (change <= 1e-15 * size_h) {
-            for (int row = 0; row < NX; row++) /* (symmetric to rounding: made exactly so) */
-                for (int col = 0; col < NX; col++)
-                    x[row * NX + col] = 0.5 * (hk[row * NX + col] + hk[col * NX + row]);
-            return 0;
-        }
-    }
-    return -1;
-}
-
 int law_discretize(ModelInstance *m, LawData *d, double h, char *why, size_t size) {
     double a[NX * NX], b[NX * P], g[NX * N], c[P * NX];
     controller_sampled_plate(m, h, a, b, g, c);
@@ -136,7 +66,7 @@ int law_discretize(ModelInstance *m, LawData *d, double h, char *why, size_t siz
     for (int k = 0; k < NX * NX; k++) w[k] *= force2;
     dense_transpose(NX, NX, a, at);
     dense_transpose(P, NX, c, ct);
-    if (riccati(a, b, P, q, r, x) != 0 || riccati(at, ct, P, w, rn, s) != 0) {
+    if (dense_riccati(NX, P, a, b, q, r, x) != 0 || dense_riccati(NX, P, at, ct, w, rn, s) != 0) {
         char step[40];
         snprintf(why, size, "parameters 'lqr_deflection', 'lqr_voltage', 'kf_force', "
                  "'kf_noise': the Riccati equations have no stabilising solution at step %s s "

@@ -143,6 +143,36 @@ static void butterworth(int order, double corner_hz, double dt, double *a, doubl
         }
 }
 
+int sensor_lowpass(int order, double corner_hz, double dt, double *fa, double *fb, double *fc,
+                   double *fd, double complex *poles, char *why, size_t size) {
+    int nf = order * P;
+    double nyquist = 0.5 / dt;
+    if (!(corner_hz < nyquist)) {
+        snprintf(why, size, "parameter 'sensor_lowpass_hz' = %g Hz must be below the Nyquist "
+                 "frequency 1 / (2 h) = %g Hz of the step h = %g s; lower it or shorten the "
+                 "step", corner_hz, nyquist, dt);
+        return -1;
+    }
+    double a[ROLLOFF_MAX_ORDER * ROLLOFF_MAX_ORDER], b[ROLLOFF_MAX_ORDER];
+    double c[ROLLOFF_MAX_ORDER], d;
+    double complex unused[ROLLOFF_MAX_ORDER];
+    butterworth(order, corner_hz, dt, a, b, c, &d, poles ? poles : unused);
+    memset(fa, 0, sizeof(double) * nf * nf);
+    memset(fb, 0, sizeof(double) * nf * P);
+    memset(fc, 0, sizeof(double) * P * nf);
+    memset(fd, 0, sizeof(double) * P * P);
+    for (int ch = 0; ch < P; ch++) { /* kron(I_P, .) */
+        for (int i = 0; i < order; i++) {
+            for (int j = 0; j < order; j++)
+                fa[(ch * order + i) * nf + ch * order + j] = a[i * order + j];
+            fb[(ch * order + i) * P + ch] = b[i];
+            fc[ch * nf + ch * order + i] = c[i];
+        }
+        fd[ch * P + ch] = d;
+    }
+    return 0;
+}
+
 /* estimator.observer_gain: K with the eigenvalues of A - K c at the poles (Ackermann). */
 static int observer_gain(int n, const double *a, const double *c, const double complex *poles,
                          double *k_gain) {
@@ -180,29 +210,17 @@ int rolloff_discretize(RollOff *r, const double *est_phi, const double *est_gamm
                        const double *filter, double bandwidth, double damping, double dt,
                        char *why, size_t size) {
     int order = r->order, k = r->block, ns = r->n_states, nf = r->n_lowpass;
-    double nyquist = 0.5 / dt;
-    if (!(r->corner_hz < nyquist)) { /* estimator.sensor_lowpass */
-        snprintf(why, size, "parameter 'sensor_lowpass_hz' = %g Hz must be below the Nyquist "
-                 "frequency 1 / (2 h) = %g Hz of the step h = %g s; lower it or shorten the "
-                 "step", r->corner_hz, nyquist, dt);
-        return -1;
-    }
-    double fa[ROLLOFF_MAX_ORDER * ROLLOFF_MAX_ORDER], fb[ROLLOFF_MAX_ORDER];
-    double fc[ROLLOFF_MAX_ORDER], fd;
     double complex poles[3 + ROLLOFF_MAX_ORDER];
-    butterworth(order, r->corner_hz, dt, fa, fb, fc, &fd, poles + 3);
-    memset(r->fa, 0, sizeof(double) * nf * nf);
-    memset(r->fb, 0, sizeof(double) * nf * P);
-    memset(r->fc, 0, sizeof(double) * P * nf);
-    memset(r->fd, 0, sizeof(double) * P * P);
-    for (int ch = 0; ch < P; ch++) { /* kron(I_P, .) */
-        for (int i = 0; i < order; i++) {
-            for (int j = 0; j < order; j++)
-                r->fa[(ch * order + i) * nf + ch * order + j] = fa[i * order + j];
-            r->fb[(ch * order + i) * P + ch] = fb[i];
-            r->fc[ch * nf + ch * order + i] = fc[i];
-        }
-        r->fd[ch * P + ch] = fd;
+    if (sensor_lowpass(order, r->corner_hz, dt, r->fa, r->fb, r->fc, r->fd, poles + 3, why,
+                       size) != 0)
+        return -1;
+    /* one channel's */
+    double fa[ROLLOFF_MAX_ORDER * ROLLOFF_MAX_ORDER], fb[ROLLOFF_MAX_ORDER];
+    double fc[ROLLOFF_MAX_ORDER], fd = r->fd[0];
+    for (int i = 0; i < order; i++) {
+        for (int j = 0; j < order; j++) fa[i * order + j] = r->fa[i * nf + j];
+        fb[i] = r->fb[i * P];
+        fc[i] = r->fc[i];
     }
     double rot = sqrt(fmax(0.0, 1 - pow(damping, 2))); /* estimator_poles */
     poles[0] = cexp(dt * bandwidth * (-damping + rot * I));

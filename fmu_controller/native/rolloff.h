@@ -25,6 +25,12 @@ typedef struct {
     double *predicted, *corrected, *lowpass_state, *work;
 } RollOff;
 
+/* estimator.sensor_lowpass: the digital Butterworth of `order` at corner_hz for the step dt
+ * on each of the P sensors (kron(I_P, .): fa nf x nf, fb nf x P, fc P x nf, fd P x P, nf =
+ * order P) and one channel's poles (order of them, or poles NULL): 0, or -1 and why (a corner
+ * not below the Nyquist frequency, in the Python FMU's words). */
+int sensor_lowpass(int order, double corner_hz, double dt, double *fa, double *fb, double *fc,
+                   double *fd, double _Complex *poles, char *why, size_t size);
 /* Its arrays for `order` (freed first if any): 0, or -1 out of memory. */
 int rolloff_alloc(RollOff *r, int order, double corner_hz);
 void rolloff_free(RollOff *r);

@@ -178,18 +178,22 @@ int plate_validate(const Params *p, char *why, size_t size) {
 double plate_alpha(int i, const Params *p) { return PLATE_MODE_M[i] * M_PI / p->a; }
 double plate_beta(int i, const Params *p) { return PLATE_MODE_N[i] * M_PI / p->b; }
 
-/* q_sine-indexed rows as plate-mode rows: out (N x cols) = basis^T in (N x cols). */
-void plate_to_modes(const PlateStructure *m, const double *in, int cols, double *out) {
-    if (!m->basis) {
-        memcpy(out, in, sizeof(double) * (size_t)N * cols);
+/* q_sine-indexed rows as plate-mode rows of an n-mode basis: out (n x cols) = basis^T in. */
+static void to_modes(int n, const double *basis, const double *in, int cols, double *out) {
+    if (!basis) {
+        memcpy(out, in, sizeof(double) * (size_t)n * cols);
         return;
     }
-    for (int i = 0; i < N; i++)
+    for (int i = 0; i < n; i++)
         for (int c = 0; c < cols; c++) {
             double sum = 0.0;
-            for (int k = 0; k < N; k++) sum += m->basis[k * N + i] * in[k * cols + c];
+            for (int k = 0; k < n; k++) sum += basis[k * n + i] * in[k * cols + c];
             out[i * cols + c] = sum;
         }
+}
+
+void plate_to_modes(const PlateStructure *m, const double *in, int cols, double *out) {
+    to_modes(N, m->basis, in, cols, out);
 }
 
 /* piezo._interval_products: int_lo^hi sin(k_i s) sin(k_j s) ds (ss) and cos cos (cc). */
@@ -197,30 +201,46 @@ static double cos_integral(double w, double lo, double hi) {
     return w > 0.0 ? (sin(w * hi) - sin(w * lo)) / w : hi - lo;
 }
 
-/* model.laminate_modes: the frequencies and the basis of the plate with laminate patches. */
-static int laminate_modes(PlateStructure *m, const Params *p, char *why, size_t size) {
-    double sx[N * N], cx[N * N], sy[N * N], cy[N * N];
-    double dm[N * N], dk[N * N], al[N], be[N];
-    for (int i = 0; i < N; i++) {
-        al[i] = plate_alpha(i, p);
-        be[i] = plate_beta(i, p);
+/* model.laminate_modes for the n modes (mode_m, mode_n): their frequencies (omega, the bare
+ * plate's on entry) and the basis (n x n, allocated) of the plate with laminate patches. */
+static int laminate_modes(int n, const int *mode_m, const int *mode_n, double *omega,
+                          const double *mass, double **basis_out, const Params *p, char *why,
+                          size_t size) {
+    size_t nn = (size_t)n * n;
+    /* sx cx sy cy dm dk ss cc l inv t a unit vectors weight, then al be w; order */
+    double *heap = (double *)calloc(15 * nn + 3 * (size_t)n, sizeof(double));
+    int *order = (int *)malloc(sizeof(int) * (size_t)n);
+    double *basis = (double *)malloc(sizeof(double) * nn);
+    if (!heap || !order || !basis) {
+        free(heap);
+        free(order);
+        free(basis);
+        snprintf(why, size, "out of memory");
+        return -1;
     }
-    double ss[N * N] = {0}, cc[N * N] = {0};
+    double *sx = heap, *cx = sx + nn, *sy = cx + nn, *cy = sy + nn, *dm = cy + nn,
+           *dk = dm + nn, *ss = dk + nn, *cc = ss + nn, *l = cc + nn, *inv = l + nn,
+           *t = inv + nn, *a = t + nn, *unit = a + nn, *vectors = unit + nn,
+           *weight = vectors + nn, *al = weight + nn, *be = al + n, *w = be + n;
+    for (int i = 0; i < n; i++) {
+        al[i] = mode_m[i] * M_PI / p->a;
+        be[i] = mode_n[i] * M_PI / p->b;
+    }
     for (int k = 0; k < P; k++) {
         double x1 = p->patch_x[k] - p->patch_a / 2, x2 = p->patch_x[k] + p->patch_a / 2;
         double y1 = p->patch_y[k] - p->patch_b / 2, y2 = p->patch_y[k] + p->patch_b / 2;
-        for (int i = 0; i < N; i++)
-            for (int j = 0; j < N; j++) {
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) {
                 double mx = cos_integral(fabs(al[i] - al[j]), x1, x2);
                 double px = cos_integral(al[i] + al[j], x1, x2);
                 double my = cos_integral(fabs(be[i] - be[j]), y1, y2);
                 double py = cos_integral(be[i] + be[j], y1, y2);
-                sx[i * N + j] = 0.5 * (mx - px);
-                cx[i * N + j] = 0.5 * (mx + px);
-                sy[i * N + j] = 0.5 * (my - py);
-                cy[i * N + j] = 0.5 * (my + py);
+                sx[i * n + j] = 0.5 * (mx - px);
+                cx[i * n + j] = 0.5 * (mx + px);
+                sy[i * n + j] = 0.5 * (my - py);
+                cy[i * n + j] = 0.5 * (my + py);
             }
-        for (int e = 0; e < N * N; e++) {
+        for (size_t e = 0; e < nn; e++) {
             ss[e] += sx[e] * sy[e];
             cc[e] += cx[e] * cy[e];
         }
@@ -228,93 +248,93 @@ static int laminate_modes(PlateStructure *m, const Params *p, char *why, size_t 
     double half = p->h / 2.0;
     double layer = p->E_p * (pow(half + p->patch_h, 3) - pow(half, 3)) /
                    (3.0 * (1.0 - pow(p->nu_p, 2)));
-    for (int i = 0; i < N; i++)
-        for (int j = 0; j < N; j++) {
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) {
             double a2i = al[i] * al[i], a2j = al[j] * al[j], b2i = be[i] * be[i],
                    b2j = be[j] * be[j];
             double curvature = a2i * a2j + b2i * b2j + p->nu_p * (a2i * b2j + b2i * a2j);
             double twist = 2.0 * (1.0 - p->nu_p) * ((al[i] * be[i]) * (al[j] * be[j]));
-            dm[i * N + j] = 2.0 * p->rho_p * p->patch_h * ss[i * N + j];
-            dk[i * N + j] = 2.0 * layer * (curvature * ss[i * N + j] + twist * cc[i * N + j]);
+            dm[i * n + j] = 2.0 * p->rho_p * p->patch_h * ss[i * n + j];
+            dk[i * n + j] = 2.0 * layer * (curvature * ss[i * n + j] + twist * cc[i * n + j]);
         }
+    int status = -1;
     /* M + dM = L L^T, then the symmetric (L^-1)(K + dK)(L^-T) */
-    double l[N * N] = {0}, inv[N * N] = {0}, t[N * N], a[N * N], unit[N * N], w[N];
-    for (int j = 0; j < N; j++) {
-        double d = m->mass[j] + dm[j * N + j];
-        for (int k = 0; k < j; k++) d -= l[j * N + k] * l[j * N + k];
+    for (int j = 0; j < n; j++) {
+        double d = mass[j] + dm[j * n + j];
+        for (int k = 0; k < j; k++) d -= l[j * n + k] * l[j * n + k];
         if (!(d > 0.0)) {
             snprintf(why, size, "the laminate plate's mass matrix is not positive definite");
-            return -1;
+            goto done;
         }
-        l[j * N + j] = sqrt(d);
-        for (int i = j + 1; i < N; i++) {
-            double s = dm[i * N + j];
-            for (int k = 0; k < j; k++) s -= l[i * N + k] * l[j * N + k];
-            l[i * N + j] = s / l[j * N + j];
-        }
-    }
-    for (int j = 0; j < N; j++) { /* inv = L^-1, lower triangular */
-        inv[j * N + j] = 1.0 / l[j * N + j];
-        for (int i = j + 1; i < N; i++) {
-            double s = 0.0;
-            for (int k = j; k < i; k++) s -= l[i * N + k] * inv[k * N + j];
-            inv[i * N + j] = s / l[i * N + i];
+        l[j * n + j] = sqrt(d);
+        for (int i = j + 1; i < n; i++) {
+            double s = dm[i * n + j];
+            for (int k = 0; k < j; k++) s -= l[i * n + k] * l[j * n + k];
+            l[i * n + j] = s / l[j * n + j];
         }
     }
-    for (int i = 0; i < N; i++) /* t = inv (K + dK) */
-        for (int j = 0; j < N; j++) {
+    for (int j = 0; j < n; j++) { /* inv = L^-1, lower triangular */
+        inv[j * n + j] = 1.0 / l[j * n + j];
+        for (int i = j + 1; i < n; i++) {
             double s = 0.0;
-            for (int k = 0; k < N; k++) {
-                double kk = dk[k * N + j] + (k == j ? m->mass[k] * (m->omega[k] * m->omega[k]) : 0);
-                s += inv[i * N + k] * kk;
+            for (int k = j; k < i; k++) s -= l[i * n + k] * inv[k * n + j];
+            inv[i * n + j] = s / l[i * n + i];
+        }
+    }
+    for (int i = 0; i < n; i++) /* t = inv (K + dK) */
+        for (int j = 0; j < n; j++) {
+            double s = 0.0;
+            for (int k = 0; k < n; k++) {
+                double kk = dk[k * n + j] + (k == j ? mass[k] * (omega[k] * omega[k]) : 0);
+                s += inv[i * n + k] * kk;
             }
-            t[i * N + j] = s;
+            t[i * n + j] = s;
         }
-    for (int i = 0; i < N; i++) /* a = t inv^T */
-        for (int j = 0; j < N; j++) {
+    for (int i = 0; i < n; i++) /* a = t inv^T */
+        for (int j = 0; j < n; j++) {
             double s = 0.0;
-            for (int k = 0; k < N; k++) s += t[i * N + k] * inv[j * N + k];
-            a[i * N + j] = s;
+            for (int k = 0; k < n; k++) s += t[i * n + k] * inv[j * n + k];
+            a[i * n + j] = s;
         }
-    for (int i = 0; i < N; i++) /* exactly symmetric, as eigh reads one triangle */
-        for (int j = 0; j < i; j++) a[j * N + i] = a[i * N + j];
-    symmetric_eigen(N, a, unit, w);
-    double vectors[N * N], weight[N * N];
-    for (int i = 0; i < N; i++) /* vectors = inv^T unit */
-        for (int j = 0; j < N; j++) {
+    for (int i = 0; i < n; i++) /* exactly symmetric, as eigh reads one triangle */
+        for (int j = 0; j < i; j++) a[j * n + i] = a[i * n + j];
+    symmetric_eigen(n, a, unit, w);
+    for (int i = 0; i < n; i++) /* vectors = inv^T unit */
+        for (int j = 0; j < n; j++) {
             double s = 0.0;
-            for (int k = 0; k < N; k++) s += inv[k * N + i] * unit[k * N + j];
-            vectors[i * N + j] = s;
-            weight[i * N + j] = fabs(s);
+            for (int k = 0; k < n; k++) s += inv[k * n + i] * unit[k * n + j];
+            vectors[i * n + j] = s;
+            weight[i * n + j] = fabs(s);
         }
-    int order[N];
-    for (int round = 0; round < N; round++) { /* the largest remaining component pairs them */
-        int best = 0;
-        for (int e = 1; e < N * N; e++)
+    for (int round = 0; round < n; round++) { /* the largest remaining component pairs them */
+        size_t best = 0;
+        for (size_t e = 1; e < nn; e++)
             if (weight[e] > weight[best]) best = e;
-        int sine = best / N, plate = best % N;
+        int sine = (int)(best / n), plate = (int)(best % n);
         order[sine] = plate;
-        for (int k = 0; k < N; k++) {
-            weight[sine * N + k] = -1.0;
-            weight[k * N + plate] = -1.0;
+        for (int k = 0; k < n; k++) {
+            weight[sine * n + k] = -1.0;
+            weight[k * n + plate] = -1.0;
         }
     }
-    m->basis = (double *)malloc(sizeof(double) * N * N);
-    if (!m->basis) {
-        snprintf(why, size, "out of memory");
-        return -1;
+    for (int j = 0; j < n; j++) {
+        double scale = sqrt(mass[j]);
+        for (int i = 0; i < n; i++) basis[i * n + j] = vectors[i * n + order[j]] * scale;
     }
-    for (int j = 0; j < N; j++) {
-        double scale = sqrt(m->mass[j]);
-        for (int i = 0; i < N; i++) m->basis[i * N + j] = vectors[i * N + order[j]] * scale;
-    }
-    for (int j = 0; j < N; j++) {
-        double d = m->basis[j * N + j];
+    for (int j = 0; j < n; j++) {
+        double d = basis[j * n + j];
         double sign = d > 0 ? 1.0 : d < 0 ? -1.0 : 0.0;
-        for (int i = 0; i < N; i++) m->basis[i * N + j] *= sign;
-        m->omega[j] = sqrt(w[order[j]]);
+        for (int i = 0; i < n; i++) basis[i * n + j] *= sign;
+        omega[j] = sqrt(w[order[j]]);
     }
-    return 0;
+    *basis_out = basis;
+    basis = NULL;
+    status = 0;
+done:
+    free(heap);
+    free(order);
+    free(basis);
+    return status;
 }
 
 /* membrane.Membrane: the matrices G_s (term by term, in the order of sorted (p, r), then the
@@ -413,12 +433,18 @@ static int membrane(PlateStructure *m, const Params *p, char *why, size_t size) 
     return 0;
 }
 
-static void piezo(PlateStructure *m, const Params *p) {
+/* piezo.actuator_matrix and sensor_matrix of the n modes (mode_m, mode_n) in the plate's
+ * modes (basis, or NULL): actuator (n x P, N per V), sensor (P x n, V per m); 0, or -1 out of
+ * memory. */
+static int piezo(int n, const int *mode_m, const int *mode_n, const double *basis,
+                 const Params *p, double *actuator, double *sensor) {
     double lambda = p->E_p * p->d31 * (p->h + p->patch_h) / (2.0 * (1.0 - p->nu_p));
     double capacitance = p->eps33 * p->patch_a * p->patch_b / p->patch_h;
-    double b[N * P], st[N * P];
-    for (int i = 0; i < N; i++) {
-        double al = plate_alpha(i, p), be = plate_beta(i, p);
+    double *heap = (double *)malloc(sizeof(double) * 3 * (size_t)n * P);
+    if (!heap) return -1;
+    double *b = heap, *st = b + (size_t)n * P, *sensor_t = st + (size_t)n * P;
+    for (int i = 0; i < n; i++) {
+        double al = mode_m[i] * M_PI / p->a, be = mode_n[i] * M_PI / p->b;
         for (int k = 0; k < P; k++) {
             double x1 = p->patch_x[k] - p->patch_a / 2, x2 = p->patch_x[k] + p->patch_a / 2;
             double y1 = p->patch_y[k] - p->patch_b / 2, y2 = p->patch_y[k] + p->patch_b / 2;
@@ -429,11 +455,12 @@ static void piezo(PlateStructure *m, const Params *p) {
             st[i * P + k] = -(lambda * mu) / capacitance; /* S^T */
         }
     }
-    plate_to_modes(m, b, P, m->actuator);
-    double sensor_t[N * P];
-    plate_to_modes(m, st, P, sensor_t);
+    to_modes(n, basis, b, P, actuator);
+    to_modes(n, basis, st, P, sensor_t);
     for (int k = 0; k < P; k++)
-        for (int i = 0; i < N; i++) m->sensor[k * N + i] = sensor_t[i * P + k];
+        for (int i = 0; i < n; i++) sensor[k * n + i] = sensor_t[i * P + k];
+    free(heap);
+    return 0;
 }
 
 double plate_static_loop_gain(const Params *p, int n_terms) {
@@ -466,16 +493,25 @@ double plate_static_loop_gain(const Params *p, int n_terms) {
     return w[P - 1];
 }
 
-int plate_structure(PlateStructure *s, const Params *p, int nonlinear, char *why, size_t size) {
-    memset(s, 0, sizeof *s);
+/* modes.natural_frequency and the modal mass of the bare plate's n modes */
+static void bare_modes(int n, const int *mode_m, const int *mode_n, const Params *p,
+                       double *omega, double *mass) {
     double rho_h = p->rho * p->h;
     double D = p->E * pow(p->h, 3) / (12.0 * (1.0 - pow(p->nu, 2)));
-    for (int i = 0; i < N; i++) {
-        double mm = PLATE_MODE_M[i], nm = PLATE_MODE_N[i];
-        s->omega[i] = pow(M_PI, 2) * (pow(mm / p->a, 2) + pow(nm / p->b, 2)) * sqrt(D / rho_h);
-        s->mass[i] = rho_h * p->a * p->b / 4.0;
+    for (int i = 0; i < n; i++) {
+        double mm = mode_m[i], nm = mode_n[i];
+        omega[i] = pow(M_PI, 2) * (pow(mm / p->a, 2) + pow(nm / p->b, 2)) * sqrt(D / rho_h);
+        mass[i] = rho_h * p->a * p->b / 4.0;
     }
-    if (p->patch_model == PATCH_LAMINATE && laminate_modes(s, p, why, size) != 0) return -1;
+}
+
+int plate_structure(PlateStructure *s, const Params *p, int nonlinear, char *why, size_t size) {
+    memset(s, 0, sizeof *s);
+    bare_modes(N, PLATE_MODE_M, PLATE_MODE_N, p, s->omega, s->mass);
+    if (p->patch_model == PATCH_LAMINATE &&
+        laminate_modes(N, PLATE_MODE_M, PLATE_MODE_N, s->omega, s->mass, &s->basis, p, why,
+                       size) != 0)
+        return -1;
     for (int i = 0; i < N; i++) s->stiffness[i] = s->mass[i] * (s->omega[i] * s->omega[i]);
     if (nonlinear) {
         if (membrane(s, p, why, size) != 0) return -1;
@@ -487,7 +523,77 @@ int plate_structure(PlateStructure *s, const Params *p, int nonlinear, char *why
             return -1;
         }
     }
-    piezo(s, p);
+    if (piezo(N, PLATE_MODE_M, PLATE_MODE_N, s->basis, p, s->actuator, s->sensor) != 0) {
+        snprintf(why, size, "out of memory");
+        return -1;
+    }
+    return 0;
+}
+
+int plate_modes(PlateModes *s, const Params *p, int count, const int *mode_m,
+                const int *mode_n, char *why, size_t size) {
+    memset(s, 0, sizeof *s);
+    s->n = count;
+    size_t n = (size_t)count;
+    s->omega = (double *)calloc(n, sizeof(double));
+    s->mass = (double *)calloc(n, sizeof(double));
+    s->stiffness = (double *)calloc(n, sizeof(double));
+    s->actuator = (double *)calloc(n * P, sizeof(double));
+    s->sensor = (double *)calloc(n * P, sizeof(double));
+    if (!s->omega || !s->mass || !s->stiffness || !s->actuator || !s->sensor) {
+        snprintf(why, size, "out of memory");
+        return -1;
+    }
+    bare_modes(count, mode_m, mode_n, p, s->omega, s->mass);
+    if (p->patch_model == PATCH_LAMINATE &&
+        laminate_modes(count, mode_m, mode_n, s->omega, s->mass, &s->basis, p, why, size) != 0)
+        return -1;
+    for (int i = 0; i < count; i++) s->stiffness[i] = s->mass[i] * (s->omega[i] * s->omega[i]);
+    if (piezo(count, mode_m, mode_n, s->basis, p, s->actuator, s->sensor) != 0) {
+        snprintf(why, size, "out of memory");
+        return -1;
+    }
+    return 0;
+}
+
+void plate_modes_free(PlateModes *s) {
+    double **arrays[] = {&s->omega, &s->mass, &s->stiffness, &s->basis, &s->actuator,
+                         &s->sensor};
+    for (size_t k = 0; k < sizeof arrays / sizeof arrays[0]; k++) {
+        free(*arrays[k]);
+        *arrays[k] = NULL;
+    }
+}
+
+typedef struct {
+    double key;
+    int m, n;
+} ModeKey;
+
+static int by_frequency(const void *x, const void *y) {
+    const ModeKey *a = (const ModeKey *)x, *b = (const ModeKey *)y;
+    if (a->key != b->key) return a->key < b->key ? -1 : 1;
+    if (a->m != b->m) return a->m < b->m ? -1 : 1;
+    return (a->n > b->n) - (a->n < b->n);
+}
+
+int plate_lowest_modes(int count, double a, double b, int *mode_m, int *mode_n) {
+    /* every mode among the count lowest has m <= count and n <= count */
+    ModeKey *all = (ModeKey *)malloc(sizeof(ModeKey) * (size_t)count * count);
+    if (!all) return -1;
+    int k = 0;
+    for (int m = 1; m <= count; m++)
+        for (int n = 1; n <= count; n++, k++) {
+            all[k].key = pow(m / a, 2) + pow(n / b, 2);
+            all[k].m = m;
+            all[k].n = n;
+        }
+    qsort(all, (size_t)k, sizeof *all, by_frequency);
+    for (int i = 0; i < count; i++) {
+        mode_m[i] = all[i].m;
+        mode_n[i] = all[i].n;
+    }
+    free(all);
     return 0;
 }
 

@@ -36,12 +36,31 @@ typedef struct {
     double kappa;           /* the substep bound's stiffening coefficient */
 } PlateStructure;
 
+/* A linear plate's modes for a mode set chosen at run time (a controller's residual-mode
+ * observer models more modes than the build's): fmu_plate.PlateModel's frequencies, masses,
+ * laminate modes and piezo matrices of a linear plate with these modes. */
+typedef struct {
+    int n;
+    double *omega, *mass, *stiffness; /* n */
+    double *basis;                    /* n x n, or NULL (ideal patches) */
+    double *actuator;                 /* n x P, N per V */
+    double *sensor;                   /* P x n, V per m */
+} PlateModes;
+
 /* The rules among several parameters (each alone within its declaration): 0, or -1 and why. */
 int plate_validate(const Params *p, char *why, size_t size);
 /* Frequencies, masses, the laminate modes, the piezo matrices and, with `nonlinear`, the
  * membrane's pair table and kappa: 0, or -1 and why (free it with plate_structure_free). */
 int plate_structure(PlateStructure *s, const Params *p, int nonlinear, char *why, size_t size);
 void plate_structure_free(PlateStructure *s);
+/* The linear plate of the `count` modes (mode_m[i], mode_n[i]): 0, or -1 and why (free it with
+ * plate_modes_free, also after a failure). */
+int plate_modes(PlateModes *s, const Params *p, int count, const int *mode_m,
+                const int *mode_n, char *why, size_t size);
+void plate_modes_free(PlateModes *s);
+/* modes.lowest_modes: the `count` modes of lowest frequency of the a x b plate, ascending, ties
+ * broken by (m, n): 0, or -1 out of memory. */
+int plate_lowest_modes(int count, double a, double b, int *mode_m, int *mode_n);
 /* lambda_max(-(G_0 + G_0^T) / 2), G_0 (P x P, V/V) the static sensor gain of the simply
  * supported bare plate summed over the sine modes inside the ellipse of `n_terms` lattice
  * points (piezo.static_sensor_gain): the static loop gain that bounds collocated feedback. */
