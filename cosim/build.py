@@ -47,7 +47,12 @@ from fmu_runtime.packaging import (
 from fmu_runtime.parameters import declared
 from fmu_runtime.relocation import RelocationError, check_imports, runtime_of
 from fmu_runtime.slave import BuildStructure
-from fmu_runtime.standalone import StandaloneRecipe, build_standalone, standalone_guid
+from fmu_runtime.standalone import (
+    StandaloneRecipe,
+    build_standalone,
+    build_targets,
+    standalone_guid,
+)
 
 from .system import ConfigurationError, Structure, structure_for
 
@@ -362,12 +367,14 @@ def stale_standalone(out_dir: Path) -> bool:
             or not all((python_dir / path).exists() for path in paths))
 
 
-def build_standalone_all(python_dir: Path, log: Callable[[str], None] = print) -> list[Path]:
+def build_standalone_all(python_dir: Path, log: Callable[[str], None] = print,
+                         macos: bool = False) -> list[Path]:
     """The standalone FMUs of ``python_dir``'s Python FMUs (same structure, same variables),
     all or nothing: the plate as FMI 2.0 into ``python_dir/standalone`` and as FMI 3.0 into
     ``python_dir/fmi3``; the laws with a C core (``STANDALONE_LAWS``) the same way, each other
     law's FMU of the folder copied into ``standalone`` as its Python FMU (said in the log and
-    in standalone.txt; ``fmi3`` holds only standalone FMUs).
+    in standalone.txt; ``fmi3`` holds only standalone FMUs). Linux and Windows binaries, with
+    ``macos`` the macOS ones too (cross-compiled by zig's C compiler, never run).
     """
     recipe = plate_standalone_recipe(python_dir / "Plate.fmu")  # (refused before any folder)
     out_dir, fmi3_dir = python_dir / STANDALONE_FOLDER, python_dir / FMI3_FOLDER
@@ -387,7 +394,7 @@ def build_standalone_all(python_dir: Path, log: Callable[[str], None] = print) -
         # (the compilers run as subprocesses: two at a time use both cores)
         with ThreadPoolExecutor(max_workers=2) as pool:
             paths = list(pool.map(lambda job: build_standalone(
-                job[0], staging / f"{job[0].model_identifier}-{job[1]}", job[1]), jobs))
+                job[0], staging / f"{job[0].model_identifier}-{job[1]}", job[1], macos), jobs))
         staged = [(path, folder, summary)
                   for path, (_, _, folder, summary) in zip(paths, jobs, strict=True)]
         for law in CONTROLLERS.values():
@@ -444,6 +451,10 @@ def add_build_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--standalone", action="store_true",
                         help="also build the standalone FMUs (models in C, no Python at run "
                              "time) into OUT/standalone/ (FMI 2.0) and OUT/fmi3/ (FMI 3.0)")
+    parser.add_argument("--macos", action="store_true",
+                        help="with --standalone: also their macOS binaries (x86_64; FMI 3.0 "
+                             "also arm64), cross-compiled by zig's C compiler (pip install "
+                             "ziglang); built, never run")
 
 
 def modes_arg(args: argparse.Namespace) -> Sequence[tuple[int, int]] | int:
@@ -463,9 +474,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 def build_from_args(args: argparse.Namespace) -> int:
     """``cosim build`` and ``build_fmus.py`` with ``add_build_arguments``' options."""
     try:
+        if args.macos and not args.standalone:
+            raise BuildError("--macos builds the standalone FMUs' macOS binaries: give "
+                             "--standalone too")
+        if args.macos:
+            build_targets(3, macos=True)  # (refused without zig, before anything is built)
         build_all(Path(args.out), modes_arg(args), args.patches, python=args.python)
         if args.standalone:
-            build_standalone_all(Path(args.out))
+            build_standalone_all(Path(args.out), macos=args.macos)
     except BuildError as exc:
         print(f"build failed: {exc}", file=sys.stderr)
         return 1

@@ -18,10 +18,12 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import importlib.util
 import os
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 import uuid
 import xml.etree.ElementTree as ET
@@ -55,16 +57,57 @@ FACE_SOURCES = {
                                    "fmi2_states.h", "fmi2_calls.h")],
     3: [NATIVE / "fmi3_model_face.c"],
 }
-# Where each version puts its binaries (FMI 2.0 and 3.0 name the platforms differently).
-PLATFORMS = {2: ("linux64", "win64"), 3: ("x86_64-linux", "x86_64-windows")}
 CONFIG_HEADER = "model_config.h"
 FLAGS = ["-shared", "-O3", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off", "-std=gnu11",
          "-DSMARTPLATE_STANDALONE"]
-LINUX_FLAGS = ["-fPIC", "-fvisibility=hidden"]  # only the FMI functions are exported
-LINUX_LIBS = ["-lm"]
+
+
+@dataclass(frozen=True, eq=False)  # (compared and hashed by identity: each is one platform)
+class Target:
+    """A platform the standalone binaries are built for: its folder under ``binaries/`` in each
+    FMI version that names it, the flags of every translation unit (``objects``) and of the
+    link (``link``, ``libs`` after the inputs), and zig's target triple where zig's C compiler
+    (the ``ziglang`` package) cross-compiles it.
+    """
+
+    name: str
+    folders: dict[int, str]
+    suffix: str
+    objects: tuple[str, ...]
+    link: tuple[str, ...] = ()
+    libs: tuple[str, ...] = ()
+    zig: str | None = None
+
+    def compiler(self) -> list[str] | None:
+        """The compiler's command, or None where it is not installed (Linux: none is an
+        error).
+        """
+        if self.zig is not None:
+            if importlib.util.find_spec("ziglang") is None:
+                return None
+            return [sys.executable, "-m", "ziglang", "cc", "-target", self.zig]
+        if self is WINDOWS:
+            compiler = win64_compiler()
+        else:
+            compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+        return [compiler] if compiler else None
+
+
+# Only the FMI functions are exported.
+LINUX = Target("Linux", {2: "linux64", 3: "x86_64-linux"}, ".so",
+               ("-fPIC", "-fvisibility=hidden"), libs=("-lm",))
 # A DLL that imports only KERNEL32 and msvcrt, reproducible (no time stamp, fixed image base).
-WIN64_FLAGS = ["-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc", "-s",
-               "-Wl,--no-insert-timestamp,--disable-auto-image-base"]
+WINDOWS = Target("Windows", {2: "win64", 3: "x86_64-windows"}, ".dll",
+                 ("-D__USE_MINGW_ANSI_STDIO=1",),
+                 ("-static-libgcc", "-s", "-Wl,--no-insert-timestamp,--disable-auto-image-base"))
+# macOS, cross-compiled by zig (libSystem only; -fno-sanitize: zig's clang adds UBSan's runtime
+# at -O0). FMI 2.0 names no folder for Apple silicon.
+_MACOS_FLAGS = ("-fPIC", "-fvisibility=hidden", "-fno-sanitize=undefined")
+MACOS_X86_64 = Target("macOS x86_64", {2: "darwin64", 3: "x86_64-darwin"}, ".dylib",
+                      _MACOS_FLAGS, libs=("-lm",), zig="x86_64-macos")
+MACOS_AARCH64 = Target("macOS arm64", {3: "aarch64-darwin"}, ".dylib", _MACOS_FLAGS,
+                       libs=("-lm",), zig="aarch64-macos")
+MACOS = (MACOS_X86_64, MACOS_AARCH64)
 STANDALONE_TOOL = "standalone C model, no run-time dependency"
 
 _KINDS = {"Real": "MV_REAL", "Integer": "MV_INTEGER", "Boolean": "MV_BOOLEAN"}
@@ -255,18 +298,12 @@ def _all_sources(recipe: StandaloneRecipe, fmi_version: int, folder: Path, guid:
     return [p.name for p in sources(recipe, fmi_version) if p.suffix == ".c"] + [IDENTITY_SOURCE]
 
 
-def compile_command(compiler: str, c_files: Sequence[str], output: str, headers: str,
-                    windows: bool, optimize: str = "-O3") -> list[str]:
+def compile_command(compiler: Sequence[str], c_files: Sequence[str], output: str, headers: str,
+                    target: Target, optimize: str = "-O3") -> list[str]:
     """The command that compiles a standalone binary in its sources' folder."""
-    target = WIN64_FLAGS if windows else LINUX_FLAGS
-    libs = [] if windows else LINUX_LIBS
     flags = [optimize if f == "-O3" else f for f in FLAGS]
-    return [compiler, *flags, *target, "-I.", f"-I{headers}", *c_files, "-o", output, *libs]
-
-
-def _compiler(windows: bool) -> str | None:
-    return win64_compiler() if windows else (
-        os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc"))
+    return [*compiler, *flags, *target.objects, *target.link, "-I.", f"-I{headers}", *c_files,
+            "-o", output, *target.libs]
 
 
 def _run(cmd: list[str], folder: Path, what: str) -> None:
@@ -276,7 +313,7 @@ def _run(cmd: list[str], folder: Path, what: str) -> None:
 
 
 @functools.cache
-def _face_objects(compiler: str, headers: str, fmi_version: int, windows: bool,
+def _face_objects(compiler: tuple[str, ...], headers: str, fmi_version: int, target: Target,
                   sources_digest: str) -> tuple[tuple[str, bytes], ...]:
     """The object files of a face and the shared code, which no model's configuration enters:
     compiled once per process for the same compiler and sources, and linked into every
@@ -289,32 +326,30 @@ def _face_objects(compiler: str, headers: str, fmi_version: int, windows: bool,
         for path in shared:
             shutil.copy2(path, folder / path.name)
         c_files = [p.name for p in shared if p.suffix == ".c"]
-        target = WIN64_FLAGS[:1] if windows else LINUX_FLAGS
         flags = [f for f in FLAGS if f != "-shared"]
-        _run([compiler, *flags, *target, "-I.", f"-I{headers}", "-c", *c_files], folder,
-             f"the standalone FMI {fmi_version}.0 face")
+        for c_file in c_files:  # (one per command: zig's cc compiles only the first of several)
+            _run([*compiler, *flags, *target.objects, "-I.", f"-I{headers}", "-c", c_file],
+                 folder, f"the standalone FMI {fmi_version}.0 face ({target.name})")
         return tuple((Path(c).with_suffix(".o").name, (folder / Path(c).with_suffix(".o")
                                                        ).read_bytes()) for c in c_files)
 
 
-def compile_binary(recipe: StandaloneRecipe, fmi_version: int, guid: str, windows: bool
+def compile_binary(recipe: StandaloneRecipe, fmi_version: int, guid: str, target: Target
                    ) -> bytes | None:
-    """The Linux .so (``windows`` False) or the Windows .dll (None without MinGW-w64), both
-    x86_64, of the FMI ``fmi_version`` face: the model's core compiled with this build's
-    model_config.h, linked with the face's objects (``_face_objects``).
+    """The binary for ``target`` of the FMI ``fmi_version`` face (None where its compiler is
+    not installed): the model's core compiled with this build's model_config.h, linked with the
+    face's objects (``_face_objects``).
     """
-    compiler = _compiler(windows)
+    compiler = target.compiler()
     if compiler is None:
-        if windows:
+        if target is not LINUX:
             return None
         raise BuildError("no C compiler found (install gcc or set CC): it builds the "
                          "standalone FMUs")
     headers = str(fmi_headers())
     digest = hashlib.sha256(b"".join(
         p.read_bytes() for p in [*FACE_SOURCES[fmi_version], *COMMON_SOURCES]))
-    objects = _face_objects(compiler, headers, fmi_version, windows, digest.hexdigest())
-    suffix = ".dll" if windows else ".so"
-    target = WIN64_FLAGS[:1] if windows else LINUX_FLAGS
+    objects = _face_objects(tuple(compiler), headers, fmi_version, target, digest.hexdigest())
     # -O0 for the model's setup, -O3 for its per-step kernels and dense linear algebra (as for
     # the face objects): the setup compiles in a sixth of the time, and without -ffast-math the
     # numbers are the same
@@ -326,12 +361,12 @@ def compile_binary(recipe: StandaloneRecipe, fmi_version: int, guid: str, window
         for name, data in objects:
             (folder / name).write_bytes(data)
         core = [p.name for p in recipe.sources if p.suffix == ".c"] + [IDENTITY_SOURCE]
-        compile_object = [compiler, *flags, *target, "-I.", f"-I{headers}"]
+        compile_object = [*compiler, *flags, *target.objects, "-I.", f"-I{headers}"]
         compile_kernel = ["-O3" if f == "-O0" else f for f in compile_object]
-        output = recipe.model_identifier + suffix
+        output = recipe.model_identifier + target.suffix
         cmd = compile_command(compiler, [*(Path(c).with_suffix(".o").name for c in core),
                                          *(name for name, _ in objects)], output, headers,
-                              windows, optimize="-O0")
+                              target, optimize="-O0")
         # The same inputs give the same bytes (the flags make the DLL reproducible): a folder
         # built again in this process reuses its binaries.
         inputs = hashlib.sha256(repr((compile_object, sorted(fast), cmd)).encode())
@@ -343,7 +378,7 @@ def compile_binary(recipe: StandaloneRecipe, fmi_version: int, guid: str, window
                 command = compile_kernel if c_file in fast else compile_object
                 (folder / Path(c_file).with_suffix(".o")).write_bytes(
                     _core_object(command, c_file, folder, recipe.model_identifier))
-            _run(cmd, folder, f"the standalone {recipe.model_identifier}")
+            _run(cmd, folder, f"the standalone {recipe.model_identifier} ({target.name})")
             _BINARIES[key] = (folder / output).read_bytes()
         return _BINARIES[key]
 
@@ -473,48 +508,67 @@ def _check_variables(xml_text: bytes, recipe: StandaloneRecipe) -> None:
                          f"{recipe.model_identifier} is compiled with (rebuild the Python FMUs)")
 
 
-def build_note(recipe: StandaloneRecipe, fmi_version: int) -> str:
+def build_note(recipe: StandaloneRecipe, fmi_version: int, built: Sequence[Target]) -> str:
     """sources/BUILD.txt: how to compile the binary on another platform."""
     c_files = [p.name for p in sources(recipe, fmi_version) if p.suffix == ".c"]
     c_files.append(IDENTITY_SOURCE)
-    ident, (linux_dir, windows_dir) = recipe.model_identifier, PLATFORMS[fmi_version]
+    ident = recipe.model_identifier
     headers = f"<FMI {fmi_version}.0 headers>"
-    linux = " ".join(compile_command("cc", c_files, f"{ident}.so", headers, False))
-    win64 = " ".join(compile_command(WIN64_COMPILER, c_files, f"{ident}.dll", headers, True))
+    how = {LINUX: ("Linux", ["cc"]),
+           WINDOWS: ("Windows, cross-compiled with MinGW-w64", [WIN64_COMPILER])}
+    for target in MACOS:
+        how[target] = (f"{target.name}, cross-compiled with zig's C compiler (pip install "
+                       "ziglang)", ["python", "-m", "ziglang", "cc", "-target", str(target.zig)])
+    shown = [t for t in (LINUX, WINDOWS, *built) if fmi_version in t.folders]
+    lines = []
+    for target in dict.fromkeys(shown):
+        title, compiler = how[target]
+        command = compile_command(compiler, c_files, f"{ident}{target.suffix}", headers, target)
+        lines.append(f"{title} (binaries/{target.folders[fmi_version]}/{ident}{target.suffix}):"
+                     f"\n  {' '.join(command)}\n")
     return f"""The standalone {ident} (FMI {fmi_version}.0 Co-Simulation): the model's C core behind
 the FMI {fmi_version}.0 face, with no run-time dependency beyond the C library and libm.
 {CONFIG_HEADER} and {IDENTITY_SOURCE} are this build's (the structure and value references; the
 identifier, the GUID and the variable table); the model description names the same GUID.
 From this folder, with the standard FMI {fmi_version}.0 headers:
 
-Linux (binaries/{linux_dir}/{ident}.so):
-  {linux}
-
-Windows, cross-compiled with MinGW-w64 (binaries/{windows_dir}/{ident}.dll):
-  {win64}
-"""
+""" + "\n".join(lines)
 
 
-def documentation(recipe: StandaloneRecipe, fmi_version: int, win64: bool) -> str:
-    linux_dir, windows_dir = PLATFORMS[fmi_version]
-    platforms = linux_dir + (f" and {windows_dir}" if win64 else "")
+def documentation(recipe: StandaloneRecipe, fmi_version: int, built: Sequence[Target]) -> str:
+    platforms = " and ".join(t.folders[fmi_version] for t in built)
+    untested = [t.folders[fmi_version] for t in built if t.zig is not None]
+    never_run = (f" The {' and '.join(untested)} binaries are cross-compiled and have never "
+                 "run." if untested else "")
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{recipe.model_identifier} (standalone)</title></head>
 <body>
 <h1>{recipe.model_identifier}: standalone FMI {fmi_version}.0 Co-Simulation FMU</h1>
 <p>{recipe.summary}</p>
 <p>The model runs in C: no Python, no other library than the C library and libm, no
-resources. Binaries: {platforms}. Its variables, value references, units and bounds are those
-of the project's Python-based FMU of the same model, and its results equal that FMU's to
-1e-12 (the project's tests). The sources and the command that compiles them are in
+resources. Binaries: {platforms}.{never_run} Its variables, value references, units and bounds
+are those of the project's Python-based FMU of the same model, and its results equal that FMU's
+to 1e-12 (the project's tests). The sources and the command that compiles them are in
 <code>sources/</code>.</p>
 </body></html>
 """
 
 
-def build_standalone(recipe: StandaloneRecipe, out_dir: Path, fmi_version: int = 2) -> Path:
-    """Build, package and validate one standalone FMU of FMI ``fmi_version`` (2 or 3); returns
-    its path in ``out_dir``.
+def build_targets(fmi_version: int, macos: bool = False) -> list[Target]:
+    """The platforms a standalone FMU of ``fmi_version`` is built for: Linux, Windows (where
+    MinGW-w64 is installed), with ``macos`` the macOS ones the version names (zig's C compiler
+    required).
+    """
+    if macos and importlib.util.find_spec("ziglang") is None:
+        raise BuildError("macOS binaries need zig's C compiler: pip install ziglang (the "
+                         "project's 'macos' extra)")
+    return [t for t in (LINUX, WINDOWS, *(MACOS if macos else ())) if fmi_version in t.folders]
+
+
+def build_standalone(recipe: StandaloneRecipe, out_dir: Path, fmi_version: int = 2,
+                     macos: bool = False) -> Path:
+    """Build, package and validate one standalone FMU of FMI ``fmi_version`` (2 or 3), with
+    ``macos`` also its macOS binaries (``build_targets``); returns its path in ``out_dir``.
     """
     from fmpy.validation import validate_fmu
 
@@ -525,27 +579,26 @@ def build_standalone(recipe: StandaloneRecipe, out_dir: Path, fmi_version: int =
     _check_variables(xml_text, recipe)
     description = (standalone_description(xml_text, guid, recipe.summary) if fmi_version == 2
                    else fmi3_description(xml_text, guid, recipe))
-    linux = compile_binary(recipe, fmi_version, guid, windows=False)
-    assert linux is not None
-    win64 = compile_binary(recipe, fmi_version, guid, windows=True)
-    ident, (linux_dir, windows_dir) = recipe.model_identifier, PLATFORMS[fmi_version]
+    binaries = {target: compile_binary(recipe, fmi_version, guid, target)
+                for target in build_targets(fmi_version, macos)}
+    built = [target for target, binary in binaries.items() if binary is not None]
+    ident = recipe.model_identifier
     out_dir.mkdir(parents=True, exist_ok=True)
     target = out_dir / f"{ident}.fmu"
     with tempfile.TemporaryDirectory(prefix=f"standalone_{ident}_") as tmp:
         staged = Path(tmp) / f"{ident}.fmu"
         with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as fmu:
             add_entry(fmu, "modelDescription.xml", description)
-            add_entry(fmu, f"binaries/{linux_dir}/{ident}.so", linux, executable=True)
-            if win64 is not None:
-                add_entry(fmu, f"binaries/{windows_dir}/{ident}.dll", win64, executable=True)
+            for platform in built:
+                add_entry(fmu, f"binaries/{platform.folders[fmi_version]}/{ident}"
+                               f"{platform.suffix}", binaries[platform], executable=True)
             for path in sources(recipe, fmi_version):
                 add_entry(fmu, f"sources/{path.name}", path.read_bytes())
             add_entry(fmu, f"sources/{CONFIG_HEADER}", config_header(recipe))
             add_entry(fmu, f"sources/{IDENTITY_SOURCE}",
                       identity_source(recipe, guid, fmi_version))
-            add_entry(fmu, "sources/BUILD.txt", build_note(recipe, fmi_version))
-            add_entry(fmu, "documentation/index.html",
-                      documentation(recipe, fmi_version, win64 is not None))
+            add_entry(fmu, "sources/BUILD.txt", build_note(recipe, fmi_version, built))
+            add_entry(fmu, "documentation/index.html", documentation(recipe, fmi_version, built))
             if icon is not None:
                 add_entry(fmu, "model.png", icon)
         problems = validate_fmu(str(staged))
