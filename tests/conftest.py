@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import fcntl
+import shutil
 from pathlib import Path
 
 import pytest
@@ -23,12 +25,25 @@ def paper_plate() -> PlateModel:
 
 
 @pytest.fixture(scope="session")
-def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Every FMU of the project, built once per test session with the default structure."""
+def fmu_dir(tmp_path_factory: pytest.TempPathFactory, worker_id: str) -> Path:
+    """Every FMU of the project with the default structure, in a folder of this process's own:
+    built once per test run (the xdist workers copy the first one's build: the same FMUs, and
+    what a test adds to its folder stays its worker's)."""
     from cosim.build import build_all
 
     out = tmp_path_factory.mktemp("fmus")
-    build_all(out, log=lambda _msg: None)
+    if worker_id == "master":  # (not under xdist: nothing to share)
+        build_all(out, log=lambda _msg: None)
+        return out
+    shared = tmp_path_factory.getbasetemp().parent / "fmus-built-once"  # this run's workers'
+    with open(f"{shared}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # (released when the file closes)
+        done = shared / ".complete"
+        if not done.exists():
+            shutil.rmtree(shared, ignore_errors=True)  # (a build cut short by a crash)
+            build_all(shared, log=lambda _msg: None)
+            done.touch()
+    shutil.copytree(shared, out, dirs_exist_ok=True, ignore=shutil.ignore_patterns(".complete"))
     return out
 
 
