@@ -201,11 +201,70 @@ def compile_front(out_dir: Path, kernel_sources: Sequence[Path] = ()) -> Path:
     return target
 
 
+def compile_cache() -> Path | None:
+    """Where compiled fronts and standalone binaries are kept between processes, by everything
+    that enters them
+    (``$SMARTPLATE_COMPILE_CACHE``, else ``smartplate/`` in the user's cache folder; ``off``:
+    nowhere).
+    """
+    chosen = os.environ.get("SMARTPLATE_COMPILE_CACHE")
+    if chosen == "off":
+        return None
+    if chosen:
+        return Path(chosen)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "smartplate" / "compiled"
+
+
+def compiler_identity(compiler: str) -> str:
+    """The compiler as a cache key part: its resolved file, size and modification time."""
+    path = shutil.which(compiler) or compiler
+    try:
+        info = os.stat(path)
+    except OSError:
+        return path
+    return f"{os.path.realpath(path)}:{info.st_size}:{info.st_mtime_ns}"
+
+
+def cached_compile(what: str, key: Sequence[object], compile_: Callable[[], bytes]) -> bytes:
+    """``compile_()``'s bytes, from the compile cache when ``key`` (the command, the compiler's
+    identity and the inputs' digest) was compiled before in any process; a cache that cannot be
+    read or written is only skipped.
+    """
+    folder = compile_cache()
+    digest = hashlib.sha256(repr(tuple(key)).encode()).hexdigest()
+    entry = folder / f"{what}-{digest[:32]}.bin" if folder else None
+    if entry is not None:
+        try:
+            return entry.read_bytes()
+        except OSError:
+            pass
+    data = compile_()
+    if entry is not None:
+        try:
+            entry.parent.mkdir(parents=True, exist_ok=True)
+            partial = entry.with_name(f".{entry.name}.{os.getpid()}")
+            partial.write_bytes(data)
+            os.replace(partial, entry)  # (atomic: another process reads it whole or not at all)
+        except OSError:
+            pass
+    return data
+
+
 @functools.cache
 def _front_library(compiler: str, headers: str, sources: tuple[Path, ...],
                    sources_digest: str) -> tuple[bytes, int]:
-    """The compiled front's bytes and file mode."""
-    del sources_digest  # (part of the cache key only)
+    """The compiled front's bytes and file mode (once per process, and through the compile
+    cache between processes).
+    """
+    folders = sorted({str(source.parent) for source in sources})
+    key = ("linux front", compiler_identity(compiler), FRONT_FLAGS, FRONT_LIBS, folders,
+           [source.name for source in sources], sources_digest)
+    return cached_compile("front", key, lambda: _compile_front_library(compiler, headers,
+                                                                       sources)), 0o755
+
+
+def _compile_front_library(compiler: str, headers: str, sources: tuple[Path, ...]) -> bytes:
     with tempfile.TemporaryDirectory(prefix="front_") as tmp:
         target = Path(tmp) / "fmu_front.so"
         folders = sorted({str(source.parent) for source in sources})
@@ -216,7 +275,7 @@ def _front_library(compiler: str, headers: str, sources: tuple[Path, ...],
         if result.returncode != 0:
             raise BuildError(f"compiling the native front failed:\n{' '.join(cmd)}\n"
                              f"{result.stderr}")
-        return target.read_bytes(), target.stat().st_mode & 0o777
+        return target.read_bytes()
 
 
 def win64_compiler() -> str | None:
@@ -238,7 +297,12 @@ def win64_front_command(compiler: str, headers: str, sources: Sequence[Path]) ->
 
 @functools.cache
 def _win64_front(compiler: str, sources: tuple[Path, ...], sources_digest: str) -> bytes:
-    del sources_digest  # (part of the cache key only)
+    key = ("win64 front", compiler_identity(compiler), WIN64_FLAGS, WIN64_LINK,
+           [source.name for source in sources], sources_digest)
+    return cached_compile("win64-front", key, lambda: _compile_win64_front(compiler, sources))
+
+
+def _compile_win64_front(compiler: str, sources: tuple[Path, ...]) -> bytes:
     with tempfile.TemporaryDirectory(prefix="win64_front_") as tmp:
         for source in sources:
             shutil.copy2(source, Path(tmp) / source.name)
@@ -625,8 +689,14 @@ def relative_imports(source: str, vendored: set[str], depth: int) -> str:
 
     ``depth`` is the number of path parts below the top-level package (1 for top/mod.py).
     """
+    return _relative_imports(source, frozenset(vendored), depth)
+
+
+@functools.lru_cache(maxsize=512)
+def _relative_imports(source: str, vendored: frozenset[str], depth: int) -> str:
+    # (every FMU of a build vendors the same modules: each is parsed once per process)
     dots = "." * depth
-    return _rewrite_imports(source, vendored, lambda module: f"{dots}{module}")
+    return _rewrite_imports(source, set(vendored), lambda module: f"{dots}{module}")
 
 
 def build_fmu(recipe: FmuRecipe, out_dir: Path,

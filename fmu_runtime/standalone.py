@@ -39,6 +39,8 @@ from .packaging import (
     BuildError,
     _version,
     add_entry,
+    cached_compile,
+    compiler_identity,
     fmi_headers,
     win64_compiler,
 )
@@ -368,18 +370,25 @@ def compile_binary(recipe: StandaloneRecipe, fmi_version: int, guid: str, target
                                          *(name for name, _ in objects)], output, headers,
                               target, optimize="-O0")
         # The same inputs give the same bytes (the flags make the DLL reproducible): a folder
-        # built again in this process reuses its binaries.
+        # built again in this process reuses its binaries, another process through the
+        # compile cache.
         inputs = hashlib.sha256(repr((compile_object, sorted(fast), cmd)).encode())
         for path in sorted(folder.iterdir()):
             inputs.update(path.name.encode() + b"\0" + path.read_bytes())
         key = inputs.hexdigest()
-        if key not in _BINARIES:
+
+        def link() -> bytes:
             for c_file in core:
                 command = compile_kernel if c_file in fast else compile_object
                 (folder / Path(c_file).with_suffix(".o")).write_bytes(
                     _core_object(command, c_file, folder, recipe.model_identifier))
             _run(cmd, folder, f"the standalone {recipe.model_identifier} ({target.name})")
-            _BINARIES[key] = (folder / output).read_bytes()
+            return (folder / output).read_bytes()
+
+        if key not in _BINARIES:
+            identity = [compiler_identity(compiler[0]),
+                        _version("ziglang") if target.zig else ""]
+            _BINARIES[key] = cached_compile("standalone", (key, *identity), link)
         return _BINARIES[key]
 
 

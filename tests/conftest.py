@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import fcntl
+import os
 import shutil
 from pathlib import Path
 
@@ -22,6 +23,16 @@ threadpool_limits(limits=1, user_api="blas")
 @pytest.fixture(scope="session")
 def paper_plate() -> PlateModel:
     return PlateModel(PlateParams())
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compile_cache(tmp_path_factory: pytest.TempPathFactory, worker_id: str) -> Path:
+    """The compiled fronts' cache of this test run, shared by its workers and subprocesses (a
+    user's own cache is neither read nor written)."""
+    base = tmp_path_factory.getbasetemp()
+    folder = (base if worker_id == "master" else base.parent) / "compile-cache"
+    os.environ["SMARTPLATE_COMPILE_CACHE"] = str(folder)
+    return folder
 
 
 @pytest.fixture(scope="session")

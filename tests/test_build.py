@@ -213,3 +213,39 @@ def test_the_same_sources_give_the_same_archive(tmp_path: Path,
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "Christmas")
     with pytest.raises(BuildError, match="SOURCE_DATE_EPOCH must be whole seconds"):
         build_fmu(plate_recipe(structure_for()), tmp_path / "third")
+
+
+def test_the_compile_cache_reuses_what_was_compiled_and_never_stands_in_the_way(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A front compiled by one process is reused by the next with the same command, compiler
+    and inputs (another key compiles); a cache that is off, or cannot be written, only
+    compiles every time; a failed compile leaves nothing behind."""
+    from fmu_runtime.packaging import cached_compile
+
+    calls = []
+
+    def compile_(data: bytes) -> bytes:
+        calls.append(data)
+        return data
+
+    monkeypatch.setenv("SMARTPLATE_COMPILE_CACHE", str(tmp_path / "cache"))
+    assert cached_compile("front", ("cc", "sources A"), lambda: compile_(b"A")) == b"A"
+    assert cached_compile("front", ("cc", "sources A"), lambda: compile_(b"stale")) == b"A"
+    assert cached_compile("front", ("cc", "sources B"), lambda: compile_(b"B")) == b"B"
+    assert calls == [b"A", b"B"]
+
+    def failing() -> bytes:
+        raise BuildError("compiling the native front failed")
+
+    with pytest.raises(BuildError):
+        cached_compile("front", ("cc", "sources C"), failing)
+    assert cached_compile("front", ("cc", "sources C"), lambda: compile_(b"C")) == b"C"
+    assert len(list((tmp_path / "cache").iterdir())) == 3  # (no partial file left)
+
+    (tmp_path / "not a folder").write_text("")
+    for setting in ("off", str(tmp_path / "not a folder")):
+        monkeypatch.setenv("SMARTPLATE_COMPILE_CACHE", setting)
+        calls.clear()
+        for _ in range(2):
+            assert cached_compile("front", ("cc", "sources A"), lambda: compile_(b"A")) == b"A"
+        assert calls == [b"A", b"A"], setting
