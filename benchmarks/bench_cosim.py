@@ -22,7 +22,8 @@ of ``--repeat`` interleaved runs of the paper's scenario (1e-4 s step, Gauss-Sei
   low-passed estimators step in the kernel as matrices) and the plate alone, against the native
   do-nothing FMU with the 24-mode plate's variables (the plate-alone floor) and the do-nothing pair;
 * ``--standalone``: the standalone FMUs (their models in C, no Python at run time) against
-  the Python ones: the plate alone, and with ControllerDVF, against the native do-nothing FMUs;
+  the Python ones: the plate alone, with ControllerDVF, and the ``--truth-modes`` plate with
+  ControllerDVF's residual-mode observer of as many modes, against the native do-nothing FMUs;
   and each FMU's instantiation time (fmi2Instantiate to the end of initialization, minimum of
   20) and size;
 * libcosim (libcosimpy) on the exported systems against the fmpy master with the Jacobi
@@ -57,6 +58,7 @@ from cosim.build import (  # noqa: E402
 )
 from cosim.export import export_ssp_and_osp  # noqa: E402
 from cosim.fmi import FmuInstance  # noqa: E402
+from cosim.locate import truth_plate  # noqa: E402
 from cosim.master import CoSimulation  # noqa: E402
 from cosim.reference import run_reference  # noqa: E402
 from cosim.system import structure_for  # noqa: E402
@@ -138,8 +140,8 @@ def main() -> None:
         return
     if args.standalone:
         with tempfile.TemporaryDirectory() as tmp:
-            alone_runs, pair_runs, plates = standalone_runs(Path(tmp), args)
-            timed = fastest({**alone_runs, **pair_runs}, args.repeat)
+            alone_runs, pair_runs, observer_runs, plates = standalone_runs(Path(tmp), args)
+            timed = fastest({**alone_runs, **pair_runs, **observer_runs}, args.repeat)
             setup = {name: instantiation(path) for name, path in plates.items()}
             sizes = {name: path.stat().st_size for name, path in plates.items()}
         print(f"{args.stop_time:g} s simulated, step {args.step:g} s ({steps} steps), minimum "
@@ -148,6 +150,9 @@ def main() -> None:
               steps, args.stop_time, args.markdown)
         table("the Plate FMU with ControllerDVF",
               {n: timed[n] for n in pair_runs}, steps, args.stop_time, args.markdown)
+        table(f"the {args.truth_modes}-mode Plate FMU with ControllerDVF's residual-mode "
+              f"observer (observer_modes = {args.truth_modes})",
+              {n: timed[n] for n in observer_runs}, steps, args.stop_time, args.markdown)
         setup_table(setup, sizes, args.markdown)
         return
     laws = model_identifiers()
@@ -305,9 +310,10 @@ def plate_alone_runs(out: Path, args: argparse.Namespace) -> dict[str, Callable[
 
 def standalone_runs(out: Path, args: argparse.Namespace
                     ) -> tuple[dict[str, Callable[[], None]], dict[str, Callable[[], None]],
-                               dict[str, Path]]:
-    """The standalone and the Python Plate FMU alone, and with ControllerDVF, each with its
-    floor first; the two plates' files."""
+                               dict[str, Callable[[], None]], dict[str, Path]]:
+    """The standalone and the Python Plate FMU alone, with ControllerDVF, and the
+    ``--truth-modes`` plate with ControllerDVF's residual-mode observer, each with its floor
+    first; the FMUs' files."""
     fmus = out / "fmus"
     build_all(fmus, laws=["dvf"], log=lambda _m: None)
     build_standalone_all(fmus, log=lambda _m: None)
@@ -325,9 +331,22 @@ def standalone_runs(out: Path, args: argparse.Namespace
                                                                       standalone_ctrl, args),
             "standalone Plate + Python ControllerDVF": cosim_run(standalone, ctrl, args),
             "Python Plate + Python ControllerDVF": cosim_run(plate, ctrl, args)}
-    return alone, pair, {"standalone Plate.fmu": standalone, "Python Plate.fmu": plate,
-                         "standalone ControllerDVF.fmu": standalone_ctrl,
-                         "Python ControllerDVF.fmu": ctrl}
+    # The residual-mode observer against the plate it models: the --truth-modes plate (its
+    # standalone twin for the standalone pair) under DVF with observer_modes = that many.
+    n = args.truth_modes
+    truth, standalone_truth = truth_plate(fmus, n, True), truth_plate(fmus / "standalone", n, True)
+    (out / "null_truth").mkdir()
+    null_truth = native_null_fmu(truth, out / "null_truth")
+    observer = (f"ctrl.observer_modes={n}",)
+    observed = {f"native floor ({n}-mode plate and controller variables)": cosim_run(
+                    null_truth, null_ctrl, args),
+                f"standalone {n}-mode Plate + standalone ControllerDVF, observer_modes = {n}":
+                    cosim_run(standalone_truth, standalone_ctrl, args, parameters=observer),
+                f"Python {n}-mode Plate + Python ControllerDVF, observer_modes = {n}":
+                    cosim_run(truth, ctrl, args, parameters=observer)}
+    return alone, pair, observed, {"standalone Plate.fmu": standalone, "Python Plate.fmu": plate,
+                                   "standalone ControllerDVF.fmu": standalone_ctrl,
+                                   "Python ControllerDVF.fmu": ctrl}
 
 
 def instantiation(path: Path, repeat: int = 20) -> float:
