@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -50,21 +52,21 @@ def test_compare_routes_a_law_prefixed_setting_to_that_law_only() -> None:
     assert law_settings(["vvec.Q_eta=3e4"], "dvf", labels) == []
 
 
-def test_a_sweep_gives_the_fat_laws_the_periodic_window() -> None:
+def test_a_sweep_gives_the_fat_laws_the_periodic_window(fmu_dir: Path) -> None:
     from cosim.study import SweepSpec, plan
 
     spec = SweepSpec(controllers=("vvec", "dvf"), scenarios=("periodic",), samples=1,
-                     fixed=("Q_eta=100",))
+                     fixed=("Q_eta=100",), fmu_dir=fmu_dir)
     runs, _ = plan(spec)
     by_label = {run.controller: run.assignments for run in runs}
     window = f"ctrl.period={SCENARIOS['periodic'].period!r}"
     assert window in by_label["vvec"]
     assert not any("period" in a for a in by_label["dvf"])
     user = SweepSpec(controllers=("vvec",), scenarios=("periodic",), samples=1,
-                     fixed=("ctrl.fat_window=0.5",))
+                     fixed=("ctrl.fat_window=0.5",), fmu_dir=fmu_dir)
     assert not any(a.startswith("ctrl.period") for a in plan(user)[0][-1].assignments)
     varied = SweepSpec(controllers=("vvec",), scenarios=("periodic",), samples=2,
-                       vary=("ctrl.fat_window=0.02:0.2",))
+                       vary=("ctrl.fat_window=0.02:0.2",), fmu_dir=fmu_dir)
     windows = [run.assignments for run in plan(varied)[0] if run.controller == "vvec"]
     assert len(windows) == 2 and not any(a.startswith("ctrl.period") for w in windows for a in w)
 
