@@ -27,8 +27,8 @@ def paper_plate() -> PlateModel:
 
 @pytest.fixture(scope="session", autouse=True)
 def compile_cache(tmp_path_factory: pytest.TempPathFactory, worker_id: str) -> Path:
-    """The compiled fronts' cache of this test run, shared by its workers and subprocesses (a
-    user's own cache is neither read nor written)."""
+    """The compile cache of this test run (fronts and standalone binaries), shared by its
+    workers and subprocesses: a user's own cache is neither read nor written."""
     base = tmp_path_factory.getbasetemp()
     folder = (base if worker_id == "master" else base.parent) / "compile-cache"
     os.environ["SMARTPLATE_COMPILE_CACHE"] = str(folder)
