@@ -12,9 +12,10 @@
 
 void residual_free(Residual *r) {
     plate_modes_free(&r->model);
-    double **arrays[] = {&r->zeta, &r->fa, &r->fb, &r->fc, &r->fd, &r->start_lowpass,
-                         &r->start_state, &r->H, &r->G, &r->phi, &r->gamma, &r->predicted,
-                         &r->corrected, &r->lowpass_state, &r->work};
+    double **arrays[] = {&r->zeta, &r->flat.fa, &r->flat.fb, &r->flat.fc, &r->flat.fd,
+                         &r->flat.start_lowpass, &r->flat.start_state, &r->flat.H, &r->flat.G,
+                         &r->flat.phi, &r->flat.gamma, &r->flat.predicted, &r->flat.corrected,
+                         &r->flat.lowpass_state, &r->flat.work};
     for (size_t k = 0; k < sizeof arrays / sizeof arrays[0]; k++) {
         free(*arrays[k]);
         *arrays[k] = NULL;
@@ -73,9 +74,10 @@ int residual_setup(Residual *r, const Params *p, int observer_modes, double band
     size_t ns = (size_t)r->n_states, nf = (size_t)r->n_lowpass;
     size_t sizes[] = {no, nf * nf, nf * P, P * nf, P * P, nf * P, ns * P, P * ns, ns * P, ns * ns,
                       ns * P, ns, ns, nf, 2 * P + nf};
-    double **arrays[] = {&r->zeta, &r->fa, &r->fb, &r->fc, &r->fd, &r->start_lowpass,
-                         &r->start_state, &r->H, &r->G, &r->phi, &r->gamma, &r->predicted,
-                         &r->corrected, &r->lowpass_state, &r->work};
+    double **arrays[] = {&r->zeta, &r->flat.fa, &r->flat.fb, &r->flat.fc, &r->flat.fd,
+                         &r->flat.start_lowpass, &r->flat.start_state, &r->flat.H, &r->flat.G,
+                         &r->flat.phi, &r->flat.gamma, &r->flat.predicted, &r->flat.corrected,
+                         &r->flat.lowpass_state, &r->flat.work};
     for (size_t k = 0; k < sizeof arrays / sizeof arrays[0]; k++)
         if (!(*arrays[k] = (double *)calloc(sizes[k] + 1, sizeof(double)))) {
             snprintf(why, size, "out of memory for the residual-mode observer");
@@ -101,37 +103,18 @@ int residual_setup(Residual *r, const Params *p, int observer_modes, double band
 }
 
 void residual_bind(Residual *r, sk_controller *c) {
-    c->est_flat = 1;
-    c->flat_states = r->n_states;
-    c->flat_lowpass = r->n_lowpass;
-    c->flat_observed = P;
-    c->flat_voltage_input = 1;
-    c->flat_fa = r->fa;
-    c->flat_fb = r->fb;
-    c->flat_fc = r->fc;
-    c->flat_fd = r->fd;
-    c->flat_start_lowpass = r->start_lowpass;
-    c->flat_start_state = r->start_state;
-    c->flat_W = r->identity;
-    c->flat_H = r->H;
-    c->flat_G = r->G;
-    c->flat_phi = r->phi;
-    c->flat_gamma = r->gamma;
-    c->flat_pick = r->pick;
-    c->flat_predicted = r->predicted;
-    c->flat_corrected = r->corrected;
-    c->flat_lowpass_state = r->lowpass_state;
-    c->flat_work = r->work;
+    flat_bind(c, &r->flat, r->n_states, r->n_lowpass, P, 1, r->identity, r->pick);
 }
 
 int residual_discretize(Residual *r, double dt, char *why, size_t size) {
     int no = r->n_model, nx = 2 * no, nf = r->n_lowpass, ns = r->n_states, res = no - N;
     const PlateModes *model = &r->model;
-    if (nf && sensor_lowpass(r->order, r->corner_hz, dt, r->fa, r->fb, r->fc, r->fd, NULL, why,
+    FlatArrays *f = &r->flat;
+    if (nf && sensor_lowpass(r->order, r->corner_hz, dt, f->fa, f->fb, f->fc, f->fd, NULL, why,
                              size) != 0)
         return -1;
     if (!nf)
-        for (int k = 0; k < P * P; k++) r->fd[k] = r->identity[k];
+        for (int k = 0; k < P * P; k++) r->flat.fd[k] = r->identity[k];
     size_t nss = (size_t)ns * ns;
     /* a b g c (the sampled plate), q, scale, column, then phi_s q_s h_s, cov, ct hc, inner inv */
     double *heap = (double *)calloc((size_t)nx * nx + (size_t)nx * P + (size_t)nx * no +
@@ -153,7 +136,7 @@ int residual_discretize(Residual *r, double dt, char *why, size_t size) {
         snprintf(why, size, "out of memory for the residual-mode observer");
         goto done;
     }
-    double *phi = r->phi, *gamma = r->gamma, *h = r->H;
+    double *phi = r->flat.phi, *gamma = r->flat.gamma, *h = r->flat.H;
     memset(phi, 0, sizeof(double) * nss);
     memset(gamma, 0, sizeof(double) * ns * P);
     memset(h, 0, sizeof(double) * P * ns);
@@ -167,18 +150,18 @@ int residual_discretize(Residual *r, double dt, char *why, size_t size) {
     for (int k = 0; k < P; k++) {
         for (int col = 0; col < nx; col++) { /* fd C, or C */
             double sum = 0.0;
-            for (int l = 0; l < P; l++) sum += r->fd[k * P + l] * c[l * nx + col];
+            for (int l = 0; l < P; l++) sum += r->flat.fd[k * P + l] * c[l * nx + col];
             h[k * ns + col] = nf ? sum : c[k * nx + col];
         }
-        for (int j = 0; j < nf; j++) h[k * ns + nx + N + j] = r->fc[k * nf + j];
+        for (int j = 0; j < nf; j++) h[k * ns + nx + N + j] = r->flat.fc[k * nf + j];
     }
     for (int j = 0; j < nf; j++) {
         for (int col = 0; col < nx; col++) { /* fb C */
             double sum = 0.0;
-            for (int l = 0; l < P; l++) sum += r->fb[j * P + l] * c[l * nx + col];
+            for (int l = 0; l < P; l++) sum += r->flat.fb[j * P + l] * c[l * nx + col];
             phi[(nx + N + j) * ns + col] = sum;
         }
-        for (int l = 0; l < nf; l++) phi[(nx + N + j) * ns + nx + N + l] = r->fa[j * nf + l];
+        for (int l = 0; l < nf; l++) phi[(nx + N + j) * ns + nx + N + l] = r->flat.fa[j * nf + l];
     }
     /* the weights (estimator.py's docstring), densities made per-step variances */
     const double r_c = 1.0, w = r->bandwidth;
@@ -241,21 +224,21 @@ int residual_discretize(Residual *r, double dt, char *why, size_t size) {
     }
     dense_matmul(ns, P, P, ct, inv, hc);
     for (int row = 0; row < ns; row++)
-        for (int k = 0; k < P; k++) r->G[row * P + k] = hc[row * P + k] / scale[row];
+        for (int k = 0; k < P; k++) r->flat.G[row * P + k] = hc[row * P + k] / scale[row];
     /* step_matrices: the first sample's states, the low-pass settled on it */
-    memset(r->start_state, 0, sizeof(double) * ns * P);
+    memset(r->flat.start_state, 0, sizeof(double) * ns * P);
     for (int i = 0; i < N; i++)
-        for (int k = 0; k < P; k++) r->start_state[i * P + k] = r->filter[i * P + k];
+        for (int k = 0; k < P; k++) r->flat.start_state[i * P + k] = r->filter[i * P + k];
     if (nf) {
         double *lhs = phi_s; /* (scratch) */
-        for (int j = 0; j < nf * nf; j++) lhs[j] = (j / nf == j % nf) - r->fa[j];
-        memcpy(r->start_lowpass, r->fb, sizeof(double) * nf * P);
-        if (dense_solve_many(nf, lhs, r->start_lowpass, P) != 0) {
+        for (int j = 0; j < nf * nf; j++) lhs[j] = (j / nf == j % nf) - r->flat.fa[j];
+        memcpy(r->flat.start_lowpass, r->flat.fb, sizeof(double) * nf * P);
+        if (dense_solve_many(nf, lhs, r->flat.start_lowpass, P) != 0) {
             snprintf(why, size, "parameter 'sensor_lowpass_hz': the low-pass has no settled "
                      "state at step %g s", dt);
             goto done;
         }
-        memcpy(r->start_state + (size_t)(ns - nf) * P, r->start_lowpass,
+        memcpy(r->flat.start_state + (size_t)(ns - nf) * P, r->flat.start_lowpass,
                sizeof(double) * nf * P);
     }
     status = 0;
@@ -266,11 +249,11 @@ done:
 
 void residual_save(const Residual *r, double *state) {
     for (int k = 0; k < RESIDUAL_STATE_SIZE; k++) state[k] = 0.0;
-    for (int k = 0; k < r->n_states; k++) state[k] = r->predicted[k];
-    for (int k = 0; k < r->n_lowpass; k++) state[r->n_states + k] = r->lowpass_state[k];
+    for (int k = 0; k < r->n_states; k++) state[k] = r->flat.predicted[k];
+    for (int k = 0; k < r->n_lowpass; k++) state[r->n_states + k] = r->flat.lowpass_state[k];
 }
 
 void residual_load(Residual *r, const double *state) {
-    for (int k = 0; k < r->n_states; k++) r->predicted[k] = state[k];
-    for (int k = 0; k < r->n_lowpass; k++) r->lowpass_state[k] = state[r->n_states + k];
+    for (int k = 0; k < r->n_states; k++) r->flat.predicted[k] = state[k];
+    for (int k = 0; k < r->n_lowpass; k++) r->flat.lowpass_state[k] = state[r->n_states + k];
 }

@@ -27,8 +27,7 @@ typedef struct {
     double *zeta;                            /* n_model */
     double filter[N * P];                    /* the first sample's modal filter */
     double identity[P * P];                  /* the correction reads the low-passed sensors */
-    double *fa, *fb, *fc, *fd, *start_lowpass, *start_state, *H, *G, *phi, *gamma;
-    double *predicted, *corrected, *lowpass_state, *work;
+    FlatArrays flat;
     int pick[3 * N];
 } Residual;
 

@@ -12,9 +12,10 @@
 #include "dense.h"
 
 void rolloff_free(RollOff *r) {
-    double **arrays[] = {&r->fa, &r->fb, &r->fc, &r->fd, &r->start_lowpass, &r->start_state,
-                         &r->H, &r->G, &r->phi, &r->gamma, &r->predicted, &r->corrected,
-                         &r->lowpass_state, &r->work};
+    double **arrays[] = {&r->flat.fa, &r->flat.fb, &r->flat.fc, &r->flat.fd,
+                         &r->flat.start_lowpass, &r->flat.start_state, &r->flat.H, &r->flat.G,
+                         &r->flat.phi, &r->flat.gamma, &r->flat.predicted, &r->flat.corrected,
+                         &r->flat.lowpass_state, &r->flat.work};
     for (size_t k = 0; k < sizeof arrays / sizeof arrays[0]; k++) {
         free(*arrays[k]);
         *arrays[k] = NULL;
@@ -31,9 +32,10 @@ int rolloff_alloc(RollOff *r, int order, double corner_hz) {
     size_t ns = (size_t)r->n_states, nf = (size_t)r->n_lowpass;
     size_t sizes[] = {nf * nf, nf * P, P * nf, P * P, nf * P, ns * P, N * ns, ns * N, ns * ns,
                       ns * N, ns, ns, nf, P + (N > P ? N : P) + nf};
-    double **arrays[] = {&r->fa, &r->fb, &r->fc, &r->fd, &r->start_lowpass, &r->start_state,
-                         &r->H, &r->G, &r->phi, &r->gamma, &r->predicted, &r->corrected,
-                         &r->lowpass_state, &r->work};
+    double **arrays[] = {&r->flat.fa, &r->flat.fb, &r->flat.fc, &r->flat.fd,
+                         &r->flat.start_lowpass, &r->flat.start_state, &r->flat.H, &r->flat.G,
+                         &r->flat.phi, &r->flat.gamma, &r->flat.predicted, &r->flat.corrected,
+                         &r->flat.lowpass_state, &r->flat.work};
     for (size_t k = 0; k < sizeof arrays / sizeof arrays[0]; k++)
         if (!(*arrays[k] = (double *)calloc(sizes[k] + 1, sizeof(double)))) {
             rolloff_free(r);
@@ -44,28 +46,33 @@ int rolloff_alloc(RollOff *r, int order, double corner_hz) {
     return 0;
 }
 
-void rolloff_bind(RollOff *r, sk_controller *c, const double *filter) {
+void flat_bind(sk_controller *c, const FlatArrays *a, int states, int lowpass, int observed,
+               int voltage_input, const double *W, const int *pick) {
     c->est_flat = 1;
-    c->flat_states = r->n_states;
-    c->flat_lowpass = r->n_lowpass;
-    c->flat_observed = N;
-    c->flat_voltage_input = 0;
-    c->flat_fa = r->fa;
-    c->flat_fb = r->fb;
-    c->flat_fc = r->fc;
-    c->flat_fd = r->fd;
-    c->flat_start_lowpass = r->start_lowpass;
-    c->flat_start_state = r->start_state;
-    c->flat_W = filter;
-    c->flat_H = r->H;
-    c->flat_G = r->G;
-    c->flat_phi = r->phi;
-    c->flat_gamma = r->gamma;
-    c->flat_pick = r->pick;
-    c->flat_predicted = r->predicted;
-    c->flat_corrected = r->corrected;
-    c->flat_lowpass_state = r->lowpass_state;
-    c->flat_work = r->work;
+    c->flat_states = states;
+    c->flat_lowpass = lowpass;
+    c->flat_observed = observed;
+    c->flat_voltage_input = voltage_input;
+    c->flat_fa = a->fa;
+    c->flat_fb = a->fb;
+    c->flat_fc = a->fc;
+    c->flat_fd = a->fd;
+    c->flat_start_lowpass = a->start_lowpass;
+    c->flat_start_state = a->start_state;
+    c->flat_W = W;
+    c->flat_H = a->H;
+    c->flat_G = a->G;
+    c->flat_phi = a->phi;
+    c->flat_gamma = a->gamma;
+    c->flat_pick = pick;
+    c->flat_predicted = a->predicted;
+    c->flat_corrected = a->corrected;
+    c->flat_lowpass_state = a->lowpass_state;
+    c->flat_work = a->work;
+}
+
+void rolloff_bind(RollOff *r, sk_controller *c, const double *filter) {
+    flat_bind(c, &r->flat, r->n_states, r->n_lowpass, N, 0, filter, r->pick);
 }
 
 /* re + j im exactly (MinGW's complex.h has no CMPLX) */
@@ -211,16 +218,17 @@ int rolloff_discretize(RollOff *r, const double *est_phi, const double *est_gamm
                        char *why, size_t size) {
     int order = r->order, k = r->block, ns = r->n_states, nf = r->n_lowpass;
     double complex poles[3 + ROLLOFF_MAX_ORDER];
-    if (sensor_lowpass(order, r->corner_hz, dt, r->fa, r->fb, r->fc, r->fd, poles + 3, why,
+    FlatArrays *f = &r->flat;
+    if (sensor_lowpass(order, r->corner_hz, dt, f->fa, f->fb, f->fc, f->fd, poles + 3, why,
                        size) != 0)
         return -1;
     /* one channel's */
     double fa[ROLLOFF_MAX_ORDER * ROLLOFF_MAX_ORDER], fb[ROLLOFF_MAX_ORDER];
-    double fc[ROLLOFF_MAX_ORDER], fd = r->fd[0];
+    double fc[ROLLOFF_MAX_ORDER], fd = r->flat.fd[0];
     for (int i = 0; i < order; i++) {
-        for (int j = 0; j < order; j++) fa[i * order + j] = r->fa[i * nf + j];
-        fb[i] = r->fb[i * P];
-        fc[i] = r->fc[i];
+        for (int j = 0; j < order; j++) fa[i * order + j] = r->flat.fa[i * nf + j];
+        fb[i] = r->flat.fb[i * P];
+        fc[i] = r->flat.fc[i];
     }
     double rot = sqrt(fmax(0.0, 1 - pow(damping, 2))); /* estimator_poles */
     poles[0] = cexp(dt * bandwidth * (-damping + rot * I));
@@ -231,10 +239,10 @@ int rolloff_discretize(RollOff *r, const double *est_phi, const double *est_gamm
     scale[1] = dt;
     scale[2] = dt * dt;
     for (int j = 0; j < order; j++) scale[3 + j] = 1.0;
-    memset(r->phi, 0, sizeof(double) * ns * ns);
-    memset(r->gamma, 0, sizeof(double) * ns * N);
-    memset(r->G, 0, sizeof(double) * ns * N);
-    memset(r->H, 0, sizeof(double) * N * ns);
+    memset(r->flat.phi, 0, sizeof(double) * ns * ns);
+    memset(r->flat.gamma, 0, sizeof(double) * ns * N);
+    memset(r->flat.G, 0, sizeof(double) * ns * N);
+    memset(r->flat.H, 0, sizeof(double) * N * ns);
     for (int i = 0; i < N; i++) {
         double block[11 * 11], row[11], a_s[11 * 11], c_s[11], k_gain[11];
         memset(block, 0, sizeof block);
@@ -259,11 +267,11 @@ int rolloff_discretize(RollOff *r, const double *est_phi, const double *est_gamm
         if (dense_solve(k, lu, k_gain) != 0) goto singular; /* the gain L of K = A L */
         for (int rr = 0; rr < k; rr++) {
             for (int cc = 0; cc < k; cc++)
-                r->phi[(k * i + rr) * ns + k * i + cc] = block[rr * k + cc];
-            r->G[(k * i + rr) * N + i] = k_gain[rr];
-            r->H[i * ns + k * i + rr] = row[rr];
+                r->flat.phi[(k * i + rr) * ns + k * i + cc] = block[rr * k + cc];
+            r->flat.G[(k * i + rr) * N + i] = k_gain[rr];
+            r->flat.H[i * ns + k * i + rr] = row[rr];
         }
-        for (int rr = 0; rr < 3; rr++) r->gamma[(k * i + rr) * N + i] = est_gamma[3 * i + rr];
+        for (int rr = 0; rr < 3; rr++) r->flat.gamma[(k * i + rr) * N + i] = est_gamma[3 * i + rr];
     }
     { /* step_matrices: the first sample's low-pass and predicted states, settled on it */
         double lhs[ROLLOFF_MAX_ORDER * ROLLOFF_MAX_ORDER], settled[ROLLOFF_MAX_ORDER];
@@ -272,18 +280,18 @@ int rolloff_discretize(RollOff *r, const double *est_phi, const double *est_gamm
             settled[j] = fb[j];
         }
         if (dense_solve(order, lhs, settled) != 0) goto singular;
-        memset(r->start_state, 0, sizeof(double) * ns * P);
+        memset(r->flat.start_state, 0, sizeof(double) * ns * P);
         for (int i = 0; i < N; i++)
             for (int ch = 0; ch < P; ch++) {
-                r->start_state[(k * i) * P + ch] = filter[i * P + ch];
+                r->flat.start_state[(k * i) * P + ch] = filter[i * P + ch];
                 for (int j = 0; j < order; j++)
-                    r->start_state[(k * i + 3 + j) * P + ch] = settled[j] * filter[i * P + ch];
+                    r->flat.start_state[(k * i + 3 + j) * P + ch] = settled[j] * filter[i * P + ch];
             }
         double *big = (double *)malloc(sizeof(double) * nf * nf);
         if (!big) goto singular;
-        for (int j = 0; j < nf * nf; j++) big[j] = (j / nf == j % nf) - r->fa[j];
-        memcpy(r->start_lowpass, r->fb, sizeof(double) * nf * P);
-        int failed = dense_solve_many(nf, big, r->start_lowpass, P);
+        for (int j = 0; j < nf * nf; j++) big[j] = (j / nf == j % nf) - r->flat.fa[j];
+        memcpy(r->flat.start_lowpass, r->flat.fb, sizeof(double) * nf * P);
+        int failed = dense_solve_many(nf, big, r->flat.start_lowpass, P);
         free(big);
         if (failed) goto singular;
     }
@@ -297,11 +305,11 @@ singular:
 
 void rolloff_save(const RollOff *r, double *state) {
     for (int k = 0; k < ROLLOFF_STATE_SIZE; k++) state[k] = 0.0;
-    for (int k = 0; k < r->n_states; k++) state[k] = r->predicted[k];
-    for (int k = 0; k < r->n_lowpass; k++) state[r->n_states + k] = r->lowpass_state[k];
+    for (int k = 0; k < r->n_states; k++) state[k] = r->flat.predicted[k];
+    for (int k = 0; k < r->n_lowpass; k++) state[r->n_states + k] = r->flat.lowpass_state[k];
 }
 
 void rolloff_load(RollOff *r, const double *state) {
-    for (int k = 0; k < r->n_states; k++) r->predicted[k] = state[k];
-    for (int k = 0; k < r->n_lowpass; k++) r->lowpass_state[k] = state[r->n_states + k];
+    for (int k = 0; k < r->n_states; k++) r->flat.predicted[k] = state[k];
+    for (int k = 0; k < r->n_lowpass; k++) r->flat.lowpass_state[k] = state[r->n_states + k];
 }

@@ -16,13 +16,25 @@
 /* the largest state it saves: the predicted states and the low-pass's */
 #define ROLLOFF_STATE_SIZE (N * (3 + ROLLOFF_MAX_ORDER) + ROLLOFF_MAX_ORDER * P)
 
+/* The arrays of a low-passed estimator the kernel runs as its flat estimator (est_flat,
+ * law_kernel.h: the fields of the same names there), owned by the estimator that fills them. */
+typedef struct {
+    double *fa, *fb, *fc, *fd; /* the low-pass on the P sensors (kron(I_P, .)) */
+    double *start_lowpass, *start_state, *H, *G, *phi, *gamma;
+    double *predicted, *corrected, *lowpass_state, *work;
+} FlatArrays;
+
+/* The kernel's flat estimator on these arrays: `states` predicted states, `lowpass` low-pass
+ * states, corrected by the `observed` signals W z (W observed x P), the prediction driven by
+ * the voltages (`voltage_input`) or the modal forces; mode i's estimate at pick[3 i ..]. */
+void flat_bind(sk_controller *c, const FlatArrays *a, int states, int lowpass, int observed,
+               int voltage_input, const double *W, const int *pick);
+
 typedef struct {
     int order, block, n_states, n_lowpass; /* block = 3 + order states per mode */
     double corner_hz;
-    double *fa, *fb, *fc, *fd;   /* the low-pass on the P sensors (kron(I_P, .)) */
-    double *start_lowpass, *start_state, *H, *G, *phi, *gamma;
+    FlatArrays flat;
     int pick[3 * N];
-    double *predicted, *corrected, *lowpass_state, *work;
 } RollOff;
 
 /* estimator.sensor_lowpass: the digital Butterworth of `order` at corner_hz for the step dt
