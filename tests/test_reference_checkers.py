@@ -1,0 +1,163 @@
+"""The FMUs in the two outside checkers of the FMI community, where they are installed: the FMU
+Compliance Checker runs every FMI 2.0 FMU (the standalone ones and the Python ones), the
+Reference FMUs' fmusim every FMI 3.0 one. Each tool drives the FMU's inputs from a CSV file
+with a sample at every communication point; it must report nothing, and record what fmpy
+records for the Python FMU (the numpy reference) with the same inputs, to 1e-12 of each
+output's range.
+
+Neither tool is on the package registries this project installs from, so a machine without
+them (CI's) skips these tests. Point SMARTPLATE_FMU_CHECKER at the checker's executable
+(``fmuCheck.linux64``) and SMARTPLATE_FMUSIM at ``fmusim``, or put them on PATH.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+
+from cosim.build import FMI3_FOLDER, STANDALONE_LAWS
+from cosim.fmi import FmuInstance
+from fmu_controller import CONTROLLERS
+
+from helpers.standalone import assert_equal, outputs_of
+
+# One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
+pytestmark = pytest.mark.xdist_group("standalone")
+
+CHECKER = os.environ.get("SMARTPLATE_FMU_CHECKER") or shutil.which("fmuCheck.linux64")
+FMUSIM = os.environ.get("SMARTPLATE_FMUSIM") or shutil.which("fmusim")
+needs_checker = pytest.mark.skipif(
+    not CHECKER, reason="the FMU Compliance Checker is not installed (SMARTPLATE_FMU_CHECKER)")
+needs_fmusim = pytest.mark.skipif(
+    not FMUSIM, reason="the Reference FMUs' fmusim is not installed (SMARTPLATE_FMUSIM)")
+
+IDENTIFIERS = ["Plate", *(CONTROLLERS[law].model_identifier for law in sorted(STANDALONE_LAWS))]
+H, STEPS = 1e-4, 500  # the FMUs' default step; 50 ms
+GRID = np.arange(STEPS + 1) * H
+# Inputs well inside the paper's range: actuator voltages, the load, the sensor voltages a
+# controller sees near the paper's amplitudes (V, N, V).
+AMPLITUDES = {"v_act": 50.0, "f_ext": 20.0, "v_sens": 0.05}
+
+
+def input_names(fmu: Path) -> list[str]:
+    """The FMI 2.0 FMU's inputs, as scalars (``v_act[1]``, ...), in its description's order."""
+    md = read_model_description(str(fmu))
+    return [v.name for v in md.modelVariables if v.causality == "input"]
+
+
+def base(name: str) -> str:
+    return name.partition("[")[0]
+
+
+def drive(names: list[str]) -> np.ndarray:
+    """Each input a sine of its own frequency (40-290 Hz, about the plate's first modes) and
+    phase, sampled at every communication point: (STEPS + 1, inputs)."""
+    return np.column_stack([
+        AMPLITUDES[base(name)] * np.sin(2 * np.pi * (40.0 + 25.0 * j) * GRID + 0.3 + 0.7 * j)
+        for j, name in enumerate(names)])
+
+
+def write_inputs(path: Path, names: list[str], values: np.ndarray, arrays: bool) -> None:
+    """The tools' CSV input: a time column, then a column per variable; FMI 3.0 arrays (for
+    fmusim) as one column of space-separated elements."""
+    columns = list(dict.fromkeys(base(n) for n in names)) if arrays else names
+    with path.open("w", newline="") as file:
+        writer = csv.writer(file, quoting=csv.QUOTE_NONNUMERIC)
+        writer.writerow(["time", *columns])
+        for t, row in zip(GRID, values, strict=True):
+            fields: list[object] = [float(t)]
+            for column in columns:
+                elements = [repr(float(x)) for n, x in zip(names, row, strict=True)
+                            if (base(n) if arrays else n) == column]
+                fields.append(" ".join(elements) if arrays else float(elements[0]))
+            writer.writerow(fields)
+
+
+def read_outputs(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """A tool's CSV result: column names, times, and values (array elements flattened)."""
+    with path.open(newline="") as file:
+        rows = list(csv.reader(file))
+    header, body = rows[0], rows[1:]
+    times = np.array([float(row[0]) for row in body])
+    values = np.array([[float(x) for field in row[1:] for x in field.split()] for row in body])
+    return header[1:], times, values
+
+
+def fmpy_reference(python_fmu: Path, names: list[str], values: np.ndarray,
+                   times: np.ndarray) -> np.ndarray:
+    """The Python FMU through fmpy, inputs set before each step as the tools set them, stepped
+    between the communication points the tool recorded (which it sums step by step)."""
+    with FmuInstance(python_fmu) as fmu:
+        fmu.initialize(parameters=dict(zip(names, map(float, values[0]), strict=True)))
+        refs = [fmu.vr(n) for n in names]
+        rows = [outputs_of(fmu)]
+        for k in range(STEPS):
+            fmu.set_reals(refs, list(values[k]))
+            fmu.do_step(float(times[k]), float(times[k + 1] - times[k]))
+            rows.append(outputs_of(fmu))
+    return np.array(rows)
+
+
+def run(command: list[str]) -> subprocess.CompletedProcess:
+    return subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
+
+
+@needs_checker
+@pytest.mark.parametrize("kind", ["standalone", "python"])
+@pytest.mark.parametrize("identifier", IDENTIFIERS)
+def test_the_compliance_checker_reports_nothing_and_records_what_fmpy_does(
+        fmu_dir: Path, standalone_dir: Path, tmp_path: Path, identifier: str, kind: str) -> None:
+    python_fmu = fmu_dir / f"{identifier}.fmu"
+    fmu = standalone_dir / f"{identifier}.fmu" if kind == "standalone" else python_fmu
+    names = input_names(python_fmu)
+    values = drive(names)
+    write_inputs(tmp_path / "inputs.csv", names, values, arrays=False)
+    unpack = tmp_path / "unpacked"
+    unpack.mkdir()
+    result = run([str(CHECKER), "-l", "3", "-h", repr(H), "-s", repr(float(GRID[-1])), "-n", "0",
+                  "-i", str(tmp_path / "inputs.csv"), "-o", str(tmp_path / "result.csv"),
+                  "-e", str(tmp_path / "check.log"), "-t", str(unpack), str(fmu)])
+    assert result.returncode == 0, result.stdout + result.stderr
+    log = (tmp_path / "check.log").read_text()
+    assert re.search(r"FMU reported:\s+0 warning\(s\) and error\(s\)", log), log
+    assert re.search(r"Checker reported:\s+0 Warning\(s\)\s+0 Error\(s\)", log), log
+
+    columns, times, recorded = read_outputs(tmp_path / "result.csv")
+    reference = fmpy_reference(python_fmu, names, values, times)
+    assert columns == [v.name for v in read_model_description(str(python_fmu)).modelVariables
+                       if v.causality == "output"]
+    np.testing.assert_allclose(times, GRID, rtol=0, atol=1e-9 * H)
+    assert_equal(reference, recorded)
+
+
+@needs_fmusim
+@pytest.mark.parametrize("identifier", IDENTIFIERS)
+def test_fmusim_runs_the_fmi3_fmus_and_records_what_fmpy_does(
+        fmu_dir: Path, standalone_dir: Path, tmp_path: Path, identifier: str) -> None:
+    python_fmu = fmu_dir / f"{identifier}.fmu"
+    fmu = standalone_dir.parent / FMI3_FOLDER / f"{identifier}.fmu"
+    names = input_names(python_fmu)
+    values = drive(names)
+    write_inputs(tmp_path / "inputs.csv", names, values, arrays=True)
+    result = run([str(FMUSIM), "--interface-type", "cs", "--stop-time", repr(float(GRID[-1])),
+                  "--output-interval", repr(H), "--logging-on", "--log-level", "warning",
+                  "--input-file", str(tmp_path / "inputs.csv"),
+                  "--output-file", str(tmp_path / "result.csv"), str(fmu)])
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert result.stdout + result.stderr == ""  # (no warning and no error, logged or printed)
+
+    columns, times, recorded = read_outputs(tmp_path / "result.csv")
+    reference = fmpy_reference(python_fmu, names, values, times)
+    outputs = [v.name for v in read_model_description(str(fmu)).modelVariables
+               if v.causality == "output"]
+    assert columns == outputs
+    np.testing.assert_allclose(times, GRID, rtol=0, atol=1e-9 * H)
+    assert_equal(reference, recorded)
