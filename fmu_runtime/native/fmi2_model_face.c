@@ -241,10 +241,10 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     Snapshot *saved = core_own(&w->core, *state);
     if (!saved) {
         logf_(w, fmi2Error, "fmi2FreeFMUstate: not a state of this instance (it was made by "
-              "another instance or FMU); nothing was freed");
+              "another instance or FMU, or freed already); nothing was freed");
         return fmi2Error;
     }
-    core_free_snapshot(saved);
+    core_free_snapshot(&w->core, saved);
     *state = NULL;
     return fmi2OK;
 }

@@ -430,10 +430,10 @@ fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *state) {
     Snapshot *saved = core_own(&w->core, *state);
     if (!saved) {
         logf_(w, fmi3Error, "fmi3FreeFMUState: not a state of this instance (it was made by "
-              "another instance or FMU); nothing was freed");
+              "another instance or FMU, or freed already); nothing was freed");
         return fmi3Error;
     }
-    core_free_snapshot(saved);
+    core_free_snapshot(&w->core, saved);
     *state = NULL;
     return fmi3OK;
 }

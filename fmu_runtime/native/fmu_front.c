@@ -48,6 +48,8 @@
 #include "front.h"
 #include "native_step.h"
 
+typedef struct SavedState SavedState;
+
 typedef struct {
     fmi2Component inner;
     LogSink log;                /* instance name and log filter, writing to host's logger */
@@ -58,16 +60,22 @@ typedef struct {
     void *native;   /* ns_plan of the native per-step path (native_step.c), owned by Python */
     double time;    /* the communication point the next fmi2DoStep must start from */
     char guid[GUID_SIZE];
+    SavedState *states; /* the live saved states, the only pointers taken as states */
 } Instance;
 
-typedef struct {
-    uint32_t magic;
-    uint32_t phase;
+/* A saved state belongs to the instance that made it (its Python object is that slave's). A
+ * pointer the host hands back is looked up in the instance's list before it is read, so another
+ * instance's state, a freed one or a stray pointer (a host passing the state where its address
+ * is due) is refused, never read; serialized bytes carry a state to another instance. */
+struct SavedState {
+    uint32_t phase; /* first, so that a host reading the state as the address of a state
+                       finds no pointer of the list */
     double time;
-    char guid[GUID_SIZE];
-    const Instance *owner; /* only this instance may free it */
     fmi2FMUstate inner;
-} SavedState;
+    SavedState *next; /* the instance's list */
+};
+
+static fmi2Status free_state(Instance *w, SavedState *saved);
 
 /* ---- logging ---------------------------------------------------------------------------- */
 
@@ -212,6 +220,7 @@ void fmi2FreeInstance(fmi2Component c) {
     if (!w) return;
     /* After the exit handler released pythonfmu (a host freeing instances from its own static
      * destructors), the Python side is gone: only our part is left to free. */
+    while (w->states) free_state(w, w->states);
     if (py.handle) py.FreeInstance(w->inner);
     log_close(&w->log);
     free(w);
@@ -295,17 +304,41 @@ SETTER(Integer, fmi2Integer)
 SETTER(Boolean, fmi2Boolean)
 SETTER(String, fmi2String)
 
-static SavedState *own_state(Instance *w, fmi2FMUstate state) {
-    SavedState *saved = (SavedState *)state;
-    if (!saved || saved->magic != STATE_MAGIC || !saved->inner) return NULL;
-    return memcmp(saved->guid, w->guid, GUID_SIZE) == 0 ? saved : NULL;
+static SavedState *own_state(const Instance *w, const void *state) {
+    if (!state) return NULL;
+    for (SavedState *s = w->states; s; s = s->next)
+        if (s == state) return s;
+    return NULL;
+}
+
+static SavedState *new_state(Instance *w) {
+    SavedState *s = (SavedState *)calloc(1, sizeof *s);
+    if (!s) return NULL;
+    s->next = w->states;
+    w->states = s;
+    return s;
+}
+
+/* Unlinks and frees one of the instance's states, its Python object first (if Python is still
+ * there: a host freeing instances from its own static destructors). */
+static fmi2Status free_state(Instance *w, SavedState *saved) {
+    fmi2Status s = fmi2OK;
+    if (saved->inner && py.handle) s = finish(w, py.FreeFMUstate(w->inner, &saved->inner));
+    for (SavedState **link = &w->states; *link; link = &(*link)->next) {
+        if (*link == saved) {
+            *link = saved->next;
+            break;
+        }
+    }
+    free(saved);
+    return s;
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     ENTER(GetFMUstate);
     NEED(state, "fmi2GetFMUstate");
     SavedState *saved = (SavedState *)*state;
-    if (saved && (saved->magic != STATE_MAGIC || saved->owner != w)) {
+    if (saved && !own_state(w, saved)) {
         logf_(w, fmi2Error, "fmi2GetFMUstate: *FMUstate is not a state of this instance");
         return fmi2Error;
     }
@@ -316,20 +349,17 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
         return s > fmi2Warning ? s : fmi2Error;
     }
     if (!saved) {
-        saved = (SavedState *)calloc(1, sizeof *saved);
+        saved = new_state(w);
         if (!saved) {
             py.FreeFMUstate(w->inner, &inner);
             return fmi2Error;
         }
-        saved->magic = STATE_MAGIC;
     } else if (saved->inner) { /* overwrite the given state, only once the new one exists */
         py.FreeFMUstate(w->inner, &saved->inner);
     }
     saved->inner = inner;
     saved->phase = (uint32_t)w->phase;
     saved->time = w->time;
-    saved->owner = w;
-    memcpy(saved->guid, w->guid, GUID_SIZE);
     *state = saved;
     return s;
 }
@@ -338,8 +368,8 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     ENTER(SetFMUstate);
     SavedState *saved = own_state(w, state);
     if (!saved) {
-        logf_(w, fmi2Error, "fmi2SetFMUstate: not a state of this FMU (build %s); the instance "
-              "is unchanged", w->guid);
+        logf_(w, fmi2Error, "fmi2SetFMUstate: not a state of this instance (build %s); the "
+              "instance is unchanged", w->guid);
         return fmi2Error;
     }
     /* The Python slave restores all or nothing: on an error the instance is as it was. */
@@ -354,19 +384,15 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     ENTER(FreeFMUstate);
     if (!state || !*state) return fmi2OK;
-    SavedState *saved = (SavedState *)*state;
+    SavedState *saved = own_state(w, *state);
     /* Freeing another instance's state would hand its Python object to the wrong slave. */
-    if (saved->magic != STATE_MAGIC || saved->owner != w) {
+    if (!saved) {
         logf_(w, fmi2Error, "fmi2FreeFMUstate: not a state of this instance (it was made by "
-              "another instance or FMU); nothing was freed");
+              "another instance or FMU, or freed already); nothing was freed");
         return fmi2Error;
     }
-    fmi2Status s = fmi2OK;
-    if (saved->inner) s = finish(w, py.FreeFMUstate(w->inner, &saved->inner));
-    saved->magic = 0;
-    free(saved);
     *state = NULL;
-    return s;
+    return free_state(w, saved);
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
@@ -421,7 +447,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_
     ENTER(DeSerializeFMUstate);
     NEED(state, "fmi2DeSerializeFMUstate");
     SavedState *given = (SavedState *)*state; /* replaced, as fmi2GetFMUstate replaces it */
-    if (given && (given->magic != STATE_MAGIC || given->owner != w)) {
+    if (given && !own_state(w, given)) {
         logf_(w, fmi2Error, "fmi2DeSerializeFMUstate: *FMUstate is not a state of this "
               "instance (free it with its own instance, or pass NULL); nothing was restored");
         return fmi2Error;
@@ -439,18 +465,14 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_
               problem);
         return fmi2Error;
     }
-    SavedState *saved = (SavedState *)calloc(1, sizeof *saved);
+    SavedState *saved = new_state(w);
     if (!saved) return fmi2Error;
-    saved->magic = STATE_MAGIC;
     saved->phase = header.phase;
     saved->time = header.time;
-    saved->owner = w;
-    memcpy(saved->guid, w->guid, GUID_SIZE);
     fmi2Status s = finish(w, py.DeSerializeFMUstate(w->inner, data + sizeof header,
                                                     (size_t)header.payload_size, &saved->inner));
     if (s > fmi2Warning || !saved->inner) {
-        if (saved->inner) py.FreeFMUstate(w->inner, &saved->inner);
-        free(saved);
+        free_state(w, saved);
         return s > fmi2Warning ? s : fmi2Error;
     }
     if (given) fmi2FreeFMUstate(c, state);

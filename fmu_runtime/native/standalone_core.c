@@ -39,6 +39,7 @@ int core_open(Core *c, int fmi_version, log_writer *write, void *env, const char
 }
 
 void core_close(Core *c) {
+    while (c->snapshots) core_free_snapshot(c, c->snapshots);
     model_free(c->model);
     c->model = NULL;
     free(c->values);
@@ -220,12 +221,20 @@ int core_step(Core *c, const char *function, double t, double h, int *failed) {
 
 static size_t saved_count(const Core *c) { return c->n_values + model_state_size(); }
 
-Snapshot *core_own(const Core *c, void *state) {
-    Snapshot *s = (Snapshot *)state;
-    return s && s->magic == STATE_MAGIC && s->owner == c ? s : NULL;
+Snapshot *core_own(const Core *c, const void *state) {
+    if (!state) return NULL;
+    for (Snapshot *s = c->snapshots; s; s = s->next)
+        if (s == state) return s;
+    return NULL;
 }
 
-static Snapshot *new_snapshot(const Core *c) {
+static Snapshot *listed(Core *c, Snapshot *s) {
+    s->next = c->snapshots;
+    c->snapshots = s;
+    return s;
+}
+
+static Snapshot *new_snapshot(Core *c) {
     Snapshot *s = (Snapshot *)calloc(1, sizeof *s);
     if (!s) return NULL;
     s->values = (double *)calloc(saved_count(c), sizeof(double));
@@ -233,9 +242,7 @@ static Snapshot *new_snapshot(const Core *c) {
         free(s);
         return NULL;
     }
-    s->magic = STATE_MAGIC;
-    s->owner = c;
-    return s;
+    return listed(c, s);
 }
 
 Snapshot *core_save(Core *c, Snapshot *reuse, uint32_t phase, int built) {
@@ -273,11 +280,15 @@ int core_restore(Core *c, const Snapshot *s, int built) {
     return LOG_OK;
 }
 
-void core_free_snapshot(Snapshot *s) {
-    if (!s) return;
-    s->magic = 0;
-    free(s->values);
-    free(s);
+void core_free_snapshot(Core *c, Snapshot *s) {
+    for (Snapshot **link = &c->snapshots; *link; link = &(*link)->next) {
+        if (*link == s) {
+            *link = s->next;
+            free(s->values);
+            free(s);
+            return;
+        }
+    }
 }
 
 static size_t payload_size(const Core *c) { return saved_count(c) * sizeof(double); }
@@ -330,10 +341,9 @@ Snapshot *core_deserialize(Core *c, const unsigned char *data, size_t size, uint
         free(values);
         return NULL;
     }
+    if (s != reuse) listed(c, s);
     free(s->values);
     s->values = values;
-    s->magic = STATE_MAGIC;
-    s->owner = c;
     s->phase = header.phase;
     s->time = header.time;
     return s;

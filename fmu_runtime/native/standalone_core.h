@@ -20,6 +20,8 @@
 #pragma GCC visibility push(hidden)
 #endif
 
+typedef struct Snapshot Snapshot;
+
 typedef struct {
     LogSink log;
     double time;
@@ -29,19 +31,24 @@ typedef struct {
     ModelInstance *model;  /* built at the end of initialization, else NULL */
     char guid[GUID_SIZE];  /* the build's GUID (FMI 3.0: instantiation token), NUL-padded */
     int fmi_version;       /* 2 or 3: the messages name that standard's calls */
+    Snapshot *snapshots;   /* the live saved states, the only pointers taken as states */
 } Core;
 
-typedef struct {
-    uint32_t magic;
-    uint32_t phase;        /* the face's state, one bit */
+/* A saved state belongs to the instance that made it. A pointer the host hands back is looked
+ * up in that instance's list before it is read, so another instance's state, a freed one or a
+ * stray pointer (a host passing the state where its address is due) is refused, never read. */
+struct Snapshot {
+    uint32_t phase;        /* the face's state, one bit: first, so that a host reading the
+                              state as the address of a state finds no pointer of the list */
     double time;
-    const Core *owner;     /* only this instance may use or free it */
     double *values;        /* n_values, then model_state_size() */
-} Snapshot;
+    Snapshot *next;        /* the instance's list */
+};
 
 /* 0, or -1 out of memory (nothing to close). */
 int core_open(Core *c, int fmi_version, log_writer *write, void *env, const char *name,
               int logging_on);
+/* Everything the instance holds, its saved states included. */
 void core_close(Core *c);
 /* The start values, no model, time 0. */
 void core_reset(Core *c);
@@ -62,11 +69,13 @@ int core_step(Core *c, const char *function, double t, double h, int *failed);
 
 /* The instance's state into `reuse` (one of its own) or a new snapshot; NULL out of memory. */
 Snapshot *core_save(Core *c, Snapshot *reuse, uint32_t phase, int built);
-/* Whether `state` is a snapshot of this instance: it, or NULL. */
-Snapshot *core_own(const Core *c, void *state);
+/* Whether `state` is a live snapshot of this instance (found by address, never read): it, or
+ * NULL. */
+Snapshot *core_own(const Core *c, const void *state);
 /* A snapshot back, all or nothing (the model rebuilt when `built`): LOG_OK or LOG_ERROR. */
 int core_restore(Core *c, const Snapshot *s, int built);
-void core_free_snapshot(Snapshot *s);
+/* Frees one of the instance's snapshots (NULL: nothing). */
+void core_free_snapshot(Core *c, Snapshot *s);
 size_t core_serialized_size(const Core *c);
 void core_serialize(const Core *c, const Snapshot *s, uint32_t format, unsigned char *data);
 /* A snapshot from serialized bytes (into `reuse`, one of this instance's, or a new one), or
