@@ -162,11 +162,10 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
         if (n == 0) return fmi2OK;                                                          \
         NEED(vr, "fmi2Get" #Type);                                                          \
         NEED(value, "fmi2Get" #Type);                                                       \
-        double *got = (double *)malloc(n * sizeof(double));                                 \
+        double *got = core_doubles(&w->core, n);                                            \
         if (!got) return fmi2Error;                                                         \
         int s = core_get(&w->core, vr, n, kind, got);                                       \
         for (size_t k = 0; s == LOG_OK && k < n; k++) value[k] = (ctype)got[k];             \
-        free(got);                                                                          \
         return (fmi2Status)s;                                                               \
     }                                                                                       \
     fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t n,      \
@@ -175,12 +174,11 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
         if (n == 0) return fmi2OK;                                                          \
         NEED(vr, "fmi2Set" #Type);                                                          \
         NEED(value, "fmi2Set" #Type);                                                       \
-        double *given = (double *)malloc(n * sizeof(double));                               \
+        double *given = core_doubles(&w->core, n);                                          \
         if (!given) return fmi2Error;                                                       \
         for (size_t k = 0; k < n; k++) given[k] = convert(value[k]);                        \
         int s = core_set(&w->core, vr, n, kind, given, built(w->phase),                     \
                          w->phase == ST_STEP_COMPLETE);                                     \
-        free(given);                                                                        \
         return (fmi2Status)s;                                                               \
     }
 #define AS_DOUBLE(v) ((double)(v))

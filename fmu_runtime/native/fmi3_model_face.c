@@ -55,6 +55,10 @@ typedef struct {
     fmi3InstanceEnvironment environment;
     fmi3LogMessageCallback log_message;
     Phase3 phase;
+    /* The elements a get/set call names: kept between calls and grown when a call needs more,
+     * so the per-step calls allocate nothing. */
+    uint32_t *elements;
+    size_t capacity;
 } Instance;
 
 #define logf_(w, status, ...) log_status(&(w)->core.log, status, __VA_ARGS__)
@@ -157,6 +161,7 @@ void fmi3FreeInstance(fmi3Instance instance) {
     Instance *w = (Instance *)instance;
     if (!w) return;
     core_close(&w->core);
+    free(w->elements);
     free(w);
 }
 
@@ -212,10 +217,23 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
 
 /* ---- values ------------------------------------------------------------------------------ */
 
-/* The table's elements the references name, in order, as a new list (free it): an array's
- * reference (its first element's, model_elements) stands for all its elements, `time`'s for
- * itself. NULL, logged, when a reference names no variable or n_values is not the number of
- * values the references hold. */
+/* Room for n elements in the instance's buffer: 0, or -1 (logged) out of memory. */
+static int reserve(Instance *w, size_t n, const char *function) {
+    if (n <= w->capacity) return 0;
+    uint32_t *elements = (uint32_t *)realloc(w->elements, n * sizeof *elements);
+    if (!elements) {
+        logf_(w, fmi3Error, "%s: out of memory", function);
+        return -1;
+    }
+    w->elements = elements;
+    w->capacity = n;
+    return 0;
+}
+
+/* The table's elements the references name, in order, in the instance's buffer (valid until
+ * the next call): an array's reference (its first element's, model_elements) stands for all
+ * its elements, `time`'s for itself. NULL, logged, when a reference names no variable or
+ * n_values is not the number of values the references hold. */
 static uint32_t *elements_of(Instance *w, const fmi3ValueReference vr[], size_t n,
                              size_t n_values, const char *function) {
     size_t total = 0;
@@ -234,11 +252,8 @@ static uint32_t *elements_of(Instance *w, const fmi3ValueReference vr[], size_t 
               "array's reference holds all its elements)", function, n_values, n, total);
         return NULL;
     }
-    uint32_t *out = (uint32_t *)malloc((total ? total : 1) * sizeof(uint32_t));
-    if (!out) {
-        logf_(w, fmi3Error, "%s: out of memory", function);
-        return NULL;
-    }
+    if (reserve(w, total ? total : 1, function) != 0) return NULL;
+    uint32_t *out = w->elements;
     size_t next = 0;
     for (size_t k = 0; k < n; k++) {
         const int *elements;
@@ -281,7 +296,6 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
         if (element[k] == time_reference(w)) values[k] = w->core.time;
         else s = core_get(&w->core, &element[k], 1, MV_REAL, &values[k]);
     }
-    free(element);
     return (fmi3Status)s;
 }
 
@@ -300,7 +314,6 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
     if (!element) return fmi3Error;
     int s = core_set(&w->core, element, n_values, MV_REAL, values, built(w->phase),
                      w->phase == S3_STEP_MODE);
-    free(element);
     return (fmi3Status)s;
 }
 
@@ -314,12 +327,10 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
         NEED(values, "fmi3Get" #Type);                                                      \
         uint32_t *element = elements_of(w, vr, n, n_values, "fmi3Get" #Type);               \
         if (!element) return fmi3Error;                                                     \
-        double *got = (double *)malloc(n_values * sizeof(double));                          \
+        double *got = core_doubles(&w->core, n_values);                                     \
         int s = !got || !check(w, element, n_values, "fmi3Get" #Type)                       \
                     ? LOG_ERROR : core_get(&w->core, element, n_values, kind, got);         \
         for (size_t k = 0; s == LOG_OK && k < n_values; k++) values[k] = (ctype)got[k];     \
-        free(got);                                                                          \
-        free(element);                                                                      \
         return (fmi3Status)s;                                                               \
     }                                                                                       \
     fmi3Status fmi3Set##Type(fmi3Instance instance, const fmi3ValueReference vr[],          \
@@ -330,15 +341,13 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
         NEED(values, "fmi3Set" #Type);                                                      \
         uint32_t *element = elements_of(w, vr, n, n_values, "fmi3Set" #Type);               \
         if (!element) return fmi3Error;                                                     \
-        double *given = (double *)malloc(n_values * sizeof(double));                        \
+        double *given = core_doubles(&w->core, n_values);                                   \
         int s = LOG_ERROR;                                                                  \
         if (given && check(w, element, n_values, "fmi3Set" #Type)) {                        \
             for (size_t k = 0; k < n_values; k++) given[k] = convert(values[k]);            \
             s = core_set(&w->core, element, n_values, kind, given, built(w->phase),         \
                          w->phase == S3_STEP_MODE);                                         \
         }                                                                                   \
-        free(given);                                                                        \
-        free(element);                                                                      \
         return (fmi3Status)s;                                                               \
     }
 #define AS_DOUBLE(v) ((double)(v))

@@ -29,7 +29,10 @@ int core_open(Core *c, int fmi_version, log_writer *write, void *env, const char
     if (log_open(&c->log, write, env, name, logging_on) != 0) return -1;
     c->variables = model_variables(&c->n_values);
     c->values = (double *)calloc(c->n_values, sizeof(double));
-    if (!c->values) {
+    c->trial = (double *)calloc(c->n_values, sizeof(double));
+    if (!c->values || !c->trial) {
+        free(c->values);
+        free(c->trial);
         log_close(&c->log);
         return -1;
     }
@@ -44,6 +47,11 @@ void core_close(Core *c) {
     c->model = NULL;
     free(c->values);
     c->values = NULL;
+    free(c->trial);
+    c->trial = NULL;
+    free(c->doubles);
+    c->doubles = NULL;
+    c->n_doubles = 0;
     log_close(&c->log);
 }
 
@@ -125,30 +133,41 @@ static int checked(const Core *c, uint32_t vr, int type, double value, int locke
 int core_set(Core *c, const uint32_t vr[], size_t n, int type, const double value[], int locked,
              int stepping) {
     char why[1024];
-    double *trial = (double *)malloc(c->n_values * sizeof(double));
-    if (!trial) return LOG_ERROR;
-    memcpy(trial, c->values, c->n_values * sizeof(double));
     int tuned = 0;
-    for (size_t k = 0; k < n; k++) {
+    for (size_t k = 0; k < n; k++) { /* every value checked before any is written */
         if (checked(c, vr[k], type, value[k], locked, why, sizeof why) != 0) {
             logf_(c, LOG_ERROR, "%s%s", why, n == 1 ? "" : " (nor any other value of this call)");
-            free(trial);
             return LOG_ERROR;
         }
-        trial[vr[k]] = value[k];
         tuned |= c->variables[vr[k]].causality == MV_PARAMETER;
     }
+    if (!(tuned && stepping)) { /* (the per-step inputs: written in place) */
+        for (size_t k = 0; k < n; k++) c->values[vr[k]] = value[k];
+        return LOG_OK;
+    }
     /* A tunable change while stepping: the model applies it or refuses all of the call. */
-    if (tuned && stepping && model_retune(c->model, trial, why, sizeof why) != 0) {
+    memcpy(c->trial, c->values, c->n_values * sizeof(double));
+    for (size_t k = 0; k < n; k++) c->trial[vr[k]] = value[k];
+    if (model_retune(c->model, c->trial, why, sizeof why) != 0) {
         char ignored[8];
         model_retune(c->model, c->values, ignored, sizeof ignored); /* back to the old values */
         logf_(c, LOG_ERROR, "%s; the value was not applied", why);
-        free(trial);
         return LOG_ERROR;
     }
-    memcpy(c->values, trial, c->n_values * sizeof(double));
-    free(trial);
+    memcpy(c->values, c->trial, c->n_values * sizeof(double));
     return LOG_OK;
+}
+
+double *core_doubles(Core *c, size_t n) {
+    if (n <= c->n_doubles) return c->doubles;
+    double *grown = (double *)realloc(c->doubles, n * sizeof(double));
+    if (!grown) {
+        logf_(c, LOG_ERROR, "out of memory");
+        return NULL;
+    }
+    c->doubles = grown;
+    c->n_doubles = n;
+    return grown;
 }
 
 int core_get(Core *c, const uint32_t vr[], size_t n, int type, double out[]) {

@@ -32,6 +32,9 @@ typedef struct {
     char guid[GUID_SIZE];  /* the build's GUID (FMI 3.0: instantiation token), NUL-padded */
     int fmi_version;       /* 2 or 3: the messages name that standard's calls */
     Snapshot *snapshots;   /* the live saved states, the only pointers taken as states */
+    double *trial;         /* n_values: a tunable change tried on the model before it is kept */
+    double *doubles;       /* the faces' conversions (core_doubles), kept between calls */
+    size_t n_doubles;
 } Core;
 
 /* A saved state belongs to the instance that made it. A pointer the host hands back is looked
@@ -58,6 +61,9 @@ void core_reset(Core *c);
  * steps (a tunable change is applied to it). */
 int core_set(Core *c, const uint32_t vr[], size_t n, int type, const double value[], int locked,
              int stepping);
+/* Room for n doubles, kept by the instance until the next call (a face converting Integers
+ * and Booleans): NULL, logged, out of memory. */
+double *core_doubles(Core *c, size_t n);
 /* An fmi<>Get<Type> call: LOG_OK or LOG_ERROR (logged). */
 int core_get(Core *c, const uint32_t vr[], size_t n, int type, double out[]);
 /* The end of initialization: the model built from the table, LOG_OK or LOG_ERROR (logged). */
