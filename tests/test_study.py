@@ -181,6 +181,28 @@ def test_a_line_cut_by_a_crash_is_dropped_and_appending_goes_on(tmp_path: Path) 
     assert len((tmp_path / "runs.csv").read_text().splitlines()) == 3
 
 
+def test_a_finished_sweeps_table_is_in_the_plans_order_with_its_history_kept(
+        tmp_path: Path) -> None:
+    from cosim.study import RowWriter, columns_for
+    from cosim.study.table import put_in_plan_order
+
+    columns = columns_for([])
+    writer = RowWriter(tmp_path / "runs.csv", columns)
+    finished = [("c", "ok", -3.0), ("old", "ok", -9.0), ("a", "failed", math.nan),
+                ("b", "ok", -1.0), ("a", "ok", -2.0)]  # the order runs came back in
+    for key, status, attenuation in finished:
+        writer.write({"key": key, "controller": "dvf", "scenario": "impulse", "sample": 0,
+                      "status": status, "attenuation_db": attenuation})
+    writer.close()
+    put_in_plan_order(tmp_path / "runs.csv", {"a": 0, "b": 1, "c": 2})
+    lines = (tmp_path / "runs.csv").read_text().splitlines()
+    assert [line.split(",")[0] for line in lines] == ["key", "a", "a", "b", "c", "old"]
+    runs = load_runs(tmp_path)
+    assert runs["key"].tolist() == ["a", "b", "c", "old"]
+    assert runs.loc[0, "status"] == "ok" and runs.loc[0, "attenuation_db"] == -2.0  # last wins
+    assert not (tmp_path / "runs.csv.sorting").exists()
+
+
 def test_the_disturbance_library() -> None:
     assert {"static-load", "slow-load", "sine", "noise", "impulse", "amplitude-0.5",
             "amplitude-1"} <= set(battery_scenarios())

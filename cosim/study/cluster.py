@@ -47,6 +47,7 @@ from .table import (
     load_runs,
     no_result,
     one_line,
+    put_in_plan_order,
     read_rows,
     typed_row,
 )
@@ -106,8 +107,10 @@ def run_sweep(spec: SweepSpec, out: Path | str, client: Any = None, workers: int
             stack.callback(writer.close)
             computed, failed = _submit_and_collect(client, todo, blobs, done, writer,
                                                    len(runs), progress)
-    table = load_runs(out) if path.exists() else pd.DataFrame(columns=columns)
     order = {r.key: i for i, r in enumerate(runs)}  # the plan's order, not completion order
+    if todo:
+        put_in_plan_order(path, order)
+    table = load_runs(out) if path.exists() else pd.DataFrame(columns=columns)
     # Only this plan's runs: a row of an edited FMU (same label, other content, other key)
     # stays in runs.csv as history but is no result of this study.
     table = table[table["key"].isin(order)]

@@ -1,5 +1,6 @@
 """The study's table on disk (``OUT/runs.csv``): its columns and statuses, rows appended and
-flushed one by one (``RowWriter``), read back (``load_runs``), and which rows are no result
+flushed one by one (``RowWriter``), put in the plan's order once a sweep ends
+(``put_in_plan_order``), read back (``load_runs``), and which rows are no result
 (``no_result``).
 """
 
@@ -117,6 +118,32 @@ def _cell(value: Any) -> Any:
     if isinstance(value, str):
         return one_line(value)  # one line per row: a cut line is then a whole row
     return value
+
+
+def put_in_plan_order(path: Path, order: dict[str, int]) -> None:
+    """Rewrite runs.csv with the plan's rows in the plan's order (``order``: key -> position),
+    then the rows of other plans (history), as they were; the rows of one key keep their
+    order, so the last still wins. Rows arrive in the order runs finish, which varies from one
+    sweep to the next; sorted, the same study gives the same file. Written to a temporary file
+    and renamed over runs.csv: a crash leaves one or the other whole.
+    """
+    with path.open(newline="") as fh:
+        header, *body = list(csv.reader(fh))
+    key = header.index("key")
+    later = len(order)
+
+    def rank(i: int) -> tuple[int, int]:
+        row = body[i]
+        return (order.get(row[key], later) if len(row) == len(header) else later), i
+
+    staged = path.with_name(path.name + ".sorting")
+    with staged.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        writer.writerows(body[i] for i in sorted(range(len(body)), key=rank))
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(staged, path)
 
 
 def load_runs(out: Path | str) -> pd.DataFrame:
