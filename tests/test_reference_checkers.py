@@ -1,9 +1,9 @@
 """The FMUs in the two outside checkers of the FMI community, where they are installed: the FMU
 Compliance Checker runs every FMI 2.0 FMU (the standalone ones and the Python ones), the
-Reference FMUs' fmusim every FMI 3.0 one. Each tool drives the FMU's inputs from a CSV file
-with a sample at every communication point; it must report nothing, and record what fmpy
-records for the Python FMU (the numpy reference) with the same inputs, to 1e-12 of each
-output's range.
+Reference FMUs' fmusim every FMI 3.0 one (with the defaults and with randomised plates). Each
+tool drives the FMU's inputs from a CSV file with a sample at every communication point; it
+must report nothing, and record what fmpy records for the Python FMU (the numpy reference)
+with the same inputs, to 1e-12 of each output's range.
 
 Neither tool is on the package registries this project installs from, so a machine without
 them (CI's) skips these tests. Point SMARTPLATE_FMU_CHECKER at the checker's executable
@@ -27,7 +27,7 @@ from cosim.build import FMI3_FOLDER, STANDALONE_LAWS
 from cosim.fmi import FmuInstance
 from fmu_controller import CONTROLLERS
 
-from helpers.standalone import assert_equal, outputs_of
+from helpers.standalone import assert_equal, outputs_of, random_parameters
 
 # One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
 pytestmark = pytest.mark.xdist_group("standalone")
@@ -92,11 +92,12 @@ def read_outputs(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
 
 
 def fmpy_reference(python_fmu: Path, names: list[str], values: np.ndarray,
-                   times: np.ndarray) -> np.ndarray:
+                   times: np.ndarray, parameters: dict | None = None) -> np.ndarray:
     """The Python FMU through fmpy, inputs set before each step as the tools set them, stepped
     between the communication points the tool recorded (which it sums step by step)."""
     with FmuInstance(python_fmu) as fmu:
-        fmu.initialize(parameters=dict(zip(names, map(float, values[0]), strict=True)))
+        starts = dict(zip(names, map(float, values[0]), strict=True))
+        fmu.initialize(parameters={**(parameters or {}), **starts})
         refs = [fmu.vr(n) for n in names]
         rows = [outputs_of(fmu)]
         for k in range(STEPS):
@@ -104,6 +105,33 @@ def fmpy_reference(python_fmu: Path, names: list[str], values: np.ndarray,
             fmu.do_step(float(times[k]), float(times[k + 1] - times[k]))
             rows.append(outputs_of(fmu))
     return np.array(rows)
+
+
+def declared_random_parameters(python_fmu: Path, seed: int) -> dict:
+    """A randomised plate (helpers.standalone), as far as the FMU declares it: the plate's own
+    parameters, or a controller's design model of it."""
+    declared = {v.name: v for v in read_model_description(str(python_fmu)).modelVariables}
+    chosen = random_parameters(np.random.default_rng(300 + seed))
+    chosen = {name: value for name, value in chosen.items() if name in declared}
+    # FMI 3.0 sets an array whole: the elements not chosen keep their start values.
+    arrays = {base(name) for name in chosen if "[" in name}
+    siblings = {name: float(v.start) for name, v in declared.items()
+                if "[" in name and base(name) in arrays and name not in chosen}
+    return {**siblings, **chosen}
+
+
+def start_value_arguments(parameters: dict) -> list[str]:
+    """fmusim's --start-value pairs: an FMI 3.0 array whole, its elements space-separated."""
+    def element(name: str) -> int:
+        return int(name.partition("[")[2].rstrip("]") or 0)
+
+    arrays: dict[str, list[str]] = {}
+    for name, value in sorted(parameters.items(), key=lambda item: element(item[0])):
+        text = ("true" if value else "false") if isinstance(value, bool) else \
+            str(value) if isinstance(value, int) else repr(float(value))
+        arrays.setdefault(base(name), []).append(text)
+    return [part for name, texts in arrays.items()
+            for part in ("--start-value", name, " ".join(texts))]
 
 
 def run(command: list[str]) -> subprocess.CompletedProcess:
@@ -139,23 +167,30 @@ def test_the_compliance_checker_reports_nothing_and_records_what_fmpy_does(
 
 
 @needs_fmusim
+@pytest.mark.parametrize("seed", [None, 0, 1], ids=["defaults", "random-plate-0",
+                                                   "random-plate-1"])
 @pytest.mark.parametrize("identifier", IDENTIFIERS)
 def test_fmusim_runs_the_fmi3_fmus_and_records_what_fmpy_does(
-        fmu_dir: Path, standalone_dir: Path, tmp_path: Path, identifier: str) -> None:
+        fmu_dir: Path, standalone_dir: Path, tmp_path: Path, identifier: str,
+        seed: int | None) -> None:
+    """With the defaults, and with a randomised plate set by fmusim's --start-value (a
+    controller's design model of it, as far as the controller declares it)."""
     python_fmu = fmu_dir / f"{identifier}.fmu"
     fmu = standalone_dir.parent / FMI3_FOLDER / f"{identifier}.fmu"
+    parameters = {} if seed is None else declared_random_parameters(python_fmu, seed)
     names = input_names(python_fmu)
     values = drive(names)
     write_inputs(tmp_path / "inputs.csv", names, values, arrays=True)
     result = run([str(FMUSIM), "--interface-type", "cs", "--stop-time", repr(float(GRID[-1])),
                   "--output-interval", repr(H), "--logging-on", "--log-level", "warning",
+                  *start_value_arguments(parameters),
                   "--input-file", str(tmp_path / "inputs.csv"),
                   "--output-file", str(tmp_path / "result.csv"), str(fmu)])
     assert result.returncode == 0, result.stdout + result.stderr
     assert result.stdout + result.stderr == ""  # (no warning and no error, logged or printed)
 
     columns, times, recorded = read_outputs(tmp_path / "result.csv")
-    reference = fmpy_reference(python_fmu, names, values, times)
+    reference = fmpy_reference(python_fmu, names, values, times, parameters)
     outputs = [v.name for v in read_model_description(str(fmu)).modelVariables
                if v.causality == "output"]
     assert columns == outputs
