@@ -7,7 +7,9 @@ with the same inputs, to 1e-12 of each output's range.
 
 Neither tool is on the package registries this project installs from, so a machine without
 them (CI's) skips these tests. Point SMARTPLATE_FMU_CHECKER at the checker's executable
-(``fmuCheck.linux64``) and SMARTPLATE_FMUSIM at ``fmusim``, or put them on PATH.
+(``fmuCheck.linux64``) and SMARTPLATE_FMUSIM at ``fmusim``, or put them on PATH; with
+SMARTPLATE_FMU_CHECKER_WIN64 naming the checker built for Windows (``fmuCheck.win64.exe``),
+the standalone FMUs' win64 DLLs are checked too, under wine.
 """
 
 from __future__ import annotations
@@ -27,15 +29,17 @@ from cosim.build import FMI3_FOLDER, STANDALONE_LAWS
 from cosim.fmi import FmuInstance
 from fmu_controller import CONTROLLERS
 
+from helpers.c_hosts import wine_launcher
 from helpers.standalone import assert_equal, outputs_of, random_parameters
 
 # One xdist worker runs the standalone tests (--dist loadgroup): it builds the FMUs once.
 pytestmark = pytest.mark.xdist_group("standalone")
 
 CHECKER = os.environ.get("SMARTPLATE_FMU_CHECKER") or shutil.which("fmuCheck.linux64")
+# The checker built for Windows (fmuCheck.win64.exe, cross-compiled with MinGW-w64): it runs
+# the standalone FMUs' win64 DLLs under wine.
+CHECKER_WIN64 = os.environ.get("SMARTPLATE_FMU_CHECKER_WIN64")
 FMUSIM = os.environ.get("SMARTPLATE_FMUSIM") or shutil.which("fmusim")
-needs_checker = pytest.mark.skipif(
-    not CHECKER, reason="the FMU Compliance Checker is not installed (SMARTPLATE_FMU_CHECKER)")
 needs_fmusim = pytest.mark.skipif(
     not FMUSIM, reason="the Reference FMUs' fmusim is not installed (SMARTPLATE_FMUSIM)")
 
@@ -134,25 +138,44 @@ def start_value_arguments(parameters: dict) -> list[str]:
             for part in ("--start-value", name, " ".join(texts))]
 
 
-def run(command: list[str]) -> subprocess.CompletedProcess:
-    return subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
+def run(command: list[str], env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(command, capture_output=True, text=True, timeout=600, check=False,
+                          env=env)
 
 
-@needs_checker
-@pytest.mark.parametrize("kind", ["standalone", "python"])
+def checker_command(kind: str, folder: Path) -> tuple[list[str], dict[str, str] | None]:
+    """The checker for ``kind`` (the Linux one, or the Windows one under wine) and its
+    environment; skips the test when it is not installed."""
+    if kind != "win64":
+        if not CHECKER:
+            pytest.skip("the FMU Compliance Checker is not installed (SMARTPLATE_FMU_CHECKER)")
+        return [str(CHECKER)], None
+    wine = wine_launcher()
+    if not (CHECKER_WIN64 and wine):
+        pytest.skip("the FMU Compliance Checker for Windows is not installed "
+                    "(SMARTPLATE_FMU_CHECKER_WIN64), or wine is absent")
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(folder), "WINEDEBUG": "-all",
+           "WINEPREFIX": str(folder / "wine")}
+    return [wine, str(CHECKER_WIN64)], env
+
+
+@pytest.mark.parametrize("kind", ["standalone", "python", "win64"])
 @pytest.mark.parametrize("identifier", IDENTIFIERS)
 def test_the_compliance_checker_reports_nothing_and_records_what_fmpy_does(
         fmu_dir: Path, standalone_dir: Path, tmp_path: Path, identifier: str, kind: str) -> None:
+    """The FMI 2.0 FMUs: standalone and Python on Linux, and the standalone ones' win64 DLLs
+    in the checker built for Windows, under wine."""
+    command, env = checker_command(kind, tmp_path)
     python_fmu = fmu_dir / f"{identifier}.fmu"
-    fmu = standalone_dir / f"{identifier}.fmu" if kind == "standalone" else python_fmu
+    fmu = python_fmu if kind == "python" else standalone_dir / f"{identifier}.fmu"
     names = input_names(python_fmu)
     values = drive(names)
     write_inputs(tmp_path / "inputs.csv", names, values, arrays=False)
     unpack = tmp_path / "unpacked"
     unpack.mkdir()
-    result = run([str(CHECKER), "-l", "3", "-h", repr(H), "-s", repr(float(GRID[-1])), "-n", "0",
+    result = run([*command, "-l", "3", "-h", repr(H), "-s", repr(float(GRID[-1])), "-n", "0",
                   "-i", str(tmp_path / "inputs.csv"), "-o", str(tmp_path / "result.csv"),
-                  "-e", str(tmp_path / "check.log"), "-t", str(unpack), str(fmu)])
+                  "-e", str(tmp_path / "check.log"), "-t", str(unpack), str(fmu)], env)
     assert result.returncode == 0, result.stdout + result.stderr
     log = (tmp_path / "check.log").read_text()
     assert re.search(r"FMU reported:\s+0 warning\(s\) and error\(s\)", log), log

@@ -8,8 +8,6 @@ Skipped without MinGW-w64 or wine (``.ci/run`` installs both where they are abse
 
 from __future__ import annotations
 
-import os
-import shutil
 import subprocess
 import zipfile
 from pathlib import Path
@@ -20,16 +18,12 @@ from fmpy import read_model_description
 
 from fmu_runtime.packaging import win64_compiler
 
-from helpers.c_hosts import closed_loop_arguments, compile_c_host, host_arguments
-
-
-def wine_launcher() -> str | None:
-    """Debian's 64-bit wine loader (package wine64), or None."""
-    for candidate in (shutil.which("wine64"), "/usr/lib/wine/wine64", shutil.which("wine")):
-        if candidate and os.access(candidate, os.X_OK):
-            return candidate
-    return None
-
+from helpers.c_hosts import (
+    closed_loop_arguments,
+    compile_c_host,
+    host_arguments,
+    wine_launcher,
+)
 
 pytestmark = [
     pytest.mark.skipif(

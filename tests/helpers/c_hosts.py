@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import zipfile
@@ -15,6 +16,14 @@ from fmpy import read_model_description
 from fmu_runtime.packaging import fmi_headers, win64_compiler
 
 SOURCES = Path(__file__).resolve().parent.parent / "c_host"
+
+
+def wine_launcher() -> str | None:
+    """Debian's 64-bit wine loader (package wine64), or None."""
+    for candidate in (shutil.which("wine64"), "/usr/lib/wine/wine64", shutil.which("wine")):
+        if candidate and os.access(candidate, os.X_OK):
+            return candidate
+    return None
 
 
 def compile_c_host(name: str, folder: Path, windows: bool = False) -> Path:
