@@ -44,7 +44,7 @@ def misuse_fmi2(path: str) -> None:
         for state in states:  # the state itself where its address is due
             fmu.begin_call()
             message = refused(free(fmu.component, cast(state, POINTER(fmi2FMUstate))))
-            assert "not a state of this instance" in message, message
+            assert "given a state where the address of a state" in message, message
         for state in states:  # every one still whole
             fmu.set_state(state)
             assert fmu.serialize_state(state)
@@ -85,7 +85,7 @@ def misuse_fmi3(path: str) -> None:
         states = [fmu.slave.getFMUState() for _ in range(STATES)]
         for state in states:  # the state itself where its address is due
             assert free(fmu.slave.component, cast(state, POINTER(c_void_p))) == ERROR
-            assert "not a state of this instance" in fmu.log[-1], fmu.log[-1]
+            assert "given a state where the address of a state" in fmu.log[-1], fmu.log[-1]
         for state in states:
             fmu.slave.setFMUState(state)
             assert fmu.slave.serializeFMUState(state)

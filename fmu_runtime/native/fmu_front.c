@@ -387,8 +387,12 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     SavedState *saved = own_state(w, *state);
     /* Freeing another instance's state would hand its Python object to the wrong slave. */
     if (!saved) {
-        logf_(w, fmi2Error, "fmi2FreeFMUstate: not a state of this instance (it was made by "
-              "another instance or FMU, or freed already); nothing was freed");
+        if (own_state(w, state))
+            logf_(w, fmi2Error, "fmi2FreeFMUstate: given a state where the address of a state "
+                  "(fmi2FMUstate*) is due; nothing was freed");
+        else
+            logf_(w, fmi2Error, "fmi2FreeFMUstate: not a state of this instance (it was made "
+                  "by another instance or FMU, or freed already); nothing was freed");
         return fmi2Error;
     }
     *state = NULL;
