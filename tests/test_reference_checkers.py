@@ -1,9 +1,9 @@
 """The FMUs in the two outside checkers of the FMI community, where they are installed: the FMU
 Compliance Checker runs every FMI 2.0 FMU (the standalone ones and the Python ones), the
-Reference FMUs' fmusim every FMI 3.0 one (with the defaults and with randomised plates). Each
-tool drives the FMU's inputs from a CSV file with a sample at every communication point; it
-must report nothing, and record what fmpy records for the Python FMU (the numpy reference)
-with the same inputs, to 1e-12 of each output's range.
+Reference FMUs' fmusim every FMU, FMI 3.0 and 2.0 (with the defaults and with randomised
+plates). Each tool drives the FMU's inputs from a CSV file with a sample at every
+communication point; it must report nothing, and record what fmpy records for the Python FMU
+(the numpy reference) with the same inputs, to 1e-12 of each output's range.
 
 Neither tool is on the package registries this project installs from, so a machine without
 them (CI's) skips these tests. Point SMARTPLATE_FMU_CHECKER at the checker's executable
@@ -124,17 +124,18 @@ def declared_random_parameters(python_fmu: Path, seed: int) -> dict:
     return {**siblings, **chosen}
 
 
-def start_value_arguments(parameters: dict) -> list[str]:
-    """fmusim's --start-value pairs: an FMI 3.0 array whole, its elements space-separated."""
+def start_value_arguments(parameters: dict, arrays: bool) -> list[str]:
+    """fmusim's --start-value pairs: FMI 2.0 scalars, or an FMI 3.0 array whole, its elements
+    space-separated."""
     def element(name: str) -> int:
         return int(name.partition("[")[2].rstrip("]") or 0)
 
-    arrays: dict[str, list[str]] = {}
+    variables: dict[str, list[str]] = {}
     for name, value in sorted(parameters.items(), key=lambda item: element(item[0])):
         text = ("true" if value else "false") if isinstance(value, bool) else \
             str(value) if isinstance(value, int) else repr(float(value))
-        arrays.setdefault(base(name), []).append(text)
-    return [part for name, texts in arrays.items()
+        variables.setdefault(base(name) if arrays else name, []).append(text)
+    return [part for name, texts in variables.items()
             for part in ("--start-value", name, " ".join(texts))]
 
 
@@ -189,24 +190,33 @@ def test_the_compliance_checker_reports_nothing_and_records_what_fmpy_does(
     assert_equal(reference, recorded)
 
 
+FMUSIM_CASES = [("fmi3", None), ("fmi3", 0), ("fmi3", 1), ("fmi2-standalone", None),
+                ("fmi2-standalone", 0), ("fmi2-python", None), ("fmi2-python", 0)]
+
+
 @needs_fmusim
-@pytest.mark.parametrize("seed", [None, 0, 1], ids=["defaults", "random-plate-0",
-                                                   "random-plate-1"])
+@pytest.mark.parametrize(("kind", "seed"), FMUSIM_CASES,
+                         ids=[f"{k}-{'defaults' if s is None else f'random-plate-{s}'}"
+                              for k, s in FMUSIM_CASES])
 @pytest.mark.parametrize("identifier", IDENTIFIERS)
-def test_fmusim_runs_the_fmi3_fmus_and_records_what_fmpy_does(
-        fmu_dir: Path, standalone_dir: Path, tmp_path: Path, identifier: str,
+def test_fmusim_runs_every_fmu_and_records_what_fmpy_does(
+        fmu_dir: Path, standalone_dir: Path, tmp_path: Path, identifier: str, kind: str,
         seed: int | None) -> None:
-    """With the defaults, and with a randomised plate set by fmusim's --start-value (a
-    controller's design model of it, as far as the controller declares it)."""
+    """Every FMI 3.0 FMU, and the FMI 2.0 ones (standalone and Python), with the defaults
+    and with a randomised plate set by fmusim's --start-value (a controller's design model of
+    it, as far as the controller declares it)."""
     python_fmu = fmu_dir / f"{identifier}.fmu"
-    fmu = standalone_dir.parent / FMI3_FOLDER / f"{identifier}.fmu"
+    folder = {"fmi3": standalone_dir.parent / FMI3_FOLDER, "fmi2-standalone": standalone_dir,
+              "fmi2-python": fmu_dir}[kind]
+    fmu = folder / f"{identifier}.fmu"
+    arrays = kind == "fmi3"
     parameters = {} if seed is None else declared_random_parameters(python_fmu, seed)
     names = input_names(python_fmu)
     values = drive(names)
-    write_inputs(tmp_path / "inputs.csv", names, values, arrays=True)
+    write_inputs(tmp_path / "inputs.csv", names, values, arrays=arrays)
     result = run([str(FMUSIM), "--interface-type", "cs", "--stop-time", repr(float(GRID[-1])),
                   "--output-interval", repr(H), "--logging-on", "--log-level", "warning",
-                  *start_value_arguments(parameters),
+                  *start_value_arguments(parameters, arrays),
                   "--input-file", str(tmp_path / "inputs.csv"),
                   "--output-file", str(tmp_path / "result.csv"), str(fmu)])
     assert result.returncode == 0, result.stdout + result.stderr
