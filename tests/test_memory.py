@@ -13,36 +13,18 @@ LIMIT = 1024 * 1024
 
 def rss_growth(fmu: str, cycles: int) -> int:
     """Bytes of resident memory gained over ``cycles`` instantiate/free cycles (in-process)."""
-    import pathlib
-    from ctypes import byref
+    from helpers.raw_fmi2 import RawFmi2, resident_bytes
 
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-    from fmpy.logging import addLoggerProxy
-
-    md = read_model_description(fmu)
-    unzipped = extract(fmu)
-    slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
-                      modelIdentifier=md.coSimulation.modelIdentifier)
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(lambda *args: None)
-    addLoggerProxy(byref(callbacks))
-    location = pathlib.Path(unzipped, "resources").as_uri().encode()
-
-    def resident() -> int:
-        return int(Path("/proc/self/statm").read_text().split()[1]) * 4096
+    raw = RawFmi2(fmu)
 
     def cycle(n: int) -> None:
         for _ in range(n):
-            component = slave.fmi2Instantiate(b"plate", 1, md.guid.encode(), location,
-                                              byref(callbacks), 0, 0)
-            assert component, "instantiation failed"
-            slave.fmi2FreeInstance(component)
+            raw.slave.fmi2FreeInstance(raw.instantiate())
 
     cycle(50)  # warm-up: Python's caches, the first imports, allocator pools
-    before = resident()
+    before = resident_bytes()
     cycle(cycles)
-    return resident() - before
+    return resident_bytes() - before
 
 
 def test_instantiate_and_free_do_not_grow_memory(plate_fmu: Path) -> None:

@@ -107,40 +107,27 @@ def misuse_fmi3(path: str) -> None:
 def leak_of_states_left_to_free_instance(path: str) -> int:
     """Bytes of resident memory gained by instances freed with LEAK_STATES states alive (one
     loaded library, the raw C functions: nothing on the Python side grows)."""
-    import pathlib
     from ctypes import byref
 
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2FMUstate
-    from fmpy.logging import addLoggerProxy
+    from fmpy.fmi2 import fmi2FMUstate
 
-    md = read_model_description(path)
-    unzipped = extract(path)
-    slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
-                      modelIdentifier=md.coSimulation.modelIdentifier)
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(lambda *args: None)
-    addLoggerProxy(byref(callbacks))
-    location = pathlib.Path(unzipped, "resources").as_uri().encode()
+    from helpers.raw_fmi2 import RawFmi2, resident_bytes
+
+    raw = RawFmi2(path)
     state = fmi2FMUstate()
-
-    def resident() -> int:
-        return int(Path("/proc/self/statm").read_text().split()[1]) * 4096
 
     def cycle(n: int) -> None:
         for _ in range(n):
-            component = slave.fmi2Instantiate(b"plate", 1, md.guid.encode(), location,
-                                              byref(callbacks), 0, 0)
-            assert component, "instantiation failed"
+            component = raw.instantiate()
             for _ in range(LEAK_STATES):
                 state.value = None  # (a new state each time)
-                slave.fmi2GetFMUstate(component, byref(state))
-            slave.fmi2FreeInstance(component)
+                raw.slave.fmi2GetFMUstate(component, byref(state))
+            raw.slave.fmi2FreeInstance(component)
 
     cycle(30)  # warm-up: allocator pools
-    before = resident()
+    before = resident_bytes()
     cycle(LEAK_CYCLES)
-    return resident() - before
+    return resident_bytes() - before
 
 
 def in_subprocess(*arguments: str) -> str:
