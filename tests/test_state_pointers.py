@@ -65,6 +65,17 @@ def misuse_fmi2(path: str) -> None:
                 raise AssertionError("a freed or stray state was restored")
         fmu.set_state(states[1])  # the others are unaffected
         fmu.do_step(1e-4, 1e-4)
+        with FmuInstance(path) as other:  # another live instance's state: its own only
+            other.initialize()
+            theirs = other.get_state()
+            for use in (fmu.set_state, fmu.serialize_state, fmu.free_state):
+                try:
+                    use(theirs)
+                except FmuError as exc:
+                    assert exc.status == ERROR and "not a state of this instance" in str(exc)
+                else:
+                    raise AssertionError(f"{use.__name__} took another instance's state")
+            other.set_state(theirs)
     # (states[1:] were alive at fmi2FreeInstance)
 
 

@@ -203,6 +203,22 @@ def test_a_finished_sweeps_table_is_in_the_plans_order_with_its_history_kept(
     assert not (tmp_path / "runs.csv.sorting").exists()
 
 
+def test_a_second_sweep_into_the_same_folder_is_refused_while_the_first_runs(
+        fmu_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Its rows would go to a file the first sweep's final rewrite replaces."""
+    from cosim.study.table import sweep_lock
+
+    out = tmp_path / "shared"
+    arguments = ["sweep", "--controllers", "dvf", "--scenarios", "impulse", "--stop-time",
+                 "0.01", "--fmus", str(fmu_dir), "--out", str(out), "--quiet"]
+    with sweep_lock(out):  # (the first sweep)
+        assert cli(arguments) == 2
+        assert "another sweep is writing to" in capsys.readouterr().err
+        assert not (out / "runs.csv").exists()
+    with sweep_lock(out):  # released: the next one may run
+        pass
+
+
 def test_the_disturbance_library() -> None:
     assert {"static-load", "slow-load", "sine", "noise", "impulse", "amplitude-0.5",
             "amplitude-1"} <= set(battery_scenarios())

@@ -49,6 +49,7 @@ from .table import (
     one_line,
     put_in_plan_order,
     read_rows,
+    sweep_lock,
     typed_row,
 )
 
@@ -86,36 +87,37 @@ def run_sweep(spec: SweepSpec, out: Path | str, client: Any = None, workers: int
                           truth_axis=spec.plate_modes is not None or spec.conditions is not None,
                           condition_axis=spec.conditions is not None)
     path = out / "runs.csv"
-    header, old_rows = read_rows(path)
-    if header and header != columns:
-        raise ConfigurationError(f"{path} holds a study with other columns ({header}); use "
-                                 "another --out for a study with other varied parameters")
-    done = {r["key"]: r for r in old_rows}  # (the last row of a key wins)
-    # A run stopped by the wall-time limit has no result: a resumed study runs it again (with
-    # the --run-timeout it is given now), and with an open loop the closed loops measured
-    # against it.
-    done = {key: r for key, r in done.items() if not no_result(r)}
-    again = {r.key for r in runs if r.key not in done}
-    todo = [r for r in runs if r.key in again or r.reference_key in again]
-    start = time.perf_counter()
-    computed = failed = 0
-    if todo:
-        with contextlib.ExitStack() as stack:
-            if client is None:
-                client = stack.enter_context(connect(workers, scheduler))
-            writer = RowWriter(path, columns)
-            stack.callback(writer.close)
-            computed, failed = _submit_and_collect(client, todo, blobs, done, writer,
-                                                   len(runs), progress)
-    order = {r.key: i for i, r in enumerate(runs)}  # the plan's order, not completion order
-    if todo:
-        put_in_plan_order(path, order)
-    table = load_runs(out) if path.exists() else pd.DataFrame(columns=columns)
-    # Only this plan's runs: a row of an edited FMU (same label, other content, other key)
-    # stays in runs.csv as history but is no result of this study.
-    table = table[table["key"].isin(order)]
-    table = table.iloc[np.argsort([order[k] for k in table["key"]],
-                                  kind="stable")].reset_index(drop=True)
+    with sweep_lock(out):  # (one sweep at a time into OUT)
+        header, old_rows = read_rows(path)
+        if header and header != columns:
+            raise ConfigurationError(f"{path} holds a study with other columns ({header}); use "
+                                     "another --out for a study with other varied parameters")
+        done = {r["key"]: r for r in old_rows}  # (the last row of a key wins)
+        # A run stopped by the wall-time limit has no result: a resumed study runs it again (with
+        # the --run-timeout it is given now), and with an open loop the closed loops measured
+        # against it.
+        done = {key: r for key, r in done.items() if not no_result(r)}
+        again = {r.key for r in runs if r.key not in done}
+        todo = [r for r in runs if r.key in again or r.reference_key in again]
+        start = time.perf_counter()
+        computed = failed = 0
+        if todo:
+            with contextlib.ExitStack() as stack:
+                if client is None:
+                    client = stack.enter_context(connect(workers, scheduler))
+                writer = RowWriter(path, columns)
+                stack.callback(writer.close)
+                computed, failed = _submit_and_collect(client, todo, blobs, done, writer,
+                                                       len(runs), progress)
+        order = {r.key: i for i, r in enumerate(runs)}  # the plan's order, not completion order
+        if todo:
+            put_in_plan_order(path, order)
+        table = load_runs(out) if path.exists() else pd.DataFrame(columns=columns)
+        # Only this plan's runs: a row of an edited FMU (same label, other content, other key)
+        # stays in runs.csv as history but is no result of this study.
+        table = table[table["key"].isin(order)]
+        table = table.iloc[np.argsort([order[k] for k in table["key"]],
+                                      kind="stable")].reset_index(drop=True)
     result = SweepResult(out, table, len(runs), len(runs) - len(todo), computed, failed,
                          time.perf_counter() - start, spec.varied_names)
     if report and len(table):

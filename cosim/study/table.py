@@ -1,16 +1,19 @@
 """The study's table on disk (``OUT/runs.csv``): its columns and statuses, rows appended and
 flushed one by one (``RowWriter``), put in the plan's order once a sweep ends
-(``put_in_plan_order``), read back (``load_runs``), and which rows are no result
-(``no_result``).
+(``put_in_plan_order``), one sweep at a time (``sweep_lock``), read back (``load_runs``), and
+which rows are no result (``no_result``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 import os
 import re
-from collections.abc import Sequence
+import shutil
+import tempfile
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -120,12 +123,13 @@ def _cell(value: Any) -> Any:
     return value
 
 
-def put_in_plan_order(path: Path, order: dict[str, int]) -> None:
+def put_in_plan_order(path: Path, order: dict[str, int]) -> bool:
     """Rewrite runs.csv with the plan's rows in the plan's order (``order``: key -> position),
     then the rows of other plans (history), as they were; the rows of one key keep their
     order, so the last still wins. Rows arrive in the order runs finish, which varies from one
     sweep to the next; sorted, the same study gives the same file. Written to a temporary file
-    and renamed over runs.csv: a crash leaves one or the other whole.
+    and renamed over runs.csv: a crash leaves one or the other whole, and a failure to write
+    (a full disk) leaves runs.csv as it was, unsorted (False). Call it under ``sweep_lock``.
     """
     with path.open(newline="") as fh:
         header, *body = list(csv.reader(fh))
@@ -136,14 +140,42 @@ def put_in_plan_order(path: Path, order: dict[str, int]) -> None:
         row = body[i]
         return (order.get(row[key], later) if len(row) == len(header) else later), i
 
-    staged = path.with_name(path.name + ".sorting")
-    with staged.open("w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(header)
-        writer.writerows(body[i] for i in sorted(range(len(body)), key=rank))
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(staged, path)
+    handle, staged = tempfile.mkstemp(prefix=f"{path.name}.", suffix=".sorting", dir=path.parent)
+    try:
+        with os.fdopen(handle, "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(header)
+            writer.writerows(body[i] for i in sorted(range(len(body)), key=rank))
+            fh.flush()
+            os.fsync(fh.fileno())
+        shutil.copymode(path, staged)
+        os.replace(staged, path)
+    except OSError:
+        Path(staged).unlink(missing_ok=True)
+        return False
+    return True
+
+
+@contextlib.contextmanager
+def sweep_lock(out: Path) -> Iterator[None]:
+    """Held while a sweep reads and writes ``OUT/runs.csv`` (the lock file ``runs.csv.lock``):
+    a second sweep into the same folder is refused at once, instead of appending to a file the
+    first one's final rewrite replaces. Without fcntl (Windows) there is no lock.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover (not on Linux)
+        yield
+        return
+    with open(out / "runs.csv.lock", "w") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ConfigurationError(f"another sweep is writing to {out} (it holds "
+                                     "runs.csv.lock); wait for it to end, or use another "
+                                     "--out") from None
+        yield
 
 
 def load_runs(out: Path | str) -> pd.DataFrame:

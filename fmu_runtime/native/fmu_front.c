@@ -404,7 +404,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_
     NEED(size, "fmi2SerializedFMUstateSize");
     SavedState *saved = own_state(w, state);
     if (!saved) {
-        logf_(w, fmi2Error, "fmi2SerializedFMUstateSize: not a state of this FMU");
+        logf_(w, fmi2Error, "fmi2SerializedFMUstateSize: not a state of this instance");
         return fmi2Error;
     }
     size_t inner_size = 0;
