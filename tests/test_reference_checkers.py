@@ -146,21 +146,26 @@ def run(command: list[str], env: dict[str, str] | None = None) -> subprocess.Com
 
 def checker_command(kind: str, folder: Path) -> tuple[list[str], dict[str, str] | None]:
     """The checker for ``kind`` (the Linux one, or the Windows one under wine) and its
-    environment; skips the test when it is not installed."""
+    environment."""
     if kind != "win64":
-        if not CHECKER:
-            pytest.skip("the FMU Compliance Checker is not installed (SMARTPLATE_FMU_CHECKER)")
         return [str(CHECKER)], None
-    wine = wine_launcher()
-    if not (CHECKER_WIN64 and wine):
-        pytest.skip("the FMU Compliance Checker for Windows is not installed "
-                    "(SMARTPLATE_FMU_CHECKER_WIN64), or wine is absent")
     env = {"PATH": "/usr/bin:/bin", "HOME": str(folder), "WINEDEBUG": "-all",
            "WINEPREFIX": str(folder / "wine")}
-    return [wine, str(CHECKER_WIN64)], env
+    return [str(wine_launcher()), str(CHECKER_WIN64)], env
 
 
-@pytest.mark.parametrize("kind", ["standalone", "python", "win64"])
+# (skipped by marks, so that no FMU is built for a tool that is not there)
+needs_checker = pytest.mark.skipif(
+    not CHECKER, reason="the FMU Compliance Checker is not installed (SMARTPLATE_FMU_CHECKER)")
+needs_checker_win64 = pytest.mark.skipif(
+    not (CHECKER_WIN64 and wine_launcher()),
+    reason="the FMU Compliance Checker for Windows is not installed "
+           "(SMARTPLATE_FMU_CHECKER_WIN64), or wine is absent")
+
+
+@pytest.mark.parametrize("kind", [pytest.param("standalone", marks=needs_checker),
+                                  pytest.param("python", marks=needs_checker),
+                                  pytest.param("win64", marks=needs_checker_win64)])
 @pytest.mark.parametrize("identifier", IDENTIFIERS)
 def test_the_compliance_checker_reports_nothing_and_records_what_fmpy_does(
         fmu_dir: Path, standalone_dir: Path, tmp_path: Path, identifier: str, kind: str) -> None:
