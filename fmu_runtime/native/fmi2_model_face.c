@@ -238,12 +238,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     if (!state || !*state) return fmi2OK;
     Snapshot *saved = core_own(&w->core, *state);
     if (!saved) {
-        if (core_own(&w->core, state))
-            logf_(w, fmi2Error, "fmi2FreeFMUstate: given a state where the address of a state "
-                  "(fmi2FMUstate*) is due; nothing was freed");
-        else
-            logf_(w, fmi2Error, "fmi2FreeFMUstate: not a state of this instance (it was made "
-                  "by another instance or FMU, or freed already); nothing was freed");
+        core_refuse_free(&w->core, state);
         return fmi2Error;
     }
     core_free_snapshot(&w->core, saved);

@@ -438,12 +438,7 @@ fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *state) {
     if (!state || !*state) return fmi3OK;
     Snapshot *saved = core_own(&w->core, *state);
     if (!saved) {
-        if (core_own(&w->core, state))
-            logf_(w, fmi3Error, "fmi3FreeFMUState: given a state where the address of a state "
-                  "(fmi3FMUState*) is due; nothing was freed");
-        else
-            logf_(w, fmi3Error, "fmi3FreeFMUState: not a state of this instance (it was made "
-                  "by another instance or FMU, or freed already); nothing was freed");
+        core_refuse_free(&w->core, state);
         return fmi3Error;
     }
     core_free_snapshot(&w->core, saved);

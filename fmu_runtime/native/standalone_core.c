@@ -299,6 +299,17 @@ int core_restore(Core *c, const Snapshot *s, int built) {
     return LOG_OK;
 }
 
+void core_refuse_free(Core *c, const void *given) {
+    int v3 = c->fmi_version == 3;
+    const char *function = v3 ? "fmi3FreeFMUState" : "fmi2FreeFMUstate";
+    if (core_own(c, given))
+        logf_(c, LOG_ERROR, "%s: given a state where the address of a state (%s*) is due; "
+              "nothing was freed", function, v3 ? "fmi3FMUState" : "fmi2FMUstate");
+    else
+        logf_(c, LOG_ERROR, "%s: not a state of this instance (it was made by another instance "
+              "or FMU, or freed already); nothing was freed", function);
+}
+
 void core_free_snapshot(Core *c, Snapshot *s) {
     for (Snapshot **link = &c->snapshots; *link; link = &(*link)->next) {
         if (*link == s) {

@@ -80,6 +80,9 @@ Snapshot *core_save(Core *c, Snapshot *reuse, uint32_t phase, int built);
 Snapshot *core_own(const Core *c, const void *state);
 /* A snapshot back, all or nothing (the model rebuilt when `built`): LOG_OK or LOG_ERROR. */
 int core_restore(Core *c, const Snapshot *s, int built);
+/* Logs why an fmi<>FreeFMUState was refused: `given` (the host's pointer to a state) names no
+ * live state of this instance, or is itself one (a state handed where its address is due). */
+void core_refuse_free(Core *c, const void *given);
 /* Frees one of the instance's snapshots (NULL: nothing). */
 void core_free_snapshot(Core *c, Snapshot *s);
 size_t core_serialized_size(const Core *c);
